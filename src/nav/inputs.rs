@@ -1,0 +1,340 @@
+//! Sensor inputs for the integrator at sample points and half-way between them.
+//!
+//! `rate` samples are interpolated to the half step with the 4-point formula of method.md §3,
+//! `(−y[k−1] + 9y[k] + 9y[k+1] − y[k+2])/16`. `increment` samples are turned into rates by
+//! differentiating the cumulative integral with a cubic through four neighbouring points
+//! (fourth-order at sample points, third-order at half steps), so one RK4 integrator serves
+//! both kinds with the same accuracy; no coning or sculling algebra is needed because the
+//! integrator works on the reconstructed rate signal itself. A bias correction is subtracted
+//! on the fly (compensating by the a-priori set or by the estimator's current estimate).
+
+use super::equations::Vertical;
+use super::frames::{Body, Vector};
+use super::samples::{SampleKind, Samples};
+
+/// A sensor correction subtracted from the raw outputs (method.md §1: compensation
+/// subtracts the error).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correction {
+    pub gyro_rad_s: Vector<Body>,
+    pub accel_m_s2: Vector<Body>,
+}
+
+impl Default for Correction {
+    fn default() -> Self {
+        Self {
+            gyro_rad_s: Vector::zeros(),
+            accel_m_s2: Vector::zeros(),
+        }
+    }
+}
+
+/// Inputs of the navigation equations at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inputs {
+    pub gyro_rad_s: [f64; 3],
+    pub accel_m_s2: [f64; 3],
+    pub vertical: Vertical<f64>,
+}
+
+/// Interpolating view of a flight's samples with a correction applied.
+pub struct InputSource<'a> {
+    samples: &'a Samples,
+    gyro_bias: [f64; 3],
+    accel_bias: [f64; 3],
+    v_up: std::borrow::Cow<'a, [f64]>,
+    inv_tau: f64,
+}
+
+impl<'a> InputSource<'a> {
+    /// The baro vertical speed is taken from the log when present, else from a smoothing
+    /// derivative of the baro altitude over ±`smoothing_s` (method.md §3).
+    pub fn new(samples: &'a Samples, correction: &Correction, smoothing_s: f64) -> Self {
+        let v_up = match &samples.baro_vs_m_s {
+            Some(vs) => std::borrow::Cow::Borrowed(vs.as_slice()),
+            None => std::borrow::Cow::Owned(smoothed_derivative(
+                &samples.baro_alt_m,
+                samples.rate_hz,
+                smoothing_s,
+            )),
+        };
+        Self {
+            samples,
+            gyro_bias: correction.gyro_rad_s.to_array(),
+            accel_bias: correction.accel_m_s2.to_array(),
+            v_up,
+            inv_tau: samples.rate_hz,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// The sample period τ [s].
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.inv_tau
+    }
+
+    pub fn samples(&self) -> &Samples {
+        self.samples
+    }
+
+    /// Inputs at sample `k`.
+    pub fn at(&self, k: usize) -> Inputs {
+        let s = self.samples;
+        let (gyro, accel) = match s.kind {
+            SampleKind::Rate => (s.gyro[k], s.accel[k]),
+            SampleKind::Increment => (
+                self.rate_from_increments(&s.gyro, k),
+                self.rate_from_increments(&s.accel, k),
+            ),
+        };
+        Inputs {
+            gyro_rad_s: sub(gyro, self.gyro_bias),
+            accel_m_s2: sub(accel, self.accel_bias),
+            vertical: Vertical {
+                alt_m: s.baro_alt_m[k],
+                v_up_m_s: self.v_up[k],
+            },
+        }
+    }
+
+    /// Inputs half-way between samples `k` and `k + 1`.
+    pub fn midpoint(&self, k: usize) -> Inputs {
+        let s = self.samples;
+        let (gyro, accel) = match s.kind {
+            SampleKind::Rate => (
+                midpoint_vec(&s.gyro, k, s.len()),
+                midpoint_vec(&s.accel, k, s.len()),
+            ),
+            SampleKind::Increment => (
+                self.midpoint_rate_from_increments(&s.gyro, k),
+                self.midpoint_rate_from_increments(&s.accel, k),
+            ),
+        };
+        Inputs {
+            gyro_rad_s: sub(gyro, self.gyro_bias),
+            accel_m_s2: sub(accel, self.accel_bias),
+            vertical: Vertical {
+                alt_m: midpoint_scalar(&s.baro_alt_m, k),
+                v_up_m_s: midpoint_scalar(&self.v_up, k),
+            },
+        }
+    }
+
+    /// Rate at `t_k` from increments: derivative of the cumulative integral S by the cubic
+    /// through S at t_{k−2}, t_{k−1}, t_{k+1}, t_{k+2}, i.e.
+    /// `(−Δ_{k−1} + 7Δ_k + 7Δ_{k+1} − Δ_{k+2})/(12τ)`; lower order at the log's edges.
+    fn rate_from_increments(&self, d: &[[f64; 3]], k: usize) -> [f64; 3] {
+        let n = d.len();
+        let w = self.inv_tau;
+        if k >= 1 && k + 2 < n {
+            combine4(
+                [&d[k - 1], &d[k], &d[k + 1], &d[k + 2]],
+                [-1.0, 7.0, 7.0, -1.0],
+                w / 12.0,
+            )
+        } else if k + 1 < n {
+            combine2(&d[k], &d[k + 1], 0.5 * w)
+        } else {
+            scale(&d[k], w)
+        }
+    }
+
+    /// Rate at `t_k + τ/2` from increments: derivative of the cubic through S at
+    /// t_{k−1} … t_{k+2}, `(−Δ_k + 26Δ_{k+1} − Δ_{k+2})/(24τ)`.
+    fn midpoint_rate_from_increments(&self, d: &[[f64; 3]], k: usize) -> [f64; 3] {
+        let w = self.inv_tau;
+        if k + 2 < d.len() {
+            combine4(
+                [&d[k], &d[k + 1], &d[k + 1], &d[k + 2]],
+                [-1.0, 13.0, 13.0, -1.0],
+                w / 24.0,
+            )
+        } else {
+            scale(&d[k + 1], w)
+        }
+    }
+}
+
+#[inline(always)]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline(always)]
+fn scale(a: &[f64; 3], k: f64) -> [f64; 3] {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
+#[inline(always)]
+fn combine2(a: &[f64; 3], b: &[f64; 3], k: f64) -> [f64; 3] {
+    [(a[0] + b[0]) * k, (a[1] + b[1]) * k, (a[2] + b[2]) * k]
+}
+
+#[inline(always)]
+fn combine4(y: [&[f64; 3]; 4], w: [f64; 4], k: f64) -> [f64; 3] {
+    let mut out = [0.0; 3];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = (w[0] * y[0][i] + w[1] * y[1][i] + w[2] * y[2][i] + w[3] * y[3][i]) * k;
+    }
+    out
+}
+
+/// Weights of the cubic through four consecutive samples evaluated half-way between samples
+/// `k` and `k + 1`, choosing the most centred stencil the data allows: `(start, weights)`.
+#[inline(always)]
+fn midpoint_stencil(k: usize, n: usize) -> (usize, [f64; 4]) {
+    const CENTRED: [f64; 4] = [-1.0 / 16.0, 9.0 / 16.0, 9.0 / 16.0, -1.0 / 16.0];
+    const FIRST: [f64; 4] = [5.0 / 16.0, 15.0 / 16.0, -5.0 / 16.0, 1.0 / 16.0];
+    const LAST: [f64; 4] = [1.0 / 16.0, -5.0 / 16.0, 15.0 / 16.0, 5.0 / 16.0];
+    if n < 4 {
+        return (k, [0.0, 0.0, 0.0, 0.0]);
+    }
+    if k == 0 {
+        (0, FIRST)
+    } else if k + 2 >= n {
+        (n - 4, LAST)
+    } else {
+        (k - 1, CENTRED)
+    }
+}
+
+fn midpoint_vec(y: &[[f64; 3]], k: usize, n: usize) -> [f64; 3] {
+    if n < 4 {
+        return combine2(&y[k], &y[k + 1], 0.5);
+    }
+    let (s, w) = midpoint_stencil(k, n);
+    combine4([&y[s], &y[s + 1], &y[s + 2], &y[s + 3]], w, 1.0)
+}
+
+fn midpoint_scalar(y: &[f64], k: usize) -> f64 {
+    let n = y.len();
+    if n < 4 {
+        return 0.5 * (y[k] + y[k + 1]);
+    }
+    let (s, w) = midpoint_stencil(k, n);
+    w[0] * y[s] + w[1] * y[s + 1] + w[2] * y[s + 2] + w[3] * y[s + 3]
+}
+
+/// Least-squares slope of `y` over a centred window of ±`half_window_s` (shrunk at the edges),
+/// method.md §3: a plain central difference of a quantised altitude spikes.
+pub fn smoothed_derivative(y: &[f64], rate_hz: f64, half_window_s: f64) -> Vec<f64> {
+    let n = y.len();
+    let m = (half_window_s * rate_hz).round().max(1.0) as usize;
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let h = m.min(k).min(n.saturating_sub(1) - k);
+        if h == 0 {
+            // The very first / last sample: one-sided difference.
+            let v = if n < 2 {
+                0.0
+            } else if k == 0 {
+                (y[1] - y[0]) * rate_hz
+            } else {
+                (y[k] - y[k - 1]) * rate_hz
+            };
+            out.push(v);
+            continue;
+        }
+        let mut num = 0.0;
+        for j in 1..=h {
+            num += j as f64 * (y[k + j] - y[k - j]);
+        }
+        let hf = h as f64;
+        let den = hf * (hf + 1.0) * (2.0 * hf + 1.0) / 3.0; // Σ j² over −h..h
+        out.push(num / den * rate_hz);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples_from(kind: SampleKind, f: impl Fn(f64) -> f64, rate_hz: f64, n: usize) -> Samples {
+        let tau = 1.0 / rate_hz;
+        let mut s = Samples::with_capacity(kind, rate_hz, n, false);
+        for k in 0..n {
+            let t = k as f64 * tau;
+            let v = match kind {
+                SampleKind::Rate => f(t),
+                // Exact integral of f over (t − τ, t] by 5-point Gauss–Legendre.
+                SampleKind::Increment => gauss5(&f, t - tau, t),
+            };
+            s.t_s.push(t);
+            s.gyro.push([v, 0.0, 0.0]);
+            s.accel.push([0.0, v, 0.0]);
+            s.baro_alt_m.push(f(t));
+        }
+        s
+    }
+
+    fn gauss5(f: &impl Fn(f64) -> f64, a: f64, b: f64) -> f64 {
+        let x = [0.0, 0.5384693101056831, 0.9061798459386640];
+        let w = [0.5688888888888889, 0.4786286704993665, 0.2369268850561891];
+        let (m, h) = (0.5 * (a + b), 0.5 * (b - a));
+        let mut s = w[0] * f(m);
+        for i in 1..3 {
+            s += w[i] * (f(m - h * x[i]) + f(m + h * x[i]));
+        }
+        s * h
+    }
+
+    #[test]
+    fn half_step_rate_interpolation_is_exact_for_cubics() {
+        let f = |t: f64| 1.0 + 2.0 * t - 0.5 * t * t + 0.3 * t * t * t;
+        let s = samples_from(SampleKind::Rate, f, 10.0, 12);
+        let src = InputSource::new(&s, &Correction::default(), 0.5);
+        for k in 0..11 {
+            let t = (k as f64 + 0.5) / 10.0;
+            assert!((src.midpoint(k).gyro_rad_s[0] - f(t)).abs() < 1e-13, "k={k}");
+            assert!((src.midpoint(k).vertical.alt_m - f(t)).abs() < 1e-13, "k={k}");
+        }
+    }
+
+    #[test]
+    fn increments_reconstruct_the_rate_to_fourth_order() {
+        let f = |t: f64| (0.7 * t).sin() + 0.2 * t;
+        for (rate, tol) in [(100.0, 2e-10), (50.0, 4e-9)] {
+            let s = samples_from(SampleKind::Increment, f, rate, 400);
+            let src = InputSource::new(&s, &Correction::default(), 0.5);
+            for k in 2..396 {
+                let t = k as f64 / rate;
+                assert!((src.at(k).gyro_rad_s[0] - f(t)).abs() < tol, "k={k}");
+                let tm = t + 0.5 / rate;
+                assert!((src.midpoint(k).accel_m_s2[1] - f(tm)).abs() < tol, "k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_correction_is_subtracted_from_rates_and_from_reconstructed_increments() {
+        for kind in [SampleKind::Rate, SampleKind::Increment] {
+            let s = samples_from(kind, |_| 0.0, 100.0, 10);
+            let c = Correction {
+                gyro_rad_s: Vector::body(1e-6, 2e-6, 3e-6),
+                accel_m_s2: Vector::body(1e-3, 0.0, -1e-3),
+            };
+            let src = InputSource::new(&s, &c, 0.5);
+            let i = src.at(4);
+            assert!((i.gyro_rad_s[1] + 2e-6).abs() < 1e-18);
+            assert!((i.accel_m_s2[2] - 1e-3).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn the_smoothed_derivative_of_a_quadratic_is_exact_inside() {
+        let y: Vec<f64> = (0..500).map(|k| 3.0 + 0.02 * (k as f64) * (k as f64) / 1e4).collect();
+        let d = smoothed_derivative(&y, 100.0, 0.5);
+        for (k, v) in d.iter().enumerate().take(450).skip(50) {
+            let expect = 0.04 * k as f64 / 1e4 * 100.0;
+            assert!((v - expect).abs() < 1e-10, "{k}: {v} vs {expect}");
+        }
+    }
+}

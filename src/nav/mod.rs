@@ -1,0 +1,13 @@
+//! The pure navigation core: Earth models, typed frames, attitude, the navigation equations
+//! of method.md §3 and the strapdown integrator (SINS). No I/O, no clocks, no allocation in
+//! hot loops; SI units throughout.
+
+pub mod attitude;
+pub mod earth;
+pub mod equations;
+pub mod frames;
+pub mod inputs;
+pub mod samples;
+pub mod scalar;
+pub mod sins;
+pub mod units;
