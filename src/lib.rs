@@ -6,3 +6,4 @@
 
 pub mod nav;
 pub mod sim;
+pub mod log;

@@ -8,7 +8,10 @@ use recal::nav::samples::SampleKind;
 use recal::nav::sins::{self, Start};
 use recal::sim::imu::{body_rate_relative_to_nav, ideal_output};
 use recal::sim::profile::{FlightPlan, ProfileParams};
+use recal::sim::sensors::{BiasSet, SensorErrors};
 use recal::sim::trajectory::{Trajectory, TruthState};
+use recal::nav::frames::{Nav, Vector};
+use nalgebra::Matrix3;
 use recal::sim::{SimConfig, simulate};
 
 fn start_from_truth(t: &TruthState, index: usize) -> Start {
@@ -86,4 +89,242 @@ fn with_ideal_sensors_the_sins_reproduces_the_whole_reference_flight_sphere_rate
 #[test]
 fn with_ideal_sensors_the_sins_reproduces_the_whole_reference_flight_sphere_increments() {
     assert_reproduces(EarthModel::Sphere, SampleKind::Increment);
+}
+
+fn reference_trajectory() -> Trajectory {
+    let plan = FlightPlan::build(&ProfileParams::heavy_5h());
+    Trajectory::new(plan, EarthModel::Wgs84, 100.0)
+}
+
+fn skew_to_vector(m: &Matrix3<f64>) -> [f64; 3] {
+    // m = [ω×]; average the two antisymmetric entries of each component.
+    [
+        0.5 * (m[(2, 1)] - m[(1, 2)]),
+        0.5 * (m[(0, 2)] - m[(2, 0)]),
+        0.5 * (m[(1, 0)] - m[(0, 1)]),
+    ]
+}
+
+#[test]
+fn the_body_rate_implied_by_the_dcm_derivative_matches_the_formula_and_the_gyro_outputs() {
+    let traj = reference_trajectory();
+    let earth = EarthModel::Wgs84;
+    let h = 1e-3;
+    let mut worst_formula: f64 = 0.0;
+    let mut worst_gyro: f64 = 0.0;
+    let mut t = 0.37;
+    while t < traj.plan.end_s - 1.0 {
+        let now = traj.at_time(t);
+        let a = *now.attitude.nav_to_body().matrix();
+        let a_plus = *traj.at_time(t + h).attitude.nav_to_body().matrix();
+        let a_minus = *traj.at_time(t - h).attitude.nav_to_body().matrix();
+        let a_dot = (a_plus - a_minus) / (2.0 * h);
+        // dA/dt = −[ω_nb×] A  ⇒  [ω_nb×] = −(dA/dt) Aᵀ.
+        let implied = skew_to_vector(&(-a_dot * a.transpose()));
+        let formula = body_rate_relative_to_nav(&now).to_array();
+        let fr = equations::frame_rates(
+            &earth,
+            now.lat_rad.sin_cos(),
+            now.alt_m,
+            now.velocity.n(),
+            now.velocity.e(),
+        );
+        let a_omega_n = now.attitude.nav_to_body() * Vector::<Nav>::from_array(fr.nav_rad_s);
+        let gyro_minus = (ideal_output(&earth, &now).gyro - a_omega_n).to_array();
+        for i in 0..3 {
+            worst_formula = worst_formula.max((implied[i] - formula[i]).abs());
+            worst_gyro = worst_gyro.max((implied[i] - gyro_minus[i]).abs());
+        }
+        t += 0.731;
+    }
+    eprintln!("worst |implied − formula| = {worst_formula:e}, |implied − (gyro − Aω_n)| = {worst_gyro:e}");
+    assert!(worst_formula < 1e-7);
+    assert!(worst_gyro < 1e-7);
+}
+
+#[test]
+fn the_reference_flight_has_the_shape_the_method_asks_for() {
+    let traj = reference_trajectory();
+    let p = &traj.plan.params;
+    let end = traj.plan.end_s;
+    assert!((end - 18_000.0).abs() < 1.0, "duration {end}");
+    let (mut max_alt, mut max_speed, mut max_bank) = (0.0f64, 0.0f64, 0.0f64);
+    let mut t = 0.0;
+    while t <= end {
+        let s = traj.at_time(t);
+        max_alt = max_alt.max(s.alt_m);
+        max_speed = max_speed.max(s.velocity.n().hypot(s.velocity.e()));
+        max_bank = max_bank.max(s.attitude.roll_rad.abs().to_degrees());
+        let moving = s.velocity.norm() > 0.0 || s.attitude_rate_rad_s.iter().any(|r| *r != 0.0);
+        if t < 600.0 || t > end - 600.0 {
+            assert!(!moving, "not parked at {t} s");
+        }
+        t += 1.0;
+    }
+    assert!((max_alt - p.cruise_alt_m).abs() < 1e-6, "{max_alt}");
+    assert!((max_speed - 240.0).abs() < 1e-9, "{max_speed}");
+    assert!(max_bank <= 25.0 + 0.5, "{max_bank}");
+    let last = traj.at_sample(traj.len() - 1);
+    assert!((last.alt_m - p.end_alt_m).abs() < 1e-6);
+    let final_heading = last.attitude.wrapped().heading_rad.to_degrees();
+    assert!((final_heading - 179.5).abs() < 1e-9, "{final_heading}");
+    let names: Vec<_> = traj.plan.phases.iter().map(|p| p.0).collect();
+    for phase in ["taxi", "take-off", "climb", "cruise", "descent", "landing", "parked"] {
+        assert!(names.contains(&phase), "{phase} missing in {names:?}");
+    }
+}
+
+#[test]
+fn the_ideal_outputs_are_smooth_through_every_phase_change() {
+    // Second differences at 100 Hz estimate ω'' and a''. Where ω' (or a') is continuous they
+    // stay at the profile's physical values (≈ 0.05 rad/s³, 0.65 m/s⁴); a step J in ω' would
+    // read J/τ = 100·J instead — a linear ramp's 0.013 rad/s² step would show as 1.3 rad/s³.
+    let traj = reference_trajectory();
+    let earth = EarthModel::Wgs84;
+    let out = |k: usize| ideal_output(&earth, &traj.at_sample(k));
+    let (mut worst_g, mut worst_a): (f64, f64) = (0.0, 0.0);
+    for k in 1..traj.len() - 1 {
+        let (a, b, c) = (out(k - 1), out(k), out(k + 1));
+        let dg = (a.gyro - b.gyro * 2.0 + c.gyro).norm() * 1e4;
+        let da = (a.accel - b.accel * 2.0 + c.accel).norm() * 1e4;
+        worst_g = worst_g.max(dg);
+        worst_a = worst_a.max(da);
+    }
+    eprintln!("max |ω''| ≈ {worst_g:e} rad/s³, max |a''| ≈ {worst_a:e} m/s⁴");
+    assert!(worst_g < 0.1 && worst_a < 2.0);
+}
+
+#[test]
+fn a_constant_horizontal_accelerometer_bias_at_rest_gives_the_schuler_oscillation() {
+    let b_ug = 100.0;
+    let profile = ProfileParams {
+        initial_heading_deg: 0.0,
+        ..ProfileParams::parked(3.0 * 3600.0)
+    };
+    let config = SimConfig {
+        profile,
+        earth: EarthModel::Sphere,
+        sensors: SensorErrors {
+            bias: BiasSet {
+                gyro_deg_h: [0.0; 3],
+                accel_ug: [b_ug, 0.0, 0.0],
+            },
+            ..Default::default()
+        },
+        ..SimConfig::default()
+    };
+    let flight = simulate(&config);
+    let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
+    let earth = EarthModel::Sphere;
+    let t0 = &flight.truth[0];
+    let r = earth.radii(t0.lat_rad.sin(), t0.alt_m).north_m;
+    let g = earth.gravity(t0.lat_rad.sin(), t0.alt_m);
+    let period = 2.0 * std::f64::consts::PI * (r / g).sqrt();
+    let mut north_m = Vec::new();
+    let mut v_north = Vec::new();
+    sins::navigate(&earth, &src, &start_from_truth(t0, 0), |k, x, _| {
+        north_m.push((x[LAT] - flight.truth[k].lat_rad) * r);
+        v_north.push(x[V_NORTH]);
+    });
+    let tau = 0.01;
+    let mut crossings = Vec::new();
+    for k in 1..v_north.len() {
+        if v_north[k - 1] > 0.0 && v_north[k] <= 0.0 || v_north[k - 1] < 0.0 && v_north[k] >= 0.0 {
+            let frac = v_north[k - 1] / (v_north[k - 1] - v_north[k]);
+            crossings.push((k as f64 - 1.0 + frac) * tau);
+        }
+    }
+    // Skip the start (v = 0 there): crossings at T/2, T, 3T/2, …
+    let crossings: Vec<f64> = crossings.into_iter().filter(|t| *t > 60.0).collect();
+    assert!(crossings.len() >= 3, "{crossings:?}");
+    let measured = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+    let first_cycle = (period / tau) as usize;
+    let (lo, hi) = north_m[..first_cycle]
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let half_p2p = 0.5 * (hi - lo);
+    let expected = b_ug * 9.81e-6 * r / g;
+    eprintln!("period {measured:.1} s vs {period:.1} s; half peak-to-peak {half_p2p:.1} m vs {expected:.1} m");
+    assert!((measured / period - 1.0).abs() < 0.01);
+    assert!((half_p2p / expected - 1.0).abs() < 0.02);
+}
+
+#[derive(serde::Deserialize)]
+struct GoldenState {
+    lat_rad: f64,
+    lon_rad: f64,
+    alt_m: f64,
+    v_north_m_s: f64,
+    v_up_m_s: f64,
+    v_east_m_s: f64,
+    heading_rad: f64,
+    pitch_rad: f64,
+    roll_rad: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct GoldenRates {
+    lat_rate: f64,
+    lon_rate: f64,
+    v_north_rate: f64,
+    v_east_rate: f64,
+    heading_rate: f64,
+    pitch_rate: f64,
+    roll_rate: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct GoldenCase {
+    state: GoldenState,
+    gyro_rad_s: [f64; 3],
+    accel_m_s2: [f64; 3],
+    dcm_nav_to_body: [[f64; 3]; 3],
+    f: GoldenRates,
+}
+
+#[derive(serde::Deserialize)]
+struct Golden {
+    cases: Vec<GoldenCase>,
+}
+
+fn golden() -> Golden {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden_navigation_equations.json");
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Relative difference, measured against the larger of the value and `floor`.
+fn rel(a: f64, b: f64, floor: f64) -> f64 {
+    (a - b).abs() / b.abs().max(floor)
+}
+
+#[test]
+fn the_dcm_and_f_agree_with_the_independent_golden_values() {
+    let g = golden();
+    assert!(g.cases.len() >= 20);
+    let mut worst_dcm: f64 = 0.0;
+    let mut worst_f: f64 = 0.0;
+    for c in &g.cases {
+        let s = &c.state;
+        let e = Euler::new(s.heading_rad, s.pitch_rad, s.roll_rad);
+        let a = e.nav_to_body();
+        for i in 0..3 {
+            for j in 0..3 {
+                worst_dcm = worst_dcm.max((a.matrix()[(i, j)] - c.dcm_nav_to_body[i][j]).abs());
+            }
+        }
+        let x = [s.lat_rad, s.lon_rad, s.v_north_m_s, s.v_east_m_s, s.heading_rad, s.pitch_rad, s.roll_rad];
+        let v = Vertical { alt_m: s.alt_m, v_up_m_s: s.v_up_m_s };
+        let f = equations::rates(&EarthModel::Sphere, &x, &v, &c.gyro_rad_s, &c.accel_m_s2);
+        let expect = [
+            c.f.lat_rate, c.f.lon_rate, c.f.v_north_rate, c.f.v_east_rate,
+            c.f.heading_rate, c.f.pitch_rate, c.f.roll_rate,
+        ];
+        // Each component against its own scale (a zero stays a zero within 1e-20).
+        for i in 0..7 {
+            worst_f = worst_f.max(rel(f[i], expect[i], 1e-8 * expect[i].abs().max(1e-12)));
+        }
+    }
+    eprintln!("worst DCM difference {worst_dcm:e}, worst relative f difference {worst_f:e}");
+    assert!(worst_dcm < 1e-14);
+    assert!(worst_f < 1e-11);
 }

@@ -1,0 +1,155 @@
+//! The compact binary log (`.rlog`, compressible as `.rlog.zst` / `.rlog.gz`):
+//!
+//! | bytes | content |
+//! |---|---|
+//! | 0–7 | magic `89 52 4C 4F 47 0D 0A 1A` (`\x89RLOG\r\n\x1a`, after PNG: catches text-mode mangling) |
+//! | 8–11 | header length L, u32 little-endian (at most 1 MiB) |
+//! | 12 … 12+L−1 | the header as UTF-8 text, exactly the CSV log's `# key: value` lines and its column row, each ending in LF |
+//! | then | records: one f64 little-endian (IEEE 754 binary64) per column, in the column row's order, until the end |
+//!
+//! The stream must end on a record boundary. Values obey the same rules as the CSV (finite,
+//! time on the grid). Errors in records name the record (0-based) and its byte offset in the
+//! decoded stream.
+
+use super::columns::{ColumnMap, SLOTS};
+use super::compress::Compression;
+use super::error::{Location, LogError, LogErrorKind};
+use super::header::LogHeader;
+use super::lines::LineReader;
+use super::reader::{io_error, read_text_header};
+use std::io::{self, Read};
+
+/// The first eight bytes of every binary log.
+pub const RLOG_MAGIC: [u8; 8] = [0x89, b'R', b'L', b'O', b'G', 0x0D, 0x0A, 0x1A];
+/// Largest header block accepted.
+pub const MAX_HEADER_BYTES: u32 = 1 << 20;
+
+/// Reads magic, header block and column row.
+pub(super) fn open<'a>(
+    mut r: Box<dyn Read + Send + 'a>,
+    compression: Compression,
+) -> Result<(LogHeader, ColumnMap, RecordReader<'a>), LogError> {
+    let mut fixed = [0u8; 12];
+    read_full(&mut r, &mut fixed)
+        .map_err(|e| io_error(e, Location::Line(1), compression))
+        .and_then(|n| {
+            if n < fixed.len() {
+                Err(LogError::at_line(
+                    LogErrorKind::Truncated,
+                    1,
+                    format!("binary log ends after {n} bytes, inside its 12-byte preamble"),
+                ))
+            } else {
+                Ok(())
+            }
+        })?;
+    let len = u32::from_le_bytes([fixed[8], fixed[9], fixed[10], fixed[11]]);
+    if len > MAX_HEADER_BYTES {
+        return Err(LogError::at_line(
+            LogErrorKind::Header,
+            1,
+            format!("binary header block of {len} bytes, at most {MAX_HEADER_BYTES} allowed"),
+        ));
+    }
+    let mut block = vec![0u8; len as usize];
+    let n = read_full(&mut r, &mut block).map_err(|e| io_error(e, Location::Line(1), compression))?;
+    if n < block.len() {
+        return Err(LogError::at_line(
+            LogErrorKind::Truncated,
+            1,
+            format!("binary log ends inside its header block ({n} of {len} bytes)"),
+        ));
+    }
+    let mut lines = LineReader::new(block.as_slice());
+    let (header, columns) = read_text_header(&mut lines, compression)?;
+    if let Some((extra, _)) = lines.next_line(|e, l| io_error(e, Location::Line(l), compression))? {
+        return Err(LogError::at_line(
+            LogErrorKind::Header,
+            extra,
+            "binary header block continues after its column row",
+        ));
+    }
+    let records = RecordReader {
+        r: io::BufReader::with_capacity(1 << 18, r),
+        record: vec![0u8; 8 * columns.len()],
+        index: 0,
+        byte: 12 + u64::from(len),
+        compression,
+    };
+    Ok((header, columns, records))
+}
+
+/// Reads until `buf` is full or the stream ends; returns how many bytes came.
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+/// Reads fixed-size records.
+pub(super) struct RecordReader<'a> {
+    r: io::BufReader<Box<dyn Read + Send + 'a>>,
+    record: Vec<u8>,
+    index: u64,
+    byte: u64,
+    compression: Compression,
+}
+
+impl RecordReader<'_> {
+    /// Where the next record would start.
+    pub(super) fn location(&self) -> Location {
+        Location::Record {
+            index: self.index,
+            byte: self.byte,
+        }
+    }
+
+    /// Decodes the next record into canonical slots; `None` at a clean end.
+    pub(super) fn next(
+        &mut self,
+        columns: &ColumnMap,
+        slots: &mut [f64; SLOTS],
+    ) -> Result<Option<Location>, LogError> {
+        let at = self.location();
+        let n = read_full(&mut self.r, &mut self.record)
+            .map_err(|e| io_error(e, at.clone(), self.compression))?;
+        if n == 0 {
+            return Ok(None);
+        }
+        if n < self.record.len() {
+            return Err(LogError {
+                kind: LogErrorKind::Truncated,
+                location: at,
+                column: None,
+                message: format!(
+                    "the log ends inside a record ({n} of {} bytes)",
+                    self.record.len()
+                ),
+            });
+        }
+        for (i, chunk) in self.record.chunks_exact(8).enumerate() {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(chunk);
+            let v = f64::from_le_bytes(b);
+            if !v.is_finite() {
+                return Err(LogError {
+                    kind: LogErrorKind::Value,
+                    location: at,
+                    column: Some(columns.names[i].clone()),
+                    message: format!("expected a finite number, found {v}"),
+                });
+            }
+            slots[columns.slots[i]] = v;
+        }
+        self.index += 1;
+        self.byte += self.record.len() as u64;
+        Ok(Some(at))
+    }
+}
