@@ -4,6 +4,7 @@
 //! the pure core in [`nav`] aligns, navigates and (estimator issue) estimates; [`sim`]
 //! produces flights whose truth is known. See `ARCHITECTURE.md` for the code map.
 
+pub mod cli;
+pub mod log;
 pub mod nav;
 pub mod sim;
-pub mod log;

@@ -33,7 +33,11 @@ fn rows(n: usize) -> Vec<Row> {
             let x = k as f64;
             Row {
                 t_s: x / 100.0,
-                gyro: [4.6e-5 + 1e-12 * x, -0.1 + 1e-9 / 3.0, if k % 2 == 0 { -0.0 } else { 5e-324 }],
+                gyro: [
+                    4.6e-5 + 1e-12 * x,
+                    -0.1 + 1e-9 / 3.0,
+                    if k % 2 == 0 { -0.0 } else { 5e-324 },
+                ],
                 accel: [0.011 * x.sin(), 9.806_650_000_000_001, -(1.0 / 3.0)],
                 baro_alt_m: 130.0 + x * 0.123_456_789_012_345_6,
                 baro_vs_m_s: Some(std::f64::consts::PI * x),
@@ -58,7 +62,11 @@ fn assert_bit_identical(log: &FlightLog, rows: &[Row]) {
         assert_eq!(s.t_s[k].to_bits(), r.t_s.to_bits());
         for i in 0..3 {
             assert_eq!(s.gyro[k][i].to_bits(), r.gyro[i].to_bits(), "gyro {k} {i}");
-            assert_eq!(s.accel[k][i].to_bits(), r.accel[i].to_bits(), "accel {k} {i}");
+            assert_eq!(
+                s.accel[k][i].to_bits(),
+                r.accel[i].to_bits(),
+                "accel {k} {i}"
+            );
         }
         assert_eq!(s.baro_alt_m[k].to_bits(), r.baro_alt_m.to_bits());
         assert_eq!(
@@ -74,7 +82,14 @@ fn a_log_written_and_read_back_gives_bit_identical_values_in_every_encoding() {
     let rows = rows(2_000);
     for kind in [SampleKind::Rate, SampleKind::Increment] {
         let h = header(kind);
-        for name in ["f.csv", "f.csv.gz", "f.csv.zst", "f.rlog", "f.rlog.gz", "f.rlog.zst"] {
+        for name in [
+            "f.csv",
+            "f.csv.gz",
+            "f.csv.zst",
+            "f.rlog",
+            "f.rlog.gz",
+            "f.rlog.zst",
+        ] {
             let path = dir.path().join(name);
             write_to_file(&path, &h, &rows, true);
             let log = read_log_file(&path).unwrap();
@@ -90,11 +105,17 @@ fn csv(header_lines: &str, columns: &str, body: &str) -> Vec<u8> {
 }
 
 const HEADER: &str = "# recal-log: 1\n# unit_serial: SN-1\n# started_at: 2026-12-01T06:00:00Z\n# sample_rate_hz: 100\n# initial_lat_deg: 50.3450000\n# initial_lon_deg: 30.8950000\n";
-const COLUMNS: &str = "t_s,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,baro_alt_m";
+const COLUMNS: &str =
+    "t_s,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,baro_alt_m";
 
 fn good_rows(n: usize) -> String {
     (0..n)
-        .map(|k| format!("{},4.6e-05,5.6e-05,1.2e-07,0.011,9.806,-0.004,130.0\n", k as f64 / 100.0))
+        .map(|k| {
+            format!(
+                "{},4.6e-05,5.6e-05,1.2e-07,0.011,9.806,-0.004,130.0\n",
+                k as f64 / 100.0
+            )
+        })
         .collect()
 }
 
@@ -105,7 +126,11 @@ fn parse(bytes: &[u8]) -> Result<FlightLog, recal::log::LogError> {
 #[test]
 fn bom_crlf_any_column_order_and_any_decimal_form_are_accepted() {
     let mut text = String::from("\u{feff}");
-    text.push_str(&HEADER.replace("50.3450000", "5.0345e1").replace('\n', "\r\n"));
+    text.push_str(
+        &HEADER
+            .replace("50.3450000", "5.0345e1")
+            .replace('\n', "\r\n"),
+    );
     text.push_str("baro_alt_m,t_s,accel_z_m_s2,accel_y_m_s2,accel_x_m_s2,gyro_z_rad_s,gyro_y_rad_s,gyro_x_rad_s\r\n");
     text.push_str("130,0.00,-4e-3,9.806,.011,1.2e-07,5.6e-05,+4.6e-05\r\n");
     text.push_str("130.,0.01,-0.004,9.806,0.011,1.2E-07,5.6e-05,4.6e-05\r\n");
@@ -140,35 +165,299 @@ fn refusal_cases() -> Vec<Case> {
     long_line.extend(vec![b'1'; 70_000]);
     long_line.push(b'\n');
     vec![
-        Case { name: "empty", bytes: vec![], kind: LogErrorKind::Empty, line: 1, column: None, says: "empty log" },
-        Case { name: "not a log", bytes: b"hello,world\n1,2\n".to_vec(), kind: LogErrorKind::NotALog, line: 1, column: None, says: "recal-log" },
-        Case { name: "binary junk", bytes: vec![0, 159, 146, 150, 255, 10, 1, 2], kind: LogErrorKind::NotALog, line: 1, column: None, says: "UTF-8" },
-        Case { name: "wrong first key", bytes: csv(&HEADER.replace("# recal-log: 1\n", ""), COLUMNS, &rows3), kind: LogErrorKind::NotALog, line: 1, column: None, says: "first line" },
-        Case { name: "wrong version", bytes: csv(&HEADER.replace("recal-log: 1", "recal-log: 2"), COLUMNS, &rows3), kind: LogErrorKind::Version, line: 1, column: Some("recal-log"), says: "version `2`" },
-        Case { name: "missing key", bytes: csv(&HEADER.replace("# sample_rate_hz: 100\n", ""), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 6, column: Some("sample_rate_hz"), says: "required key `sample_rate_hz`" },
-        Case { name: "duplicated key", bytes: csv(&format!("{HEADER}# unit_serial: SN-2\n"), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 7, column: Some("unit_serial"), says: "first given at line 2" },
-        Case { name: "bad time", bytes: csv(&HEADER.replace("2026-12-01T06:00:00Z", "yesterday"), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 3, column: Some("started_at"), says: "RFC 3339" },
-        Case { name: "latitude out of range", bytes: csv(&HEADER.replace("50.3450000", "95"), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 5, column: Some("initial_lat_deg"), says: "[−90, 90]" },
-        Case { name: "bad earth model", bytes: csv(&format!("{HEADER}# earth_model: flat\n"), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 7, column: Some("earth_model"), says: "`flat`" },
-        Case { name: "malformed header line", bytes: csv(&format!("{HEADER}#oops\n"), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 7, column: None, says: "# key: value" },
-        Case { name: "endless header", bytes: csv(&format!("{HEADER}{}", (0..2000).map(|i| format!("# k{i}: v\n")).collect::<String>()), COLUMNS, &rows3), kind: LogErrorKind::Header, line: 1025, column: None, says: "more than 1024" },
-        Case { name: "header only", bytes: csv(HEADER, COLUMNS, ""), kind: LogErrorKind::NoSamples, line: 8, column: None, says: "no samples" },
-        Case { name: "no column row", bytes: HEADER.as_bytes().to_vec(), kind: LogErrorKind::Columns, line: 7, column: None, says: "column row" },
-        Case { name: "unknown column", bytes: csv(HEADER, &format!("{COLUMNS},temp_c"), &rows3), kind: LogErrorKind::Columns, line: 7, column: Some("temp_c"), says: "unknown columns `temp_c`" },
-        Case { name: "missing column", bytes: csv(HEADER, &COLUMNS.replace(",baro_alt_m", ""), &rows3), kind: LogErrorKind::Columns, line: 7, column: Some("baro_alt_m"), says: "missing columns `baro_alt_m`" },
-        Case { name: "duplicated column", bytes: csv(HEADER, &format!("{COLUMNS},t_s"), &rows3), kind: LogErrorKind::Columns, line: 7, column: Some("t_s"), says: "twice" },
-        Case { name: "columns of the other kind", bytes: csv(HEADER, &COLUMNS.replace("gyro_x_rad_s", "dtheta_x_rad"), &rows3), kind: LogErrorKind::Columns, line: 7, column: Some("dtheta_x_rad"), says: "sample_kind: increment" },
-        Case { name: "extra field", bytes: csv(HEADER, COLUMNS, &format!("{}0.02,0,0,0,0,9.8,0,1,7\n", good_rows(2))), kind: LogErrorKind::Value, line: 10, column: None, says: "expected 8 fields" },
-        Case { name: "missing field", bytes: csv(HEADER, COLUMNS, &format!("{}0.02,0,0,0,0,9.8,0\n", good_rows(2))), kind: LogErrorKind::Value, line: 10, column: None, says: "found 7" },
-        Case { name: "not a number", bytes: csv(HEADER, COLUMNS, &format!("{}0.02,0,abc,0,0,9.8,0,1\n", good_rows(2))), kind: LogErrorKind::Value, line: 10, column: Some("gyro_y_rad_s"), says: "found `abc`" },
-        Case { name: "NaN", bytes: csv(HEADER, COLUMNS, &format!("{}0.02,0,0,0,NaN,9.8,0,1\n", good_rows(2))), kind: LogErrorKind::Value, line: 10, column: Some("accel_x_m_s2"), says: "finite" },
-        Case { name: "inf", bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,inf\n"), kind: LogErrorKind::Value, line: 8, column: Some("baro_alt_m"), says: "finite" },
-        Case { name: "empty line", bytes: csv(HEADER, COLUMNS, &format!("{}\n{}", good_rows(1), good_rows(1))), kind: LogErrorKind::Value, line: 9, column: None, says: "empty line" },
-        Case { name: "time backwards", bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,1\n0.01,0,0,0,0,9.8,0,1\n0.005,0,0,0,0,9.8,0,1\n"), kind: LogErrorKind::Time, line: 10, column: Some("t_s"), says: "backwards" },
-        Case { name: "gap", bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,1\n0.01,0,0,0,0,9.8,0,1\n0.05,0,0,0,0,9.8,0,1\n"), kind: LogErrorKind::Time, line: 10, column: Some("t_s"), says: "3 sample(s) missing" },
-        Case { name: "wrong rate", bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,1\n0.02,0,0,0,0,9.8,0,1\n"), kind: LogErrorKind::Time, line: 9, column: Some("t_s"), says: "gap" },
-        Case { name: "off grid", bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,1\n0.0115,0,0,0,0,9.8,0,1\n"), kind: LogErrorKind::Time, line: 9, column: Some("t_s"), says: "expected t_s = 0.01" },
-        Case { name: "line over 64 KiB", bytes: long_line, kind: LogErrorKind::LineTooLong, line: 10, column: None, says: "65536" },
+        Case {
+            name: "empty",
+            bytes: vec![],
+            kind: LogErrorKind::Empty,
+            line: 1,
+            column: None,
+            says: "empty log",
+        },
+        Case {
+            name: "not a log",
+            bytes: b"hello,world\n1,2\n".to_vec(),
+            kind: LogErrorKind::NotALog,
+            line: 1,
+            column: None,
+            says: "recal-log",
+        },
+        Case {
+            name: "binary junk",
+            bytes: vec![0, 159, 146, 150, 255, 10, 1, 2],
+            kind: LogErrorKind::NotALog,
+            line: 1,
+            column: None,
+            says: "UTF-8",
+        },
+        Case {
+            name: "wrong first key",
+            bytes: csv(&HEADER.replace("# recal-log: 1\n", ""), COLUMNS, &rows3),
+            kind: LogErrorKind::NotALog,
+            line: 1,
+            column: None,
+            says: "first line",
+        },
+        Case {
+            name: "wrong version",
+            bytes: csv(
+                &HEADER.replace("recal-log: 1", "recal-log: 2"),
+                COLUMNS,
+                &rows3,
+            ),
+            kind: LogErrorKind::Version,
+            line: 1,
+            column: Some("recal-log"),
+            says: "version `2`",
+        },
+        Case {
+            name: "missing key",
+            bytes: csv(
+                &HEADER.replace("# sample_rate_hz: 100\n", ""),
+                COLUMNS,
+                &rows3,
+            ),
+            kind: LogErrorKind::Header,
+            line: 6,
+            column: Some("sample_rate_hz"),
+            says: "required key `sample_rate_hz`",
+        },
+        Case {
+            name: "duplicated key",
+            bytes: csv(&format!("{HEADER}# unit_serial: SN-2\n"), COLUMNS, &rows3),
+            kind: LogErrorKind::Header,
+            line: 7,
+            column: Some("unit_serial"),
+            says: "first given at line 2",
+        },
+        Case {
+            name: "bad time",
+            bytes: csv(
+                &HEADER.replace("2026-12-01T06:00:00Z", "yesterday"),
+                COLUMNS,
+                &rows3,
+            ),
+            kind: LogErrorKind::Header,
+            line: 3,
+            column: Some("started_at"),
+            says: "RFC 3339",
+        },
+        Case {
+            name: "latitude out of range",
+            bytes: csv(&HEADER.replace("50.3450000", "95"), COLUMNS, &rows3),
+            kind: LogErrorKind::Header,
+            line: 5,
+            column: Some("initial_lat_deg"),
+            says: "[−90, 90]",
+        },
+        Case {
+            name: "bad earth model",
+            bytes: csv(&format!("{HEADER}# earth_model: flat\n"), COLUMNS, &rows3),
+            kind: LogErrorKind::Header,
+            line: 7,
+            column: Some("earth_model"),
+            says: "`flat`",
+        },
+        Case {
+            name: "malformed header line",
+            bytes: csv(&format!("{HEADER}#oops\n"), COLUMNS, &rows3),
+            kind: LogErrorKind::Header,
+            line: 7,
+            column: None,
+            says: "# key: value",
+        },
+        Case {
+            name: "endless header",
+            bytes: csv(
+                &format!(
+                    "{HEADER}{}",
+                    (0..2000)
+                        .map(|i| format!("# k{i}: v\n"))
+                        .collect::<String>()
+                ),
+                COLUMNS,
+                &rows3,
+            ),
+            kind: LogErrorKind::Header,
+            line: 1025,
+            column: None,
+            says: "more than 1024",
+        },
+        Case {
+            name: "header only",
+            bytes: csv(HEADER, COLUMNS, ""),
+            kind: LogErrorKind::NoSamples,
+            line: 8,
+            column: None,
+            says: "no samples",
+        },
+        Case {
+            name: "no column row",
+            bytes: HEADER.as_bytes().to_vec(),
+            kind: LogErrorKind::Columns,
+            line: 7,
+            column: None,
+            says: "column row",
+        },
+        Case {
+            name: "unknown column",
+            bytes: csv(HEADER, &format!("{COLUMNS},temp_c"), &rows3),
+            kind: LogErrorKind::Columns,
+            line: 7,
+            column: Some("temp_c"),
+            says: "unknown columns `temp_c`",
+        },
+        Case {
+            name: "missing column",
+            bytes: csv(HEADER, &COLUMNS.replace(",baro_alt_m", ""), &rows3),
+            kind: LogErrorKind::Columns,
+            line: 7,
+            column: Some("baro_alt_m"),
+            says: "missing columns `baro_alt_m`",
+        },
+        Case {
+            name: "duplicated column",
+            bytes: csv(HEADER, &format!("{COLUMNS},t_s"), &rows3),
+            kind: LogErrorKind::Columns,
+            line: 7,
+            column: Some("t_s"),
+            says: "twice",
+        },
+        Case {
+            name: "columns of the other kind",
+            bytes: csv(
+                HEADER,
+                &COLUMNS.replace("gyro_x_rad_s", "dtheta_x_rad"),
+                &rows3,
+            ),
+            kind: LogErrorKind::Columns,
+            line: 7,
+            column: Some("dtheta_x_rad"),
+            says: "sample_kind: increment",
+        },
+        Case {
+            name: "extra field",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                &format!("{}0.02,0,0,0,0,9.8,0,1,7\n", good_rows(2)),
+            ),
+            kind: LogErrorKind::Value,
+            line: 10,
+            column: None,
+            says: "expected 8 fields",
+        },
+        Case {
+            name: "missing field",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                &format!("{}0.02,0,0,0,0,9.8,0\n", good_rows(2)),
+            ),
+            kind: LogErrorKind::Value,
+            line: 10,
+            column: None,
+            says: "found 7",
+        },
+        Case {
+            name: "not a number",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                &format!("{}0.02,0,abc,0,0,9.8,0,1\n", good_rows(2)),
+            ),
+            kind: LogErrorKind::Value,
+            line: 10,
+            column: Some("gyro_y_rad_s"),
+            says: "found `abc`",
+        },
+        Case {
+            name: "NaN",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                &format!("{}0.02,0,0,0,NaN,9.8,0,1\n", good_rows(2)),
+            ),
+            kind: LogErrorKind::Value,
+            line: 10,
+            column: Some("accel_x_m_s2"),
+            says: "finite",
+        },
+        Case {
+            name: "inf",
+            bytes: csv(HEADER, COLUMNS, "0.00,0,0,0,0,9.8,0,inf\n"),
+            kind: LogErrorKind::Value,
+            line: 8,
+            column: Some("baro_alt_m"),
+            says: "finite",
+        },
+        Case {
+            name: "empty line",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                &format!("{}\n{}", good_rows(1), good_rows(1)),
+            ),
+            kind: LogErrorKind::Value,
+            line: 9,
+            column: None,
+            says: "empty line",
+        },
+        Case {
+            name: "time backwards",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                "0.00,0,0,0,0,9.8,0,1\n0.01,0,0,0,0,9.8,0,1\n0.005,0,0,0,0,9.8,0,1\n",
+            ),
+            kind: LogErrorKind::Time,
+            line: 10,
+            column: Some("t_s"),
+            says: "backwards",
+        },
+        Case {
+            name: "gap",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                "0.00,0,0,0,0,9.8,0,1\n0.01,0,0,0,0,9.8,0,1\n0.05,0,0,0,0,9.8,0,1\n",
+            ),
+            kind: LogErrorKind::Time,
+            line: 10,
+            column: Some("t_s"),
+            says: "3 sample(s) missing",
+        },
+        Case {
+            name: "wrong rate",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                "0.00,0,0,0,0,9.8,0,1\n0.02,0,0,0,0,9.8,0,1\n",
+            ),
+            kind: LogErrorKind::Time,
+            line: 9,
+            column: Some("t_s"),
+            says: "gap",
+        },
+        Case {
+            name: "off grid",
+            bytes: csv(
+                HEADER,
+                COLUMNS,
+                "0.00,0,0,0,0,9.8,0,1\n0.0115,0,0,0,0,9.8,0,1\n",
+            ),
+            kind: LogErrorKind::Time,
+            line: 9,
+            column: Some("t_s"),
+            says: "expected t_s = 0.01",
+        },
+        Case {
+            name: "line over 64 KiB",
+            bytes: long_line,
+            kind: LogErrorKind::LineTooLong,
+            line: 10,
+            column: None,
+            says: "65536",
+        },
     ]
 }
 
@@ -179,12 +468,25 @@ fn each_refusal_names_its_line_and_field() {
         let shown = e.to_string();
         assert_eq!(e.kind, c.kind, "{}: {shown}", c.name);
         assert_eq!(e.line(), Some(c.line), "{}: {shown}", c.name);
-        assert!(shown.starts_with(&format!("line {}", c.line)), "{}: {shown}", c.name);
+        assert!(
+            shown.starts_with(&format!("line {}", c.line)),
+            "{}: {shown}",
+            c.name
+        );
         assert_eq!(e.column.as_deref(), c.column, "{}: {shown}", c.name);
         if let Some(col) = c.column {
-            assert!(shown.contains(&format!("column `{col}`")), "{}: {shown}", c.name);
+            assert!(
+                shown.contains(&format!("column `{col}`")),
+                "{}: {shown}",
+                c.name
+            );
         }
-        assert!(shown.contains(c.says), "{}: `{shown}` lacks `{}`", c.name, c.says);
+        assert!(
+            shown.contains(c.says),
+            "{}: `{shown}` lacks `{}`",
+            c.name,
+            c.says
+        );
     }
 }
 
@@ -203,7 +505,11 @@ fn truncated_gzip_and_zstd_streams_are_refused_as_corrupt_not_read_as_shorter_lo
         assert_eq!(parse(&bytes).unwrap().samples.len(), 3000, "{name}");
         for cut in [bytes.len() / 2, bytes.len() - 3] {
             let e = parse(&bytes[..cut]).expect_err(name);
-            assert_eq!(e.kind, LogErrorKind::Compression, "{name} cut at {cut}: {e}");
+            assert_eq!(
+                e.kind,
+                LogErrorKind::Compression,
+                "{name} cut at {cut}: {e}"
+            );
             assert!(e.to_string().contains(name), "{e}");
             assert!(e.line().is_some());
         }
@@ -216,7 +522,13 @@ fn a_decompression_bomb_stops_at_the_decoded_size_cap() {
     let zst = zstd::encode_all(log.as_slice(), 9).unwrap();
     assert!(zst.len() * 10 < log.len(), "{} of {}", zst.len(), log.len());
     assert_eq!(parse(&zst).unwrap().samples.len(), 200_000);
-    let e = read_log(zst.as_slice(), ReadOptions { max_decoded_bytes: 1 << 20 }).unwrap_err();
+    let e = read_log(
+        zst.as_slice(),
+        ReadOptions {
+            max_decoded_bytes: 1 << 20,
+        },
+    )
+    .unwrap_err();
     assert_eq!(e.kind, LogErrorKind::TooLarge, "{e}");
 }
 

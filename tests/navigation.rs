@@ -1,8 +1,10 @@
 //! Physical tests of the navigation engine and the simulator (method.md §2, §3, §11).
 
+use nalgebra::Matrix3;
 use recal::nav::attitude::{Euler, wrap_angle};
 use recal::nav::earth::{Earth, EarthModel};
 use recal::nav::equations::{self, HEADING, LAT, LON, PITCH, ROLL, V_EAST, V_NORTH, Vertical};
+use recal::nav::frames::{Nav, Vector};
 use recal::nav::inputs::{Correction, InputSource};
 use recal::nav::samples::SampleKind;
 use recal::nav::sins::{self, Start};
@@ -10,8 +12,6 @@ use recal::sim::imu::{body_rate_relative_to_nav, ideal_output};
 use recal::sim::profile::{FlightPlan, ProfileParams};
 use recal::sim::sensors::{BiasSet, SensorErrors};
 use recal::sim::trajectory::{Trajectory, TruthState};
-use recal::nav::frames::{Nav, Vector};
-use nalgebra::Matrix3;
 use recal::sim::{SimConfig, simulate};
 
 fn start_from_truth(t: &TruthState, index: usize) -> Start {
@@ -34,7 +34,12 @@ struct MaxErrors {
 }
 
 fn ideal_run(earth: EarthModel, kind: SampleKind) -> MaxErrors {
+    ideal_run_on(ProfileParams::heavy_5h(), earth, kind)
+}
+
+fn ideal_run_on(profile: ProfileParams, earth: EarthModel, kind: SampleKind) -> MaxErrors {
     let config = SimConfig {
+        profile,
         earth,
         sample_kind: kind,
         ..SimConfig::default()
@@ -91,6 +96,21 @@ fn with_ideal_sensors_the_sins_reproduces_the_whole_reference_flight_sphere_incr
     assert_reproduces(EarthModel::Sphere, SampleKind::Increment);
 }
 
+#[test]
+fn with_ideal_sensors_the_sins_reproduces_the_shorter_profiles_too() {
+    // hop-1h once caught a pitch flip by π where a speed ramp ended at −1e-14 m/s.
+    for profile in [ProfileParams::hop_1h(), ProfileParams::short_2h()] {
+        for kind in [SampleKind::Rate, SampleKind::Increment] {
+            let name = profile.name.clone();
+            let e = ideal_run_on(profile.clone(), EarthModel::Wgs84, kind);
+            assert!(
+                e.position_m < 0.05 && e.velocity_m_s < 1e-5 && e.attitude_rad < 1e-9,
+                "{name} {kind}: {e:?}"
+            );
+        }
+    }
+}
+
 fn reference_trajectory() -> Trajectory {
     let plan = FlightPlan::build(&ProfileParams::heavy_5h());
     Trajectory::new(plan, EarthModel::Wgs84, 100.0)
@@ -137,7 +157,9 @@ fn the_body_rate_implied_by_the_dcm_derivative_matches_the_formula_and_the_gyro_
         }
         t += 0.731;
     }
-    eprintln!("worst |implied − formula| = {worst_formula:e}, |implied − (gyro − Aω_n)| = {worst_gyro:e}");
+    eprintln!(
+        "worst |implied − formula| = {worst_formula:e}, |implied − (gyro − Aω_n)| = {worst_gyro:e}"
+    );
     assert!(worst_formula < 1e-7);
     assert!(worst_gyro < 1e-7);
 }
@@ -169,7 +191,9 @@ fn the_reference_flight_has_the_shape_the_method_asks_for() {
     let final_heading = last.attitude.wrapped().heading_rad.to_degrees();
     assert!((final_heading - 179.5).abs() < 1e-9, "{final_heading}");
     let names: Vec<_> = traj.plan.phases.iter().map(|p| p.0).collect();
-    for phase in ["taxi", "take-off", "climb", "cruise", "descent", "landing", "parked"] {
+    for phase in [
+        "taxi", "take-off", "climb", "cruise", "descent", "landing", "parked",
+    ] {
         assert!(names.contains(&phase), "{phase} missing in {names:?}");
     }
 }
@@ -237,14 +261,17 @@ fn a_constant_horizontal_accelerometer_bias_at_rest_gives_the_schuler_oscillatio
     // Skip the start (v = 0 there): crossings at T/2, T, 3T/2, …
     let crossings: Vec<f64> = crossings.into_iter().filter(|t| *t > 60.0).collect();
     assert!(crossings.len() >= 3, "{crossings:?}");
-    let measured = 2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+    let measured =
+        2.0 * (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
     let first_cycle = (period / tau) as usize;
     let (lo, hi) = north_m[..first_cycle]
         .iter()
         .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
     let half_p2p = 0.5 * (hi - lo);
     let expected = b_ug * 9.81e-6 * r / g;
-    eprintln!("period {measured:.1} s vs {period:.1} s; half peak-to-peak {half_p2p:.1} m vs {expected:.1} m");
+    eprintln!(
+        "period {measured:.1} s vs {period:.1} s; half peak-to-peak {half_p2p:.1} m vs {expected:.1} m"
+    );
     assert!((measured / period - 1.0).abs() < 0.01);
     assert!((half_p2p / expected - 1.0).abs() < 0.02);
 }
@@ -288,7 +315,10 @@ struct Golden {
 }
 
 fn golden() -> Golden {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden_navigation_equations.json");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/golden_navigation_equations.json"
+    );
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
@@ -312,12 +342,28 @@ fn the_dcm_and_f_agree_with_the_independent_golden_values() {
                 worst_dcm = worst_dcm.max((a.matrix()[(i, j)] - c.dcm_nav_to_body[i][j]).abs());
             }
         }
-        let x = [s.lat_rad, s.lon_rad, s.v_north_m_s, s.v_east_m_s, s.heading_rad, s.pitch_rad, s.roll_rad];
-        let v = Vertical { alt_m: s.alt_m, v_up_m_s: s.v_up_m_s };
+        let x = [
+            s.lat_rad,
+            s.lon_rad,
+            s.v_north_m_s,
+            s.v_east_m_s,
+            s.heading_rad,
+            s.pitch_rad,
+            s.roll_rad,
+        ];
+        let v = Vertical {
+            alt_m: s.alt_m,
+            v_up_m_s: s.v_up_m_s,
+        };
         let f = equations::rates(&EarthModel::Sphere, &x, &v, &c.gyro_rad_s, &c.accel_m_s2);
         let expect = [
-            c.f.lat_rate, c.f.lon_rate, c.f.v_north_rate, c.f.v_east_rate,
-            c.f.heading_rate, c.f.pitch_rate, c.f.roll_rate,
+            c.f.lat_rate,
+            c.f.lon_rate,
+            c.f.v_north_rate,
+            c.f.v_east_rate,
+            c.f.heading_rate,
+            c.f.pitch_rate,
+            c.f.roll_rate,
         ];
         // Each component against its own scale (a zero stays a zero within 1e-20).
         for i in 0..7 {

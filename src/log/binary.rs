@@ -52,7 +52,8 @@ pub(super) fn open<'a>(
         ));
     }
     let mut block = vec![0u8; len as usize];
-    let n = read_full(&mut r, &mut block).map_err(|e| io_error(e, Location::Line(1), compression))?;
+    let n =
+        read_full(&mut r, &mut block).map_err(|e| io_error(e, Location::Line(1), compression))?;
     if n < block.len() {
         return Err(LogError::at_line(
             LogErrorKind::Truncated,

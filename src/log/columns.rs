@@ -99,7 +99,11 @@ impl ColumnMap {
         if !missing.is_empty() {
             return Err(err(format!(
                 "missing columns {} for `sample_kind: {kind}`",
-                missing.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", ")
+                missing
+                    .iter()
+                    .map(|m| format!("`{m}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))
             .with_column(missing[0]));
         }

@@ -73,9 +73,18 @@ impl LogHeader {
             out.push(format!("# aircraft: {a}"));
         }
         out.push(format!("# started_at: {}", self.started_at_rfc3339()));
-        out.push(format!("# sample_rate_hz: {}", fmt_f64(self.sample_rate_hz)));
-        out.push(format!("# initial_lat_deg: {}", fmt_f64(self.initial_lat_deg)));
-        out.push(format!("# initial_lon_deg: {}", fmt_f64(self.initial_lon_deg)));
+        out.push(format!(
+            "# sample_rate_hz: {}",
+            fmt_f64(self.sample_rate_hz)
+        ));
+        out.push(format!(
+            "# initial_lat_deg: {}",
+            fmt_f64(self.initial_lat_deg)
+        ));
+        out.push(format!(
+            "# initial_lon_deg: {}",
+            fmt_f64(self.initial_lon_deg)
+        ));
         out.push(format!("# earth_model: {}", self.earth_model));
         out.push(format!("# sample_kind: {}", self.sample_kind));
         if let Some(h) = self.unit_hour_meter_h {
@@ -119,13 +128,19 @@ impl HeaderParser {
         let Some(body) = line.strip_prefix("# ") else {
             return Err(err(
                 LogErrorKind::Header,
-                format!("expected a header line `# key: value`, found `{}`", excerpt(line)),
+                format!(
+                    "expected a header line `# key: value`, found `{}`",
+                    excerpt(line)
+                ),
             ));
         };
         let Some((key, value)) = body.split_once(':') else {
             return Err(err(
                 LogErrorKind::Header,
-                format!("expected `# key: value`, found `{}` (no `:`)", excerpt(line)),
+                format!(
+                    "expected `# key: value`, found `{}` (no `:`)",
+                    excerpt(line)
+                ),
             ));
         };
         let key = key.trim();
@@ -137,13 +152,19 @@ impl HeaderParser {
         if !valid_key {
             return Err(err(
                 LogErrorKind::Header,
-                format!("header key `{}` is not a word of letters, digits, `_` or `-`", excerpt(key)),
+                format!(
+                    "header key `{}` is not a word of letters, digits, `_` or `-`",
+                    excerpt(key)
+                ),
             ));
         }
         if self.entries.is_empty() && key != "recal-log" {
             return Err(err(
                 LogErrorKind::NotALog,
-                format!("expected `# recal-log: {LOG_VERSION}` as the first line, found `{}`", excerpt(line)),
+                format!(
+                    "expected `# recal-log: {LOG_VERSION}` as the first line, found `{}`",
+                    excerpt(line)
+                ),
             ));
         }
         if let Some((_, _, first)) = self.entries.iter().find(|(k, _, _)| k == key) {
@@ -156,11 +177,15 @@ impl HeaderParser {
         if key == "recal-log" && value != LOG_VERSION.to_string() {
             return Err(err(
                 LogErrorKind::Version,
-                format!("unsupported recal-log version `{}`, this reader supports {LOG_VERSION}", excerpt(value)),
+                format!(
+                    "unsupported recal-log version `{}`, this reader supports {LOG_VERSION}",
+                    excerpt(value)
+                ),
             )
             .with_column(key));
         }
-        self.entries.push((key.to_string(), value.to_string(), line_no));
+        self.entries
+            .push((key.to_string(), value.to_string(), line_no));
         Ok(())
     }
 
@@ -225,15 +250,30 @@ impl Builder {
             },
             "sample_rate_hz" => match parse_f64(&value) {
                 Some(r) if r > 0.0 && r <= 100_000.0 => self.sample_rate_hz = Some(r),
-                _ => return bad(format!("expected a rate in Hz in (0, 100000], found `{}`", excerpt(&value))),
+                _ => {
+                    return bad(format!(
+                        "expected a rate in Hz in (0, 100000], found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             "initial_lat_deg" => match parse_f64(&value) {
                 Some(v) if (-90.0..=90.0).contains(&v) => self.lat = Some(v),
-                _ => return bad(format!("expected a latitude in degrees in [−90, 90], found `{}`", excerpt(&value))),
+                _ => {
+                    return bad(format!(
+                        "expected a latitude in degrees in [−90, 90], found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             "initial_lon_deg" => match parse_f64(&value) {
                 Some(v) if (-180.0..=180.0).contains(&v) => self.lon = Some(v),
-                _ => return bad(format!("expected a longitude in degrees in [−180, 180], found `{}`", excerpt(&value))),
+                _ => {
+                    return bad(format!(
+                        "expected a longitude in degrees in [−180, 180], found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             "earth_model" => match value.parse() {
                 Ok(e) => self.earth = Some(e),
@@ -245,15 +285,30 @@ impl Builder {
             },
             "unit_hour_meter_h" => match parse_f64(&value) {
                 Some(v) if v >= 0.0 => self.hours = Some(v),
-                _ => return bad(format!("expected operating hours ≥ 0, found `{}`", excerpt(&value))),
+                _ => {
+                    return bad(format!(
+                        "expected operating hours ≥ 0, found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             "compensation_version" => match value.parse::<u64>() {
                 Ok(v) => self.comp = Some(v),
-                Err(_) => return bad(format!("expected a version number (unsigned integer), found `{}`", excerpt(&value))),
+                Err(_) => {
+                    return bad(format!(
+                        "expected a version number (unsigned integer), found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             "initial_position_sigma_m" => match parse_f64(&value) {
                 Some(v) if v >= 0.0 => self.sigma = Some(v),
-                _ => return bad(format!("expected a distance in metres ≥ 0, found `{}`", excerpt(&value))),
+                _ => {
+                    return bad(format!(
+                        "expected a distance in metres ≥ 0, found `{}`",
+                        excerpt(&value)
+                    ));
+                }
             },
             _ => self.extra.push((key.to_string(), value)),
         }
@@ -273,7 +328,9 @@ impl Builder {
             unit_serial: self.unit_serial.ok_or_else(|| missing("unit_serial"))?,
             aircraft: self.aircraft,
             started_at: self.started_at.ok_or_else(|| missing("started_at"))?,
-            sample_rate_hz: self.sample_rate_hz.ok_or_else(|| missing("sample_rate_hz"))?,
+            sample_rate_hz: self
+                .sample_rate_hz
+                .ok_or_else(|| missing("sample_rate_hz"))?,
             initial_lat_deg: self.lat.ok_or_else(|| missing("initial_lat_deg"))?,
             initial_lon_deg: self.lon.ok_or_else(|| missing("initial_lon_deg"))?,
             earth_model: self.earth.unwrap_or_default(),

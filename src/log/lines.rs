@@ -155,7 +155,10 @@ mod tests {
 
     #[test]
     fn lf_crlf_and_a_missing_final_newline_all_split_the_same() {
-        assert_eq!(lines(b"a\nb\r\nc").unwrap(), vec![b"a".to_vec(), b"b".to_vec(), b"c".to_vec()]);
+        assert_eq!(
+            lines(b"a\nb\r\nc").unwrap(),
+            vec![b"a".to_vec(), b"b".to_vec(), b"c".to_vec()]
+        );
         assert_eq!(lines(b"a\n").unwrap(), vec![b"a".to_vec()]);
         assert!(lines(b"").unwrap().is_empty());
     }

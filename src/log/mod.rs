@@ -29,7 +29,10 @@ pub struct FlightLog {
 }
 
 /// Reads a whole log from any byte stream (plain, gzip or zstd; CSV or binary).
-pub fn read_log<'a, R: Read + Send + 'a>(r: R, options: ReadOptions) -> Result<FlightLog, LogError> {
+pub fn read_log<'a, R: Read + Send + 'a>(
+    r: R,
+    options: ReadOptions,
+) -> Result<FlightLog, LogError> {
     let mut reader = LogReader::new(r, options)?;
     let samples = reader.read_samples()?;
     Ok(FlightLog {
@@ -57,5 +60,6 @@ pub fn read_log_file(path: &Path) -> Result<FlightLog, LogFileError> {
         path: name.clone(),
         source,
     })?;
-    read_log(file, ReadOptions::default()).map_err(|source| LogFileError::Log { path: name, source })
+    read_log(file, ReadOptions::default())
+        .map_err(|source| LogFileError::Log { path: name, source })
 }

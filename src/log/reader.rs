@@ -188,7 +188,12 @@ impl<'a> LogReader<'a> {
     /// Reads every row into one decoded copy of the samples.
     pub fn read_samples(&mut self) -> Result<Samples, LogError> {
         let h = &self.header;
-        let mut s = Samples::with_capacity(h.sample_kind, h.sample_rate_hz, 1 << 16, self.columns.has_vs);
+        let mut s = Samples::with_capacity(
+            h.sample_kind,
+            h.sample_rate_hz,
+            1 << 16,
+            self.columns.has_vs,
+        );
         while let Some(row) = self.next_row()? {
             push_row(&mut s, &row);
         }
@@ -224,13 +229,29 @@ pub(super) fn read_text_header<R: Read>(
                     "the log ended before its column row (expected `t_s,...` after the header)",
                 )
             } else {
-                LogError::at_line(LogErrorKind::Empty, 1, "empty log: expected `# recal-log: 1` on the first line")
+                LogError::at_line(
+                    LogErrorKind::Empty,
+                    1,
+                    "empty log: expected `# recal-log: 1` on the first line",
+                )
             });
         };
-        let raw = if no == 1 { raw.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(raw) } else { raw };
+        let raw = if no == 1 {
+            raw.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(raw)
+        } else {
+            raw
+        };
         let Ok(text) = std::str::from_utf8(raw) else {
-            let kind = if no == 1 { LogErrorKind::NotALog } else { LogErrorKind::Header };
-            return Err(LogError::at_line(kind, no, "not UTF-8 text: expected `# key: value` header lines"));
+            let kind = if no == 1 {
+                LogErrorKind::NotALog
+            } else {
+                LogErrorKind::Header
+            };
+            return Err(LogError::at_line(
+                kind,
+                no,
+                "not UTF-8 text: expected `# key: value` header lines",
+            ));
         };
         if text.starts_with('#') {
             parser.push(text, no)?;
@@ -240,7 +261,10 @@ pub(super) fn read_text_header<R: Read>(
             return Err(LogError::at_line(
                 LogErrorKind::NotALog,
                 no,
-                format!("expected `# recal-log: 1` as the first line, found `{}`", excerpt(text)),
+                format!(
+                    "expected `# recal-log: 1` as the first line, found `{}`",
+                    excerpt(text)
+                ),
             ));
         }
         let header = parser.finish(no)?;
@@ -273,7 +297,11 @@ fn parse_text_row(
     fields.push((from, line.len()));
     if fields.len() != columns.len() {
         let msg = if line.is_empty() {
-            format!("empty line; expected {} fields ({})", columns.len(), columns.names.join(","))
+            format!(
+                "empty line; expected {} fields ({})",
+                columns.len(),
+                columns.names.join(",")
+            )
         } else {
             format!(
                 "expected {} fields ({}), found {}",
@@ -374,7 +402,10 @@ pub(super) fn io_error(e: io::Error, at: Location, compression: Compression) -> 
     } else if compression != Compression::None {
         (
             LogErrorKind::Compression,
-            format!("the {} stream is corrupt or ends early: {e}", compression.name()),
+            format!(
+                "the {} stream is corrupt or ends early: {e}",
+                compression.name()
+            ),
         )
     } else {
         (LogErrorKind::Io, format!("reading the log failed: {e}"))

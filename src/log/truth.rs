@@ -125,7 +125,11 @@ pub fn read_truth<R: Read>(r: R) -> Result<Truth, LogError> {
         let next = lines.next_line(io)?;
         let Some((no, line)) = next else {
             let after = lines.line_number() + 1;
-            return Err(LogError::at_line(LogErrorKind::Columns, after, "no column row"));
+            return Err(LogError::at_line(
+                LogErrorKind::Columns,
+                after,
+                "no column row",
+            ));
         };
         let text = String::from_utf8_lossy(line);
         if let Some(kv) = text.strip_prefix("# ") {
@@ -143,7 +147,10 @@ pub fn read_truth<R: Read>(r: R) -> Result<Truth, LogError> {
                     return Err(LogError::at_line(
                         LogErrorKind::Columns,
                         no,
-                        format!("missing column `{want}`; expected {}", TRUTH_COLUMNS.join(",")),
+                        format!(
+                            "missing column `{want}`; expected {}",
+                            TRUTH_COLUMNS.join(",")
+                        ),
                     )
                     .with_column(want));
                 }
@@ -153,7 +160,11 @@ pub fn read_truth<R: Read>(r: R) -> Result<Truth, LogError> {
             return Err(LogError::at_line(
                 LogErrorKind::Columns,
                 no,
-                format!("expected the {} columns {}", TRUTH_COLUMNS.len(), TRUTH_COLUMNS.join(",")),
+                format!(
+                    "expected the {} columns {}",
+                    TRUTH_COLUMNS.len(),
+                    TRUTH_COLUMNS.join(",")
+                ),
             ));
         }
         break order;
@@ -167,19 +178,28 @@ pub fn read_truth<R: Read>(r: R) -> Result<Truth, LogError> {
             return Err(LogError::at_line(
                 LogErrorKind::Value,
                 no,
-                format!("expected {} fields, found {}", TRUTH_COLUMNS.len(), fields.len()),
+                format!(
+                    "expected {} fields, found {}",
+                    TRUTH_COLUMNS.len(),
+                    fields.len()
+                ),
             ));
         }
         let mut v = [0.0; 10];
         for (slot, &col) in order.iter().enumerate() {
-            v[slot] = fields[col].trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
-                LogError::at_line(
-                    LogErrorKind::Value,
-                    no,
-                    format!("expected a finite number, found `{}`", excerpt(fields[col])),
-                )
-                .with_column(TRUTH_COLUMNS[slot])
-            })?;
+            v[slot] = fields[col]
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    LogError::at_line(
+                        LogErrorKind::Value,
+                        no,
+                        format!("expected a finite number, found `{}`", excerpt(fields[col])),
+                    )
+                    .with_column(TRUTH_COLUMNS[slot])
+                })?;
         }
         rows.push(TruthRow::from_values(v));
     }

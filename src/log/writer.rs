@@ -69,7 +69,11 @@ impl<W: Write> LogWriter<W> {
 
     pub fn write_row(&mut self, row: &Row) -> io::Result<()> {
         let slots = row.slots();
-        let values = if self.with_vs { &slots[..] } else { &slots[..8] };
+        let values = if self.with_vs {
+            &slots[..]
+        } else {
+            &slots[..8]
+        };
         match self.format {
             LogFormat::Csv => {
                 self.line.clear();

@@ -114,8 +114,12 @@ mod tests {
 
     #[test]
     fn angles_come_back_from_the_dcm_with_heading_wrapped() {
-        for &(h, p, r) in &[(0.3, 0.2, -0.1), (-2.9, -0.5, 1.2), (3.1, 0.01, -3.0), (PI, 0.1, 0.2)]
-        {
+        for &(h, p, r) in &[
+            (0.3, 0.2, -0.1),
+            (-2.9, -0.5, 1.2),
+            (3.1, 0.01, -3.0),
+            (PI, 0.1, 0.2),
+        ] {
             let e = Euler::new(h, p, r);
             let back = Euler::from_nav_to_body(&e.nav_to_body());
             assert!((wrap_angle(back.heading_rad - h)).abs() < 1e-14);

@@ -133,7 +133,9 @@ impl FromStr for EarthModel {
         match s {
             "sphere" => Ok(EarthModel::Sphere),
             "wgs84" => Ok(EarthModel::Wgs84),
-            other => Err(format!("unknown earth model `{other}`, expected `wgs84` or `sphere`")),
+            other => Err(format!(
+                "unknown earth model `{other}`, expected `wgs84` or `sphere`"
+            )),
         }
     }
 }

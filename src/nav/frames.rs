@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use std::marker::PhantomData;
-use std::ops::{Add, AddAssign, Mul, Neg, Sub};
+use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 
 /// A coordinate frame marker.
 pub trait Frame: Copy + Clone + std::fmt::Debug + 'static {
@@ -110,6 +110,11 @@ impl<F: Frame> Add for Vector<F> {
 impl<F: Frame> AddAssign for Vector<F> {
     fn add_assign(&mut self, o: Self) {
         self.v += o.v;
+    }
+}
+impl<F: Frame> SubAssign for Vector<F> {
+    fn sub_assign(&mut self, o: Self) {
+        self.v -= o.v;
     }
 }
 impl<F: Frame> Sub for Vector<F> {

@@ -276,8 +276,12 @@ mod tests {
     }
 
     fn gauss5(f: &impl Fn(f64) -> f64, a: f64, b: f64) -> f64 {
-        let x = [0.0, 0.5384693101056831, 0.9061798459386640];
-        let w = [0.5688888888888889, 0.4786286704993665, 0.2369268850561891];
+        let x = [0.0, 0.538_469_310_105_683_1, 0.906_179_845_938_664];
+        let w = [
+            0.568_888_888_888_888_9,
+            0.478_628_670_499_366_5,
+            0.236_926_885_056_189_1,
+        ];
         let (m, h) = (0.5 * (a + b), 0.5 * (b - a));
         let mut s = w[0] * f(m);
         for i in 1..3 {
@@ -293,8 +297,14 @@ mod tests {
         let src = InputSource::new(&s, &Correction::default(), 0.5);
         for k in 0..11 {
             let t = (k as f64 + 0.5) / 10.0;
-            assert!((src.midpoint(k).gyro_rad_s[0] - f(t)).abs() < 1e-13, "k={k}");
-            assert!((src.midpoint(k).vertical.alt_m - f(t)).abs() < 1e-13, "k={k}");
+            assert!(
+                (src.midpoint(k).gyro_rad_s[0] - f(t)).abs() < 1e-13,
+                "k={k}"
+            );
+            assert!(
+                (src.midpoint(k).vertical.alt_m - f(t)).abs() < 1e-13,
+                "k={k}"
+            );
         }
     }
 
@@ -330,7 +340,9 @@ mod tests {
 
     #[test]
     fn the_smoothed_derivative_of_a_quadratic_is_exact_inside() {
-        let y: Vec<f64> = (0..500).map(|k| 3.0 + 0.02 * (k as f64) * (k as f64) / 1e4).collect();
+        let y: Vec<f64> = (0..500)
+            .map(|k| 3.0 + 0.02 * (k as f64) * (k as f64) / 1e4)
+            .collect();
         let d = smoothed_derivative(&y, 100.0, 0.5);
         for (k, v) in d.iter().enumerate().take(450).skip(50) {
             let expect = 0.04 * k as f64 / 1e4 * 100.0;

@@ -2,11 +2,14 @@
 //! of method.md §3 and the strapdown integrator (SINS). No I/O, no clocks, no allocation in
 //! hot loops; SI units throughout.
 
+pub mod alignment;
 pub mod attitude;
+pub mod dual;
 pub mod earth;
 pub mod equations;
 pub mod frames;
 pub mod inputs;
+pub mod rest;
 pub mod samples;
 pub mod scalar;
 pub mod sins;

@@ -38,7 +38,9 @@ impl FromStr for SampleKind {
         match s {
             "rate" => Ok(SampleKind::Rate),
             "increment" => Ok(SampleKind::Increment),
-            other => Err(format!("unknown sample kind `{other}`, expected `rate` or `increment`")),
+            other => Err(format!(
+                "unknown sample kind `{other}`, expected `rate` or `increment`"
+            )),
         }
     }
 }

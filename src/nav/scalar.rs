@@ -24,6 +24,9 @@ pub trait Scalar:
     fn value(self) -> f64;
     fn sin_cos(self) -> (Self, Self);
     fn sqrt(self) -> Self;
+    fn asin(self) -> Self;
+    /// `atan2(self, x)`.
+    fn atan2(self, x: Self) -> Self;
 }
 
 impl Scalar for f64 {
@@ -42,5 +45,13 @@ impl Scalar for f64 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn asin(self) -> Self {
+        f64::asin(self)
+    }
+    #[inline(always)]
+    fn atan2(self, x: Self) -> Self {
+        f64::atan2(self, x)
     }
 }

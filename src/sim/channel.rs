@@ -40,10 +40,10 @@ fn smoothstep(x: f64) -> [f64; 4] {
 /// A scalar channel: `initial` before its first ramp, then its ramps in time order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Channel {
-    initial: f64,
     ramps: Vec<Ramp>,
-    /// Σ delta of ramps before index i.
-    cum_delta: Vec<f64>,
+    /// The level after ramp i − 1 (index 0: the initial level), exactly as scheduled, so that
+    /// holds are exact (a hold at zero is 0.0, not a rounding residue of a sum of deltas).
+    levels: Vec<f64>,
     /// Σ delta·(t0 + dur/2) of ramps before index i (integral bookkeeping).
     cum_moment: Vec<f64>,
     level: f64,
@@ -53,9 +53,8 @@ pub struct Channel {
 impl Channel {
     pub fn new(initial: f64) -> Self {
         Self {
-            initial,
             ramps: Vec::new(),
-            cum_delta: vec![0.0],
+            levels: vec![initial],
             cum_moment: vec![0.0],
             level: initial,
             busy_until_s: f64::NEG_INFINITY,
@@ -82,15 +81,10 @@ impl Channel {
             self.busy_until_s
         );
         let delta = level - self.level;
-        let ramp = Ramp {
-            t0_s,
-            dur_s,
-            delta,
-        };
+        let ramp = Ramp { t0_s, dur_s, delta };
         self.ramps.push(ramp);
-        let last_d = *self.cum_delta.last().unwrap_or(&0.0);
         let last_m = *self.cum_moment.last().unwrap_or(&0.0);
-        self.cum_delta.push(last_d + delta);
+        self.levels.push(level);
         self.cum_moment.push(last_m + delta * (t0_s + 0.5 * dur_s));
         self.level = level;
         self.busy_until_s = t0_s + dur_s;
@@ -111,12 +105,13 @@ impl Channel {
                 }
             }
         };
-        let sum_delta = self.cum_delta[done];
+        // ∫ = initial·t + Σ_done delta_j (t − t0_j − dur_j/2) = level·t − Σ_done delta_j (t0_j + dur_j/2).
+        let level = self.levels[done];
         let mut out = ChannelValue {
-            value: self.initial + sum_delta,
+            value: level,
             d1: 0.0,
             d2: 0.0,
-            integral: self.initial * t_s + sum_delta * t_s - self.cum_moment[done],
+            integral: level * t_s - self.cum_moment[done],
         };
         if let Some(r) = active {
             let x = (t_s - r.t0_s) / r.dur_s;

@@ -163,7 +163,10 @@ impl FlightPlan {
         }
         let probe = Self::layout(params, 1000.0);
         let cruise_s = 1000.0 + (params.duration_s - probe.end_s);
-        Self::layout(params, cruise_s.max(60.0 * (params.cruise_turns as f64 + 1.0)))
+        Self::layout(
+            params,
+            cruise_s.max(60.0 * (params.cruise_turns as f64 + 1.0)),
+        )
     }
 
     fn layout(p: &ProfileParams, cruise_s: f64) -> Self {
@@ -211,11 +214,19 @@ impl FlightPlan {
         let top_of_climb = lift_off + d_up + hold;
         b.v_up.ramp_to(top_of_climb, d_level, 0.0);
         let climb_speed_from = lift_off + 70.0;
-        b.speed
-            .ramp_to(climb_speed_from, top_of_climb - climb_speed_from, p.cruise_speed_m_s);
+        b.speed.ramp_to(
+            climb_speed_from,
+            top_of_climb - climb_speed_from,
+            p.cruise_speed_m_s,
+        );
         b.pitch.ramp_to(top_of_climb, d_level, 2.5f64.to_radians());
         let climb_turn = b.bank_rate(18.0, 180.0);
-        b.turn_by(lift_off + 150.0, rng.gen_range(-60.0..60.0), climb_turn, 8.0);
+        b.turn_by(
+            lift_off + 150.0,
+            rng.gen_range(-60.0..60.0),
+            climb_turn,
+            8.0,
+        );
 
         // Cruise with coordinated turns.
         let cruise_from = top_of_climb + d_level;
@@ -235,8 +246,8 @@ impl FlightPlan {
         let (d1, d2, d3) = (30.0, 20.0, 8.0);
         let (r1, r2, approach_s) = (p.descent_rate_m_s, 3.5, 100.0);
         let drop = p.cruise_alt_m - p.end_alt_m;
-        let hold1 = (drop - r1 * d1 / 2.0 - (r1 + r2) / 2.0 * d2 - r2 * approach_s - r2 * d3 / 2.0)
-            / r1;
+        let hold1 =
+            (drop - r1 * d1 / 2.0 - (r1 + r2) / 2.0 * d2 - r2 * approach_s - r2 * d3 / 2.0) / r1;
         assert!(hold1 > 0.0, "descent too short for the profile's altitudes");
         b.v_up.ramp_to(top_of_descent, d1, -r1);
         let approach_from = top_of_descent + d1 + hold1;
@@ -263,7 +274,8 @@ impl FlightPlan {
         b.phase("landing", touchdown);
         b.pitch
             .ramp_to(touchdown, 6.0, p.ground_pitch_end_deg.to_radians());
-        b.roll.ramp_to(touchdown, 6.0, p.ground_roll_end_deg.to_radians());
+        b.roll
+            .ramp_to(touchdown, 6.0, p.ground_roll_end_deg.to_radians());
         b.speed.ramp_to(touchdown, 40.0, 12.0);
         t = touchdown + 40.0;
         b.speed.ramp_to(t, 10.0, p.taxi_speed_m_s);

@@ -138,14 +138,14 @@ impl PoweredSensors {
             let z: f64 = StandardNormal.sample(&mut turn_on);
             z * sigma
         };
-        let mut gyro = [0.0; 3];
-        let mut accel = [0.0; 3];
-        for i in 0..3 {
-            gyro[i] = (e.bias.gyro_deg_h[i] + draw(e.repeatability_gyro_deg_h)) * DEG_PER_H;
-        }
-        for i in 0..3 {
-            accel[i] = (e.bias.accel_ug[i] + draw(e.repeatability_accel_ug)) * MICRO_G;
-        }
+        let gyro = e
+            .bias
+            .gyro_deg_h
+            .map(|b| (b + draw(e.repeatability_gyro_deg_h)) * DEG_PER_H);
+        let accel = e
+            .bias
+            .accel_ug
+            .map(|b| (b + draw(e.repeatability_accel_ug)) * MICRO_G);
         Self {
             gyro_bias_rad_s: gyro,
             accel_bias_m_s2: accel,
@@ -203,7 +203,10 @@ mod tests {
         let s = BiasSet::named("table2:10").unwrap();
         assert_eq!(s.accel_ug, [400.0, 0.0, -200.0]);
         assert_eq!(s.gyro_deg_h, [-0.05, 0.1, -0.03]);
-        assert_eq!(BiasSet::named("table1:2").unwrap().accel_ug, [400.0, 0.0, 500.0]);
+        assert_eq!(
+            BiasSet::named("table1:2").unwrap().accel_ug,
+            [400.0, 0.0, 500.0]
+        );
         assert!(BiasSet::named("table2:12").is_none());
         assert!(BiasSet::named("table3:1").is_none());
     }
@@ -227,8 +230,14 @@ mod tests {
         let sigma_a = (sa / n as f64).sqrt();
         let expect_g = 0.002 * DEG_PER_SQRT_H * 10.0;
         let expect_a = 10.0 * MICRO_G * 10.0;
-        assert!((sigma_g / expect_g - 1.0).abs() < 0.01, "{sigma_g} vs {expect_g}");
-        assert!((sigma_a / expect_a - 1.0).abs() < 0.01, "{sigma_a} vs {expect_a}");
+        assert!(
+            (sigma_g / expect_g - 1.0).abs() < 0.01,
+            "{sigma_g} vs {expect_g}"
+        );
+        assert!(
+            (sigma_a / expect_a - 1.0).abs() < 0.01,
+            "{sigma_a} vs {expect_a}"
+        );
     }
 
     #[test]

@@ -134,21 +134,21 @@ impl Trajectory {
         let (v, v_dot) = (speed.value, speed.d1);
         let (w, w_dot) = (turn.value, turn.d1);
         let velocity = Vector::nav(v * ch, vz.value, v * sh);
-        let velocity_rate = Vector::nav(
-            v_dot * ch - v * w * sh,
-            vz.d1,
-            v_dot * sh + v * w * ch,
-        );
+        let velocity_rate = Vector::nav(v_dot * ch - v * w * sh, vz.d1, v_dot * sh + v * w * ch);
 
         // Pitch: flight-path angle plus offset; roll: coordinated-turn bank plus offset.
         let den = v * v + vz.value * vz.value;
-        let (fpa, fpa_rate) = if den > 0.0 {
-            (
-                vz.value.atan2(v),
-                (vz.d1 * v - vz.value * v_dot) / den,
-            )
+        // Level (vz exactly 0 on the ground and in cruise) is fpa 0 whatever the speed, so a
+        // speed ramp ending at zero (rounding to ±1e-14) cannot flip the pitch by π.
+        let fpa = if vz.value == 0.0 {
+            0.0
         } else {
-            (0.0, 0.0)
+            vz.value.atan2(v)
+        };
+        let fpa_rate = if den > 0.0 {
+            (vz.d1 * v - vz.value * v_dot) / den
+        } else {
+            0.0
         };
         let q = v * w / G_BANK_M_S2;
         let q_dot = (v_dot * w + v * w_dot) / G_BANK_M_S2;

@@ -1,0 +1,135 @@
+//! `recal bench`: the core's speed on this machine, as medians over repeated runs on one
+//! core — simulation of the 5 h reference flight, one SINS pass over it, and parsing it as
+//! CSV, zstd-compressed CSV and binary.
+
+use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, Row, read_log};
+use crate::nav::inputs::{Correction, InputSource};
+use crate::nav::sins::{self, Start};
+use crate::sim::{SimConfig, SimulatedFlight, simulate};
+use anyhow::Result;
+use std::io::Write;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Repetitions per figure (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+}
+
+/// Median wall time of `runs` calls of `f`.
+fn median(runs: usize, mut f: impl FnMut()) -> Duration {
+    let mut v: Vec<Duration> = (0..runs.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed()
+        })
+        .collect();
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn encode(flight: &SimulatedFlight, format: LogFormat) -> Result<Vec<u8>> {
+    let s = &flight.samples;
+    let header = LogHeader::new(
+        "SN-BENCH",
+        time::macros::datetime!(2026-12-01 06:00:00 UTC),
+        s.rate_hz,
+        flight.start_lat_deg,
+        flight.start_lon_deg,
+    );
+    let mut w = LogWriter::new(Vec::with_capacity(300 << 20), &header, format, true)?;
+    for k in 0..s.len() {
+        w.write_row(&Row {
+            t_s: s.t_s[k],
+            gyro: s.gyro[k],
+            accel: s.accel[k],
+            baro_alt_m: s.baro_alt_m[k],
+            baro_vs_m_s: s.baro_vs_m_s.as_ref().map(|v| v[k]),
+        })?;
+    }
+    Ok(w.finish()?)
+}
+
+/// CPU model and core count, for the report.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    format!("{cpu}, {cores} cores")
+}
+
+pub fn run(a: BenchArgs) -> Result<ExitCode> {
+    let runs = a.runs;
+    let mut o = std::io::stdout().lock();
+    writeln!(o, "machine: {}", machine())?;
+    writeln!(o, "medians of {runs} runs, one thread")?;
+
+    let config = SimConfig::default();
+    let mut flight = None;
+    let sim_t = median(runs.min(3), || flight = Some(simulate(&config)));
+    let flight = flight.expect("simulated at least once");
+    let n = flight.samples.len();
+    writeln!(
+        o,
+        "simulate heavy-5h ({n} samples, rate):   {:.3} s",
+        sim_t.as_secs_f64()
+    )?;
+
+    let t0 = &flight.truth[0];
+    let start = Start {
+        index: 0,
+        lat_rad: t0.lat_rad,
+        lon_rad: t0.lon_rad,
+        v_north_m_s: 0.0,
+        v_east_m_s: 0.0,
+        attitude: t0.attitude,
+    };
+    let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
+    let sins_t = median(runs, || {
+        std::hint::black_box(sins::navigate(&config.earth, &src, &start, |_, _, _| {}));
+    });
+    writeln!(
+        o,
+        "SINS pass over 5 h / 100 Hz:               {:.3} s  ({:.2} M samples/s; goal ≤ 0.2 s)",
+        sins_t.as_secs_f64(),
+        n as f64 / sins_t.as_secs_f64() / 1e6
+    )?;
+
+    let csv = encode(&flight, LogFormat::Csv)?;
+    let bin = encode(&flight, LogFormat::Binary)?;
+    let zst = zstd::encode_all(csv.as_slice(), 3)?;
+    for (name, bytes, decoded) in [
+        ("parse CSV", &csv, csv.len()),
+        ("parse CSV.zst", &zst, csv.len()),
+        ("parse binary", &bin, bin.len()),
+    ] {
+        let t = median(runs.min(3), || {
+            std::hint::black_box(read_log(bytes.as_slice(), ReadOptions::default()).ok());
+        });
+        writeln!(
+            o,
+            "{name:<14} {:>6.1} MB in {:.3} s: {:>6.0} MB/s of decoded log (goal ≥ 400 for CSV)",
+            decoded as f64 / 1e6,
+            t.as_secs_f64(),
+            decoded as f64 / 1e6 / t.as_secs_f64()
+        )?;
+    }
+    writeln!(
+        o,
+        "zstd-3 size of the CSV: {:.1} MB",
+        zst.len() as f64 / 1e6
+    )?;
+    Ok(ExitCode::SUCCESS)
+}

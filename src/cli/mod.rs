@@ -1,0 +1,61 @@
+//! The command line: one module per subcommand; this one parses and dispatches.
+//! Results go to stdout, logs and progress to stderr.
+
+mod align;
+mod args;
+mod bench;
+mod navigate;
+mod progress;
+mod simulate;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "recal",
+    version,
+    about = "Post-flight recalibration of strapdown inertial navigation units"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate a reference flight and write its log (and truth).
+    Simulate(Box<simulate::SimulateArgs>),
+    /// Run the SINS over a log and print the final state (and errors against a truth file).
+    Navigate(navigate::NavigateArgs),
+    /// Measure the core's speed on this machine and print the figures.
+    Bench(bench::BenchArgs),
+}
+
+/// Entry point of the binary.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    let result = match cli.command {
+        Command::Simulate(a) => simulate::run(*a),
+        Command::Navigate(a) => navigate::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("RECAL_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}

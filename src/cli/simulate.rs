@@ -1,0 +1,256 @@
+//! `recal simulate`: a reference flight with chosen sensor errors, streamed to a log file
+//! (CSV or binary, compressed by extension) and optionally a truth file.
+
+use super::args::{self, Noise};
+use super::progress;
+use crate::log::compress::CompressedWriter;
+use crate::log::truth::{TruthRow, TruthWriter};
+use crate::log::{LogFormat, LogHeader, LogWriter, Row};
+use crate::nav::earth::EarthModel;
+use crate::nav::samples::SampleKind;
+use crate::nav::units::{m_s2_to_ug, rad_s_to_deg_h};
+use crate::sim::profile::{PROFILE_NAMES, ProfileParams};
+use crate::sim::sensors::{BiasSet, SensorErrors};
+use crate::sim::{SimConfig, Simulator};
+use anyhow::{Context, Result, bail};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+
+#[derive(clap::Args, Debug)]
+pub struct SimulateArgs {
+    /// Flight profile: heavy-5h, short-2h, hop-1h, parked.
+    #[arg(long, default_value = "heavy-5h")]
+    profile: String,
+    /// A named constant-bias set: table1:1..2, table2:1..11 (method.md §10).
+    #[arg(long)]
+    sensors: Option<String>,
+    /// Gyro drifts X,Y,Z [°/h] (overrides --sensors).
+    #[arg(long, value_parser = args::vec3, allow_hyphen_values = true)]
+    gyro_drift_deg_h: Option<[f64; 3]>,
+    /// Accelerometer biases X,Y,Z [µg] (overrides --sensors).
+    #[arg(long, value_parser = args::vec3, allow_hyphen_values = true)]
+    accel_bias_ug: Option<[f64; 3]>,
+    /// White noise: navigation, intermediate, none, or ARW,VRW in °/√h and µg/√Hz.
+    #[arg(long, default_value = "none", value_parser = args::noise)]
+    noise: Noise,
+    /// Turn-on repeatability (1σ): navigation, intermediate, none, or GYRO,ACCEL in °/h and µg.
+    #[arg(long, default_value = "none", value_parser = args::repeatability)]
+    repeatability: (f64, f64),
+    /// Scale-factor errors of the gyros X,Y,Z [ppm].
+    #[arg(long, value_parser = args::vec3, allow_hyphen_values = true)]
+    gyro_scale_ppm: Option<[f64; 3]>,
+    /// Scale-factor errors of the accelerometers X,Y,Z [ppm].
+    #[arg(long, value_parser = args::vec3, allow_hyphen_values = true)]
+    accel_scale_ppm: Option<[f64; 3]>,
+    /// Earth model the flight is flown on (and the log declares).
+    #[arg(long, default_value = "wgs84")]
+    earth: EarthModel,
+    /// Sample kind written: rate or increment.
+    #[arg(long, default_value = "rate")]
+    sample_kind: SampleKind,
+    /// Seed of the turn-on biases and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Seed of the route (turn angles, banks and placements).
+    #[arg(long, default_value_t = 1)]
+    route_seed: u64,
+    /// Length of the initial park [s] (profile default otherwise).
+    #[arg(long)]
+    park_start_s: Option<f64>,
+    /// Length of the final park [s] (profile default otherwise).
+    #[arg(long)]
+    park_end_s: Option<f64>,
+    #[arg(long, default_value = "SN-SIM-0001")]
+    unit_serial: String,
+    #[arg(long)]
+    aircraft: Option<String>,
+    /// Power-on time (RFC 3339, UTC).
+    #[arg(long, default_value = "2026-12-01T06:00:00Z")]
+    started_at: String,
+    /// The unit's operating hours at power-on (written as `unit_hour_meter_h`).
+    #[arg(long)]
+    unit_hour_meter_h: Option<f64>,
+    /// IMU rate [Hz].
+    #[arg(long, default_value_t = 100.0)]
+    rate_hz: f64,
+    /// Log to write: .csv, .rlog, optionally .gz or .zst.
+    #[arg(short = 'o', long = "out")]
+    out: PathBuf,
+    /// Truth file to write (CSV).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+}
+
+/// The simulation configuration the arguments describe.
+fn config(a: &SimulateArgs) -> Result<SimConfig> {
+    let Some(mut profile) = ProfileParams::named(&a.profile) else {
+        bail!(
+            "unknown profile `{}`; known: {}",
+            a.profile,
+            PROFILE_NAMES.join(", ")
+        );
+    };
+    profile.seed = a.route_seed;
+    if let Some(p) = a.park_start_s {
+        profile.park_start_s = p;
+    }
+    if let Some(p) = a.park_end_s {
+        profile.park_end_s = p;
+    }
+    let mut bias = match &a.sensors {
+        Some(name) => BiasSet::named(name).with_context(|| {
+            format!("unknown sensor set `{name}`; known: table1:1..2, table2:1..11")
+        })?,
+        None => BiasSet::default(),
+    };
+    if let Some(g) = a.gyro_drift_deg_h {
+        bias.gyro_deg_h = g;
+    }
+    if let Some(b) = a.accel_bias_ug {
+        bias.accel_ug = b;
+    }
+    if a.rate_hz.is_nan() || a.rate_hz <= 0.0 {
+        bail!("--rate-hz must be positive");
+    }
+    Ok(SimConfig {
+        profile,
+        earth: a.earth,
+        sample_kind: a.sample_kind,
+        rate_hz: a.rate_hz,
+        sensors: SensorErrors {
+            bias,
+            gyro_scale_ppm: a.gyro_scale_ppm.unwrap_or_default(),
+            accel_scale_ppm: a.accel_scale_ppm.unwrap_or_default(),
+            arw_deg_sqrt_h: a.noise.arw_deg_sqrt_h,
+            vrw_ug_sqrt_hz: a.noise.vrw_ug_sqrt_hz,
+            repeatability_gyro_deg_h: a.repeatability.0,
+            repeatability_accel_ug: a.repeatability.1,
+        },
+        seed: a.seed,
+    })
+}
+
+pub fn run(a: SimulateArgs) -> Result<ExitCode> {
+    let cfg = config(&a)?;
+    let started_at = OffsetDateTime::parse(&a.started_at, &Rfc3339)
+        .with_context(|| format!("--started-at `{}` is not RFC 3339", a.started_at))?;
+    if !crate::log::header::is_identifier(&a.unit_serial) {
+        bail!("--unit-serial must be 1–64 letters, digits, `-`, `_` or `.`");
+    }
+    let mut header = LogHeader::new(
+        &a.unit_serial,
+        started_at,
+        cfg.rate_hz,
+        cfg.profile.start_lat_deg,
+        cfg.profile.start_lon_deg,
+    );
+    header.aircraft = a.aircraft.clone();
+    header.earth_model = cfg.earth;
+    header.sample_kind = cfg.sample_kind;
+    header.unit_hour_meter_h = a.unit_hour_meter_h;
+
+    let sim = Simulator::new(cfg.clone());
+    let n = sim.len();
+    tracing::info!(
+        profile = %cfg.profile.name, samples = n, duration_s = sim.trajectory.plan.end_s,
+        earth = %cfg.earth, kind = %cfg.sample_kind, "simulating"
+    );
+    let gyro = sim.sensors.gyro_bias_rad_s.map(rad_s_to_deg_h);
+    let accel = sim.sensors.accel_bias_m_s2.map(m_s2_to_ug);
+    header
+        .extra
+        .push(("simulated_profile".into(), cfg.profile.name.clone()));
+    header.extra.push((
+        "simulated_gyro_drift_deg_h".into(),
+        format!("{},{},{}", gyro[0], gyro[1], gyro[2]),
+    ));
+    header.extra.push((
+        "simulated_accel_bias_ug".into(),
+        format!("{},{},{}", accel[0], accel[1], accel[2]),
+    ));
+
+    let sink = CompressedWriter::create(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut log = LogWriter::new(sink, &header, LogFormat::for_path(&a.out), true)?;
+    let mut truth = match &a.truth {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
+            let meta = [
+                ("earth_model", cfg.earth.to_string()),
+                ("profile", cfg.profile.name.clone()),
+                ("route_seed", cfg.profile.seed.to_string()),
+                ("seed", cfg.seed.to_string()),
+            ];
+            Some(TruthWriter::new(
+                std::io::BufWriter::with_capacity(1 << 20, f),
+                &meta,
+            )?)
+        }
+        None => None,
+    };
+    let pb = progress::bar(n as u64, "simulating");
+    for (k, s) in sim.enumerate() {
+        log.write_row(&Row {
+            t_s: s.truth.t_s,
+            gyro: s.gyro,
+            accel: s.accel,
+            baro_alt_m: s.baro_alt_m,
+            baro_vs_m_s: Some(s.baro_vs_m_s),
+        })?;
+        if let Some(t) = truth.as_mut() {
+            t.write_row(&truth_row(&s.truth))?;
+        }
+        if k % 10_000 == 0 {
+            pb.set_position(k as u64);
+        }
+    }
+    pb.finish_and_clear();
+    log.finish()?.finish()?;
+    if let Some(t) = truth {
+        t.finish()?
+            .into_inner()
+            .map_err(|e| e.into_error())?
+            .sync_all()?;
+    }
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "wrote {} ({n} samples, {:.0} s)",
+        a.out.display(),
+        (n - 1) as f64 / cfg.rate_hz
+    )?;
+    writeln!(
+        out,
+        "gyro drift of this power-up [°/h]: {:.6} {:.6} {:.6}",
+        gyro[0], gyro[1], gyro[2]
+    )?;
+    writeln!(
+        out,
+        "accel bias of this power-up [µg]:  {:.3} {:.3} {:.3}",
+        accel[0], accel[1], accel[2]
+    )?;
+    if let Some(p) = &a.truth {
+        writeln!(out, "wrote truth {}", p.display())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A true state in the truth file's units.
+pub fn truth_row(t: &crate::sim::trajectory::TruthState) -> TruthRow {
+    TruthRow {
+        t_s: t.t_s,
+        lat_deg: t.lat_rad.to_degrees(),
+        lon_deg: t.lon_rad.to_degrees(),
+        alt_m: t.alt_m,
+        v_north_m_s: t.velocity.n(),
+        v_up_m_s: t.velocity.h(),
+        v_east_m_s: t.velocity.e(),
+        heading_deg: t.attitude.heading_rad.to_degrees(),
+        pitch_deg: t.attitude.pitch_rad.to_degrees(),
+        roll_deg: t.attitude.roll_rad.to_degrees(),
+    }
+}

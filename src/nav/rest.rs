@@ -1,0 +1,294 @@
+//! Detecting the rest windows at both ends of a flight (method.md §8), from the raw outputs
+//! only: 1 s blocks are still when the spread of *every axis* of the gyros and accelerometers
+//! is below a threshold set from the data (the quietest blocks' level, with a floor for
+//! noise-free logs); the still run that starts the log and the one that ends it must also
+//! read |ω̄| ≈ Ω and |f̄| ≈ g; ~5 s are trimmed from each inner edge; each must then last
+//! the minimum.
+
+use super::earth::{Earth, EarthModel};
+use super::samples::{SampleKind, Samples};
+use std::fmt;
+
+/// Tuning of the detector; every value configurable.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RestOptions {
+    pub block_s: f64,
+    pub trim_s: f64,
+    pub min_s: f64,
+    /// A block is still when each axis's spread is below `factor ×` the quiet level.
+    pub factor: f64,
+    /// Quantile of block spreads taken as the quiet (noise) level.
+    pub quiet_quantile: f64,
+    /// Floors for noise-free logs [rad/s], [m/s²].
+    pub gyro_floor_rad_s: f64,
+    pub accel_floor_m_s2: f64,
+    /// |ω̄| must be within this fraction of Ω, |f̄| within this fraction of g.
+    pub earth_rate_tolerance: f64,
+    pub gravity_tolerance: f64,
+}
+
+impl Default for RestOptions {
+    fn default() -> Self {
+        Self {
+            block_s: 1.0,
+            trim_s: 5.0,
+            min_s: 120.0,
+            factor: 5.0,
+            quiet_quantile: 0.01,
+            gyro_floor_rad_s: 1e-8,
+            accel_floor_m_s2: 1e-6,
+            earth_rate_tolerance: 0.15,
+            gravity_tolerance: 0.01,
+        }
+    }
+}
+
+/// A rest window: samples `start..=end`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RestWindow {
+    pub start: usize,
+    pub end: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+impl RestWindow {
+    pub fn duration_s(&self) -> f64 {
+        self.end_s - self.start_s
+    }
+}
+
+/// Both windows and the thresholds that found them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RestWindows {
+    pub initial: RestWindow,
+    pub last: RestWindow,
+    pub gyro_threshold_rad_s: [f64; 3],
+    pub accel_threshold_m_s2: [f64; 3],
+}
+
+/// Which end of the flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    Initial,
+    Final,
+}
+
+impl fmt::Display for End {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            End::Initial => "initial",
+            End::Final => "final",
+        })
+    }
+}
+
+/// Why a log has no usable rest windows.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RestError {
+    #[error("no {end} rest window: the {which} {still_s:.0} s are still, {needed_s:.0} s needed ({trim_s:.0} s trimmed from the inner edge)", which = if *end == End::Initial { "first" } else { "last" })]
+    TooShort {
+        end: End,
+        still_s: f64,
+        needed_s: f64,
+        trim_s: f64,
+    },
+    #[error("no {end} rest window: the {which} {still_s:.0} s look still but read |ω̄| = {rate_deg_h:.2} °/h and |f̄| = {force_m_s2:.4} m/s², not the Earth rate {earth_deg_h:.2} °/h and gravity {g_m_s2:.4} m/s² (moving steadily?)", which = if *end == End::Initial { "first" } else { "last" })]
+    NotAtRest {
+        end: End,
+        still_s: f64,
+        rate_deg_h: f64,
+        earth_deg_h: f64,
+        force_m_s2: f64,
+        g_m_s2: f64,
+    },
+    #[error(
+        "no flight between the rest windows: the whole log ({duration_s:.0} s) is one still stretch"
+    )]
+    NeverMoves { duration_s: f64 },
+    #[error("the log is too short for rest detection: {duration_s:.1} s")]
+    TooShortLog { duration_s: f64 },
+}
+
+/// Spread statistics of one block.
+struct Block {
+    from: usize,
+    to: usize,
+    spread: [f64; 6],
+}
+
+/// Finds the initial and final rest windows.
+pub fn find_rest_windows(
+    samples: &Samples,
+    earth: EarthModel,
+    lat_rad: f64,
+    opts: &RestOptions,
+) -> Result<RestWindows, RestError> {
+    let n = samples.len();
+    let per_block = ((opts.block_s * samples.rate_hz).round() as usize).max(2);
+    if n < 4 * per_block {
+        return Err(RestError::TooShortLog {
+            duration_s: samples.duration_s(),
+        });
+    }
+    let scale = match samples.kind {
+        SampleKind::Rate => 1.0,
+        SampleKind::Increment => samples.rate_hz,
+    };
+    let blocks = block_spreads(samples, per_block, scale);
+    let thresholds = thresholds(&blocks, opts);
+    let still: Vec<bool> = blocks
+        .iter()
+        .map(|b| (0..6).all(|i| b.spread[i] <= thresholds[i]))
+        .collect();
+    let lead = still.iter().take_while(|s| **s).count();
+    let tail = still.iter().rev().take_while(|s| **s).count();
+    if lead == blocks.len() {
+        return Err(RestError::NeverMoves {
+            duration_s: samples.duration_s(),
+        });
+    }
+    let t = &samples.t_s;
+    let tau = 1.0 / samples.rate_hz;
+    let trim = (opts.trim_s * samples.rate_hz).round() as usize;
+
+    // Initial: from the first sample to the last still block's end, minus the trim.
+    let (init_from, init_to) = (0, if lead == 0 { 0 } else { blocks[lead - 1].to });
+    let init_still_s = if lead == 0 {
+        0.0
+    } else {
+        t[init_to] - t[0] + tau
+    };
+    let init_end = init_to.saturating_sub(trim);
+    // Final: from the first still block of the tail, plus the trim, to the last sample.
+    let fin_from = if tail == 0 {
+        n - 1
+    } else {
+        blocks[blocks.len() - tail].from
+    };
+    let fin_still_s = if tail == 0 {
+        0.0
+    } else {
+        t[n - 1] - t[fin_from] + tau
+    };
+    let fin_start = (fin_from + trim).min(n - 1);
+
+    let check = |end: End, from: usize, to: usize, still_s: f64| -> Result<RestWindow, RestError> {
+        let len = if to > from { t[to] - t[from] } else { 0.0 };
+        if lead == 0 && end == End::Initial || tail == 0 && end == End::Final || len < opts.min_s {
+            return Err(RestError::TooShort {
+                end,
+                still_s,
+                needed_s: opts.min_s + opts.trim_s,
+                trim_s: opts.trim_s,
+            });
+        }
+        physically_at_rest(samples, from, to, scale, earth, lat_rad, opts).map_err(
+            |(r, f, g)| RestError::NotAtRest {
+                end,
+                still_s,
+                rate_deg_h: r / crate::nav::units::DEG_PER_H,
+                earth_deg_h: earth.rate_rad_s() / crate::nav::units::DEG_PER_H,
+                force_m_s2: f,
+                g_m_s2: g,
+            },
+        )?;
+        Ok(RestWindow {
+            start: from,
+            end: to,
+            start_s: t[from],
+            end_s: t[to],
+        })
+    };
+    let initial = check(End::Initial, init_from, init_end, init_still_s)?;
+    let last = check(End::Final, fin_start, n - 1, fin_still_s)?;
+    Ok(RestWindows {
+        initial,
+        last,
+        gyro_threshold_rad_s: [thresholds[0], thresholds[1], thresholds[2]],
+        accel_threshold_m_s2: [thresholds[3], thresholds[4], thresholds[5]],
+    })
+}
+
+/// Per-block standard deviation of each of the six axes (as rates).
+fn block_spreads(s: &Samples, per_block: usize, scale: f64) -> Vec<Block> {
+    let n = s.len();
+    let count = n / per_block;
+    let mut out = Vec::with_capacity(count);
+    for b in 0..count {
+        let from = b * per_block;
+        // The last block takes the remainder so that the final run reaches the last sample.
+        let to = if b + 1 == count {
+            n - 1
+        } else {
+            from + per_block - 1
+        };
+        let m = (to - from + 1) as f64;
+        let mut mean = [0.0; 6];
+        for k in from..=to {
+            for i in 0..3 {
+                mean[i] += s.gyro[k][i];
+                mean[3 + i] += s.accel[k][i];
+            }
+        }
+        mean.iter_mut().for_each(|v| *v /= m);
+        let mut var = [0.0; 6];
+        for k in from..=to {
+            for i in 0..3 {
+                var[i] += (s.gyro[k][i] - mean[i]).powi(2);
+                var[3 + i] += (s.accel[k][i] - mean[3 + i]).powi(2);
+            }
+        }
+        let spread = var.map(|v| (v / m).sqrt() * scale);
+        out.push(Block { from, to, spread });
+    }
+    out
+}
+
+/// Per-axis thresholds: `factor ×` the quiet quantile of block spreads, at least the floor.
+fn thresholds(blocks: &[Block], opts: &RestOptions) -> [f64; 6] {
+    let mut out = [0.0; 6];
+    for (i, o) in out.iter_mut().enumerate() {
+        let mut v: Vec<f64> = blocks.iter().map(|b| b.spread[i]).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        let q = v[((v.len() as f64 * opts.quiet_quantile) as usize).min(v.len() - 1)];
+        let floor = if i < 3 {
+            opts.gyro_floor_rad_s
+        } else {
+            opts.accel_floor_m_s2
+        };
+        *o = (opts.factor * q).max(floor);
+    }
+    out
+}
+
+/// `Ok` when the window's mean rate is the Earth rate and its mean force is gravity; else the
+/// measured |ω̄|, |f̄| and the expected g.
+fn physically_at_rest(
+    s: &Samples,
+    from: usize,
+    to: usize,
+    scale: f64,
+    earth: EarthModel,
+    lat_rad: f64,
+    opts: &RestOptions,
+) -> Result<(), (f64, f64, f64)> {
+    let m = (to - from + 1) as f64;
+    let mut w = [0.0; 3];
+    let mut f = [0.0; 3];
+    let mut alt = 0.0;
+    for k in from..=to {
+        for i in 0..3 {
+            w[i] += s.gyro[k][i];
+            f[i] += s.accel[k][i];
+        }
+        alt += s.baro_alt_m[k];
+    }
+    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() * scale / m;
+    let (rate, force) = (norm(w), norm(f));
+    let g = earth.gravity(lat_rad.sin(), alt / m);
+    let omega = earth.rate_rad_s();
+    let ok = (rate - omega).abs() <= opts.earth_rate_tolerance * omega
+        && (force - g).abs() <= opts.gravity_tolerance * g;
+    if ok { Ok(()) } else { Err((rate, force, g)) }
+}
