@@ -14,6 +14,8 @@ use nalgebra::SMatrix;
 
 /// The alignment's error Jacobian: rows (ψ, θ, γ), columns ε = (Δω_X, Δω_Y, Δω_Z, Δa_X, Δa_Z).
 pub type AlignJacobian = SMatrix<f64, 3, 5>;
+/// The same with respect to all six means (ω̄_X, ω̄_Y, ω̄_Z, f̄_X, f̄_Y, f̄_Z), for noise.
+pub type AlignJacobian6 = SMatrix<f64, 3, 6>;
 
 /// Sensor means over a rest window.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -100,20 +102,18 @@ pub fn gyrocompass(m: &RestMeans) -> Result<Euler, AlignError> {
 /// exact (dual numbers). A sensor error adds to the measured means, so it moves the
 /// alignment by D ε (method.md §4).
 pub fn jacobian(m: &RestMeans) -> AlignJacobian {
+    let full = jacobian6(m);
+    AlignJacobian::from_fn(|i, j| full[(i, crate::nav::error_model::BIAS_COLUMNS[j])])
+}
+
+/// `∂(ψ, θ, γ)/∂(ω̄, f̄)` with respect to all six means (exact, dual numbers).
+pub fn jacobian6(m: &RestMeans) -> AlignJacobian6 {
     let w = m.gyro_rad_s.to_array();
     let f = m.accel_m_s2.to_array();
-    let wd = [
-        Dual::<5>::variable(w[0], 0),
-        Dual::variable(w[1], 1),
-        Dual::variable(w[2], 2),
-    ];
-    let fd = [
-        Dual::<5>::variable(f[0], 3),
-        Dual::constant(f[1]),
-        Dual::variable(f[2], 4),
-    ];
+    let wd: [Dual<6>; 3] = std::array::from_fn(|i| Dual::variable(w[i], i));
+    let fd: [Dual<6>; 3] = std::array::from_fn(|i| Dual::variable(f[i], 3 + i));
     let angles = gyrocompass_angles(wd, fd);
-    AlignJacobian::from_fn(|i, j| angles[i].d[j])
+    AlignJacobian6::from_fn(|i, j| angles[i].d[j])
 }
 
 #[cfg(test)]

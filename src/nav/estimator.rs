@@ -1,0 +1,527 @@
+//! The recalibration estimator (method.md §7, §9): from one flight, the five sensor errors,
+//! the final position error, their covariance and quality flags.
+//!
+//! Variants: `paper` — one linearisation at the a-priori set, Euler at τ, single epoch, exact
+//! D; `iterated` (default) — Gauss–Newton: re-run SINS, both alignments and both D on the
+//! outputs compensated by the current estimate, solve for the step, repeat until it is below
+//! tolerance (§9.1). The a-priori set is the linearisation start (§9.5).
+
+use super::alignment::{
+    self, AlignError, AlignJacobian, AlignJacobian6, RestMeans, gyrocompass, window_means,
+};
+use super::attitude::wrap_angle;
+use super::earth::{Earth, EarthModel};
+use super::equations::{HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
+use super::frames::Vector;
+use super::inputs::{Correction, InputSource};
+use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
+use super::samples::Samples;
+use super::sins::{self, Start};
+use super::transition::{Covariance7, NoiseDensities, Propagator, Scheme, Transition};
+use super::units::{DEG_PER_H, MICRO_G};
+use nalgebra::{SMatrix, SVector};
+
+/// ε = (Δω_X, Δω_Y, Δω_Z, Δa_X, Δa_Z), SI.
+pub type Epsilon = SVector<f64, 5>;
+/// 5×5 matrices (M, Σ_ε).
+pub type Matrix5 = SMatrix<f64, 5, 5>;
+
+/// One flight as the estimator sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Flight<'a> {
+    pub samples: &'a Samples,
+    pub initial_lat_rad: f64,
+    pub initial_lon_rad: f64,
+    pub earth: EarthModel,
+}
+
+/// Which estimator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Variant {
+    /// One linearisation, Euler at τ, single epoch, exact D (method.md §10).
+    Paper,
+    /// Gauss–Newton relinearisation (method.md §9.1).
+    #[default]
+    Iterated,
+}
+
+impl Variant {
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Paper => "paper",
+            Variant::Iterated => "iterated",
+        }
+    }
+}
+
+impl std::str::FromStr for Variant {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Variant::Paper),
+            "iterated" => Ok(Variant::Iterated),
+            o => Err(format!(
+                "unknown variant `{o}`, expected `paper` or `iterated`"
+            )),
+        }
+    }
+}
+
+/// A full sensor bias set (the a-priori compensation): gyros X/Y/Z [rad/s], accels X/Y/Z [m/s²].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct BiasSet {
+    pub gyro_rad_s: [f64; 3],
+    pub accel_m_s2: [f64; 3],
+}
+
+impl BiasSet {
+    fn epsilon(&self) -> Epsilon {
+        Epsilon::from([
+            self.gyro_rad_s[0],
+            self.gyro_rad_s[1],
+            self.gyro_rad_s[2],
+            self.accel_m_s2[0],
+            self.accel_m_s2[2],
+        ])
+    }
+}
+
+/// How the estimator runs; every value configurable.
+#[derive(Clone, Copy, Debug)]
+pub struct CalibrationOptions {
+    pub variant: Variant,
+    /// The set the unit flew with; also the linearisation start.
+    pub prior: BiasSet,
+    /// Transition scheme; `None`: the variant's default (paper: Euler at τ; iterated: RK4 at 1 s).
+    pub scheme: Option<Scheme>,
+    /// Sensor noise densities for the covariance; `None`: no covariance.
+    pub noise: Option<NoiseDensities>,
+    pub rest: RestOptions,
+    /// Refuse when the scaled condition number of M exceeds this (method.md §7).
+    pub max_condition: f64,
+    /// Flag as suspect above this condition number.
+    pub warn_condition: f64,
+    pub max_iterations: usize,
+    pub tolerance_gyro_rad_s: f64,
+    pub tolerance_accel_m_s2: f64,
+    /// Half-width of the baro smoothing derivative when the log has no `baro_vs_m_s` [s].
+    pub baro_smoothing_s: f64,
+    /// Use the paper's level closed forms for D instead of the exact Jacobian (report column).
+    pub closed_form_d: bool,
+}
+
+impl Default for CalibrationOptions {
+    fn default() -> Self {
+        Self {
+            variant: Variant::Iterated,
+            prior: BiasSet::default(),
+            scheme: None,
+            noise: None,
+            rest: RestOptions::default(),
+            max_condition: 100.0,
+            warn_condition: 30.0,
+            max_iterations: 10,
+            tolerance_gyro_rad_s: 1e-6 * DEG_PER_H,
+            tolerance_accel_m_s2: 1e-3 * MICRO_G,
+            baro_smoothing_s: 0.5,
+            closed_form_d: false,
+        }
+    }
+}
+
+/// Why a flight cannot be calibrated.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    #[error(transparent)]
+    Rest(#[from] RestError),
+    #[error(transparent)]
+    Align(#[from] AlignError),
+    #[error(
+        "the closing system is singular (scaled condition number {condition:.3e}): this flight does not make the sensor errors observable"
+    )]
+    Singular { condition: f64 },
+    #[error(
+        "the closing system is ill-conditioned: scaled condition number {condition:.1} above the limit {limit:.0}"
+    )]
+    IllConditioned { condition: f64, limit: f64 },
+}
+
+/// Accepted or suspect, with reasons.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Verdict {
+    Accepted,
+    Suspect,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quality {
+    pub verdict: Verdict,
+    pub reasons: Vec<String>,
+}
+
+/// The size of one Gauss–Newton step, in boundary units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    pub gyro_max_deg_h: f64,
+    pub accel_max_ug: f64,
+}
+
+/// The estimator's result (method.md §7 definitions).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    pub variant: Variant,
+    /// Total errors of the raw outputs (a-priori included), SI.
+    pub epsilon: Epsilon,
+    /// Final position of the SINS on the outputs compensated by the a-priori set [rad].
+    pub sins_final_lat_rad: f64,
+    pub sins_final_lon_rad: f64,
+    /// Corrected final position [rad].
+    pub corrected_final_lat_rad: f64,
+    pub corrected_final_lon_rad: f64,
+    /// Final position error = SINS (a-priori) − corrected: (δφ, δλ) [rad] and north/east [m].
+    pub final_position_error_rad: [f64; 2],
+    pub final_position_error_m: [f64; 2],
+    pub condition_number: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    pub steps: Vec<Step>,
+    pub rest: RestWindows,
+    /// Σ_ε (SI), when noise levels were given.
+    pub covariance: Option<Matrix5>,
+    /// Covariance of the final position error, north/east [m²].
+    pub final_position_covariance_m2: Option<SMatrix<f64, 2, 2>>,
+    pub quality: Quality,
+    /// The last linearisation's F, D_end and M (for reports and experiments).
+    pub transition: Transition,
+}
+
+impl Estimate {
+    pub fn gyro_drift_rad_s(&self) -> [f64; 3] {
+        [self.epsilon[0], self.epsilon[1], self.epsilon[2]]
+    }
+    /// Accelerometer X and Z biases [m/s²].
+    pub fn accel_bias_m_s2(&self) -> [f64; 2] {
+        [self.epsilon[3], self.epsilon[4]]
+    }
+    /// 1σ of ε (SI), when the covariance is known.
+    pub fn sigma(&self) -> Option<Epsilon> {
+        self.covariance
+            .map(|c| Epsilon::from_fn(|i, _| c[(i, i)].max(0.0).sqrt()))
+    }
+    /// 1σ of the final position error north/east [m].
+    pub fn final_position_sigma_m(&self) -> Option<[f64; 2]> {
+        self.final_position_covariance_m2
+            .map(|c| [c[(0, 0)].max(0.0).sqrt(), c[(1, 1)].max(0.0).sqrt()])
+    }
+}
+
+/// One linearisation: SINS, alignments, F and the closing system at one compensation.
+struct Pass {
+    final_state: State<f64>,
+    f: Transition,
+    m: Matrix5,
+    y: Epsilon,
+    /// Noise covariance of y and of (r, y), when noise is known.
+    noise: Option<PassNoise>,
+}
+
+struct PassNoise {
+    p: Covariance7,
+    end_alignment: SMatrix<f64, 3, 3>,
+}
+
+/// Calibrates one flight.
+pub fn calibrate(
+    flight: &Flight<'_>,
+    opts: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    let windows = find_rest_windows(
+        flight.samples,
+        flight.earth,
+        flight.initial_lat_rad,
+        &opts.rest,
+    )?;
+    let scheme = opts.scheme.unwrap_or(match opts.variant {
+        Variant::Paper => Scheme::Euler,
+        Variant::Iterated => Scheme::Rk4 {
+            step_samples: (2.0 * (flight.samples.rate_hz / 2.0).round()).max(2.0) as usize,
+        },
+    });
+    let max_iterations = match opts.variant {
+        Variant::Paper => 1,
+        Variant::Iterated => opts.max_iterations.max(1),
+    };
+    let prior_y_accel = opts.prior.accel_m_s2[1];
+    let mut eps = opts.prior.epsilon();
+    let mut steps = Vec::new();
+    let mut sins_prior_final = None;
+    let mut converged = false;
+    let (pass, delta, condition) = loop {
+        let pass = linearised_pass(
+            flight,
+            &windows,
+            &correction(&eps, prior_y_accel),
+            scheme,
+            opts,
+        )?;
+        if sins_prior_final.is_none() {
+            sins_prior_final = Some((pass.final_state[LAT], pass.final_state[LON]));
+        }
+        let (delta, condition) = solve(&pass.m, &pass.y, opts)?;
+        eps += delta;
+        let step = Step {
+            gyro_max_deg_h: delta.fixed_rows::<3>(0).amax() / DEG_PER_H,
+            accel_max_ug: delta.fixed_rows::<2>(3).amax() / MICRO_G,
+        };
+        steps.push(step);
+        let small = delta.fixed_rows::<3>(0).amax() < opts.tolerance_gyro_rad_s
+            && delta.fixed_rows::<2>(3).amax() < opts.tolerance_accel_m_s2;
+        if small {
+            converged = true;
+        }
+        if small || steps.len() >= max_iterations {
+            break (pass, delta, condition);
+        }
+    };
+    if opts.variant == Variant::Paper {
+        converged = true; // one linearisation by definition
+    }
+    let f1 = pass.f.fixed_rows::<2>(0);
+    let dr = f1 * delta;
+    let corrected = (pass.final_state[LAT] - dr[0], pass.final_state[LON] - dr[1]);
+    let (sins_lat, sins_lon) = sins_prior_final.unwrap_or(corrected);
+    let final_alt = *flight.samples.baro_alt_m.last().unwrap_or(&0.0);
+    let radii = flight.earth.radii(corrected.0.sin(), final_alt);
+    let to_m = [radii.north_m, radii.east_m * corrected.0.cos()];
+    let err_rad = [sins_lat - corrected.0, sins_lon - corrected.1];
+
+    let (covariance, final_position_covariance_m2) = match &pass.noise {
+        Some(n) => {
+            let (sigma, pos) = covariances(&pass, n);
+            let j = SMatrix::<f64, 2, 2>::from_diagonal(&nalgebra::Vector2::new(to_m[0], to_m[1]));
+            (Some(sigma), Some(j * pos * j))
+        }
+        None => (None, None),
+    };
+    let mut reasons = Vec::new();
+    if !converged {
+        reasons.push(format!(
+            "not converged after {} iterations (last step {:.2e} °/h, {:.2e} µg)",
+            steps.len(),
+            steps.last().map_or(0.0, |s| s.gyro_max_deg_h),
+            steps.last().map_or(0.0, |s| s.accel_max_ug)
+        ));
+    }
+    if condition > opts.warn_condition {
+        reasons.push(format!(
+            "weak observability: condition number {condition:.1} above {:.0}",
+            opts.warn_condition
+        ));
+    }
+    let quality = Quality {
+        verdict: if reasons.is_empty() {
+            Verdict::Accepted
+        } else {
+            Verdict::Suspect
+        },
+        reasons,
+    };
+    Ok(Estimate {
+        variant: opts.variant,
+        epsilon: eps,
+        sins_final_lat_rad: sins_lat,
+        sins_final_lon_rad: sins_lon,
+        corrected_final_lat_rad: corrected.0,
+        corrected_final_lon_rad: corrected.1,
+        final_position_error_rad: err_rad,
+        final_position_error_m: [err_rad[0] * to_m[0], err_rad[1] * to_m[1]],
+        condition_number: condition,
+        iterations: steps.len(),
+        converged,
+        steps,
+        rest: windows,
+        covariance,
+        final_position_covariance_m2,
+        quality,
+        transition: pass.f,
+    })
+}
+
+/// The correction that compensates the outputs by ε (and the prior's unestimated Y accel).
+pub fn correction(eps: &Epsilon, accel_y_m_s2: f64) -> Correction {
+    Correction {
+        gyro_rad_s: Vector::body(eps[0], eps[1], eps[2]),
+        accel_m_s2: Vector::body(eps[3], accel_y_m_s2, eps[4]),
+    }
+}
+
+/// Alignment Jacobian, exact or the paper's level closed forms (method.md §4).
+fn alignment_jacobian(
+    m: &RestMeans,
+    heading_rad: f64,
+    lat_rad: f64,
+    closed_form: bool,
+) -> AlignJacobian {
+    if !closed_form {
+        return alignment::jacobian(m);
+    }
+    let omega_c = super::earth::EARTH_RATE_RAD_S * lat_rad.cos();
+    let g = 9.81;
+    let mut d = AlignJacobian::zeros();
+    d[(0, 0)] = -heading_rad.sin() / omega_c;
+    d[(0, 2)] = -heading_rad.cos() / omega_c;
+    d[(1, 3)] = 1.0 / g;
+    d[(2, 4)] = -1.0 / g;
+    d
+}
+
+/// Covariance of an alignment's angles from the white noise averaged over its window.
+fn alignment_noise(
+    d6: &AlignJacobian6,
+    noise: &NoiseDensities,
+    duration_s: f64,
+) -> SMatrix<f64, 3, 3> {
+    let q = noise.q() / duration_s.max(1e-9);
+    d6 * q * d6.transpose()
+}
+
+fn linearised_pass(
+    flight: &Flight<'_>,
+    windows: &RestWindows,
+    corr: &Correction,
+    scheme: Scheme,
+    opts: &CalibrationOptions,
+) -> Result<Pass, CalibrationError> {
+    let src = InputSource::new(flight.samples, corr, opts.baro_smoothing_s);
+    let (w0, w1) = (windows.initial, windows.last);
+    let lat = flight.initial_lat_rad;
+
+    let start_means = window_means(&src, w0.start, w0.end);
+    let start_att = gyrocompass(&start_means)?;
+    let d_start = alignment_jacobian(&start_means, start_att.heading_rad, lat, opts.closed_form_d);
+    let mut f0 = Transition::zeros();
+    f0.fixed_rows_mut::<3>(HEADING).copy_from(&d_start);
+    let p0 = opts.noise.map(|n| {
+        let mut p = Covariance7::zeros();
+        let a = alignment_noise(
+            &alignment::jacobian6(&start_means),
+            &n,
+            start_means.duration_s,
+        );
+        p.fixed_view_mut::<3, 3>(HEADING, HEADING).copy_from(&a);
+        (n, p)
+    });
+
+    let last = flight.samples.len() - 1;
+    let start = Start {
+        index: w0.end,
+        lat_rad: lat,
+        lon_rad: flight.initial_lon_rad,
+        v_north_m_s: 0.0,
+        v_east_m_s: 0.0,
+        attitude: start_att,
+    };
+    let tau = flight.samples.period_s();
+    let mut prop = Propagator::new(&flight.earth, scheme, tau, start.index, last, f0, p0);
+    let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| prop.observe(k, x, i));
+
+    let end_means = window_means(&src, w1.start, w1.end);
+    let end_att = gyrocompass(&end_means)?;
+    let lat_end = final_state[LAT];
+    let d_end = alignment_jacobian(&end_means, end_att.heading_rad, lat_end, opts.closed_form_d);
+    let f = prop.transition();
+    let mut m = Matrix5::zeros();
+    m.fixed_rows_mut::<2>(0)
+        .copy_from(&f.fixed_rows::<2>(V_NORTH));
+    m.fixed_rows_mut::<3>(2)
+        .copy_from(&(f.fixed_rows::<3>(HEADING) - d_end));
+    let y = Epsilon::from([
+        final_state[V_NORTH],
+        final_state[V_EAST],
+        wrap_angle(final_state[HEADING] - end_att.heading_rad),
+        final_state[PITCH] - end_att.pitch_rad,
+        wrap_angle(final_state[ROLL] - end_att.roll_rad),
+    ]);
+    let noise = match (opts.noise, prop.covariance()) {
+        (Some(n), Some(p)) => Some(PassNoise {
+            p,
+            end_alignment: alignment_noise(
+                &alignment::jacobian6(&end_means),
+                &n,
+                end_means.duration_s,
+            ),
+        }),
+        _ => None,
+    };
+    Ok(Pass {
+        final_state,
+        f,
+        m,
+        y,
+        noise,
+    })
+}
+
+/// Column scales of M: 0.01 °/h for gyros, 10 µg for accels (method.md §7).
+fn column_scales() -> Epsilon {
+    let g = 0.01 * DEG_PER_H;
+    let a = 10.0 * MICRO_G;
+    Epsilon::from([g, g, g, a, a])
+}
+
+/// The unit-free condition number of method.md §7: columns to 0.01 °/h and 10 µg, rows
+/// normalised, then the 2-norm condition number.
+pub fn scaled_condition(m: &Matrix5) -> f64 {
+    let s = column_scales();
+    let mut ms = m * Matrix5::from_diagonal(&s);
+    for mut row in ms.row_iter_mut() {
+        let n = row.norm();
+        if n > 0.0 {
+            row /= n;
+        }
+    }
+    let sv = ms.singular_values();
+    let (max, min) = (sv.max(), sv.min());
+    if min <= 0.0 { f64::INFINITY } else { max / min }
+}
+
+/// Solves M δ = y after scaling, refusing singular or ill-conditioned systems.
+fn solve(
+    m: &Matrix5,
+    y: &Epsilon,
+    opts: &CalibrationOptions,
+) -> Result<(Epsilon, f64), CalibrationError> {
+    let condition = scaled_condition(m);
+    if !condition.is_finite() || condition > 1e12 {
+        return Err(CalibrationError::Singular { condition });
+    }
+    if condition > opts.max_condition {
+        return Err(CalibrationError::IllConditioned {
+            condition,
+            limit: opts.max_condition,
+        });
+    }
+    let s = Matrix5::from_diagonal(&column_scales());
+    let z = (m * s)
+        .lu()
+        .solve(y)
+        .ok_or(CalibrationError::Singular { condition })?;
+    Ok((s * z, condition))
+}
+
+/// Σ_ε = M⁻¹ S M⁻ᵀ and the final position error covariance (rad²), method.md §9.3.
+fn covariances(pass: &Pass, n: &PassNoise) -> (Matrix5, SMatrix<f64, 2, 2>) {
+    let rows = [V_NORTH, V_EAST, HEADING, PITCH, ROLL];
+    let h = SMatrix::<f64, 5, 7>::from_fn(|i, j| if rows[i] == j { 1.0 } else { 0.0 });
+    let mut s = h * n.p * h.transpose();
+    let mut s_theta = s.fixed_view_mut::<3, 3>(2, 2);
+    s_theta += n.end_alignment;
+    let m_inv = pass.m.try_inverse().unwrap_or_else(Matrix5::zeros);
+    let sigma = m_inv * s * m_inv.transpose();
+    let f1 = pass.f.fixed_rows::<2>(0).into_owned();
+    let p_rr = n.p.fixed_view::<2, 2>(0, 0).into_owned();
+    let p_ry = n.p.fixed_rows::<2>(0) * h.transpose();
+    let k = f1 * m_inv; // corrected position error = r − K y
+    let pos = p_rr + k * s * k.transpose() - p_ry * k.transpose() - k * p_ry.transpose();
+    (sigma, pos)
+}

@@ -1,0 +1,194 @@
+//! Accumulating the error model along the flight (method.md §6, §9.3, §9.4).
+//!
+//! `F` (7×5) maps the unknowns to the error state: `x_n = F_n ε`, `F_0 = C0` (the initial
+//! alignment's D in the attitude rows). Two schemes: Euler at the IMU step (the paper's),
+//! `F ← (I + τA)F + τB`; or RK4 on `[Φ | Γ]' = A[Φ | Γ] + [0 | B]` over longer steps (e.g.
+//! 1 s) with A, B at the step's start, middle and end — 100× fewer Jacobians. The same pass
+//! propagates the 7×7 covariance P of the noise-driven part of x.
+
+use super::earth::Earth;
+use super::equations::State;
+use super::error_model::{BiasJacobian, InputJacobian, Jacobians, StateJacobian, jacobians};
+use super::inputs::Inputs;
+use nalgebra::{SMatrix, SVector};
+
+/// F (7×5).
+pub type Transition = SMatrix<f64, 7, 5>;
+/// P (7×7).
+pub type Covariance7 = SMatrix<f64, 7, 7>;
+
+/// How F is integrated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Scheme {
+    /// Euler at every sample (the paper's).
+    Euler,
+    /// RK4 over `step_samples` samples (even), Euler for the remainder at the end.
+    Rk4 { step_samples: usize },
+}
+
+/// White-noise densities of the sensors: gyro [rad/√s], accel [m/s²/√Hz].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseDensities {
+    pub gyro_rad_sqrt_s: f64,
+    pub accel_m_s2_sqrt_hz: f64,
+}
+
+impl NoiseDensities {
+    /// Continuous-time spectral density matrix of the six sensor noises.
+    pub fn q(&self) -> SMatrix<f64, 6, 6> {
+        let g = self.gyro_rad_sqrt_s.powi(2);
+        let a = self.accel_m_s2_sqrt_hz.powi(2);
+        SMatrix::<f64, 6, 6>::from_diagonal(&SVector::<f64, 6>::from([g, g, g, a, a, a]))
+    }
+}
+
+/// Propagates F (and P) while the SINS runs: feed it every sample with [`Propagator::observe`].
+pub struct Propagator<'e, E: Earth> {
+    earth: &'e E,
+    scheme: Scheme,
+    tau: f64,
+    start: usize,
+    last: usize,
+    /// Samples from which the tail is integrated by Euler (RK4 mode).
+    euler_from: usize,
+    f: Transition,
+    p: Option<Covariance7>,
+    q: SMatrix<f64, 6, 6>,
+    pending: Vec<Jacobians>,
+    /// `(sample, F)` every `record_every` samples, when asked.
+    pub recorded: Vec<(usize, Transition)>,
+    record_every: Option<usize>,
+}
+
+impl<'e, E: Earth> Propagator<'e, E> {
+    /// Starts at sample `start` with `F = f0` (and `P = p0` when noise is known); the last
+    /// sample is `last`.
+    pub fn new(
+        earth: &'e E,
+        scheme: Scheme,
+        tau: f64,
+        start: usize,
+        last: usize,
+        f0: Transition,
+        noise: Option<(NoiseDensities, Covariance7)>,
+    ) -> Self {
+        let euler_from = match scheme {
+            Scheme::Euler => start,
+            Scheme::Rk4 { step_samples } => {
+                let m = 2 * (step_samples / 2).max(1);
+                start + (last - start) / m * m
+            }
+        };
+        Self {
+            earth,
+            scheme,
+            tau,
+            start,
+            last,
+            euler_from,
+            f: f0,
+            p: noise.map(|n| n.1),
+            q: noise.map(|n| n.0.q()).unwrap_or_else(SMatrix::zeros),
+            pending: Vec::with_capacity(3),
+            recorded: Vec::new(),
+            record_every: None,
+        }
+    }
+
+    /// Keep `(k, F_k)` every `every` samples (for the adequacy experiment).
+    pub fn record_every(mut self, every: usize) -> Self {
+        self.record_every = Some(every.max(1));
+        self
+    }
+
+    /// Feeds sample `k` (in order, from `start` to `last`) with the SINS state and inputs there.
+    pub fn observe(&mut self, k: usize, x: &State<f64>, inputs: &Inputs) {
+        if let Some(every) = self.record_every {
+            if (k - self.start) % every == 0 || k == self.last {
+                self.recorded.push((k, self.f));
+            }
+        }
+        match self.scheme {
+            Scheme::Rk4 { step_samples } if k <= self.euler_from => {
+                let half = (step_samples / 2).max(1);
+                if (k - self.start) % half != 0 {
+                    return;
+                }
+                let j = jacobians(self.earth, x, inputs);
+                self.pending.push(j);
+                if self.pending.len() == 3 {
+                    let h = self.tau * (2 * half) as f64;
+                    self.rk4_step(h);
+                    let end = self.pending[2];
+                    self.pending.clear();
+                    self.pending.push(end);
+                }
+                if k == self.euler_from && k < self.last {
+                    // The tail: Euler from here, starting with this sample's Jacobians.
+                    let j = self.pending[0];
+                    self.pending.clear();
+                    self.euler_step(&j);
+                }
+            }
+            _ if k < self.last => {
+                let j = jacobians(self.earth, x, inputs);
+                self.euler_step(&j);
+            }
+            _ => {}
+        }
+    }
+
+    fn euler_step(&mut self, j: &Jacobians) {
+        let tau = self.tau;
+        let a_tilde = StateJacobian::identity() + j.a * tau;
+        self.f = a_tilde * self.f + j.b() * tau;
+        if let Some(p) = self.p.as_mut() {
+            *p = a_tilde * *p * a_tilde.transpose() + j.g * self.q * j.g.transpose() * tau;
+        }
+    }
+
+    /// RK4 over `h` with Jacobians at the start, middle and end (`pending`).
+    fn rk4_step(&mut self, h: f64) {
+        let (j0, jm, j1) = (self.pending[0], self.pending[1], self.pending[2]);
+        // Z = [Φ | Γ], Z' = A Z + [0 | B], Z(0) = [I | 0].
+        type Z = SMatrix<f64, 7, 12>;
+        let rhs = |a: &StateJacobian, b: &BiasJacobian, z: &Z| -> Z {
+            let mut d = a * z;
+            let mut gamma = d.fixed_view_mut::<7, 5>(0, 7);
+            gamma += b;
+            d
+        };
+        let (b0, bm, b1) = (j0.b(), jm.b(), j1.b());
+        let mut z0 = Z::zeros();
+        z0.fixed_view_mut::<7, 7>(0, 0)
+            .copy_from(&StateJacobian::identity());
+        let k1 = rhs(&j0.a, &b0, &z0);
+        let k2 = rhs(&jm.a, &bm, &(z0 + k1 * (0.5 * h)));
+        let k3 = rhs(&jm.a, &bm, &(z0 + k2 * (0.5 * h)));
+        let k4 = rhs(&j1.a, &b1, &(z0 + k3 * h));
+        let z = z0 + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        let phi: StateJacobian = z.fixed_view::<7, 7>(0, 0).into();
+        let gamma: BiasJacobian = z.fixed_view::<7, 5>(0, 7).into();
+        self.f = phi * self.f + gamma;
+        if let Some(p) = self.p.as_mut() {
+            // Q_d = ∫ Φ(h, s) G Q Gᵀ Φ(h, s)ᵀ ds by Simpson's rule.
+            let gq = |g: &InputJacobian| g * self.q * g.transpose();
+            let half = StateJacobian::identity() + jm.a * (0.5 * h) + jm.a * jm.a * (h * h / 8.0);
+            let qd = (phi * gq(&j0.g) * phi.transpose()
+                + half * gq(&jm.g) * half.transpose() * 4.0
+                + gq(&j1.g))
+                * (h / 6.0);
+            *p = phi * *p * phi.transpose() + qd;
+        }
+    }
+
+    /// F at the last sample.
+    pub fn transition(&self) -> Transition {
+        self.f
+    }
+
+    /// P at the last sample, when noise was given.
+    pub fn covariance(&self) -> Option<Covariance7> {
+        self.p
+    }
+}
