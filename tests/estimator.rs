@@ -1,9 +1,12 @@
 //! The estimator against injected truth (method.md §7, §9, §10; acceptance of the estimator issue).
 
 use recal::nav::earth::{Earth, EarthModel};
-use recal::nav::estimator::{CalibrationOptions, Estimate, Flight, Variant, calibrate};
+use recal::nav::estimator::{
+    CalibrationError, CalibrationOptions, Estimate, Flight, Variant, calibrate,
+};
 use recal::nav::samples::SampleKind;
 use recal::nav::units::{DEG_PER_H, MICRO_G};
+use recal::sim::profile::ProfileParams;
 use recal::sim::sensors::{BiasSet, SensorErrors};
 use recal::sim::{SimConfig, SimulatedFlight, simulate};
 
@@ -40,15 +43,18 @@ fn errors(f: &SimulatedFlight, e: &Estimate, earth: EarthModel) -> (f64, f64, f6
     (g, a, dn.hypot(de))
 }
 
-fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant) -> Estimate {
-    let flight = Flight {
+fn flight_of(f: &SimulatedFlight, earth: EarthModel) -> Flight<'_> {
+    Flight {
         samples: &f.samples,
         initial_lat_rad: f.start_lat_deg.to_radians(),
         initial_lon_rad: f.start_lon_deg.to_radians(),
         earth,
-    };
+    }
+}
+
+fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant) -> Estimate {
     calibrate(
-        &flight,
+        &flight_of(f, earth),
         &CalibrationOptions {
             variant,
             ..Default::default()
@@ -57,22 +63,229 @@ fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant) -> Estimate {
     .unwrap()
 }
 
-#[test]
-fn scratch_rows() {
-    for row in [1, 2, 8, 10, 11] {
-        let set = format!("table2:{row}");
-        let f = flight_with(&set, EarthModel::Wgs84, SampleKind::Rate);
-        for v in [Variant::Paper, Variant::Iterated] {
-            let t = std::time::Instant::now();
-            let e = run(&f, EarthModel::Wgs84, v);
-            let (g, a, r) = errors(&f, &e, EarthModel::Wgs84);
-            eprintln!(
-                "{set} {v:?}: gyro {g:.2e} °/h accel {a:.3e} µg residual {r:.3} m cond {:.2} it {} {:?} {:.2}s",
-                e.condition_number,
-                e.iterations,
-                e.steps.last(),
-                t.elapsed().as_secs_f64()
-            );
+/// Table 2 row `row` on the reference flight without noise: the paper variant within its
+/// bounds, the iterated variant exact.
+fn table2_row(row: usize) {
+    let set = format!("table2:{row}");
+    let earth = EarthModel::Wgs84;
+    let f = flight_with(&set, earth, SampleKind::Rate);
+    let paper = run(&f, earth, Variant::Paper);
+    let (g, a, r) = errors(&f, &paper, earth);
+    eprintln!(
+        "{set} paper: gyro {g:.2e} °/h, accel {a:.3} µg, residual {r:.1} m, condition {:.2}",
+        paper.condition_number
+    );
+    let (gyro_max, accel_max, residual_max) = match row {
+        1..=8 => (2e-4, 1.0, 150.0),
+        10 => (0.02, 20.0, 1500.0),
+        _ => (0.02, 20.0, 5000.0),
+    };
+    assert!(
+        g <= gyro_max && a <= accel_max && r <= residual_max,
+        "{set} paper: {g:e} °/h {a} µg {r} m"
+    );
+    assert_eq!(paper.iterations, 1);
+
+    let it = run(&f, earth, Variant::Iterated);
+    let (g, a, r) = errors(&f, &it, earth);
+    eprintln!(
+        "{set} iterated: gyro {g:.2e} °/h, accel {a:.2e} µg, residual {r:.2e} m in {} iterations",
+        it.iterations
+    );
+    assert!(
+        g <= 1e-5 && a <= 0.01 && r <= 0.1,
+        "{set} iterated: {g:e} °/h {a:e} µg {r:e} m"
+    );
+    assert!(it.iterations <= 6 && it.converged);
+    assert_eq!(it.quality.verdict, recal::nav::estimator::Verdict::Accepted);
+}
+
+macro_rules! rows {
+    ($($name:ident: $row:expr,)*) => {$(
+        #[test]
+        fn $name() {
+            table2_row($row);
         }
+    )*};
+}
+
+rows! {
+    table2_row_01_both_variants_meet_their_bounds: 1,
+    table2_row_02_both_variants_meet_their_bounds: 2,
+    table2_row_03_both_variants_meet_their_bounds: 3,
+    table2_row_04_both_variants_meet_their_bounds: 4,
+    table2_row_05_both_variants_meet_their_bounds: 5,
+    table2_row_06_both_variants_meet_their_bounds: 6,
+    table2_row_07_both_variants_meet_their_bounds: 7,
+    table2_row_08_both_variants_meet_their_bounds: 8,
+    table2_row_09_both_variants_meet_their_bounds: 9,
+    table2_row_10_both_variants_meet_their_bounds: 10,
+    table2_row_11_both_variants_meet_their_bounds: 11,
+}
+
+#[test]
+fn the_iterated_estimator_is_exact_on_other_routes_earth_models_and_sample_kinds() {
+    let cases = [
+        (
+            ProfileParams::heavy_5h(),
+            EarthModel::Sphere,
+            SampleKind::Increment,
+            3,
+        ),
+        (
+            ProfileParams::short_2h(),
+            EarthModel::Wgs84,
+            SampleKind::Increment,
+            7,
+        ),
+        (
+            ProfileParams::hop_1h(),
+            EarthModel::Sphere,
+            SampleKind::Rate,
+            11,
+        ),
+    ];
+    for (mut profile, earth, kind, route) in cases {
+        profile.seed = route;
+        let name = format!("{} route {route} {earth} {kind}", profile.name);
+        let f = simulate(&SimConfig {
+            profile,
+            earth,
+            sample_kind: kind,
+            sensors: SensorErrors {
+                bias: BiasSet {
+                    gyro_deg_h: [0.02, -0.03, 0.01],
+                    accel_ug: [-60.0, 0.0, 45.0],
+                },
+                ..Default::default()
+            },
+            ..SimConfig::default()
+        });
+        let e = run(&f, earth, Variant::Iterated);
+        let (g, a, r) = errors(&f, &e, earth);
+        eprintln!(
+            "{name}: gyro {g:.2e} °/h, accel {a:.2e} µg, residual {r:.2e} m, {} iterations",
+            e.iterations
+        );
+        assert!(
+            g <= 1e-5 && a <= 0.01 && r <= 0.1,
+            "{name}: {g:e} {a:e} {r:e}"
+        );
     }
+}
+
+#[test]
+fn an_unestimated_vertical_accelerometer_bias_leaks_only_a_little() {
+    // method.md §3: Δa_Y is not estimated; 100 µg of it gave 5 µg in Δa_X and 330 m of
+    // residual in the prototype; here 2.4e-3 °/h, 2.8 µg and 663 m. A known limit of the
+    // five-state model, bounded at about twice today's figures so that a regression shows.
+    let f = simulate(&SimConfig {
+        sensors: SensorErrors {
+            bias: BiasSet {
+                gyro_deg_h: [0.02, -0.03, 0.01],
+                accel_ug: [-60.0, 100.0, 45.0],
+            },
+            ..Default::default()
+        },
+        ..SimConfig::default()
+    });
+    let e = run(&f, EarthModel::Wgs84, Variant::Iterated);
+    let (g, a, r) = errors(&f, &e, EarthModel::Wgs84);
+    eprintln!("100 µg of Δa_Y: gyro {g:.2e} °/h, accel {a:.2} µg, residual {r:.0} m");
+    assert!(g <= 5e-3 && a <= 6.0 && r <= 1500.0, "{g:e} {a:e} {r:e}");
+}
+
+#[test]
+fn starting_from_the_true_set_as_prior_the_first_step_is_already_negligible() {
+    let earth = EarthModel::Wgs84;
+    let f = flight_with("table2:10", earth, SampleKind::Rate);
+    let prior = recal::nav::estimator::BiasSet {
+        gyro_rad_s: f.gyro_bias_rad_s,
+        accel_m_s2: f.accel_bias_m_s2,
+    };
+    let e = calibrate(
+        &flight_of(&f, earth),
+        &CalibrationOptions {
+            prior,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        e.steps[0].gyro_max_deg_h < 1e-6 && e.steps[0].accel_max_ug < 1e-3,
+        "{:?}",
+        e.steps
+    );
+    // With the true set flown, the a-priori SINS is already right: no final position error.
+    assert!(e.final_position_error_m[0].abs() < 0.1 && e.final_position_error_m[1].abs() < 0.1);
+}
+
+#[test]
+fn too_short_a_final_stop_is_refused_saying_what_was_found() {
+    let mut profile = ProfileParams::hop_1h();
+    profile.park_end_s = 47.0;
+    let f = simulate(&SimConfig {
+        profile,
+        ..SimConfig::default()
+    });
+    let err = calibrate(
+        &flight_of(&f, EarthModel::Wgs84),
+        &CalibrationOptions::default(),
+    )
+    .unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.starts_with("no final rest window: the last 4"), "{msg}");
+    assert!(msg.contains("s are still, 125 s needed"), "{msg}");
+}
+
+#[test]
+fn too_short_an_initial_stop_is_refused_saying_what_was_found() {
+    let mut profile = ProfileParams::hop_1h();
+    profile.park_start_s = 90.0;
+    let f = simulate(&SimConfig {
+        profile,
+        ..SimConfig::default()
+    });
+    let err = calibrate(
+        &flight_of(&f, EarthModel::Wgs84),
+        &CalibrationOptions::default(),
+    )
+    .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.starts_with("no initial rest window: the first 9"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_condition_number_above_the_limit_is_refused_with_its_value() {
+    let f = simulate(&SimConfig {
+        profile: ProfileParams::hop_1h(),
+        ..SimConfig::default()
+    });
+    let opts = CalibrationOptions {
+        max_condition: 2.0,
+        ..Default::default()
+    };
+    let err = calibrate(&flight_of(&f, EarthModel::Wgs84), &opts).unwrap_err();
+    assert!(
+        matches!(err, CalibrationError::IllConditioned { condition, limit } if condition > 2.0 && limit == 2.0),
+        "{err}"
+    );
+    assert!(err.to_string().contains("above the limit 2"));
+}
+
+#[test]
+fn a_log_that_never_moves_is_refused() {
+    let f = simulate(&SimConfig {
+        profile: ProfileParams::parked(1800.0),
+        ..SimConfig::default()
+    });
+    let err = calibrate(
+        &flight_of(&f, EarthModel::Wgs84),
+        &CalibrationOptions::default(),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("one still stretch"), "{err}");
 }
