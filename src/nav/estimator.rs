@@ -17,7 +17,9 @@ use super::inputs::{Correction, InputSource};
 use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
 use super::samples::Samples;
 use super::sins::{self, Start};
-use super::transition::{Covariance7, NoiseDensities, Propagator, Scheme, Transition};
+use super::transition::{
+    Covariance7, CrossCovariance, NoiseDensities, Propagator, Scheme, Transition,
+};
 use super::units::{DEG_PER_H, MICRO_G};
 use nalgebra::{SMatrix, SVector};
 
@@ -227,7 +229,11 @@ struct Pass {
 
 struct PassNoise {
     p: Covariance7,
-    end_alignment: SMatrix<f64, 3, 3>,
+    /// Cov of the final window's mean noise (6×6) and the alignment's sensitivity to it.
+    mean_noise: SMatrix<f64, 6, 6>,
+    d6_end: AlignJacobian6,
+    /// Cov(x_N, n̄_end).
+    cross: CrossCovariance,
 }
 
 /// Calibrates one flight.
@@ -406,7 +412,7 @@ fn linearised_pass(
         let a = alignment_noise(
             &alignment::jacobian6(&start_means),
             &n,
-            start_means.duration_s,
+            start_means.duration_s + flight.samples.period_s(),
         );
         p.fixed_view_mut::<3, 3>(HEADING, HEADING).copy_from(&a);
         (n, p)
@@ -422,7 +428,8 @@ fn linearised_pass(
         attitude: start_att,
     };
     let tau = flight.samples.period_s();
-    let mut prop = Propagator::new(&flight.earth, scheme, tau, start.index, last, f0, p0);
+    let mut prop = Propagator::new(&flight.earth, scheme, tau, start.index, last, f0, p0)
+        .with_final_window(w1.start, w1.duration_s() + tau);
     let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| prop.observe(k, x, i));
 
     let end_means = window_means(&src, w1.start, w1.end);
@@ -445,11 +452,9 @@ fn linearised_pass(
     let noise = match (opts.noise, prop.covariance()) {
         (Some(n), Some(p)) => Some(PassNoise {
             p,
-            end_alignment: alignment_noise(
-                &alignment::jacobian6(&end_means),
-                &n,
-                end_means.duration_s,
-            ),
+            mean_noise: n.q() / (end_means.duration_s + tau),
+            d6_end: alignment::jacobian6(&end_means),
+            cross: prop.cross_covariance(),
         }),
         _ => None,
     };
@@ -510,18 +515,23 @@ fn solve(
 }
 
 /// Σ_ε = M⁻¹ S M⁻ᵀ and the final position error covariance (rad²), method.md §9.3.
+///
+/// `y = H x − E n̄` where H picks (v_N, v_E, ψ, θ, γ) from x and `E = [0; D6_end]` maps the
+/// final window's mean noise n̄ into the alignment; x and n̄ are correlated through the noise
+/// the SINS integrates inside that window (C = Cov(x, n̄)).
 fn covariances(pass: &Pass, n: &PassNoise) -> (Matrix5, SMatrix<f64, 2, 2>) {
     let rows = [V_NORTH, V_EAST, HEADING, PITCH, ROLL];
     let h = SMatrix::<f64, 5, 7>::from_fn(|i, j| if rows[i] == j { 1.0 } else { 0.0 });
-    let mut s = h * n.p * h.transpose();
-    let mut s_theta = s.fixed_view_mut::<3, 3>(2, 2);
-    s_theta += n.end_alignment;
+    let mut e = SMatrix::<f64, 5, 6>::zeros();
+    e.fixed_rows_mut::<3>(2).copy_from(&n.d6_end);
+    let hc_et = h * n.cross * e.transpose();
+    let s = h * n.p * h.transpose() + e * n.mean_noise * e.transpose() - hc_et - hc_et.transpose();
     let m_inv = pass.m.try_inverse().unwrap_or_else(Matrix5::zeros);
     let sigma = m_inv * s * m_inv.transpose();
     let f1 = pass.f.fixed_rows::<2>(0).into_owned();
     let p_rr = n.p.fixed_view::<2, 2>(0, 0).into_owned();
-    let p_ry = n.p.fixed_rows::<2>(0) * h.transpose();
-    let k = f1 * m_inv; // corrected position error = r − K y
+    let p_ry = n.p.fixed_rows::<2>(0) * h.transpose() - n.cross.fixed_rows::<2>(0) * e.transpose();
+    let k = f1 * m_inv; // corrected position error = n_r − K n_y
     let pos = p_rr + k * s * k.transpose() - p_ry * k.transpose() - k * p_ry.transpose();
     (sigma, pos)
 }

@@ -58,7 +58,16 @@ pub struct Propagator<'e, E: Earth> {
     /// `(sample, F)` every `record_every` samples, when asked.
     pub recorded: Vec<(usize, Transition)>,
     record_every: Option<usize>,
+    /// The final alignment window `(first sample, length [s])`: its mean noise is correlated
+    /// with the SINS errors it drives there, tracked as `C = Cov(x, n̄)` (7×6).
+    final_window: Option<(usize, f64)>,
+    cross: SMatrix<f64, 7, 6>,
+    /// The sample the propagation has reached (for RK4 node times).
+    at: usize,
 }
+
+/// Cross-covariance of the state error with a window's mean sensor noise.
+pub type CrossCovariance = SMatrix<f64, 7, 6>;
 
 impl<'e, E: Earth> Propagator<'e, E> {
     /// Starts at sample `start` with `F = f0` (and `P = p0` when noise is known); the last
@@ -92,6 +101,24 @@ impl<'e, E: Earth> Propagator<'e, E> {
             pending: Vec::with_capacity(3),
             recorded: Vec::new(),
             record_every: None,
+            final_window: None,
+            cross: CrossCovariance::zeros(),
+            at: start,
+        }
+    }
+
+    /// Tracks the correlation between the SINS errors and the mean noise of the final
+    /// alignment window starting at sample `first`, `duration_s` long.
+    pub fn with_final_window(mut self, first: usize, duration_s: f64) -> Self {
+        self.final_window = Some((first, duration_s.max(1e-9)));
+        self
+    }
+
+    /// 1/T where sample `k` lies in the final window (its noise feeds the window mean), else 0.
+    fn window_weight(&self, k: usize) -> f64 {
+        match self.final_window {
+            Some((first, t)) if k >= first => 1.0 / t,
+            _ => 0.0,
         }
     }
 
@@ -144,7 +171,10 @@ impl<'e, E: Earth> Propagator<'e, E> {
         self.f = a_tilde * self.f + j.b() * tau;
         if let Some(p) = self.p.as_mut() {
             *p = a_tilde * *p * a_tilde.transpose() + j.g * self.q * j.g.transpose() * tau;
+            let w = self.window_weight(self.at);
+            self.cross = a_tilde * self.cross + j.g * self.q * (tau * w);
         }
+        self.at += 1;
     }
 
     /// RK4 over `h` with Jacobians at the start, middle and end (`pending`).
@@ -179,7 +209,18 @@ impl<'e, E: Earth> Propagator<'e, E> {
                 + gq(&j1.g))
                 * (h / 6.0);
             *p = phi * *p * phi.transpose() + qd;
+            let steps = (h / self.tau).round() as usize;
+            let (w0, wm, w1) = (
+                self.window_weight(self.at),
+                self.window_weight(self.at + steps / 2),
+                self.window_weight(self.at + steps),
+            );
+            let cd = (phi * j0.g * (w0 / 6.0) + half * jm.g * (4.0 * wm / 6.0) + j1.g * (w1 / 6.0))
+                * self.q
+                * h;
+            self.cross = phi * self.cross + cd;
         }
+        self.at += (h / self.tau).round() as usize;
     }
 
     /// F at the last sample.
@@ -190,5 +231,10 @@ impl<'e, E: Earth> Propagator<'e, E> {
     /// P at the last sample, when noise was given.
     pub fn covariance(&self) -> Option<Covariance7> {
         self.p
+    }
+
+    /// `Cov(x_N, n̄)` with the final window's mean noise (zero without a final window).
+    pub fn cross_covariance(&self) -> CrossCovariance {
+        self.cross
     }
 }

@@ -39,6 +39,8 @@ pub struct ProfileParams {
     pub descent_rate_m_s: f64,
     pub taxi_speed_m_s: f64,
     pub cruise_turns: usize,
+    /// Range of a cruise turn's heading change [deg] (either direction).
+    pub cruise_turn_deg: (f64, f64),
     /// Largest bank of a coordinated turn [deg] (method.md §11: ≤ 25°).
     pub max_bank_deg: f64,
     /// Ground attitude of the parked aircraft at departure and arrival [deg].
@@ -72,6 +74,7 @@ impl ProfileParams {
             descent_rate_m_s: 9.0,
             taxi_speed_m_s: 8.0,
             cruise_turns: 6,
+            cruise_turn_deg: (20.0, 90.0),
             max_bank_deg: 25.0,
             ground_pitch_start_deg: 0.4,
             ground_roll_start_deg: 0.15,
@@ -234,7 +237,8 @@ impl FlightPlan {
         let slot = cruise_s / (p.cruise_turns as f64 + 1.0);
         for i in 0..p.cruise_turns {
             let bank = rng.gen_range(0.6..1.0) * p.max_bank_deg;
-            let angle = rng.gen_range(20.0..90.0) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let angle = rng.gen_range(p.cruise_turn_deg.0..p.cruise_turn_deg.1)
+                * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
             let at = cruise_from + slot * (i as f64 + rng.gen_range(0.6..1.2));
             let rate = b.bank_rate(bank, p.cruise_speed_m_s);
             b.turn_by(at, angle, rate, 8.0);
