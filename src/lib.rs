@@ -8,3 +8,24 @@ pub mod cli;
 pub mod log;
 pub mod nav;
 pub mod sim;
+pub mod wire;
+
+use nav::estimator::{CalibrationError, CalibrationOptions, Estimate, Flight};
+
+/// The estimator on a decoded log: its samples, initial position and Earth model.
+pub fn flight_of(log: &log::FlightLog) -> Flight<'_> {
+    Flight {
+        samples: &log.samples,
+        initial_lat_rad: log.header.initial_lat_deg.to_radians(),
+        initial_lon_rad: log.header.initial_lon_deg.to_radians(),
+        earth: log.header.earth_model,
+    }
+}
+
+/// Calibrates one flight from its log (method.md §7, §9).
+pub fn calibrate(
+    log: &log::FlightLog,
+    options: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    nav::estimator::calibrate(&flight_of(log), options)
+}

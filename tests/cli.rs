@@ -100,3 +100,94 @@ fn bad_arguments_and_bad_logs_exit_non_zero_with_a_reason() {
         "{err}"
     );
 }
+
+#[test]
+fn calibrate_json_is_one_document_with_the_named_fields_and_matches_the_library() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("f.rlog.zst");
+    let o = recal(&[
+        "simulate",
+        "--profile",
+        "hop-1h",
+        "--route-seed",
+        "4",
+        "--sensors",
+        "table2:10",
+        "-o",
+        log.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let o = recal(&[
+        "calibrate",
+        log.to_str().unwrap(),
+        "--sensor-class",
+        "navigation",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("exactly one JSON document");
+    for path in [
+        "/gyro_drift_deg_h/x",
+        "/gyro_drift_deg_h/y",
+        "/gyro_drift_deg_h/z",
+        "/accel_bias_ug/x",
+        "/accel_bias_ug/z",
+        "/final_position_error_m/north",
+        "/final_position_error_m/east",
+        "/corrected_final_position_deg/lat",
+        "/corrected_final_position_deg/lon",
+        "/condition_number",
+        "/iterations",
+        "/sigma/gyro_drift_deg_h/x",
+        "/sigma/accel_bias_ug/z",
+        "/sigma/final_position_error_m/north",
+        "/rest_windows_s/initial/1",
+        "/rest_windows_s/final/0",
+    ] {
+        assert!(
+            v.pointer(path).is_some_and(|x| x.is_number()),
+            "{path} missing in {v}"
+        );
+    }
+    assert!((v["gyro_drift_deg_h"]["x"].as_f64().unwrap() + 0.05).abs() < 1e-5);
+    assert!((v["accel_bias_ug"]["x"].as_f64().unwrap() - 400.0).abs() < 0.01);
+    let parsed = recal::log::read_log_file(&log).unwrap();
+    let e = recal::calibrate(&parsed, &Default::default()).unwrap();
+    assert_eq!(v["gyro_drift_rad_s"]["y"].as_f64().unwrap(), e.epsilon[1]);
+    // The SVD may round differently between the binary and this test's build: 1e-12 relative.
+    assert!((v["condition_number"].as_f64().unwrap() / e.condition_number - 1.0).abs() < 1e-12);
+    // Without noise levels there is no sigma.
+    let o = recal(&[
+        "calibrate",
+        log.to_str().unwrap(),
+        "--json",
+        "--variant",
+        "paper",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v.get("sigma").is_none());
+    assert_eq!(v["variant"], "paper");
+    assert_eq!(v["iterations"], 1);
+}
+
+#[test]
+fn calibrate_refuses_a_log_without_a_final_rest_window_with_a_reason_and_non_zero_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("f.csv.gz");
+    let o = recal(&[
+        "simulate",
+        "--profile",
+        "hop-1h",
+        "--park-end-s",
+        "47",
+        "-o",
+        log.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let o = recal(&["calibrate", log.to_str().unwrap(), "--json"]);
+    assert!(!o.status.success());
+    assert!(o.stdout.is_empty());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no final rest window"), "{err}");
+}

@@ -4,6 +4,7 @@
 mod align;
 mod args;
 mod bench;
+mod calibrate;
 mod navigate;
 mod progress;
 mod simulate;
@@ -28,6 +29,8 @@ enum Command {
     Simulate(Box<simulate::SimulateArgs>),
     /// Run the SINS over a log and print the final state (and errors against a truth file).
     Navigate(navigate::NavigateArgs),
+    /// Estimate a flight's sensor errors and final position error from its log.
+    Calibrate(Box<calibrate::CalibrateArgs>),
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
 }
@@ -39,6 +42,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(*a),
         Command::Navigate(a) => navigate::run(a),
+        Command::Calibrate(a) => calibrate::run(*a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

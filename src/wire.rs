@@ -1,0 +1,214 @@
+//! Wire types: the JSON shapes of results at the boundaries (`recal calibrate --json`, and
+//! the HTTP API). Units are part of every field name; vectors are `{x, y, z}` objects so that
+//! generated clients are exact. The core's types stay plain; this module maps them.
+
+use crate::log::LogHeader;
+use crate::nav::estimator::{Estimate, Variant, Verdict};
+use crate::nav::units::{DEG_PER_H, MICRO_G};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Xyz {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl From<[f64; 3]> for Xyz {
+    fn from(a: [f64; 3]) -> Self {
+        Self {
+            x: a[0],
+            y: a[1],
+            z: a[2],
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Xz {
+    pub x: f64,
+    pub z: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NorthEast {
+    pub north: f64,
+    pub east: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatLon {
+    pub lat: f64,
+    pub lon: f64,
+}
+
+/// One-sigma uncertainties, in boundary units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sigma {
+    pub gyro_drift_deg_h: Xyz,
+    pub accel_bias_ug: Xz,
+    pub final_position_error_m: NorthEast,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RestWindowsS {
+    pub initial: [f64; 2],
+    #[serde(rename = "final")]
+    pub last: [f64; 2],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepJson {
+    pub gyro_max_deg_h: f64,
+    pub accel_max_ug: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QualityJson {
+    /// `accepted` or `suspect`.
+    pub verdict: String,
+    pub reasons: Vec<String>,
+}
+
+/// A full bias set (the a-priori compensation).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BiasSetJson {
+    pub gyro_drift_deg_h: Xyz,
+    pub accel_bias_ug: Xyz,
+}
+
+/// Noise levels the covariance was computed with.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseJson {
+    pub arw_deg_sqrt_h: f64,
+    pub vrw_ug_sqrt_hz: f64,
+}
+
+/// The estimate of one flight (method.md §7 definitions).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimateJson {
+    pub unit_serial: String,
+    pub started_at: String,
+    pub variant: String,
+    /// Total errors of the raw outputs (measured − true), a-priori included.
+    pub gyro_drift_deg_h: Xyz,
+    pub accel_bias_ug: Xz,
+    pub gyro_drift_rad_s: Xyz,
+    pub accel_bias_m_s2: Xz,
+    /// SINS final position (a-priori compensation) minus the corrected final position.
+    pub final_position_error_m: NorthEast,
+    pub final_position_error_rad: LatLon,
+    pub corrected_final_position_deg: LatLon,
+    pub sins_final_position_deg: LatLon,
+    pub condition_number: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    pub steps: Vec<StepJson>,
+    pub rest_windows_s: RestWindowsS,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<Sigma>,
+    /// Covariance of (Δω_X, Δω_Y, Δω_Z, Δa_X, Δa_Z) in SI units (rad/s, m/s²), row-major.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub covariance_si: Option<[[f64; 5]; 5]>,
+    /// Covariance of the final position error, north/east [m²].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_position_covariance_m2: Option<[[f64; 2]; 2]>,
+    pub quality: QualityJson,
+    pub prior: BiasSetJson,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseJson>,
+}
+
+impl EstimateJson {
+    /// Maps an estimate; `prior` and `noise` are what the estimator was run with.
+    pub fn new(
+        header: &LogHeader,
+        e: &Estimate,
+        prior: &crate::nav::estimator::BiasSet,
+        noise: Option<NoiseJson>,
+    ) -> Self {
+        let g = e.gyro_drift_rad_s();
+        let a = e.accel_bias_m_s2();
+        let sigma = e
+            .sigma()
+            .zip(e.final_position_sigma_m())
+            .map(|(s, p)| Sigma {
+                gyro_drift_deg_h: Xyz::from([s[0], s[1], s[2]].map(|v| v / DEG_PER_H)),
+                accel_bias_ug: Xz {
+                    x: s[3] / MICRO_G,
+                    z: s[4] / MICRO_G,
+                },
+                final_position_error_m: NorthEast {
+                    north: p[0],
+                    east: p[1],
+                },
+            });
+        Self {
+            unit_serial: header.unit_serial.clone(),
+            started_at: header.started_at_rfc3339(),
+            variant: match e.variant {
+                Variant::Paper => "paper",
+                Variant::Iterated => "iterated",
+            }
+            .into(),
+            gyro_drift_deg_h: Xyz::from(g.map(|v| v / DEG_PER_H)),
+            accel_bias_ug: Xz {
+                x: a[0] / MICRO_G,
+                z: a[1] / MICRO_G,
+            },
+            gyro_drift_rad_s: Xyz::from(g),
+            accel_bias_m_s2: Xz { x: a[0], z: a[1] },
+            final_position_error_m: NorthEast {
+                north: e.final_position_error_m[0],
+                east: e.final_position_error_m[1],
+            },
+            final_position_error_rad: LatLon {
+                lat: e.final_position_error_rad[0],
+                lon: e.final_position_error_rad[1],
+            },
+            corrected_final_position_deg: LatLon {
+                lat: e.corrected_final_lat_rad.to_degrees(),
+                lon: e.corrected_final_lon_rad.to_degrees(),
+            },
+            sins_final_position_deg: LatLon {
+                lat: e.sins_final_lat_rad.to_degrees(),
+                lon: e.sins_final_lon_rad.to_degrees(),
+            },
+            condition_number: e.condition_number,
+            iterations: e.iterations,
+            converged: e.converged,
+            steps: e
+                .steps
+                .iter()
+                .map(|s| StepJson {
+                    gyro_max_deg_h: s.gyro_max_deg_h,
+                    accel_max_ug: s.accel_max_ug,
+                })
+                .collect(),
+            rest_windows_s: RestWindowsS {
+                initial: [e.rest.initial.start_s, e.rest.initial.end_s],
+                last: [e.rest.last.start_s, e.rest.last.end_s],
+            },
+            sigma,
+            covariance_si: e
+                .covariance
+                .map(|c| std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)]))),
+            final_position_covariance_m2: e
+                .final_position_covariance_m2
+                .map(|c| std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)]))),
+            quality: QualityJson {
+                verdict: match e.quality.verdict {
+                    Verdict::Accepted => "accepted",
+                    Verdict::Suspect => "suspect",
+                }
+                .into(),
+                reasons: e.quality.reasons.clone(),
+            },
+            prior: BiasSetJson {
+                gyro_drift_deg_h: Xyz::from(prior.gyro_rad_s.map(|v| v / DEG_PER_H)),
+                accel_bias_ug: Xyz::from(prior.accel_m_s2.map(|v| v / MICRO_G)),
+            },
+            noise,
+        }
+    }
+}
