@@ -29,3 +29,4 @@ pub fn calibrate(
 ) -> Result<Estimate, CalibrationError> {
     nav::estimator::calibrate(&flight_of(log), options)
 }
+pub mod experiments;

@@ -5,6 +5,7 @@ mod align;
 mod args;
 mod bench;
 mod calibrate;
+mod experiment;
 mod navigate;
 mod progress;
 mod simulate;
@@ -31,6 +32,8 @@ enum Command {
     Navigate(navigate::NavigateArgs),
     /// Estimate a flight's sensor errors and final position error from its log.
     Calibrate(Box<calibrate::CalibrateArgs>),
+    /// Reproduce the paper's experiments (method.md §10) as Markdown, CSV and SVG.
+    Experiment(experiment::ExperimentArgs),
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
 }
@@ -43,6 +46,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(a) => simulate::run(*a),
         Command::Navigate(a) => navigate::run(a),
         Command::Calibrate(a) => calibrate::run(*a),
+        Command::Experiment(a) => experiment::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

@@ -24,6 +24,9 @@ pub enum Scheme {
     Euler,
     /// RK4 over `step_samples` samples (even), Euler for the remainder at the end.
     Rk4 { step_samples: usize },
+    /// Euler over `step_samples` samples (the paper's failed 1 s trial), Euler at τ for the
+    /// remainder at the end.
+    EulerStep { step_samples: usize },
 }
 
 /// White-noise densities of the sensors: gyro [rad/√s], accel [m/s²/√Hz].
@@ -87,6 +90,10 @@ impl<'e, E: Earth> Propagator<'e, E> {
                 let m = 2 * (step_samples / 2).max(1);
                 start + (last - start) / m * m
             }
+            Scheme::EulerStep { step_samples } => {
+                let m = step_samples.max(1);
+                start + (last - start) / m * m
+            }
         };
         Self {
             earth,
@@ -136,6 +143,13 @@ impl<'e, E: Earth> Propagator<'e, E> {
             }
         }
         match self.scheme {
+            Scheme::EulerStep { step_samples } if k < self.euler_from => {
+                let m = step_samples.max(1);
+                if (k - self.start) % m == 0 {
+                    let j = jacobians(self.earth, x, inputs);
+                    self.euler_step(&j, m);
+                }
+            }
             Scheme::Rk4 { step_samples } if k <= self.euler_from => {
                 let half = (step_samples / 2).max(1);
                 if (k - self.start) % half != 0 {
@@ -154,19 +168,20 @@ impl<'e, E: Earth> Propagator<'e, E> {
                     // The tail: Euler from here, starting with this sample's Jacobians.
                     let j = self.pending[0];
                     self.pending.clear();
-                    self.euler_step(&j);
+                    self.euler_step(&j, 1);
                 }
             }
             _ if k < self.last => {
                 let j = jacobians(self.earth, x, inputs);
-                self.euler_step(&j);
+                self.euler_step(&j, 1);
             }
             _ => {}
         }
     }
 
-    fn euler_step(&mut self, j: &Jacobians) {
-        let tau = self.tau;
+    /// One Euler step over `steps` samples with the Jacobians at its start.
+    fn euler_step(&mut self, j: &Jacobians, steps: usize) {
+        let tau = self.tau * steps as f64;
         let a_tilde = StateJacobian::identity() + j.a * tau;
         self.f = a_tilde * self.f + j.b() * tau;
         if let Some(p) = self.p.as_mut() {
@@ -174,7 +189,7 @@ impl<'e, E: Earth> Propagator<'e, E> {
             let w = self.window_weight(self.at);
             self.cross = a_tilde * self.cross + j.g * self.q * (tau * w);
         }
-        self.at += 1;
+        self.at += steps;
     }
 
     /// RK4 over `h` with Jacobians at the start, middle and end (`pending`).

@@ -1,0 +1,227 @@
+//! E1 — model adequacy (method.md §10, Figs 1–2): the actual error of latitude and longitude
+//! (perturbed SINS − ideal SINS, both aligned from their own data) against the error model's
+//! prediction `x_n = F_n ε`, over the flight, with F by Euler at τ, Euler at 1 s and RK4 at 1 s.
+
+use super::svg::{PALETTE, Series, line_chart};
+use super::{Report, aligned_run, biases, csv, to_metres, windows_of};
+use crate::nav::alignment::{self, window_means};
+use crate::nav::earth::EarthModel;
+use crate::nav::equations::{HEADING, LAT, LON};
+use crate::nav::estimator::Epsilon;
+use crate::nav::inputs::{Correction, InputSource};
+use crate::nav::transition::{Propagator, Scheme, Transition};
+use crate::sim::{SimConfig, simulate};
+use std::fmt::Write;
+
+/// The schemes compared, with their labels.
+pub const SCHEMES: [(&str, Scheme); 3] = [
+    ("Euler 0.01 s", Scheme::Euler),
+    ("Euler 1 s", Scheme::EulerStep { step_samples: 100 }),
+    ("RK4 1 s", Scheme::Rk4 { step_samples: 100 }),
+];
+
+/// One sensor set's adequacy run: times and errors, every 10 s.
+pub struct AdequacyCase {
+    pub set: String,
+    pub t_h: Vec<f64>,
+    /// Actual (north, east) error [m].
+    pub actual: Vec<(f64, f64)>,
+    /// Model (north, east) error [m] per scheme.
+    pub model: Vec<Vec<(f64, f64)>>,
+}
+
+impl AdequacyCase {
+    /// Largest |model − actual| over the flight [m] per scheme (horizontal).
+    pub fn max_difference_m(&self) -> Vec<f64> {
+        self.model
+            .iter()
+            .map(|m| {
+                m.iter()
+                    .zip(&self.actual)
+                    .map(|(p, a)| (p.0 - a.0).hypot(p.1 - a.1))
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    }
+}
+
+/// Runs E1 for one named set on the reference flight.
+pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
+    let ideal = simulate(&SimConfig {
+        earth,
+        ..SimConfig::default()
+    });
+    let perturbed = simulate(&SimConfig {
+        earth,
+        sensors: biases(set),
+        ..SimConfig::default()
+    });
+    let windows = windows_of(&perturbed, earth);
+    let every = 1000;
+    let mut ideal_pos = Vec::new();
+    aligned_run(
+        &ideal,
+        earth,
+        &windows,
+        &Correction::default(),
+        |k, x, _| {
+            if (k - windows.initial.end) % every == 0 {
+                ideal_pos.push((k, x[LAT], x[LON]));
+            }
+        },
+    );
+
+    let src = InputSource::new(&perturbed.samples, &Correction::default(), 0.5);
+    let means = window_means(&src, windows.initial.start, windows.initial.end);
+    let mut f0 = Transition::zeros();
+    f0.fixed_rows_mut::<3>(HEADING)
+        .copy_from(&alignment::jacobian(&means));
+    let last = perturbed.samples.len() - 1;
+    let tau = perturbed.samples.period_s();
+    let mut props: Vec<Propagator<'_, EarthModel>> = SCHEMES
+        .iter()
+        .map(|(_, s)| {
+            Propagator::new(&earth, *s, tau, windows.initial.end, last, f0, None)
+                .record_every(every)
+        })
+        .collect();
+    let mut pert_pos = Vec::new();
+    aligned_run(
+        &perturbed,
+        earth,
+        &windows,
+        &Correction::default(),
+        |k, x, i| {
+            for p in props.iter_mut() {
+                p.observe(k, x, i);
+            }
+            if (k - windows.initial.end) % every == 0 {
+                pert_pos.push((k, x[LAT], x[LON]));
+            }
+        },
+    );
+    let eps = Epsilon::from([
+        perturbed.gyro_bias_rad_s[0],
+        perturbed.gyro_bias_rad_s[1],
+        perturbed.gyro_bias_rad_s[2],
+        perturbed.accel_bias_m_s2[0],
+        perturbed.accel_bias_m_s2[2],
+    ]);
+    let mut case = AdequacyCase {
+        set: set.to_string(),
+        t_h: Vec::new(),
+        actual: Vec::new(),
+        model: vec![Vec::new(); SCHEMES.len()],
+    };
+    for (i, ((k, lat_p, lon_p), (_, lat_i, lon_i))) in pert_pos.iter().zip(&ideal_pos).enumerate() {
+        let t = &perturbed.truth[*k];
+        case.t_h.push(t.t_s / 3600.0);
+        case.actual.push(to_metres(
+            earth,
+            t.lat_rad,
+            t.alt_m,
+            lat_p - lat_i,
+            lon_p - lon_i,
+        ));
+        for (s, p) in props.iter().enumerate() {
+            let x = p.recorded[i].1 * eps;
+            case.model[s].push(to_metres(earth, t.lat_rad, t.alt_m, x[0], x[1]));
+        }
+    }
+    case
+}
+
+/// E1 for both Table 1 sets.
+pub fn adequacy() -> Report {
+    let earth = EarthModel::Wgs84;
+    let mut r = Report {
+        name: "adequacy".into(),
+        ..Default::default()
+    };
+    let md = &mut r.markdown;
+    let _ = writeln!(md, "# E1 — model adequacy\n");
+    let _ = writeln!(
+        md,
+        "Actual position error (SINS on perturbed outputs − SINS on ideal outputs, both aligned from their own data) against the error model's prediction `x_n = F_n ε` (method.md §6, §10), heavy-5h reference flight, WGS84. Generated by `recal experiment adequacy`.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| set | final actual error N/E [m] | max \\|model − actual\\| [m]: {} |",
+        SCHEMES.map(|s| s.0).join(" / ")
+    );
+    let _ = writeln!(md, "|---|---|---|");
+    let mut images = String::new();
+    for set in ["table1:1", "table1:2"] {
+        let c = adequacy_case(set, earth);
+        let d = c.max_difference_m();
+        let fin = c.actual.last().copied().unwrap_or((0.0, 0.0));
+        let _ = writeln!(
+            r.markdown,
+            "| {set} | {:.0} / {:.0} | {} |",
+            fin.0,
+            fin.1,
+            d.iter()
+                .map(|v| format!("{v:.0}"))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        );
+        let slug = set.replace(':', "-");
+        let mut header = vec!["t_h", "actual_north_m", "actual_east_m"];
+        let names = ["euler_0p01s", "euler_1s", "rk4_1s"];
+        let cols: Vec<String> = names
+            .iter()
+            .flat_map(|n| [format!("model_{n}_north_m"), format!("model_{n}_east_m")])
+            .collect();
+        header.extend(cols.iter().map(String::as_str));
+        let rows: Vec<Vec<f64>> = (0..c.t_h.len())
+            .map(|i| {
+                let mut row = vec![c.t_h[i], c.actual[i].0, c.actual[i].1];
+                for m in &c.model {
+                    row.extend([m[i].0, m[i].1]);
+                }
+                row
+            })
+            .collect();
+        r.files
+            .push((format!("adequacy-{slug}.csv"), csv(&header, &rows)));
+        for (axis, label) in [(0usize, "north (latitude)"), (1, "east (longitude)")] {
+            let pick = |v: &[(f64, f64)]| -> Vec<(f64, f64)> {
+                c.t_h
+                    .iter()
+                    .zip(v)
+                    .map(|(t, p)| (*t, if axis == 0 { p.0 } else { p.1 }))
+                    .collect()
+            };
+            let mut series = vec![Series {
+                name: "actual".into(),
+                points: pick(&c.actual),
+                color: PALETTE[5],
+                dashed: false,
+            }];
+            for (s, m) in c.model.iter().enumerate() {
+                series.push(Series {
+                    name: format!("model, {}", SCHEMES[s].0),
+                    points: pick(m),
+                    color: PALETTE[s],
+                    dashed: true,
+                });
+            }
+            let name = format!(
+                "adequacy-{slug}-{}.svg",
+                if axis == 0 { "north" } else { "east" }
+            );
+            let title = format!("E1 {set}: {label} position error");
+            r.files.push((
+                name.clone(),
+                line_chart(&title, "time [h]", "error [m]", &series),
+            ));
+            let _ = writeln!(images, "\n![{title}]({name})");
+        }
+    }
+    r.markdown.push_str(&images);
+    let _ = writeln!(
+        r.markdown,
+        "\nThe paper found set 1 agreeing over the whole flight, set 2 agreeing for about 3 h, and a 1 s Euler step diverging within 30 min; RK4 at 1 s is the higher-order option of method.md §9.4."
+    );
+    r
+}

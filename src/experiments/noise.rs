@@ -1,0 +1,192 @@
+//! The noise Monte Carlo (method.md §9.3): many noisy flights of one route, navigation-class
+//! noise and turn-on repeatability; the estimation errors against the predicted covariance.
+
+use super::{Report, to_metres};
+use crate::nav::earth::EarthModel;
+use crate::nav::estimator::{CalibrationOptions, Flight, calibrate};
+use crate::nav::transition::NoiseDensities;
+use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::sim::profile::ProfileParams;
+use crate::sim::sensors::{BiasSet, NAVIGATION, SensorErrors};
+use crate::sim::{SimConfig, simulate};
+use nalgebra::SVector;
+use std::fmt::Write;
+
+/// The study's figures.
+pub struct NoiseStudy {
+    pub report: Report,
+    pub mean_nees: f64,
+    pub mean_position_nees: f64,
+    pub flights: usize,
+}
+
+struct Trial {
+    err: [f64; 5],
+    sigma: [f64; 5],
+    nees: f64,
+    pos: (f64, f64),
+    pos_sigma: [f64; 2],
+    pos_nees: f64,
+    final_park_s: f64,
+}
+
+fn trial(profile: &ProfileParams, seed: u64) -> Trial {
+    let c = NAVIGATION;
+    let f = simulate(&SimConfig {
+        profile: profile.clone(),
+        sensors: SensorErrors {
+            bias: BiasSet::named("table1:1").unwrap_or_default(),
+            arw_deg_sqrt_h: c.arw_deg_sqrt_h,
+            vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
+            repeatability_gyro_deg_h: c.repeatability_gyro_deg_h,
+            repeatability_accel_ug: c.repeatability_accel_ug,
+            ..Default::default()
+        },
+        seed,
+        ..SimConfig::default()
+    });
+    let earth = EarthModel::Wgs84;
+    let flight = Flight {
+        samples: &f.samples,
+        initial_lat_rad: f.start_lat_deg.to_radians(),
+        initial_lon_rad: f.start_lon_deg.to_radians(),
+        earth,
+    };
+    let noise = NoiseDensities {
+        gyro_rad_sqrt_s: c.arw_deg_sqrt_h * DEG_PER_SQRT_H,
+        accel_m_s2_sqrt_hz: c.vrw_ug_sqrt_hz * MICRO_G,
+    };
+    let e = calibrate(
+        &flight,
+        &CalibrationOptions {
+            noise: Some(noise),
+            ..Default::default()
+        },
+    )
+    .expect("noisy reference flights calibrate");
+    let truth = [
+        f.gyro_bias_rad_s[0],
+        f.gyro_bias_rad_s[1],
+        f.gyro_bias_rad_s[2],
+        f.accel_bias_m_s2[0],
+        f.accel_bias_m_s2[2],
+    ];
+    let d = SVector::<f64, 5>::from_fn(|i, _| e.epsilon[i] - truth[i]);
+    let cov = e.covariance.expect("noise given");
+    let nees = (d.transpose() * cov.try_inverse().unwrap_or_default() * d)[0];
+    let t = f.truth.last().expect("non-empty");
+    let pos = to_metres(
+        earth,
+        t.lat_rad,
+        t.alt_m,
+        e.corrected_final_lat_rad - t.lat_rad,
+        e.corrected_final_lon_rad - t.lon_rad,
+    );
+    let pc = e.final_position_covariance_m2.expect("noise given");
+    let pv = nalgebra::Vector2::new(pos.0, pos.1);
+    let pos_nees = (pv.transpose() * pc.try_inverse().unwrap_or_default() * pv)[0];
+    let unit = |i: usize| if i < 3 { DEG_PER_H } else { MICRO_G };
+    let s = e.sigma().expect("noise given");
+    Trial {
+        err: std::array::from_fn(|i| d[i] / unit(i)),
+        sigma: std::array::from_fn(|i| s[i] / unit(i)),
+        nees,
+        pos,
+        pos_sigma: e.final_position_sigma_m().expect("noise given"),
+        pos_nees,
+        final_park_s: e.rest.last.duration_s(),
+    }
+}
+
+/// Runs `flights` noisy flights of `profile` (seeds `first_seed..`) on all cores.
+pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> NoiseStudy {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .max(1);
+    let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
+    let trials: Vec<Trial> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|lane| {
+                let mine: Vec<u64> = seeds.iter().copied().skip(lane).step_by(threads).collect();
+                s.spawn(move || {
+                    mine.into_iter()
+                        .map(|seed| trial(profile, seed))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    let n = trials.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&Trial) -> f64| trials.iter().map(f).sum::<f64>() / n;
+    let rms =
+        |f: &dyn Fn(&Trial) -> f64| (trials.iter().map(|t| f(t).powi(2)).sum::<f64>() / n).sqrt();
+    let mean_nees = mean(&|t| t.nees);
+    let mean_position_nees = mean(&|t| t.pos_nees);
+    let band5 = 3.0 * (10.0 / n).sqrt();
+    let band2 = 3.0 * (4.0 / n).sqrt();
+    let mut md = String::new();
+    let _ = writeln!(md, "# Noise Monte Carlo\n");
+    let _ = writeln!(
+        md,
+        "{} flights of `{}` (route seed {}, final park {:.0} s after trimming), navigation-class noise (ARW {} °/√h, VRW {} µg/√Hz) and turn-on repeatability ({} °/h, {} µg), biases of Table 1 set 1; iterated estimator with the class's noise levels. Noise seeds {}..={}. Generated by `recal experiment noise`.\n",
+        trials.len(),
+        profile.name,
+        profile.seed,
+        mean(&|t| t.final_park_s),
+        NAVIGATION.arw_deg_sqrt_h,
+        NAVIGATION.vrw_ug_sqrt_hz,
+        NAVIGATION.repeatability_gyro_deg_h,
+        NAVIGATION.repeatability_accel_ug,
+        first_seed,
+        first_seed + flights as u64 - 1
+    );
+    let _ = writeln!(md, "| quantity | RMS error | mean predicted σ |");
+    let _ = writeln!(md, "|---|---|---|");
+    for (i, name) in [
+        "gyro X [°/h]",
+        "gyro Y [°/h]",
+        "gyro Z [°/h]",
+        "accel X [µg]",
+        "accel Z [µg]",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let _ = writeln!(
+            md,
+            "| {name} | {:.4} | {:.4} |",
+            rms(&|t| t.err[i]),
+            mean(&|t| t.sigma[i])
+        );
+    }
+    let _ = writeln!(
+        md,
+        "| final position north [m] | {:.0} | {:.0} |",
+        rms(&|t| t.pos.0),
+        mean(&|t| t.pos_sigma[0])
+    );
+    let _ = writeln!(
+        md,
+        "| final position east [m] | {:.0} | {:.0} |",
+        rms(&|t| t.pos.1),
+        mean(&|t| t.pos_sigma[1])
+    );
+    let _ = writeln!(
+        md,
+        "\nMean NEES of ε̂: {mean_nees:.2} (χ²₅ expectation 5, 99.7 % band ± {band5:.2}); of the corrected final position: {mean_position_nees:.2} (χ²₂: 2 ± {band2:.2})."
+    );
+    NoiseStudy {
+        report: Report {
+            name: "noise".into(),
+            markdown: md,
+            files: Vec::new(),
+        },
+        mean_nees,
+        mean_position_nees,
+        flights: trials.len(),
+    }
+}

@@ -1,0 +1,220 @@
+//! Minimal, dependency-free SVG line charts for the experiment reports (and later the
+//! dashboard): axes with round ticks, a legend, a title and a text alternative.
+
+use std::fmt::Write;
+
+/// One line of a chart.
+#[derive(Clone, Debug)]
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: &'static str,
+    pub dashed: bool,
+}
+
+/// Colours that stay distinct in print and for common colour-vision deficiencies.
+pub const PALETTE: [&str; 6] = [
+    "#1f4e9c", "#d1495b", "#2a9d8f", "#e9a03b", "#6a4c93", "#444444",
+];
+
+/// Round tick positions covering [lo, hi].
+pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
+    if hi.is_nan() || lo.is_nan() || hi <= lo {
+        return vec![lo];
+    }
+    let raw = (hi - lo) / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let mut t = (lo / step).ceil() * step;
+    let mut out = Vec::new();
+    while t <= hi + step * 1e-9 {
+        out.push(if t.abs() < step * 1e-9 { 0.0 } else { t });
+        t += step;
+    }
+    out
+}
+
+fn label(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{v:.1e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// A line chart as a standalone SVG document.
+pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
+    let (w, h) = (820.0, 380.0);
+    let (left, right, top, bottom) = (80.0, 20.0, 40.0, 50.0);
+    let all = series.iter().flat_map(|s| s.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in all {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 > x1 {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if y1 - y0 < 1e-300 {
+        y0 -= 1.0;
+        y1 += 1.0;
+    }
+    let pad = 0.05 * (y1 - y0);
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let sx = |x: f64| left + (x - x0) / (x1 - x0).max(1e-300) * (w - left - right);
+    let sy = |y: f64| top + (y1 - y) / (y1 - y0) * (h - top - bottom);
+    let mut s = String::new();
+    let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-labelledby="t d" font-family="sans-serif" font-size="12">
+<title id="t">{}</title><desc id="d">{} against {}: {}</desc>
+<rect width="{w}" height="{h}" fill="white"/>
+<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>
+"#,
+        escape(title),
+        escape(y_label),
+        escape(x_label),
+        escape(&names.join(", ")),
+        w / 2.0,
+        escape(title)
+    );
+    for t in ticks(x0, x1, 8) {
+        let x = sx(t);
+        let _ = writeln!(
+            s,
+            r##"<line x1="{x:.1}" y1="{top}" x2="{x:.1}" y2="{:.1}" stroke="#e5e5e5"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+            h - bottom,
+            h - bottom + 16.0,
+            label(t)
+        );
+    }
+    for t in ticks(y0, y1, 6) {
+        let y = sy(t);
+        let _ = writeln!(
+            s,
+            r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#e5e5e5"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
+            w - right,
+            left - 6.0,
+            y + 4.0,
+            label(t)
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<rect x="{left}" y="{top}" width="{:.1}" height="{:.1}" fill="none" stroke="#888"/>"##,
+        w - left - right,
+        h - top - bottom
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+        (left + w - right) / 2.0,
+        h - 10.0,
+        escape(x_label)
+    );
+    let _ = writeln!(
+        s,
+        r#"<text transform="translate(16 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"#,
+        (top + h - bottom) / 2.0,
+        escape(y_label)
+    );
+    for (i, ser) in series.iter().enumerate() {
+        let mut d = String::new();
+        for (j, &(x, y)) in ser
+            .points
+            .iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .enumerate()
+        {
+            let _ = write!(
+                d,
+                "{}{:.1},{:.1}",
+                if j == 0 { "M" } else { "L" },
+                sx(x),
+                sy(y)
+            );
+        }
+        let dash = if ser.dashed {
+            r#" stroke-dasharray="6 4""#
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            s,
+            r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.6"{dash}><title>{}</title></path>"#,
+            ser.color,
+            escape(&ser.name)
+        );
+        let ly = top + 14.0 + 16.0 * i as f64;
+        let _ = writeln!(
+            s,
+            r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{}</text>"#,
+            left + 10.0,
+            left + 34.0,
+            ser.color,
+            left + 40.0,
+            ly + 4.0,
+            escape(&ser.name)
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        assert_eq!(ticks(0.0, 10.0, 5), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        let t = ticks(-0.013, 0.042, 6);
+        assert!(t[0] >= -0.013 && *t.last().unwrap() <= 0.042 && t.len() >= 4);
+    }
+
+    #[test]
+    fn a_chart_is_an_accessible_svg_with_every_series() {
+        let s = line_chart(
+            "lat error",
+            "time [h]",
+            "error [m]",
+            &[
+                Series {
+                    name: "actual".into(),
+                    points: vec![(0.0, 0.0), (1.0, 5.0)],
+                    color: PALETTE[0],
+                    dashed: false,
+                },
+                Series {
+                    name: "model <F>".into(),
+                    points: vec![(0.0, 0.0), (1.0, 4.0)],
+                    color: PALETTE[1],
+                    dashed: true,
+                },
+            ],
+        );
+        assert!(s.starts_with("<svg") && s.contains("<title id=\"t\">lat error</title>"));
+        assert!(s.contains("model &lt;F&gt;") && s.matches("<path").count() == 2);
+    }
+}
