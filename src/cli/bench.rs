@@ -3,6 +3,7 @@
 //! CSV, zstd-compressed CSV and binary.
 
 use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, Row, read_log};
+use crate::nav::estimator::{CalibrationOptions, Variant, calibrate};
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sins::{self, Start};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
@@ -126,10 +127,47 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
             decoded as f64 / 1e6 / t.as_secs_f64()
         )?;
     }
-    writeln!(
-        o,
-        "zstd-3 size of the CSV: {:.1} MB",
-        zst.len() as f64 / 1e6
-    )?;
+    writeln!(o, "zstd-3 size of the CSV: {:.1} MB", zst.len() as f64 / 1e6)?;
+    bench_calibrate(&mut o, runs)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The estimator on a 5 h flight with set 10: both variants, parse excluded and included.
+fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
+    let cfg = SimConfig {
+        sensors: crate::experiments::biases("table2:10"),
+        ..SimConfig::default()
+    };
+    let flight = simulate(&cfg);
+    let view = crate::nav::estimator::Flight {
+        samples: &flight.samples,
+        initial_lat_rad: flight.start_lat_deg.to_radians(),
+        initial_lon_rad: flight.start_lon_deg.to_radians(),
+        earth: cfg.earth,
+    };
+    for variant in [Variant::Iterated, Variant::Paper] {
+        let opts = CalibrationOptions { variant, ..Default::default() };
+        let mut iterations = 0;
+        let t = median(runs.min(3), || {
+            iterations = calibrate(&view, &opts).map(|e| e.iterations).unwrap_or(0);
+        });
+        let goal = if variant == Variant::Iterated { " (goal ≤ 1 s)" } else { "" };
+        writeln!(
+            o,
+            "calibrate {:<8} ({iterations} iteration(s)), parse excluded: {:.3} s{goal}",
+            variant.name(),
+            t.as_secs_f64()
+        )?;
+    }
+    let csv = encode(&flight, LogFormat::Csv)?;
+    let bin = encode(&flight, LogFormat::Binary)?;
+    for (name, bytes) in [("CSV", &csv), ("binary", &bin)] {
+        let t = median(runs.min(3), || {
+            if let Ok(log) = read_log(bytes.as_slice(), ReadOptions::default()) {
+                std::hint::black_box(crate::calibrate(&log, &CalibrationOptions::default()).ok());
+            }
+        });
+        writeln!(o, "calibrate iterated, parse of the {name} log included: {:.3} s", t.as_secs_f64())?;
+    }
+    Ok(())
 }
