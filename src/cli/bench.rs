@@ -127,7 +127,11 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
             decoded as f64 / 1e6 / t.as_secs_f64()
         )?;
     }
-    writeln!(o, "zstd-3 size of the CSV: {:.1} MB", zst.len() as f64 / 1e6)?;
+    writeln!(
+        o,
+        "zstd-3 size of the CSV: {:.1} MB",
+        zst.len() as f64 / 1e6
+    )?;
     bench_calibrate(&mut o, runs)?;
     Ok(ExitCode::SUCCESS)
 }
@@ -146,12 +150,19 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
         earth: cfg.earth,
     };
     for variant in [Variant::Iterated, Variant::Paper] {
-        let opts = CalibrationOptions { variant, ..Default::default() };
+        let opts = CalibrationOptions {
+            variant,
+            ..Default::default()
+        };
         let mut iterations = 0;
         let t = median(runs.min(3), || {
             iterations = calibrate(&view, &opts).map(|e| e.iterations).unwrap_or(0);
         });
-        let goal = if variant == Variant::Iterated { " (goal ≤ 1 s)" } else { "" };
+        let goal = if variant == Variant::Iterated {
+            " (goal ≤ 1 s)"
+        } else {
+            ""
+        };
         writeln!(
             o,
             "calibrate {:<8} ({iterations} iteration(s)), parse excluded: {:.3} s{goal}",
@@ -167,7 +178,11 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
                 std::hint::black_box(crate::calibrate(&log, &CalibrationOptions::default()).ok());
             }
         });
-        writeln!(o, "calibrate iterated, parse of the {name} log included: {:.3} s", t.as_secs_f64())?;
+        writeln!(
+            o,
+            "calibrate iterated, parse of the {name} log included: {:.3} s",
+            t.as_secs_f64()
+        )?;
     }
     Ok(())
 }
