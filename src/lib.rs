@@ -30,3 +30,5 @@ pub fn calibrate(
     nav::estimator::calibrate(&flight_of(log), options)
 }
 pub mod experiments;
+pub mod service;
+pub mod store;

@@ -1,0 +1,111 @@
+//! The content-addressed log store: uploads are written to a temp file, fsynced, renamed to
+//! `logs/<sha256>` and the directory fsynced — only then is a flight acknowledged.
+
+use sha2::{Digest, Sha256};
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+/// Where raw logs live.
+#[derive(Clone, Debug)]
+pub struct LogStore {
+    dir: PathBuf,
+    tmp: PathBuf,
+}
+
+impl LogStore {
+    /// Opens (creating) `data/logs` and `data/tmp`; leftovers of a crash in `tmp` are removed.
+    pub fn open(data_dir: &Path) -> io::Result<Self> {
+        let dir = data_dir.join("logs");
+        let tmp = data_dir.join("tmp");
+        fs::create_dir_all(&dir)?;
+        fs::create_dir_all(&tmp)?;
+        for e in fs::read_dir(&tmp)? {
+            let e = e?;
+            if e.file_type()?.is_file() {
+                fs::remove_file(e.path())?;
+            }
+        }
+        Ok(Self { dir, tmp })
+    }
+
+    pub fn path_of(&self, sha256: &str) -> PathBuf {
+        self.dir.join(sha256)
+    }
+
+    pub fn logs_dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// A new temp file for an upload.
+    pub fn temp(&self) -> io::Result<TempLog> {
+        let path = self.tmp.join(format!("upload-{}", uuid::Uuid::now_v7()));
+        let file = File::create(&path)?;
+        Ok(TempLog {
+            path,
+            file: Some(io::BufWriter::with_capacity(1 << 20, file)),
+            hasher: Sha256::new(),
+            size: 0,
+        })
+    }
+}
+
+/// An upload being written; removed on drop unless committed.
+pub struct TempLog {
+    path: PathBuf,
+    file: Option<io::BufWriter<File>>,
+    hasher: Sha256,
+    size: u64,
+}
+
+impl TempLog {
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+
+    /// Flushes, fsyncs, renames into the store under its hash and fsyncs the directory.
+    /// Returns `(sha256, size)`.
+    pub fn commit(mut self, store: &LogStore) -> io::Result<(String, u64)> {
+        let file = self
+            .file
+            .take()
+            .ok_or_else(|| io::Error::other("already committed"))?;
+        let file = file.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        drop(file);
+        crate::service::crash::point("after-temp-fsync");
+        let sha = hex::encode(std::mem::take(&mut self.hasher).finalize());
+        let dest = store.path_of(&sha);
+        fs::rename(&self.path, &dest)?;
+        crate::service::crash::point("after-rename");
+        File::open(&store.dir)?.sync_all()?;
+        Ok((sha, self.size))
+    }
+}
+
+impl Write for TempLog {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let f = self
+            .file
+            .as_mut()
+            .ok_or_else(|| io::Error::other("committed"))?;
+        let n = f.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.size += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        match self.file.as_mut() {
+            Some(f) => f.flush(),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for TempLog {
+    fn drop(&mut self) {
+        if self.file.is_some() {
+            let _ = fs::remove_file(&self.path);
+        }
+    }
+}

@@ -1,0 +1,282 @@
+//! Storage: the calibration database behind one trait (one implementation per backend —
+//! SQLite now, PostgreSQL later) and the content-addressed log file store.
+//!
+//! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
+//! in the service.
+
+pub mod logs;
+pub mod sqlite;
+
+use async_trait::async_trait;
+
+/// Errors of the storage layer.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("not found: {0}")]
+    NotFound(String),
+    #[error("conflict: {0}")]
+    Conflict(String),
+    #[error("database error: {0}")]
+    Database(#[from] sqlx::Error),
+    #[error("migration error: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("stored data is inconsistent: {0}")]
+    Corrupt(String),
+}
+
+pub type StoreResult<T> = Result<T, StoreError>;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Aircraft {
+    pub id: i64,
+    pub registration: String,
+    pub aircraft_type: String,
+    pub created_at: String,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Unit {
+    pub id: i64,
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub limit_gyro_deg_h: f64,
+    pub limit_accel_ug: f64,
+    pub created_at: String,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewUnit {
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub limit_gyro_deg_h: f64,
+    pub limit_accel_ug: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Installation {
+    pub id: i64,
+    pub unit_serial: String,
+    pub aircraft_registration: String,
+    pub position: i64,
+    pub installed_at: String,
+    pub removed_at: Option<String>,
+}
+
+/// Flight status: `queued → processing → done | rejected | failed`.
+pub const STATUSES: [&str; 5] = ["queued", "processing", "done", "rejected", "failed"];
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flight {
+    pub id: String,
+    pub unit_serial: String,
+    pub aircraft_registration: Option<String>,
+    pub started_at: String,
+    pub unit_hour_meter_h: Option<f64>,
+    pub compensation_version: Option<i64>,
+    pub samples_sha256: String,
+    pub log_sha256: String,
+    pub log_size_bytes: i64,
+    pub sample_count: i64,
+    pub duration_s: f64,
+    pub sample_kind: String,
+    pub earth_model: String,
+    pub status: String,
+    pub problem_type: Option<String>,
+    pub reason: Option<String>,
+    pub attempts: i64,
+    pub overlaps_flight_id: Option<String>,
+    pub received_at: String,
+    pub updated_at: String,
+}
+
+/// What an upload adds (identity: unit, started_at, samples_sha256).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewFlight {
+    pub unit_id: i64,
+    pub aircraft_registration: Option<String>,
+    pub started_at: String,
+    pub unit_hour_meter_h: Option<f64>,
+    pub compensation_version: Option<i64>,
+    pub samples_sha256: String,
+    pub log_sha256: String,
+    pub log_size_bytes: i64,
+    pub sample_count: i64,
+    pub duration_s: f64,
+    pub sample_kind: String,
+    pub earth_model: String,
+}
+
+/// An insert either created the flight or found the same one already there.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Inserted {
+    New(Flight),
+    Existing(Flight),
+}
+
+/// The stored estimate of a flight: key columns plus the full served JSON.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewEstimate {
+    pub variant: String,
+    pub gyro_rad_s: [f64; 3],
+    pub accel_x_m_s2: f64,
+    pub accel_z_m_s2: f64,
+    pub final_position_error_m: [f64; 2],
+    pub corrected_final_deg: [f64; 2],
+    pub condition_number: f64,
+    pub iterations: i64,
+    pub initial_rest_s: f64,
+    pub final_rest_s: f64,
+    pub verdict: String,
+    pub estimate_json: String,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompensationSet {
+    pub id: i64,
+    pub unit_serial: String,
+    pub version: i64,
+    pub status: String,
+    pub gyro_deg_h: [f64; 3],
+    pub accel_ug: [f64; 3],
+    pub source: String,
+    pub method: String,
+    pub source_flight_id: Option<String>,
+    pub content_sha256: String,
+    pub proposed_by: String,
+    pub proposed_at: String,
+    pub published_by: Option<String>,
+    pub published_at: Option<String>,
+    pub work_order: Option<String>,
+    pub note: Option<String>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewCompensation {
+    pub unit_id: i64,
+    pub gyro_deg_h: [f64; 3],
+    pub accel_ug: [f64; 3],
+    pub source: String,
+    pub method: String,
+    pub source_flight_id: Option<String>,
+    pub proposed_by: String,
+    pub note: Option<String>,
+}
+
+/// The calibration database.
+#[async_trait]
+pub trait Store: Send + Sync + 'static {
+    async fn ping(&self) -> StoreResult<()>;
+
+    async fn create_aircraft(
+        &self,
+        registration: &str,
+        aircraft_type: &str,
+    ) -> StoreResult<Aircraft>;
+    async fn list_aircraft(&self) -> StoreResult<Vec<Aircraft>>;
+    async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>>;
+
+    async fn create_unit(&self, unit: &NewUnit) -> StoreResult<Unit>;
+    async fn list_units(&self) -> StoreResult<Vec<Unit>>;
+    async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>>;
+
+    /// The unit's active installation.
+    async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>>;
+    async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>>;
+    /// Ends the active installation (if any) and, with `Some((aircraft, position))`, starts a
+    /// new one. `Conflict` when the position is taken.
+    async fn install(
+        &self,
+        unit_id: i64,
+        target: Option<(i64, i64)>,
+    ) -> StoreResult<Option<Installation>>;
+
+    async fn insert_flight(&self, flight: &NewFlight) -> StoreResult<Inserted>;
+    async fn get_flight(&self, id: &str) -> StoreResult<Option<Flight>>;
+    /// Newest first; `before` is the `(started_at, id)` cursor of the last row of the previous page.
+    async fn list_flights(
+        &self,
+        unit_id: i64,
+        limit: i64,
+        before: Option<(String, String)>,
+    ) -> StoreResult<Vec<Flight>>;
+    async fn estimate_json(&self, flight_id: &str) -> StoreResult<Option<String>>;
+    /// Flights queued or processing.
+    async fn queue_depth(&self) -> StoreResult<i64>;
+    /// Count per status.
+    async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>>;
+    /// At start: flights left `processing` by a crash go back to `queued` (not an attempt).
+    async fn requeue_processing(&self) -> StoreResult<u64>;
+    /// Claims the oldest queued flight (status → processing).
+    async fn claim_next(&self) -> StoreResult<Option<Flight>>;
+    async fn finish_done(&self, flight_id: &str, estimate: &NewEstimate) -> StoreResult<()>;
+    async fn finish_rejected(
+        &self,
+        flight_id: &str,
+        problem_type: &str,
+        reason: &str,
+    ) -> StoreResult<()>;
+    /// An error of the core or of storage: counts an attempt; `failed` after `max_attempts`.
+    async fn record_failure(
+        &self,
+        flight_id: &str,
+        reason: &str,
+        max_attempts: i64,
+    ) -> StoreResult<String>;
+
+    async fn propose_compensation(&self, set: &NewCompensation) -> StoreResult<CompensationSet>;
+    /// proposed → published; the previous published set becomes superseded.
+    async fn publish_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+    ) -> StoreResult<CompensationSet>;
+    /// Publishes a new, higher version with the previous good values (or zeros) and marks
+    /// `version` revoked.
+    async fn revoke_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet>;
+    async fn compensation_history(&self, unit_id: i64) -> StoreResult<Vec<CompensationSet>>;
+    async fn compensation_version(
+        &self,
+        unit_id: i64,
+        version: i64,
+    ) -> StoreResult<Option<CompensationSet>>;
+    async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
+    async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>>;
+}
+
+/// RFC 3339 UTC now, at millisecond resolution.
+pub fn now_rfc3339() -> String {
+    let t = time::OffsetDateTime::now_utc();
+    let t = t
+        .replace_nanosecond(t.millisecond() as u32 * 1_000_000)
+        .unwrap_or(t);
+    t.format(&time::format_description::well_known::Rfc3339)
+        .unwrap_or_default()
+}
+
+/// The content hash of a compensation set's values (hex SHA-256 over their f64 bits, LE).
+pub fn compensation_sha256(
+    serial: &str,
+    version: i64,
+    gyro_deg_h: &[f64; 3],
+    accel_ug: &[f64; 3],
+) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(serial.as_bytes());
+    h.update(version.to_le_bytes());
+    for v in gyro_deg_h.iter().chain(accel_ug) {
+        h.update(v.to_le_bytes());
+    }
+    hex::encode(h.finalize())
+}

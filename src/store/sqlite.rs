@@ -1,0 +1,809 @@
+//! The SQLite implementation of [`Store`]: WAL, `synchronous=FULL`, foreign keys, busy
+//! timeout; migrations from `migrations/` applied at open; compile-time-checked queries
+//! (offline data in `.sqlx/`).
+
+use super::*;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Row, SqlitePool};
+use std::str::FromStr;
+use std::time::Duration;
+
+/// The embedded migrations.
+pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+pub struct SqliteStore {
+    pool: SqlitePool,
+}
+
+impl SqliteStore {
+    /// Opens (creating) the database at `url` and applies the migrations.
+    pub async fn open(url: &str) -> StoreResult<Self> {
+        let opts = SqliteConnectOptions::from_str(url)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Full)
+            .foreign_keys(true)
+            .busy_timeout(Duration::from_secs(10));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(opts)
+            .await?;
+        MIGRATOR.run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    pub fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// `PRAGMA integrity_check` (crash tests).
+    pub async fn integrity_check(&self) -> StoreResult<String> {
+        let row = sqlx::query("PRAGMA integrity_check")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(row.try_get::<String, _>(0)?)
+    }
+
+    /// Hashes of every log a flight refers to (orphan cleanup at start).
+    pub async fn referenced_logs(&self) -> StoreResult<Vec<String>> {
+        let rows = sqlx::query!("SELECT DISTINCT log_sha256 FROM flights")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(|r| r.log_sha256).collect())
+    }
+}
+
+fn is_unique_violation(e: &sqlx::Error) -> bool {
+    matches!(e, sqlx::Error::Database(d) if d.is_unique_violation())
+}
+
+/// Row shape of the flight queries (flights joined with their unit's serial).
+#[derive(sqlx::FromRow)]
+struct FlightRow {
+    id: String,
+    unit_serial: String,
+    aircraft_registration: Option<String>,
+    started_at: String,
+    unit_hour_meter_h: Option<f64>,
+    compensation_version: Option<i64>,
+    samples_sha256: String,
+    log_sha256: String,
+    log_size_bytes: i64,
+    sample_count: i64,
+    duration_s: f64,
+    sample_kind: String,
+    earth_model: String,
+    status: String,
+    problem_type: Option<String>,
+    reason: Option<String>,
+    attempts: i64,
+    overlaps_flight_id: Option<String>,
+    received_at: String,
+    updated_at: String,
+}
+
+impl From<FlightRow> for Flight {
+    fn from(r: FlightRow) -> Self {
+        Flight {
+            id: r.id,
+            unit_serial: r.unit_serial,
+            aircraft_registration: r.aircraft_registration,
+            started_at: r.started_at,
+            unit_hour_meter_h: r.unit_hour_meter_h,
+            compensation_version: r.compensation_version,
+            samples_sha256: r.samples_sha256,
+            log_sha256: r.log_sha256,
+            log_size_bytes: r.log_size_bytes,
+            sample_count: r.sample_count,
+            duration_s: r.duration_s,
+            sample_kind: r.sample_kind,
+            earth_model: r.earth_model,
+            status: r.status,
+            problem_type: r.problem_type,
+            reason: r.reason,
+            attempts: r.attempts,
+            overlaps_flight_id: r.overlaps_flight_id,
+            received_at: r.received_at,
+            updated_at: r.updated_at,
+        }
+    }
+}
+
+#[derive(sqlx::FromRow)]
+struct CompRow {
+    id: i64,
+    unit_serial: String,
+    version: i64,
+    status: String,
+    gyro_x_deg_h: f64,
+    gyro_y_deg_h: f64,
+    gyro_z_deg_h: f64,
+    accel_x_ug: f64,
+    accel_y_ug: f64,
+    accel_z_ug: f64,
+    source: String,
+    method: String,
+    source_flight_id: Option<String>,
+    content_sha256: String,
+    proposed_by: String,
+    proposed_at: String,
+    published_by: Option<String>,
+    published_at: Option<String>,
+    work_order: Option<String>,
+    note: Option<String>,
+}
+
+impl From<CompRow> for CompensationSet {
+    fn from(r: CompRow) -> Self {
+        CompensationSet {
+            id: r.id,
+            unit_serial: r.unit_serial,
+            version: r.version,
+            status: r.status,
+            gyro_deg_h: [r.gyro_x_deg_h, r.gyro_y_deg_h, r.gyro_z_deg_h],
+            accel_ug: [r.accel_x_ug, r.accel_y_ug, r.accel_z_ug],
+            source: r.source,
+            method: r.method,
+            source_flight_id: r.source_flight_id,
+            content_sha256: r.content_sha256,
+            proposed_by: r.proposed_by,
+            proposed_at: r.proposed_at,
+            published_by: r.published_by,
+            published_at: r.published_at,
+            work_order: r.work_order,
+            note: r.note,
+        }
+    }
+}
+
+impl SqliteStore {
+    async fn flight_by_id(&self, id: &str) -> StoreResult<Option<Flight>> {
+        let row = sqlx::query_as!(FlightRow, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(Flight::from))
+    }
+
+    async fn serial_of(&self, unit_id: i64) -> StoreResult<String> {
+        let r = sqlx::query!("SELECT serial FROM units WHERE id = ?", unit_id)
+            .fetch_optional(&self.pool)
+            .await?;
+        r.map(|r| r.serial)
+            .ok_or_else(|| StoreError::NotFound(format!("unit {unit_id}")))
+    }
+}
+
+#[async_trait]
+impl Store for SqliteStore {
+    async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    async fn create_aircraft(
+        &self,
+        registration: &str,
+        aircraft_type: &str,
+    ) -> StoreResult<Aircraft> {
+        let now = now_rfc3339();
+        let r = sqlx::query!(
+            "INSERT INTO aircraft (registration, aircraft_type, created_at) VALUES (?, ?, ?) RETURNING id",
+            registration,
+            aircraft_type,
+            now
+        )
+        .fetch_one(&self.pool)
+        .await
+        .map_err(|e| {
+            if is_unique_violation(&e) {
+                StoreError::Conflict(format!("aircraft {registration} is already registered"))
+            } else {
+                e.into()
+            }
+        })?;
+        Ok(Aircraft {
+            id: r.id,
+            registration: registration.into(),
+            aircraft_type: aircraft_type.into(),
+            created_at: now,
+        })
+    }
+
+    async fn list_aircraft(&self) -> StoreResult<Vec<Aircraft>> {
+        Ok(sqlx::query_as!(
+            Aircraft,
+            "SELECT id, registration, aircraft_type, created_at FROM aircraft ORDER BY registration"
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>> {
+        Ok(sqlx::query_as!(
+            Aircraft,
+            "SELECT id, registration, aircraft_type, created_at FROM aircraft WHERE registration = ?",
+            registration
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    async fn create_unit(&self, u: &NewUnit) -> StoreResult<Unit> {
+        let now = now_rfc3339();
+        let r = sqlx::query!(
+            "INSERT INTO units (serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at) \
+             VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+            u.serial,
+            u.part_number,
+            u.sensor_class,
+            u.limit_gyro_deg_h,
+            u.limit_accel_ug,
+            now
+        )
+        .fetch_one(&self.pool)
+        .await
+        .map_err(|e| {
+            if is_unique_violation(&e) {
+                StoreError::Conflict(format!("unit {} is already registered", u.serial))
+            } else {
+                e.into()
+            }
+        })?;
+        Ok(Unit {
+            id: r.id,
+            serial: u.serial.clone(),
+            part_number: u.part_number.clone(),
+            sensor_class: u.sensor_class.clone(),
+            limit_gyro_deg_h: u.limit_gyro_deg_h,
+            limit_accel_ug: u.limit_accel_ug,
+            created_at: now,
+        })
+    }
+
+    async fn list_units(&self) -> StoreResult<Vec<Unit>> {
+        Ok(sqlx::query_as!(
+            Unit,
+            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units ORDER BY serial"
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>> {
+        Ok(sqlx::query_as!(
+            Unit,
+            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units WHERE serial = ?",
+            serial
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>> {
+        Ok(sqlx::query_as!(
+            Installation,
+            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
+             WHERE i.unit_id = ? AND i.removed_at IS NULL",
+            unit_id
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>> {
+        Ok(sqlx::query_as!(
+            Installation,
+            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
+             WHERE i.unit_id = ? ORDER BY i.installed_at DESC, i.id DESC",
+            unit_id
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn install(
+        &self,
+        unit_id: i64,
+        target: Option<(i64, i64)>,
+    ) -> StoreResult<Option<Installation>> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin().await?;
+        sqlx::query!(
+            "UPDATE installations SET removed_at = ? WHERE unit_id = ? AND removed_at IS NULL",
+            now,
+            unit_id
+        )
+        .execute(&mut *tx)
+        .await?;
+        if let Some((aircraft_id, position)) = target {
+            sqlx::query!(
+                "INSERT INTO installations (unit_id, aircraft_id, position, installed_at) VALUES (?, ?, ?, ?)",
+                unit_id,
+                aircraft_id,
+                position,
+                now
+            )
+            .execute(&mut *tx)
+            .await
+            .map_err(|e| {
+                if is_unique_violation(&e) {
+                    StoreError::Conflict(format!("position {position} of that aircraft holds another unit"))
+                } else {
+                    e.into()
+                }
+            })?;
+        }
+        tx.commit().await?;
+        self.current_installation(unit_id).await
+    }
+
+    async fn insert_flight(&self, f: &NewFlight) -> StoreResult<Inserted> {
+        let id = uuid::Uuid::now_v7().to_string();
+        let now = now_rfc3339();
+        let end_s = f.duration_s;
+        let mut tx = self.pool.begin().await?;
+        // A different log of the same unit whose time span overlaps this one is flagged.
+        let overlap = sqlx::query!(
+            "SELECT id FROM flights WHERE unit_id = ? AND samples_sha256 != ? \
+             AND julianday(started_at) < julianday(?) + (? / 86400.0) \
+             AND julianday(?) < julianday(started_at) + (duration_s / 86400.0) LIMIT 1",
+            f.unit_id,
+            f.samples_sha256,
+            f.started_at,
+            end_s,
+            f.started_at
+        )
+        .fetch_optional(&mut *tx)
+        .await?
+        .map(|r| r.id);
+        let inserted = sqlx::query!(
+            "INSERT INTO flights (id, unit_id, aircraft_registration, started_at, unit_hour_meter_h, compensation_version, \
+             samples_sha256, log_sha256, log_size_bytes, sample_count, duration_s, sample_kind, earth_model, status, \
+             attempts, overlaps_flight_id, received_at, updated_at) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'queued', 0, ?, ?, ?) \
+             ON CONFLICT (unit_id, started_at, samples_sha256) DO NOTHING",
+            id,
+            f.unit_id,
+            f.aircraft_registration,
+            f.started_at,
+            f.unit_hour_meter_h,
+            f.compensation_version,
+            f.samples_sha256,
+            f.log_sha256,
+            f.log_size_bytes,
+            f.sample_count,
+            f.duration_s,
+            f.sample_kind,
+            f.earth_model,
+            overlap,
+            now,
+            now
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        crate::service::crash::point("before-commit");
+        tx.commit().await?;
+        crate::service::crash::point("after-commit");
+        if inserted == 1 {
+            let row = self.flight_by_id(&id).await?;
+            return row
+                .map(Inserted::New)
+                .ok_or_else(|| StoreError::Corrupt("flight vanished".into()));
+        }
+        let existing = sqlx::query!(
+            "SELECT id FROM flights WHERE unit_id = ? AND started_at = ? AND samples_sha256 = ?",
+            f.unit_id,
+            f.started_at,
+            f.samples_sha256
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        let row = self.flight_by_id(&existing.id).await?;
+        row.map(Inserted::Existing)
+            .ok_or_else(|| StoreError::Corrupt("flight vanished".into()))
+    }
+
+    async fn get_flight(&self, id: &str) -> StoreResult<Option<Flight>> {
+        self.flight_by_id(id).await
+    }
+
+    async fn list_flights(
+        &self,
+        unit_id: i64,
+        limit: i64,
+        before: Option<(String, String)>,
+    ) -> StoreResult<Vec<Flight>> {
+        let rows = match before {
+            None => {
+                sqlx::query_as!(
+                    FlightRow,
+                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                    unit_id,
+                    limit
+                )
+                .fetch_all(&self.pool)
+                .await?
+            }
+            Some((started_at, id)) => {
+                sqlx::query_as!(
+                    FlightRow,
+                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                    unit_id,
+                    started_at,
+                    started_at,
+                    id,
+                    limit
+                )
+                .fetch_all(&self.pool)
+                .await?
+            }
+        };
+        Ok(rows.into_iter().map(Flight::from).collect())
+    }
+
+    async fn estimate_json(&self, flight_id: &str) -> StoreResult<Option<String>> {
+        let r = sqlx::query!(
+            "SELECT estimate_json FROM estimates WHERE flight_id = ?",
+            flight_id
+        )
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(r.map(|r| r.estimate_json))
+    }
+
+    async fn queue_depth(&self) -> StoreResult<i64> {
+        let r = sqlx::query!(
+            "SELECT COUNT(*) AS n FROM flights WHERE status IN ('queued', 'processing')"
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(r.n)
+    }
+
+    async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>> {
+        let rows = sqlx::query!("SELECT status, COUNT(*) AS n FROM flights GROUP BY status")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(|r| (r.status, r.n)).collect())
+    }
+
+    async fn requeue_processing(&self) -> StoreResult<u64> {
+        let now = now_rfc3339();
+        let r = sqlx::query!(
+            "UPDATE flights SET status = 'queued', updated_at = ? WHERE status = 'processing'",
+            now
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected())
+    }
+
+    async fn claim_next(&self) -> StoreResult<Option<Flight>> {
+        let now = now_rfc3339();
+        let claimed = sqlx::query!(
+            "UPDATE flights SET status = 'processing', updated_at = ? \
+             WHERE id = (SELECT id FROM flights WHERE status = 'queued' ORDER BY received_at, id LIMIT 1) \
+             AND status = 'queued' RETURNING id",
+            now
+        )
+        .fetch_optional(&self.pool)
+        .await?;
+        match claimed {
+            Some(r) => self.flight_by_id(&r.id).await,
+            None => Ok(None),
+        }
+    }
+
+    async fn finish_done(&self, flight_id: &str, e: &NewEstimate) -> StoreResult<()> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin().await?;
+        sqlx::query!(
+            "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
+             final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
+             condition_number, iterations, initial_rest_s, final_rest_s, verdict, estimate_json, created_at) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) \
+             ON CONFLICT (flight_id) DO NOTHING",
+            flight_id,
+            e.variant,
+            e.gyro_rad_s[0],
+            e.gyro_rad_s[1],
+            e.gyro_rad_s[2],
+            e.accel_x_m_s2,
+            e.accel_z_m_s2,
+            e.final_position_error_m[0],
+            e.final_position_error_m[1],
+            e.corrected_final_deg[0],
+            e.corrected_final_deg[1],
+            e.condition_number,
+            e.iterations,
+            e.initial_rest_s,
+            e.final_rest_s,
+            e.verdict,
+            e.estimate_json,
+            now
+        )
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query!(
+            "UPDATE flights SET status = 'done', problem_type = NULL, reason = NULL, updated_at = ? WHERE id = ?",
+            now,
+            flight_id
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn finish_rejected(
+        &self,
+        flight_id: &str,
+        problem_type: &str,
+        reason: &str,
+    ) -> StoreResult<()> {
+        let now = now_rfc3339();
+        sqlx::query!(
+            "UPDATE flights SET status = 'rejected', problem_type = ?, reason = ?, updated_at = ? WHERE id = ?",
+            problem_type,
+            reason,
+            now,
+            flight_id
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn record_failure(
+        &self,
+        flight_id: &str,
+        reason: &str,
+        max_attempts: i64,
+    ) -> StoreResult<String> {
+        let now = now_rfc3339();
+        let r = sqlx::query!(
+            "UPDATE flights SET attempts = attempts + 1, reason = ?, updated_at = ?, \
+             status = CASE WHEN attempts + 1 >= ? THEN 'failed' ELSE 'queued' END \
+             WHERE id = ? RETURNING status",
+            reason,
+            now,
+            max_attempts,
+            flight_id
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(r.status)
+    }
+
+    async fn propose_compensation(&self, c: &NewCompensation) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(c.unit_id).await?;
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin().await?;
+        let next = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
+            c.unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        let hash = compensation_sha256(&serial, next, &c.gyro_deg_h, &c.accel_ug);
+        sqlx::query!(
+            "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
+             accel_x_ug, accel_y_ug, accel_z_ug, source, method, source_flight_id, content_sha256, proposed_by, proposed_at, note) \
+             VALUES (?, ?, 'proposed', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            c.unit_id,
+            next,
+            c.gyro_deg_h[0],
+            c.gyro_deg_h[1],
+            c.gyro_deg_h[2],
+            c.accel_ug[0],
+            c.accel_ug[1],
+            c.accel_ug[2],
+            c.source,
+            c.method,
+            c.source_flight_id,
+            hash,
+            c.proposed_by,
+            now,
+            c.note
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(c.unit_id, next)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+    }
+
+    async fn publish_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+    ) -> StoreResult<CompensationSet> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin().await?;
+        let current = sqlx::query!(
+            "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
+            unit_id,
+            version
+        )
+        .fetch_optional(&mut *tx)
+        .await?
+        .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
+        if current.status != "proposed" {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is {}, only a proposed set can be published",
+                current.status
+            )));
+        }
+        let newest = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND status IN ('published', 'superseded', 'revoked')",
+            unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        if newest > version {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is older than the already published version {newest}; versions only grow"
+            )));
+        }
+        sqlx::query!(
+            "UPDATE compensation_sets SET status = 'superseded' WHERE unit_id = ? AND status = 'published'",
+            unit_id
+        )
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query!(
+            "UPDATE compensation_sets SET status = 'published', published_by = ?, published_at = ?, work_order = ? \
+             WHERE unit_id = ? AND version = ?",
+            by,
+            now,
+            work_order,
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, version)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("published set vanished".into()))
+    }
+
+    async fn revoke_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin().await?;
+        let target = sqlx::query!(
+            "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
+            unit_id,
+            version
+        )
+        .fetch_optional(&mut *tx)
+        .await?
+        .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
+        if target.status != "published" {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is {}, only the published set can be revoked",
+                target.status
+            )));
+        }
+        // The previous good values: the newest set published before this one, else zeros.
+        let prev = sqlx::query!(
+            "SELECT gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, accel_x_ug, accel_y_ug, accel_z_ug, version FROM compensation_sets \
+             WHERE unit_id = ? AND version < ? AND status = 'superseded' ORDER BY version DESC LIMIT 1",
+            unit_id,
+            version
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        let (g, a, from) = match prev {
+            Some(p) => (
+                [p.gyro_x_deg_h, p.gyro_y_deg_h, p.gyro_z_deg_h],
+                [p.accel_x_ug, p.accel_y_ug, p.accel_z_ug],
+                format!("values of version {}", p.version),
+            ),
+            None => (
+                [0.0; 3],
+                [0.0; 3],
+                "zero (no earlier published set)".to_string(),
+            ),
+        };
+        let next = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
+            unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        sqlx::query!(
+            "UPDATE compensation_sets SET status = 'revoked' WHERE unit_id = ? AND version = ?",
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?;
+        let hash = compensation_sha256(&serial, next, &g, &a);
+        let note = format!("revokes version {version}: {reason}; {from}");
+        let source = "revoke".to_string();
+        let method = "previous-good".to_string();
+        sqlx::query!(
+            "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
+             accel_x_ug, accel_y_ug, accel_z_ug, source, method, content_sha256, proposed_by, proposed_at, \
+             published_by, published_at, work_order, note) \
+             VALUES (?, ?, 'published', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            unit_id,
+            next,
+            g[0],
+            g[1],
+            g[2],
+            a[0],
+            a[1],
+            a[2],
+            source,
+            method,
+            hash,
+            by,
+            now,
+            by,
+            now,
+            work_order,
+            note
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, next)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("revocation vanished".into()))
+    }
+
+    async fn compensation_history(&self, unit_id: i64) -> StoreResult<Vec<CompensationSet>> {
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? ORDER BY c.version DESC", unit_id)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(CompensationSet::from).collect())
+    }
+
+    async fn compensation_version(
+        &self,
+        unit_id: i64,
+        version: i64,
+    ) -> StoreResult<Option<CompensationSet>> {
+        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(CompensationSet::from))
+    }
+
+    async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
+        let row = sqlx::query_as!(
+            CompRow,
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+            unit_id
+        )
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(row.map(CompensationSet::from))
+    }
+
+    async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(CompensationSet::from).collect())
+    }
+}
