@@ -6,8 +6,9 @@ use crate::log::LogHeader;
 use crate::nav::estimator::{Estimate, Variant, Verdict};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Xyz {
     pub x: f64,
     pub y: f64,
@@ -24,46 +25,46 @@ impl From<[f64; 3]> for Xyz {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Xz {
     pub x: f64,
     pub z: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct NorthEast {
     pub north: f64,
     pub east: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct LatLon {
     pub lat: f64,
     pub lon: f64,
 }
 
 /// One-sigma uncertainties, in boundary units.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Sigma {
     pub gyro_drift_deg_h: Xyz,
     pub accel_bias_ug: Xz,
     pub final_position_error_m: NorthEast,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RestWindowsS {
     pub initial: [f64; 2],
     #[serde(rename = "final")]
     pub last: [f64; 2],
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StepJson {
     pub gyro_max_deg_h: f64,
     pub accel_max_ug: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct QualityJson {
     /// `accepted` or `suspect`.
     pub verdict: String,
@@ -71,21 +72,21 @@ pub struct QualityJson {
 }
 
 /// A full bias set (the a-priori compensation).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct BiasSetJson {
     pub gyro_drift_deg_h: Xyz,
     pub accel_bias_ug: Xyz,
 }
 
 /// Noise levels the covariance was computed with.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct NoiseJson {
     pub arw_deg_sqrt_h: f64,
     pub vrw_ug_sqrt_hz: f64,
 }
 
 /// The estimate of one flight (method.md §7 definitions).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct EstimateJson {
     pub unit_serial: String,
     pub started_at: String,

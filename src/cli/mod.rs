@@ -8,6 +8,7 @@ mod calibrate;
 mod experiment;
 mod navigate;
 mod progress;
+mod serve;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +35,10 @@ enum Command {
     Calibrate(Box<calibrate::CalibrateArgs>),
     /// Reproduce the paper's experiments (method.md §10) as Markdown, CSV and SVG.
     Experiment(experiment::ExperimentArgs),
+    /// Run the fleet service (HTTP API, worker pool, calibration database).
+    Serve(Box<crate::service::config::ServeConfig>),
+    /// Print the generated OpenAPI document.
+    Openapi,
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
 }
@@ -47,6 +52,8 @@ pub fn main() -> ExitCode {
         Command::Navigate(a) => navigate::run(a),
         Command::Calibrate(a) => calibrate::run(*a),
         Command::Experiment(a) => experiment::run(a),
+        Command::Serve(c) => serve::run(*c),
+        Command::Openapi => serve::openapi(),
         Command::Bench(a) => bench::run(a),
     };
     match result {

@@ -1,3 +1,337 @@
-//! The fleet service: HTTP API (axum), worker pool, compensation cache.
+//! The fleet service: HTTP API (axum), worker pool, compensation cache, OpenAPI.
+//!
+//! Data flows one way: an upload is parsed and stored (`upload`), workers run the core on it
+//! (`worker`), estimates and compensation sets are read back (`routes`). The listener opens
+//! only after migrations and the workers are up, so `/readyz` is 200 from its first answer.
 
+pub mod cache;
+pub mod caller;
+pub mod config;
 pub mod crash;
+pub mod extract;
+pub mod ops;
+pub mod problem;
+pub mod routes;
+pub mod state;
+pub mod upload;
+pub mod wire;
+pub mod worker;
+
+use crate::store::Store;
+use crate::store::logs::LogStore;
+use crate::store::sqlite::SqliteStore;
+use anyhow::{Context, Result};
+use axum::Router;
+use axum::extract::{MatchedPath, Request};
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use config::ServeConfig;
+use problem::{ApiError, PROBLEM_JSON};
+use state::{AppState, Shared};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::AtomicUsize;
+use std::time::{Duration, Instant};
+use tokio::sync::{Notify, watch};
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "recal", description = "Post-flight recalibration of strapdown inertial navigation units: calibration database, log uploads, compensation sets at power-up.", version = "1"),
+    tags(
+        (name = "registry", description = "Aircraft, units, installations"),
+        (name = "flights", description = "Post-flight log uploads and their estimates"),
+        (name = "compensation", description = "Compensation sets: propose, publish, revoke, power-up read"),
+        (name = "operations", description = "Health, readiness, metrics, this document")
+    ),
+    modifiers(&ServerErrors)
+)]
+struct ApiDoc;
+
+/// Every operation can also answer 500 (and, except uploads, 408) with a problem.
+struct ServerErrors;
+
+impl utoipa::Modify for ServerErrors {
+    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::{ContentBuilder, RefOr, ResponseBuilder};
+        let problem = |d: &str| {
+            RefOr::T(
+                ResponseBuilder::new()
+                    .description(d)
+                    .content(
+                        PROBLEM_JSON,
+                        ContentBuilder::new()
+                            .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
+                            .build(),
+                    )
+                    .build(),
+            )
+        };
+        for (path, item) in api.paths.paths.iter_mut() {
+            for (method, op) in [
+                ("get", item.get.as_mut()),
+                ("post", item.post.as_mut()),
+                ("put", item.put.as_mut()),
+                ("delete", item.delete.as_mut()),
+            ] {
+                let Some(op) = op else { continue };
+                op.responses
+                    .responses
+                    .entry("500".into())
+                    .or_insert_with(|| problem("Internal error"));
+                let is_upload = method == "post" && path.ends_with("/flights");
+                if !is_upload {
+                    op.responses
+                        .responses
+                        .entry("408".into())
+                        .or_insert_with(|| problem("Request timeout"));
+                }
+            }
+        }
+    }
+}
+
+/// The API routes with their OpenAPI document.
+pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(routes::create_aircraft, routes::list_aircraft))
+        .routes(routes!(routes::get_aircraft))
+        .routes(routes!(routes::create_unit, routes::list_units))
+        .routes(routes!(routes::get_unit))
+        .routes(routes!(routes::put_installation))
+        .routes(routes!(upload::upload, routes::list_flights))
+        .routes(routes!(routes::get_flight))
+        .routes(routes!(routes::propose, routes::power_up))
+        .routes(routes!(routes::history))
+        .routes(routes!(routes::publish))
+        .routes(routes!(routes::revoke))
+        .routes(routes!(ops::healthz))
+        .routes(routes!(ops::readyz))
+        .routes(routes!(ops::metrics_text))
+        .routes(routes!(ops::openapi_json))
+        .split_for_parts()
+}
+
+/// The generated OpenAPI document, pretty JSON (what `openapi/openapi.json` must equal).
+pub fn openapi_document() -> String {
+    let (_, api) = api();
+    let mut s = api.to_pretty_json().unwrap_or_default();
+    s.push('\n');
+    s
+}
+
+/// The whole application: routes, docs, and the middleware stack.
+pub fn app(state: Shared) -> Router {
+    let (api_router, _) = api();
+    let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
+    let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
+        .config(utoipa_swagger_ui::Config::from("/openapi.json"));
+    let router: Router<Shared> = api_router
+        .merge(docs)
+        .fallback(|| async { ApiError::for_status(StatusCode::NOT_FOUND) });
+    router
+        .with_state(state)
+        .layer(middleware::from_fn(move |req: Request, next: Next| timeout_except_uploads(req, next, timeout)))
+        .layer(middleware::from_fn(problem_for_every_error))
+        .layer(middleware::from_fn(track_metrics))
+        .layer(tower_http::catch_panic::CatchPanicLayer::new())
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(|req: &Request| {
+            let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+            tracing::info_span!("request", method = %req.method(), uri = %req.uri(), request_id = %id)
+        }))
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+}
+
+/// The request timeout for everything but uploads (which stream for as long as they need).
+async fn timeout_except_uploads(req: Request, next: Next, timeout: Duration) -> Response {
+    let is_upload = req.method() == Method::POST && req.uri().path().ends_with("/flights");
+    if is_upload {
+        return next.run(req).await;
+    }
+    match tokio::time::timeout(timeout, next.run(req)).await {
+        Ok(r) => r,
+        Err(_) => ApiError::new(
+            StatusCode::REQUEST_TIMEOUT,
+            "timeout",
+            format!("the request took longer than {} s", timeout.as_secs()),
+        )
+        .into_response(),
+    }
+}
+
+/// Turns any error response that is not already a problem (axum's, tower's) into one.
+async fn problem_for_every_error(req: Request, next: Next) -> Response {
+    let r = next.run(req).await;
+    let status = r.status();
+    let is_problem = r
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(PROBLEM_JSON.as_bytes()));
+    if (status.is_client_error() || status.is_server_error()) && !is_problem {
+        let mut p = ApiError::for_status(status).into_response();
+        for name in [header::RETRY_AFTER, header::ALLOW] {
+            if let Some(v) = r.headers().get(&name) {
+                p.headers_mut().insert(name, v.clone());
+            }
+        }
+        return p;
+    }
+    r
+}
+
+/// Requests by route and status, and their latency.
+async fn track_metrics(req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|m| m.as_str().to_string())
+        .unwrap_or_else(|| "unmatched".into());
+    let method = req.method().to_string();
+    let started = Instant::now();
+    let r = next.run(req).await;
+    let status = r.status().as_u16().to_string();
+    metrics::counter!("recal_http_requests_total", "route" => route.clone(), "method" => method.clone(), "status" => status).increment(1);
+    metrics::histogram!("recal_http_request_duration_seconds", "route" => route, "method" => method).record(started.elapsed().as_secs_f64());
+    r
+}
+
+/// A running server.
+pub struct Running {
+    pub addr: SocketAddr,
+    pub state: Shared,
+    shutdown: watch::Sender<bool>,
+    server: tokio::task::JoinHandle<std::io::Result<()>>,
+    workers: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Running {
+    /// Stops accepting, lets in-flight requests finish, stops the workers.
+    pub async fn stop(self) -> Result<()> {
+        let _ = self.shutdown.send(true);
+        self.server.await.context("server task")??;
+        for w in self.workers {
+            let _ = w.await;
+        }
+        Ok(())
+    }
+}
+
+/// Opens storage (migrations), re-queues interrupted work, removes orphaned log files, warms
+/// the power-up cache, starts the workers, and only then opens the listener.
+pub async fn start(config: ServeConfig) -> Result<Running> {
+    ops::prometheus();
+    std::fs::create_dir_all(&config.data)
+        .with_context(|| format!("cannot create {}", config.data.display()))?;
+    let store = SqliteStore::open(&config.database_url())
+        .await
+        .context("opening the database")?;
+    let requeued = store.requeue_processing().await?;
+    if requeued > 0 {
+        tracing::warn!(
+            requeued,
+            "flights left processing by an earlier run are queued again"
+        );
+    }
+    let logs = LogStore::open(&config.data).context("opening the log store")?;
+    remove_orphans(&store, &logs).await?;
+    let cache = cache::CompensationCache::default();
+    for set in store.all_latest_published().await? {
+        cache.put(&set);
+    }
+    let workers_n = config.workers();
+    let bind = config.bind;
+    let state: Shared = Arc::new(AppState {
+        store: Arc::new(store),
+        logs,
+        cache,
+        config,
+        work: Notify::new(),
+        workers_running: AtomicUsize::new(0),
+    });
+    let (tx, rx) = watch::channel(false);
+    let workers = worker::spawn(&state, workers_n, rx.clone());
+    while state
+        .workers_running
+        .load(std::sync::atomic::Ordering::SeqCst)
+        < workers_n
+    {
+        tokio::task::yield_now().await;
+    }
+    let listener = tokio::net::TcpListener::bind(bind)
+        .await
+        .with_context(|| format!("cannot listen on {bind}"))?;
+    let addr = listener.local_addr()?;
+    let app = app(state.clone());
+    let mut stop = rx;
+    let server = tokio::spawn(async move {
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async move {
+                let _ = stop.wait_for(|v| *v).await;
+            })
+            .await
+    });
+    tracing::info!(%addr, workers = workers_n, "recal is listening");
+    Ok(Running {
+        addr,
+        state,
+        shutdown: tx,
+        server,
+        workers,
+    })
+}
+
+/// Log files no flight refers to were left by a crash between rename and commit.
+async fn remove_orphans(store: &SqliteStore, logs: &LogStore) -> Result<()> {
+    let referenced: std::collections::HashSet<String> =
+        store.referenced_logs().await?.into_iter().collect();
+    for e in std::fs::read_dir(logs.logs_dir())? {
+        let e = e?;
+        let name = e.file_name().to_string_lossy().to_string();
+        if !referenced.contains(&name) {
+            tracing::warn!(file = %name, "removing a log no flight refers to (interrupted upload)");
+            std::fs::remove_file(e.path())?;
+        }
+    }
+    Ok(())
+}
+
+/// Runs until Ctrl-C or SIGTERM, then shuts down gracefully.
+pub async fn serve(config: ServeConfig) -> Result<()> {
+    let running = start(config).await?;
+    println!("recal listening on http://{}", running.addr);
+    shutdown_signal().await;
+    tracing::info!("shutting down");
+    running.stop().await
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            s.recv().await;
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+#[allow(dead_code)]
+fn _assert_store_object_safe(_: &dyn Store) {}
+
+#[allow(dead_code)]
+fn _header_value(v: &str) -> Option<HeaderValue> {
+    HeaderValue::from_str(v).ok()
+}

@@ -1,0 +1,75 @@
+//! `recal serve` configuration: CLI flags with `RECAL_*` environment fallbacks; the defaults
+//! serve out of the box (SQLite file and log store under `./data`, workers = cores).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServeConfig {
+    /// Address to listen on.
+    #[arg(long, env = "RECAL_BIND", default_value = "127.0.0.1:8080")]
+    pub bind: SocketAddr,
+    /// Data directory: the SQLite file (default) and the log store.
+    #[arg(long, env = "RECAL_DATA", default_value = "./data")]
+    pub data: PathBuf,
+    /// Database URL (default: `sqlite://<data>/recal.db`).
+    #[arg(long, env = "RECAL_DATABASE_URL")]
+    pub database_url: Option<String>,
+    /// Worker threads running the core (default: the number of cores).
+    #[arg(long, env = "RECAL_WORKERS")]
+    pub workers: Option<usize>,
+    /// Largest upload as sent (compressed) [MiB].
+    #[arg(long, env = "RECAL_MAX_UPLOAD_MB", default_value_t = 1024)]
+    pub max_upload_mb: u64,
+    /// Largest upload once decompressed [MiB] (a decompression bomb is 413).
+    #[arg(long, env = "RECAL_MAX_DECODED_MB", default_value_t = 4096)]
+    pub max_decoded_mb: u64,
+    /// Most flights queued or processing before uploads get 503.
+    #[arg(long, env = "RECAL_QUEUE_LIMIT", default_value_t = 1000)]
+    pub queue_limit: i64,
+    /// Errors of the core or storage before a flight is `failed`.
+    #[arg(long, env = "RECAL_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: i64,
+    /// Timeout of a request other than an upload [s].
+    #[arg(long, env = "RECAL_REQUEST_TIMEOUT_S", default_value_t = 30)]
+    pub request_timeout_s: u64,
+}
+
+impl ServeConfig {
+    /// The configuration `recal serve` would use with no flags, rooted at `data`.
+    pub fn with_data(data: PathBuf) -> Self {
+        Self {
+            bind: "127.0.0.1:0"
+                .parse()
+                .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 0))),
+            data,
+            database_url: None,
+            workers: None,
+            max_upload_mb: 1024,
+            max_decoded_mb: 4096,
+            queue_limit: 1000,
+            max_attempts: 3,
+            request_timeout_s: 30,
+        }
+    }
+
+    pub fn database_url(&self) -> String {
+        self.database_url
+            .clone()
+            .unwrap_or_else(|| format!("sqlite://{}", self.data.join("recal.db").display()))
+    }
+
+    pub fn workers(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1)
+    }
+
+    pub fn max_upload_bytes(&self) -> u64 {
+        self.max_upload_mb.saturating_mul(1 << 20)
+    }
+
+    pub fn max_decoded_bytes(&self) -> u64 {
+        self.max_decoded_mb.saturating_mul(1 << 20)
+    }
+}

@@ -1,0 +1,97 @@
+//! Operations routes: liveness, readiness, Prometheus metrics, the OpenAPI document.
+
+use super::problem::Problem;
+use super::state::Shared;
+use super::wire::{HealthJson, ReadyJson};
+use axum::Json;
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use metrics_exporter_prometheus::PrometheusHandle;
+use std::sync::OnceLock;
+use std::sync::atomic::Ordering;
+
+/// The committed OpenAPI document, served byte for byte.
+pub const OPENAPI_JSON: &str = include_str!("../../openapi/openapi.json");
+
+static PROMETHEUS: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
+
+/// Installs the process-wide metrics recorder once (several servers in one test process share it).
+pub fn prometheus() -> Option<&'static PrometheusHandle> {
+    PROMETHEUS
+        .get_or_init(|| {
+            let recorder = metrics_exporter_prometheus::PrometheusBuilder::new()
+                .set_buckets(&[
+                    0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 30.0, 60.0,
+                ])
+                .ok()?
+                .build_recorder();
+            let handle = recorder.handle();
+            metrics::set_global_recorder(recorder).ok()?;
+            Some(handle)
+        })
+        .as_ref()
+}
+
+/// Liveness.
+#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = HealthJson)))]
+pub async fn healthz() -> Json<HealthJson> {
+    Json(HealthJson {
+        status: "ok".into(),
+    })
+}
+
+/// Readiness: the database answers and the workers run.
+#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = ReadyJson), (status = 503, body = Problem)))]
+pub async fn readyz(State(s): State<Shared>) -> Response {
+    let workers = s.workers_running.load(Ordering::SeqCst);
+    let depth = s.store.queue_depth().await;
+    match depth {
+        Ok(d) if workers > 0 => Json(ReadyJson {
+            status: "ready".into(),
+            database: "ok".into(),
+            workers,
+            queue_depth: d,
+        })
+        .into_response(),
+        Ok(_) => super::problem::ApiError::unavailable("not-ready", "no worker is running", 5)
+            .into_response(),
+        Err(e) => super::problem::ApiError::unavailable(
+            "not-ready",
+            format!("the database does not answer: {e}"),
+            5,
+        )
+        .into_response(),
+    }
+}
+
+/// Prometheus metrics.
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, body = String, content_type = "text/plain")))]
+pub async fn metrics_text(State(s): State<Shared>) -> Response {
+    if let Ok(d) = s.store.queue_depth().await {
+        metrics::gauge!("recal_queue_depth").set(d as f64);
+    }
+    if let Ok(counts) = s.store.status_counts().await {
+        for (status, n) in counts {
+            metrics::gauge!("recal_flights", "status" => status).set(n as f64);
+        }
+    }
+    let body = prometheus().map(|h| h.render()).unwrap_or_default();
+    (
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        body,
+    )
+        .into_response()
+}
+
+/// This document.
+#[utoipa::path(get, path = "/openapi.json", tag = "operations", responses((status = 200, description = "The OpenAPI document", content_type = "application/json")))]
+pub async fn openapi_json() -> Response {
+    (
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "application/json")],
+        OPENAPI_JSON,
+    )
+        .into_response()
+}

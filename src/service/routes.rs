@@ -1,0 +1,525 @@
+//! Handlers of the registry, flight and compensation routes (service.md route table).
+
+use super::caller::Caller;
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::problem::{ApiError, Problem};
+use super::state::Shared;
+use super::wire::*;
+use crate::log::header::is_identifier;
+use crate::sim::sensors::SensorClass;
+use crate::store::{NewCompensation, NewUnit, Unit};
+use crate::wire::EstimateJson;
+use axum::Json;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use utoipa::IntoParams;
+
+pub(super) async fn unit_or_404(s: &Shared, serial: &str) -> Result<Unit, ApiError> {
+    s.store
+        .get_unit(serial)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no unit with serial `{serial}`")))
+}
+
+fn check_identifier(what: &str, v: &str) -> Result<(), ApiError> {
+    if is_identifier(v) {
+        Ok(())
+    } else {
+        Err(ApiError::unprocessable(
+            "invalid-identifier",
+            format!(
+                "{what} must be 1–64 of A–Z a–z 0–9 - _ ., found `{}`",
+                crate::log::header::excerpt(v)
+            ),
+        ))
+    }
+}
+
+/// Register an aircraft.
+#[utoipa::path(post, path = "/v1/aircraft", tag = "registry", request_body = NewAircraftJson,
+    responses((status = 201, body = AircraftJson), (status = 400, body = Problem), (status = 409, body = Problem),
+              (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn create_aircraft(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiJson(a): ApiJson<NewAircraftJson>,
+) -> Result<(StatusCode, Json<AircraftJson>), ApiError> {
+    check_identifier("registration", &a.registration)?;
+    if a.aircraft_type.trim().is_empty() || a.aircraft_type.len() > 64 {
+        return Err(ApiError::unprocessable(
+            "invalid-field",
+            "aircraft_type must be 1–64 characters",
+        ));
+    }
+    let created = s
+        .store
+        .create_aircraft(&a.registration, a.aircraft_type.trim())
+        .await?;
+    Ok((StatusCode::CREATED, Json(created.into())))
+}
+
+/// List aircraft.
+#[utoipa::path(get, path = "/v1/aircraft", tag = "registry", responses((status = 200, body = Vec<AircraftJson>)))]
+pub async fn list_aircraft(
+    State(s): State<Shared>,
+    _c: Caller,
+) -> Result<Json<Vec<AircraftJson>>, ApiError> {
+    Ok(Json(
+        s.store
+            .list_aircraft()
+            .await?
+            .into_iter()
+            .map(Into::into)
+            .collect(),
+    ))
+}
+
+/// One aircraft.
+#[utoipa::path(get, path = "/v1/aircraft/{registration}", tag = "registry",
+    params(("registration" = String, Path)), responses((status = 200, body = AircraftJson), (status = 404, body = Problem)))]
+pub async fn get_aircraft(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(reg): ApiPath<String>,
+) -> Result<Json<AircraftJson>, ApiError> {
+    let a = s
+        .store
+        .get_aircraft(&reg)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no aircraft `{reg}`")))?;
+    Ok(Json(a.into()))
+}
+
+async fn unit_json(s: &Shared, u: Unit) -> Result<UnitJson, ApiError> {
+    let inst = s.store.current_installation(u.id).await?;
+    let comp = s.store.latest_published(u.id).await?;
+    Ok(UnitJson::new(u, inst, comp))
+}
+
+/// Register a unit (limits default from its sensor class).
+#[utoipa::path(post, path = "/v1/units", tag = "registry", request_body = NewUnitJson,
+    responses((status = 201, body = UnitJson), (status = 400, body = Problem), (status = 409, body = Problem),
+              (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn create_unit(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiJson(u): ApiJson<NewUnitJson>,
+) -> Result<(StatusCode, Json<UnitJson>), ApiError> {
+    check_identifier("serial", &u.serial)?;
+    let Some(class) = SensorClass::named(&u.sensor_class) else {
+        return Err(ApiError::unprocessable(
+            "invalid-field",
+            format!(
+                "sensor_class must be navigation or intermediate, found `{}`",
+                crate::log::header::excerpt(&u.sensor_class)
+            ),
+        ));
+    };
+    let lg = u.limit_gyro_deg_h.unwrap_or(class.limit_gyro_deg_h);
+    let la = u.limit_accel_ug.unwrap_or(class.limit_accel_ug);
+    if !(lg.is_finite() && lg > 0.0 && la.is_finite() && la > 0.0) {
+        return Err(ApiError::unprocessable(
+            "invalid-field",
+            "maintenance limits must be positive",
+        ));
+    }
+    let created = s
+        .store
+        .create_unit(&NewUnit {
+            serial: u.serial,
+            part_number: u.part_number,
+            sensor_class: class.name.to_string(),
+            limit_gyro_deg_h: lg,
+            limit_accel_ug: la,
+        })
+        .await?;
+    Ok((StatusCode::CREATED, Json(unit_json(&s, created).await?)))
+}
+
+/// List units with their current installation and latest published compensation.
+#[utoipa::path(get, path = "/v1/units", tag = "registry", responses((status = 200, body = Vec<UnitJson>)))]
+pub async fn list_units(
+    State(s): State<Shared>,
+    _c: Caller,
+) -> Result<Json<Vec<UnitJson>>, ApiError> {
+    let mut out = Vec::new();
+    for u in s.store.list_units().await? {
+        out.push(unit_json(&s, u).await?);
+    }
+    Ok(Json(out))
+}
+
+/// One unit.
+#[utoipa::path(get, path = "/v1/units/{serial}", tag = "registry", params(("serial" = String, Path)),
+    responses((status = 200, body = UnitJson), (status = 404, body = Problem)))]
+pub async fn get_unit(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+) -> Result<Json<UnitJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    Ok(Json(unit_json(&s, u).await?))
+}
+
+/// Install the unit on an aircraft position, or remove it (history kept).
+#[utoipa::path(put, path = "/v1/units/{serial}/installation", tag = "registry", params(("serial" = String, Path)),
+    request_body = InstallRequest,
+    responses((status = 200, body = InstallationStateJson), (status = 400, body = Problem), (status = 404, body = Problem),
+              (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn put_installation(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+    ApiJson(r): ApiJson<InstallRequest>,
+) -> Result<Json<InstallationStateJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let target = match (r.aircraft_registration, r.position) {
+        (None, None) => None,
+        (Some(reg), Some(pos)) => {
+            if !(1..=3).contains(&pos) {
+                return Err(ApiError::unprocessable(
+                    "invalid-field",
+                    format!("position must be 1, 2 or 3, found {pos}"),
+                ));
+            }
+            let a = s
+                .store
+                .get_aircraft(&reg)
+                .await?
+                .ok_or_else(|| ApiError::not_found(format!("no aircraft `{reg}`")))?;
+            Some((a.id, pos))
+        }
+        _ => {
+            return Err(ApiError::unprocessable(
+                "invalid-field",
+                "give both aircraft_registration and position, or neither to remove",
+            ));
+        }
+    };
+    let current = s.store.install(u.id, target).await?;
+    let history = s.store.installation_history(u.id).await?;
+    Ok(Json(InstallationStateJson {
+        unit_serial: serial,
+        current: current.map(Into::into),
+        history: history.into_iter().map(Into::into).collect(),
+    }))
+}
+
+/// A flight with its estimate.
+pub(super) async fn flight_json(
+    s: &Shared,
+    f: crate::store::Flight,
+) -> Result<FlightJson, ApiError> {
+    let estimate = match s.store.estimate_json(&f.id).await? {
+        Some(j) => Some(
+            serde_json::from_str::<EstimateJson>(&j)
+                .map_err(|e| ApiError::internal(format!("stored estimate unreadable: {e}")))?,
+        ),
+        None => None,
+    };
+    Ok(FlightJson::new(f, estimate))
+}
+
+/// Status, reason and estimate of a flight.
+#[utoipa::path(get, path = "/v1/flights/{id}", tag = "flights", params(("id" = String, Path)),
+    responses((status = 200, body = FlightJson), (status = 404, body = Problem)))]
+pub async fn get_flight(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Json<FlightJson>, ApiError> {
+    let f = s
+        .store
+        .get_flight(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no flight `{id}`")))?;
+    Ok(Json(flight_json(&s, f).await?))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+pub struct PageQuery {
+    /// Page size, 1–200 (default 50).
+    pub limit: Option<i64>,
+    /// `next_cursor` of the previous page.
+    pub cursor: Option<String>,
+}
+
+/// A unit's flights, newest first.
+#[utoipa::path(get, path = "/v1/units/{serial}/flights", tag = "flights", params(("serial" = String, Path), PageQuery),
+    responses((status = 200, body = FlightPageJson), (status = 400, body = Problem), (status = 404, body = Problem)))]
+pub async fn list_flights(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Json<FlightPageJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=200).contains(&limit) {
+        return Err(ApiError::bad_request(
+            "invalid-query",
+            format!("limit must be 1–200, found {limit}"),
+        ));
+    }
+    let before = match q.cursor {
+        None => None,
+        Some(c) => Some(decode_cursor(&c).ok_or_else(|| {
+            ApiError::bad_request("invalid-query", "cursor is not one this service issued")
+        })?),
+    };
+    let rows = s.store.list_flights(u.id, limit + 1, before).await?;
+    let more = rows.len() as i64 > limit;
+    let rows: Vec<_> = rows.into_iter().take(limit as usize).collect();
+    let next_cursor = if more {
+        rows.last().map(|f| encode_cursor(&f.started_at, &f.id))
+    } else {
+        None
+    };
+    let mut flights = Vec::new();
+    for f in rows {
+        flights.push(flight_json(&s, f).await?);
+    }
+    Ok(Json(FlightPageJson {
+        flights,
+        next_cursor,
+    }))
+}
+
+fn encode_cursor(started_at: &str, id: &str) -> String {
+    hex::encode(format!("{started_at}|{id}"))
+}
+
+fn decode_cursor(c: &str) -> Option<(String, String)> {
+    let raw = String::from_utf8(hex::decode(c).ok()?).ok()?;
+    let (a, b) = raw.split_once('|')?;
+    Some((a.to_string(), b.to_string()))
+}
+
+/// Bounds for explicit compensation values: 10× the unit's maintenance limits.
+fn check_bounds(u: &Unit, g: &[f64; 3], a: &[f64; 3]) -> Result<(), ApiError> {
+    let gb = 10.0 * u.limit_gyro_deg_h;
+    let ab = 10.0 * u.limit_accel_ug;
+    for (name, v, b) in [
+        ("gyro_drift_deg_h.x", g[0], gb),
+        ("gyro_drift_deg_h.y", g[1], gb),
+        ("gyro_drift_deg_h.z", g[2], gb),
+        ("accel_bias_ug.x", a[0], ab),
+        ("accel_bias_ug.y", a[1], ab),
+        ("accel_bias_ug.z", a[2], ab),
+    ] {
+        if !v.is_finite() || v.abs() > b {
+            let mut e = ApiError::unprocessable(
+                "value-out-of-bounds",
+                format!("{name} = {v} is beyond its bound ±{b} (10× the unit's maintenance limit)"),
+            );
+            e.problem.field = Some(name.into());
+            return Err(e);
+        }
+    }
+    Ok(())
+}
+
+/// Propose a compensation set from a flight's estimate or explicit values.
+#[utoipa::path(post, path = "/v1/units/{serial}/compensation", tag = "compensation", params(("serial" = String, Path)),
+    request_body = ProposeRequest,
+    responses((status = 201, body = CompensationJson), (status = 400, body = Problem), (status = 404, body = Problem),
+              (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn propose(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath(serial): ApiPath<String>,
+    ApiJson(r): ApiJson<ProposeRequest>,
+) -> Result<(StatusCode, Json<CompensationJson>), ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let (g, a, source, method, flight) = match (r.from_flight_id, r.values) {
+        (Some(id), None) => {
+            let f = s
+                .store
+                .get_flight(&id)
+                .await?
+                .filter(|f| f.unit_serial == serial)
+                .ok_or_else(|| {
+                    ApiError::not_found(format!("no flight `{id}` of unit `{serial}`"))
+                })?;
+            if f.status != "done" {
+                return Err(ApiError::conflict(format!(
+                    "flight `{id}` is {}, not done: it has no estimate",
+                    f.status
+                )));
+            }
+            let e = flight_json(&s, f)
+                .await?
+                .estimate
+                .ok_or_else(|| ApiError::internal("done flight without estimate"))?;
+            let g = e.gyro_drift_deg_h;
+            (
+                [g.x, g.y, g.z],
+                [e.accel_bias_ug.x, 0.0, e.accel_bias_ug.z],
+                "flight",
+                e.variant,
+                Some(id),
+            )
+        }
+        (None, Some(v)) => {
+            let g = v.gyro_drift_deg_h;
+            let a = v.accel_bias_ug;
+            (
+                [g.x, g.y, g.z],
+                [a.x, a.y, a.z],
+                "explicit",
+                "explicit".to_string(),
+                None,
+            )
+        }
+        _ => {
+            return Err(ApiError::unprocessable(
+                "invalid-field",
+                "give exactly one of from_flight_id and values",
+            ));
+        }
+    };
+    check_bounds(&u, &g, &a)?;
+    let set = s
+        .store
+        .propose_compensation(&NewCompensation {
+            unit_id: u.id,
+            gyro_deg_h: g,
+            accel_ug: a,
+            source: source.into(),
+            method,
+            source_flight_id: flight,
+            proposed_by: c.name,
+            note: r.note,
+        })
+        .await?;
+    Ok((StatusCode::CREATED, Json((&set).into())))
+}
+
+/// Publish a proposed set (work-order reference required).
+#[utoipa::path(post, path = "/v1/units/{serial}/compensation/{version}/publish", tag = "compensation",
+    params(("serial" = String, Path), ("version" = i64, Path)), request_body = PublishRequest,
+    responses((status = 200, body = CompensationJson), (status = 400, body = Problem), (status = 404, body = Problem),
+              (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn publish(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+    ApiJson(r): ApiJson<PublishRequest>,
+) -> Result<Json<CompensationJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    if r.work_order.trim().is_empty() {
+        return Err(ApiError::unprocessable(
+            "work-order-required",
+            "publishing needs a work-order reference",
+        ));
+    }
+    let set = s
+        .store
+        .publish_compensation(u.id, version, &c.name, r.work_order.trim())
+        .await?;
+    s.cache.put(&set);
+    Ok(Json((&set).into()))
+}
+
+/// Withdraw the published set: publishes a new, higher version with the previous good values.
+#[utoipa::path(post, path = "/v1/units/{serial}/compensation/{version}/revoke", tag = "compensation",
+    params(("serial" = String, Path), ("version" = i64, Path)), request_body = RevokeRequest,
+    responses((status = 200, body = CompensationJson), (status = 400, body = Problem), (status = 404, body = Problem),
+              (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn revoke(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+    ApiJson(r): ApiJson<RevokeRequest>,
+) -> Result<Json<CompensationJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    if r.work_order.trim().is_empty() || r.reason.trim().is_empty() {
+        return Err(ApiError::unprocessable(
+            "work-order-required",
+            "revoking needs a work-order reference and a reason",
+        ));
+    }
+    let set = s
+        .store
+        .revoke_compensation(u.id, version, &c.name, r.work_order.trim(), r.reason.trim())
+        .await?;
+    s.cache.put(&set);
+    Ok(Json((&set).into()))
+}
+
+/// Every version with its status and audit fields, newest first.
+#[utoipa::path(get, path = "/v1/units/{serial}/compensation/history", tag = "compensation", params(("serial" = String, Path)),
+    responses((status = 200, body = Vec<CompensationJson>), (status = 404, body = Problem)))]
+pub async fn history(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+) -> Result<Json<Vec<CompensationJson>>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    Ok(Json(
+        s.store
+            .compensation_history(u.id)
+            .await?
+            .iter()
+            .map(Into::into)
+            .collect(),
+    ))
+}
+
+/// The power-up read: the latest published set, with a strong ETag (`If-None-Match` → 304).
+#[utoipa::path(get, path = "/v1/units/{serial}/compensation", tag = "compensation",
+    params(("serial" = String, Path), ("If-None-Match" = Option<String>, Header)),
+    responses((status = 200, body = CompensationJson, headers(("ETag" = String))), (status = 304), (status = 404, body = Problem)))]
+pub async fn power_up(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let cached = match s.cache.get(&serial) {
+        Some(c) => c,
+        None => {
+            let u = unit_or_404(&s, &serial).await?;
+            match s.store.latest_published(u.id).await? {
+                Some(set) => {
+                    s.cache.put(&set);
+                    s.cache
+                        .get(&serial)
+                        .ok_or_else(|| ApiError::internal("cache refused a set"))?
+                }
+                None => {
+                    return Err(ApiError::new(
+                        StatusCode::NOT_FOUND,
+                        "no-compensation",
+                        format!("unit `{serial}` has no published compensation set yet"),
+                    ));
+                }
+            }
+        }
+    };
+    let etag = HeaderValue::from_str(&cached.etag).map_err(|_| ApiError::internal("bad etag"))?;
+    let matches = headers
+        .get(header::IF_NONE_MATCH)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| {
+            v.split(',')
+                .any(|t| t.trim() == cached.etag || t.trim() == "*")
+        });
+    if matches {
+        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, etag)]).into_response());
+    }
+    Ok((
+        StatusCode::OK,
+        [
+            (header::ETAG, etag),
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            ),
+        ],
+        cached.body.clone(),
+    )
+        .into_response())
+}

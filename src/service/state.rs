@@ -1,0 +1,21 @@
+//! Shared state of the running service.
+
+use super::cache::CompensationCache;
+use super::config::ServeConfig;
+use crate::store::Store;
+use crate::store::logs::LogStore;
+use std::sync::Arc;
+use std::sync::atomic::AtomicUsize;
+use tokio::sync::Notify;
+
+pub struct AppState {
+    pub store: Arc<dyn Store>,
+    pub logs: LogStore,
+    pub cache: CompensationCache,
+    pub config: ServeConfig,
+    /// Wakes a worker when a flight is queued.
+    pub work: Notify,
+    pub workers_running: AtomicUsize,
+}
+
+pub type Shared = Arc<AppState>;

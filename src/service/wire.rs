@@ -1,0 +1,263 @@
+//! The HTTP API's JSON shapes (requests and responses), documented by utoipa. Units are part
+//! of every field name; vectors are `{x, y, z}` objects.
+
+use crate::store::{Aircraft, CompensationSet, Flight, Installation, Unit};
+use crate::wire::{EstimateJson, Xyz};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct NewAircraftJson {
+    /// Unique registration, e.g. `UR-PSA`.
+    pub registration: String,
+    /// Aircraft type, e.g. `B777-200ER`.
+    pub aircraft_type: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct AircraftJson {
+    pub registration: String,
+    pub aircraft_type: String,
+    pub created_at: String,
+}
+
+impl From<Aircraft> for AircraftJson {
+    fn from(a: Aircraft) -> Self {
+        Self {
+            registration: a.registration,
+            aircraft_type: a.aircraft_type,
+            created_at: a.created_at,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct NewUnitJson {
+    pub serial: String,
+    pub part_number: String,
+    /// `navigation` or `intermediate` (method.md §12).
+    pub sensor_class: String,
+    /// Maintenance limit of the gyro drifts [°/h]; default from the class.
+    #[serde(default)]
+    pub limit_gyro_deg_h: Option<f64>,
+    /// Maintenance limit of the accelerometer biases [µg]; default from the class.
+    #[serde(default)]
+    pub limit_accel_ug: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct InstallationJson {
+    pub unit_serial: String,
+    pub aircraft_registration: String,
+    /// 1, 2 or 3.
+    pub position: i64,
+    pub installed_at: String,
+    pub removed_at: Option<String>,
+}
+
+impl From<Installation> for InstallationJson {
+    fn from(i: Installation) -> Self {
+        Self {
+            unit_serial: i.unit_serial,
+            aircraft_registration: i.aircraft_registration,
+            position: i.position,
+            installed_at: i.installed_at,
+            removed_at: i.removed_at,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct UnitJson {
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub limit_gyro_deg_h: f64,
+    pub limit_accel_ug: f64,
+    pub created_at: String,
+    pub installation: Option<InstallationJson>,
+    pub compensation: Option<CompensationJson>,
+}
+
+impl UnitJson {
+    pub fn new(
+        u: Unit,
+        installation: Option<Installation>,
+        compensation: Option<CompensationSet>,
+    ) -> Self {
+        Self {
+            serial: u.serial,
+            part_number: u.part_number,
+            sensor_class: u.sensor_class,
+            limit_gyro_deg_h: u.limit_gyro_deg_h,
+            limit_accel_ug: u.limit_accel_ug,
+            created_at: u.created_at,
+            installation: installation.map(Into::into),
+            compensation: compensation.as_ref().map(Into::into),
+        }
+    }
+}
+
+/// Install on an aircraft position, or remove (both fields absent or null).
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct InstallRequest {
+    pub aircraft_registration: Option<String>,
+    pub position: Option<i64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct InstallationStateJson {
+    pub unit_serial: String,
+    pub current: Option<InstallationJson>,
+    pub history: Vec<InstallationJson>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct FlightJson {
+    pub id: String,
+    pub unit_serial: String,
+    pub aircraft_registration: Option<String>,
+    pub started_at: String,
+    pub unit_hour_meter_h: Option<f64>,
+    pub compensation_version: Option<i64>,
+    /// `queued`, `processing`, `done`, `rejected` or `failed`.
+    pub status: String,
+    /// Problem type when rejected.
+    pub problem_type: Option<String>,
+    /// Why, when not done.
+    pub reason: Option<String>,
+    pub attempts: i64,
+    pub samples_sha256: String,
+    pub log_sha256: String,
+    pub log_size_bytes: i64,
+    pub sample_count: i64,
+    pub duration_s: f64,
+    pub sample_kind: String,
+    pub earth_model: String,
+    /// Another flight of this unit whose time span overlaps this one.
+    pub overlaps_flight_id: Option<String>,
+    pub received_at: String,
+    pub updated_at: String,
+    pub estimate: Option<EstimateJson>,
+}
+
+impl FlightJson {
+    pub fn new(f: Flight, estimate: Option<EstimateJson>) -> Self {
+        Self {
+            id: f.id,
+            unit_serial: f.unit_serial,
+            aircraft_registration: f.aircraft_registration,
+            started_at: f.started_at,
+            unit_hour_meter_h: f.unit_hour_meter_h,
+            compensation_version: f.compensation_version,
+            status: f.status,
+            problem_type: f.problem_type,
+            reason: f.reason,
+            attempts: f.attempts,
+            samples_sha256: f.samples_sha256,
+            log_sha256: f.log_sha256,
+            log_size_bytes: f.log_size_bytes,
+            sample_count: f.sample_count,
+            duration_s: f.duration_s,
+            sample_kind: f.sample_kind,
+            earth_model: f.earth_model,
+            overlaps_flight_id: f.overlaps_flight_id,
+            received_at: f.received_at,
+            updated_at: f.updated_at,
+            estimate,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct FlightPageJson {
+    pub flights: Vec<FlightJson>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct CompensationJson {
+    pub unit_serial: String,
+    /// Only ever grows for a unit.
+    pub version: i64,
+    /// `proposed`, `published`, `superseded` or `revoked`.
+    pub status: String,
+    /// Gyro drifts to subtract [°/h].
+    pub gyro_drift_deg_h: Xyz,
+    /// Accelerometer biases to subtract [µg] (Y is 0 unless known).
+    pub accel_bias_ug: Xyz,
+    /// `flight`, `explicit` or `revoke`.
+    pub source: String,
+    pub method: String,
+    pub source_flight_id: Option<String>,
+    pub content_sha256: String,
+    pub proposed_by: String,
+    pub proposed_at: String,
+    pub published_by: Option<String>,
+    pub published_at: Option<String>,
+    pub work_order: Option<String>,
+    pub note: Option<String>,
+}
+
+impl From<&CompensationSet> for CompensationJson {
+    fn from(c: &CompensationSet) -> Self {
+        Self {
+            unit_serial: c.unit_serial.clone(),
+            version: c.version,
+            status: c.status.clone(),
+            gyro_drift_deg_h: Xyz::from(c.gyro_deg_h),
+            accel_bias_ug: Xyz::from(c.accel_ug),
+            source: c.source.clone(),
+            method: c.method.clone(),
+            source_flight_id: c.source_flight_id.clone(),
+            content_sha256: c.content_sha256.clone(),
+            proposed_by: c.proposed_by.clone(),
+            proposed_at: c.proposed_at.clone(),
+            published_by: c.published_by.clone(),
+            published_at: c.published_at.clone(),
+            work_order: c.work_order.clone(),
+            note: c.note.clone(),
+        }
+    }
+}
+
+/// Explicit compensation values.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct CompensationValuesJson {
+    pub gyro_drift_deg_h: Xyz,
+    pub accel_bias_ug: Xyz,
+}
+
+/// A proposal: from a flight's estimate, or explicit values (exactly one).
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ProposeRequest {
+    pub from_flight_id: Option<String>,
+    pub values: Option<CompensationValuesJson>,
+    pub note: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct PublishRequest {
+    /// Maintenance work-order reference (required).
+    pub work_order: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct RevokeRequest {
+    pub work_order: String,
+    pub reason: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct HealthJson {
+    pub status: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ReadyJson {
+    pub status: String,
+    pub database: String,
+    pub workers: usize,
+    pub queue_depth: i64,
+}

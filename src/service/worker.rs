@@ -1,0 +1,218 @@
+//! The worker pool: N workers claim queued flights from the database and run the core on
+//! blocking threads, never on the async runtime's. A claim cut short by a crash is re-queued
+//! at start (not an attempt); errors of the core's I/O or of storage count attempts; a log the
+//! method cannot use ends `rejected` with the core's problem type.
+
+use super::problem::{calibration_problem_slug, type_uri};
+use super::state::Shared;
+use crate::log::{ReadOptions, read_log};
+use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate, Verdict};
+use crate::nav::transition::NoiseDensities;
+use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::sim::sensors::SensorClass;
+use crate::store::{Flight, NewEstimate};
+use crate::wire::{EstimateJson, NoiseJson};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Starts `n` workers; they stop when `shutdown` turns true.
+pub fn spawn(
+    s: &Shared,
+    n: usize,
+    shutdown: watch::Receiver<bool>,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..n)
+        .map(|i| {
+            let s = s.clone();
+            let mut stop = shutdown.clone();
+            tokio::spawn(async move {
+                s.workers_running.fetch_add(1, Ordering::SeqCst);
+                run(&s, i, &mut stop).await;
+                s.workers_running.fetch_sub(1, Ordering::SeqCst);
+            })
+        })
+        .collect()
+}
+
+async fn run(s: &Shared, id: usize, stop: &mut watch::Receiver<bool>) {
+    loop {
+        if *stop.borrow() {
+            return;
+        }
+        match s.store.claim_next().await {
+            Ok(Some(f)) => process(s, f).await,
+            Ok(None) => {
+                tokio::select! {
+                    _ = s.work.notified() => {}
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    _ = stop.changed() => {}
+                }
+            }
+            Err(e) => {
+                tracing::error!(worker = id, error = %e, "cannot claim work");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+/// The outcome of the core on one flight.
+enum Outcome {
+    Done(Box<Estimate>, crate::log::LogHeader),
+    Rejected(CalibrationError),
+    /// I/O or storage trouble: worth another attempt.
+    Error(String),
+}
+
+async fn process(s: &Shared, f: Flight) {
+    super::crash::point("after-claim");
+    let span = tracing::info_span!("flight", id = %f.id, unit = %f.unit_serial);
+    let _g = span.enter();
+    let prepared = prepare(s, &f).await;
+    let (opts, noise) = match prepared {
+        Ok(p) => p,
+        Err(reason) => return fail(s, &f, &reason).await,
+    };
+    let path = s.logs.path_of(&f.log_sha256);
+    let max_decoded = s.config.max_decoded_bytes();
+    let started = Instant::now();
+    let outcome = tokio::task::spawn_blocking(move || {
+        let file = match std::fs::File::open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                return Outcome::Error(format!(
+                    "cannot open the stored log {}: {e}",
+                    path.display()
+                ));
+            }
+        };
+        let log = match read_log(
+            std::io::BufReader::with_capacity(1 << 20, file),
+            ReadOptions {
+                max_decoded_bytes: max_decoded,
+            },
+        ) {
+            Ok(l) => l,
+            Err(e) => return Outcome::Error(format!("the stored log no longer reads: {e}")),
+        };
+        match crate::calibrate(&log, &opts) {
+            Ok(e) => Outcome::Done(Box::new(e), log.header),
+            Err(e) => Outcome::Rejected(e),
+        }
+    })
+    .await
+    .unwrap_or_else(|e| Outcome::Error(format!("the core crashed: {e}")));
+    metrics::histogram!("recal_core_duration_seconds").record(started.elapsed().as_secs_f64());
+    super::crash::point("during-processing");
+    match outcome {
+        Outcome::Done(e, header) => {
+            let json = EstimateJson::new(&header, &e, &opts.prior, noise);
+            let record = NewEstimate {
+                variant: json.variant.clone(),
+                gyro_rad_s: e.gyro_drift_rad_s(),
+                accel_x_m_s2: e.epsilon[3],
+                accel_z_m_s2: e.epsilon[4],
+                final_position_error_m: e.final_position_error_m,
+                corrected_final_deg: [
+                    e.corrected_final_lat_rad.to_degrees(),
+                    e.corrected_final_lon_rad.to_degrees(),
+                ],
+                condition_number: e.condition_number,
+                iterations: e.iterations as i64,
+                initial_rest_s: e.rest.initial.duration_s(),
+                final_rest_s: e.rest.last.duration_s(),
+                verdict: if e.quality.verdict == Verdict::Accepted {
+                    "accepted"
+                } else {
+                    "suspect"
+                }
+                .into(),
+                estimate_json: serde_json::to_string(&json).unwrap_or_default(),
+            };
+            match s.store.finish_done(&f.id, &record).await {
+                Ok(()) => {
+                    metrics::counter!("recal_flights_total", "status" => "done").increment(1);
+                    tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
+                }
+                Err(err) => fail(s, &f, &format!("storing the estimate failed: {err}")).await,
+            }
+        }
+        Outcome::Rejected(err) => {
+            let slug = calibration_problem_slug(&err);
+            match s
+                .store
+                .finish_rejected(&f.id, &type_uri(slug), &err.to_string())
+                .await
+            {
+                Ok(()) => {
+                    metrics::counter!("recal_flights_total", "status" => "rejected").increment(1);
+                    tracing::info!(reason = %err, "rejected");
+                }
+                Err(e) => fail(s, &f, &format!("storing the rejection failed: {e}")).await,
+            }
+        }
+        Outcome::Error(reason) => fail(s, &f, &reason).await,
+    }
+}
+
+/// The a-priori set (the log's `compensation_version`, else the latest published) and the
+/// unit's class noise levels.
+async fn prepare(
+    s: &Shared,
+    f: &Flight,
+) -> Result<(CalibrationOptions, Option<NoiseJson>), String> {
+    let unit = s
+        .store
+        .get_unit(&f.unit_serial)
+        .await
+        .map_err(|e| e.to_string())?
+        .ok_or("the flight's unit vanished")?;
+    let set = match f.compensation_version {
+        Some(v) => s
+            .store
+            .compensation_version(unit.id, v)
+            .await
+            .map_err(|e| e.to_string())?,
+        None => s
+            .store
+            .latest_published(unit.id)
+            .await
+            .map_err(|e| e.to_string())?,
+    };
+    let prior = set.map_or(BiasSet::default(), |c| BiasSet {
+        gyro_rad_s: c.gyro_deg_h.map(|g| g * DEG_PER_H),
+        accel_m_s2: c.accel_ug.map(|a| a * MICRO_G),
+    });
+    let class = SensorClass::named(&unit.sensor_class).ok_or("unknown sensor class")?;
+    let noise = NoiseJson {
+        arw_deg_sqrt_h: class.arw_deg_sqrt_h,
+        vrw_ug_sqrt_hz: class.vrw_ug_sqrt_hz,
+    };
+    let opts = CalibrationOptions {
+        prior,
+        noise: Some(NoiseDensities {
+            gyro_rad_sqrt_s: class.arw_deg_sqrt_h * DEG_PER_SQRT_H,
+            accel_m_s2_sqrt_hz: class.vrw_ug_sqrt_hz * MICRO_G,
+        }),
+        ..Default::default()
+    };
+    Ok((opts, Some(noise)))
+}
+
+async fn fail(s: &Shared, f: &Flight, reason: &str) {
+    tracing::warn!(reason, "attempt failed");
+    match s
+        .store
+        .record_failure(&f.id, reason, s.config.max_attempts)
+        .await
+    {
+        Ok(status) if status == "failed" => {
+            metrics::counter!("recal_flights_total", "status" => "failed").increment(1);
+        }
+        Ok(_) => s.work.notify_one(),
+        Err(e) => {
+            tracing::error!(error = %e, "cannot record the failure; the flight is re-queued at the next start")
+        }
+    }
+}
