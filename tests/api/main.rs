@@ -1,0 +1,515 @@
+//! The fleet service over real HTTP: a real server on a loopback port, a real SQLite file with
+//! the real migrations, fresh data dirs.
+
+mod support;
+
+use recal::log::LogFormat;
+use serde_json::{Value, json};
+use support::*;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-1001", "UR-PSA").await;
+    let csv = flight_log(
+        "SN-1001",
+        "2026-12-01T06:00:00Z",
+        "table2:10",
+        None,
+        LogFormat::Csv,
+    );
+    let r = app.upload("SN-1001", gzip(&csv), "application/gzip").await;
+    assert_eq!(r.status(), 202);
+    let location = r.headers()["location"].to_str().unwrap().to_string();
+    let flight = app.wait_done(&location).await;
+    assert_eq!(flight["status"], "done", "{flight}");
+    assert_eq!(flight["attempts"], 0);
+
+    // The stored estimate is what `recal calibrate` says about the same file with the same prior.
+    let path = app.dir.path().join("flight.csv.gz");
+    std::fs::write(&path, gzip(&csv)).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_recal"))
+        .args([
+            "calibrate",
+            path.to_str().unwrap(),
+            "--sensor-class",
+            "navigation",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let cli: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_json_close(&flight["estimate"], &cli, "estimate");
+    assert!(
+        (flight["estimate"]["gyro_drift_deg_h"]["x"]
+            .as_f64()
+            .unwrap()
+            + 0.05)
+            .abs()
+            < 1e-5
+    );
+
+    // Propose from the flight, publish, read at power-up with an ETag, then 304.
+    let id = flight["id"].as_str().unwrap();
+    let r = app
+        .post_json(
+            "/v1/units/SN-1001/compensation",
+            json!({"from_flight_id": id}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let proposed: Value = r.json().await.unwrap();
+    assert_eq!(proposed["status"], "proposed");
+    let v1 = proposed["version"].as_i64().unwrap();
+    let r = app.get("/v1/units/SN-1001/compensation").await;
+    assert_problem(r, 404, "no-compensation", "no published compensation").await;
+    let r = app
+        .post_json(
+            &format!("/v1/units/SN-1001/compensation/{v1}/publish"),
+            json!({"work_order": "WO-1"}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let r = app.get("/v1/units/SN-1001/compensation").await;
+    assert_eq!(r.status(), 200);
+    let etag = r.headers()["etag"].to_str().unwrap().to_string();
+    assert!(
+        etag.starts_with('"') && etag.ends_with('"'),
+        "strong ETag: {etag}"
+    );
+    let set: Value = r.json().await.unwrap();
+    assert_eq!(set["version"], v1);
+    assert_eq!(set["work_order"], "WO-1");
+    assert!((set["accel_bias_ug"]["x"].as_f64().unwrap() - 400.0).abs() < 0.01);
+    let r = app
+        .client
+        .get(app.url("/v1/units/SN-1001/compensation"))
+        .header("if-none-match", &etag)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 304);
+
+    // A second, explicit set published, then revoked: a new, higher version with the values
+    // of the first — served at power-up immediately (the cache follows every change).
+    let r = app.post_json("/v1/units/SN-1001/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.01, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 5.0, "y": 0.0, "z": 1.0}}})).await;
+    let v2 = r.json::<Value>().await.unwrap()["version"]
+        .as_i64()
+        .unwrap();
+    app.post_json(
+        &format!("/v1/units/SN-1001/compensation/{v2}/publish"),
+        json!({"work_order": "WO-2"}),
+    )
+    .await;
+    let now: Value = app
+        .get("/v1/units/SN-1001/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(now["version"], v2);
+    let r = app
+        .post_json(
+            &format!("/v1/units/SN-1001/compensation/{v2}/revoke"),
+            json!({"work_order": "WO-3", "reason": "bad bench data"}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let revoked: Value = r.json().await.unwrap();
+    let v3 = revoked["version"].as_i64().unwrap();
+    assert!(v3 > v2);
+    let r = app.get("/v1/units/SN-1001/compensation").await;
+    let new_etag = r.headers()["etag"].to_str().unwrap().to_string();
+    assert_ne!(new_etag, etag);
+    let served: Value = r.json().await.unwrap();
+    assert_eq!(served["version"], v3);
+    assert_eq!(served["accel_bias_ug"], set["accel_bias_ug"]);
+    assert_eq!(served["gyro_drift_deg_h"], set["gyro_drift_deg_h"]);
+    let history: Value = app
+        .get("/v1/units/SN-1001/compensation/history")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let statuses: Vec<_> = history
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h["status"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(statuses, ["published", "revoked", "superseded"]);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-2002", "UR-PSB").await;
+    let csv = flight_log(
+        "SN-2002",
+        "2026-12-02T06:00:00Z",
+        "table2:3",
+        None,
+        LogFormat::Csv,
+    );
+    let first = app.upload("SN-2002", csv.clone(), "text/csv").await;
+    assert_eq!(first.status(), 202);
+    let id: Value = first.json().await.unwrap();
+    let again = app.upload("SN-2002", zstd(&csv), "application/zstd").await;
+    assert_eq!(again.status(), 200);
+    let again: Value = again.json().await.unwrap();
+    assert_eq!(again["id"], id["id"]);
+    // The binary encoding of the same samples is the same flight too.
+    let rlog = flight_log(
+        "SN-2002",
+        "2026-12-02T06:00:00Z",
+        "table2:3",
+        None,
+        LogFormat::Binary,
+    );
+    let bin: Value = app
+        .upload("SN-2002", rlog, "application/octet-stream")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(bin["id"], id["id"]);
+    // Two identical new uploads racing.
+    let other = gzip(&flight_log(
+        "SN-2002",
+        "2026-12-03T06:00:00Z",
+        "table2:3",
+        None,
+        LogFormat::Csv,
+    ));
+    let (a, b) = tokio::join!(
+        app.upload("SN-2002", other.clone(), "application/gzip"),
+        app.upload("SN-2002", other, "application/gzip")
+    );
+    let mut statuses = [a.status().as_u16(), b.status().as_u16()];
+    statuses.sort();
+    let (a, b): (Value, Value) = (a.json().await.unwrap(), b.json().await.unwrap());
+    assert_eq!(a["id"], b["id"]);
+    assert_eq!(statuses, [200, 202]);
+    let page: Value = app
+        .get("/v1/units/SN-2002/flights?limit=1")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(page["flights"].as_array().unwrap().len(), 1);
+    let cursor = page["next_cursor"].as_str().unwrap();
+    let page2: Value = app
+        .get(&format!(
+            "/v1/units/SN-2002/flights?limit=5&cursor={cursor}"
+        ))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(page2["flights"].as_array().unwrap().len(), 1);
+    assert!(page2["next_cursor"].is_null());
+    assert_eq!(
+        page["flights"][0]["started_at"], "2026-12-03T06:00:00Z",
+        "newest first"
+    );
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_error_status_is_a_problem_saying_what_is_wrong() {
+    let app = spawn_app_with(|c| {
+        c.max_upload_mb = 1;
+    })
+    .await;
+    app.unit_on_aircraft("SN-3003", "UR-PSC").await;
+    // 400: a malformed log, refused while streaming, naming line and field; nothing stored.
+    let mut bad = flight_log(
+        "SN-3003",
+        "2026-12-01T06:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    bad.truncate(3000);
+    let mut text = String::from_utf8(bad).unwrap();
+    text.truncate(text.rfind('\n').unwrap() + 1);
+    text.push_str("12.34,0,0,abc,0,9.8,0,130,0\n");
+    let v = assert_problem(
+        app.upload("SN-3003", text.into_bytes(), "text/csv").await,
+        400,
+        "log-value",
+        "expected a finite number",
+    )
+    .await;
+    assert!(v["line"].as_u64().unwrap() > 10);
+    assert_eq!(v["field"], "gyro_z_rad_s");
+    let page: Value = app
+        .get("/v1/units/SN-3003/flights")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(page["flights"].as_array().unwrap().is_empty());
+    // 400: the header's unit is another one.
+    let mut other = flight_log(
+        "SN-OTHER",
+        "2026-12-01T06:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    other.truncate(100_000);
+    assert_problem(
+        app.upload("SN-3003", zstd(&other), "application/zstd")
+            .await,
+        400,
+        "unit-mismatch",
+        "SN-OTHER",
+    )
+    .await;
+    // 404: unknown unit.
+    assert_problem(
+        app.upload("SN-NOPE", b"x".to_vec(), "text/csv").await,
+        404,
+        "not-found",
+        "SN-NOPE",
+    )
+    .await;
+    assert_problem(app.get("/v1/flights/nope").await, 404, "not-found", "nope").await;
+    // 409: the position is taken.
+    app.post_json(
+        "/v1/units",
+        json!({"serial": "SN-3004", "part_number": "P", "sensor_class": "navigation"}),
+    )
+    .await;
+    let r = app
+        .client
+        .put(app.url("/v1/units/SN-3004/installation"))
+        .json(&json!({"aircraft_registration": "UR-PSC", "position": 1}))
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 409, "conflict", "position 1").await;
+    assert_problem(
+        app.post_json(
+            "/v1/units",
+            json!({"serial": "SN-3004", "part_number": "P", "sensor_class": "navigation"}),
+        )
+        .await,
+        409,
+        "conflict",
+        "already registered",
+    )
+    .await;
+    // 413: over the compressed limit, refused from Content-Length before the body is sent:
+    // the client waits with `Expect: 100-continue` and never gets a `100 Continue`.
+    let addr = app.base.trim_start_matches("http://").to_string();
+    let head = format!(
+        "POST /v1/units/SN-3003/flights HTTP/1.1\r\nHost: {addr}\r\nContent-Type: text/csv\r\nContent-Length: {}\r\nExpect: 100-continue\r\n\r\n",
+        2 << 20
+    );
+    let (status, text) = head_only(&addr, &head).await;
+    assert_eq!(status, 413, "{text}");
+    assert!(!text.contains("100 Continue"), "{text}");
+    assert!(
+        text.contains("application/problem+json") && text.contains("urn:recal:problem:too-large"),
+        "{text}"
+    );
+    // The same for an unknown unit: 404 before any byte of the body.
+    let head = format!(
+        "POST /v1/units/SN-NONE/flights HTTP/1.1\r\nHost: {addr}\r\nContent-Type: text/csv\r\nContent-Length: 1000\r\nExpect: 100-continue\r\n\r\n"
+    );
+    let (status, text) = head_only(&addr, &head).await;
+    assert_eq!(status, 404, "{text}");
+    assert!(!text.contains("100 Continue"), "{text}");
+    // 415: not a log's media type.
+    assert_problem(
+        app.upload("SN-3003", b"{}".to_vec(), "application/json")
+            .await,
+        415,
+        "unsupported-media-type",
+        "not a flight log",
+    )
+    .await;
+    // 422: a compensation value beyond its bound; publishing without a work order.
+    let r = app.post_json("/v1/units/SN-3003/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 5.0, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
+    let v = assert_problem(r, 422, "value-out-of-bounds", "gyro_drift_deg_h.x").await;
+    assert_eq!(v["field"], "gyro_drift_deg_h.x");
+    let r = app.post_json("/v1/units/SN-3003/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.01, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
+    let version = r.json::<Value>().await.unwrap()["version"]
+        .as_i64()
+        .unwrap();
+    assert_problem(
+        app.post_json(
+            &format!("/v1/units/SN-3003/compensation/{version}/publish"),
+            json!({"work_order": " "}),
+        )
+        .await,
+        422,
+        "work-order-required",
+        "work-order",
+    )
+    .await;
+    // axum's own rejections are problems too: bad JSON, missing field, wrong content type.
+    let r = app
+        .client
+        .post(app.url("/v1/aircraft"))
+        .header("content-type", "application/json")
+        .body("{oops")
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 400, "malformed-json", "").await;
+    assert_problem(
+        app.post_json("/v1/aircraft", json!({"registration": "X"}))
+            .await,
+        422,
+        "invalid-json-body",
+        "aircraft_type",
+    )
+    .await;
+    let r = app
+        .client
+        .post(app.url("/v1/aircraft"))
+        .body("registration=X")
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 415, "unsupported-media-type", "").await;
+    assert_problem(
+        app.get("/v1/units/SN-3003/flights?limit=0").await,
+        400,
+        "invalid-query",
+        "limit",
+    )
+    .await;
+    let r = app
+        .client
+        .delete(app.url("/v1/aircraft"))
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 405, "method-not-allowed", "").await;
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_answers_503_with_retry_after() {
+    let app = spawn_app_with(|c| {
+        c.queue_limit = 0;
+    })
+    .await;
+    app.unit_on_aircraft("SN-4004", "UR-PSD").await;
+    let r = app
+        .upload("SN-4004", b"# recal-log: 1\n".to_vec(), "text/csv")
+        .await;
+    assert_eq!(r.headers()["retry-after"], "30");
+    assert_problem(r, 503, "queue-full", "waiting").await;
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_log_without_a_final_rest_window_ends_rejected_saying_which() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-5005", "UR-PSE").await;
+    let log = flight_log(
+        "SN-5005",
+        "2026-12-01T06:00:00Z",
+        "table2:1",
+        Some(47.0),
+        LogFormat::Binary,
+    );
+    let r = app.upload("SN-5005", zstd(&log), "application/zstd").await;
+    assert_eq!(r.status(), 202);
+    let f = app
+        .wait_done(r.headers()["location"].to_str().unwrap())
+        .await;
+    assert_eq!(f["status"], "rejected");
+    assert_eq!(f["problem_type"], "urn:recal:problem:no-final-rest-window");
+    assert!(
+        f["reason"]
+            .as_str()
+            .unwrap()
+            .contains("no final rest window: the last 4"),
+        "{f}"
+    );
+    assert!(f["estimate"].is_null());
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_served_openapi_document_is_the_committed_one_and_matches_the_code() {
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
+            .unwrap();
+    assert!(
+        recal::service::openapi_document() == committed,
+        "openapi/openapi.json is stale: regenerate with `cargo run --release -- openapi > openapi/openapi.json`"
+    );
+    let app = spawn_app().await;
+    let served = app.get("/openapi.json").await.text().await.unwrap();
+    assert_eq!(served, committed);
+    let doc: Value = serde_json::from_str(&committed).unwrap();
+    assert!(
+        doc.pointer("/servers").is_none(),
+        "no run-time servers entry"
+    );
+    for path in [
+        "/v1/units/{serial}/flights",
+        "/v1/units/{serial}/compensation",
+        "/healthz",
+    ] {
+        assert!(doc["paths"].get(path).is_some(), "{path} undocumented");
+    }
+    for (path, status) in [
+        ("/v1/units/{serial}/flights", "413"),
+        ("/v1/units/{serial}/flights", "503"),
+        ("/v1/units/{serial}/flights", "415"),
+    ] {
+        assert!(
+            doc["paths"][path]["post"]["responses"]
+                .get(status)
+                .is_some(),
+            "{path} {status}"
+        );
+    }
+    // The docs work offline: the page and its assets come from this server.
+    for p in [
+        "/docs/",
+        "/docs/swagger-ui.css",
+        "/docs/swagger-ui-bundle.js",
+    ] {
+        let r = app.get(p).await;
+        assert_eq!(r.status(), 200, "{p}");
+    }
+    let r = app.get("/docs").await;
+    assert_eq!(r.status(), 200, "/docs follows to the page");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn readiness_health_and_metrics_answer_from_the_first_request() {
+    let app = spawn_app().await;
+    let r: Value = app.get("/readyz").await.json().await.unwrap();
+    assert_eq!(r["status"], "ready");
+    assert_eq!(r["workers"], 2);
+    assert_eq!(app.get("/healthz").await.status(), 200);
+    app.get("/v1/units").await;
+    let m = app.get("/metrics").await.text().await.unwrap();
+    for name in [
+        "recal_http_requests_total",
+        "recal_http_request_duration_seconds",
+        "recal_queue_depth",
+    ] {
+        assert!(m.contains(name), "{name} missing from /metrics");
+    }
+    assert!(
+        app.get("/v1/units")
+            .await
+            .headers()
+            .contains_key("x-request-id")
+    );
+    app.stop().await;
+}

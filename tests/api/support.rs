@@ -1,0 +1,258 @@
+//! Test support: a real server on a loopback port with a fresh data dir and a real SQLite
+//! file, and simulated logs.
+
+use recal::log::{LogFormat, LogHeader, LogWriter, Row};
+use recal::service::config::ServeConfig;
+use recal::service::{Running, start};
+use recal::sim::profile::ProfileParams;
+use recal::sim::sensors::{BiasSet, SensorErrors};
+use recal::sim::{SimConfig, simulate};
+use serde_json::{Value, json};
+use std::io::Write;
+
+pub struct TestApp {
+    pub base: String,
+    pub client: reqwest::Client,
+    pub running: Option<Running>,
+    pub dir: tempfile::TempDir,
+}
+
+impl TestApp {
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base, path)
+    }
+
+    pub async fn post_json(&self, path: &str, body: Value) -> reqwest::Response {
+        self.client
+            .post(self.url(path))
+            .json(&body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client.get(self.url(path)).send().await.unwrap()
+    }
+
+    /// Registers aircraft `reg` and navigation-class unit `serial`, installed at position 1.
+    pub async fn unit_on_aircraft(&self, serial: &str, reg: &str) {
+        let r = self
+            .post_json(
+                "/v1/aircraft",
+                json!({"registration": reg, "aircraft_type": "B777-200ER"}),
+            )
+            .await;
+        assert!(r.status() == 201 || r.status() == 409, "{}", r.status());
+        let r = self
+            .post_json(
+                "/v1/units",
+                json!({"serial": serial, "part_number": "HG-9900", "sensor_class": "navigation"}),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+        let r = self
+            .client
+            .put(self.url(&format!("/v1/units/{serial}/installation")))
+            .json(&json!({"aircraft_registration": reg, "position": 1}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+    }
+
+    pub async fn upload(
+        &self,
+        serial: &str,
+        bytes: Vec<u8>,
+        content_type: &str,
+    ) -> reqwest::Response {
+        self.client
+            .post(self.url(&format!("/v1/units/{serial}/flights")))
+            .header("content-type", content_type)
+            .body(bytes)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// Polls a flight until it leaves queued/processing.
+    pub async fn wait_done(&self, location: &str) -> Value {
+        for _ in 0..600 {
+            let v: Value = self.get(location).await.json().await.unwrap();
+            let s = v["status"].as_str().unwrap().to_string();
+            if s != "queued" && s != "processing" {
+                return v;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+        panic!("flight {location} never finished");
+    }
+
+    pub async fn stop(mut self) {
+        if let Some(r) = self.running.take() {
+            r.stop().await.unwrap();
+        }
+    }
+}
+
+pub async fn spawn_app_with(tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = ServeConfig::with_data(dir.path().join("data"));
+    cfg.workers = Some(2);
+    tweak(&mut cfg);
+    let running = start(cfg).await.unwrap();
+    let base = format!("http://{}", running.addr);
+    TestApp {
+        base,
+        client: reqwest::Client::new(),
+        running: Some(running),
+        dir,
+    }
+}
+
+pub async fn spawn_app() -> TestApp {
+    spawn_app_with(|_| {}).await
+}
+
+/// A simulated hop-1h flight (route 4, well conditioned) as a log in `format`.
+pub fn flight_log(
+    serial: &str,
+    started_at: &str,
+    set: &str,
+    park_end_s: Option<f64>,
+    format: LogFormat,
+) -> Vec<u8> {
+    let mut profile = ProfileParams {
+        seed: 4,
+        ..ProfileParams::hop_1h()
+    };
+    if let Some(p) = park_end_s {
+        profile.park_end_s = p;
+    }
+    let f = simulate(&SimConfig {
+        profile,
+        sensors: SensorErrors {
+            bias: BiasSet::named(set).unwrap(),
+            ..Default::default()
+        },
+        ..SimConfig::default()
+    });
+    let started =
+        time::OffsetDateTime::parse(started_at, &time::format_description::well_known::Rfc3339)
+            .unwrap();
+    let mut h = LogHeader::new(serial, started, 100.0, f.start_lat_deg, f.start_lon_deg);
+    h.aircraft = Some("UR-PSA".into());
+    let mut w = LogWriter::new(Vec::new(), &h, format, true).unwrap();
+    let s = &f.samples;
+    for k in 0..s.len() {
+        w.write_row(&Row {
+            t_s: s.t_s[k],
+            gyro: s.gyro[k],
+            accel: s.accel[k],
+            baro_alt_m: s.baro_alt_m[k],
+            baro_vs_m_s: s.baro_vs_m_s.as_ref().map(|v| v[k]),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap()
+}
+
+pub fn gzip(b: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(b).unwrap();
+    e.finish().unwrap()
+}
+
+pub fn zstd(b: &[u8]) -> Vec<u8> {
+    zstd::encode_all(b, 3).unwrap()
+}
+
+/// Asserts a problem document: status, content type, type slug, and words in the detail.
+pub async fn assert_problem(r: reqwest::Response, status: u16, slug: &str, says: &str) -> Value {
+    assert_eq!(r.status().as_u16(), status);
+    let ct = r
+        .headers()
+        .get("content-type")
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_string();
+    assert!(ct.starts_with("application/problem+json"), "{ct}");
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["type"], format!("urn:recal:problem:{slug}"), "{v}");
+    assert_eq!(v["status"], status);
+    assert!(
+        v["detail"].as_str().unwrap().contains(says),
+        "`{}` lacks `{says}`",
+        v["detail"]
+    );
+    v
+}
+
+/// JSON equality with numbers compared to 1e-12 relative (two builds may round an SVD apart).
+pub fn assert_json_close(a: &Value, b: &Value, path: &str) {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= 1e-12 * x.abs().max(y.abs()) + 1e-300,
+                "{path}: {x} vs {y}"
+            );
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            let mut kx: Vec<_> = x.keys().collect();
+            let mut ky: Vec<_> = y.keys().collect();
+            kx.sort();
+            ky.sort();
+            assert_eq!(kx, ky, "{path}: keys differ");
+            for k in x.keys() {
+                assert_json_close(&x[k], &y[k], &format!("{path}/{k}"));
+            }
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{path}");
+            for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                assert_json_close(p, q, &format!("{path}/{i}"));
+            }
+        }
+        _ => assert_eq!(a, b, "{path}"),
+    }
+}
+
+/// Sends only a request head (no body) over a raw socket and reads the answer: what a client
+/// using `Expect: 100-continue` sees when the server refuses before the body.
+pub async fn head_only(addr: &str, head: &str) -> (u16, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(head.as_bytes()).await.unwrap();
+    let mut buf = vec![0u8; 8192];
+    let mut got = Vec::new();
+    loop {
+        let n = tokio::time::timeout(std::time::Duration::from_secs(10), s.read(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        if n == 0 {
+            break;
+        }
+        got.extend_from_slice(&buf[..n]);
+        let text = String::from_utf8_lossy(&got).to_string();
+        if let Some(end) = text.find("\r\n\r\n") {
+            let len = text
+                .lines()
+                .find_map(|l| {
+                    l.to_ascii_lowercase()
+                        .strip_prefix("content-length:")
+                        .map(|v| v.trim().parse::<usize>().unwrap_or(0))
+                })
+                .unwrap_or(0);
+            if got.len() >= end + 4 + len {
+                break;
+            }
+        }
+    }
+    let text = String::from_utf8_lossy(&got).to_string();
+    let status = text.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (status, text)
+}
