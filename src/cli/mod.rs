@@ -3,6 +3,7 @@
 
 mod align;
 mod args;
+mod bare;
 mod bench;
 mod calibrate;
 mod experiment;
@@ -39,6 +40,9 @@ enum Command {
     Serve(Box<crate::service::config::ServeConfig>),
     /// Print the generated OpenAPI document.
     Openapi,
+    /// A bare axum handler of a fixed body size (benchmark yardstick).
+    #[command(hide = true)]
+    BareServer(bare::BareArgs),
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
 }
@@ -54,6 +58,7 @@ pub fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
         Command::Openapi => serve::openapi(),
+        Command::BareServer(a) => bare::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

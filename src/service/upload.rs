@@ -189,7 +189,8 @@ fn parse_stream(
         (status = 202, description = "Stored durably and queued", body = FlightJson, headers(("Location" = String))),
         (status = 200, description = "The same log was already uploaded: the existing flight", body = FlightJson, headers(("Location" = String))),
         (status = 400, description = "Malformed log: the line and field at fault", body = Problem),
-        (status = 404, body = Problem), (status = 413, body = Problem), (status = 415, body = Problem),
+        (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at`", body = Problem),
+        (status = 413, body = Problem), (status = 415, body = Problem),
         (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -244,6 +245,25 @@ pub async fn upload(
     .await
     .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
     let (header, samples_sha256, sample_count, duration_s) = parsed;
+    // The log's aircraft must be the one the unit was installed on when the flight started.
+    if let (Some(logged), Some(inst)) = (
+        &header.aircraft,
+        s.store
+            .installation_at(unit.id, &header.started_at_rfc3339())
+            .await?,
+    ) {
+        if logged != &inst.aircraft_registration {
+            let mut e = ApiError::conflict(format!(
+                "the log says aircraft `{logged}` but at {} unit `{serial}` was installed on `{}` (position {})",
+                header.started_at_rfc3339(),
+                inst.aircraft_registration,
+                inst.position
+            ));
+            e.problem.problem_type = super::problem::type_uri("aircraft-mismatch");
+            e.problem.field = Some("aircraft".into());
+            return Err(e);
+        }
+    }
     let inserted = s
         .store
         .insert_flight(&NewFlight {

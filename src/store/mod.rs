@@ -184,6 +184,8 @@ pub trait Store: Send + Sync + 'static {
     /// The unit's active installation.
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>>;
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>>;
+    /// The installation that covered instant `at` (RFC 3339), if any.
+    async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>>;
     /// Ends the active installation (if any) and, with `Some((aircraft, position))`, starts a
     /// new one. `Conflict` when the position is taken.
     async fn install(

@@ -303,6 +303,22 @@ impl Store for SqliteStore {
         .await?)
     }
 
+    async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>> {
+        Ok(sqlx::query_as!(
+            Installation,
+            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
+             WHERE i.unit_id = ? AND julianday(i.installed_at) <= julianday(?) \
+             AND (i.removed_at IS NULL OR julianday(?) < julianday(i.removed_at)) \
+             ORDER BY i.installed_at DESC LIMIT 1",
+            unit_id,
+            at,
+            at
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
     async fn install(
         &self,
         unit_id: i64,

@@ -1,6 +1,7 @@
 //! The fleet service over real HTTP: a real server on a loopback port, a real SQLite file with
 //! the real migrations, fresh data dirs.
 
+mod crash;
 mod support;
 
 use recal::log::LogFormat;
@@ -214,6 +215,55 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
         page["flights"][0]["started_at"], "2026-12-03T06:00:00Z",
         "newest first"
     );
+    // A different log whose time span overlaps an existing flight of the unit is flagged.
+    let overlapping = flight_log(
+        "SN-2002",
+        "2026-12-02T06:30:00Z",
+        "table2:4",
+        None,
+        LogFormat::Csv,
+    );
+    let r = app
+        .upload("SN-2002", zstd(&overlapping), "application/zstd")
+        .await;
+    assert_eq!(r.status(), 202);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["overlaps_flight_id"], id["id"], "{v}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_decompression_bomb_is_413_at_the_decoded_cap() {
+    let app = spawn_app_with(|c| c.max_decoded_mb = 1).await;
+    app.unit_on_aircraft("SN-6006", "UR-PSF").await;
+    let csv = flight_log(
+        "SN-6006",
+        "2026-12-01T06:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    let packed = zstd(&csv);
+    assert!(
+        packed.len() < (1 << 20) * 20 && csv.len() > 10 << 20,
+        "{} {}",
+        packed.len(),
+        csv.len()
+    );
+    assert_problem(
+        app.upload("SN-6006", packed, "application/zstd").await,
+        413,
+        "too-large",
+        "limit",
+    )
+    .await;
+    let page: Value = app
+        .get("/v1/units/SN-6006/flights")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(page["flights"].as_array().unwrap().is_empty());
     app.stop().await;
 }
 
@@ -303,6 +353,24 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         "already registered",
     )
     .await;
+    // 409: the log's aircraft (UR-PSA) is not where the unit was installed at started_at.
+    let mut later = flight_log(
+        "SN-3003",
+        "2027-01-01T06:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    later.truncate(200_000);
+    let v = assert_problem(
+        app.upload("SN-3003", zstd(&later), "application/zstd")
+            .await,
+        409,
+        "aircraft-mismatch",
+        "UR-PSC",
+    )
+    .await;
+    assert_eq!(v["field"], "aircraft");
     // 413: over the compressed limit, refused from Content-Length before the body is sent:
     // the client waits with `Expect: 100-continue` and never gets a `100 Continue`.
     let addr = app.base.trim_start_matches("http://").to_string();
