@@ -2,7 +2,7 @@
 //! core — simulation of the 5 h reference flight, one SINS pass over it, and parsing it as
 //! CSV, zstd-compressed CSV and binary.
 
-use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, Row, read_log};
+use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, read_log};
 use crate::nav::estimator::{CalibrationOptions, Variant, calibrate};
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sins::{self, Start};
@@ -42,15 +42,7 @@ fn encode(flight: &SimulatedFlight, format: LogFormat) -> Result<Vec<u8>> {
         flight.start_lon_deg,
     );
     let mut w = LogWriter::new(Vec::with_capacity(300 << 20), &header, format, true)?;
-    for k in 0..s.len() {
-        w.write_row(&Row {
-            t_s: s.t_s[k],
-            gyro: s.gyro[k],
-            accel: s.accel[k],
-            baro_alt_m: s.baro_alt_m[k],
-            baro_vs_m_s: s.baro_vs_m_s.as_ref().map(|v| v[k]),
-        })?;
-    }
+    w.write_samples(s)?;
     Ok(w.finish()?)
 }
 

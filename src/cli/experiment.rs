@@ -2,8 +2,8 @@
 //! experiments (method.md §10); writes `DIR/NAME.md` and the CSV and SVG files it links to.
 
 use crate::experiments::{self, Report};
-use crate::sim::profile::{PROFILE_NAMES, ProfileParams};
-use anyhow::{Context, Result, bail};
+use crate::sim::profile::ProfileParams;
+use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -65,14 +65,8 @@ pub fn run(a: ExperimentArgs) -> Result<ExitCode> {
         write(&a.out, &e.report)?;
     }
     if all || a.which == Which::Noise {
-        let Some(mut profile) = ProfileParams::named(&a.profile) else {
-            bail!(
-                "unknown profile `{}`; known: {}",
-                a.profile,
-                PROFILE_NAMES.join(", ")
-            );
-        };
-        profile.seed = a.route_seed;
+        let profile = ProfileParams::named_with_route(&a.profile, a.route_seed)
+            .map_err(anyhow::Error::msg)?;
         let s = experiments::noise_study(&profile, a.flights.max(2), a.first_seed);
         println!(
             "mean NEES {:.2} over {} flights (position {:.2})",

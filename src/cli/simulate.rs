@@ -9,7 +9,7 @@ use crate::log::{LogFormat, LogHeader, LogWriter, Row};
 use crate::nav::earth::EarthModel;
 use crate::nav::samples::SampleKind;
 use crate::nav::units::{m_s2_to_ug, rad_s_to_deg_h};
-use crate::sim::profile::{PROFILE_NAMES, ProfileParams};
+use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, Simulator};
 use anyhow::{Context, Result, bail};
@@ -86,14 +86,8 @@ pub struct SimulateArgs {
 
 /// The simulation configuration the arguments describe.
 fn config(a: &SimulateArgs) -> Result<SimConfig> {
-    let Some(mut profile) = ProfileParams::named(&a.profile) else {
-        bail!(
-            "unknown profile `{}`; known: {}",
-            a.profile,
-            PROFILE_NAMES.join(", ")
-        );
-    };
-    profile.seed = a.route_seed;
+    let mut profile =
+        ProfileParams::named_with_route(&a.profile, a.route_seed).map_err(anyhow::Error::msg)?;
     if let Some(p) = a.park_start_s {
         profile.park_start_s = p;
     }

@@ -97,6 +97,20 @@ impl<W: Write> LogWriter<W> {
         }
     }
 
+    /// Writes every sample of a decoded flight (with `baro_vs_m_s` when both have it).
+    pub fn write_samples(&mut self, s: &crate::nav::samples::Samples) -> io::Result<()> {
+        for k in 0..s.len() {
+            self.write_row(&Row {
+                t_s: s.t_s[k],
+                gyro: s.gyro[k],
+                accel: s.accel[k],
+                baro_alt_m: s.baro_alt_m[k],
+                baro_vs_m_s: s.baro_vs_m_s.as_ref().map(|v| v[k]),
+            })?;
+        }
+        Ok(())
+    }
+
     /// Flushes and hands back the sink.
     pub fn finish(mut self) -> io::Result<W> {
         self.w.flush()?;

@@ -127,6 +127,18 @@ impl ProfileParams {
         }
     }
 
+    /// A named profile with route seed `route_seed`, or an error listing the known names.
+    pub fn named_with_route(name: &str, route_seed: u64) -> Result<Self, String> {
+        let mut p = Self::named(name).ok_or_else(|| {
+            format!(
+                "unknown profile `{name}`; known: {}",
+                PROFILE_NAMES.join(", ")
+            )
+        })?;
+        p.seed = route_seed;
+        Ok(p)
+    }
+
     /// A named profile: `heavy-5h`, `short-2h`, `hop-1h`, `parked` (3 h).
     pub fn named(name: &str) -> Option<Self> {
         match name {

@@ -1,7 +1,7 @@
 //! Test support: a real server on a loopback port with a fresh data dir and a real SQLite
 //! file, and simulated logs.
 
-use recal::log::{LogFormat, LogHeader, LogWriter, Row};
+use recal::log::{LogFormat, LogHeader, LogWriter};
 use recal::service::config::ServeConfig;
 use recal::service::{Running, start};
 use recal::sim::profile::ProfileParams;
@@ -144,17 +144,7 @@ pub fn flight_log(
     let mut h = LogHeader::new(serial, started, 100.0, f.start_lat_deg, f.start_lon_deg);
     h.aircraft = Some("UR-PSA".into());
     let mut w = LogWriter::new(Vec::new(), &h, format, true).unwrap();
-    let s = &f.samples;
-    for k in 0..s.len() {
-        w.write_row(&Row {
-            t_s: s.t_s[k],
-            gyro: s.gyro[k],
-            accel: s.accel[k],
-            baro_alt_m: s.baro_alt_m[k],
-            baro_vs_m_s: s.baro_vs_m_s.as_ref().map(|v| v[k]),
-        })
-        .unwrap();
-    }
+    w.write_samples(&f.samples).unwrap();
     w.finish().unwrap()
 }
 
