@@ -53,8 +53,12 @@ impl SqliteStore {
     }
 }
 
-fn is_unique_violation(e: &sqlx::Error) -> bool {
-    matches!(e, sqlx::Error::Database(d) if d.is_unique_violation())
+/// A unique-constraint violation becomes `Conflict(what)`; anything else stays a database error.
+fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreError {
+    match &e {
+        sqlx::Error::Database(d) if d.is_unique_violation() => StoreError::Conflict(what()),
+        _ => e.into(),
+    }
 }
 
 /// Row shape of the flight queries (flights joined with their unit's serial).
@@ -194,13 +198,7 @@ impl Store for SqliteStore {
         )
         .fetch_one(&self.pool)
         .await
-        .map_err(|e| {
-            if is_unique_violation(&e) {
-                StoreError::Conflict(format!("aircraft {registration} is already registered"))
-            } else {
-                e.into()
-            }
-        })?;
+        .map_err(|e| conflict_if_unique(e, || format!("aircraft {registration} is already registered")))?;
         Ok(Aircraft {
             id: r.id,
             registration: registration.into(),
@@ -242,13 +240,7 @@ impl Store for SqliteStore {
         )
         .fetch_one(&self.pool)
         .await
-        .map_err(|e| {
-            if is_unique_violation(&e) {
-                StoreError::Conflict(format!("unit {} is already registered", u.serial))
-            } else {
-                e.into()
-            }
-        })?;
+        .map_err(|e| conflict_if_unique(e, || format!("unit {} is already registered", u.serial)))?;
         Ok(Unit {
             id: r.id,
             serial: u.serial.clone(),
@@ -343,13 +335,7 @@ impl Store for SqliteStore {
             )
             .execute(&mut *tx)
             .await
-            .map_err(|e| {
-                if is_unique_violation(&e) {
-                    StoreError::Conflict(format!("position {position} of that aircraft holds another unit"))
-                } else {
-                    e.into()
-                }
-            })?;
+            .map_err(|e| conflict_if_unique(e, || format!("position {position} of that aircraft holds another unit")))?;
         }
         tx.commit().await?;
         self.current_installation(unit_id).await
