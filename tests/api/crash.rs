@@ -79,10 +79,12 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         .header("content-type", "application/zstd")
         .body(log)
         .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 202, "acknowledged before the crash");
-    let location = r.headers()["location"].to_str().unwrap().to_string();
+        .await;
+    // The worker may claim the flight — and abort the process — before the 202 reaches us:
+    // the row is committed first, so either way the flight exists and must end done.
+    if let Ok(r) = &r {
+        assert_eq!(r.status(), 202, "acknowledged before the crash");
+    }
     // The worker claims it and the process aborts at the crash point.
     let status = tokio::task::spawn_blocking(move || child.wait().unwrap())
         .await
@@ -93,6 +95,17 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
     );
 
     let (mut child, base) = start_binary(&data, None);
+    let page: Value = client
+        .get(format!("{base}/v1/units/SN-CRASH/flights"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let flights = page["flights"].as_array().unwrap();
+    assert_eq!(flights.len(), 1, "exactly one flight: {page}");
+    let location = format!("/v1/flights/{}", flights[0]["id"].as_str().unwrap());
     let mut flight = Value::Null;
     for _ in 0..400 {
         flight = client
