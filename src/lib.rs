@@ -30,5 +30,6 @@ pub fn calibrate(
     nav::estimator::calibrate(&flight_of(log), options)
 }
 pub mod experiments;
+pub mod fleet;
 pub mod service;
 pub mod store;

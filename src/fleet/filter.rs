@@ -1,0 +1,281 @@
+//! The per-unit joint filter of fleet.md: state `x = (b, ḃ)` — the five biases (SI) and their
+//! drift rates per operating hour — over flights; measurement of a flight `z = b + r + v` with
+//! the core's full 5×5 covariance for v and the class's turn-on repeatability for r; a χ²₅
+//! gate at 0.999; resets; a Rauch–Tung–Striebel smoother for plots; forecasts of the limit
+//! crossing.
+
+use nalgebra::{SMatrix, SVector};
+
+pub type Vector5 = SVector<f64, 5>;
+pub type Matrix5 = SMatrix<f64, 5, 5>;
+pub type Vector10 = SVector<f64, 10>;
+pub type Matrix10 = SMatrix<f64, 10, 10>;
+
+/// χ²₅ at 0.999.
+pub const GATE_CHI2_5: f64 = 20.515;
+
+/// The filter's model; every value configurable (per sensor class).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterModel {
+    /// Turn-on repeatability 1σ per axis (SI): random per power-up, constant within one.
+    pub repeat_sigma: Vector5,
+    /// Random-walk density of the biases, SI per √h.
+    pub bias_walk: Vector5,
+    /// Random-walk density of the drift rates, SI per h per √h.
+    pub rate_walk: Vector5,
+    /// Wide prior at start and after a reset: biases and rates (1σ).
+    pub prior_bias_sigma: Vector5,
+    pub prior_rate_sigma: Vector5,
+    pub gate: f64,
+}
+
+impl FilterModel {
+    /// Defaults for a class: repeatability from method.md §12, walks small against the limits,
+    /// a prior of ten limits on the biases and one limit per 1000 h on the rates.
+    pub fn for_class(
+        repeat_gyro_rad_s: f64,
+        repeat_accel_m_s2: f64,
+        limit_gyro_rad_s: f64,
+        limit_accel_m_s2: f64,
+    ) -> Self {
+        let five = |g: f64, a: f64| Vector5::from([g, g, g, a, a]);
+        Self {
+            repeat_sigma: five(repeat_gyro_rad_s, repeat_accel_m_s2),
+            bias_walk: five(limit_gyro_rad_s * 1e-3, limit_accel_m_s2 * 1e-3),
+            rate_walk: five(limit_gyro_rad_s * 1e-6, limit_accel_m_s2 * 1e-6),
+            prior_bias_sigma: five(10.0 * limit_gyro_rad_s, 10.0 * limit_accel_m_s2),
+            prior_rate_sigma: five(limit_gyro_rad_s / 1000.0, limit_accel_m_s2 / 1000.0),
+            gate: GATE_CHI2_5,
+        }
+    }
+
+    fn prior(&self) -> (Vector10, Matrix10) {
+        let mut p = Matrix10::zeros();
+        for i in 0..5 {
+            p[(i, i)] = self.prior_bias_sigma[i].powi(2);
+            p[(5 + i, 5 + i)] = self.prior_rate_sigma[i].powi(2);
+        }
+        (Vector10::zeros(), p)
+    }
+
+    /// Transition and process noise over `dt` operating hours (integrated random walk).
+    fn transition(&self, dt: f64) -> (Matrix10, Matrix10) {
+        let dt = dt.max(0.0);
+        let mut f = Matrix10::identity();
+        let mut q = Matrix10::zeros();
+        for i in 0..5 {
+            f[(i, 5 + i)] = dt;
+            let (qb, qr) = (self.bias_walk[i].powi(2), self.rate_walk[i].powi(2));
+            q[(i, i)] = qb * dt + qr * dt.powi(3) / 3.0;
+            q[(i, 5 + i)] = qr * dt * dt / 2.0;
+            q[(5 + i, i)] = q[(i, 5 + i)];
+            q[(5 + i, 5 + i)] = qr * dt;
+        }
+        (f, q)
+    }
+}
+
+/// One input to the filter, in time order.
+// Nearly every input is a flight; boxing the covariance would only add an indirection.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Input {
+    /// A flight's estimate at `hours` with its covariance (SI).
+    Flight {
+        hours: f64,
+        z: Vector5,
+        cov: Matrix5,
+    },
+    /// A reset (bench calibration, sensor replaced) at `hours`.
+    Reset { hours: f64 },
+}
+
+impl Input {
+    pub fn hours(&self) -> f64 {
+        match self {
+            Input::Flight { hours, .. } | Input::Reset { hours } => *hours,
+        }
+    }
+}
+
+/// What the filter made of one input.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    pub hours: f64,
+    pub reset: bool,
+    /// Normalised innovation squared (flights only).
+    pub nis: Option<f64>,
+    /// Beyond the gate: kept, not fused.
+    pub suspect: bool,
+    /// Two suspects in a row ending here.
+    pub step_change: bool,
+    /// Predicted (before the flight) and filtered (after) state and covariance.
+    pub predicted: (Vector10, Matrix10),
+    pub filtered: (Vector10, Matrix10),
+    /// The transition from the previous step to this one (for the smoother).
+    transition: Matrix10,
+}
+
+/// The filter run over a unit's history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct History {
+    pub steps: Vec<Step>,
+}
+
+/// Runs the filter over inputs (sorted by hours here).
+pub fn run(model: &FilterModel, inputs: &[Input]) -> History {
+    let mut inputs = inputs.to_vec();
+    inputs.sort_by(|a, b| a.hours().total_cmp(&b.hours()));
+    let (mut x, mut p) = model.prior();
+    let mut t = inputs.first().map_or(0.0, Input::hours);
+    let mut steps: Vec<Step> = Vec::with_capacity(inputs.len());
+    let mut last_suspect = false;
+    for input in &inputs {
+        let (f, q) = model.transition(input.hours() - t);
+        t = input.hours();
+        let xp = f * x;
+        let pp = f * p * f.transpose() + q;
+        match *input {
+            Input::Reset { hours } => {
+                let (x0, p0) = model.prior();
+                x = x0;
+                p = p0;
+                last_suspect = false;
+                steps.push(Step {
+                    hours,
+                    reset: true,
+                    nis: None,
+                    suspect: false,
+                    step_change: false,
+                    predicted: (xp, pp),
+                    filtered: (x, p),
+                    transition: f,
+                });
+            }
+            Input::Flight { hours, z, cov } => {
+                let r = cov + Matrix5::from_diagonal(&model.repeat_sigma.map(|s| s * s));
+                let h = SMatrix::<f64, 5, 10>::from_fn(|i, j| if i == j { 1.0 } else { 0.0 });
+                let nu = z - h * xp;
+                let s = h * pp * h.transpose() + r;
+                let s_inv = s.try_inverse().unwrap_or_else(Matrix5::zeros);
+                let nis = (nu.transpose() * s_inv * nu)[0];
+                let suspect = nis > model.gate;
+                if suspect {
+                    x = xp;
+                    p = pp;
+                } else {
+                    let k = pp * h.transpose() * s_inv;
+                    x = xp + k * nu;
+                    // Joseph form keeps P symmetric and positive.
+                    let ikh = Matrix10::identity() - k * h;
+                    p = ikh * pp * ikh.transpose() + k * r * k.transpose();
+                }
+                let step_change = suspect && last_suspect;
+                last_suspect = suspect;
+                steps.push(Step {
+                    hours,
+                    reset: false,
+                    nis: Some(nis),
+                    suspect,
+                    step_change,
+                    predicted: (xp, pp),
+                    filtered: (x, p),
+                    transition: f,
+                });
+            }
+        }
+    }
+    History { steps }
+}
+
+impl History {
+    /// The latest filtered state (compensation uses it).
+    pub fn latest(&self) -> Option<&(Vector10, Matrix10)> {
+        self.steps.last().map(|s| &s.filtered)
+    }
+
+    /// Mean normalised innovation squared of the fused flights since the last reset (≈ 5 when
+    /// the noise model is right).
+    pub fn mean_nis(&self) -> Option<f64> {
+        let since = self
+            .steps
+            .iter()
+            .rposition(|s| s.reset)
+            .map_or(0, |i| i + 1);
+        let v: Vec<f64> = self.steps[since..]
+            .iter()
+            .filter(|s| !s.suspect)
+            .filter_map(|s| s.nis)
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    }
+
+    /// Rauch–Tung–Striebel smoothed states, one per step (segments split at resets).
+    pub fn smoothed(&self) -> Vec<(Vector10, Matrix10)> {
+        let n = self.steps.len();
+        let mut out: Vec<(Vector10, Matrix10)> = self.steps.iter().map(|s| s.filtered).collect();
+        for k in (0..n.saturating_sub(1)).rev() {
+            let next = &self.steps[k + 1];
+            if next.reset {
+                continue; // a reset cuts the history: nothing after it informs before it
+            }
+            let (xf, pf) = self.steps[k].filtered;
+            let (xp, pp) = next.predicted;
+            let Some(pp_inv) = pp.try_inverse() else {
+                continue;
+            };
+            let c = pf * next.transition.transpose() * pp_inv;
+            let (xs, ps) = out[k + 1];
+            out[k] = (xf + c * (xs - xp), pf + c * (ps - pp) * c.transpose());
+        }
+        out
+    }
+}
+
+/// When a sensor's bias reaches its limit, from a state at `now_h`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Forecast {
+    /// Already beyond the limit.
+    OverLimit,
+    /// |ḃ| < 2σ: no trend worth extrapolating.
+    NotForecast,
+    /// Moving away from the limit it is closest to (or towards zero).
+    NotCrossing,
+    /// The operating hour of the crossing, with a band from ḃ ± 2σ.
+    Crossing {
+        hours: f64,
+        earliest_hours: f64,
+        latest_hours: f64,
+    },
+}
+
+/// Forecast for sensor `i` (0–4) against `limit` (SI), from state `(x, p)` at `now_h`.
+pub fn forecast(x: &Vector10, p: &Matrix10, i: usize, limit: f64, now_h: f64) -> Forecast {
+    let (b, rate) = (x[i], x[5 + i]);
+    let sigma = p[(5 + i, 5 + i)].max(0.0).sqrt();
+    if b.abs() >= limit {
+        return Forecast::OverLimit;
+    }
+    if rate.abs() < 2.0 * sigma || rate == 0.0 {
+        return Forecast::NotForecast;
+    }
+    let target = limit.copysign(rate);
+    let time_at = |r: f64| {
+        if r.signum() == rate.signum() && r != 0.0 {
+            (target - b) / r
+        } else {
+            f64::INFINITY
+        }
+    };
+    let t = time_at(rate);
+    if !t.is_finite() || t < 0.0 {
+        return Forecast::NotCrossing;
+    }
+    let fast = time_at(rate + 2.0 * sigma * rate.signum());
+    let slow = time_at(rate - 2.0 * sigma * rate.signum());
+    Forecast::Crossing {
+        hours: now_h + t,
+        earliest_hours: now_h + fast,
+        latest_hours: now_h + slow,
+    }
+}
