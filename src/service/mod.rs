@@ -9,6 +9,7 @@ pub mod caller;
 pub mod config;
 pub mod crash;
 pub mod extract;
+pub mod fleet;
 pub mod ops;
 pub mod problem;
 pub mod routes;
@@ -46,6 +47,7 @@ use utoipa_axum::routes;
         (name = "registry", description = "Aircraft, units, installations"),
         (name = "flights", description = "Post-flight log uploads and their estimates"),
         (name = "compensation", description = "Compensation sets: propose, publish, revoke, power-up read"),
+        (name = "fleet", description = "Per-unit fusion, trends, forecasts, reset events, fleet statistics and alerts"),
         (name = "operations", description = "Health, readiness, metrics, this document")
     ),
     modifiers(&ServerErrors)
@@ -109,6 +111,10 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(routes::history))
         .routes(routes!(routes::publish))
         .routes(routes!(routes::revoke))
+        .routes(routes!(fleet::trend))
+        .routes(routes!(fleet::reset_event))
+        .routes(routes!(fleet::fleet_alerts))
+        .routes(routes!(fleet::fleet_trends))
         .routes(routes!(ops::healthz))
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics_text))

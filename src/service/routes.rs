@@ -298,7 +298,7 @@ fn decode_cursor(c: &str) -> Option<(String, String)> {
 }
 
 /// Bounds for explicit compensation values: 10× the unit's maintenance limits.
-fn check_bounds(u: &Unit, g: &[f64; 3], a: &[f64; 3]) -> Result<(), ApiError> {
+pub(super) fn check_bounds(u: &Unit, g: &[f64; 3], a: &[f64; 3]) -> Result<(), ApiError> {
     let gb = 10.0 * u.limit_gyro_deg_h;
     let ab = 10.0 * u.limit_accel_ug;
     for (name, v, b) in [

@@ -134,6 +134,11 @@ async fn process(s: &Shared, f: Flight) {
                 Ok(()) => {
                     metrics::counter!("recal_flights_total", "status" => "done").increment(1);
                     tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
+                    if let Err(e) =
+                        super::fleet::propose_from_fusion(s, &f.unit_serial, &f.id).await
+                    {
+                        tracing::warn!(error = %e.problem.detail, "no proposal from the fused state");
+                    }
                 }
                 Err(err) => fail(s, &f, &format!("storing the estimate failed: {err}")).await,
             }

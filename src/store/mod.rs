@@ -164,6 +164,18 @@ pub struct NewCompensation {
     pub note: Option<String>,
 }
 
+/// A reset event (fleet.md): bench calibration or sensor replaced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResetEvent {
+    pub id: i64,
+    pub unit_serial: String,
+    pub kind: String,
+    pub occurred_at: String,
+    pub note: Option<String>,
+    pub created_by: String,
+    pub created_at: String,
+}
+
 /// The calibration database.
 #[async_trait]
 pub trait Store: Send + Sync + 'static {
@@ -226,6 +238,18 @@ pub trait Store: Send + Sync + 'static {
         reason: &str,
         max_attempts: i64,
     ) -> StoreResult<String>;
+
+    /// Done flights of a unit with their stored estimate JSON, oldest first.
+    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, String)>>;
+    async fn add_reset_event(
+        &self,
+        unit_id: i64,
+        kind: &str,
+        occurred_at: &str,
+        note: Option<&str>,
+        by: &str,
+    ) -> StoreResult<ResetEvent>;
+    async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>>;
 
     async fn propose_compensation(&self, set: &NewCompensation) -> StoreResult<CompensationSet>;
     /// proposed → published; the previous published set becomes superseded.

@@ -230,7 +230,7 @@ impl Store for SqliteStore {
         let now = now_rfc3339();
         let r = sqlx::query!(
             "INSERT INTO units (serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+             VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
             u.serial,
             u.part_number,
             u.sensor_class,
@@ -578,6 +578,87 @@ impl Store for SqliteStore {
         .fetch_one(&self.pool)
         .await?;
         Ok(r.status)
+    }
+
+    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, String)>> {
+        let rows = sqlx::query!(
+            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.estimate_json \
+             FROM flights f JOIN units u ON u.id = f.unit_id JOIN estimates e ON e.flight_id = f.id \
+             WHERE f.unit_id = ? AND f.status = 'done' ORDER BY f.started_at, f.id",
+            unit_id
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| {
+                let f = Flight {
+                    id: r.id,
+                    unit_serial: r.unit_serial,
+                    aircraft_registration: r.aircraft_registration,
+                    started_at: r.started_at,
+                    unit_hour_meter_h: r.unit_hour_meter_h,
+                    compensation_version: r.compensation_version,
+                    samples_sha256: r.samples_sha256,
+                    log_sha256: r.log_sha256,
+                    log_size_bytes: r.log_size_bytes,
+                    sample_count: r.sample_count,
+                    duration_s: r.duration_s,
+                    sample_kind: r.sample_kind,
+                    earth_model: r.earth_model,
+                    status: r.status,
+                    problem_type: r.problem_type,
+                    reason: r.reason,
+                    attempts: r.attempts,
+                    overlaps_flight_id: r.overlaps_flight_id,
+                    received_at: r.received_at,
+                    updated_at: r.updated_at,
+                };
+                (f, r.estimate_json)
+            })
+            .collect())
+    }
+
+    async fn add_reset_event(
+        &self,
+        unit_id: i64,
+        kind: &str,
+        occurred_at: &str,
+        note: Option<&str>,
+        by: &str,
+    ) -> StoreResult<ResetEvent> {
+        let now = now_rfc3339();
+        let r = sqlx::query!(
+            "INSERT INTO reset_events (unit_id, kind, occurred_at, note, created_by, created_at) VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
+            unit_id,
+            kind,
+            occurred_at,
+            note,
+            by,
+            now
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(ResetEvent {
+            id: r.id,
+            unit_serial: self.serial_of(unit_id).await?,
+            kind: kind.into(),
+            occurred_at: occurred_at.into(),
+            note: note.map(Into::into),
+            created_by: by.into(),
+            created_at: now,
+        })
+    }
+
+    async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
+        Ok(sqlx::query_as!(
+            ResetEvent,
+            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at, r.note, r.created_by, r.created_at \
+             FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = ? ORDER BY r.occurred_at, r.id",
+            unit_id
+        )
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     async fn propose_compensation(&self, c: &NewCompensation) -> StoreResult<CompensationSet> {

@@ -2,6 +2,7 @@
 //! the real migrations, fresh data dirs.
 
 mod crash;
+mod fleet;
 mod support;
 
 use recal::log::LogFormat;
@@ -139,7 +140,10 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
         .iter()
         .map(|h| h["status"].as_str().unwrap().to_string())
         .collect();
-    assert_eq!(statuses, ["published", "revoked", "superseded"]);
+    // Oldest last: the fleet filter's own proposal after the fused flight, still waiting.
+    assert_eq!(statuses, ["published", "revoked", "superseded", "proposed"]);
+    assert_eq!(history[3]["source"], "fused");
+    assert_eq!(history[3]["source_flight_id"], flight["id"]);
     app.stop().await;
 }
 
