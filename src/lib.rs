@@ -33,3 +33,30 @@ pub mod experiments;
 pub mod fleet;
 pub mod service;
 pub mod store;
+
+/// Where navigation of a logged flight starts without a truth file: gyrocompass over the
+/// initial rest window, zero velocity, the header's position, at the window's end
+/// (method.md §4, §5, §8).
+pub fn aligned_start(log: &log::FlightLog) -> Result<nav::sins::Start, CalibrationError> {
+    use nav::alignment::{gyrocompass, window_means};
+    use nav::inputs::{Correction, InputSource};
+    let h = &log.header;
+    let lat = h.initial_lat_deg.to_radians();
+    let windows = nav::rest::find_rest_windows(
+        &log.samples,
+        h.earth_model,
+        lat,
+        &nav::rest::RestOptions::default(),
+    )?;
+    let src = InputSource::new(&log.samples, &Correction::default(), 0.5);
+    let w = windows.initial;
+    let attitude = gyrocompass(&window_means(&src, w.start, w.end))?;
+    Ok(nav::sins::Start {
+        index: w.end,
+        lat_rad: lat,
+        lon_rad: h.initial_lon_deg.to_radians(),
+        v_north_m_s: 0.0,
+        v_east_m_s: 0.0,
+        attitude,
+    })
+}

@@ -6,6 +6,7 @@ mod args;
 mod bare;
 mod bench;
 mod calibrate;
+mod demo;
 mod experiment;
 mod navigate;
 mod progress;
@@ -38,6 +39,8 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Run the fleet service (HTTP API, worker pool, calibration database).
     Serve(Box<crate::service::config::ServeConfig>),
+    /// The service with a simulated fleet (auth off), serving until Ctrl-C.
+    Demo(Box<demo::DemoArgs>),
     /// Print the generated OpenAPI document.
     Openapi,
     /// A bare axum handler of a fixed body size (benchmark yardstick).
@@ -58,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
         Command::Openapi => serve::openapi(),
+        Command::Demo(a) => demo::run(*a),
         Command::BareServer(a) => bare::run(a),
         Command::Bench(a) => bench::run(a),
     };

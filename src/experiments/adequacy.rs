@@ -197,6 +197,7 @@ pub fn adequacy() -> Report {
                 points: pick(&c.actual),
                 color: PALETTE[5],
                 dashed: false,
+                ..Default::default()
             }];
             for (s, m) in c.model.iter().enumerate() {
                 series.push(Series {
@@ -204,6 +205,7 @@ pub fn adequacy() -> Report {
                     points: pick(m),
                     color: PALETTE[s],
                     dashed: true,
+                    ..Default::default()
                 });
             }
             let name = format!(

@@ -148,6 +148,7 @@ pub fn next_power_up() -> NextPowerUp {
                     .collect(),
                 color: PALETTE[i],
                 dashed: i > 0,
+                ..Default::default()
             })
             .collect();
         let name = format!("next-power-up-{label}.svg");

@@ -4,12 +4,22 @@
 use std::fmt::Write;
 
 /// One line of a chart.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Series {
     pub name: String,
     pub points: Vec<(f64, f64)>,
     pub color: &'static str,
     pub dashed: bool,
+    /// ± error bars (same length as `points`), drawn as markers with whiskers, no line.
+    pub errors: Option<Vec<f64>>,
+}
+
+/// A horizontal reference line (a limit).
+#[derive(Clone, Debug)]
+pub struct HLine {
+    pub y: f64,
+    pub label: String,
+    pub color: &'static str,
 }
 
 /// Colours that stay distinct in print and for common colour-vision deficiencies.
@@ -60,17 +70,43 @@ fn escape(s: &str) -> String {
 
 /// A line chart as a standalone SVG document.
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
+    chart(title, x_label, y_label, series, &[])
+}
+
+/// A chart with error bars and horizontal reference lines.
+pub fn chart(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    hlines: &[HLine],
+) -> String {
     let (w, h) = (820.0, 380.0);
     let (left, right, top, bottom) = (80.0, 20.0, 40.0, 50.0);
-    let all = series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in all {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
+    for ser in series {
+        for (j, &(x, y)) in ser.points.iter().enumerate() {
+            let e = ser
+                .errors
+                .as_ref()
+                .and_then(|e| e.get(j))
+                .copied()
+                .unwrap_or(0.0);
+            if x.is_finite() && y.is_finite() && e.is_finite() {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y - e);
+                y1 = y1.max(y + e);
+            }
         }
+    }
+    for l in hlines {
+        y0 = y0.min(l.y);
+        y1 = y1.max(l.y);
+    }
+    if x0 == x1 {
+        x0 -= 0.5;
+        x1 += 0.5;
     }
     if x0 > x1 {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
@@ -139,7 +175,45 @@ pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series]) 
         (top + h - bottom) / 2.0,
         escape(y_label)
     );
+    for l in hlines {
+        let y = sy(l.y);
+        let _ = writeln!(
+            s,
+            r#"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{}" stroke-width="1.5" stroke-dasharray="2 3"><title>{}</title></line><text x="{:.1}" y="{:.1}" text-anchor="end" fill="{}">{}</text>"#,
+            w - right,
+            l.color,
+            escape(&l.label),
+            w - right - 4.0,
+            y - 4.0,
+            l.color,
+            escape(&l.label)
+        );
+    }
     for (i, ser) in series.iter().enumerate() {
+        if let Some(errs) = &ser.errors {
+            for (&(x, y), e) in ser.points.iter().zip(errs) {
+                let (px, py) = (sx(x), sy(y));
+                let _ = writeln!(
+                    s,
+                    r#"<line x1="{px:.1}" y1="{:.1}" x2="{px:.1}" y2="{:.1}" stroke="{}" stroke-width="1"/><circle cx="{px:.1}" cy="{py:.1}" r="2.5" fill="{}"/>"#,
+                    sy(y + e),
+                    sy(y - e),
+                    ser.color,
+                    ser.color
+                );
+            }
+            let ly = top + 14.0 + 16.0 * i as f64;
+            let _ = writeln!(
+                s,
+                r#"<circle cx="{:.1}" cy="{ly:.1}" r="3" fill="{}"/><text x="{:.1}" y="{:.1}">{}</text>"#,
+                left + 22.0,
+                ser.color,
+                left + 40.0,
+                ly + 4.0,
+                escape(&ser.name)
+            );
+            continue;
+        }
         let mut d = String::new();
         for (j, &(x, y)) in ser
             .points
@@ -204,13 +278,14 @@ mod tests {
                     name: "actual".into(),
                     points: vec![(0.0, 0.0), (1.0, 5.0)],
                     color: PALETTE[0],
-                    dashed: false,
+                    ..Default::default()
                 },
                 Series {
                     name: "model <F>".into(),
                     points: vec![(0.0, 0.0), (1.0, 4.0)],
                     color: PALETTE[1],
                     dashed: true,
+                    ..Default::default()
                 },
             ],
         );

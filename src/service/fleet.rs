@@ -218,15 +218,14 @@ pub async fn fuse(s: &Shared, u: &Unit) -> Result<UnitFusion, ApiError> {
             step_of_flight[k] = step;
         }
     }
-    let utilisation_h_per_day = flights.last().and_then(|(last, _, _)| {
+    // Operating hours gained over the trailing 30 days, per day (in the trend's time base).
+    let utilisation_h_per_day = flights.last().and_then(|(last, _, h_last)| {
         let end = parse_time(&last.started_at)?;
         let from = end - time::Duration::days(30);
-        let h: f64 = flights
+        let (_, _, h_first) = flights
             .iter()
-            .filter(|(f, _, _)| parse_time(&f.started_at).is_some_and(|t| t > from))
-            .map(|(f, _, _)| f.duration_s / 3600.0)
-            .sum();
-        Some(h / 30.0)
+            .find(|(f, _, _)| parse_time(&f.started_at).is_some_and(|t| t > from))?;
+        Some((h_last - h_first + last.duration_s / 3600.0) / 30.0)
     });
     Ok(UnitFusion {
         flights,

@@ -8,6 +8,7 @@ pub mod cache;
 pub mod caller;
 pub mod config;
 pub mod crash;
+pub mod dashboard;
 pub mod extract;
 pub mod fleet;
 pub mod ops;
@@ -136,8 +137,19 @@ pub fn app(state: Shared) -> Router {
     let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
         .config(utoipa_swagger_ui::Config::from("/openapi.json"));
+    let ui: Router<Shared> = Router::new()
+        .route("/", axum::routing::get(dashboard::fleet_page))
+        .route(
+            "/ui/units/{serial}",
+            axum::routing::get(dashboard::unit_page),
+        )
+        .route(
+            "/ui/flights/{id}",
+            axum::routing::get(dashboard::flight_page),
+        );
     let router: Router<Shared> = api_router
         .merge(docs)
+        .merge(ui)
         .fallback(|| async { ApiError::for_status(StatusCode::NOT_FOUND) });
     router
         .with_state(state)

@@ -53,6 +53,11 @@ impl SqliteStore {
     }
 }
 
+// Every write transaction starts with `BEGIN IMMEDIATE`: a deferred one that reads first and
+// writes later fails at once with SQLITE_BUSY when another connection wrote in between (WAL
+// snapshot upgrade; the busy timeout does not apply). Found by `recal demo` under concurrent
+// uploads and workers.
+
 /// A unique-constraint violation becomes `Conflict(what)`; anything else stays a database error.
 fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreError {
     match &e {
@@ -317,7 +322,7 @@ impl Store for SqliteStore {
         target: Option<(i64, i64)>,
     ) -> StoreResult<Option<Installation>> {
         let now = now_rfc3339();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         sqlx::query!(
             "UPDATE installations SET removed_at = ? WHERE unit_id = ? AND removed_at IS NULL",
             now,
@@ -345,7 +350,7 @@ impl Store for SqliteStore {
         let id = uuid::Uuid::now_v7().to_string();
         let now = now_rfc3339();
         let end_s = f.duration_s;
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         // A different log of the same unit whose time span overlaps this one is flagged.
         let overlap = sqlx::query!(
             "SELECT id FROM flights WHERE unit_id = ? AND samples_sha256 != ? \
@@ -501,7 +506,7 @@ impl Store for SqliteStore {
 
     async fn finish_done(&self, flight_id: &str, e: &NewEstimate) -> StoreResult<()> {
         let now = now_rfc3339();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         sqlx::query!(
             "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
              final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
@@ -664,7 +669,7 @@ impl Store for SqliteStore {
     async fn propose_compensation(&self, c: &NewCompensation) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(c.unit_id).await?;
         let now = now_rfc3339();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let next = sqlx::query!(
             "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
             c.unit_id
@@ -709,7 +714,7 @@ impl Store for SqliteStore {
         work_order: &str,
     ) -> StoreResult<CompensationSet> {
         let now = now_rfc3339();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let current = sqlx::query!(
             "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
             unit_id,
@@ -769,7 +774,7 @@ impl Store for SqliteStore {
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
         let now = now_rfc3339();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let target = sqlx::query!(
             "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
             unit_id,

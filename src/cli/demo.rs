@@ -1,0 +1,322 @@
+//! `recal demo`: the service on the embedded default with a simulated fleet — 4 aircraft ×
+//! 3 units, a history of hop-1h flights per unit (binary logs, zstd), ageing compressed so
+//! that drift shows over a few dozen flights, turn-on repeatability and navigation-class
+//! noise on, one unit degrading fast, one flight with too short a final stop — uploaded
+//! through the real HTTP API, then serving until Ctrl-C.
+
+use super::progress;
+use crate::log::{LogFormat, LogHeader, LogWriter};
+use crate::service::config::ServeConfig;
+use crate::sim::profile::ProfileParams;
+use crate::sim::sensors::{BiasSet, NAVIGATION, SensorErrors};
+use crate::sim::{SimConfig, simulate};
+use anyhow::{Context, Result, bail};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    #[arg(long, env = "RECAL_BIND", default_value = "127.0.0.1:8080")]
+    bind: SocketAddr,
+    /// Data directory (default: ./data in the current directory).
+    #[arg(long, env = "RECAL_DATA", default_value = "./data")]
+    data: PathBuf,
+    /// Flights simulated per unit.
+    #[arg(long, default_value_t = 16)]
+    flights_per_unit: usize,
+    /// Seed of the fleet's sensors.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// hop-1h routes whose closing system is well conditioned (condition number 12–35; other
+/// routes of this short profile reach 100+ and would be refused as ill-conditioned).
+const ROUTES: [u64; 6] = [2, 3, 4, 6, 7, 8];
+/// Operating hours one simulated flight stands for (ageing compressed).
+const HOURS_PER_FLIGHT: f64 = 60.0;
+
+struct UnitPlan {
+    serial: String,
+    bias0: BiasSet,
+    /// Per 1000 operating hours, °/h and µg.
+    rate: BiasSet,
+}
+
+/// Registration and type of each aircraft.
+type AircraftPlan = Vec<(String, String)>;
+/// Each unit's sensors, aircraft, position and part number.
+type UnitsPlan = Vec<(UnitPlan, String, i64, String)>;
+
+fn plan_fleet(seed: u64) -> (AircraftPlan, UnitsPlan) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let aircraft: Vec<(String, String)> = ["UR-DMA", "UR-DMB", "UR-DMC", "UR-DMD"]
+        .iter()
+        .zip(["B777-200ER", "B777-200ER", "A330-300", "A330-300"])
+        .map(|(r, t)| (r.to_string(), t.to_string()))
+        .collect();
+    let mut units = Vec::new();
+    for (a, (reg, _)) in aircraft.iter().enumerate() {
+        for pos in 1..=3 {
+            let n = a * 3 + pos as usize;
+            let mut r = |scale: f64| rng.gen_range(-1.0..1.0) * scale;
+            let bias0 = BiasSet {
+                gyro_deg_h: [r(0.012), r(0.012), r(0.012)],
+                accel_ug: [r(40.0), 0.0, r(40.0)],
+            };
+            let mut rate = BiasSet {
+                gyro_deg_h: [r(0.004), r(0.004), r(0.004)],
+                accel_ug: [r(12.0), 0.0, r(12.0)],
+            };
+            if n == 7 {
+                // The fast degrader: gyro X heads for its 0.03 °/h limit.
+                rate.gyro_deg_h[0] = 0.025;
+            }
+            let part = if a < 2 { "HG-9900" } else { "LN-100G" };
+            units.push((
+                UnitPlan {
+                    serial: format!("SN-D{n:02}"),
+                    bias0,
+                    rate,
+                },
+                reg.clone(),
+                pos,
+                part.to_string(),
+            ));
+        }
+    }
+    (aircraft, units)
+}
+
+/// The log of flight `k` of a unit, as `.rlog.zst` bytes.
+fn flight_bytes(p: &UnitPlan, k: usize, per_unit: usize, reg: &str, seed: u64) -> Result<Vec<u8>> {
+    let hours = 1000.0 + k as f64 * HOURS_PER_FLIGHT;
+    let aged = |b: f64, r: f64| b + r * (hours - 1000.0) / 1000.0;
+    let bias = BiasSet {
+        gyro_deg_h: std::array::from_fn(|i| aged(p.bias0.gyro_deg_h[i], p.rate.gyro_deg_h[i])),
+        accel_ug: std::array::from_fn(|i| aged(p.bias0.accel_ug[i], p.rate.accel_ug[i])),
+    };
+    let mut profile =
+        ProfileParams::named_with_route("hop-1h", ROUTES[(k + p.serial.len()) % ROUTES.len()])
+            .map_err(anyhow::Error::msg)?;
+    if p.serial == "SN-D03" && k == 5 {
+        profile.park_end_s = 47.0; // too short a final stop: this flight ends rejected
+    }
+    let c = NAVIGATION;
+    let f = simulate(&SimConfig {
+        profile,
+        sensors: SensorErrors {
+            bias,
+            arw_deg_sqrt_h: c.arw_deg_sqrt_h,
+            vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
+            repeatability_gyro_deg_h: c.repeatability_gyro_deg_h,
+            repeatability_accel_ug: c.repeatability_accel_ug,
+            ..Default::default()
+        },
+        seed: seed * 100_000 + (k as u64) * 100 + p.serial.bytes().map(u64::from).sum::<u64>(),
+        ..SimConfig::default()
+    });
+    // One flight every 36 h, the last one yesterday.
+    let now = time::OffsetDateTime::now_utc()
+        .replace_nanosecond(0)
+        .unwrap_or_else(|_| time::OffsetDateTime::now_utc());
+    let start = now - time::Duration::hours(36 * (per_unit - k) as i64)
+        + time::Duration::minutes(7 * p.serial.len() as i64);
+    let mut h = LogHeader::new(&p.serial, start, 100.0, f.start_lat_deg, f.start_lon_deg);
+    h.aircraft = Some(reg.to_string());
+    h.unit_hour_meter_h = Some(hours);
+    let enc = zstd::stream::write::Encoder::new(Vec::new(), 3)?;
+    let mut w = LogWriter::new(enc, &h, LogFormat::Binary, true)?;
+    w.write_samples(&f.samples)?;
+    Ok(w.finish()?.finish()?)
+}
+
+async fn post(client: &reqwest::Client, base: &str, path: &str, body: Value) -> Result<Value> {
+    let r = client
+        .post(format!("{base}{path}"))
+        .json(&body)
+        .send()
+        .await?;
+    let status = r.status();
+    let v: Value = r.json().await.unwrap_or(Value::Null);
+    if !status.is_success() {
+        bail!("{path}: {status}: {v}");
+    }
+    Ok(v)
+}
+
+pub fn run(a: DemoArgs) -> Result<ExitCode> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(demo(a))
+}
+
+async fn demo(a: DemoArgs) -> Result<ExitCode> {
+    eprintln!(
+        "recal demo: access control is OFF — every caller may read and change everything (a demo, not a deployment)"
+    );
+    let mut cfg = ServeConfig::with_data(a.data.clone());
+    cfg.bind = a.bind;
+    let running = crate::service::start(cfg).await?;
+    let base = format!("http://{}", running.addr);
+    let client = reqwest::Client::new();
+    let existing: Value = client
+        .get(format!("{base}/v1/units"))
+        .send()
+        .await?
+        .json()
+        .await?;
+    if existing.as_array().is_some_and(|u| !u.is_empty()) {
+        eprintln!(
+            "{} already holds a fleet: serving it as it is",
+            a.data.display()
+        );
+    } else {
+        seed_fleet(&client, &base, a.flights_per_unit, a.seed).await?;
+    }
+    let alerts: Value = client
+        .get(format!("{base}/v1/fleet/alerts"))
+        .send()
+        .await?
+        .json()
+        .await?;
+    println!("dashboard: {base}/");
+    println!("API docs:  {base}/docs/");
+    let list = alerts.as_array().cloned().unwrap_or_default();
+    println!("alerts ({}):", list.len());
+    for al in &list {
+        println!(
+            "  {} {}: {}",
+            al["unit_serial"].as_str().unwrap_or(""),
+            al["kind"].as_str().unwrap_or(""),
+            al["reason"].as_str().unwrap_or("")
+        );
+    }
+    println!("serving until Ctrl-C");
+    let _ = tokio::signal::ctrl_c().await;
+    running.stop().await?;
+    Ok(ExitCode::SUCCESS)
+}
+
+async fn seed_fleet(
+    client: &reqwest::Client,
+    base: &str,
+    per_unit: usize,
+    seed: u64,
+) -> Result<()> {
+    let (aircraft, units) = plan_fleet(seed);
+    for (reg, ty) in &aircraft {
+        post(
+            client,
+            base,
+            "/v1/aircraft",
+            json!({"registration": reg, "aircraft_type": ty}),
+        )
+        .await?;
+    }
+    for (u, reg, pos, part) in &units {
+        post(
+            client,
+            base,
+            "/v1/units",
+            json!({"serial": u.serial, "part_number": part, "sensor_class": "navigation"}),
+        )
+        .await?;
+        let r = client
+            .put(format!("{base}/v1/units/{}/installation", u.serial))
+            .json(&json!({"aircraft_registration": reg, "position": pos}))
+            .send()
+            .await?;
+        if !r.status().is_success() {
+            bail!("installing {}: {}", u.serial, r.status());
+        }
+    }
+    let total = units.len() * per_unit;
+    let pb = progress::bar(total as u64, "uploading");
+    let sim_slots = Arc::new(tokio::sync::Semaphore::new(2));
+    let units = Arc::new(units);
+    let mut tasks = tokio::task::JoinSet::new();
+    for k in 0..per_unit {
+        for i in 0..units.len() {
+            let (units, slots, client, base, pb) = (
+                units.clone(),
+                sim_slots.clone(),
+                client.clone(),
+                base.to_string(),
+                pb.clone(),
+            );
+            tasks.spawn(async move {
+                let permit = slots.acquire_owned().await?;
+                let (u, reg) = (&units[i].0, units[i].1.clone());
+                let serial = u.serial.clone();
+                let plan = UnitPlan {
+                    serial: u.serial.clone(),
+                    bias0: u.bias0,
+                    rate: u.rate,
+                };
+                let bytes = tokio::task::spawn_blocking(move || {
+                    flight_bytes(&plan, k, per_unit, &reg, seed)
+                })
+                .await??;
+                drop(permit);
+                let r = client
+                    .post(format!("{base}/v1/units/{serial}/flights"))
+                    .header("content-type", "application/zstd")
+                    .body(bytes)
+                    .send()
+                    .await?;
+                if !(r.status().is_success()) {
+                    bail!("upload of {serial} flight {k}: {}", r.status());
+                }
+                pb.inc(1);
+                anyhow::Ok(())
+            });
+        }
+        // Keep the flights of one unit in time order: finish a round before the next.
+        while let Some(r) = tasks.join_next().await {
+            r.context("upload task")??;
+        }
+    }
+    pb.finish_and_clear();
+    // Wait for the workers, then publish each unit's latest fused proposal.
+    loop {
+        let ready: Value = client
+            .get(format!("{base}/readyz"))
+            .send()
+            .await?
+            .json()
+            .await?;
+        if ready["queue_depth"].as_i64() == Some(0) {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    }
+    for (n, (u, _, _, _)) in units.iter().enumerate() {
+        let history: Value = client
+            .get(format!("{base}/v1/units/{}/compensation/history", u.serial))
+            .send()
+            .await?
+            .json()
+            .await?;
+        if let Some(v) = history.as_array().and_then(|h| {
+            h.iter()
+                .find(|c| c["status"] == "proposed" && c["source"] == "fused")
+        }) {
+            let version = v["version"].as_i64().unwrap_or(0);
+            post(
+                client,
+                base,
+                &format!("/v1/units/{}/compensation/{version}/publish", u.serial),
+                json!({"work_order": format!("WO-DEMO-{:03}", n + 1)}),
+            )
+            .await?;
+        }
+    }
+    eprintln!("seeded {} units with {total} flights", units.len());
+    Ok(())
+}

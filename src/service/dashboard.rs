@@ -1,0 +1,494 @@
+//! The maintenance dashboard: server-rendered HTML with inline SVG and inline CSS, no external
+//! assets (it must work on an offline maintenance laptop), relative links only. Fleet page at
+//! `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`.
+
+use super::caller::Caller;
+use super::extract::ApiPath;
+use super::fleet::{AlertJson, SENSORS, alerts_of, fuse, trend_of};
+use super::problem::ApiError;
+use super::state::Shared;
+use crate::experiments::svg::{HLine, PALETTE, Series, chart};
+use crate::log::{ReadOptions, read_log};
+use crate::nav::equations::{LAT, LON};
+use crate::nav::estimator;
+use crate::nav::inputs::InputSource;
+use crate::wire::EstimateJson;
+use axum::extract::State;
+use axum::response::Html;
+use std::fmt::Write;
+
+const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}";
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn page(title: &str, nav_up: &str, body: &str) -> Html<String> {
+    Html(format!(
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width,initial-scale=1\"><title>{} — recal</title><style>{STYLE}</style></head><body><nav aria-label=\"site\">{nav_up}<a href=\"{}\">Fleet</a> <a href=\"{}docs/\">API docs</a></nav><main><h1>{}</h1>{body}</main></body></html>",
+        esc(title),
+        if nav_up.is_empty() { "./" } else { "../../" },
+        if nav_up.is_empty() { "" } else { "../../" },
+        esc(title)
+    ))
+}
+
+fn badge(a: &AlertJson) -> String {
+    let class = match a.kind.as_str() {
+        "over_limit" | "step_change" => "badge",
+        "forecast_within_horizon" | "suspect_estimate" | "stale_set" => "badge warn",
+        _ => "badge info",
+    };
+    format!(
+        "<span class=\"{class}\" title=\"{}\">{}{}</span>",
+        esc(&a.reason),
+        esc(&a.kind.replace('_', " ")),
+        a.sensor
+            .as_ref()
+            .map(|s| format!(": {}", esc(s)))
+            .unwrap_or_default()
+    )
+}
+
+/// A bias-against-limit bar: |b|/limit as a bar in a box, with text alternative.
+fn bias_bar(
+    sensor: &str,
+    value: Option<f64>,
+    limit: f64,
+    unit: &str,
+    drift: Option<(f64, f64)>,
+) -> String {
+    let Some(v) = value else { return "—".into() };
+    let frac = (v.abs() / limit).min(1.5);
+    let color = if frac >= 1.0 {
+        "#b03a2e"
+    } else if frac >= 0.7 {
+        "#b9770e"
+    } else {
+        "#1e8449"
+    };
+    let arrow = match drift {
+        Some((d, s)) if d.abs() > 2.0 * s => {
+            if d * v.signum() > 0.0 {
+                "↗"
+            } else {
+                "↘"
+            }
+        }
+        _ => "→",
+    };
+    let w = (frac / 1.5 * 100.0).round();
+    format!(
+        "<svg width=\"110\" height=\"16\" role=\"img\" aria-label=\"{sensor}: {v:.4} {unit}, {:.0} % of the limit {limit} {unit}\"><title>{sensor}: {v:.4} {unit} ({:.0} % of limit)</title><rect x=\"0\" y=\"3\" width=\"100\" height=\"10\" fill=\"#eee\"/><rect x=\"0\" y=\"3\" width=\"{w}\" height=\"10\" fill=\"{color}\"/><line x1=\"66.7\" y1=\"0\" x2=\"66.7\" y2=\"16\" stroke=\"#222\"/></svg> {v:.4} {arrow}",
+        frac * 100.0,
+        frac * 100.0
+    )
+}
+
+/// The fleet page.
+pub async fn fleet_page(State(s): State<Shared>, _c: Caller) -> Result<Html<String>, ApiError> {
+    let now = time::OffsetDateTime::now_utc();
+    let mut rows = String::new();
+    let mut all_alerts = Vec::new();
+    for u in s.store.list_units().await? {
+        let f = fuse(&s, &u).await?;
+        let t = trend_of(&u, &f);
+        let alerts = alerts_of(&s, &u, now).await?;
+        let inst = s.store.current_installation(u.id).await?;
+        let last = f
+            .flights
+            .last()
+            .map(|x| {
+                format!(
+                    "<a href=\"ui/flights/{}\">{}</a>",
+                    esc(&x.0.id),
+                    esc(&x.0.started_at)
+                )
+            })
+            .unwrap_or_else(|| "—".into());
+        let _ = write!(
+            rows,
+            "<tr><td>{}</td><td>{}</td><td><a href=\"ui/units/{}\">{}</a></td><td>{}</td><td>{last}</td>",
+            inst.as_ref()
+                .map(|i| esc(&i.aircraft_registration))
+                .unwrap_or_else(|| "—".into()),
+            inst.as_ref()
+                .map(|i| i.position.to_string())
+                .unwrap_or_else(|| "—".into()),
+            esc(&u.serial),
+            esc(&u.serial),
+            esc(&u.sensor_class)
+        );
+        for st in &t.sensors {
+            let drift = st.drift_per_1000h.as_ref().map(|d| (d.value, d.sigma));
+            let _ = write!(
+                rows,
+                "<td>{}</td>",
+                bias_bar(
+                    &st.sensor,
+                    st.current.as_ref().map(|c| c.value),
+                    st.limit,
+                    &st.unit,
+                    drift
+                )
+            );
+        }
+        let _ = write!(
+            rows,
+            "<td>{}</td></tr>",
+            if alerts.is_empty() {
+                "<span class=\"ok\">none</span>".to_string()
+            } else {
+                alerts.iter().map(badge).collect::<Vec<_>>().join(" ")
+            }
+        );
+        all_alerts.extend(alerts);
+    }
+    let mut body = String::new();
+    let _ = write!(
+        body,
+        "<section aria-labelledby=\"alerts\"><h2 id=\"alerts\">Alerts ({})</h2>",
+        all_alerts.len()
+    );
+    if all_alerts.is_empty() {
+        body.push_str("<p class=\"ok\">No alerts.</p>");
+    } else {
+        body.push_str("<table><thead><tr><th scope=\"col\">Unit</th><th scope=\"col\">Alert</th><th scope=\"col\">Reason</th><th scope=\"col\">Since</th></tr></thead><tbody>");
+        for a in &all_alerts {
+            let _ = write!(
+                body,
+                "<tr><td><a href=\"ui/units/{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                esc(&a.unit_serial),
+                esc(&a.unit_serial),
+                badge(a),
+                esc(&a.reason),
+                esc(&a.since)
+            );
+        }
+        body.push_str("</tbody></table>");
+    }
+    body.push_str("</section><section aria-labelledby=\"units\"><h2 id=\"units\">Units</h2><p>Each bar is the fused bias against the unit's maintenance limit (full box = 150 %, mark = 100 %); the arrow is the drift when it is significant (2σ).</p><table><thead><tr><th scope=\"col\">Aircraft</th><th scope=\"col\">Position</th><th scope=\"col\">Unit</th><th scope=\"col\">Class</th><th scope=\"col\">Last flight</th>");
+    for (name, unit, _) in SENSORS {
+        let _ = write!(
+            body,
+            "<th scope=\"col\">{} [{}]</th>",
+            name.replace('_', " "),
+            if unit == "deg_h" { "°/h" } else { "µg" }
+        );
+    }
+    body.push_str("<th scope=\"col\">Alerts</th></tr></thead><tbody>");
+    body.push_str(&rows);
+    body.push_str("</tbody></table></section>");
+    Ok(page("Fleet", "", &body))
+}
+
+/// The unit page: one plot per sensor, the compensation history with its audit, the flights.
+pub async fn unit_page(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+) -> Result<Html<String>, ApiError> {
+    let u = super::routes::unit_or_404(&s, &serial).await?;
+    let f = fuse(&s, &u).await?;
+    let t = trend_of(&u, &f);
+    let mut body = format!(
+        "<p>{} unit, part number {}, limits {} °/h and {} µg. Time base: {}; mean normalised innovation {}.</p>",
+        esc(&u.sensor_class),
+        esc(&u.part_number),
+        u.limit_gyro_deg_h,
+        u.limit_accel_ug,
+        esc(&t.time_base),
+        t.mean_nis
+            .map(|v| format!("{v:.2} (5 when the noise model holds)"))
+            .unwrap_or_else(|| "—".into())
+    );
+    for st in &t.sensors {
+        let unit = if st.unit == "deg_h" { "°/h" } else { "µg" };
+        let hours: Vec<f64> = st.history.iter().map(|p| p.operating_hours).collect();
+        let mut series = vec![
+            Series {
+                name: "per-flight estimate ± σ".into(),
+                points: st
+                    .history
+                    .iter()
+                    .map(|p| (p.operating_hours, p.estimate.value))
+                    .collect(),
+                color: PALETTE[0],
+                errors: Some(st.history.iter().map(|p| p.estimate.sigma).collect()),
+                ..Default::default()
+            },
+            Series {
+                name: "smoothed".into(),
+                points: st
+                    .history
+                    .iter()
+                    .map(|p| (p.operating_hours, p.smoothed.value))
+                    .collect(),
+                color: PALETTE[1],
+                ..Default::default()
+            },
+        ];
+        if let (Some(c), Some(d), Some(&now)) = (&st.current, &st.drift_per_1000h, hours.last()) {
+            let end = st
+                .forecast
+                .crossing_operating_hours
+                .unwrap_or(now + 200.0)
+                .min(now + 5000.0);
+            series.push(Series {
+                name: "fit and forecast".into(),
+                points: vec![
+                    (now, c.value),
+                    (end, c.value + d.value * (end - now) / 1000.0),
+                ],
+                color: PALETTE[2],
+                dashed: true,
+                ..Default::default()
+            });
+        }
+        let lines = [
+            HLine {
+                y: st.limit,
+                label: format!("+limit {}", st.limit),
+                color: "#b03a2e",
+            },
+            HLine {
+                y: -st.limit,
+                label: format!("−limit {}", st.limit),
+                color: "#b03a2e",
+            },
+        ];
+        let title = format!("{} of {}", st.sensor.replace('_', " "), u.serial);
+        let svg = chart(
+            &title,
+            "operating hours",
+            &format!("bias [{unit}]"),
+            &series,
+            &lines,
+        );
+        let caption = match (&st.current, &st.drift_per_1000h) {
+            (Some(c), Some(d)) => format!(
+                "Now {:.4} ± {:.4} {unit}; drift {:.4} ± {:.4} {unit} per 1000 h; forecast: {}{}.",
+                c.value,
+                c.sigma,
+                d.value,
+                d.sigma,
+                esc(&st.forecast.status),
+                st.forecast
+                    .crossing_operating_hours
+                    .map(|h| format!(
+                        " at {h:.0} h{}",
+                        st.forecast
+                            .crossing_date
+                            .as_ref()
+                            .map(|d| format!(" (about {d})"))
+                            .unwrap_or_default()
+                    ))
+                    .unwrap_or_default()
+            ),
+            _ => "No fused flight yet.".into(),
+        };
+        let _ = write!(
+            body,
+            "<figure>{svg}<figcaption>{caption}</figcaption></figure>"
+        );
+    }
+    body.push_str("<h2>Compensation history</h2><table><thead><tr><th scope=\"col\">Version</th><th scope=\"col\">Status</th><th scope=\"col\">Gyro X/Y/Z [°/h]</th><th scope=\"col\">Accel X/Y/Z [µg]</th><th scope=\"col\">Source</th><th scope=\"col\">Proposed by, at</th><th scope=\"col\">Published by, at</th><th scope=\"col\">Work order</th><th scope=\"col\">Note</th></tr></thead><tbody>");
+    for c in s.store.compensation_history(u.id).await? {
+        let _ = write!(
+            body,
+            "<tr><td>{}</td><td>{}</td><td>{:.4} / {:.4} / {:.4}</td><td>{:.1} / {:.1} / {:.1}</td><td>{}</td><td>{}, {}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            c.version,
+            esc(&c.status),
+            c.gyro_deg_h[0],
+            c.gyro_deg_h[1],
+            c.gyro_deg_h[2],
+            c.accel_ug[0],
+            c.accel_ug[1],
+            c.accel_ug[2],
+            esc(&c.source),
+            esc(&c.proposed_by),
+            esc(&c.proposed_at),
+            c.published_by
+                .as_ref()
+                .map(|p| format!(
+                    "{}, {}",
+                    esc(p),
+                    esc(c.published_at.as_deref().unwrap_or(""))
+                ))
+                .unwrap_or_else(|| "—".into()),
+            esc(c.work_order.as_deref().unwrap_or("—")),
+            esc(c.note.as_deref().unwrap_or(""))
+        );
+    }
+    body.push_str("</tbody></table><h2>Flights</h2><table><thead><tr><th scope=\"col\">Started</th><th scope=\"col\">Status</th><th scope=\"col\">Reason</th></tr></thead><tbody>");
+    for fl in s.store.list_flights(u.id, 200, None).await? {
+        let _ = write!(
+            body,
+            "<tr><td><a href=\"../flights/{}\">{}</a></td><td>{}</td><td>{}</td></tr>",
+            esc(&fl.id),
+            esc(&fl.started_at),
+            esc(&fl.status),
+            esc(fl.reason.as_deref().unwrap_or(""))
+        );
+    }
+    body.push_str("</tbody></table>");
+    Ok(page(&format!("Unit {}", u.serial), " ", &body))
+}
+
+/// The flight page: the estimate table, rest windows, condition number, the ground track.
+pub async fn flight_page(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Html<String>, ApiError> {
+    let f = s
+        .store
+        .get_flight(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no flight `{id}`")))?;
+    let estimate = match s.store.estimate_json(&id).await? {
+        Some(j) => serde_json::from_str::<EstimateJson>(&j).ok(),
+        None => None,
+    };
+    let mut body = format!(
+        "<p>Unit <a href=\"../units/{}\">{}</a>, aircraft {}, started {}, {:.0} s, {} samples ({}, {}). Status <strong>{}</strong>{}.</p>",
+        esc(&f.unit_serial),
+        esc(&f.unit_serial),
+        esc(f.aircraft_registration.as_deref().unwrap_or("—")),
+        esc(&f.started_at),
+        f.duration_s,
+        f.sample_count,
+        esc(&f.sample_kind),
+        esc(&f.earth_model),
+        esc(&f.status),
+        f.reason
+            .as_ref()
+            .map(|r| format!(": {}", esc(r)))
+            .unwrap_or_default()
+    );
+    if let Some(e) = &estimate {
+        let sg = e.sigma.as_ref();
+        body.push_str("<h2>Estimate</h2><table><thead><tr><th scope=\"col\">Sensor error</th><th scope=\"col\">Estimate</th><th scope=\"col\">1σ</th></tr></thead><tbody>");
+        for (name, v, s1, unit) in [
+            (
+                "gyro X drift",
+                e.gyro_drift_deg_h.x,
+                sg.map(|s| s.gyro_drift_deg_h.x),
+                "°/h",
+            ),
+            (
+                "gyro Y drift",
+                e.gyro_drift_deg_h.y,
+                sg.map(|s| s.gyro_drift_deg_h.y),
+                "°/h",
+            ),
+            (
+                "gyro Z drift",
+                e.gyro_drift_deg_h.z,
+                sg.map(|s| s.gyro_drift_deg_h.z),
+                "°/h",
+            ),
+            (
+                "accel X bias",
+                e.accel_bias_ug.x,
+                sg.map(|s| s.accel_bias_ug.x),
+                "µg",
+            ),
+            (
+                "accel Z bias",
+                e.accel_bias_ug.z,
+                sg.map(|s| s.accel_bias_ug.z),
+                "µg",
+            ),
+            (
+                "final position error north",
+                e.final_position_error_m.north,
+                sg.map(|s| s.final_position_error_m.north),
+                "m",
+            ),
+            (
+                "final position error east",
+                e.final_position_error_m.east,
+                sg.map(|s| s.final_position_error_m.east),
+                "m",
+            ),
+        ] {
+            let _ = write!(
+                body,
+                "<tr><th scope=\"row\">{name}</th><td>{v:.5} {unit}</td><td>{}</td></tr>",
+                s1.map(|x| format!("{x:.5} {unit}"))
+                    .unwrap_or_else(|| "—".into())
+            );
+        }
+        let _ = write!(
+            body,
+            "</tbody></table><p>Condition number {:.2}; {} iteration(s), {}; rest windows {:.0}–{:.0} s and {:.0}–{:.0} s; verdict {}{}.</p>",
+            e.condition_number,
+            e.iterations,
+            esc(&e.variant),
+            e.rest_windows_s.initial[0],
+            e.rest_windows_s.initial[1],
+            e.rest_windows_s.last[0],
+            e.rest_windows_s.last[1],
+            esc(&e.quality.verdict),
+            if e.quality.reasons.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", esc(&e.quality.reasons.join("; ")))
+            }
+        );
+        let path = s.logs.path_of(&f.log_sha256);
+        let eps = estimator::Epsilon::from([
+            e.gyro_drift_rad_s.x,
+            e.gyro_drift_rad_s.y,
+            e.gyro_drift_rad_s.z,
+            e.accel_bias_m_s2.x,
+            e.accel_bias_m_s2.z,
+        ]);
+        let track = tokio::task::spawn_blocking(move || ground_track(&path, &eps))
+            .await
+            .ok()
+            .flatten();
+        if let Some(points) = track {
+            let svg = chart(
+                "Ground track (SINS, compensated by this estimate)",
+                "longitude [°]",
+                "latitude [°]",
+                &[Series {
+                    name: "track".into(),
+                    points,
+                    color: PALETTE[0],
+                    ..Default::default()
+                }],
+                &[],
+            );
+            let _ = write!(
+                body,
+                "<figure>{svg}<figcaption>The SINS solution of this flight with its own estimate subtracted, every 10 s.</figcaption></figure>"
+            );
+        }
+    }
+    Ok(page(&format!("Flight {}", f.started_at), " ", &body))
+}
+
+/// (lon, lat) in degrees every 10 s of the SINS run compensated by `eps`.
+fn ground_track(path: &std::path::Path, eps: &estimator::Epsilon) -> Option<Vec<(f64, f64)>> {
+    let log = read_log(
+        std::io::BufReader::new(std::fs::File::open(path).ok()?),
+        ReadOptions::default(),
+    )
+    .ok()?;
+    let start = crate::aligned_start(&log).ok()?;
+    let src = InputSource::new(&log.samples, &estimator::correction(eps, 0.0), 0.5);
+    let every = (10.0 * log.samples.rate_hz) as usize;
+    let mut points = Vec::new();
+    crate::nav::sins::navigate(&log.header.earth_model, &src, &start, |k, x, _| {
+        if (k - start.index) % every.max(1) == 0 {
+            points.push((x[LON].to_degrees(), x[LAT].to_degrees()));
+        }
+    });
+    Some(points)
+}

@@ -1,0 +1,120 @@
+//! The dashboard in a real browser: headless Chromium (Debian `chromium`) loads the fleet page
+//! of a seeded service, the rendered DOM must carry the inline SVG bias bars and an alert, and
+//! a screenshot is saved to `target/browser/fleet.png`. Under CI a missing browser fails.
+
+use super::support::*;
+use recal::log::LogFormat;
+use std::process::Command;
+
+fn chromium() -> Option<String> {
+    ["chromium", "chromium-browser", "google-chrome"]
+        .into_iter()
+        .find(|b| {
+            Command::new(b)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        })
+        .map(String::from)
+}
+
+fn headless(
+    browser: &str,
+    profile: &std::path::Path,
+    extra: &[&str],
+    url: &str,
+) -> std::process::Output {
+    Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--no-first-run",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args(extra)
+        .arg(url)
+        .output()
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
+    let Some(browser) = chromium() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI needs chromium (apt-get install chromium); scripts/test installs it"
+        );
+        eprintln!("chromium not installed: skipping the browser test outside CI");
+        return;
+    };
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-8008", "UR-PSH").await;
+    // Logs of early November: the unit is silent by now, which the page must show.
+    for day in [1, 2] {
+        let log = flight_log(
+            "SN-8008",
+            &format!("2026-11-0{day}T06:00:00Z"),
+            "table1:1",
+            None,
+            LogFormat::Binary,
+        );
+        let r = app.upload("SN-8008", zstd(&log), "application/zstd").await;
+        app.wait_done(r.headers()["location"].to_str().unwrap())
+            .await;
+    }
+    let url = app.url("/");
+    let profile = tempfile::tempdir().unwrap();
+    let (b, p, u) = (browser.clone(), profile.path().to_path_buf(), url.clone());
+    let dom =
+        tokio::task::spawn_blocking(move || headless(&b, &p.join("dom"), &["--dump-dom"], &u))
+            .await
+            .unwrap();
+    assert!(
+        dom.status.success(),
+        "{}",
+        String::from_utf8_lossy(&dom.stderr)
+    );
+    let dom = String::from_utf8_lossy(&dom.stdout).to_string();
+    assert!(dom.contains("<title>Fleet — recal</title>"), "{dom:.500}");
+    assert!(
+        dom.matches("<svg").count() >= 5,
+        "bias-against-limit bars are inline SVG"
+    );
+    assert!(
+        dom.contains("role=\"img\"") && dom.contains("aria-label=\"gyro_x: "),
+        "plots have text alternatives"
+    );
+    assert!(
+        dom.contains("class=\"badge info\"") && dom.contains("silent unit"),
+        "an alert is shown"
+    );
+    assert!(dom.contains("href=\"ui/units/SN-8008\""), "relative links");
+    let shot = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/browser");
+    std::fs::create_dir_all(&shot).unwrap();
+    let png = shot.join("fleet.png");
+    let arg = format!("--screenshot={}", png.display());
+    let (b, p) = (browser, profile.path().to_path_buf());
+    let out = tokio::task::spawn_blocking(move || {
+        headless(&b, &p.join("shot"), &[&arg, "--window-size=1400,900"], &url)
+    })
+    .await
+    .unwrap();
+    assert!(out.status.success());
+    assert!(
+        std::fs::metadata(&png).unwrap().len() > 10_000,
+        "a screenshot with content"
+    );
+    // The unit page: one plot per sensor.
+    let unit_url = app.url("/ui/units/SN-8008");
+    let p = profile.path().join("unit");
+    let b = chromium().unwrap();
+    let dom = tokio::task::spawn_blocking(move || headless(&b, &p, &["--dump-dom"], &unit_url))
+        .await
+        .unwrap();
+    let dom = String::from_utf8_lossy(&dom.stdout).to_string();
+    assert_eq!(dom.matches("<figure>").count(), 5, "one plot per sensor");
+    app.stop().await;
+}
