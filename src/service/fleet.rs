@@ -517,14 +517,14 @@ pub struct AlertJson {
     pub since: String,
 }
 
-/// The alerts of one unit (fleet.md "one list").
+/// The alerts of one unit (fleet.md "one list") from its fused history and trend.
 pub async fn alerts_of(
     s: &Shared,
     u: &Unit,
+    f: &UnitFusion,
+    t: &TrendJson,
     now: OffsetDateTime,
 ) -> Result<Vec<AlertJson>, ApiError> {
-    let f = fuse(s, u).await?;
-    let t = trend_of(u, &f);
     let mut out = Vec::new();
     let Some(last) = f.flights.last() else {
         return Ok(out);
@@ -621,7 +621,9 @@ pub async fn fleet_alerts(
     let now = OffsetDateTime::now_utc();
     let mut out = Vec::new();
     for u in s.store.list_units().await? {
-        out.extend(alerts_of(&s, &u, now).await?);
+        let f = fuse(&s, &u).await?;
+        let t = trend_of(&u, &f);
+        out.extend(alerts_of(&s, &u, &f, &t, now).await?);
     }
     Ok(Json(out))
 }
