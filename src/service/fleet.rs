@@ -568,11 +568,13 @@ pub async fn alerts_of(
         }
     }
     let steps = &f.history.steps;
+    // A reset after the last flight closes that flight's suspect and step-change alerts.
+    let reset_since = steps.last().is_some_and(|st| st.reset);
     if let Some(k) = f
         .step_of_flight
         .last()
         .copied()
-        .filter(|k| *k != usize::MAX)
+        .filter(|k| *k != usize::MAX && !reset_since)
     {
         if steps[k].suspect {
             out.push(AlertJson {
@@ -734,8 +736,21 @@ pub async fn propose_from_fusion(
         return Ok(());
     };
     let step = f.step_of_flight[k];
-    if step == usize::MAX || f.history.steps[step].suspect {
-        return Ok(()); // not fused: no proposal
+    if step == usize::MAX {
+        return Ok(());
+    }
+    if f.history.steps[step].suspect {
+        // Gated: the estimate is kept but marked suspect, and nothing is proposed from it.
+        let mut e = f.flights[k].1.clone();
+        e.quality.verdict = "suspect".into();
+        e.quality.reasons.push(format!(
+            "failed the fleet filter's χ² gate: normalised innovation {:.1} > {:.1} (not fused)",
+            f.history.steps[step].nis.unwrap_or(0.0),
+            filter::GATE_CHI2_5
+        ));
+        let json = serde_json::to_string(&e).map_err(|e| ApiError::internal(e.to_string()))?;
+        s.store.mark_estimate_suspect(flight_id, &json).await?;
+        return Ok(());
     }
     let (x, _) = f.history.steps[step].filtered;
     let g = [x[0] / DEG_PER_H, x[1] / DEG_PER_H, x[2] / DEG_PER_H];

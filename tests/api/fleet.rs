@@ -86,6 +86,49 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
             .any(|a| a["kind"] == "silent_unit"),
         "{alerts}"
     );
+    // A flight far from the unit's history (400 µg of accel X instead of 40) fails the gate:
+    // kept, marked suspect, not fused, and alerted.
+    let odd = flight_log(
+        "SN-7007",
+        "2026-11-03T18:00:00Z",
+        "table2:10",
+        None,
+        LogFormat::Binary,
+    );
+    let r = app.upload("SN-7007", zstd(&odd), "application/zstd").await;
+    let f = app
+        .wait_done(r.headers()["location"].to_str().unwrap())
+        .await;
+    assert_eq!(f["status"], "done");
+    let f: Value = app
+        .get(&format!("/v1/flights/{}", f["id"].as_str().unwrap()))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(f["estimate"]["quality"]["verdict"], "suspect", "{f}");
+    assert!(
+        f["estimate"]["quality"]["reasons"]
+            .to_string()
+            .contains("χ² gate")
+    );
+    let t: Value = app
+        .get("/v1/units/SN-7007/trend")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(t["flights_fused"], 3);
+    assert_eq!(t["flights_suspect"], 1);
+    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    assert!(
+        alerts
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|a| a["kind"] == "suspect_estimate"),
+        "{alerts}"
+    );
     // A reset publishes a new version and re-initialises the filter.
     let r = app.post_json("/v1/units/SN-7007/events", json!({"kind": "sensor_replaced", "occurred_at": "2026-11-04T00:00:00Z", "work_order": "WO-9"})).await;
     assert_eq!(r.status(), 201);
@@ -105,6 +148,16 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         .await
         .unwrap();
     assert_eq!(t["resets"], 1);
+    // The reset closed the suspect alert of the flight before it.
+    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    assert!(
+        !alerts
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|a| a["kind"] == "suspect_estimate"),
+        "{alerts}"
+    );
     assert!(t["mean_nis"].is_null(), "nothing fused since the reset");
     assert_problem(
         app.post_json(
