@@ -60,3 +60,4 @@ pub fn aligned_start(log: &log::FlightLog) -> Result<nav::sins::Start, Calibrati
         attitude,
     })
 }
+pub mod crash;

@@ -121,6 +121,12 @@ pub struct EstimateJson {
 }
 
 impl EstimateJson {
+    /// ε = (Δω_X, Δω_Y, Δω_Z, Δa_X, Δa_Z) in SI, as the core's `Estimate::epsilon`.
+    pub fn epsilon_si(&self) -> crate::nav::estimator::Epsilon {
+        let (g, a) = (&self.gyro_drift_rad_s, &self.accel_bias_m_s2);
+        crate::nav::estimator::Epsilon::from([g.x, g.y, g.z, a.x, a.z])
+    }
+
     /// Maps an estimate; `prior` and `noise` are what the estimator was run with.
     pub fn new(
         header: &LogHeader,

@@ -441,13 +441,7 @@ pub async fn flight_page(
             }
         );
         let path = s.logs.path_of(&f.log_sha256);
-        let eps = estimator::Epsilon::from([
-            e.gyro_drift_rad_s.x,
-            e.gyro_drift_rad_s.y,
-            e.gyro_drift_rad_s.z,
-            e.accel_bias_m_s2.x,
-            e.accel_bias_m_s2.z,
-        ]);
+        let eps = e.epsilon_si();
         let track = tokio::task::spawn_blocking(move || ground_track(&path, &eps))
             .await
             .ok()

@@ -7,7 +7,7 @@ use super::extract::{ApiJson, ApiPath};
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
 use super::state::Shared;
-use crate::fleet::filter::{self, FilterModel, Forecast, Input, Matrix5, Vector5};
+use crate::fleet::filter::{self, FilterModel, Forecast, Input, Matrix5};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
 use crate::store::{NewCompensation, Unit};
@@ -180,13 +180,7 @@ pub async fn fuse(s: &Shared, u: &Unit) -> Result<UnitFusion, ApiError> {
     let mut kinds = Vec::new(); // true: flight index, false: reset
     for (k, (_, e, hours)) in flights.iter().enumerate() {
         let Some(c) = e.covariance_si else { continue };
-        let z = Vector5::from([
-            e.gyro_drift_rad_s.x,
-            e.gyro_drift_rad_s.y,
-            e.gyro_drift_rad_s.z,
-            e.accel_bias_m_s2.x,
-            e.accel_bias_m_s2.z,
-        ]);
+        let z = e.epsilon_si();
         inputs.push(Input::Flight {
             hours: *hours,
             z,
@@ -270,13 +264,7 @@ pub fn trend_of(u: &Unit, f: &UnitFusion) -> TrendJson {
             .map(|(k, (fl, e, hours))| {
                 let st = &f.history.steps[f.step_of_flight[k]];
                 let sm = &smoothed[f.step_of_flight[k]];
-                let est = [
-                    e.gyro_drift_rad_s.x,
-                    e.gyro_drift_rad_s.y,
-                    e.gyro_drift_rad_s.z,
-                    e.accel_bias_m_s2.x,
-                    e.accel_bias_m_s2.z,
-                ][i];
+                let est = e.epsilon_si()[i];
                 let est_sigma = e.covariance_si.map_or(0.0, |c| c[i][i].max(0.0).sqrt());
                 TrendPoint {
                     flight_id: fl.id.clone(),

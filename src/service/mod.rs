@@ -7,7 +7,6 @@
 pub mod cache;
 pub mod caller;
 pub mod config;
-pub mod crash;
 pub mod dashboard;
 pub mod extract;
 pub mod fleet;
@@ -25,7 +24,7 @@ use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result};
 use axum::Router;
 use axum::extract::{MatchedPath, Request};
-use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::http::{Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use config::ServeConfig;
@@ -344,12 +343,4 @@ async fn shutdown_signal() {
         _ = ctrl_c => {}
         _ = term => {}
     }
-}
-
-#[allow(dead_code)]
-fn _assert_store_object_safe(_: &dyn Store) {}
-
-#[allow(dead_code)]
-fn _header_value(v: &str) -> Option<HeaderValue> {
-    HeaderValue::from_str(v).ok()
 }

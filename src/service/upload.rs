@@ -225,7 +225,7 @@ pub async fn upload(
     let logs = s.logs.clone();
     let (parsed, log_sha, size) = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
         let parsed = parse_stream(reader, &serial2, temp, max_up, max_dec)?;
-        super::crash::point("after-parse");
+        crate::crash::point("after-parse");
         let Parsed {
             header,
             samples_sha256,

@@ -66,7 +66,7 @@ enum Outcome {
 }
 
 async fn process(s: &Shared, f: Flight) {
-    super::crash::point("after-claim");
+    crate::crash::point("after-claim");
     let span = tracing::info_span!("flight", id = %f.id, unit = %f.unit_serial);
     let _g = span.enter();
     let prepared = prepare(s, &f).await;
@@ -104,7 +104,7 @@ async fn process(s: &Shared, f: Flight) {
     .await
     .unwrap_or_else(|e| Outcome::Error(format!("the core crashed: {e}")));
     metrics::histogram!("recal_core_duration_seconds").record(started.elapsed().as_secs_f64());
-    super::crash::point("during-processing");
+    crate::crash::point("during-processing");
     match outcome {
         Outcome::Done(e, header) => {
             let json = EstimateJson::new(&header, &e, &opts.prior, noise);

@@ -73,11 +73,11 @@ impl TempLog {
         let file = file.into_inner().map_err(|e| e.into_error())?;
         file.sync_all()?;
         drop(file);
-        crate::service::crash::point("after-temp-fsync");
+        crate::crash::point("after-temp-fsync");
         let sha = hex::encode(std::mem::take(&mut self.hasher).finalize());
         let dest = store.path_of(&sha);
         fs::rename(&self.path, &dest)?;
-        crate::service::crash::point("after-rename");
+        crate::crash::point("after-rename");
         File::open(&store.dir)?.sync_all()?;
         Ok((sha, self.size))
     }

@@ -391,9 +391,9 @@ impl Store for SqliteStore {
         .execute(&mut *tx)
         .await?
         .rows_affected();
-        crate::service::crash::point("before-commit");
+        crate::crash::point("before-commit");
         tx.commit().await?;
-        crate::service::crash::point("after-commit");
+        crate::crash::point("after-commit");
         if inserted == 1 {
             let row = self.flight_by_id(&id).await?;
             return row

@@ -1,4 +1,5 @@
-//! Named crash points for the crash tests: with the `test-hooks` feature, a process started
+//! Named crash points for the crash tests (used by store and service alike, so it lives at
+//! the crate root): with the `test-hooks` feature, a process started
 //! with `RECAL_CRASH_AT=<name>` aborts at that point (like a kill -9 there). Without the
 //! feature this compiles to nothing.
 
