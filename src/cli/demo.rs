@@ -162,6 +162,7 @@ async fn demo(a: DemoArgs) -> Result<ExitCode> {
     );
     let mut cfg = ServeConfig::with_data(a.data.clone());
     cfg.bind = a.bind;
+    cfg.auth = crate::service::config::AuthMode::Off;
     let running = crate::service::start(cfg).await?;
     let base = format!("http://{}", running.addr);
     let client = reqwest::Client::new();

@@ -8,6 +8,7 @@ mod bench;
 mod calibrate;
 mod demo;
 mod experiment;
+mod keys;
 mod navigate;
 mod progress;
 mod serve;
@@ -41,6 +42,8 @@ enum Command {
     Serve(Box<crate::service::config::ServeConfig>),
     /// The service with a simulated fleet (auth off), serving until Ctrl-C.
     Demo(Box<demo::DemoArgs>),
+    /// Create, list and revoke API keys in the calibration database (offline).
+    Keys(keys::KeysArgs),
     /// Print the generated OpenAPI document.
     Openapi,
     /// A bare axum handler of a fixed body size (benchmark yardstick).
@@ -60,6 +63,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(*a),
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
+        Command::Keys(a) => keys::run(a),
         Command::Openapi => serve::openapi(),
         Command::Demo(a) => demo::run(*a),
         Command::BareServer(a) => bare::run(a),

@@ -33,6 +33,53 @@ pub struct ServeConfig {
     /// Timeout of a request other than an upload [s].
     #[arg(long, env = "RECAL_REQUEST_TIMEOUT_S", default_value_t = 30)]
     pub request_timeout_s: u64,
+    /// Access control: `on` (API keys and roles) or `off` (everyone is admin; said on every start).
+    #[arg(long, env = "RECAL_AUTH", value_enum, default_value_t = AuthMode::On)]
+    pub auth: AuthMode,
+    /// The first admin token on a first start (else a fresh one is printed once).
+    #[arg(long, env = "RECAL_ADMIN_TOKEN", hide_env_values = true)]
+    pub admin_token: Option<String>,
+    /// Mark the session cookie `Secure` (set when served over HTTPS).
+    #[arg(long, env = "RECAL_SECURE_COOKIES")]
+    pub secure_cookies: bool,
+    #[command(flatten)]
+    pub policy: PolicyConfig,
+}
+
+/// Access control switch.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AuthMode {
+    On,
+    Off,
+}
+
+/// The compensation policy (fleet.md "Compensation policy").
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct PolicyConfig {
+    /// Publish a fused proposal automatically when every gate passes (off by default).
+    #[arg(long, env = "RECAL_AUTO_PUBLISH")]
+    pub auto_publish: bool,
+    /// A change from the published set above this fraction of a sensor's limit needs a
+    /// second person's approval (and fails the automatic-publishing gate).
+    #[arg(long, env = "RECAL_APPROVAL_BOUND", default_value_t = 0.5)]
+    pub approval_bound: f64,
+    /// Automatic publishing needs every fused bias's σ below this fraction of its limit.
+    #[arg(long, env = "RECAL_AUTO_PUBLISH_MAX_SIGMA", default_value_t = 0.25)]
+    pub auto_publish_max_sigma: f64,
+    /// Automatic publishing needs the flight's condition number below this.
+    #[arg(long, env = "RECAL_AUTO_PUBLISH_MAX_CONDITION", default_value_t = 50.0)]
+    pub auto_publish_max_condition: f64,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            auto_publish: false,
+            approval_bound: 0.5,
+            auto_publish_max_sigma: 0.25,
+            auto_publish_max_condition: 50.0,
+        }
+    }
 }
 
 impl ServeConfig {
@@ -50,7 +97,15 @@ impl ServeConfig {
             queue_limit: 1000,
             max_attempts: 3,
             request_timeout_s: 30,
+            auth: AuthMode::On,
+            admin_token: None,
+            secure_cookies: false,
+            policy: PolicyConfig::default(),
         }
+    }
+
+    pub fn auth_enabled(&self) -> bool {
+        self.auth == AuthMode::On
     }
 
     pub fn database_url(&self) -> String {

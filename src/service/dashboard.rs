@@ -2,7 +2,7 @@
 //! assets (it must work on an offline maintenance laptop), relative links only. Fleet page at
 //! `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`.
 
-use super::caller::Caller;
+use super::auth::{Caller, Role};
 use super::extract::ApiPath;
 use super::fleet::{AlertJson, SENSORS, alerts_of, fuse, trend_of};
 use super::problem::ApiError;
@@ -13,27 +13,49 @@ use crate::nav::equations::{LAT, LON};
 use crate::nav::estimator;
 use crate::nav::inputs::InputSource;
 use crate::wire::EstimateJson;
+use axum::Form;
 use axum::extract::State;
-use axum::response::Html;
+use axum::response::{Html, IntoResponse, Redirect, Response};
 use std::fmt::Write;
 
 const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}";
 
-fn esc(s: &str) -> String {
+pub fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
 }
 
-fn page(title: &str, nav_up: &str, body: &str) -> Html<String> {
+/// A whole page. `root` is the relative path back to `/` ("" on the fleet page, "../../" on a
+/// unit or flight page); with a signed-in session the bar names the caller and offers sign-out.
+pub fn page(title: &str, root: &str, who: Option<&Caller>, body: &str) -> Html<String> {
+    let session = who
+        .and_then(|c| {
+            c.csrf.as_ref().map(|csrf| {
+                format!(
+                    "<form method=\"post\" action=\"{root}ui/sign-out\" style=\"display:inline\">Signed in as {} ({}) <input type=\"hidden\" name=\"csrf\" value=\"{}\"><button type=\"submit\">Sign out</button></form>",
+                    esc(&c.name),
+                    c.role.as_str(),
+                    esc(csrf)
+                )
+            })
+        })
+        .unwrap_or_default();
     Html(format!(
-        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width,initial-scale=1\"><title>{} — recal</title><style>{STYLE}</style></head><body><nav aria-label=\"site\">{nav_up}<a href=\"{}\">Fleet</a> <a href=\"{}docs/\">API docs</a></nav><main><h1>{}</h1>{body}</main></body></html>",
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width,initial-scale=1\"><title>{} — recal</title><style>{STYLE}</style></head><body><nav aria-label=\"site\"><a href=\"{}\">Fleet</a> <a href=\"{root}docs/\">API docs</a> {session}</nav><main><h1>{}</h1>{body}</main></body></html>",
         esc(title),
-        if nav_up.is_empty() { "./" } else { "../../" },
-        if nav_up.is_empty() { "" } else { "../../" },
+        if root.is_empty() { "./" } else { root },
         esc(title)
     ))
+}
+
+/// The hidden CSRF field of a session's forms (none with a bearer key or auth off).
+fn csrf_field(c: &Caller) -> String {
+    c.csrf
+        .as_ref()
+        .map(|t| format!("<input type=\"hidden\" name=\"csrf\" value=\"{}\">", esc(t)))
+        .unwrap_or_default()
 }
 
 fn badge(a: &AlertJson) -> String {
@@ -89,7 +111,7 @@ fn bias_bar(
 }
 
 /// The fleet page.
-pub async fn fleet_page(State(s): State<Shared>, _c: Caller) -> Result<Html<String>, ApiError> {
+pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<String>, ApiError> {
     let now = time::OffsetDateTime::now_utc();
     let mut rows = String::new();
     let mut all_alerts = Vec::new();
@@ -182,13 +204,13 @@ pub async fn fleet_page(State(s): State<Shared>, _c: Caller) -> Result<Html<Stri
     body.push_str("<th scope=\"col\">Alerts</th></tr></thead><tbody>");
     body.push_str(&rows);
     body.push_str("</tbody></table></section>");
-    Ok(page("Fleet", "", &body))
+    Ok(page("Fleet", "", Some(&c), &body))
 }
 
 /// The unit page: one plot per sensor, the compensation history with its audit, the flights.
 pub async fn unit_page(
     State(s): State<Shared>,
-    _c: Caller,
+    c: Caller,
     ApiPath(serial): ApiPath<String>,
 ) -> Result<Html<String>, ApiError> {
     let u = super::routes::unit_or_404(&s, &serial).await?;
@@ -295,32 +317,70 @@ pub async fn unit_page(
             "<figure>{svg}<figcaption>{caption}</figcaption></figure>"
         );
     }
-    body.push_str("<h2>Compensation history</h2><table><thead><tr><th scope=\"col\">Version</th><th scope=\"col\">Status</th><th scope=\"col\">Gyro X/Y/Z [°/h]</th><th scope=\"col\">Accel X/Y/Z [µg]</th><th scope=\"col\">Source</th><th scope=\"col\">Proposed by, at</th><th scope=\"col\">Published by, at</th><th scope=\"col\">Work order</th><th scope=\"col\">Note</th></tr></thead><tbody>");
-    for c in s.store.compensation_history(u.id).await? {
+    body.push_str("<h2>Compensation history</h2><table><thead><tr><th scope=\"col\">Version</th><th scope=\"col\">Status</th><th scope=\"col\">Gyro X/Y/Z [°/h]</th><th scope=\"col\">Accel X/Y/Z [µg]</th><th scope=\"col\">Source</th><th scope=\"col\">Proposed by, at</th><th scope=\"col\">Published by, at</th><th scope=\"col\">Work order</th><th scope=\"col\">Gates, note</th><th scope=\"col\">Action</th></tr></thead><tbody>");
+    for set in s.store.compensation_history(u.id).await? {
+        let j = super::wire::CompensationJson::from(&set);
+        let gates: String = j
+            .gates
+            .iter()
+            .map(|g| {
+                format!(
+                    "<span class=\"{}\" title=\"{}\">{} {}</span> ",
+                    if g.passed { "ok" } else { "badge warn" },
+                    esc(&g.detail),
+                    if g.passed { "✓" } else { "✗" },
+                    esc(&g.gate.replace('_', " "))
+                )
+            })
+            .collect();
+        let published = set
+            .published_by
+            .as_ref()
+            .map(|p| {
+                format!(
+                    "{}, {}{}",
+                    esc(p),
+                    esc(set.published_at.as_deref().unwrap_or("")),
+                    set.approved_by
+                        .as_ref()
+                        .map(|a| format!("; approved by {}", esc(a)))
+                        .unwrap_or_default()
+                )
+            })
+            .unwrap_or_else(|| "—".into());
         let _ = write!(
             body,
-            "<tr><td>{}</td><td>{}</td><td>{:.4} / {:.4} / {:.4}</td><td>{:.1} / {:.1} / {:.1}</td><td>{}</td><td>{}, {}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            c.version,
-            esc(&c.status),
-            c.gyro_deg_h[0],
-            c.gyro_deg_h[1],
-            c.gyro_deg_h[2],
-            c.accel_ug[0],
-            c.accel_ug[1],
-            c.accel_ug[2],
-            esc(&c.source),
-            esc(&c.proposed_by),
-            esc(&c.proposed_at),
-            c.published_by
-                .as_ref()
-                .map(|p| format!(
-                    "{}, {}",
-                    esc(p),
-                    esc(c.published_at.as_deref().unwrap_or(""))
-                ))
+            "<tr><td>{}</td><td>{}</td><td>{:.4} / {:.4} / {:.4}</td><td>{:.1} / {:.1} / {:.1}</td><td>{}</td><td>{}, {}</td><td>{}</td><td>{}</td><td>{gates}{}</td><td>{}</td></tr>",
+            set.version,
+            esc(&set.status),
+            set.gyro_deg_h[0],
+            set.gyro_deg_h[1],
+            set.gyro_deg_h[2],
+            set.accel_ug[0],
+            set.accel_ug[1],
+            set.accel_ug[2],
+            esc(&set.source),
+            esc(&set.proposed_by),
+            esc(&set.proposed_at),
+            published,
+            esc(set.work_order.as_deref().unwrap_or("—")),
+            esc(set.note.as_deref().unwrap_or("")),
+            compensation_action(&c, &u.serial, &j)
+        );
+    }
+    body.push_str("</tbody></table><h2>Audit trail</h2><table><thead><tr><th scope=\"col\">When</th><th scope=\"col\">Who</th><th scope=\"col\">What</th><th scope=\"col\">Version</th><th scope=\"col\">Work order</th><th scope=\"col\">Why</th></tr></thead><tbody>");
+    for e in s.store.audit_events(Some(&u.serial), 200).await? {
+        let _ = write!(
+            body,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&e.at),
+            esc(&e.actor),
+            esc(&e.action),
+            e.version
+                .map(|v| v.to_string())
                 .unwrap_or_else(|| "—".into()),
-            esc(c.work_order.as_deref().unwrap_or("—")),
-            esc(c.note.as_deref().unwrap_or(""))
+            esc(e.work_order.as_deref().unwrap_or("—")),
+            esc(e.reason.as_deref().unwrap_or(""))
         );
     }
     body.push_str("</tbody></table><h2>Flights</h2><table><thead><tr><th scope=\"col\">Started</th><th scope=\"col\">Status</th><th scope=\"col\">Reason</th></tr></thead><tbody>");
@@ -335,13 +395,84 @@ pub async fn unit_page(
         );
     }
     body.push_str("</tbody></table>");
-    Ok(page(&format!("Unit {}", u.serial), " ", &body))
+    Ok(page(
+        &format!("Unit {}", u.serial),
+        "../../",
+        Some(&c),
+        &body,
+    ))
+}
+
+/// The form a maintenance caller gets beside a proposal: publish (with a work order), or, when
+/// a publish waits for a second person, approve.
+fn compensation_action(c: &Caller, serial: &str, j: &super::wire::CompensationJson) -> String {
+    if j.status != "proposed" || !c.may(Role::Maintenance) {
+        return String::new();
+    }
+    let action = format!("{}/compensation/{}", esc(serial), j.version);
+    match &j.approval {
+        Some(a) => format!(
+            "<form method=\"post\" action=\"{action}/approve\">Requested by {} ({}) {}<button type=\"submit\">Approve</button></form>",
+            esc(&a.requested_by),
+            esc(&a.work_order),
+            csrf_field(c)
+        ),
+        None => format!(
+            "<form method=\"post\" action=\"{action}/publish\"><label>Work order <input name=\"work_order\" required size=\"10\"></label> {}<button type=\"submit\">Publish</button></form>",
+            csrf_field(c)
+        ),
+    }
+}
+
+#[derive(Debug, serde::Deserialize)]
+pub struct PublishForm {
+    #[serde(default)]
+    pub work_order: String,
+    #[serde(default)]
+    pub csrf: String,
+}
+
+/// Back to the unit page from `/ui/units/{serial}/compensation/{version}/<action>`.
+fn back_to_unit(serial: &str) -> Response {
+    Redirect::to(&format!("../../../{serial}")).into_response()
+}
+
+/// The dashboard's publish form (CSRF-checked); the policy decides publish or approval.
+pub async fn publish_form(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+    Form(f): Form<PublishForm>,
+) -> Result<Response, ApiError> {
+    super::session::check_csrf(&s, &c, &f.csrf)?;
+    let u = super::routes::unit_or_404(&s, &serial).await?;
+    if f.work_order.trim().is_empty() {
+        return Err(ApiError::unprocessable(
+            "work-order-required",
+            "publishing needs a work-order reference",
+        ));
+    }
+    super::policy::request_publish(&s, &u, version, &c, f.work_order.trim()).await?;
+    Ok(back_to_unit(&serial))
+}
+
+/// The dashboard's approve form (CSRF-checked; a second person).
+pub async fn approve_form(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+    Form(f): Form<super::session::CsrfForm>,
+) -> Result<Response, ApiError> {
+    super::session::check_csrf(&s, &c, &f.csrf)?;
+    let u = super::routes::unit_or_404(&s, &serial).await?;
+    super::policy::approve(&s, &u, version, &c).await?;
+    Ok(back_to_unit(&serial))
 }
 
 /// The flight page: the estimate table, rest windows, condition number, the ground track.
 pub async fn flight_page(
     State(s): State<Shared>,
-    _c: Caller,
+    c: Caller,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Html<String>, ApiError> {
     let f = s
@@ -465,7 +596,12 @@ pub async fn flight_page(
             );
         }
     }
-    Ok(page(&format!("Flight {}", f.started_at), " ", &body))
+    Ok(page(
+        &format!("Flight {}", f.started_at),
+        "../../",
+        Some(&c),
+        &body,
+    ))
 }
 
 /// (lon, lat) in degrees every 10 s of the SINS run compensated by `eps`.

@@ -2,7 +2,7 @@
 //! forecast), the fleet's distributions and the one alert list. The numbers come from the pure
 //! `fleet` module; this file only gathers a unit's history and shapes the answers.
 
-use super::caller::Caller;
+use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath};
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
@@ -460,7 +460,14 @@ pub async fn reset_event(
     super::routes::check_bounds(&u, &g, &a)?;
     let ev = s
         .store
-        .add_reset_event(u.id, &r.kind, &occurred_at, r.note.as_deref(), &c.name)
+        .add_reset_event(
+            u.id,
+            &r.kind,
+            &occurred_at,
+            r.note.as_deref(),
+            &c.name,
+            r.work_order.trim(),
+        )
         .await?;
     let proposed = s
         .store
@@ -477,7 +484,15 @@ pub async fn reset_event(
         .await?;
     let published = s
         .store
-        .publish_compensation(u.id, proposed.version, &c.name, r.work_order.trim())
+        .publish_compensation(
+            u.id,
+            proposed.version,
+            &crate::store::Publication {
+                by: &c.name,
+                work_order: r.work_order.trim(),
+                approved_by: None,
+            },
+        )
         .await?;
     s.cache.put(&published);
     Ok((
@@ -740,13 +755,17 @@ pub async fn propose_from_fusion(
         s.store.mark_estimate_suspect(flight_id, &json).await?;
         return Ok(());
     }
-    let (x, _) = f.history.steps[step].filtered;
+    let (x, p) = f.history.steps[step].filtered;
     let g = [x[0] / DEG_PER_H, x[1] / DEG_PER_H, x[2] / DEG_PER_H];
     let a = [x[3] / MICRO_G, 0.0, x[4] / MICRO_G];
     if super::routes::check_bounds(&u, &g, &a).is_err() {
         return Ok(());
     }
-    s.store
+    let sigma_fraction: [f64; 5] =
+        std::array::from_fn(|i| p[(i, i)].max(0.0).sqrt() / limit_si(&u, i));
+    let estimate = &f.flights[k].1;
+    let set = s
+        .store
         .propose_compensation(&NewCompensation {
             unit_id: u.id,
             gyro_deg_h: g,
@@ -765,5 +784,14 @@ pub async fn propose_from_fusion(
             )),
         })
         .await?;
-    Ok(())
+    super::policy::after_fused_proposal(
+        s,
+        &u,
+        &set,
+        &estimate.quality.verdict,
+        estimate.condition_number,
+        sigma_fraction,
+        flight_id,
+    )
+    .await
 }

@@ -4,15 +4,18 @@
 //! (`worker`), estimates and compensation sets are read back (`routes`). The listener opens
 //! only after migrations and the workers are up, so `/readyz` is 200 from its first answer.
 
+pub mod auth;
 pub mod cache;
-pub mod caller;
 pub mod config;
 pub mod dashboard;
 pub mod extract;
 pub mod fleet;
+pub mod keys;
 pub mod ops;
+pub mod policy;
 pub mod problem;
 pub mod routes;
+pub mod session;
 pub mod state;
 pub mod upload;
 pub mod wire;
@@ -48,6 +51,7 @@ use utoipa_axum::routes;
         (name = "flights", description = "Post-flight log uploads and their estimates"),
         (name = "compensation", description = "Compensation sets: propose, publish, revoke, power-up read"),
         (name = "fleet", description = "Per-unit fusion, trends, forecasts, reset events, fleet statistics and alerts"),
+        (name = "access", description = "API keys (admin)"),
         (name = "operations", description = "Health, readiness, metrics, this document")
     ),
     modifiers(&ServerErrors)
@@ -110,7 +114,12 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(routes::propose, routes::power_up))
         .routes(routes!(routes::history))
         .routes(routes!(routes::publish))
+        .routes(routes!(routes::approve))
         .routes(routes!(routes::revoke))
+        .routes(routes!(routes::unit_audit))
+        .routes(routes!(routes::audit))
+        .routes(routes!(keys::create_key, keys::list_keys))
+        .routes(routes!(keys::revoke_key))
         .routes(routes!(fleet::trend))
         .routes(routes!(fleet::reset_event))
         .routes(routes!(fleet::fleet_alerts))
@@ -145,10 +154,27 @@ pub fn app(state: Shared) -> Router {
         .route(
             "/ui/flights/{id}",
             axum::routing::get(dashboard::flight_page),
-        );
+        )
+        .route(
+            "/ui/units/{serial}/compensation/{version}/publish",
+            axum::routing::post(dashboard::publish_form),
+        )
+        .route(
+            "/ui/units/{serial}/compensation/{version}/approve",
+            axum::routing::post(dashboard::approve_form),
+        )
+        .route(
+            "/ui/sign-in",
+            axum::routing::get(session::sign_in_page).post(session::sign_in),
+        )
+        .route("/ui/sign-out", axum::routing::post(session::sign_out));
     let router: Router<Shared> = api_router
         .merge(docs)
         .merge(ui)
+        .route_layer(middleware::from_fn_with_state(
+            state.clone(),
+            auth::authorize,
+        ))
         .fallback(|| async { ApiError::for_status(StatusCode::NOT_FOUND) });
     router
         .with_state(state)
@@ -181,15 +207,15 @@ async fn timeout_except_uploads(req: Request, next: Next, timeout: Duration) -> 
     }
 }
 
-/// Turns any error response that is not already a problem (axum's, tower's) into one.
+/// Turns any error response that is not already a problem (axum's, tower's) into one. The
+/// dashboard's own HTML answers (a failed sign-in re-shows its form) are left as they are.
 async fn problem_for_every_error(req: Request, next: Next) -> Response {
     let r = next.run(req).await;
     let status = r.status();
-    let is_problem = r
-        .headers()
-        .get(header::CONTENT_TYPE)
-        .is_some_and(|v| v.as_bytes().starts_with(PROBLEM_JSON.as_bytes()));
-    if (status.is_client_error() || status.is_server_error()) && !is_problem {
+    let is_problem_or_page = r.headers().get(header::CONTENT_TYPE).is_some_and(|v| {
+        v.as_bytes().starts_with(PROBLEM_JSON.as_bytes()) || v.as_bytes().starts_with(b"text/html")
+    });
+    if (status.is_client_error() || status.is_server_error()) && !is_problem_or_page {
         let mut p = ApiError::for_status(status).into_response();
         for name in [header::RETRY_AFTER, header::ALLOW] {
             if let Some(v) = r.headers().get(&name) {
@@ -221,6 +247,8 @@ async fn track_metrics(req: Request, next: Next) -> Response {
 pub struct Running {
     pub addr: SocketAddr,
     pub state: Shared,
+    /// The one-time admin token of a first start (printed once by `serve`).
+    pub admin_token: Option<String>,
     shutdown: watch::Sender<bool>,
     server: tokio::task::JoinHandle<std::io::Result<()>>,
     workers: Vec<tokio::task::JoinHandle<()>>,
@@ -260,12 +288,20 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     for set in store.all_latest_published().await? {
         cache.put(&set);
     }
+    let admin_token = if config.auth_enabled() {
+        auth::bootstrap_admin(&store, config.admin_token.as_deref()).await?
+    } else {
+        tracing::warn!("access control is OFF (--auth off): every caller is an admin");
+        None
+    };
+    let keys = auth::KeyRing::load(&store.list_keys().await?);
     let workers_n = config.workers();
     let bind = config.bind;
     let state: Shared = Arc::new(AppState {
         store: Arc::new(store),
         logs,
         cache,
+        keys,
         config,
         work: Notify::new(),
         workers_running: AtomicUsize::new(0),
@@ -296,6 +332,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     Ok(Running {
         addr,
         state,
+        admin_token,
         shutdown: tx,
         server,
         workers,
@@ -320,10 +357,43 @@ async fn remove_orphans(store: &SqliteStore, logs: &LogStore) -> Result<()> {
 /// Runs until Ctrl-C or SIGTERM, then shuts down gracefully.
 pub async fn serve(config: ServeConfig) -> Result<()> {
     let running = start(config).await?;
-    println!("recal listening on http://{}", running.addr);
+    {
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stdout(),
+            "recal listening on http://{}",
+            running.addr
+        );
+    }
+    announce_access(&running);
     shutdown_signal().await;
     tracing::info!("shutting down");
     running.stop().await
+}
+
+/// Says on every start whether access control is on, and prints a first start's admin token.
+/// (Written without panicking: a service whose stdout was closed keeps serving.)
+pub fn announce_access(running: &Running) {
+    use std::io::Write;
+    let mut out = std::io::stdout();
+    let _ = if !running.state.config.auth_enabled() {
+        writeln!(
+            out,
+            "access control is OFF (--auth off): anyone who can reach this port is an admin"
+        )
+    } else {
+        match &running.admin_token {
+            Some(t) => writeln!(
+                out,
+                "first start: admin API key (shown once, store it now): {t}\n  use it as `Authorization: Bearer {t}` or sign in at /ui/sign-in"
+            ),
+            None => writeln!(
+                out,
+                "access control is on: API keys (`recal keys create`, POST /v1/keys)"
+            ),
+        }
+    };
+    let _ = out.flush();
 }
 
 async fn shutdown_signal() {

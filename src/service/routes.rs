@@ -1,7 +1,8 @@
 //! Handlers of the registry, flight and compensation routes (service.md route table).
 
-use super::caller::Caller;
+use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::policy;
 use super::problem::{ApiError, Problem};
 use super::state::Shared;
 use super::wire::*;
@@ -20,7 +21,7 @@ pub(super) async fn unit_or_404(s: &Shared, serial: &str) -> Result<Unit, ApiErr
     s.store
         .get_unit(serial)
         .await?
-        .ok_or_else(|| ApiError::not_found(format!("no unit with serial `{serial}`")))
+        .ok_or_else(|| super::auth::no_such_unit(serial))
 }
 
 fn check_identifier(what: &str, v: &str) -> Result<(), ApiError> {
@@ -397,17 +398,20 @@ pub async fn propose(
     Ok((StatusCode::CREATED, Json((&set).into())))
 }
 
-/// Publish a proposed set (work-order reference required).
+/// Publish a proposed set (work-order reference required). A change from the published set
+/// above the approval bound is not published yet: it waits for a second person (`202`).
 #[utoipa::path(post, path = "/v1/units/{serial}/compensation/{version}/publish", tag = "compensation",
     params(("serial" = String, Path), ("version" = i64, Path)), request_body = PublishRequest,
-    responses((status = 200, body = CompensationJson), (status = 400, body = Problem), (status = 404, body = Problem),
+    responses((status = 200, description = "Published", body = CompensationJson),
+              (status = 202, description = "Above the approval bound: waiting for a second person", body = CompensationJson),
+              (status = 400, body = Problem), (status = 404, body = Problem),
               (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
 pub async fn publish(
     State(s): State<Shared>,
     c: Caller,
     ApiPath((serial, version)): ApiPath<(String, i64)>,
     ApiJson(r): ApiJson<PublishRequest>,
-) -> Result<Json<CompensationJson>, ApiError> {
+) -> Result<(StatusCode, Json<CompensationJson>), ApiError> {
     let u = unit_or_404(&s, &serial).await?;
     if r.work_order.trim().is_empty() {
         return Err(ApiError::unprocessable(
@@ -415,12 +419,77 @@ pub async fn publish(
             "publishing needs a work-order reference",
         ));
     }
-    let set = s
-        .store
-        .publish_compensation(u.id, version, &c.name, r.work_order.trim())
-        .await?;
-    s.cache.put(&set);
+    Ok(
+        match policy::request_publish(&s, &u, version, &c, r.work_order.trim()).await? {
+            policy::Outcome::Published(set) => (StatusCode::OK, Json((&set).into())),
+            policy::Outcome::AwaitingApproval(set) => (StatusCode::ACCEPTED, Json((&set).into())),
+        },
+    )
+}
+
+/// Approve a publish request that waits for a second person: publishes the set. The approver
+/// must be another person than the requester.
+#[utoipa::path(post, path = "/v1/units/{serial}/compensation/{version}/approve", tag = "compensation",
+    params(("serial" = String, Path), ("version" = i64, Path)), request_body = ApproveRequest,
+    responses((status = 200, description = "Approved and published", body = CompensationJson),
+              (status = 400, body = Problem), (status = 403, body = Problem), (status = 404, body = Problem),
+              (status = 409, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+pub async fn approve(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+    ApiJson(_r): ApiJson<ApproveRequest>,
+) -> Result<Json<CompensationJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let set = policy::approve(&s, &u, version, &c).await?;
     Ok(Json((&set).into()))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+pub struct AuditQuery {
+    /// Most entries, 1–1000 (default 200).
+    pub limit: Option<i64>,
+}
+
+fn audit_limit(q: &AuditQuery) -> Result<i64, ApiError> {
+    let limit = q.limit.unwrap_or(200);
+    if !(1..=1000).contains(&limit) {
+        return Err(ApiError::bad_request(
+            "invalid-query",
+            format!("limit must be 1–1000, found {limit}"),
+        ));
+    }
+    Ok(limit)
+}
+
+/// The unit's audit trail, newest first: every proposal, publish request, approval, publish,
+/// revoke and reset, with who, when, why and the work order.
+#[utoipa::path(get, path = "/v1/units/{serial}/audit", tag = "compensation", params(("serial" = String, Path), AuditQuery),
+    responses((status = 200, body = Vec<AuditJson>), (status = 400, body = Problem), (status = 404, body = Problem)))]
+pub async fn unit_audit(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(serial): ApiPath<String>,
+    ApiQuery(q): ApiQuery<AuditQuery>,
+) -> Result<Json<Vec<AuditJson>>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let rows = s
+        .store
+        .audit_events(Some(&u.serial), audit_limit(&q)?)
+        .await?;
+    Ok(Json(rows.into_iter().map(Into::into).collect()))
+}
+
+/// The whole audit trail, newest first (also key creation and revocation).
+#[utoipa::path(get, path = "/v1/audit", tag = "compensation", params(AuditQuery),
+    responses((status = 200, body = Vec<AuditJson>), (status = 400, body = Problem)))]
+pub async fn audit(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiQuery(q): ApiQuery<AuditQuery>,
+) -> Result<Json<Vec<AuditJson>>, ApiError> {
+    let rows = s.store.audit_events(None, audit_limit(&q)?).await?;
+    Ok(Json(rows.into_iter().map(Into::into).collect()))
 }
 
 /// Withdraw the published set: publishes a new, higher version with the previous good values.

@@ -1,5 +1,6 @@
 //! Shared state of the running service.
 
+use super::auth::KeyRing;
 use super::cache::CompensationCache;
 use super::config::ServeConfig;
 use crate::store::Store;
@@ -12,6 +13,8 @@ pub struct AppState {
     pub store: Arc<dyn Store>,
     pub logs: LogStore,
     pub cache: CompensationCache,
+    /// Active API keys, by token hash.
+    pub keys: KeyRing,
     pub config: ServeConfig,
     /// Wakes a worker when a flight is queued.
     pub work: Notify,

@@ -2,7 +2,7 @@
 //! before acknowledged, idempotent (service.md "Nothing lost", "Idempotent", "Checked before
 //! read").
 
-use super::caller::Caller;
+use super::auth::Caller;
 use super::extract::ApiPath;
 use super::problem::{ApiError, Problem};
 use super::routes::{flight_json, unit_or_404};

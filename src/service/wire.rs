@@ -198,6 +198,29 @@ pub struct CompensationJson {
     pub published_at: Option<String>,
     pub work_order: Option<String>,
     pub note: Option<String>,
+    /// A publish above the approval bound waiting for a second person.
+    pub approval: Option<ApprovalJson>,
+    /// The second person who approved the publish, when one was needed.
+    pub approved_by: Option<String>,
+    /// The automatic-publishing gates evaluated on a fused proposal (fleet.md policy).
+    pub gates: Vec<GateJson>,
+}
+
+/// A publish request waiting for a second person's approval.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ApprovalJson {
+    pub requested_by: String,
+    pub requested_at: String,
+    pub work_order: String,
+}
+
+/// One gate of the automatic-publishing policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GateJson {
+    /// `estimate_accepted`, `condition_number`, `fused_sigma`, `change_bound`.
+    pub gate: String,
+    pub passed: bool,
+    pub detail: String,
 }
 
 impl From<&CompensationSet> for CompensationJson {
@@ -218,8 +241,114 @@ impl From<&CompensationSet> for CompensationJson {
             published_at: c.published_at.clone(),
             work_order: c.work_order.clone(),
             note: c.note.clone(),
+            approval: match (
+                &c.approval_requested_by,
+                &c.approval_requested_at,
+                &c.approval_work_order,
+            ) {
+                (Some(by), Some(at), Some(wo)) if c.status == "proposed" => Some(ApprovalJson {
+                    requested_by: by.clone(),
+                    requested_at: at.clone(),
+                    work_order: wo.clone(),
+                }),
+                _ => None,
+            },
+            approved_by: c.approved_by.clone(),
+            gates: c
+                .gates_json
+                .as_deref()
+                .and_then(|j| serde_json::from_str(j).ok())
+                .unwrap_or_default(),
         }
     }
+}
+
+/// One entry of the append-only audit trail.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct AuditJson {
+    pub id: i64,
+    pub at: String,
+    /// Who: the name of the key (or, with auth off, the operator header).
+    pub actor: String,
+    /// `propose`, `request-approval`, `approve`, `publish`, `revoke`, `reset`, `key-create`, `key-revoke`.
+    pub action: String,
+    pub unit_serial: Option<String>,
+    pub version: Option<i64>,
+    pub work_order: Option<String>,
+    /// Why.
+    pub reason: Option<String>,
+}
+
+impl From<crate::store::AuditEvent> for AuditJson {
+    fn from(e: crate::store::AuditEvent) -> Self {
+        Self {
+            id: e.id,
+            at: e.at,
+            actor: e.actor,
+            action: e.action,
+            unit_serial: e.unit_serial,
+            version: e.version,
+            work_order: e.work_order,
+            reason: e.reason,
+        }
+    }
+}
+
+/// Approve a publish request (the approver must be another person than the requester).
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct ApproveRequest {
+    /// Why the approver agrees (recorded in the audit trail).
+    pub note: Option<String>,
+}
+
+/// Create an API key.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct NewKeyJson {
+    /// `admin`, `maintenance`, `viewer` or `unit`.
+    pub role: String,
+    /// Required for (and only for) a `unit` key: the serial it is bound to.
+    pub unit_serial: Option<String>,
+    /// Whose key: the person (or unit) recorded in the audit trail.
+    pub name: String,
+}
+
+/// An API key as listed (the token is never shown again).
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct KeyJson {
+    pub id: String,
+    /// The token's first characters, to recognise it.
+    pub token_prefix: String,
+    pub role: String,
+    pub unit_serial: Option<String>,
+    pub name: String,
+    pub created_by: String,
+    pub created_at: String,
+    pub revoked_at: Option<String>,
+    pub revoked_by: Option<String>,
+}
+
+impl From<crate::store::ApiKey> for KeyJson {
+    fn from(k: crate::store::ApiKey) -> Self {
+        Self {
+            id: k.id,
+            token_prefix: k.token_prefix,
+            role: k.role,
+            unit_serial: k.unit_serial,
+            name: k.name,
+            created_by: k.created_by,
+            created_at: k.created_at,
+            revoked_at: k.revoked_at,
+            revoked_by: k.revoked_by,
+        }
+    }
+}
+
+/// A new key with its token: shown once, store it now.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct CreatedKeyJson {
+    /// Bearer token (`Authorization: Bearer <token>`); only its SHA-256 is kept.
+    pub token: String,
+    pub key: KeyJson,
 }
 
 /// Explicit compensation values.

@@ -150,6 +150,13 @@ pub struct CompensationSet {
     pub published_at: Option<String>,
     pub work_order: Option<String>,
     pub note: Option<String>,
+    /// A publish above the approval bound waits here for a second person.
+    pub approval_requested_by: Option<String>,
+    pub approval_requested_at: Option<String>,
+    pub approval_work_order: Option<String>,
+    pub approved_by: Option<String>,
+    /// The automatic-publishing gates evaluated on a fused proposal (JSON list).
+    pub gates_json: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -174,6 +181,55 @@ pub struct ResetEvent {
     pub note: Option<String>,
     pub created_by: String,
     pub created_at: String,
+}
+
+/// A stored API key (the token itself is never stored, only its SHA-256).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ApiKey {
+    pub id: String,
+    pub token_sha256: String,
+    pub token_prefix: String,
+    /// `admin`, `maintenance`, `viewer` or `unit`.
+    pub role: String,
+    /// Set for (and only for) `unit` keys.
+    pub unit_serial: Option<String>,
+    /// Whose key it is: the "who" of the audit trail.
+    pub name: String,
+    pub created_by: String,
+    pub created_at: String,
+    pub revoked_at: Option<String>,
+    pub revoked_by: Option<String>,
+}
+
+/// A dashboard session (the cookie's token is stored as its SHA-256).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Session {
+    pub key_id: String,
+    pub csrf_token: String,
+    pub expires_at: String,
+}
+
+/// One entry of the append-only audit trail.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AuditEvent {
+    pub id: i64,
+    pub at: String,
+    pub actor: String,
+    /// `propose`, `request-approval`, `approve`, `publish`, `revoke`, `reset`, `key-create`,
+    /// `key-revoke`.
+    pub action: String,
+    pub unit_serial: Option<String>,
+    pub version: Option<i64>,
+    pub work_order: Option<String>,
+    pub reason: Option<String>,
+}
+
+/// Who publishes a set, under which work order, approved by whom (second person).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Publication<'a> {
+    pub by: &'a str,
+    pub work_order: &'a str,
+    pub approved_by: Option<&'a str>,
 }
 
 /// The calibration database.
@@ -250,6 +306,7 @@ pub trait Store: Send + Sync + 'static {
         occurred_at: &str,
         note: Option<&str>,
         by: &str,
+        work_order: &str,
     ) -> StoreResult<ResetEvent>;
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>>;
 
@@ -259,9 +316,19 @@ pub trait Store: Send + Sync + 'static {
         &self,
         unit_id: i64,
         version: i64,
+        publication: &Publication<'_>,
+    ) -> StoreResult<CompensationSet>;
+    /// Records a publish request that waits for a second person (the set stays proposed).
+    async fn request_approval(
+        &self,
+        unit_id: i64,
+        version: i64,
         by: &str,
         work_order: &str,
+        reason: &str,
     ) -> StoreResult<CompensationSet>;
+    /// Stores the automatic-publishing gate report of a proposal.
+    async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()>;
     /// Publishes a new, higher version with the previous good values (or zeros) and marks
     /// `version` revoked.
     async fn revoke_compensation(
@@ -280,6 +347,30 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<Option<CompensationSet>>;
     async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>>;
+
+    /// The audit trail, newest first; of one unit with `Some(serial)`.
+    async fn audit_events(
+        &self,
+        unit_serial: Option<&str>,
+        limit: i64,
+    ) -> StoreResult<Vec<AuditEvent>>;
+
+    /// Stores a new key (and audits it).
+    async fn create_key(&self, key: &ApiKey) -> StoreResult<()>;
+    async fn list_keys(&self) -> StoreResult<Vec<ApiKey>>;
+    /// The key (active or revoked) whose token hashes to `token_sha256`.
+    async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>>;
+    /// Marks the key revoked and ends its sessions; `NotFound` when unknown.
+    async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey>;
+    async fn create_session(
+        &self,
+        token_sha256: &str,
+        key_id: &str,
+        csrf_token: &str,
+        expires_at: &str,
+    ) -> StoreResult<()>;
+    async fn get_session(&self, token_sha256: &str) -> StoreResult<Option<Session>>;
+    async fn delete_session(&self, token_sha256: &str) -> StoreResult<()>;
 }
 
 /// RFC 3339 UTC now, at millisecond resolution.

@@ -66,6 +66,33 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
     }
 }
 
+/// Appends one entry to the audit trail inside the caller's transaction, so that the change
+/// and its record commit together or not at all.
+async fn audit(
+    tx: &mut sqlx::SqliteConnection,
+    actor: &str,
+    action: &str,
+    unit_serial: Option<&str>,
+    version: Option<i64>,
+    work_order: Option<&str>,
+    reason: Option<&str>,
+) -> StoreResult<()> {
+    let now = now_rfc3339();
+    sqlx::query!(
+        "INSERT INTO audit_events (at, actor, action, unit_serial, version, work_order, reason) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        now,
+        actor,
+        action,
+        unit_serial,
+        version,
+        work_order,
+        reason
+    )
+    .execute(tx)
+    .await?;
+    Ok(())
+}
+
 /// Row shape of the flight queries (flights joined with their unit's serial).
 #[derive(sqlx::FromRow)]
 struct FlightRow {
@@ -140,6 +167,11 @@ struct CompRow {
     published_at: Option<String>,
     work_order: Option<String>,
     note: Option<String>,
+    approval_requested_by: Option<String>,
+    approval_requested_at: Option<String>,
+    approval_work_order: Option<String>,
+    approved_by: Option<String>,
+    gates_json: Option<String>,
 }
 
 impl From<CompRow> for CompensationSet {
@@ -161,6 +193,11 @@ impl From<CompRow> for CompensationSet {
             published_at: r.published_at,
             work_order: r.work_order,
             note: r.note,
+            approval_requested_by: r.approval_requested_by,
+            approval_requested_at: r.approval_requested_at,
+            approval_work_order: r.approval_work_order,
+            approved_by: r.approved_by,
+            gates_json: r.gates_json,
         }
     }
 }
@@ -642,8 +679,11 @@ impl Store for SqliteStore {
         occurred_at: &str,
         note: Option<&str>,
         by: &str,
+        work_order: &str,
     ) -> StoreResult<ResetEvent> {
+        let serial = self.serial_of(unit_id).await?;
         let now = now_rfc3339();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let r = sqlx::query!(
             "INSERT INTO reset_events (unit_id, kind, occurred_at, note, created_by, created_at) VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
             unit_id,
@@ -653,11 +693,26 @@ impl Store for SqliteStore {
             by,
             now
         )
-        .fetch_one(&self.pool)
+        .fetch_one(&mut *tx)
         .await?;
+        let reason = match note {
+            Some(n) => format!("{kind} at {occurred_at}: {n}"),
+            None => format!("{kind} at {occurred_at}"),
+        };
+        audit(
+            &mut tx,
+            by,
+            "reset",
+            Some(&serial),
+            None,
+            Some(work_order),
+            Some(&reason),
+        )
+        .await?;
+        tx.commit().await?;
         Ok(ResetEvent {
             id: r.id,
-            unit_serial: self.serial_of(unit_id).await?,
+            unit_serial: serial,
             kind: kind.into(),
             occurred_at: occurred_at.into(),
             note: note.map(Into::into),
@@ -711,6 +766,25 @@ impl Store for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
+        let reason = format!(
+            "{} ({}){}",
+            c.source,
+            c.method,
+            c.note
+                .as_deref()
+                .map(|n| format!(": {n}"))
+                .unwrap_or_default()
+        );
+        audit(
+            &mut tx,
+            &c.proposed_by,
+            "propose",
+            Some(&serial),
+            Some(next),
+            None,
+            Some(&reason),
+        )
+        .await?;
         tx.commit().await?;
         self.compensation_version(c.unit_id, next)
             .await?
@@ -721,9 +795,9 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         version: i64,
-        by: &str,
-        work_order: &str,
+        p: &Publication<'_>,
     ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let current = sqlx::query!(
@@ -759,8 +833,60 @@ impl Store for SqliteStore {
         .execute(&mut *tx)
         .await?;
         sqlx::query!(
-            "UPDATE compensation_sets SET status = 'published', published_by = ?, published_at = ?, work_order = ? \
+            "UPDATE compensation_sets SET status = 'published', published_by = ?, published_at = ?, work_order = ?, approved_by = ? \
              WHERE unit_id = ? AND version = ?",
+            p.by,
+            now,
+            p.work_order,
+            p.approved_by,
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?;
+        if let Some(approver) = p.approved_by {
+            let reason = format!("second person for the publish requested by {}", p.by);
+            audit(
+                &mut tx,
+                approver,
+                "approve",
+                Some(&serial),
+                Some(version),
+                Some(p.work_order),
+                Some(&reason),
+            )
+            .await?;
+        }
+        audit(
+            &mut tx,
+            p.by,
+            "publish",
+            Some(&serial),
+            Some(version),
+            Some(p.work_order),
+            None,
+        )
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, version)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("published set vanished".into()))
+    }
+
+    async fn request_approval(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let done = sqlx::query!(
+            "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_at = ?, approval_work_order = ? \
+             WHERE unit_id = ? AND version = ? AND status = 'proposed'",
             by,
             now,
             work_order,
@@ -768,11 +894,39 @@ impl Store for SqliteStore {
             version
         )
         .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if done == 0 {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is not a proposal that can be published"
+            )));
+        }
+        audit(
+            &mut tx,
+            by,
+            "request-approval",
+            Some(&serial),
+            Some(version),
+            Some(work_order),
+            Some(reason),
+        )
         .await?;
         tx.commit().await?;
         self.compensation_version(unit_id, version)
             .await?
-            .ok_or_else(|| StoreError::Corrupt("published set vanished".into()))
+            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+    }
+
+    async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()> {
+        sqlx::query!(
+            "UPDATE compensation_sets SET gates_json = ? WHERE unit_id = ? AND version = ?",
+            gates_json,
+            unit_id,
+            version
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(())
     }
 
     async fn revoke_compensation(
@@ -864,6 +1018,27 @@ impl Store for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
+        audit(
+            &mut tx,
+            by,
+            "revoke",
+            Some(&serial),
+            Some(version),
+            Some(work_order),
+            Some(reason),
+        )
+        .await?;
+        let why = format!("previous good values after revoking version {version}");
+        audit(
+            &mut tx,
+            by,
+            "publish",
+            Some(&serial),
+            Some(next),
+            Some(work_order),
+            Some(&why),
+        )
+        .await?;
         tx.commit().await?;
         self.compensation_version(unit_id, next)
             .await?
@@ -871,7 +1046,7 @@ impl Store for SqliteStore {
     }
 
     async fn compensation_history(&self, unit_id: i64) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? ORDER BY c.version DESC", unit_id)
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? ORDER BY c.version DESC", unit_id)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -882,7 +1057,7 @@ impl Store for SqliteStore {
         unit_id: i64,
         version: i64,
     ) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(CompensationSet::from))
@@ -891,7 +1066,7 @@ impl Store for SqliteStore {
     async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
         let row = sqlx::query_as!(
             CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
             unit_id
         )
         .fetch_optional(&self.pool)
@@ -900,9 +1075,172 @@ impl Store for SqliteStore {
     }
 
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
+    }
+
+    async fn audit_events(
+        &self,
+        unit_serial: Option<&str>,
+        limit: i64,
+    ) -> StoreResult<Vec<AuditEvent>> {
+        Ok(sqlx::query_as!(
+            AuditEvent,
+            "SELECT id, at, actor, action, unit_serial, version, work_order, reason FROM audit_events \
+             WHERE (?1 IS NULL OR unit_serial = ?1) ORDER BY id DESC LIMIT ?2",
+            unit_serial,
+            limit
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn create_key(&self, k: &ApiKey) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        sqlx::query!(
+            "INSERT INTO api_keys (id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            k.id,
+            k.token_sha256,
+            k.token_prefix,
+            k.role,
+            k.unit_serial,
+            k.name,
+            k.created_by,
+            k.created_at
+        )
+        .execute(&mut *tx)
+        .await
+        .map_err(|e| conflict_if_unique(e, || "a key with this token or id exists".into()))?;
+        let reason = format!(
+            "key {} ({}{}) for {}",
+            k.id,
+            k.role,
+            k.unit_serial
+                .as_deref()
+                .map(|s| format!(" of {s}"))
+                .unwrap_or_default(),
+            k.name
+        );
+        audit(
+            &mut tx,
+            &k.created_by,
+            "key-create",
+            k.unit_serial.as_deref(),
+            None,
+            None,
+            Some(&reason),
+        )
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn list_keys(&self) -> StoreResult<Vec<ApiKey>> {
+        Ok(sqlx::query_as!(
+            ApiKey,
+            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+             FROM api_keys ORDER BY created_at, id"
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>> {
+        Ok(sqlx::query_as!(
+            ApiKey,
+            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+             FROM api_keys WHERE token_sha256 = ?",
+            token_sha256
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let n = sqlx::query!(
+            "UPDATE api_keys SET revoked_at = ?, revoked_by = ? WHERE id = ? AND revoked_at IS NULL",
+            now,
+            by,
+            id
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        let k = sqlx::query_as!(
+            ApiKey,
+            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+             FROM api_keys WHERE id = ?",
+            id
+        )
+        .fetch_optional(&mut *tx)
+        .await?
+        .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
+        if n == 1 {
+            sqlx::query!("DELETE FROM sessions WHERE key_id = ?", id)
+                .execute(&mut *tx)
+                .await?;
+            let reason = format!("key {} ({}) of {}", k.id, k.role, k.name);
+            audit(
+                &mut tx,
+                by,
+                "key-revoke",
+                k.unit_serial.as_deref(),
+                None,
+                None,
+                Some(&reason),
+            )
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(k)
+    }
+
+    async fn create_session(
+        &self,
+        token_sha256: &str,
+        key_id: &str,
+        csrf_token: &str,
+        expires_at: &str,
+    ) -> StoreResult<()> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        // Expired sessions are swept whenever a new one starts.
+        sqlx::query!("DELETE FROM sessions WHERE expires_at < ?", now)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query!(
+            "INSERT INTO sessions (token_sha256, key_id, csrf_token, created_at, expires_at) VALUES (?, ?, ?, ?, ?)",
+            token_sha256,
+            key_id,
+            csrf_token,
+            now,
+            expires_at
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn get_session(&self, token_sha256: &str) -> StoreResult<Option<Session>> {
+        Ok(sqlx::query_as!(
+            Session,
+            "SELECT key_id, csrf_token, expires_at FROM sessions WHERE token_sha256 = ?",
+            token_sha256
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    async fn delete_session(&self, token_sha256: &str) -> StoreResult<()> {
+        sqlx::query!("DELETE FROM sessions WHERE token_sha256 = ?", token_sha256)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
     }
 }

@@ -50,7 +50,9 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
         eprintln!("chromium not installed: skipping the browser test outside CI");
         return;
     };
-    let app = spawn_app().await;
+    // As `recal demo` serves it: auth off, so that the browser needs no sign-in (sign-in,
+    // the session cookie and CSRF are tested over HTTP in `access.rs`).
+    let app = spawn_app_with(|c| c.auth = recal::service::config::AuthMode::Off).await;
     app.unit_on_aircraft("SN-8008", "UR-PSH").await;
     // Logs of early November: the unit is silent by now, which the page must show.
     for day in [1, 2] {

@@ -21,6 +21,7 @@ pub fn start_binary(data: &std::path::Path, crash_at: Option<&str>) -> (Child, S
         "1",
     ])
     .env("RECAL_LOG", "warn")
+    .env("RECAL_ADMIN_TOKEN", ADMIN_TOKEN)
     .stdout(Stdio::piped())
     .stderr(Stdio::null());
     match crash_at {
@@ -44,7 +45,7 @@ pub fn start_binary(data: &std::path::Path, crash_at: Option<&str>) -> (Child, S
 async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attempt_used() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let client = reqwest::Client::new();
+    let client = client_with_key(ADMIN_TOKEN);
     let (mut child, base) = start_binary(&data, Some("after-claim"));
     let post = |path: &str, body: Value| client.post(format!("{base}{path}")).json(&body).send();
     assert_eq!(

@@ -67,13 +67,44 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     let v1 = proposed["version"].as_i64().unwrap();
     let r = app.get("/v1/units/SN-1001/compensation").await;
     assert_problem(r, 404, "no-compensation", "no published compensation").await;
+    // 400 µg of accel X is far above the approval bound (half the 100 µg limit): the publish
+    // waits for a second person; the requester cannot approve it, another person can.
     let r = app
         .post_json(
             &format!("/v1/units/SN-1001/compensation/{v1}/publish"),
             json!({"work_order": "WO-1"}),
         )
         .await;
+    assert_eq!(r.status(), 202);
+    let waiting: Value = r.json().await.unwrap();
+    assert_eq!(waiting["status"], "proposed");
+    assert_eq!(waiting["approval"]["requested_by"], "admin");
+    assert_eq!(waiting["approval"]["work_order"], "WO-1");
+    let r = app.get("/v1/units/SN-1001/compensation").await;
+    assert_problem(r, 404, "no-compensation", "no published compensation").await;
+    assert_problem(
+        app.post_json(
+            &format!("/v1/units/SN-1001/compensation/{v1}/approve"),
+            json!({}),
+        )
+        .await,
+        403,
+        "second-person-required",
+        "another person",
+    )
+    .await;
+    let bob = app.key("maintenance", None, "bob").await;
+    let approve = |v: i64| {
+        bob.post(app.url(&format!("/v1/units/SN-1001/compensation/{v}/approve")))
+            .json(&json!({"note": "checked against the bench report"}))
+            .send()
+    };
+    let r = approve(v1).await.unwrap();
     assert_eq!(r.status(), 200);
+    let approved: Value = r.json().await.unwrap();
+    assert_eq!(approved["status"], "published");
+    assert_eq!(approved["published_by"], "admin");
+    assert_eq!(approved["approved_by"], "bob");
     let r = app.get("/v1/units/SN-1001/compensation").await;
     assert_eq!(r.status(), 200);
     let etag = r.headers()["etag"].to_str().unwrap().to_string();
@@ -100,11 +131,14 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     let v2 = r.json::<Value>().await.unwrap()["version"]
         .as_i64()
         .unwrap();
-    app.post_json(
-        &format!("/v1/units/SN-1001/compensation/{v2}/publish"),
-        json!({"work_order": "WO-2"}),
-    )
-    .await;
+    let r = app
+        .post_json(
+            &format!("/v1/units/SN-1001/compensation/{v2}/publish"),
+            json!({"work_order": "WO-2"}),
+        )
+        .await;
+    assert_eq!(r.status(), 202, "a 395 µg change needs a second person too");
+    assert_eq!(approve(v2).await.unwrap().status(), 200);
     let now: Value = app
         .get("/v1/units/SN-1001/compensation")
         .await
@@ -145,6 +179,62 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     assert_eq!(statuses, ["published", "revoked", "superseded", "proposed"]);
     assert_eq!(history[3]["source"], "fused");
     assert_eq!(history[3]["source_flight_id"], flight["id"]);
+    // The fused proposal carries its automatic-publishing gates (auto-publish is off).
+    let gates: Vec<&str> = history[3]["gates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["gate"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        gates,
+        [
+            "estimate_accepted",
+            "condition_number",
+            "fused_sigma",
+            "change_bound"
+        ]
+    );
+    // Every step is in the append-only audit trail, oldest first here.
+    let audit: Value = app
+        .get("/v1/units/SN-1001/audit")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let trail: Vec<(String, String, Option<i64>)> = audit
+        .as_array()
+        .unwrap()
+        .iter()
+        .rev()
+        .map(|e| {
+            (
+                e["action"].as_str().unwrap().to_string(),
+                e["actor"].as_str().unwrap().to_string(),
+                e["version"].as_i64(),
+            )
+        })
+        .collect();
+    let want = [
+        ("propose", "recal (fleet filter)", Some(1)),
+        ("propose", "admin", Some(v1)),
+        ("request-approval", "admin", Some(v1)),
+        ("approve", "bob", Some(v1)),
+        ("publish", "admin", Some(v1)),
+        ("propose", "admin", Some(v2)),
+        ("request-approval", "admin", Some(v2)),
+        ("approve", "bob", Some(v2)),
+        ("publish", "admin", Some(v2)),
+        ("revoke", "admin", Some(v2)),
+        ("publish", "admin", Some(v3)),
+    ];
+    let want: Vec<(String, String, Option<i64>)> = want
+        .iter()
+        .map(|(a, b, c)| (a.to_string(), b.to_string(), *c))
+        .collect();
+    assert_eq!(trail, want);
+    assert_eq!(audit[1]["work_order"], "WO-3");
+    assert_eq!(audit[1]["reason"], "bad bench data");
     app.stop().await;
 }
 
@@ -380,7 +470,7 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
     // the client waits with `Expect: 100-continue` and never gets a `100 Continue`.
     let addr = app.base.trim_start_matches("http://").to_string();
     let head = format!(
-        "POST /v1/units/SN-3003/flights HTTP/1.1\r\nHost: {addr}\r\nContent-Type: text/csv\r\nContent-Length: {}\r\nExpect: 100-continue\r\n\r\n",
+        "POST /v1/units/SN-3003/flights HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: text/csv\r\nContent-Length: {}\r\nExpect: 100-continue\r\n\r\n",
         2 << 20
     );
     let (status, text) = head_only(&addr, &head).await;
@@ -392,7 +482,7 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
     );
     // The same for an unknown unit: 404 before any byte of the body.
     let head = format!(
-        "POST /v1/units/SN-NONE/flights HTTP/1.1\r\nHost: {addr}\r\nContent-Type: text/csv\r\nContent-Length: 1000\r\nExpect: 100-continue\r\n\r\n"
+        "POST /v1/units/SN-NONE/flights HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: text/csv\r\nContent-Length: 1000\r\nExpect: 100-continue\r\n\r\n"
     );
     let (status, text) = head_only(&addr, &head).await;
     assert_eq!(status, 404, "{text}");
@@ -557,7 +647,8 @@ async fn the_served_openapi_document_is_the_committed_one_and_matches_the_code()
         let r = app.get(p).await;
         assert_eq!(r.status(), 200, "{p}");
     }
-    let r = app.get("/docs").await;
+    // Public, and `/docs` leads to the page (a client without a key, following redirects).
+    let r = reqwest::get(app.url("/docs")).await.unwrap();
     assert_eq!(r.status(), 200, "/docs follows to the page");
     app.stop().await;
 }

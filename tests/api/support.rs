@@ -10,8 +10,13 @@ use recal::sim::{SimConfig, simulate};
 use serde_json::{Value, json};
 use std::io::Write;
 
+/// The first admin token every test server starts with (`RECAL_ADMIN_TOKEN`'s role).
+pub const ADMIN_TOKEN: &str =
+    "recal_00000000000000000000000000000000000000000000000000000000000000ad";
+
 pub struct TestApp {
     pub base: String,
+    /// Sends the admin key with every request (a client without it: `reqwest::Client::new()`).
     pub client: reqwest::Client,
     pub running: Option<Running>,
     pub dir: tempfile::TempDir,
@@ -33,6 +38,24 @@ impl TestApp {
 
     pub async fn get(&self, path: &str) -> reqwest::Response {
         self.client.get(self.url(path)).send().await.unwrap()
+    }
+
+    /// Creates an API key (as admin) and returns a client that sends it.
+    pub async fn key(&self, role: &str, unit: Option<&str>, name: &str) -> reqwest::Client {
+        client_with_key(&self.key_token(role, unit, name).await)
+    }
+
+    /// Creates an API key (as admin) and returns its token.
+    pub async fn key_token(&self, role: &str, unit: Option<&str>, name: &str) -> String {
+        let r = self
+            .post_json(
+                "/v1/keys",
+                json!({"role": role, "unit_serial": unit, "name": name}),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+        let v: Value = r.json().await.unwrap();
+        v["token"].as_str().unwrap().to_string()
     }
 
     /// Registers aircraft `reg` and navigation-class unit `serial`, installed at position 1.
@@ -100,17 +123,33 @@ pub async fn spawn_app_with(tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = ServeConfig::with_data(dir.path().join("data"));
     cfg.workers = Some(2);
+    cfg.admin_token = Some(ADMIN_TOKEN.into());
     tweak(&mut cfg);
     let running = start(cfg).await.unwrap();
     let base = format!("http://{}", running.addr);
     TestApp {
         base,
-        client: reqwest::Client::new(),
+        client: client_with_key(ADMIN_TOKEN),
         running: Some(running),
         dir,
     }
 }
 
+/// A client that sends `Authorization: Bearer <token>` with every request.
+pub fn client_with_key(token: &str) -> reqwest::Client {
+    let mut h = reqwest::header::HeaderMap::new();
+    h.insert(
+        reqwest::header::AUTHORIZATION,
+        format!("Bearer {token}").parse().unwrap(),
+    );
+    reqwest::Client::builder()
+        .default_headers(h)
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap()
+}
+
+/// A server with access control on (the default), the test client holding the admin key.
 pub async fn spawn_app() -> TestApp {
     spawn_app_with(|_| {}).await
 }

@@ -1,0 +1,110 @@
+//! `recal keys create|list|revoke`: API keys straight in the calibration database, for the
+//! operator at the machine (the running service also finds a key created here on first use;
+//! a revocation here takes effect in a running service at its next start — use
+//! `DELETE /v1/keys/{id}` for an immediate one).
+
+use crate::service::config::ServeConfig;
+use crate::store::Store;
+use crate::store::sqlite::SqliteStore;
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct KeysArgs {
+    #[command(subcommand)]
+    action: Action,
+    /// Data directory (the SQLite file lives here unless --database-url says otherwise).
+    #[arg(long, env = "RECAL_DATA", default_value = "./data", global = true)]
+    data: PathBuf,
+    /// Database URL (default: `sqlite://<data>/recal.db`).
+    #[arg(long, env = "RECAL_DATABASE_URL", global = true)]
+    database_url: Option<String>,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Action {
+    /// Create a key and print its token (shown once).
+    Create {
+        /// admin, maintenance, viewer or unit.
+        #[arg(long)]
+        role: String,
+        /// The serial a unit key is bound to (required for, and only for, --role unit).
+        #[arg(long)]
+        unit: Option<String>,
+        /// Whose key (recorded in the audit trail); default: the role (or the unit serial).
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// List keys (never their tokens).
+    List,
+    /// Revoke a key by id.
+    Revoke { id: String },
+}
+
+pub fn run(a: KeysArgs) -> Result<ExitCode> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(keys(a))
+}
+
+async fn keys(a: KeysArgs) -> Result<ExitCode> {
+    let mut cfg = ServeConfig::with_data(a.data.clone());
+    cfg.database_url = a.database_url.clone();
+    std::fs::create_dir_all(&a.data)
+        .with_context(|| format!("cannot create {}", a.data.display()))?;
+    let store = SqliteStore::open(&cfg.database_url())
+        .await
+        .context("opening the database")?;
+    let by = format!(
+        "{} (recal keys)",
+        std::env::var("USER").unwrap_or_else(|_| "operator".into())
+    );
+    match a.action {
+        Action::Create { role, unit, name } => {
+            let name = name
+                .or_else(|| unit.clone())
+                .unwrap_or_else(|| role.clone());
+            let (token, key) = crate::service::keys::make_key(&store, &role, unit, &name, &by)
+                .await
+                .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
+            store.create_key(&key).await?;
+            eprintln!(
+                "created key {} ({}{}) for {}; the token is shown once:",
+                key.id,
+                key.role,
+                key.unit_serial
+                    .as_deref()
+                    .map(|s| format!(" of {s}"))
+                    .unwrap_or_default(),
+                key.name
+            );
+            println!("{token}");
+        }
+        Action::List => {
+            println!("id\ttoken_prefix\trole\tunit_serial\tname\tcreated_at\trevoked_at");
+            for k in store.list_keys().await? {
+                println!(
+                    "{}\t{}…\t{}\t{}\t{}\t{}\t{}",
+                    k.id,
+                    k.token_prefix,
+                    k.role,
+                    k.unit_serial.as_deref().unwrap_or("-"),
+                    k.name,
+                    k.created_at,
+                    k.revoked_at.as_deref().unwrap_or("-")
+                );
+            }
+        }
+        Action::Revoke { id } => {
+            let keys = store.list_keys().await?;
+            if !keys.iter().any(|k| k.id == id) {
+                bail!("no key `{id}`");
+            }
+            let k = store.revoke_key(&id, &by).await?;
+            println!("revoked {} ({} of {})", k.id, k.role, k.name);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

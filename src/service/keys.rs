@@ -1,0 +1,136 @@
+//! API key routes (admin): create (the token is shown once), list, revoke.
+
+use super::auth::{self, Caller, Role};
+use super::extract::{ApiJson, ApiPath};
+use super::problem::{ApiError, Problem};
+use super::state::Shared;
+use super::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
+use crate::store::{ApiKey, Store, StoreError};
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+
+/// Checks a key request and makes the key (with its fresh token), not yet stored.
+pub async fn make_key(
+    store: &dyn Store,
+    role: &str,
+    unit_serial: Option<String>,
+    name: &str,
+    by: &str,
+) -> Result<(String, ApiKey), ApiError> {
+    let Some(role) = Role::parse(role) else {
+        return Err(ApiError::unprocessable(
+            "invalid-field",
+            format!(
+                "role must be admin, maintenance, viewer or unit, found `{}`",
+                crate::log::header::excerpt(role)
+            ),
+        ));
+    };
+    let name = name.trim();
+    if name.is_empty() || name.len() > 128 {
+        return Err(ApiError::unprocessable(
+            "invalid-field",
+            "name (whose key it is) must be 1–128 characters",
+        ));
+    }
+    match (role, &unit_serial) {
+        (Role::Unit, Some(serial)) => {
+            if store.get_unit(serial).await?.is_none() {
+                let mut e = ApiError::unprocessable(
+                    "unknown-unit",
+                    format!("no unit with serial `{serial}` to bind the key to"),
+                );
+                e.problem.field = Some("unit_serial".into());
+                return Err(e);
+            }
+        }
+        (Role::Unit, None) => {
+            return Err(ApiError::unprocessable(
+                "invalid-field",
+                "a unit key needs unit_serial",
+            ));
+        }
+        (_, Some(_)) => {
+            return Err(ApiError::unprocessable(
+                "invalid-field",
+                "only a unit key is bound to a unit_serial",
+            ));
+        }
+        (_, None) => {}
+    }
+    let token = auth::new_token();
+    let key = auth::new_key(&token, role, unit_serial, name, by);
+    Ok((token, key))
+}
+
+/// Create an API key. Its token is in this answer only; only its SHA-256 is kept.
+#[utoipa::path(post, path = "/v1/keys", tag = "access", request_body = NewKeyJson,
+    responses((status = 201, body = CreatedKeyJson), (status = 400, body = Problem), (status = 415, body = Problem),
+              (status = 422, body = Problem)))]
+pub async fn create_key(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiJson(r): ApiJson<NewKeyJson>,
+) -> Result<(StatusCode, Json<CreatedKeyJson>), ApiError> {
+    let (token, key) = make_key(s.store.as_ref(), &r.role, r.unit_serial, &r.name, &c.name).await?;
+    s.store.create_key(&key).await?;
+    s.keys.insert(&key);
+    Ok((
+        StatusCode::CREATED,
+        Json(CreatedKeyJson {
+            token,
+            key: key.into(),
+        }),
+    ))
+}
+
+/// List API keys (never their tokens).
+#[utoipa::path(get, path = "/v1/keys", tag = "access", responses((status = 200, body = Vec<KeyJson>)))]
+pub async fn list_keys(
+    State(s): State<Shared>,
+    _c: Caller,
+) -> Result<Json<Vec<KeyJson>>, ApiError> {
+    Ok(Json(
+        s.store
+            .list_keys()
+            .await?
+            .into_iter()
+            .map(Into::into)
+            .collect(),
+    ))
+}
+
+/// Revoke an API key: it stops working at once, its dashboard sessions end. The last active
+/// admin key cannot be revoked (nobody could make keys any more).
+#[utoipa::path(delete, path = "/v1/keys/{id}", tag = "access", params(("id" = String, Path)),
+    responses((status = 200, body = KeyJson), (status = 404, body = Problem), (status = 409, body = Problem)))]
+pub async fn revoke_key(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Json<KeyJson>, ApiError> {
+    let keys = s.store.list_keys().await?;
+    let Some(target) = keys.iter().find(|k| k.id == id) else {
+        return Err(ApiError::not_found(format!("no key `{id}`")));
+    };
+    let active_admins = keys
+        .iter()
+        .filter(|k| k.role == "admin" && k.revoked_at.is_none())
+        .count();
+    if target.role == "admin" && target.revoked_at.is_none() && active_admins == 1 {
+        return Err(ApiError::conflict(
+            "this is the last active admin key; create another admin key first",
+        ));
+    }
+    let k = s
+        .store
+        .revoke_key(&id, &c.name)
+        .await
+        .map_err(|e| match e {
+            StoreError::NotFound(m) => ApiError::not_found(m),
+            e => e.into(),
+        })?;
+    s.keys.remove(&id);
+    Ok(Json(k.into()))
+}

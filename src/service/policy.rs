@@ -1,0 +1,278 @@
+//! The compensation policy (fleet.md "Compensation policy", service.md "Publishing"): how a
+//! publish is decided — directly, or waiting for a second person when the change from the
+//! published set exceeds the bound — and the gates of automatic publishing.
+
+use super::auth::Caller;
+use super::config::PolicyConfig;
+use super::problem::ApiError;
+use super::state::Shared;
+use super::wire::GateJson;
+use crate::store::{CompensationSet, Publication, Unit};
+use axum::http::StatusCode;
+
+/// Who publishes automatically (the "who" of the audit trail).
+pub const AUTO_PUBLISHER: &str = "recal (auto-publish)";
+
+/// The largest change of a set from the published one, as a fraction of each sensor's limit,
+/// and the sensor it is in. With nothing published the change is from zero.
+pub fn largest_change(
+    u: &Unit,
+    set: &CompensationSet,
+    published: Option<&CompensationSet>,
+) -> (f64, &'static str) {
+    const NAMES: [&str; 6] = [
+        "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
+    ];
+    let old = |i: usize| {
+        published.map_or(0.0, |p| {
+            if i < 3 {
+                p.gyro_deg_h[i]
+            } else {
+                p.accel_ug[i - 3]
+            }
+        })
+    };
+    (0..6)
+        .map(|i| {
+            let (new, limit) = if i < 3 {
+                (set.gyro_deg_h[i], u.limit_gyro_deg_h)
+            } else {
+                (set.accel_ug[i - 3], u.limit_accel_ug)
+            };
+            ((new - old(i)).abs() / limit, NAMES[i])
+        })
+        .fold((0.0, NAMES[0]), |a, b| if b.0 > a.0 { b } else { a })
+}
+
+/// What a publish request came to.
+pub enum Outcome {
+    Published(CompensationSet),
+    /// Above the bound: recorded, waiting for a second person.
+    AwaitingApproval(CompensationSet),
+}
+
+async fn proposal(s: &Shared, u: &Unit, version: i64) -> Result<CompensationSet, ApiError> {
+    s.store
+        .compensation_version(u.id, version)
+        .await?
+        .ok_or_else(|| {
+            ApiError::not_found(format!(
+                "unit `{}` has no compensation version {version}",
+                u.serial
+            ))
+        })
+}
+
+/// A person asks to publish `version`: published at once when the change is within the
+/// bound, else recorded as a request that a second person must approve.
+pub async fn request_publish(
+    s: &Shared,
+    u: &Unit,
+    version: i64,
+    c: &Caller,
+    work_order: &str,
+) -> Result<Outcome, ApiError> {
+    let set = proposal(s, u, version).await?;
+    let published = s.store.latest_published(u.id).await?;
+    let (change, sensor) = largest_change(u, &set, published.as_ref());
+    let bound = s.config.policy.approval_bound;
+    if set.status == "proposed" && change > bound {
+        let reason = format!(
+            "change of {sensor} is {:.2}× its limit, above the bound {bound:.2}×: a second person must approve",
+            change
+        );
+        let set = s
+            .store
+            .request_approval(u.id, version, &c.name, work_order, &reason)
+            .await?;
+        return Ok(Outcome::AwaitingApproval(set));
+    }
+    let set = s
+        .store
+        .publish_compensation(
+            u.id,
+            version,
+            &Publication {
+                by: &c.name,
+                work_order,
+                approved_by: None,
+            },
+        )
+        .await?;
+    s.cache.put(&set);
+    Ok(Outcome::Published(set))
+}
+
+/// A second person approves a waiting publish request, which publishes the set.
+pub async fn approve(
+    s: &Shared,
+    u: &Unit,
+    version: i64,
+    c: &Caller,
+) -> Result<CompensationSet, ApiError> {
+    let set = proposal(s, u, version).await?;
+    let (Some(requester), Some(work_order)) = (
+        set.approval_requested_by.as_deref(),
+        set.approval_work_order.as_deref(),
+    ) else {
+        return Err(ApiError::conflict(format!(
+            "version {version} has no publish request waiting for approval"
+        )));
+    };
+    if set.status != "proposed" {
+        return Err(ApiError::conflict(format!(
+            "version {version} is {}, not waiting for approval",
+            set.status
+        )));
+    }
+    if requester == c.name {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "second-person-required",
+            format!("{requester} requested this publish; another person must approve it"),
+        ));
+    }
+    let set = s
+        .store
+        .publish_compensation(
+            u.id,
+            version,
+            &Publication {
+                by: requester,
+                work_order,
+                approved_by: Some(&c.name),
+            },
+        )
+        .await?;
+    s.cache.put(&set);
+    Ok(set)
+}
+
+/// What the gates look at for a fused proposal.
+pub struct GateInputs {
+    /// The source flight's verdict (`accepted` or `suspect`) and condition number.
+    pub verdict: String,
+    pub condition_number: f64,
+    /// σ of each fused bias as a fraction of its limit (gyro x, y, z, accel x, z).
+    pub sigma_fraction: [f64; 5],
+    /// The largest change from the published set as a fraction of its limit, and where.
+    pub change: (f64, &'static str),
+}
+
+/// The automatic-publishing gates (fleet.md): estimate not suspect; condition number below
+/// its limit; σ of each fused bias below a fraction of its limit; change below the bound.
+pub fn gates(p: &PolicyConfig, g: &GateInputs) -> Vec<GateJson> {
+    const SENSORS: [&str; 5] = ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_z"];
+    let (worst_sigma, worst_at) =
+        g.sigma_fraction
+            .iter()
+            .zip(SENSORS)
+            .fold(
+                (0.0f64, SENSORS[0]),
+                |a, (v, n)| if *v > a.0 { (*v, n) } else { a },
+            );
+    vec![
+        GateJson {
+            gate: "estimate_accepted".into(),
+            passed: g.verdict == "accepted",
+            detail: format!("the flight's estimate is {}", g.verdict),
+        },
+        GateJson {
+            gate: "condition_number".into(),
+            passed: g.condition_number < p.auto_publish_max_condition,
+            detail: format!(
+                "condition number {:.1} (limit {:.1})",
+                g.condition_number, p.auto_publish_max_condition
+            ),
+        },
+        GateJson {
+            gate: "fused_sigma".into(),
+            passed: worst_sigma < p.auto_publish_max_sigma,
+            detail: format!(
+                "largest fused σ is {worst_sigma:.3}× the limit ({worst_at}; gate {:.3}×)",
+                p.auto_publish_max_sigma
+            ),
+        },
+        GateJson {
+            gate: "change_bound".into(),
+            passed: g.change.0 <= p.approval_bound,
+            detail: format!(
+                "largest change from the published set is {:.3}× the limit ({}; bound {:.3}×)",
+                g.change.0, g.change.1, p.approval_bound
+            ),
+        },
+    ]
+}
+
+/// After a fused proposal: records its gates and, when automatic publishing is on and every
+/// gate passes, publishes it.
+pub async fn after_fused_proposal(
+    s: &Shared,
+    u: &Unit,
+    set: &CompensationSet,
+    verdict: &str,
+    condition_number: f64,
+    sigma_fraction: [f64; 5],
+    flight_id: &str,
+) -> Result<(), ApiError> {
+    let published = s.store.latest_published(u.id).await?;
+    let g = gates(
+        &s.config.policy,
+        &GateInputs {
+            verdict: verdict.into(),
+            condition_number,
+            sigma_fraction,
+            change: largest_change(u, set, published.as_ref()),
+        },
+    );
+    let json = serde_json::to_string(&g).map_err(|e| ApiError::internal(e.to_string()))?;
+    s.store.set_gates(u.id, set.version, &json).await?;
+    if s.config.policy.auto_publish && g.iter().all(|g| g.passed) {
+        let work_order = format!("auto: fused after flight {flight_id}");
+        let p = s
+            .store
+            .publish_compensation(
+                u.id,
+                set.version,
+                &Publication {
+                    by: AUTO_PUBLISHER,
+                    work_order: &work_order,
+                    approved_by: None,
+                },
+            )
+            .await?;
+        s.cache.put(&p);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn inputs() -> GateInputs {
+        GateInputs {
+            verdict: "accepted".into(),
+            condition_number: 20.0,
+            sigma_fraction: [0.1; 5],
+            change: (0.1, "gyro_x"),
+        }
+    }
+
+    #[test]
+    fn every_gate_passes_for_a_good_proposal_and_each_fails_alone() {
+        let p = PolicyConfig::default();
+        assert!(gates(&p, &inputs()).iter().all(|g| g.passed));
+        let mut bad = [inputs(), inputs(), inputs(), inputs()];
+        bad[0].verdict = "suspect".into();
+        bad[1].condition_number = 80.0;
+        bad[2].sigma_fraction[4] = 0.3;
+        bad[3].change = (0.7, "accel_x");
+        for (k, b) in bad.iter().enumerate() {
+            let g = gates(&p, b);
+            let failed: Vec<usize> = (0..4).filter(|i| !g[*i].passed).collect();
+            assert_eq!(failed, vec![k], "{g:?}");
+        }
+        assert!(gates(&p, &bad[2])[2].detail.contains("accel_z"));
+    }
+}
