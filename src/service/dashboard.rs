@@ -83,7 +83,12 @@ fn bias_bar(
     unit: &str,
     drift: Option<(f64, f64)>,
 ) -> String {
-    let Some(v) = value else { return "—".into() };
+    let Some(v) = value else {
+        // An empty box with its limit mark: the unit is there, nothing fused yet.
+        return format!(
+            "<svg width=\"110\" height=\"16\" role=\"img\" aria-label=\"{sensor}: no fused flight yet (limit {limit} {unit})\"><title>{sensor}: no fused flight yet</title><rect x=\"0\" y=\"3\" width=\"100\" height=\"10\" fill=\"#eee\"/><line x1=\"66.7\" y1=\"0\" x2=\"66.7\" y2=\"16\" stroke=\"#222\"/></svg> —"
+        );
+    };
     let frac = (v.abs() / limit).min(1.5);
     let color = if frac >= 1.0 {
         "#b03a2e"

@@ -8,8 +8,21 @@ use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
-/// Starts `recal serve` on a free loopback port; returns the child and its base URL.
+/// Starts `recal serve` on a free loopback port (admin token from `RECAL_ADMIN_TOKEN`);
+/// returns the child and its base URL.
 pub fn start_binary(data: &std::path::Path, crash_at: Option<&str>) -> (Child, String) {
+    let (child, base, _) = start_binary_with(data, crash_at, &[], true);
+    (child, base)
+}
+
+/// Starts `recal serve` with `extra` flags; returns the child, its base URL and the lines it
+/// printed at start (the rest of its stdout is drained so that it never blocks).
+pub fn start_binary_with(
+    data: &std::path::Path,
+    crash_at: Option<&str>,
+    extra: &[&str],
+    admin_env: bool,
+) -> (Child, String, Vec<String>) {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_recal"));
     cmd.args([
         "serve",
@@ -20,25 +33,39 @@ pub fn start_binary(data: &std::path::Path, crash_at: Option<&str>) -> (Child, S
         "--workers",
         "1",
     ])
+    .args(extra)
     .env("RECAL_LOG", "warn")
-    .env("RECAL_ADMIN_TOKEN", ADMIN_TOKEN)
     .stdout(Stdio::piped())
     .stderr(Stdio::null());
+    if admin_env {
+        cmd.env("RECAL_ADMIN_TOKEN", ADMIN_TOKEN);
+    } else {
+        cmd.env_remove("RECAL_ADMIN_TOKEN");
+    }
     match crash_at {
         Some(p) => cmd.env("RECAL_CRASH_AT", p),
         None => cmd.env_remove("RECAL_CRASH_AT"),
     };
     let mut child = cmd.spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let base = line
-        .trim()
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut lines = Vec::new();
+    loop {
+        let mut line = String::new();
+        if out.read_line(&mut line).unwrap() == 0 {
+            panic!("the server exited at start: {lines:?}");
+        }
+        let announced = line.starts_with("access control") || line.starts_with("  use it");
+        lines.push(line.trim_end().to_string());
+        if announced {
+            break;
+        }
+    }
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let base = lines[0]
         .strip_prefix("recal listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line `{line}`"))
+        .unwrap_or_else(|| panic!("unexpected first line `{}`", lines[0]))
         .to_string();
-    (child, base)
+    (child, base, lines)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

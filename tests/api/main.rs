@@ -1,6 +1,7 @@
 //! The fleet service over real HTTP: a real server on a loopback port, a real SQLite file with
 //! the real migrations, fresh data dirs.
 
+mod access;
 mod browser;
 mod crash;
 mod fleet;

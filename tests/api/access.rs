@@ -1,0 +1,618 @@
+//! Access control over real HTTP: the route table of service.md cell by cell, keys (shown
+//! once, listed without tokens, revoked at once), 401/403/404 as problems, the dashboard's
+//! session cookie and CSRF, auth off, the first start's admin token, `recal keys`.
+
+use super::crash::start_binary_with;
+use super::support::*;
+use serde_json::{Value, json};
+
+/// service.md's route table, written out independently of the code: (method, route, who).
+/// `unit+` means "the unit itself, and the named role and up".
+const TABLE: &[(&str, &str, &str)] = &[
+    ("POST", "/v1/aircraft", "admin"),
+    ("GET", "/v1/aircraft", "viewer"),
+    ("GET", "/v1/aircraft/{registration}", "viewer"),
+    ("POST", "/v1/units", "admin"),
+    ("GET", "/v1/units", "viewer"),
+    ("GET", "/v1/units/{serial}", "viewer"),
+    ("PUT", "/v1/units/{serial}/installation", "maintenance"),
+    ("POST", "/v1/units/{serial}/events", "maintenance"),
+    ("POST", "/v1/units/{serial}/flights", "unit+maintenance"),
+    ("GET", "/v1/units/{serial}/flights", "viewer"),
+    ("GET", "/v1/flights/{id}", "viewer"),
+    ("GET", "/v1/units/{serial}/compensation", "unit+viewer"),
+    ("GET", "/v1/units/{serial}/compensation/history", "viewer"),
+    ("POST", "/v1/units/{serial}/compensation", "maintenance"),
+    (
+        "POST",
+        "/v1/units/{serial}/compensation/{version}/publish",
+        "maintenance",
+    ),
+    (
+        "POST",
+        "/v1/units/{serial}/compensation/{version}/approve",
+        "maintenance",
+    ),
+    (
+        "POST",
+        "/v1/units/{serial}/compensation/{version}/revoke",
+        "maintenance",
+    ),
+    ("GET", "/v1/units/{serial}/trend", "viewer"),
+    ("GET", "/v1/units/{serial}/audit", "viewer"),
+    ("GET", "/v1/fleet/trends", "viewer"),
+    ("GET", "/v1/fleet/alerts", "viewer"),
+    ("GET", "/v1/audit", "admin"),
+    ("POST", "/v1/keys", "admin"),
+    ("GET", "/v1/keys", "admin"),
+    ("DELETE", "/v1/keys/{id}", "admin"),
+    ("GET", "/openapi.json", "public"),
+    ("GET", "/healthz", "public"),
+    ("GET", "/readyz", "public"),
+    ("GET", "/metrics", "public"),
+];
+
+const ROLES: [&str; 3] = ["viewer", "maintenance", "admin"];
+
+fn rank(role: &str) -> usize {
+    ROLES.iter().position(|r| *r == role).unwrap()
+}
+
+/// What a caller must get: `Ok(())` when allowed (any status but 401/403), else the status.
+fn expected(who: &str, caller: &str, own_unit: bool) -> Result<(), u16> {
+    if who == "public" {
+        return Ok(());
+    }
+    let (unit_ok, role) = match who.strip_prefix("unit+") {
+        Some(r) => (true, r),
+        None => (false, who),
+    };
+    match caller {
+        "none" => Err(401),
+        "unit" if unit_ok && own_unit => Ok(()),
+        "unit" if unit_ok => Err(404),
+        "unit" => Err(403),
+        c if rank(c) >= rank(role) => Ok(()),
+        _ => Err(403),
+    }
+}
+
+async fn send(client: &reqwest::Client, base: &str, method: &str, path: &str) -> reqwest::Response {
+    let url = format!("{base}{path}");
+    let req = match method {
+        "GET" => client.get(url),
+        "POST" if path.ends_with("/flights") => client
+            .post(url)
+            .header("content-type", "text/csv")
+            .body("# recal-log: 1\n"),
+        "POST" => client.post(url).json(&json!({})),
+        "PUT" => client.put(url).json(&json!({})),
+        "DELETE" => client.delete(url),
+        m => panic!("{m}"),
+    };
+    req.send().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_route_answers_each_role_as_the_route_table_says() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-A", "UR-A").await;
+    app.unit_on_aircraft("SN-B", "UR-B").await;
+    // Every documented operation is in the table above (and so is tested here).
+    let doc: Value = app.get("/openapi.json").await.json().await.unwrap();
+    let mut documented = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for m in item.as_object().unwrap().keys() {
+            documented.push((m.to_uppercase(), path.clone()));
+        }
+    }
+    for (m, p) in &documented {
+        if p == "/v1/signing-key" {
+            continue;
+        }
+        assert!(
+            TABLE.iter().any(|(tm, tp, _)| tm == m && tp == p),
+            "{m} {p} is documented but not in the test's route table"
+        );
+    }
+    let mut clients = vec![("none", reqwest::Client::new())];
+    for r in ROLES {
+        clients.push((r, app.key(r, None, &format!("{r}-person")).await));
+    }
+    clients.push(("unit", app.key("unit", Some("SN-A"), "SN-A").await));
+    let mut cells = 0;
+    for (method, route, who) in TABLE {
+        for own in [true, false] {
+            if !route.contains("{serial}") && !own {
+                continue;
+            }
+            let serial = if own { "SN-A" } else { "SN-B" };
+            let path = route
+                .replace("{serial}", serial)
+                .replace("{registration}", "UR-A")
+                .replace("{version}", "99")
+                .replace("{id}", "nope");
+            for (caller, client) in &clients {
+                let r = send(client, &app.base, method, &path).await;
+                let status = r.status().as_u16();
+                let want = expected(who, caller, own);
+                match want {
+                    Ok(()) => assert!(
+                        status != 401 && status != 403,
+                        "{caller} {method} {path}: allowed, got {status}"
+                    ),
+                    Err(s) => {
+                        assert_eq!(status, s, "{caller} {method} {path}");
+                        let ct = r.headers()["content-type"].to_str().unwrap().to_string();
+                        assert_eq!(ct, "application/problem+json", "{caller} {method} {path}");
+                        if s == 401 {
+                            assert!(r.headers().contains_key("www-authenticate"));
+                        }
+                    }
+                }
+                cells += 1;
+            }
+        }
+    }
+    eprintln!("route table: {cells} cells checked");
+    assert!(cells > 150);
+    // A unit key asking for another unit's data gets the answer of a unit that does not exist.
+    let unit = app.key("unit", Some("SN-A"), "SN-A again").await;
+    let other: Value = unit
+        .get(app.url("/v1/units/SN-B/compensation"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let missing: Value = unit
+        .get(app.url("/v1/units/SN-Z/compensation"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        other.to_string().replace("SN-B", "SN-?"),
+        missing.to_string().replace("SN-Z", "SN-?")
+    );
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
+    let app = spawn_app().await;
+    let r = app
+        .post_json("/v1/keys", json!({"role": "viewer", "name": "carol"}))
+        .await;
+    assert_eq!(r.status(), 201);
+    let created: Value = r.json().await.unwrap();
+    let token = created["token"].as_str().unwrap().to_string();
+    assert!(
+        token.starts_with("recal_") && token.len() == 6 + 64,
+        "{token}"
+    );
+    let id = created["key"]["id"].as_str().unwrap().to_string();
+    assert!(token.starts_with(created["key"]["token_prefix"].as_str().unwrap()));
+    let listed = app.get("/v1/keys").await.text().await.unwrap();
+    assert!(listed.contains(&id) && !listed.contains(&token), "{listed}");
+    assert!(!listed.contains("token_sha256"));
+    let carol = client_with_key(&token);
+    assert_eq!(
+        carol
+            .get(app.url("/v1/units"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    // Revoked: refused on the very next request.
+    let r = app
+        .client
+        .delete(app.url(&format!("/v1/keys/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert!(v["revoked_at"].is_string());
+    assert_problem(
+        carol.get(app.url("/v1/units")).send().await.unwrap(),
+        401,
+        "unauthenticated",
+        "revoked",
+    )
+    .await;
+    // A malformed or unknown token is 401 as well; a key of a unit that does not exist is 422.
+    for bad in ["nope", "recal_1234", &format!("recal_{}", "f".repeat(64))] {
+        assert_problem(
+            client_with_key(bad)
+                .get(app.url("/v1/units"))
+                .send()
+                .await
+                .unwrap(),
+            401,
+            "unauthenticated",
+            "",
+        )
+        .await;
+    }
+    assert_problem(
+        app.post_json(
+            "/v1/keys",
+            json!({"role": "unit", "unit_serial": "SN-NONE", "name": "x"}),
+        )
+        .await,
+        422,
+        "unknown-unit",
+        "SN-NONE",
+    )
+    .await;
+    assert_problem(
+        app.post_json("/v1/keys", json!({"role": "root", "name": "x"}))
+            .await,
+        422,
+        "invalid-field",
+        "role",
+    )
+    .await;
+    // The last active admin key cannot be revoked.
+    let keys: Value = app.get("/v1/keys").await.json().await.unwrap();
+    let admin = keys
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|k| k["role"] == "admin")
+        .unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let r = app
+        .client
+        .delete(app.url(&format!("/v1/keys/{admin}")))
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 409, "conflict", "last active admin").await;
+    // Key changes are audited.
+    let audit: Value = app.get("/v1/audit").await.json().await.unwrap();
+    let actions: Vec<&str> = audit
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["action"].as_str().unwrap())
+        .collect();
+    assert!(
+        actions.starts_with(&["key-revoke", "key-create", "key-create"]),
+        "{actions:?}"
+    );
+    app.stop().await;
+}
+
+/// Sends a form with an optional session cookie.
+async fn form(
+    app: &TestApp,
+    path: &str,
+    cookie: Option<&str>,
+    fields: &[(&str, &str)],
+) -> reqwest::Response {
+    let c = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap();
+    let mut r = c.post(app.url(path)).form(fields);
+    if let Some(k) = cookie {
+        r = r.header("cookie", k);
+    }
+    r.send().await.unwrap()
+}
+
+async fn page(app: &TestApp, path: &str, cookie: &str) -> reqwest::Response {
+    reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap()
+        .get(app.url(path))
+        .header("cookie", cookie)
+        .send()
+        .await
+        .unwrap()
+}
+
+/// Signs in with `token`; returns the `name=value` of the session cookie.
+async fn sign_in(app: &TestApp, token: &str) -> String {
+    let r = form(app, "/ui/sign-in", None, &[("api_key", token)]).await;
+    assert_eq!(r.status(), 303);
+    assert_eq!(r.headers()["location"], "../");
+    let set = r.headers()["set-cookie"].to_str().unwrap().to_string();
+    for attr in ["HttpOnly", "SameSite=Strict", "Path=/"] {
+        assert!(set.contains(attr), "{attr} missing from {set}");
+    }
+    set.split(';').next().unwrap().to_string()
+}
+
+fn csrf_of(html: &str) -> String {
+    let at = html.find("name=\"csrf\" value=\"").expect("a CSRF field") + 19;
+    html[at..at + 64].to_string()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_signs_in_with_a_key_and_its_forms_need_the_csrf_token() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-UI", "UR-UI").await;
+    let r = app.post_json("/v1/units/SN-UI/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.001, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 1.0, "y": 0.0, "z": 0.0}}})).await;
+    assert_eq!(r.status(), 201);
+    // Not signed in: the pages lead to the sign-in form, which is public.
+    let r = page(&app, "/", "").await;
+    assert_eq!(r.status(), 303);
+    assert_eq!(r.headers()["location"], "/ui/sign-in");
+    let r = page(&app, "/ui/sign-in", "").await;
+    assert_eq!(r.status(), 200);
+    assert!(r.text().await.unwrap().contains("name=\"api_key\""));
+    // A wrong key, or a unit key, does not sign in (the form again, 401, no cookie).
+    let unit = app.key_token("unit", Some("SN-UI"), "SN-UI").await;
+    for bad in ["recal_nope", unit.as_str()] {
+        let r = form(&app, "/ui/sign-in", None, &[("api_key", bad)]).await;
+        assert_eq!(r.status(), 401);
+        assert!(!r.headers().contains_key("set-cookie"));
+    }
+    // A viewer signs in and sees the fleet page itself, with its inline SVG; no publish form.
+    let viewer = sign_in(&app, &app.key_token("viewer", None, "vera").await).await;
+    let r = page(&app, "/", &viewer).await;
+    assert_eq!(r.status(), 200);
+    let html = r.text().await.unwrap();
+    assert!(
+        html.contains("<svg") && html.contains("Signed in as vera"),
+        "{html}"
+    );
+    let unit_page = page(&app, "/ui/units/SN-UI", &viewer)
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        !unit_page.contains("/publish\""),
+        "a viewer gets no publish form"
+    );
+    let csrf = csrf_of(&unit_page);
+    let r = form(
+        &app,
+        "/ui/units/SN-UI/compensation/1/publish",
+        Some(&viewer),
+        &[("work_order", "WO-V"), ("csrf", &csrf)],
+    )
+    .await;
+    assert_problem(r, 403, "forbidden", "maintenance").await;
+    // The session cookie is for the dashboard only: the API wants a key.
+    let r = page(&app, "/v1/units", &viewer).await;
+    assert_eq!(r.status(), 401);
+    // A maintenance person publishes from the unit page: without the session's CSRF token the
+    // form is refused; with it the set is published.
+    let maint = sign_in(&app, &app.key_token("maintenance", None, "max").await).await;
+    let html = page(&app, "/ui/units/SN-UI", &maint)
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert!(html.contains("SN-UI/compensation/1/publish"), "{html}");
+    let csrf = csrf_of(&html);
+    for bad in ["", "0000", csrf_of(&unit_page).as_str()] {
+        let r = form(
+            &app,
+            "/ui/units/SN-UI/compensation/1/publish",
+            Some(&maint),
+            &[("work_order", "WO-M"), ("csrf", bad)],
+        )
+        .await;
+        assert_problem(r, 403, "csrf-failed", "CSRF").await;
+    }
+    assert_problem(
+        app.get("/v1/units/SN-UI/compensation").await,
+        404,
+        "no-compensation",
+        "",
+    )
+    .await;
+    let r = form(
+        &app,
+        "/ui/units/SN-UI/compensation/1/publish",
+        Some(&maint),
+        &[("work_order", "WO-M"), ("csrf", &csrf)],
+    )
+    .await;
+    assert_eq!(r.status(), 303);
+    assert_eq!(r.headers()["location"], "../../../SN-UI");
+    let set: Value = app
+        .get("/v1/units/SN-UI/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(set["published_by"], "max");
+    assert_eq!(set["work_order"], "WO-M");
+    // Signing out needs the token too, and ends the session.
+    let r = form(&app, "/ui/sign-out", Some(&maint), &[("csrf", "wrong")]).await;
+    assert_eq!(r.status(), 403);
+    let r = form(&app, "/ui/sign-out", Some(&maint), &[("csrf", &csrf)]).await;
+    assert_eq!(r.status(), 303);
+    assert!(
+        r.headers()["set-cookie"]
+            .to_str()
+            .unwrap()
+            .contains("Max-Age=0")
+    );
+    assert_eq!(page(&app, "/", &maint).await.status(), 303);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_person_approves_from_the_dashboard() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-UJ", "UR-UJ").await;
+    // 80 µg from nothing published: above half the 100 µg limit.
+    app.post_json("/v1/units/SN-UJ/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 80.0, "y": 0.0, "z": 0.0}}})).await;
+    let ann = sign_in(&app, &app.key_token("maintenance", None, "ann").await).await;
+    let html = page(&app, "/ui/units/SN-UJ", &ann)
+        .await
+        .text()
+        .await
+        .unwrap();
+    let r = form(
+        &app,
+        "/ui/units/SN-UJ/compensation/1/publish",
+        Some(&ann),
+        &[("work_order", "WO-A"), ("csrf", &csrf_of(&html))],
+    )
+    .await;
+    assert_eq!(r.status(), 303);
+    let html = page(&app, "/ui/units/SN-UJ", &ann)
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        html.contains("Requested by ann") && html.contains("/approve\""),
+        "{html}"
+    );
+    let r = form(
+        &app,
+        "/ui/units/SN-UJ/compensation/1/approve",
+        Some(&ann),
+        &[("csrf", &csrf_of(&html))],
+    )
+    .await;
+    assert_problem(r, 403, "second-person-required", "another person").await;
+    let ben = sign_in(&app, &app.key_token("maintenance", None, "ben").await).await;
+    let html = page(&app, "/ui/units/SN-UJ", &ben)
+        .await
+        .text()
+        .await
+        .unwrap();
+    let r = form(
+        &app,
+        "/ui/units/SN-UJ/compensation/1/approve",
+        Some(&ben),
+        &[("csrf", &csrf_of(&html))],
+    )
+    .await;
+    assert_eq!(r.status(), 303);
+    let set: Value = app
+        .get("/v1/units/SN-UJ/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (set["published_by"].as_str(), set["approved_by"].as_str()),
+        (Some("ann"), Some("ben"))
+    );
+    let html = page(&app, "/ui/units/SN-UJ", &ben)
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert!(html.contains("approved by ben") && html.contains("Audit trail"));
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_auth_off_everyone_is_an_admin_and_the_dashboard_needs_no_sign_in() {
+    let app = spawn_app_with(|c| c.auth = recal::service::config::AuthMode::Off).await;
+    let anon = reqwest::Client::new();
+    let r = anon
+        .post(app.url("/v1/aircraft"))
+        .json(&json!({"registration": "UR-OFF", "aircraft_type": "A320"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let r = anon.get(app.url("/")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_binary_prints_a_first_admin_token_once_says_when_auth_is_off_and_finds_cli_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let (mut child, base, lines) = start_binary_with(&data, None, &[], false);
+    let token = lines
+        .iter()
+        .find_map(|l| l.split("shown once, store it now): ").nth(1))
+        .unwrap_or_else(|| panic!("no admin token printed: {lines:?}"))
+        .trim()
+        .to_string();
+    let admin = client_with_key(&token);
+    assert_eq!(
+        admin
+            .get(format!("{base}/v1/keys"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    // A key made with `recal keys create` while the service runs works on first use.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_recal"))
+        .args([
+            "keys", "create", "--role", "viewer", "--name", "dora", "--data",
+        ])
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cli_token = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    let dora = client_with_key(&cli_token);
+    assert_eq!(
+        dora.get(format!("{base}/v1/units"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Restarted: no new token; keys persist. Listed by the CLI without tokens.
+    let (mut child, base, lines) = start_binary_with(&data, None, &[], false);
+    assert!(lines.iter().all(|l| !l.contains(&token)), "{lines:?}");
+    assert!(
+        lines.iter().any(|l| l.contains("access control is on")),
+        "{lines:?}"
+    );
+    assert_eq!(
+        dora.get(format!("{base}/v1/units"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_recal"))
+        .args(["keys", "list", "--data"])
+        .arg(&data)
+        .output()
+        .unwrap();
+    let listed = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        listed.contains("dora") && !listed.contains(&cli_token),
+        "{listed}"
+    );
+    // `--auth off` says so on every start.
+    let (mut child, _, lines) = start_binary_with(&data, None, &["--auth", "off"], false);
+    assert!(
+        lines.iter().any(|l| l.contains("access control is OFF")),
+        "{lines:?}"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
