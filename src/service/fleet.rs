@@ -369,7 +369,7 @@ fn trend_csv(t: &TrendJson) -> String {
         for p in &s.history {
             out.push_str(&format!(
                 "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                t.unit_serial,
+                csv_field(&t.unit_serial),
                 s.sensor,
                 s.unit,
                 p.flight_id,
@@ -399,19 +399,76 @@ pub async fn trend(
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
     let t = trend_of(&u, &fuse(&s, &u).await?);
+    Ok(json_or_csv(&headers, t, trend_csv))
+}
+
+/// JSON, or CSV when the request's `Accept` asks for `text/csv`.
+fn json_or_csv<T: Serialize>(
+    headers: &HeaderMap,
+    v: T,
+    csv: impl FnOnce(&T) -> String,
+) -> Response {
     let wants_csv = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.contains("text/csv"));
     if wants_csv {
-        return Ok((
+        return (
             StatusCode::OK,
             [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            trend_csv(&t),
+            csv(&v),
         )
-            .into_response());
+            .into_response();
     }
-    Ok(Json(t).into_response())
+    Json(v).into_response()
+}
+
+/// One CSV field (RFC 4180): quoted when it holds a comma, quote or line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn alerts_csv(alerts: &[AlertJson]) -> String {
+    let mut out = String::from("unit_serial,sensor,kind,reason,since\n");
+    for a in alerts {
+        out.push_str(&format!(
+            "{},{},{},{},{}\n",
+            csv_field(&a.unit_serial),
+            csv_field(a.sensor.as_deref().unwrap_or("")),
+            csv_field(&a.kind),
+            csv_field(&a.reason),
+            csv_field(&a.since)
+        ));
+    }
+    out
+}
+
+fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
+    let mut out = String::from(
+        "part_number,sensor_class,sensor,unit,units,bias_abs_median,bias_abs_p90,bias_abs_max,drift_per_1000h_abs_median,drift_per_1000h_abs_p90,drift_per_1000h_abs_max,outliers\n",
+    );
+    for g in groups {
+        out.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            csv_field(&g.part_number),
+            csv_field(&g.sensor_class),
+            g.sensor,
+            g.unit,
+            g.units,
+            g.bias_abs.median,
+            g.bias_abs.p90,
+            g.bias_abs.max,
+            g.drift_per_1000h.median,
+            g.drift_per_1000h.p90,
+            g.drift_per_1000h.max,
+            csv_field(&g.outliers.join(";"))
+        ));
+    }
+    out
 }
 
 /// A reset event (bench calibration, sensor replaced): re-initialises the unit's filter and
@@ -618,11 +675,13 @@ pub async fn alerts_of(
 }
 
 /// The one alert list of the fleet.
-#[utoipa::path(get, path = "/v1/fleet/alerts", tag = "fleet", responses((status = 200, body = Vec<AlertJson>)))]
+#[utoipa::path(get, path = "/v1/fleet/alerts", tag = "fleet",
+    responses((status = 200, body = Vec<AlertJson>, content_type = "application/json"), (status = 200, body = String, content_type = "text/csv")))]
 pub async fn fleet_alerts(
     State(s): State<Shared>,
     _c: Caller,
-) -> Result<Json<Vec<AlertJson>>, ApiError> {
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
     let now = OffsetDateTime::now_utc();
     let mut out = Vec::new();
     for u in s.store.list_units().await? {
@@ -630,7 +689,7 @@ pub async fn fleet_alerts(
         let t = trend_of(&u, &f);
         out.extend(alerts_of(&s, &u, &f, &t, now).await?);
     }
-    Ok(Json(out))
+    Ok(json_or_csv(&headers, out, |v| alerts_csv(v)))
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
@@ -670,11 +729,13 @@ fn distribution(mut v: Vec<f64>) -> Distribution {
 }
 
 /// Distributions by part number and class, with outliers (robust z of the drift > 3).
-#[utoipa::path(get, path = "/v1/fleet/trends", tag = "fleet", responses((status = 200, body = Vec<GroupTrend>)))]
+#[utoipa::path(get, path = "/v1/fleet/trends", tag = "fleet",
+    responses((status = 200, body = Vec<GroupTrend>, content_type = "application/json"), (status = 200, body = String, content_type = "text/csv")))]
 pub async fn fleet_trends(
     State(s): State<Shared>,
     _c: Caller,
-) -> Result<Json<Vec<GroupTrend>>, ApiError> {
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
     let mut per_unit = Vec::new();
     for u in s.store.list_units().await? {
         let t = trend_of(&u, &fuse(&s, &u).await?);
@@ -724,7 +785,7 @@ pub async fn fleet_trends(
             });
         }
     }
-    Ok(Json(out))
+    Ok(json_or_csv(&headers, out, |v| fleet_trends_csv(v)))
 }
 
 /// After every fused flight, a proposal: the filter's current biases (Δa_Y = 0), fleet.md policy.

@@ -53,17 +53,32 @@ use utoipa_axum::routes;
         (name = "fleet", description = "Per-unit fusion, trends, forecasts, reset events, fleet statistics and alerts"),
         (name = "access", description = "API keys (admin)"),
         (name = "operations", description = "Health, readiness, metrics, this document")
-    ),
-    modifiers(&ServerErrors)
+    )
 )]
 struct ApiDoc;
 
-/// Every operation can also answer 500 (and, except uploads, 408) with a problem.
+/// Every operation can also answer 500 (and, except uploads, 408) with a problem; every one
+/// that needs a key (auth::POLICY) declares the bearer scheme and 401/403.
 struct ServerErrors;
 
 impl utoipa::Modify for ServerErrors {
     fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{
+            HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme,
+        };
         use utoipa::openapi::{ContentBuilder, RefOr, ResponseBuilder};
+        let components = api.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "api_key",
+            SecurityScheme::Http(
+                HttpBuilder::new()
+                    .scheme(HttpAuthScheme::Bearer)
+                    .description(Some(
+                        "An API key, `recal_` + 64 hex digits (`recal keys create`, POST /v1/keys)",
+                    ))
+                    .build(),
+            ),
+        );
         let problem = |d: &str| {
             RefOr::T(
                 ResponseBuilder::new()
@@ -89,6 +104,21 @@ impl utoipa::Modify for ServerErrors {
                     .responses
                     .entry("500".into())
                     .or_insert_with(|| problem("Internal error"));
+                let m = Method::from_bytes(method.to_uppercase().as_bytes()).unwrap_or(Method::GET);
+                if auth::need_of(&m, path) != auth::Need::Public {
+                    op.security = Some(vec![SecurityRequirement::new(
+                        "api_key",
+                        Vec::<String>::new(),
+                    )]);
+                    op.responses
+                        .responses
+                        .entry("401".into())
+                        .or_insert_with(|| problem("No API key, or an unknown or revoked one"));
+                    op.responses
+                        .responses
+                        .entry("403".into())
+                        .or_insert_with(|| problem("The key's role may not call this"));
+                }
                 let is_upload = method == "post" && path.ends_with("/flights");
                 if !is_upload {
                     op.responses
@@ -103,7 +133,7 @@ impl utoipa::Modify for ServerErrors {
 
 /// The API routes with their OpenAPI document.
 pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let (router, mut doc) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(routes::create_aircraft, routes::list_aircraft))
         .routes(routes!(routes::get_aircraft))
         .routes(routes!(routes::create_unit, routes::list_units))
@@ -128,7 +158,10 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics_text))
         .routes(routes!(ops::openapi_json))
-        .split_for_parts()
+        .split_for_parts();
+    // After the routes: a modifier in the derive would run before any path exists.
+    utoipa::Modify::modify(&ServerErrors, &mut doc);
+    (router, doc)
 }
 
 /// The generated OpenAPI document, pretty JSON (what `openapi/openapi.json` must equal).

@@ -175,3 +175,341 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     assert_eq!(groups[0]["part_number"], "HG-9900");
     app.stop().await;
 }
+
+/// Uploads a simulated flight and waits for its end.
+async fn fly(app: &TestApp, spec: Flight) -> Value {
+    let r = app
+        .upload(
+            &spec.serial,
+            zstd(&flight_log_of(&spec)),
+            "application/zstd",
+        )
+        .await;
+    assert_eq!(r.status(), 202, "{}", spec.started_at);
+    let f = app
+        .wait_done(r.headers()["location"].to_str().unwrap())
+        .await;
+    assert_eq!(f["status"], "done", "{f}");
+    // The fused proposal follows `done` (not for a gated flight): wait for it to settle.
+    for _ in 0..100 {
+        let h: Value = app
+            .get(&format!("/v1/units/{}/compensation/history", spec.serial))
+            .await
+            .json()
+            .await
+            .unwrap();
+        let proposed = h.as_array().unwrap().iter().any(|c| {
+            c["source_flight_id"] == f["id"] && !c["gates"].as_array().unwrap().is_empty()
+        });
+        if proposed {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    f
+}
+
+/// The alerts of one unit as (kind, sensor).
+async fn alerts_of(app: &TestApp, serial: &str) -> Vec<(String, Option<String>)> {
+    let all: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    all.as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["unit_serial"] == serial)
+        .map(|a| {
+            (
+                a["kind"].as_str().unwrap().to_string(),
+                a["sensor"].as_str().map(str::to_string),
+            )
+        })
+        .collect()
+}
+
+fn has(alerts: &[(String, Option<String>)], kind: &str, sensor: Option<&str>) -> bool {
+    alerts
+        .iter()
+        .any(|(k, s)| k == kind && (sensor.is_none() || s.as_deref() == sensor))
+}
+
+async fn reset(app: &TestApp, serial: &str, at: &str) {
+    let r = app
+        .post_json(
+            &format!("/v1/units/{serial}/events"),
+            json!({"kind": "sensor_replaced", "occurred_at": at, "work_order": "WO-R"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+}
+
+fn bias(gyro_deg_h: [f64; 3], accel_ug: [f64; 3]) -> recal::sim::sensors::BiasSet {
+    recal::sim::sensors::BiasSet {
+        gyro_deg_h,
+        accel_ug,
+    }
+}
+
+fn day(d: u32) -> String {
+    format!("2026-10-{d:02}T06:00:00Z")
+}
+
+/// Over the limit now: fires with the fused bias beyond the unit's limit, clears when the
+/// sensor is replaced and the new one flies within it.
+async fn over_limit_fires_and_clears(app: &TestApp) {
+    let r = app.post_json("/v1/units", json!({"serial": "SN-OVER", "part_number": "HG-9900", "sensor_class": "navigation", "limit_accel_ug": 30.0})).await;
+    assert_eq!(r.status(), 201);
+    for d in [1, 2] {
+        fly(
+            app,
+            Flight::new("SN-OVER", &day(d), bias([0.0; 3], [40.0, 0.0, 0.0])),
+        )
+        .await;
+    }
+    let a = alerts_of(app, "SN-OVER").await;
+    assert!(has(&a, "over_limit", Some("accel_x")), "{a:?}");
+    assert!(!has(&a, "over_limit", Some("accel_z")), "{a:?}");
+    reset(app, "SN-OVER", "2026-10-03T00:00:00Z").await;
+    fly(
+        app,
+        Flight::new("SN-OVER", &day(4), bias([0.0; 3], [5.0, 0.0, 0.0])),
+    )
+    .await;
+    let a = alerts_of(app, "SN-OVER").await;
+    assert!(!has(&a, "over_limit", None), "{a:?}");
+}
+
+/// Forecast within the horizon: a gyro drifting 0.006 °/h per 500 operating hours is forecast
+/// to reach its 0.03 °/h limit about 500 h after the last flight; a reset clears it.
+async fn forecast_fires_and_clears(app: &TestApp) {
+    app.unit_on_aircraft("SN-FCST", "UR-FCS").await;
+    for k in 0..5 {
+        let mut f = Flight::new(
+            "SN-FCST",
+            &day(1 + k),
+            bias([0.006 * k as f64, 0.0, 0.0], [0.0; 3]),
+        );
+        f.hour_meter_h = Some(500.0 * k as f64);
+        fly(app, f).await;
+    }
+    let a = alerts_of(app, "SN-FCST").await;
+    assert!(has(&a, "forecast_within_horizon", Some("gyro_x")), "{a:?}");
+    assert!(!has(&a, "forecast_within_horizon", Some("gyro_y")), "{a:?}");
+    let t: Value = app
+        .get("/v1/units/SN-FCST/trend")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let h = t["sensors"][0]["forecast"]["crossing_operating_hours"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (h - 2500.0).abs() < 150.0,
+        "crossing at {h} h, expected ≈ 2500 h"
+    );
+    reset(app, "SN-FCST", "2026-10-06T00:00:00Z").await;
+    let a = alerts_of(app, "SN-FCST").await;
+    assert!(!has(&a, "forecast_within_horizon", None), "{a:?}");
+}
+
+/// Step change: two gated estimates in a row; a reset closes it (and the suspect alert).
+async fn step_change_fires_and_clears(app: &TestApp) {
+    app.unit_on_aircraft("SN-STEP", "UR-STP").await;
+    for d in [1, 2] {
+        fly(
+            app,
+            Flight::new("SN-STEP", &day(d), bias([0.0; 3], [40.0, 0.0, 0.0])),
+        )
+        .await;
+    }
+    fly(
+        app,
+        Flight::new("SN-STEP", &day(3), bias([0.0; 3], [400.0, 0.0, 0.0])),
+    )
+    .await;
+    let a = alerts_of(app, "SN-STEP").await;
+    assert!(
+        has(&a, "suspect_estimate", None) && !has(&a, "step_change", None),
+        "{a:?}"
+    );
+    fly(
+        app,
+        Flight::new("SN-STEP", &day(4), bias([0.0; 3], [400.0, 0.0, 0.0])),
+    )
+    .await;
+    let a = alerts_of(app, "SN-STEP").await;
+    assert!(has(&a, "step_change", None), "{a:?}");
+    reset(app, "SN-STEP", "2026-10-05T00:00:00Z").await;
+    let a = alerts_of(app, "SN-STEP").await;
+    assert!(
+        !has(&a, "step_change", None) && !has(&a, "suspect_estimate", None),
+        "{a:?}"
+    );
+}
+
+/// Stale set flown: the last log names a compensation version older than the published one;
+/// cleared by a flight that flies the published version.
+async fn stale_set_fires_and_clears(app: &TestApp) {
+    app.unit_on_aircraft("SN-STALE", "UR-STL").await;
+    let publish = |g: f64| async move {
+        let r = app.post_json("/v1/units/SN-STALE/compensation", json!({"values": {"gyro_drift_deg_h": {"x": g, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
+        let v = r.json::<Value>().await.unwrap()["version"]
+            .as_i64()
+            .unwrap();
+        let r = app
+            .post_json(
+                &format!("/v1/units/SN-STALE/compensation/{v}/publish"),
+                json!({"work_order": "WO-S"}),
+            )
+            .await;
+        assert_eq!(r.status(), 200);
+        v as u64
+    };
+    let v1 = publish(0.001).await;
+    let mut f = Flight::new("SN-STALE", &day(1), bias([0.0; 3], [10.0, 0.0, 0.0]));
+    f.compensation_version = Some(v1);
+    fly(app, f).await;
+    assert!(!has(&alerts_of(app, "SN-STALE").await, "stale_set", None));
+    let v2 = publish(0.002).await;
+    let a = alerts_of(app, "SN-STALE").await;
+    assert!(has(&a, "stale_set", None), "{a:?}");
+    let mut f = Flight::new("SN-STALE", &day(2), bias([0.0; 3], [10.0, 0.0, 0.0]));
+    f.compensation_version = Some(v2);
+    fly(app, f).await;
+    let a = alerts_of(app, "SN-STALE").await;
+    assert!(!has(&a, "stale_set", None), "{a:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_alert_fires_and_clears_and_the_fleet_routes_speak_csv() {
+    let app = spawn_app().await;
+    tokio::join!(
+        over_limit_fires_and_clears(&app),
+        forecast_fires_and_clears(&app),
+        step_change_fires_and_clears(&app),
+        stale_set_fires_and_clears(&app),
+    );
+    // The fleet routes in CSV by `Accept`, the same rows as their JSON.
+    let csv_of = |path: &'static str| {
+        let app = &app;
+        async move {
+            let r = app
+                .client
+                .get(app.url(path))
+                .header("accept", "text/csv")
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 200);
+            assert!(
+                r.headers()["content-type"]
+                    .to_str()
+                    .unwrap()
+                    .starts_with("text/csv")
+            );
+            r.text().await.unwrap()
+        }
+    };
+    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let csv = csv_of("/v1/fleet/alerts").await;
+    assert!(
+        csv.starts_with("unit_serial,sensor,kind,reason,since\n"),
+        "{csv}"
+    );
+    assert_eq!(
+        csv.lines().count(),
+        1 + alerts.as_array().unwrap().len(),
+        "{csv}"
+    );
+    // Reasons with commas are quoted (RFC 4180).
+    for line in csv.lines().skip(1) {
+        assert!(line.starts_with("SN-"), "{line}");
+    }
+    let trends: Value = app.get("/v1/fleet/trends").await.json().await.unwrap();
+    let csv = csv_of("/v1/fleet/trends").await;
+    assert!(csv.starts_with("part_number,sensor_class,sensor,unit,units,bias_abs_median"));
+    assert_eq!(csv.lines().count(), 1 + trends.as_array().unwrap().len());
+    assert!(csv.contains("HG-9900,navigation,gyro_x,deg_h,"), "{csv}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn automatic_publishing_is_off_by_default_and_when_on_publishes_only_through_every_gate() {
+    // Off (the default): a fused proposal waits.
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-AP0", "UR-AP0").await;
+    fly(
+        &app,
+        Flight::new("SN-AP0", &day(1), bias([0.005, 0.0, 0.0], [10.0, 0.0, 0.0])),
+    )
+    .await;
+    let h: Value = app
+        .get("/v1/units/SN-AP0/compensation/history")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(h[0]["status"], "proposed");
+    assert_eq!(h[0]["gates"].as_array().unwrap().len(), 4, "{h}");
+    app.stop().await;
+
+    // On. One 1-hour hop leaves the fused gyro Y σ at about 1.7× its limit (the default gate,
+    // 0.25×, wants dozens of such flights); this test widens that gate to 2× so that the
+    // other gates decide.
+    let app = spawn_app_with(|c| {
+        c.policy.auto_publish = true;
+        c.policy.auto_publish_max_sigma = 2.0;
+    })
+    .await;
+    app.unit_on_aircraft("SN-AP1", "UR-AP1").await;
+    app.unit_on_aircraft("SN-AP2", "UR-AP2").await;
+    // Every gate passes: published, by the policy, with a work order naming the flight.
+    let f = fly(
+        &app,
+        Flight::new("SN-AP1", &day(1), bias([0.005, 0.0, 0.0], [10.0, 0.0, 0.0])),
+    )
+    .await;
+    let set: Value = app
+        .get("/v1/units/SN-AP1/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(set["published_by"], "recal (auto-publish)");
+    assert_eq!(set["source"], "fused");
+    assert!(
+        set["work_order"]
+            .as_str()
+            .unwrap()
+            .contains(f["id"].as_str().unwrap())
+    );
+    // 0.025 °/h from nothing published is 0.83× the limit: the change gate fails, the proposal
+    // waits for maintenance with the failing gate shown.
+    fly(
+        &app,
+        Flight::new("SN-AP2", &day(1), bias([0.025, 0.0, 0.0], [10.0, 0.0, 0.0])),
+    )
+    .await;
+    let h: Value = app
+        .get("/v1/units/SN-AP2/compensation/history")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(h[0]["status"], "proposed");
+    let failed: Vec<&str> = h[0]["gates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|g| g["passed"] == false)
+        .map(|g| g["gate"].as_str().unwrap())
+        .collect();
+    assert_eq!(failed, ["change_bound"], "{h}");
+    assert_problem(
+        app.get("/v1/units/SN-AP2/compensation").await,
+        404,
+        "no-compensation",
+        "",
+    )
+    .await;
+    app.stop().await;
+}

@@ -162,27 +162,71 @@ pub fn flight_log(
     park_end_s: Option<f64>,
     format: LogFormat,
 ) -> Vec<u8> {
+    flight_log_of(&Flight {
+        park_end_s,
+        format,
+        ..Flight::new(serial, started_at, BiasSet::named(set).unwrap())
+    })
+}
+
+/// What a simulated test flight is: unit, start, sensor biases, header extras.
+pub struct Flight {
+    pub serial: String,
+    pub started_at: String,
+    pub bias: BiasSet,
+    pub park_end_s: Option<f64>,
+    pub format: LogFormat,
+    pub hour_meter_h: Option<f64>,
+    pub compensation_version: Option<u64>,
+}
+
+impl Flight {
+    pub fn new(serial: &str, started_at: &str, bias: BiasSet) -> Self {
+        Self {
+            serial: serial.into(),
+            started_at: started_at.into(),
+            bias,
+            park_end_s: None,
+            format: LogFormat::Binary,
+            hour_meter_h: None,
+            compensation_version: None,
+        }
+    }
+}
+
+/// The log of a simulated hop-1h flight (route 4, noise-free sensors with the given biases).
+pub fn flight_log_of(spec: &Flight) -> Vec<u8> {
     let mut profile = ProfileParams {
         seed: 4,
         ..ProfileParams::hop_1h()
     };
-    if let Some(p) = park_end_s {
+    if let Some(p) = spec.park_end_s {
         profile.park_end_s = p;
     }
     let f = simulate(&SimConfig {
         profile,
         sensors: SensorErrors {
-            bias: BiasSet::named(set).unwrap(),
+            bias: spec.bias,
             ..Default::default()
         },
         ..SimConfig::default()
     });
-    let started =
-        time::OffsetDateTime::parse(started_at, &time::format_description::well_known::Rfc3339)
-            .unwrap();
-    let mut h = LogHeader::new(serial, started, 100.0, f.start_lat_deg, f.start_lon_deg);
+    let started = time::OffsetDateTime::parse(
+        &spec.started_at,
+        &time::format_description::well_known::Rfc3339,
+    )
+    .unwrap();
+    let mut h = LogHeader::new(
+        &spec.serial,
+        started,
+        100.0,
+        f.start_lat_deg,
+        f.start_lon_deg,
+    );
     h.aircraft = Some("UR-PSA".into());
-    let mut w = LogWriter::new(Vec::new(), &h, format, true).unwrap();
+    h.unit_hour_meter_h = spec.hour_meter_h;
+    h.compensation_version = spec.compensation_version;
+    let mut w = LogWriter::new(Vec::new(), &h, spec.format, true).unwrap();
     w.write_samples(&f.samples).unwrap();
     w.finish().unwrap()
 }
