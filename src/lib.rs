@@ -32,6 +32,7 @@ pub fn calibrate(
 pub mod experiments;
 pub mod fleet;
 pub mod service;
+pub mod signing;
 pub mod store;
 
 /// Where navigation of a logged flight starts without a truth file: gyrocompass over the

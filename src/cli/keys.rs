@@ -40,6 +40,9 @@ enum Action {
     List,
     /// Revoke a key by id.
     Revoke { id: String },
+    /// Make a new Ed25519 key sign compensation sets (older keys stay listed; restart the
+    /// service to use it).
+    RotateSigningKey,
 }
 
 pub fn run(a: KeysArgs) -> Result<ExitCode> {
@@ -50,6 +53,11 @@ pub fn run(a: KeysArgs) -> Result<ExitCode> {
 }
 
 async fn keys(a: KeysArgs) -> Result<ExitCode> {
+    if let Action::RotateSigningKey = a.action {
+        let id = crate::service::signing_keys::SigningKeys::rotate(&a.data)?;
+        println!("signing key {id} is now current");
+        return Ok(ExitCode::SUCCESS);
+    }
     let mut cfg = ServeConfig::with_data(a.data.clone());
     cfg.database_url = a.database_url.clone();
     std::fs::create_dir_all(&a.data)
@@ -105,6 +113,7 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             let k = store.revoke_key(&id, &by).await?;
             println!("revoked {} ({} of {})", k.id, k.role, k.name);
         }
+        Action::RotateSigningKey => {}
     }
     Ok(ExitCode::SUCCESS)
 }

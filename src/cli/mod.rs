@@ -13,6 +13,7 @@ mod navigate;
 mod progress;
 mod serve;
 mod simulate;
+mod verify;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -44,6 +45,8 @@ enum Command {
     Demo(Box<demo::DemoArgs>),
     /// Create, list and revoke API keys in the calibration database (offline).
     Keys(keys::KeysArgs),
+    /// Check a served compensation set offline, as a unit would (signature, rollback, expiry).
+    VerifyCompensation(verify::VerifyArgs),
     /// Print the generated OpenAPI document.
     Openapi,
     /// A bare axum handler of a fixed body size (benchmark yardstick).
@@ -64,6 +67,7 @@ pub fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
         Command::Keys(a) => keys::run(a),
+        Command::VerifyCompensation(a) => verify::run(a),
         Command::Openapi => serve::openapi(),
         Command::Demo(a) => demo::run(*a),
         Command::BareServer(a) => bare::run(a),

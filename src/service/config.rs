@@ -39,6 +39,9 @@ pub struct ServeConfig {
     /// The first admin token on a first start (else a fresh one is printed once).
     #[arg(long, env = "RECAL_ADMIN_TOKEN", hide_env_values = true)]
     pub admin_token: Option<String>,
+    /// How long a published compensation set's signature is valid [days].
+    #[arg(long, env = "RECAL_COMPENSATION_VALIDITY_DAYS", default_value_t = 30)]
+    pub compensation_validity_days: u32,
     /// Mark the session cookie `Secure` (set when served over HTTPS).
     #[arg(long, env = "RECAL_SECURE_COOKIES")]
     pub secure_cookies: bool,
@@ -99,6 +102,7 @@ impl ServeConfig {
             request_timeout_s: 30,
             auth: AuthMode::On,
             admin_token: None,
+            compensation_validity_days: 30,
             secure_cookies: false,
             policy: PolicyConfig::default(),
         }

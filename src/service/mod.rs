@@ -16,6 +16,7 @@ pub mod policy;
 pub mod problem;
 pub mod routes;
 pub mod session;
+pub mod signing_keys;
 pub mod state;
 pub mod upload;
 pub mod wire;
@@ -158,6 +159,7 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(ops::readyz))
         .routes(routes!(ops::metrics_text))
         .routes(routes!(ops::openapi_json))
+        .routes(routes!(ops::signing_key))
         .split_for_parts();
     // After the routes: a modifier in the derive would run before any path exists.
     utoipa::Modify::modify(&ServerErrors, &mut doc);
@@ -317,7 +319,11 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     }
     let logs = LogStore::open(&config.data).context("opening the log store")?;
     remove_orphans(&store, &logs).await?;
-    let cache = cache::CompensationCache::default();
+    let signer = Arc::new(
+        signing_keys::SigningKeys::open_or_create(&config.data)
+            .context("opening the signing keys")?,
+    );
+    let cache = cache::CompensationCache::new(signer.clone(), config.compensation_validity_days);
     for set in store.all_latest_published().await? {
         cache.put(&set);
     }
@@ -334,6 +340,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         store: Arc::new(store),
         logs,
         cache,
+        signer,
         keys,
         config,
         work: Notify::new(),

@@ -2,7 +2,7 @@
 
 use super::problem::Problem;
 use super::state::Shared;
-use super::wire::{HealthJson, ReadyJson};
+use super::wire::{HealthJson, PublicKeyJson, ReadyJson, SigningKeysJson};
 use axum::Json;
 use axum::extract::State;
 use axum::http::{StatusCode, header};
@@ -94,4 +94,22 @@ pub async fn openapi_json() -> Response {
         OPENAPI_JSON,
     )
         .into_response()
+}
+
+/// The public keys that sign compensation sets (public: a unit fetches them to verify).
+#[utoipa::path(get, path = "/v1/signing-key", tag = "compensation", responses((status = 200, body = SigningKeysJson)))]
+pub async fn signing_key(State(s): State<Shared>) -> Json<SigningKeysJson> {
+    Json(SigningKeysJson {
+        algorithm: crate::signing::ALGORITHM.into(),
+        current_key_id: s.signer.current_id().to_string(),
+        keys: s
+            .signer
+            .public_keys()
+            .into_iter()
+            .map(|(key_id, k)| PublicKeyJson {
+                key_id,
+                public_key_hex: hex::encode(k.as_bytes()),
+            })
+            .collect(),
+    })
 }

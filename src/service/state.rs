@@ -13,6 +13,8 @@ pub struct AppState {
     pub store: Arc<dyn Store>,
     pub logs: LogStore,
     pub cache: CompensationCache,
+    /// The keys that sign power-up sets.
+    pub signer: Arc<super::signing_keys::SigningKeys>,
     /// Active API keys, by token hash.
     pub keys: KeyRing,
     pub config: ServeConfig,

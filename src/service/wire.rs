@@ -204,6 +204,69 @@ pub struct CompensationJson {
     pub approved_by: Option<String>,
     /// The automatic-publishing gates evaluated on a fused proposal (fleet.md policy).
     pub gates: Vec<GateJson>,
+    /// On the power-up read: the service's Ed25519 signature over the set
+    /// (`docs/compensation-signing.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub signature: Option<SignatureJson>,
+}
+
+/// A detached signature over the fixed little-endian layout of a set (`src/signing.rs`).
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct SignatureJson {
+    /// `ed25519`.
+    pub algorithm: String,
+    /// `recal-compensation-v1`.
+    pub layout: String,
+    /// Which service key signed (`GET /v1/signing-key`).
+    pub key_id: String,
+    pub issued_at: String,
+    pub issued_at_unix_s: i64,
+    /// After this a unit may still use the set but flags it expired.
+    pub expires_at: String,
+    pub expires_at_unix_s: i64,
+    /// 64 bytes, hex.
+    pub signature_hex: String,
+}
+
+impl CompensationJson {
+    /// The fields the signature covers, as a unit rebuilds them from this JSON.
+    pub fn signed_fields(&self) -> Option<crate::signing::SignedFields> {
+        let sig = self.signature.as_ref()?;
+        Some(crate::signing::SignedFields {
+            unit_serial: self.unit_serial.clone(),
+            version: u64::try_from(self.version).ok()?,
+            issued_at_unix_s: sig.issued_at_unix_s,
+            expires_at_unix_s: sig.expires_at_unix_s,
+            gyro_deg_h: [
+                self.gyro_drift_deg_h.x,
+                self.gyro_drift_deg_h.y,
+                self.gyro_drift_deg_h.z,
+            ],
+            accel_ug: [
+                self.accel_bias_ug.x,
+                self.accel_bias_ug.y,
+                self.accel_bias_ug.z,
+            ],
+            key_id: sig.key_id.clone(),
+        })
+    }
+}
+
+/// The public keys that sign compensation sets.
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct SigningKeysJson {
+    pub algorithm: String,
+    /// The key signing new sets.
+    pub current_key_id: String,
+    /// Every key, the current one first (older ones verify what they signed).
+    pub keys: Vec<PublicKeyJson>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+pub struct PublicKeyJson {
+    pub key_id: String,
+    /// 32 bytes, hex.
+    pub public_key_hex: String,
 }
 
 /// A publish request waiting for a second person's approval.
@@ -259,6 +322,7 @@ impl From<&CompensationSet> for CompensationJson {
                 .as_deref()
                 .and_then(|j| serde_json::from_str(j).ok())
                 .unwrap_or_default(),
+            signature: None,
         }
     }
 }

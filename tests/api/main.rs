@@ -5,6 +5,7 @@ mod access;
 mod browser;
 mod crash;
 mod fleet;
+mod signing;
 mod support;
 
 use recal::log::LogFormat;

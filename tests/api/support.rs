@@ -117,10 +117,22 @@ impl TestApp {
             r.stop().await.unwrap();
         }
     }
+
+    /// Stops the server and hands back its data dir (for a restart on the same data).
+    pub async fn stop_keeping_data(mut self) -> tempfile::TempDir {
+        if let Some(r) = self.running.take() {
+            r.stop().await.unwrap();
+        }
+        self.dir
+    }
 }
 
 pub async fn spawn_app_with(tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
-    let dir = tempfile::tempdir().unwrap();
+    spawn_app_in(tempfile::tempdir().unwrap(), tweak).await
+}
+
+/// A server on the data dir `dir/data` (kept: a restart on the same data).
+pub async fn spawn_app_in(dir: tempfile::TempDir, tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
     let mut cfg = ServeConfig::with_data(dir.path().join("data"));
     cfg.workers = Some(2);
     cfg.admin_token = Some(ADMIN_TOKEN.into());

@@ -1,0 +1,144 @@
+//! The service's Ed25519 signing keys: created at first start in `<data>/signing/` (directory
+//! 0700, each key file 0600), the current one named by `<data>/signing/current`. Rotation adds
+//! a key and makes it current; older keys stay listed so that units trusting them by id keep
+//! verifying what those keys signed.
+
+use crate::signing::{self, SignedFields};
+use anyhow::{Context, Result, bail};
+use ed25519_dalek::{SigningKey, VerifyingKey};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub struct SigningKeys {
+    current: SigningKey,
+    current_id: String,
+    /// Every key of the directory, by id (the current one included).
+    all: Vec<(String, VerifyingKey)>,
+}
+
+fn dir_of(data: &Path) -> PathBuf {
+    data.join("signing")
+}
+
+/// Writes `bytes` to `path` with mode 0600, durably (temp file, fsync, rename, fsync dir).
+fn write_private(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        o.mode(0o600);
+    }
+    let mut f = o
+        .open(&tmp)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    std::fs::rename(&tmp, path)?;
+    if let Some(d) = path.parent() {
+        std::fs::File::open(d)?.sync_all()?;
+    }
+    Ok(())
+}
+
+fn new_seed() -> [u8; 32] {
+    use rand::RngCore;
+    let mut seed = [0u8; 32];
+    rand::rngs::OsRng.fill_bytes(&mut seed);
+    seed
+}
+
+fn read_seed(path: &Path) -> Result<[u8; 32]> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut seed = [0u8; 32];
+    hex::decode_to_slice(text.trim(), &mut seed)
+        .with_context(|| format!("{} is not a 64-hex-digit Ed25519 seed", path.display()))?;
+    Ok(seed)
+}
+
+impl SigningKeys {
+    /// Opens the keys of `data`, creating the first one when there is none.
+    pub fn open_or_create(data: &Path) -> Result<SigningKeys> {
+        let dir = dir_of(data);
+        if !dir.join("current").exists() {
+            Self::rotate(data)?;
+        }
+        Self::open(data)
+    }
+
+    fn open(data: &Path) -> Result<SigningKeys> {
+        let dir = dir_of(data);
+        let current_id = std::fs::read_to_string(dir.join("current"))?
+            .trim()
+            .to_string();
+        let mut all = Vec::new();
+        let mut current = None;
+        let mut names: Vec<_> = std::fs::read_dir(&dir)?
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "ed25519"))
+            .collect();
+        names.sort();
+        for p in names {
+            let key = signing::signing_key(&read_seed(&p)?);
+            let id = signing::key_id_of(&key.verifying_key());
+            if p.file_stem().is_some_and(|s| s.to_string_lossy() != id) {
+                bail!("{} does not hold key {id}", p.display());
+            }
+            if id == current_id {
+                current = Some(key.clone());
+            }
+            all.push((id, key.verifying_key()));
+        }
+        let Some(current) = current else {
+            bail!(
+                "the current signing key {current_id} is missing from {}",
+                dir.display()
+            );
+        };
+        Ok(SigningKeys {
+            current,
+            current_id,
+            all,
+        })
+    }
+
+    /// Creates a new key and makes it current; returns its id.
+    pub fn rotate(data: &Path) -> Result<String> {
+        let dir = dir_of(data);
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))?;
+        }
+        let seed = new_seed();
+        let id = signing::key_id_of(&signing::signing_key(&seed).verifying_key());
+        write_private(
+            &dir.join(format!("{id}.ed25519")),
+            format!("{}\n", hex::encode(seed)).as_bytes(),
+        )?;
+        write_private(&dir.join("current"), format!("{id}\n").as_bytes())?;
+        Ok(id)
+    }
+
+    pub fn current_id(&self) -> &str {
+        &self.current_id
+    }
+
+    /// Every key by id, the current one first.
+    pub fn public_keys(&self) -> Vec<(String, VerifyingKey)> {
+        let mut v = self.all.clone();
+        v.sort_by_key(|(id, _)| *id != self.current_id);
+        v
+    }
+
+    /// Signs `f` with the current key (setting its key id).
+    pub fn sign(&self, f: &mut SignedFields) -> [u8; 64] {
+        f.key_id = self.current_id.clone();
+        signing::sign(&self.current, f)
+    }
+}
