@@ -437,7 +437,14 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
         .map(|m| m.as_str().to_string())
         .unwrap_or_default();
     let need = need_of(&parts.method, &route);
+    let power_up = parts.method == Method::GET && route == "/v1/units/{serial}/compensation";
+    let rate_limited = !power_up || s.config.rate_limit_power_up;
     if need == Need::Public {
+        if rate_limited {
+            if let Err(wait) = s.rate.take(&peer_of(&parts)) {
+                return super::limits::rate_limited(wait).into_response();
+            }
+        }
         return next.run(Request::from_parts(parts, body)).await;
     }
     let serial = RawPathParams::from_request_parts(&mut parts, &())
@@ -464,11 +471,26 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
             Err(e) => return e.into_response(),
         }
     };
+    if rate_limited {
+        let client = caller.key_id.clone().unwrap_or_else(|| peer_of(&parts));
+        if let Err(wait) = s.rate.take(&client) {
+            return super::limits::rate_limited(wait).into_response();
+        }
+    }
     if let Err(e) = check(&caller, need, serial.as_deref()) {
         return e.into_response();
     }
     parts.extensions.insert(caller);
     next.run(Request::from_parts(parts, body)).await
+}
+
+/// The client address (the rate limiter's key for callers without an API key).
+fn peer_of(parts: &axum::http::request::Parts) -> String {
+    parts
+        .extensions
+        .get::<super::listener::Peer>()
+        .map(|c| c.0.ip().to_string())
+        .unwrap_or_else(|| "unknown".into())
 }
 
 /// Bearer key first; on dashboard pages, the session cookie.

@@ -33,6 +33,21 @@ pub struct ServeConfig {
     /// Timeout of a request other than an upload [s].
     #[arg(long, env = "RECAL_REQUEST_TIMEOUT_S", default_value_t = 30)]
     pub request_timeout_s: u64,
+    /// Time a client has to send a request head [s] (slow clients get 408).
+    #[arg(long, env = "RECAL_HEADER_TIMEOUT_S", default_value_t = 10)]
+    pub header_timeout_s: u64,
+    /// Requests served at once; more are answered 503 + Retry-After.
+    #[arg(long, env = "RECAL_MAX_CONCURRENT_REQUESTS", default_value_t = 512)]
+    pub max_concurrent_requests: usize,
+    /// Requests per minute per API key (per client address without one); 0 disables.
+    #[arg(long, env = "RECAL_RATE_LIMIT_PER_MIN", default_value_t = 6000)]
+    pub rate_limit_per_min: u32,
+    /// Requests a key may make at once before the per-minute rate applies.
+    #[arg(long, env = "RECAL_RATE_LIMIT_BURST", default_value_t = 1000)]
+    pub rate_limit_burst: u32,
+    /// Rate-limit the power-up GET too (exempt by default: a fleet powering up is a herd).
+    #[arg(long, env = "RECAL_RATE_LIMIT_POWER_UP")]
+    pub rate_limit_power_up: bool,
     /// Access control: `on` (API keys and roles) or `off` (everyone is admin; said on every start).
     #[arg(long, env = "RECAL_AUTH", value_enum, default_value_t = AuthMode::On)]
     pub auth: AuthMode,
@@ -100,6 +115,11 @@ impl ServeConfig {
             queue_limit: 1000,
             max_attempts: 3,
             request_timeout_s: 30,
+            header_timeout_s: 10,
+            max_concurrent_requests: 512,
+            rate_limit_per_min: 6000,
+            rate_limit_burst: 1000,
+            rate_limit_power_up: false,
             auth: AuthMode::On,
             admin_token: None,
             compensation_validity_days: 30,

@@ -11,6 +11,8 @@ pub mod dashboard;
 pub mod extract;
 pub mod fleet;
 pub mod keys;
+pub mod limits;
+pub mod listener;
 pub mod ops;
 pub mod policy;
 pub mod problem;
@@ -93,6 +95,27 @@ impl utoipa::Modify for ServerErrors {
                     .build(),
             )
         };
+        let retry_after = |d: &str| {
+            let header = utoipa::openapi::HeaderBuilder::new()
+                .schema(Some(
+                    utoipa::openapi::ObjectBuilder::new()
+                        .schema_type(utoipa::openapi::schema::Type::Integer),
+                ))
+                .description(Some("Seconds to wait"))
+                .build();
+            RefOr::T(
+                ResponseBuilder::new()
+                    .description(d)
+                    .header("Retry-After", header)
+                    .content(
+                        PROBLEM_JSON,
+                        ContentBuilder::new()
+                            .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
+                            .build(),
+                    )
+                    .build(),
+            )
+        };
         for (path, item) in api.paths.paths.iter_mut() {
             for (method, op) in [
                 ("get", item.get.as_mut()),
@@ -105,6 +128,15 @@ impl utoipa::Modify for ServerErrors {
                     .responses
                     .entry("500".into())
                     .or_insert_with(|| problem("Internal error"));
+                for (code, what) in [
+                    ("429", "Over the key's rate limit (see Retry-After)"),
+                    ("503", "Overloaded (see Retry-After)"),
+                ] {
+                    op.responses
+                        .responses
+                        .entry(code.into())
+                        .or_insert_with(|| retry_after(what));
+                }
                 let m = Method::from_bytes(method.to_uppercase().as_bytes()).unwrap_or(Method::GET);
                 if auth::need_of(&m, path) != auth::Need::Public {
                     op.security = Some(vec![SecurityRequirement::new(
@@ -177,6 +209,7 @@ pub fn openapi_document() -> String {
 /// The whole application: routes, docs, and the middleware stack.
 pub fn app(state: Shared) -> Router {
     let (api_router, _) = api();
+    let slots = state.slots.clone();
     let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
         .config(utoipa_swagger_ui::Config::from("/openapi.json"));
@@ -215,6 +248,7 @@ pub fn app(state: Shared) -> Router {
         .with_state(state)
         .layer(middleware::from_fn(move |req: Request, next: Next| timeout_except_uploads(req, next, timeout)))
         .layer(middleware::from_fn(problem_for_every_error))
+        .layer(middleware::from_fn_with_state(slots, limit_concurrency))
         .layer(middleware::from_fn(track_metrics))
         .layer(tower_http::catch_panic::CatchPanicLayer::new())
         .layer(PropagateRequestIdLayer::x_request_id())
@@ -223,6 +257,18 @@ pub fn app(state: Shared) -> Router {
             tracing::info_span!("request", method = %req.method(), uri = %req.uri(), request_id = %id)
         }))
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+}
+
+/// The concurrency limit: a request slot, or 503 + Retry-After at once (no unbounded queue).
+async fn limit_concurrency(
+    axum::extract::State(slots): axum::extract::State<Arc<tokio::sync::Semaphore>>,
+    req: Request,
+    next: Next,
+) -> Response {
+    match slots.try_acquire_owned() {
+        Ok(_permit) => next.run(req).await,
+        Err(_) => limits::overloaded().into_response(),
+    }
 }
 
 /// The request timeout for everything but uploads (which stream for as long as they need).
@@ -336,6 +382,12 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let keys = auth::KeyRing::load(&store.list_keys().await?);
     let workers_n = config.workers();
     let bind = config.bind;
+    let header_timeout = Duration::from_secs(config.header_timeout_s.max(1));
+    let config_rate = (
+        config.rate_limit_per_min,
+        config.rate_limit_burst,
+        config.max_concurrent_requests.max(1),
+    );
     let state: Shared = Arc::new(AppState {
         store: Arc::new(store),
         logs,
@@ -345,6 +397,8 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         config,
         work: Notify::new(),
         workers_running: AtomicUsize::new(0),
+        rate: limits::RateLimiter::new(config_rate.0, config_rate.1),
+        slots: Arc::new(tokio::sync::Semaphore::new(config_rate.2)),
     });
     let (tx, rx) = watch::channel(false);
     let workers = worker::spawn(&state, workers_n, rx.clone());
@@ -360,14 +414,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         .with_context(|| format!("cannot listen on {bind}"))?;
     let addr = listener.local_addr()?;
     let app = app(state.clone());
-    let mut stop = rx;
-    let server = tokio::spawn(async move {
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                let _ = stop.wait_for(|v| *v).await;
-            })
-            .await
-    });
+    let server = tokio::spawn(listener::serve(listener, app, header_timeout, rx));
     tracing::info!(%addr, workers = workers_n, "recal is listening");
     Ok(Running {
         addr,

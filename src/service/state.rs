@@ -21,6 +21,10 @@ pub struct AppState {
     /// Wakes a worker when a flight is queued.
     pub work: Notify,
     pub workers_running: AtomicUsize,
+    /// Per-key token buckets.
+    pub rate: super::limits::RateLimiter,
+    /// Request slots (the concurrency limit).
+    pub slots: Arc<tokio::sync::Semaphore>,
 }
 
 pub type Shared = Arc<AppState>;

@@ -5,6 +5,7 @@ mod access;
 mod browser;
 mod crash;
 mod fleet;
+mod limits;
 mod signing;
 mod support;
 
