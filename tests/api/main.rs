@@ -2,6 +2,7 @@
 //! the real migrations, fresh data dirs.
 
 mod access;
+mod bad_input;
 mod browser;
 mod crash;
 mod fleet;
