@@ -164,6 +164,9 @@ fn parse_stream(
         if count == 0 {
             first = row.t_s;
         }
+        if count == 1000 {
+            crate::crash::point("during-streaming");
+        }
         last = row.t_s;
         count += 1;
     }
