@@ -347,12 +347,12 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
     let mut acked: BTreeMap<usize, String> = BTreeMap::new();
     let mut sent: BTreeSet<usize> = BTreeSet::new();
     let mut next_log = 0;
-    let mut fresh = |n: usize, next_log: &mut usize| -> Vec<usize> {
+    let fresh = |n: usize, next_log: &mut usize| -> Vec<usize> {
         let v: Vec<usize> = (*next_log..(*next_log + n).min(logs.len())).collect();
         *next_log += v.len();
         v
     };
-    let mut record = |got: Vec<(usize, String)>, acked: &mut BTreeMap<usize, String>| {
+    let record = |got: Vec<(usize, String)>, acked: &mut BTreeMap<usize, String>| {
         for (k, id) in got {
             if let Some(old) = acked.insert(k, id.clone()) {
                 assert_eq!(old, id, "log {k} acknowledged as two flights");
