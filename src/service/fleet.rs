@@ -160,7 +160,24 @@ pub struct UnitFusion {
 
 /// Gathers the unit's done flights and resets and runs the filter.
 pub async fn fuse(s: &Shared, u: &Unit) -> Result<UnitFusion, ApiError> {
-    let rows = s.store.unit_estimates(u.id).await?;
+    fuse_with(s, u, None).await
+}
+
+/// [`fuse`], with a flight that is not stored as done yet taken in (the worker gates a new
+/// estimate before it is visible, so that a gated flight never shows as accepted).
+async fn fuse_with(
+    s: &Shared,
+    u: &Unit,
+    pending: Option<(&crate::store::Flight, &EstimateJson)>,
+) -> Result<UnitFusion, ApiError> {
+    let mut rows = s.store.unit_estimates(u.id).await?;
+    if let Some((f, e)) = pending {
+        if !rows.iter().any(|(r, _)| r.id == f.id) {
+            let json = serde_json::to_string(e).map_err(|e| ApiError::internal(e.to_string()))?;
+            rows.push((f.clone(), json));
+            rows.sort_by(|a, b| a.0.started_at.cmp(&b.0.started_at));
+        }
+    }
     let events = s.store.reset_events(u.id).await?;
     let meter = rows.iter().all(|(f, _)| f.unit_hour_meter_h.is_some()) && !rows.is_empty();
     let mut flights = Vec::new();
@@ -390,7 +407,7 @@ fn trend_csv(t: &TrendJson) -> String {
 
 /// Per sensor: history, filtered and smoothed values, drift per 1000 h, forecast (JSON, or CSV by `Accept: text/csv`).
 #[utoipa::path(get, path = "/v1/units/{serial}/trend", tag = "fleet", params(("serial" = String, Path)),
-    responses((status = 200, body = TrendJson, content_type = "application/json"), (status = 200, body = String, content_type = "text/csv"), (status = 404, body = Problem)))]
+    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((TrendJson = "application/json"), (String = "text/csv"))), (status = 404, body = Problem)))]
 pub async fn trend(
     State(s): State<Shared>,
     _c: Caller,
@@ -676,7 +693,7 @@ pub async fn alerts_of(
 
 /// The one alert list of the fleet.
 #[utoipa::path(get, path = "/v1/fleet/alerts", tag = "fleet",
-    responses((status = 200, body = Vec<AlertJson>, content_type = "application/json"), (status = 200, body = String, content_type = "text/csv")))]
+    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((Vec<AlertJson> = "application/json"), (String = "text/csv")))))]
 pub async fn fleet_alerts(
     State(s): State<Shared>,
     _c: Caller,
@@ -730,7 +747,7 @@ fn distribution(mut v: Vec<f64>) -> Distribution {
 
 /// Distributions by part number and class, with outliers (robust z of the drift > 3).
 #[utoipa::path(get, path = "/v1/fleet/trends", tag = "fleet",
-    responses((status = 200, body = Vec<GroupTrend>, content_type = "application/json"), (status = 200, body = String, content_type = "text/csv")))]
+    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((Vec<GroupTrend> = "application/json"), (String = "text/csv")))))]
 pub async fn fleet_trends(
     State(s): State<Shared>,
     _c: Caller,
@@ -788,6 +805,32 @@ pub async fn fleet_trends(
     Ok(json_or_csv(&headers, out, |v| fleet_trends_csv(v)))
 }
 
+/// The fleet filter's gate on a new estimate, before it is stored: a flight beyond the χ² gate
+/// is kept but marked `suspect`, with the reason.
+pub async fn gate_new_estimate(
+    s: &Shared,
+    flight: &crate::store::Flight,
+    e: &mut EstimateJson,
+) -> Result<(), ApiError> {
+    let u = unit_or_404(s, &flight.unit_serial).await?;
+    let f = fuse_with(s, &u, Some((flight, e))).await?;
+    let Some(k) = f.flights.iter().position(|x| x.0.id == flight.id) else {
+        return Ok(());
+    };
+    let Some(step) = f.history.steps.get(f.step_of_flight[k]) else {
+        return Ok(());
+    };
+    if step.suspect {
+        e.quality.verdict = "suspect".into();
+        e.quality.reasons.push(format!(
+            "failed the fleet filter's χ² gate: normalised innovation {:.1} > {:.1} (not fused)",
+            step.nis.unwrap_or(0.0),
+            filter::GATE_CHI2_5
+        ));
+    }
+    Ok(())
+}
+
 /// After every fused flight, a proposal: the filter's current biases (Δa_Y = 0), fleet.md policy.
 pub async fn propose_from_fusion(
     s: &Shared,
@@ -804,16 +847,7 @@ pub async fn propose_from_fusion(
         return Ok(());
     }
     if f.history.steps[step].suspect {
-        // Gated: the estimate is kept but marked suspect, and nothing is proposed from it.
-        let mut e = f.flights[k].1.clone();
-        e.quality.verdict = "suspect".into();
-        e.quality.reasons.push(format!(
-            "failed the fleet filter's χ² gate: normalised innovation {:.1} > {:.1} (not fused)",
-            f.history.steps[step].nis.unwrap_or(0.0),
-            filter::GATE_CHI2_5
-        ));
-        let json = serde_json::to_string(&e).map_err(|e| ApiError::internal(e.to_string()))?;
-        s.store.mark_estimate_suspect(flight_id, &json).await?;
+        // Gated (marked suspect by the worker before it was stored): nothing is proposed.
         return Ok(());
     }
     let (x, p) = f.history.steps[step].filtered;

@@ -124,6 +124,18 @@ impl utoipa::Modify for ServerErrors {
                 ("delete", item.delete.as_mut()),
             ] {
                 let Some(op) = op else { continue };
+                // Every error is a problem document: declared as `application/problem+json`
+                // (utoipa writes `body = Problem` as application/json).
+                for (code, r) in op.responses.responses.iter_mut() {
+                    if !(code.starts_with('4') || code.starts_with('5')) {
+                        continue;
+                    }
+                    if let RefOr::T(r) = r {
+                        if let Some(c) = r.content.shift_remove("application/json") {
+                            r.content.insert(PROBLEM_JSON.to_string(), c);
+                        }
+                    }
+                }
                 op.responses
                     .responses
                     .entry("500".into())

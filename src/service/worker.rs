@@ -6,7 +6,7 @@
 use super::problem::{calibration_problem_slug, type_uri};
 use super::state::Shared;
 use crate::log::{ReadOptions, read_log};
-use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate, Verdict};
+use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
@@ -107,7 +107,10 @@ async fn process(s: &Shared, f: Flight) {
     crate::crash::point("during-processing");
     match outcome {
         Outcome::Done(e, header) => {
-            let json = EstimateJson::new(&header, &e, &opts.prior, noise);
+            let mut json = EstimateJson::new(&header, &e, &opts.prior, noise);
+            if let Err(err) = super::fleet::gate_new_estimate(s, &f, &mut json).await {
+                tracing::warn!(error = %err.problem.detail, "the fleet gate could not be applied");
+            }
             let record = NewEstimate {
                 variant: json.variant.clone(),
                 gyro_rad_s: e.gyro_drift_rad_s(),
@@ -122,12 +125,7 @@ async fn process(s: &Shared, f: Flight) {
                 iterations: e.iterations as i64,
                 initial_rest_s: e.rest.initial.duration_s(),
                 final_rest_s: e.rest.last.duration_s(),
-                verdict: if e.quality.verdict == Verdict::Accepted {
-                    "accepted"
-                } else {
-                    "suspect"
-                }
-                .into(),
+                verdict: json.quality.verdict.clone(),
                 estimate_json: serde_json::to_string(&json).unwrap_or_default(),
             };
             match s.store.finish_done(&f.id, &record).await {

@@ -297,8 +297,6 @@ pub trait Store: Send + Sync + 'static {
 
     /// Done flights of a unit with their stored estimate JSON, oldest first.
     async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, String)>>;
-    /// Marks a flight's estimate `suspect` (the fleet filter's gate), replacing its served JSON.
-    async fn mark_estimate_suspect(&self, flight_id: &str, estimate_json: &str) -> StoreResult<()>;
     async fn add_reset_event(
         &self,
         unit_id: i64,

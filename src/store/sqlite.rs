@@ -661,17 +661,6 @@ impl Store for SqliteStore {
             .collect())
     }
 
-    async fn mark_estimate_suspect(&self, flight_id: &str, estimate_json: &str) -> StoreResult<()> {
-        sqlx::query!(
-            "UPDATE estimates SET verdict = 'suspect', estimate_json = ? WHERE flight_id = ?",
-            estimate_json,
-            flight_id
-        )
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
     async fn add_reset_event(
         &self,
         unit_id: i64,
