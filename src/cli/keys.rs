@@ -6,7 +6,7 @@
 use crate::service::config::ServeConfig;
 use crate::store::Store;
 use crate::store::sqlite::SqliteStore;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -106,10 +106,8 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             }
         }
         Action::Revoke { id } => {
-            let keys = store.list_keys().await?;
-            if !keys.iter().any(|k| k.id == id) {
-                bail!("no key `{id}`");
-            }
+            crate::service::keys::check_revocable(&store.list_keys().await?, &id)
+                .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
             let k = store.revoke_key(&id, &by).await?;
             println!("revoked {} ({} of {})", k.id, k.role, k.name);
         }

@@ -556,19 +556,17 @@ pub async fn reset_event(
             note: Some(format!("reset: {}", r.kind)),
         })
         .await?;
-    let published = s
-        .store
-        .publish_compensation(
-            u.id,
-            proposed.version,
-            &crate::store::Publication {
-                by: &c.name,
-                work_order: r.work_order.trim(),
-                approved_by: None,
-            },
-        )
-        .await?;
-    s.cache.put(&published);
+    let published = super::policy::publish(
+        &s,
+        &u,
+        proposed.version,
+        &crate::store::Publication {
+            by: &c.name,
+            work_order: r.work_order.trim(),
+            approved_by: None,
+        },
+    )
+    .await?;
     Ok((
         StatusCode::CREATED,
         Json(ResetJson {

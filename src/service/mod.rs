@@ -82,40 +82,27 @@ impl utoipa::Modify for ServerErrors {
                     .build(),
             ),
         );
-        let problem = |d: &str| {
-            RefOr::T(
-                ResponseBuilder::new()
-                    .description(d)
-                    .content(
-                        PROBLEM_JSON,
-                        ContentBuilder::new()
-                            .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
-                            .build(),
-                    )
+        let problem_response = |d: &str, retry_after: bool| {
+            let mut r = ResponseBuilder::new().description(d).content(
+                PROBLEM_JSON,
+                ContentBuilder::new()
+                    .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
                     .build(),
-            )
+            );
+            if retry_after {
+                let header = utoipa::openapi::HeaderBuilder::new()
+                    .schema(Some(
+                        utoipa::openapi::ObjectBuilder::new()
+                            .schema_type(utoipa::openapi::schema::Type::Integer),
+                    ))
+                    .description(Some("Seconds to wait"))
+                    .build();
+                r = r.header("Retry-After", header);
+            }
+            RefOr::T(r.build())
         };
-        let retry_after = |d: &str| {
-            let header = utoipa::openapi::HeaderBuilder::new()
-                .schema(Some(
-                    utoipa::openapi::ObjectBuilder::new()
-                        .schema_type(utoipa::openapi::schema::Type::Integer),
-                ))
-                .description(Some("Seconds to wait"))
-                .build();
-            RefOr::T(
-                ResponseBuilder::new()
-                    .description(d)
-                    .header("Retry-After", header)
-                    .content(
-                        PROBLEM_JSON,
-                        ContentBuilder::new()
-                            .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
-                            .build(),
-                    )
-                    .build(),
-            )
-        };
+        let problem = |d: &str| problem_response(d, false);
+        let retry_after = |d: &str| problem_response(d, true);
         for (path, item) in api.paths.paths.iter_mut() {
             for (method, op) in [
                 ("get", item.get.as_mut()),

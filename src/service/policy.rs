@@ -44,6 +44,18 @@ pub fn largest_change(
         .fold((0.0, NAMES[0]), |a, b| if b.0 > a.0 { b } else { a })
 }
 
+/// Publishes a set and puts it in the power-up cache at once (every publish goes here).
+pub async fn publish(
+    s: &Shared,
+    u: &Unit,
+    version: i64,
+    p: &Publication<'_>,
+) -> Result<CompensationSet, ApiError> {
+    let set = s.store.publish_compensation(u.id, version, p).await?;
+    s.cache.put(&set);
+    Ok(set)
+}
+
 /// What a publish request came to.
 pub enum Outcome {
     Published(CompensationSet),
@@ -87,19 +99,17 @@ pub async fn request_publish(
             .await?;
         return Ok(Outcome::AwaitingApproval(set));
     }
-    let set = s
-        .store
-        .publish_compensation(
-            u.id,
-            version,
-            &Publication {
-                by: &c.name,
-                work_order,
-                approved_by: None,
-            },
-        )
-        .await?;
-    s.cache.put(&set);
+    let set = publish(
+        s,
+        u,
+        version,
+        &Publication {
+            by: &c.name,
+            work_order,
+            approved_by: None,
+        },
+    )
+    .await?;
     Ok(Outcome::Published(set))
 }
 
@@ -132,19 +142,17 @@ pub async fn approve(
             format!("{requester} requested this publish; another person must approve it"),
         ));
     }
-    let set = s
-        .store
-        .publish_compensation(
-            u.id,
-            version,
-            &Publication {
-                by: requester,
-                work_order,
-                approved_by: Some(&c.name),
-            },
-        )
-        .await?;
-    s.cache.put(&set);
+    let set = publish(
+        s,
+        u,
+        version,
+        &Publication {
+            by: requester,
+            work_order,
+            approved_by: Some(&c.name),
+        },
+    )
+    .await?;
     Ok(set)
 }
 
@@ -229,19 +237,17 @@ pub async fn after_fused_proposal(
     s.store.set_gates(u.id, set.version, &json).await?;
     if s.config.policy.auto_publish && g.iter().all(|g| g.passed) {
         let work_order = format!("auto: fused after flight {flight_id}");
-        let p = s
-            .store
-            .publish_compensation(
-                u.id,
-                set.version,
-                &Publication {
-                    by: AUTO_PUBLISHER,
-                    work_order: &work_order,
-                    approved_by: None,
-                },
-            )
-            .await?;
-        s.cache.put(&p);
+        publish(
+            s,
+            u,
+            set.version,
+            &Publication {
+                by: AUTO_PUBLISHER,
+                work_order: &work_order,
+                approved_by: None,
+            },
+        )
+        .await?;
     }
     Ok(())
 }
