@@ -233,8 +233,6 @@ pub async fn after_fused_proposal(
             change: largest_change(u, set, published.as_ref()),
         },
     );
-    let json = serde_json::to_string(&g).map_err(|e| ApiError::internal(e.to_string()))?;
-    s.store.set_gates(u.id, set.version, &json).await?;
     if s.config.policy.auto_publish && g.iter().all(|g| g.passed) {
         let work_order = format!("auto: fused after flight {flight_id}");
         publish(
@@ -249,6 +247,9 @@ pub async fn after_fused_proposal(
         )
         .await?;
     }
+    // Recorded last: a proposal with its gates is settled (published or waiting).
+    let json = serde_json::to_string(&g).map_err(|e| ApiError::internal(e.to_string()))?;
+    s.store.set_gates(u.id, set.version, &json).await?;
     Ok(())
 }
 
