@@ -309,13 +309,29 @@ async fn seed_fleet(
                 .find(|c| c["status"] == "proposed" && c["source"] == "fused")
         }) {
             let version = v["version"].as_i64().unwrap_or(0);
-            post(
+            let set = post(
                 client,
                 base,
                 &format!("/v1/units/{}/compensation/{version}/publish", u.serial),
                 json!({"work_order": format!("WO-DEMO-{:03}", n + 1)}),
             )
             .await?;
+            if set["approval"].is_object() {
+                // A change above the approval bound: a second person approves (auth is off,
+                // so the operator header names them).
+                let r = client
+                    .post(format!(
+                        "{base}/v1/units/{}/compensation/{version}/approve",
+                        u.serial
+                    ))
+                    .header("x-recal-operator", "second operator (demo)")
+                    .json(&json!({"note": "checked in the demo"}))
+                    .send()
+                    .await?;
+                if !r.status().is_success() {
+                    bail!("approving {} version {version}: {}", u.serial, r.status());
+                }
+            }
         }
     }
     eprintln!("seeded {} units with {total} flights", units.len());

@@ -613,8 +613,8 @@ pub async fn alerts_of(
                     sensor: Some(st.sensor.clone()),
                     kind: "over_limit".into(),
                     reason: format!(
-                        "{} = {:.4} {} beyond the limit {}",
-                        st.sensor, c.value, st.unit, st.limit
+                        "{} = {:.4} ± {:.4} (1σ) {} beyond the limit {}",
+                        st.sensor, c.value, c.sigma, st.unit, st.limit
                     ),
                     since: since.clone(),
                 });

@@ -67,8 +67,13 @@ enum Outcome {
 
 async fn process(s: &Shared, f: Flight) {
     crate::crash::point("after-claim");
+    // `instrument`, not `span.enter()`: a guard held across `.await` would leak the span
+    // into whatever else runs on this thread meanwhile.
     let span = tracing::info_span!("flight", id = %f.id, unit = %f.unit_serial);
-    let _g = span.enter();
+    tracing::Instrument::instrument(process_in_span(s, f), span).await
+}
+
+async fn process_in_span(s: &Shared, f: Flight) {
     let prepared = prepare(s, &f).await;
     let (opts, noise) = match prepared {
         Ok(p) => p,
