@@ -414,7 +414,10 @@ pub async fn session_caller(s: &Shared, headers: &HeaderMap) -> Result<Option<Ca
     let Some(session) = s.store.get_session(&hash).await? else {
         return Ok(None);
     };
-    if session.expires_at.as_str() < now_rfc3339().as_str() {
+    let rfc3339 = &time::format_description::well_known::Rfc3339;
+    let expired = time::OffsetDateTime::parse(&session.expires_at, rfc3339)
+        .map_or(true, |t| t <= time::OffsetDateTime::now_utc());
+    if expired {
         return Ok(None);
     }
     Ok(s.keys
@@ -468,7 +471,13 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
                     "this route needs an API key: `Authorization: Bearer recal_…`",
                 );
             }
-            Err(e) => return e.into_response(),
+            Err(e) => {
+                // A wrong key costs the client address a token: guessing is rate-limited too.
+                if let Err(wait) = s.rate.take(&peer_of(&parts)) {
+                    return super::limits::rate_limited(wait).into_response();
+                }
+                return e.into_response();
+            }
         }
     };
     if rate_limited {

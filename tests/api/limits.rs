@@ -119,6 +119,21 @@ async fn a_key_over_its_rate_gets_429_with_retry_after_but_power_up_is_exempt() 
             .status();
         assert_eq!(s, 404, "no set published yet, and never 429");
     }
+    // Guessing keys is rate-limited too: wrong keys cost the client address its tokens.
+    let guesser = client_with_key(&format!("recal_{}", "e".repeat(64)));
+    let mut statuses = Vec::new();
+    for _ in 0..6 {
+        statuses.push(
+            guesser
+                .get(app.url("/v1/units"))
+                .send()
+                .await
+                .unwrap()
+                .status()
+                .as_u16(),
+        );
+    }
+    assert_eq!(statuses, [401, 401, 401, 401, 401, 429]);
     // The bucket refills at the configured rate.
     tokio::time::sleep(Duration::from_millis(1100)).await;
     assert_eq!(
