@@ -137,14 +137,19 @@ impl<S: Send + Sync> axum::extract::FromRequestParts<S> for Caller {
 
 /// A fresh token: the prefix and 256 random bits from the OS.
 pub fn new_token() -> String {
-    format!("{TOKEN_PREFIX}{}", random_hex(32))
+    format!("{TOKEN_PREFIX}{}", random_hex32())
 }
 
-/// `n` random bytes from the OS, hex.
-pub fn random_hex(n: usize) -> String {
-    let mut b = vec![0u8; n];
+/// `N` random bytes from the OS (tokens, CSRF tokens, signing seeds).
+pub fn random_bytes<const N: usize>() -> [u8; N] {
+    let mut b = [0u8; N];
     rand::rngs::OsRng.fill_bytes(&mut b);
-    hex::encode(b)
+    b
+}
+
+/// 32 random bytes from the OS, hex.
+pub fn random_hex32() -> String {
+    hex::encode(random_bytes::<32>())
 }
 
 /// Does `s` have the shape of a token (so that `RECAL_ADMIN_TOKEN` is checked before use)?
@@ -261,7 +266,7 @@ pub fn new_key(
     by: &str,
 ) -> ApiKey {
     ApiKey {
-        id: format!("key_{}", random_hex(6)),
+        id: format!("key_{}", hex::encode(random_bytes::<6>())),
         token_sha256: hex::encode(sha256(token)),
         token_prefix: token.chars().take(TOKEN_PREFIX.len() + 6).collect(),
         role: role.as_str().into(),

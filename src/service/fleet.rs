@@ -804,58 +804,58 @@ pub async fn fleet_trends(
 }
 
 /// The fleet filter's gate on a new estimate, before it is stored: a flight beyond the χ² gate
-/// is kept but marked `suspect`, with the reason.
+/// is kept but marked `suspect`, with the reason. Returns the unit and its fusion with the new
+/// flight in it, for [`propose_from_fusion`] once the estimate is stored (one fusion a flight).
 pub async fn gate_new_estimate(
     s: &Shared,
     flight: &crate::store::Flight,
     e: &mut EstimateJson,
-) -> Result<(), ApiError> {
+) -> Result<(Unit, UnitFusion), ApiError> {
     let u = unit_or_404(s, &flight.unit_serial).await?;
-    let f = fuse_with(s, &u, Some((flight, e))).await?;
+    let mut f = fuse_with(s, &u, Some((flight, e))).await?;
     let Some(k) = f.flights.iter().position(|x| x.0.id == flight.id) else {
-        return Ok(());
+        return Ok((u, f));
     };
-    let Some(step) = f.history.steps.get(f.step_of_flight[k]) else {
-        return Ok(());
-    };
-    if step.suspect {
+    let suspect = f
+        .history
+        .steps
+        .get(f.step_of_flight[k])
+        .filter(|st| st.suspect);
+    if let Some(step) = suspect {
         e.quality.verdict = "suspect".into();
         e.quality.reasons.push(format!(
             "failed the fleet filter's χ² gate: normalised innovation {:.1} > {:.1} (not fused)",
             step.nis.unwrap_or(0.0),
             filter::GATE_CHI2_5
         ));
+        f.flights[k].1 = e.clone();
     }
-    Ok(())
+    Ok((u, f))
 }
 
 /// After every fused flight, a proposal: the filter's current biases (Δa_Y = 0), fleet.md policy.
 pub async fn propose_from_fusion(
     s: &Shared,
-    serial: &str,
+    u: &Unit,
+    f: &UnitFusion,
     flight_id: &str,
 ) -> Result<(), ApiError> {
-    let u = unit_or_404(s, serial).await?;
-    let f = fuse(s, &u).await?;
     let Some(k) = f.flights.iter().position(|x| x.0.id == flight_id) else {
         return Ok(());
     };
     let step = f.step_of_flight[k];
-    if step == usize::MAX {
-        return Ok(());
-    }
-    if f.history.steps[step].suspect {
-        // Gated (marked suspect by the worker before it was stored): nothing is proposed.
+    if step == usize::MAX || f.history.steps[step].suspect {
+        // Not fused (no covariance), or gated: nothing is proposed.
         return Ok(());
     }
     let (x, p) = f.history.steps[step].filtered;
     let g = [x[0] / DEG_PER_H, x[1] / DEG_PER_H, x[2] / DEG_PER_H];
     let a = [x[3] / MICRO_G, 0.0, x[4] / MICRO_G];
-    if super::routes::check_bounds(&u, &g, &a).is_err() {
+    if super::routes::check_bounds(u, &g, &a).is_err() {
         return Ok(());
     }
     let sigma_fraction: [f64; 5] =
-        std::array::from_fn(|i| p[(i, i)].max(0.0).sqrt() / limit_si(&u, i));
+        std::array::from_fn(|i| p[(i, i)].max(0.0).sqrt() / limit_si(u, i));
     let estimate = &f.flights[k].1;
     let set = s
         .store
@@ -879,7 +879,7 @@ pub async fn propose_from_fusion(
         .await?;
     super::policy::after_fused_proposal(
         s,
-        &u,
+        u,
         &set,
         &estimate.quality.verdict,
         estimate.condition_number,

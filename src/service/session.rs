@@ -69,8 +69,8 @@ pub async fn sign_in(
         )
             .into_response());
     };
-    let token = auth::random_hex(32);
-    let csrf = auth::random_hex(32);
+    let token = auth::random_hex32();
+    let csrf = auth::random_hex32();
     let expires = time::OffsetDateTime::now_utc() + time::Duration::seconds(SESSION_TTL_S);
     let expires = expires
         .format(&time::format_description::well_known::Rfc3339)

@@ -42,13 +42,6 @@ fn write_private(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-fn new_seed() -> [u8; 32] {
-    use rand::RngCore;
-    let mut seed = [0u8; 32];
-    rand::rngs::OsRng.fill_bytes(&mut seed);
-    seed
-}
-
 fn read_seed(path: &Path) -> Result<[u8; 32]> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -115,7 +108,7 @@ impl SigningKeys {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))?;
         }
-        let seed = new_seed();
+        let seed = super::auth::random_bytes::<32>();
         let id = signing::key_id_of(&signing::signing_key(&seed).verifying_key());
         write_private(
             &dir.join(format!("{id}.ed25519")),

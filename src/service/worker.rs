@@ -113,9 +113,13 @@ async fn process_in_span(s: &Shared, f: Flight) {
     match outcome {
         Outcome::Done(e, header) => {
             let mut json = EstimateJson::new(&header, &e, &opts.prior, noise);
-            if let Err(err) = super::fleet::gate_new_estimate(s, &f, &mut json).await {
-                tracing::warn!(error = %err.problem.detail, "the fleet gate could not be applied");
-            }
+            let fusion = match super::fleet::gate_new_estimate(s, &f, &mut json).await {
+                Ok(fusion) => Some(fusion),
+                Err(err) => {
+                    tracing::warn!(error = %err.problem.detail, "the fleet gate could not be applied");
+                    None
+                }
+            };
             let record = NewEstimate {
                 variant: json.variant.clone(),
                 gyro_rad_s: e.gyro_drift_rad_s(),
@@ -137,10 +141,12 @@ async fn process_in_span(s: &Shared, f: Flight) {
                 Ok(()) => {
                     metrics::counter!("recal_flights_total", "status" => "done").increment(1);
                     tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
-                    if let Err(e) =
-                        super::fleet::propose_from_fusion(s, &f.unit_serial, &f.id).await
-                    {
-                        tracing::warn!(error = %e.problem.detail, "no proposal from the fused state");
+                    if let Some((unit, fusion)) = &fusion {
+                        if let Err(e) =
+                            super::fleet::propose_from_fusion(s, unit, fusion, &f.id).await
+                        {
+                            tracing::warn!(error = %e.problem.detail, "no proposal from the fused state");
+                        }
                     }
                 }
                 Err(err) => fail(s, &f, &format!("storing the estimate failed: {err}")).await,

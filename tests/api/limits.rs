@@ -25,13 +25,17 @@ async fn a_slow_request_head_gets_408_and_the_server_stays_healthy() {
     app.stop().await;
 }
 
+/// A request that promises 100 bytes of body and sends 8.
+fn stalled_request() -> String {
+    format!(
+        "POST /v1/aircraft HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"regis"
+    )
+}
+
 /// Opens a request whose body never finishes (it holds a request slot until its timeout).
 async fn stalled_post(addr: &str) -> tokio::net::TcpStream {
     let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let head = format!(
-        "POST /v1/aircraft HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"regis"
-    );
-    s.write_all(head.as_bytes()).await.unwrap();
+    s.write_all(stalled_request().as_bytes()).await.unwrap();
     s
 }
 
@@ -40,11 +44,7 @@ async fn a_request_slower_than_the_timeout_gets_408() {
     // Settings: request timeout 1 s.
     let app = spawn_app_with(|c| c.request_timeout_s = 1).await;
     let addr = app.base.trim_start_matches("http://").to_string();
-    let (status, text) = head_only(
-        &addr,
-        &format!("POST /v1/aircraft HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"regis"),
-    )
-    .await;
+    let (status, text) = head_only(&addr, &stalled_request()).await;
     assert_eq!(status, 408, "{text}");
     assert!(text.contains("urn:recal:problem:timeout"), "{text}");
     app.stop().await;
