@@ -9,11 +9,12 @@
 use super::alignment::{
     self, AlignError, AlignJacobian, AlignJacobian6, RestMeans, gyrocompass, window_means,
 };
-use super::attitude::wrap_angle;
+use super::attitude::{Euler, wrap_angle};
 use super::earth::{Earth, EarthModel};
 use super::equations::{HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
 use super::frames::Vector;
 use super::inputs::{Correction, InputSource};
+use super::park_filter::{ParkFilter, ParkFilterConfig, ParkSolution};
 use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
 use super::samples::Samples;
 use super::sins::{self, Start};
@@ -110,6 +111,8 @@ pub struct CalibrationOptions {
     pub baro_smoothing_s: f64,
     /// Use the paper's level closed forms for D instead of the exact Jacobian (report column).
     pub closed_form_d: bool,
+    /// 1σ of the IMU's true displacement while parked, for the fine alignment [m].
+    pub park_sigma_position_m: f64,
 }
 
 impl Default for CalibrationOptions {
@@ -127,6 +130,7 @@ impl Default for CalibrationOptions {
             tolerance_accel_m_s2: 1e-3 * MICRO_G,
             baro_smoothing_s: 0.5,
             closed_form_d: false,
+            park_sigma_position_m: 0.01,
         }
     }
 }
@@ -247,81 +251,270 @@ pub fn calibrate(
         flight.initial_lat_rad,
         &opts.rest,
     )?;
-    let scheme = opts.scheme.unwrap_or(match opts.variant {
-        Variant::Paper => Scheme::Euler,
-        Variant::Iterated => Scheme::Rk4 {
-            step_samples: (2.0 * (flight.samples.rate_hz / 2.0).round()).max(2.0) as usize,
+    if opts.variant == Variant::Iterated {
+        return calibrate_filtered(flight, windows, opts);
+    }
+    // The paper variant (method.md §10): one linearisation at the a-priori set.
+    let scheme = opts.scheme.unwrap_or(Scheme::Euler);
+    let prior_y_accel = opts.prior.accel_m_s2[1];
+    let prior = opts.prior.epsilon();
+    let pass = linearised_pass(
+        flight,
+        &windows,
+        &correction(&prior, prior_y_accel),
+        scheme,
+        opts,
+    )?;
+    let sins_prior_final = Some((pass.final_state[LAT], pass.final_state[LON]));
+    let (delta, condition) = solve(&pass.m, &pass.y, opts)?;
+    let eps = prior + delta;
+    let steps = vec![Step {
+        gyro_max_deg_h: delta.fixed_rows::<3>(0).amax() / DEG_PER_H,
+        accel_max_ug: delta.fixed_rows::<2>(3).amax() / MICRO_G,
+    }];
+    let converged = true; // one linearisation by definition
+    let f1 = pass.f.fixed_rows::<2>(0);
+    let dr = f1 * delta;
+    let corrected = (pass.final_state[LAT] - dr[0], pass.final_state[LON] - dr[1]);
+    let (covariance, position_covariance_rad2) = match &pass.noise {
+        Some(n) => {
+            let (sigma, pos) = covariances(&pass, n);
+            (Some(sigma), Some(pos))
+        }
+        None => (None, None),
+    };
+    Ok(finish(
+        flight,
+        opts,
+        Solved {
+            epsilon: eps,
+            sins_final: sins_prior_final.unwrap_or(corrected),
+            corrected,
+            condition,
+            converged,
+            steps,
+            rest: windows,
+            covariance,
+            position_covariance_rad2,
+            transition: pass.f,
         },
-    });
-    let max_iterations = match opts.variant {
-        Variant::Paper => 1,
-        Variant::Iterated => opts.max_iterations.max(1),
+    ))
+}
+
+/// Noise densities that weight the park filter when the caller gave none (the navigation
+/// class of method.md §12); without given noise no covariance is reported, and noise-free
+/// data converge to the same fixed point whatever the weights.
+const WEIGHTING_NOISE: NoiseDensities = NoiseDensities {
+    gyro_rad_sqrt_s: 0.002 * super::units::DEG_PER_SQRT_H,
+    accel_m_s2_sqrt_hz: 10.0 * MICRO_G,
+};
+
+/// Start-attitude steps below this count as no change [rad].
+const ATTITUDE_TOLERANCE_RAD: f64 = 1e-9;
+
+/// The iterated variant: Gauss–Newton (method.md §9.1) whose linear solve is the fine
+/// alignment over both parks ([`super::park_filter`]) — the unknowns are ε and the start
+/// attitude's error, the parks say "the IMU did not travel".
+fn calibrate_filtered(
+    flight: &Flight<'_>,
+    windows: RestWindows,
+    opts: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    let step_samples = match opts.scheme {
+        Some(Scheme::Euler) => 1,
+        Some(Scheme::Rk4 { step_samples }) | Some(Scheme::EulerStep { step_samples }) => {
+            step_samples
+        }
+        None => (2.0 * (flight.samples.rate_hz / 2.0).round()).max(2.0) as usize,
     };
     let prior_y_accel = opts.prior.accel_m_s2[1];
     let mut eps = opts.prior.epsilon();
+    let coarse = InputSource::new(
+        flight.samples,
+        &correction(&eps, prior_y_accel),
+        opts.baro_smoothing_s,
+    );
+    let mut attitude = gyrocompass(&window_means(
+        &coarse,
+        windows.initial.start,
+        windows.initial.end,
+    ))?;
     let mut steps = Vec::new();
     let mut sins_prior_final = None;
     let mut converged = false;
-    let (pass, delta, condition) = loop {
-        let pass = linearised_pass(
+    let (pass, condition) = loop {
+        let pass = filtered_pass(
             flight,
             &windows,
             &correction(&eps, prior_y_accel),
-            scheme,
+            attitude,
+            step_samples,
             opts,
         )?;
         if sins_prior_final.is_none() {
             sins_prior_final = Some((pass.final_state[LAT], pass.final_state[LON]));
         }
-        let (delta, condition) = solve(&pass.m, &pass.y, opts)?;
+        let condition = checked_condition(&pass.m, opts)?;
+        let u = pass.solution.u;
+        let delta = Epsilon::from_fn(|i, _| u[i]);
         eps += delta;
-        let step = Step {
+        attitude = Euler::new(
+            attitude.heading_rad - u[5],
+            attitude.pitch_rad - u[6],
+            attitude.roll_rad - u[7],
+        );
+        let attitude_step = u.fixed_rows::<3>(5).amax();
+        steps.push(Step {
             gyro_max_deg_h: delta.fixed_rows::<3>(0).amax() / DEG_PER_H,
             accel_max_ug: delta.fixed_rows::<2>(3).amax() / MICRO_G,
-        };
-        steps.push(step);
+        });
         let small = delta.fixed_rows::<3>(0).amax() < opts.tolerance_gyro_rad_s
-            && delta.fixed_rows::<2>(3).amax() < opts.tolerance_accel_m_s2;
-        if small {
-            converged = true;
-        }
-        if small || steps.len() >= max_iterations {
-            break (pass, delta, condition);
+            && delta.fixed_rows::<2>(3).amax() < opts.tolerance_accel_m_s2
+            && attitude_step < ATTITUDE_TOLERANCE_RAD;
+        converged |= small;
+        if small || steps.len() >= opts.max_iterations.max(1) {
+            break (pass, condition);
         }
     };
-    if opts.variant == Variant::Paper {
-        converged = true; // one linearisation by definition
-    }
-    let f1 = pass.f.fixed_rows::<2>(0);
-    let dr = f1 * delta;
-    let corrected = (pass.final_state[LAT] - dr[0], pass.final_state[LON] - dr[1]);
-    let (sins_lat, sins_lon) = sins_prior_final.unwrap_or(corrected);
-    let final_alt = *flight.samples.baro_alt_m.last().unwrap_or(&0.0);
-    let radii = flight.earth.radii(corrected.0.sin(), final_alt);
-    let to_m = [radii.north_m, radii.east_m * corrected.0.cos()];
-    let err_rad = [sins_lat - corrected.0, sins_lon - corrected.1];
-
-    let (covariance, final_position_covariance_m2) = match &pass.noise {
-        Some(n) => {
-            let (sigma, pos) = covariances(&pass, n);
-            let j = SMatrix::<f64, 2, 2>::from_diagonal(&nalgebra::Vector2::new(to_m[0], to_m[1]));
-            (Some(sigma), Some(j * pos * j))
-        }
+    let x = pass.solution.x_final;
+    let corrected = (pass.final_state[LAT] - x[LAT], pass.final_state[LON] - x[LON]);
+    let (covariance, position_covariance_rad2) = match opts.noise {
+        Some(_) => (
+            Some(pass.solution.cov_u.fixed_view::<5, 5>(0, 0).into_owned()),
+            Some(pass.solution.cov_x_final.fixed_view::<2, 2>(0, 0).into_owned()),
+        ),
         None => (None, None),
     };
+    Ok(finish(
+        flight,
+        opts,
+        Solved {
+            epsilon: eps,
+            sins_final: sins_prior_final.unwrap_or(corrected),
+            corrected,
+            condition,
+            converged,
+            steps,
+            rest: windows,
+            covariance,
+            position_covariance_rad2,
+            transition: pass.f,
+        },
+    ))
+}
+
+/// One linearisation of the iterated variant: the SINS from the initial park's first sample
+/// with `attitude`, the park filter beside it, and the classic M for the condition number.
+fn filtered_pass(
+    flight: &Flight<'_>,
+    windows: &RestWindows,
+    corr: &Correction,
+    attitude: Euler,
+    step_samples: usize,
+    opts: &CalibrationOptions,
+) -> Result<FilteredPass, CalibrationError> {
+    let src = InputSource::new(flight.samples, corr, opts.baro_smoothing_s);
+    let (w0, w1) = (windows.initial, windows.last);
+    let last = flight.samples.len() - 1;
+    let per_second = flight.samples.rate_hz.round().max(1.0) as usize;
+    let cfg = ParkFilterConfig {
+        parks: [(w0.start, w0.end), (w1.start, last)],
+        step_samples,
+        measure_every: if step_samples > 1 {
+            step_samples
+        } else {
+            per_second
+        },
+        sigma_position_m: opts.park_sigma_position_m,
+        noise: opts.noise.unwrap_or(WEIGHTING_NOISE),
+    };
+    let tau = flight.samples.period_s();
+    let mut filter = ParkFilter::new(&flight.earth, cfg, tau, w0.start, last);
+    let start = Start {
+        index: w0.start,
+        lat_rad: flight.initial_lat_rad,
+        lon_rad: flight.initial_lon_rad,
+        v_north_m_s: 0.0,
+        v_east_m_s: 0.0,
+        attitude,
+    };
+    let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
+        filter.observe(k, x, i)
+    });
+    let solution = filter
+        .solve()
+        .map_err(|_| CalibrationError::Singular {
+            condition: f64::INFINITY,
+        })?;
+    // The classic closing matrix of §7 for the observability figure: x₀ = D_start ε.
+    let start_means = window_means(&src, w0.start, w0.end);
+    let end_means = window_means(&src, w1.start, w1.end);
+    gyrocompass(&end_means)?;
+    let d_start = alignment::jacobian(&start_means);
+    let d_end = alignment::jacobian(&end_means);
+    let x_n = solution.sensitivity;
+    let f: Transition =
+        x_n.fixed_view::<7, 5>(0, 0).into_owned() + x_n.fixed_view::<7, 3>(0, 5) * d_start;
+    Ok(FilteredPass {
+        final_state,
+        m: closing_matrix(&f, &d_end),
+        f,
+        solution,
+    })
+}
+
+struct FilteredPass {
+    final_state: State<f64>,
+    f: Transition,
+    m: Matrix5,
+    solution: ParkSolution,
+}
+
+/// `M = [F2 ; F3 − D_end]` (method.md §7).
+fn closing_matrix(f: &Transition, d_end: &AlignJacobian) -> Matrix5 {
+    let mut m = Matrix5::zeros();
+    m.fixed_rows_mut::<2>(0)
+        .copy_from(&f.fixed_rows::<2>(V_NORTH));
+    m.fixed_rows_mut::<3>(2)
+        .copy_from(&(f.fixed_rows::<3>(HEADING) - d_end));
+    m
+}
+
+/// What both variants hand to [`finish`].
+struct Solved {
+    epsilon: Epsilon,
+    sins_final: (f64, f64),
+    corrected: (f64, f64),
+    condition: f64,
+    converged: bool,
+    steps: Vec<Step>,
+    rest: RestWindows,
+    covariance: Option<Matrix5>,
+    /// Final position error covariance (δφ, δλ) [rad²].
+    position_covariance_rad2: Option<SMatrix<f64, 2, 2>>,
+    transition: Transition,
+}
+
+/// Final position error in metres, quality flags and the [`Estimate`].
+fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate {
+    let final_alt = *flight.samples.baro_alt_m.last().unwrap_or(&0.0);
+    let radii = flight.earth.radii(s.corrected.0.sin(), final_alt);
+    let to_m = [radii.north_m, radii.east_m * s.corrected.0.cos()];
+    let err_rad = [s.sins_final.0 - s.corrected.0, s.sins_final.1 - s.corrected.1];
+    let j = SMatrix::<f64, 2, 2>::from_diagonal(&nalgebra::Vector2::new(to_m[0], to_m[1]));
     let mut reasons = Vec::new();
-    if !converged {
+    if !s.converged {
         reasons.push(format!(
             "not converged after {} iterations (last step {:.2e} °/h, {:.2e} µg)",
-            steps.len(),
-            steps.last().map_or(0.0, |s| s.gyro_max_deg_h),
-            steps.last().map_or(0.0, |s| s.accel_max_ug)
+            s.steps.len(),
+            s.steps.last().map_or(0.0, |s| s.gyro_max_deg_h),
+            s.steps.last().map_or(0.0, |s| s.accel_max_ug)
         ));
     }
-    if condition > opts.warn_condition {
+    if s.condition > opts.warn_condition {
         reasons.push(format!(
-            "weak observability: condition number {condition:.1} above {:.0}",
-            opts.warn_condition
+            "weak observability: condition number {:.1} above {:.0}",
+            s.condition, opts.warn_condition
         ));
     }
     let quality = Quality {
@@ -332,25 +525,25 @@ pub fn calibrate(
         },
         reasons,
     };
-    Ok(Estimate {
+    Estimate {
         variant: opts.variant,
-        epsilon: eps,
-        sins_final_lat_rad: sins_lat,
-        sins_final_lon_rad: sins_lon,
-        corrected_final_lat_rad: corrected.0,
-        corrected_final_lon_rad: corrected.1,
+        epsilon: s.epsilon,
+        sins_final_lat_rad: s.sins_final.0,
+        sins_final_lon_rad: s.sins_final.1,
+        corrected_final_lat_rad: s.corrected.0,
+        corrected_final_lon_rad: s.corrected.1,
         final_position_error_rad: err_rad,
         final_position_error_m: [err_rad[0] * to_m[0], err_rad[1] * to_m[1]],
-        condition_number: condition,
-        iterations: steps.len(),
-        converged,
-        steps,
-        rest: windows,
-        covariance,
-        final_position_covariance_m2,
+        condition_number: s.condition,
+        iterations: s.steps.len(),
+        converged: s.converged,
+        steps: s.steps,
+        rest: s.rest,
+        covariance: s.covariance,
+        final_position_covariance_m2: s.position_covariance_rad2.map(|p| j * p * j),
         quality,
-        transition: pass.f,
-    })
+        transition: s.transition,
+    }
 }
 
 /// The correction that compensates the outputs by ε (and the prior's unestimated Y accel).
@@ -437,11 +630,7 @@ fn linearised_pass(
     let lat_end = final_state[LAT];
     let d_end = alignment_jacobian(&end_means, end_att.heading_rad, lat_end, opts.closed_form_d);
     let f = prop.transition();
-    let mut m = Matrix5::zeros();
-    m.fixed_rows_mut::<2>(0)
-        .copy_from(&f.fixed_rows::<2>(V_NORTH));
-    m.fixed_rows_mut::<3>(2)
-        .copy_from(&(f.fixed_rows::<3>(HEADING) - d_end));
+    let m = closing_matrix(&f, &d_end);
     let y = Epsilon::from([
         final_state[V_NORTH],
         final_state[V_EAST],
@@ -490,12 +679,8 @@ pub fn scaled_condition(m: &Matrix5) -> f64 {
     if min <= 0.0 { f64::INFINITY } else { max / min }
 }
 
-/// Solves M δ = y after scaling, refusing singular or ill-conditioned systems.
-fn solve(
-    m: &Matrix5,
-    y: &Epsilon,
-    opts: &CalibrationOptions,
-) -> Result<(Epsilon, f64), CalibrationError> {
+/// The scaled condition number of M, refusing singular or ill-conditioned systems.
+fn checked_condition(m: &Matrix5, opts: &CalibrationOptions) -> Result<f64, CalibrationError> {
     let condition = scaled_condition(m);
     if !condition.is_finite() || condition > 1e12 {
         return Err(CalibrationError::Singular { condition });
@@ -506,6 +691,16 @@ fn solve(
             limit: opts.max_condition,
         });
     }
+    Ok(condition)
+}
+
+/// Solves M δ = y after scaling, refusing singular or ill-conditioned systems.
+fn solve(
+    m: &Matrix5,
+    y: &Epsilon,
+    opts: &CalibrationOptions,
+) -> Result<(Epsilon, f64), CalibrationError> {
+    let condition = checked_condition(m, opts)?;
     let s = Matrix5::from_diagonal(&column_scales());
     let z = (m * s)
         .lu()

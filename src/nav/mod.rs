@@ -12,6 +12,7 @@ pub mod estimator;
 pub mod frames;
 pub mod inputs;
 pub mod rest;
+pub mod park_filter;
 pub mod samples;
 pub mod scalar;
 pub mod sins;

@@ -195,45 +195,22 @@ impl<'e, E: Earth> Propagator<'e, E> {
     /// RK4 over `h` with Jacobians at the start, middle and end (`pending`).
     fn rk4_step(&mut self, h: f64) {
         let (j0, jm, j1) = (self.pending[0], self.pending[1], self.pending[2]);
-        // Z = [Φ | Γ], Z' = A Z + [0 | B], Z(0) = [I | 0].
-        type Z = SMatrix<f64, 7, 12>;
-        let rhs = |a: &StateJacobian, b: &BiasJacobian, z: &Z| -> Z {
-            let mut d = a * z;
-            let mut gamma = d.fixed_view_mut::<7, 5>(0, 7);
-            gamma += b;
-            d
-        };
-        let (b0, bm, b1) = (j0.b(), jm.b(), j1.b());
-        let mut z0 = Z::zeros();
-        z0.fixed_view_mut::<7, 7>(0, 0)
-            .copy_from(&StateJacobian::identity());
-        let k1 = rhs(&j0.a, &b0, &z0);
-        let k2 = rhs(&jm.a, &bm, &(z0 + k1 * (0.5 * h)));
-        let k3 = rhs(&jm.a, &bm, &(z0 + k2 * (0.5 * h)));
-        let k4 = rhs(&j1.a, &b1, &(z0 + k3 * h));
-        let z = z0 + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-        let phi: StateJacobian = z.fixed_view::<7, 7>(0, 0).into();
-        let gamma: BiasJacobian = z.fixed_view::<7, 5>(0, 7).into();
-        self.f = phi * self.f + gamma;
+        let step = rk4_discrete(&j0, &jm, &j1, h);
+        self.f = step.phi * self.f + step.gamma;
         if let Some(p) = self.p.as_mut() {
-            // Q_d = ∫ Φ(h, s) G Q Gᵀ Φ(h, s)ᵀ ds by Simpson's rule.
-            let gq = |g: &InputJacobian| g * self.q * g.transpose();
-            let half = StateJacobian::identity() + jm.a * (0.5 * h) + jm.a * jm.a * (h * h / 8.0);
-            let qd = (phi * gq(&j0.g) * phi.transpose()
-                + half * gq(&jm.g) * half.transpose() * 4.0
-                + gq(&j1.g))
-                * (h / 6.0);
-            *p = phi * *p * phi.transpose() + qd;
+            *p = step.phi * *p * step.phi.transpose() + step.process_noise(&j0, &jm, &j1, &self.q);
             let steps = (h / self.tau).round() as usize;
             let (w0, wm, w1) = (
                 self.window_weight(self.at),
                 self.window_weight(self.at + steps / 2),
                 self.window_weight(self.at + steps),
             );
-            let cd = (phi * j0.g * (w0 / 6.0) + half * jm.g * (4.0 * wm / 6.0) + j1.g * (w1 / 6.0))
+            let cd = (step.phi * j0.g * (w0 / 6.0)
+                + step.half * jm.g * (4.0 * wm / 6.0)
+                + j1.g * (w1 / 6.0))
                 * self.q
                 * h;
-            self.cross = phi * self.cross + cd;
+            self.cross = step.phi * self.cross + cd;
         }
         self.at += (h / self.tau).round() as usize;
     }
@@ -251,5 +228,69 @@ impl<'e, E: Earth> Propagator<'e, E> {
     /// `Cov(x_N, n̄)` with the final window's mean noise (zero without a final window).
     pub fn cross_covariance(&self) -> CrossCovariance {
         self.cross
+    }
+}
+
+/// One discretised step of the error model over `h`: `x⁺ = Φ x + Γ ε`.
+#[derive(Clone, Copy, Debug)]
+pub struct DiscreteStep {
+    pub phi: StateJacobian,
+    pub gamma: BiasJacobian,
+    /// Φ over the second half of the step (start of the Simpson node at mid-step).
+    pub half: StateJacobian,
+    pub h: f64,
+}
+
+impl DiscreteStep {
+    /// `Q_d = ∫ Φ(h, s) G Q Gᵀ Φ(h, s)ᵀ ds` by Simpson's rule over the step's three nodes.
+    pub fn process_noise(
+        &self,
+        j0: &Jacobians,
+        jm: &Jacobians,
+        j1: &Jacobians,
+        q: &SMatrix<f64, 6, 6>,
+    ) -> Covariance7 {
+        let gq = |g: &InputJacobian| g * q * g.transpose();
+        (self.phi * gq(&j0.g) * self.phi.transpose()
+            + self.half * gq(&jm.g) * self.half.transpose() * 4.0
+            + gq(&j1.g))
+            * (self.h / 6.0)
+    }
+}
+
+/// RK4 on `[Φ | Γ]' = A[Φ | Γ] + [0 | B]`, `[Φ | Γ](0) = [I | 0]`, over `h` with the
+/// Jacobians at the step's start, middle and end (method.md §9.4).
+pub fn rk4_discrete(j0: &Jacobians, jm: &Jacobians, j1: &Jacobians, h: f64) -> DiscreteStep {
+    type Z = SMatrix<f64, 7, 12>;
+    let rhs = |a: &StateJacobian, b: &BiasJacobian, z: &Z| -> Z {
+        let mut d = a * z;
+        let mut gamma = d.fixed_view_mut::<7, 5>(0, 7);
+        gamma += b;
+        d
+    };
+    let (b0, bm, b1) = (j0.b(), jm.b(), j1.b());
+    let mut z0 = Z::zeros();
+    z0.fixed_view_mut::<7, 7>(0, 0)
+        .copy_from(&StateJacobian::identity());
+    let k1 = rhs(&j0.a, &b0, &z0);
+    let k2 = rhs(&jm.a, &bm, &(z0 + k1 * (0.5 * h)));
+    let k3 = rhs(&jm.a, &bm, &(z0 + k2 * (0.5 * h)));
+    let k4 = rhs(&j1.a, &b1, &(z0 + k3 * h));
+    let z = z0 + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+    DiscreteStep {
+        phi: z.fixed_view::<7, 7>(0, 0).into(),
+        gamma: z.fixed_view::<7, 5>(0, 7).into(),
+        half: StateJacobian::identity() + jm.a * (0.5 * h) + jm.a * jm.a * (h * h / 8.0),
+        h,
+    }
+}
+
+/// One Euler step over `h` with the Jacobians at its start (the paper's scheme).
+pub fn euler_discrete(j: &Jacobians, h: f64) -> DiscreteStep {
+    DiscreteStep {
+        phi: StateJacobian::identity() + j.a * h,
+        gamma: j.b() * h,
+        half: StateJacobian::identity(),
+        h,
     }
 }

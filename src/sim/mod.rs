@@ -3,6 +3,7 @@
 //! deterministic: the same configuration and seed give the same bits.
 
 pub mod channel;
+pub mod disturbance;
 pub mod imu;
 pub mod profile;
 pub mod sensors;

@@ -7,6 +7,7 @@
 //! final taxi turn brings the aircraft to `final_heading_deg`.
 
 use super::channel::Channel;
+use super::disturbance::{DisturbanceSpec, Disturbances};
 use crate::nav::attitude::wrap_deg;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -52,6 +53,8 @@ pub struct ProfileParams {
     pub seed: u64,
     /// A flight that never leaves the stand (for Schuler and alignment tests).
     pub parked_only: bool,
+    /// Rocking, jolts and settling in the parks (none by default).
+    pub disturbances: DisturbanceSpec,
 }
 
 impl ProfileParams {
@@ -82,6 +85,7 @@ impl ProfileParams {
             ground_roll_end_deg: -0.25,
             seed: 1,
             parked_only: false,
+            disturbances: DisturbanceSpec::default(),
         }
     }
 
@@ -168,6 +172,8 @@ pub struct FlightPlan {
     /// Where each phase begins [s], for reports and tests.
     pub phases: Vec<(&'static str, f64)>,
     pub end_s: f64,
+    /// The parks' disturbances, realised.
+    pub disturbances: Disturbances,
 }
 
 impl FlightPlan {
@@ -354,7 +360,14 @@ impl Builder {
     }
 
     fn finish(self, p: &ProfileParams, end_s: f64) -> FlightPlan {
+        let initial_end = self.phases.get(1).map_or(end_s, |ph| ph.1);
+        let final_start = if self.phases.len() > 1 {
+            self.phases.last().map_or(end_s, |ph| ph.1)
+        } else {
+            end_s
+        };
         FlightPlan {
+            disturbances: Disturbances::realise(&p.disturbances, initial_end, final_start, end_s),
             params: p.clone(),
             speed_m_s: self.speed,
             turn_rate_rad_s: self.turn,

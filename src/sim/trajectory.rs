@@ -155,13 +155,71 @@ impl Trajectory {
         let bank = q.atan();
         let bank_rate = q_dot / (1.0 + q * q);
 
-        Kinematics {
+        let d = plan.disturbances.angles(t);
+        let mut kin = Kinematics {
             alt_m: plan.params.start_alt_m + vz.integral,
             velocity,
             velocity_rate,
-            attitude: Euler::new(heading, fpa + pitch_off.value, bank + roll_off.value),
-            attitude_rate_rad_s: [w, fpa_rate + pitch_off.d1, bank_rate + roll_off.d1],
+            attitude: Euler::new(
+                heading,
+                fpa + pitch_off.value + d.pitch.0,
+                bank + roll_off.value + d.roll.0,
+            ),
+            attitude_rate_rad_s: [
+                w,
+                fpa_rate + pitch_off.d1 + d.pitch.1,
+                bank_rate + roll_off.d1 + d.roll.1,
+            ],
+        };
+        if !plan.disturbances.is_empty() {
+            let (jv, ja) = plan.disturbances.jolt_motion(t);
+            kin.velocity += Vector::nav(jv[0], 0.0, jv[1]);
+            kin.velocity_rate += Vector::nav(ja[0], 0.0, ja[1]);
+            if plan.disturbances.lever_arm_m != 0.0 && plan.disturbances.attitude_active(t, 1.0) {
+                let (v, a) = self.lever_arm_motion(t);
+                kin.velocity += v;
+                kin.velocity_rate += a;
+            }
         }
+        kin
+    }
+
+    /// The attitude alone at `t` (for the lever arm's stencil).
+    fn attitude_at(&self, t: f64) -> Euler {
+        let plan = &self.plan;
+        let heading = plan.params.initial_heading_deg.to_radians()
+            + plan.turn_rate_rad_s.eval(t).integral;
+        let (v, vz) = (plan.speed_m_s.eval(t).value, plan.v_up_m_s.eval(t).value);
+        let fpa = if vz == 0.0 { 0.0 } else { vz.atan2(v) };
+        let bank = (v * plan.turn_rate_rad_s.eval(t).value / G_BANK_M_S2).atan();
+        let d = plan.disturbances.angles(t);
+        Euler::new(
+            heading,
+            fpa + plan.pitch_offset_rad.eval(t).value + d.pitch.0,
+            bank + plan.roll_offset_rad.eval(t).value + d.roll.0,
+        )
+    }
+
+    /// Velocity and acceleration (nav axes) of an IMU `lever_arm_m` above the rocking axis,
+    /// relative to that axis: the first two derivatives of `Aᵀ (0, h, 0)` by five-point
+    /// stencils (h = 10 ms: truncation ~1e-9 m/s² for 2 Hz rocking, rounding ~1e-11).
+    fn lever_arm_motion(&self, t: f64) -> (Vector<Nav>, Vector<Nav>) {
+        const H: f64 = 0.01;
+        let arm = self.plan.disturbances.lever_arm_m;
+        let p = |dt: f64| -> [f64; 3] {
+            let a = self.attitude_at(t + dt).nav_to_body();
+            let up = a.transpose() * Vector::body(0.0, arm, 0.0);
+            [up.n(), up.h(), up.e()]
+        };
+        let (m2, m1, z, p1, p2) = (p(-2.0 * H), p(-H), p(0.0), p(H), p(2.0 * H));
+        let d1 = |i: usize| (m2[i] - 8.0 * m1[i] + 8.0 * p1[i] - p2[i]) / (12.0 * H);
+        let d2 = |i: usize| {
+            (-m2[i] + 16.0 * m1[i] - 30.0 * z[i] + 16.0 * p1[i] - p2[i]) / (12.0 * H * H)
+        };
+        (
+            Vector::nav(d1(0), d1(1), d1(2)),
+            Vector::nav(d2(0), d2(1), d2(2)),
+        )
     }
 
     /// The true state at sample `k`.
