@@ -1,4 +1,4 @@
-//! `recal experiment adequacy|table2|next-power-up|noise|all [--out DIR]`: the paper's
+//! `recal experiment adequacy|table2|next-power-up|noise|disturbances|all [--out DIR]`: the paper's
 //! experiments (method.md §10); writes `DIR/NAME.md` and the CSV and SVG files it links to.
 
 use crate::experiments::{self, Report};
@@ -13,6 +13,7 @@ enum Which {
     Table2,
     NextPowerUp,
     Noise,
+    Disturbances,
     All,
 }
 
@@ -23,7 +24,7 @@ pub struct ExperimentArgs {
     /// Where the reports go.
     #[arg(long, default_value = "docs/results")]
     out: PathBuf,
-    /// Noise study: number of flights.
+    /// Noise and disturbance studies: number of flights (per case).
     #[arg(long, default_value_t = 64)]
     flights: usize,
     /// Noise study: profile.
@@ -73,6 +74,19 @@ pub fn run(a: ExperimentArgs) -> Result<ExitCode> {
             s.mean_nees, s.flights, s.mean_position_nees
         );
         write(&a.out, &s.report)?;
+    }
+    if all || a.which == Which::Disturbances {
+        let profile = ProfileParams::named_with_route(&a.profile, a.route_seed)
+            .map_err(anyhow::Error::msg)?;
+        let (results, report) =
+            experiments::disturbance_study(&profile, a.flights.max(2), a.first_seed);
+        for c in &results {
+            println!(
+                "{}: refused {}, suspect {}, accepted {} — mean NEES {:.2}, max |z| {:.2}",
+                c.name, c.refused, c.suspect, c.accepted, c.mean_nees, c.max_abs_z
+            );
+        }
+        write(&a.out, &report)?;
     }
     Ok(ExitCode::SUCCESS)
 }

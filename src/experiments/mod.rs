@@ -5,11 +5,13 @@
 pub mod svg;
 
 mod adequacy;
+mod disturbances;
 mod next_power_up;
 mod noise;
 mod table2;
 
 pub use adequacy::{AdequacyCase, adequacy, adequacy_case};
+pub use disturbances::{Case, CaseResult, cases, disturbance_study};
 pub use next_power_up::{NextPowerUp, next_power_up};
 pub use noise::{NoiseStudy, noise_study};
 pub use table2::table2;

@@ -6,9 +6,10 @@ use crate::nav::earth::EarthModel;
 use crate::nav::estimator::{CalibrationOptions, Flight, calibrate};
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::sim::disturbance::RecorderFaults;
 use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{BiasSet, NAVIGATION, SensorErrors};
-use crate::sim::{SimConfig, simulate};
+use crate::sim::{SimConfig, simulate_recorded};
 use nalgebra::SVector;
 use std::fmt::Write;
 
@@ -20,31 +21,54 @@ pub struct NoiseStudy {
     pub flights: usize,
 }
 
-struct Trial {
-    err: [f64; 5],
-    sigma: [f64; 5],
-    nees: f64,
-    pos: (f64, f64),
-    pos_sigma: [f64; 2],
-    pos_nees: f64,
-    final_park_s: f64,
+/// One noisy flight's estimate against its truth.
+pub(super) struct Trial {
+    /// ε̂ − ε in boundary units (°/h, µg) and in σ.
+    pub err: [f64; 5],
+    pub z: [f64; 5],
+    pub suspect: bool,
+    pub reasons: Vec<String>,
+    pub sigma: [f64; 5],
+    pub nees: f64,
+    pub pos: (f64, f64),
+    pub pos_sigma: [f64; 2],
+    pub pos_nees: f64,
+    pub final_park_s: f64,
+}
+
+/// What the estimator made of one flight.
+pub(super) enum Outcome {
+    Refused(String),
+    Estimated(Trial),
 }
 
 fn trial(profile: &ProfileParams, seed: u64) -> Trial {
+    match noisy_trial(profile, &RecorderFaults::default(), seed) {
+        Outcome::Estimated(t) => t,
+        Outcome::Refused(why) => panic!("a noisy reference flight was refused: {why}"),
+    }
+}
+
+/// One flight of `profile` with navigation-class noise, turn-on repeatability and Table 1
+/// set 1, recorded with `faults`, calibrated with the class's noise levels.
+pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed: u64) -> Outcome {
     let c = NAVIGATION;
-    let f = simulate(&SimConfig {
-        profile: profile.clone(),
-        sensors: SensorErrors {
-            bias: BiasSet::named("table1:1").unwrap_or_default(),
-            arw_deg_sqrt_h: c.arw_deg_sqrt_h,
-            vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
-            repeatability_gyro_deg_h: c.repeatability_gyro_deg_h,
-            repeatability_accel_ug: c.repeatability_accel_ug,
-            ..Default::default()
+    let f = simulate_recorded(
+        &SimConfig {
+            profile: profile.clone(),
+            sensors: SensorErrors {
+                bias: BiasSet::named("table1:1").unwrap_or_default(),
+                arw_deg_sqrt_h: c.arw_deg_sqrt_h,
+                vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
+                repeatability_gyro_deg_h: c.repeatability_gyro_deg_h,
+                repeatability_accel_ug: c.repeatability_accel_ug,
+                ..Default::default()
+            },
+            seed,
+            ..SimConfig::default()
         },
-        seed,
-        ..SimConfig::default()
-    });
+        faults,
+    );
     let earth = EarthModel::Wgs84;
     let flight = Flight {
         samples: &f.samples,
@@ -56,14 +80,16 @@ fn trial(profile: &ProfileParams, seed: u64) -> Trial {
         gyro_rad_sqrt_s: c.arw_deg_sqrt_h * DEG_PER_SQRT_H,
         accel_m_s2_sqrt_hz: c.vrw_ug_sqrt_hz * MICRO_G,
     };
-    let e = calibrate(
+    let e = match calibrate(
         &flight,
         &CalibrationOptions {
             noise: Some(noise),
             ..Default::default()
         },
-    )
-    .expect("noisy reference flights calibrate");
+    ) {
+        Ok(e) => e,
+        Err(why) => return Outcome::Refused(why.to_string()),
+    };
     let truth = [
         f.gyro_bias_rad_s[0],
         f.gyro_bias_rad_s[1],
@@ -87,39 +113,54 @@ fn trial(profile: &ProfileParams, seed: u64) -> Trial {
     let pos_nees = (pv.transpose() * pc.try_inverse().unwrap_or_default() * pv)[0];
     let unit = |i: usize| if i < 3 { DEG_PER_H } else { MICRO_G };
     let s = e.sigma().expect("noise given");
-    Trial {
+    Outcome::Estimated(Trial {
         err: std::array::from_fn(|i| d[i] / unit(i)),
+        z: std::array::from_fn(|i| d[i] / s[i]),
+        suspect: e.quality.verdict != crate::nav::estimator::Verdict::Accepted,
+        reasons: e.quality.reasons.clone(),
         sigma: std::array::from_fn(|i| s[i] / unit(i)),
         nees,
         pos,
         pos_sigma: e.final_position_sigma_m().expect("noise given"),
         pos_nees,
         final_park_s: e.rest.last.duration_s(),
-    }
+    })
 }
 
-/// Runs `flights` noisy flights of `profile` (seeds `first_seed..`) on all cores.
-pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> NoiseStudy {
+/// `run(seed)` for every seed, spread over all cores; results in seed order.
+pub(super) fn on_all_cores<T: Send>(seeds: &[u64], run: impl Fn(u64) -> T + Sync) -> Vec<T> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .max(1);
-    let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
-    let trials: Vec<Trial> = std::thread::scope(|s| {
+    let run = &run;
+    let mut lanes: Vec<Vec<(usize, T)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|lane| {
-                let mine: Vec<u64> = seeds.iter().copied().skip(lane).step_by(threads).collect();
                 s.spawn(move || {
-                    mine.into_iter()
-                        .map(|seed| trial(profile, seed))
+                    seeds
+                        .iter()
+                        .enumerate()
+                        .skip(lane)
+                        .step_by(threads)
+                        .map(|(i, seed)| (i, run(*seed)))
                         .collect::<Vec<_>>()
                 })
             })
             .collect();
         handles
             .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
+            .map(|h| h.join().unwrap_or_default())
             .collect()
     });
+    let mut all: Vec<(usize, T)> = lanes.iter_mut().flat_map(std::mem::take).collect();
+    all.sort_by_key(|(i, _)| *i);
+    all.into_iter().map(|(_, t)| t).collect()
+}
+
+/// Runs `flights` noisy flights of `profile` (seeds `first_seed..`) on all cores.
+pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> NoiseStudy {
+    let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
+    let trials = on_all_cores(&seeds, |seed| trial(profile, seed));
     let n = trials.len().max(1) as f64;
     let mean = |f: &dyn Fn(&Trial) -> f64| trials.iter().map(f).sum::<f64>() / n;
     let rms =

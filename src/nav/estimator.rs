@@ -310,7 +310,7 @@ const WEIGHTING_NOISE: NoiseDensities = NoiseDensities {
 };
 
 /// Start-attitude steps below this count as no change [rad].
-const ATTITUDE_TOLERANCE_RAD: f64 = 1e-9;
+const ATTITUDE_TOLERANCE_RAD: f64 = 1e-7;
 
 /// The iterated variant: Gauss–Newton (method.md §9.1) whose linear solve is the fine
 /// alignment over both parks ([`super::park_filter`]) — the unknowns are ε and the start
@@ -377,11 +377,19 @@ fn calibrate_filtered(
         }
     };
     let x = pass.solution.x_final;
-    let corrected = (pass.final_state[LAT] - x[LAT], pass.final_state[LON] - x[LON]);
+    let corrected = (
+        pass.final_state[LAT] - x[LAT],
+        pass.final_state[LON] - x[LON],
+    );
     let (covariance, position_covariance_rad2) = match opts.noise {
         Some(_) => (
             Some(pass.solution.cov_u.fixed_view::<5, 5>(0, 0).into_owned()),
-            Some(pass.solution.cov_x_final.fixed_view::<2, 2>(0, 0).into_owned()),
+            Some(
+                pass.solution
+                    .cov_x_final
+                    .fixed_view::<2, 2>(0, 0)
+                    .into_owned(),
+            ),
         ),
         None => (None, None),
     };
@@ -418,7 +426,7 @@ fn filtered_pass(
     let last = flight.samples.len() - 1;
     let per_second = flight.samples.rate_hz.round().max(1.0) as usize;
     let cfg = ParkFilterConfig {
-        parks: [(w0.start, w0.end), (w1.start, last)],
+        parks: [(w0.start, w0.end), (w1.start, w1.end)],
         step_samples,
         measure_every: if step_samples > 1 {
             step_samples
@@ -441,11 +449,9 @@ fn filtered_pass(
     let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
         filter.observe(k, x, i)
     });
-    let solution = filter
-        .solve()
-        .map_err(|_| CalibrationError::Singular {
-            condition: f64::INFINITY,
-        })?;
+    let solution = filter.solve().map_err(|_| CalibrationError::Singular {
+        condition: f64::INFINITY,
+    })?;
     // The classic closing matrix of §7 for the observability figure: x₀ = D_start ε.
     let start_means = window_means(&src, w0.start, w0.end);
     let end_means = window_means(&src, w1.start, w1.end);
@@ -500,7 +506,10 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
     let final_alt = *flight.samples.baro_alt_m.last().unwrap_or(&0.0);
     let radii = flight.earth.radii(s.corrected.0.sin(), final_alt);
     let to_m = [radii.north_m, radii.east_m * s.corrected.0.cos()];
-    let err_rad = [s.sins_final.0 - s.corrected.0, s.sins_final.1 - s.corrected.1];
+    let err_rad = [
+        s.sins_final.0 - s.corrected.0,
+        s.sins_final.1 - s.corrected.1,
+    ];
     let j = SMatrix::<f64, 2, 2>::from_diagonal(&nalgebra::Vector2::new(to_m[0], to_m[1]));
     let mut reasons = Vec::new();
     if !s.converged {

@@ -303,10 +303,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
     /// The solution after the last sample.
     pub fn solve(&self) -> Result<ParkSolution, ParkFilterError> {
         let d = Matrix8::from_diagonal(&unknown_scales());
-        let chol = self
-            .info
-            .cholesky()
-            .ok_or(ParkFilterError::Unobservable)?;
+        let chol = self.info.cholesky().ok_or(ParkFilterError::Unobservable)?;
         let u_scaled = chol.solve(&self.rhs);
         let cov_scaled = chol.inverse();
         let u = d * u_scaled;

@@ -1,9 +1,14 @@
-//! Detecting the rest windows at both ends of a flight (method.md §8), from the raw outputs
-//! only: 1 s blocks are still when the spread of *every axis* of the gyros and accelerometers
-//! is below a threshold set from the data (the quietest blocks' level, with a floor for
-//! noise-free logs); the still run that starts the log and the one that ends it must also
-//! read |ω̄| ≈ Ω and |f̄| ≈ g; ~5 s are trimmed from each inner edge; each must then last
-//! the minimum.
+//! Detecting the rest windows at both ends of a flight (method.md §8 and docs/robust-alignment.md),
+//! from the raw outputs only. A parked airliner rocks, settles and jolts, so stillness is
+//! judged on what taxiing changes and parking does not: over 1 s blocks, the mean turn rate
+//! (below `turn_limit`; rocking averages out, a taxi turn does not) and the mean specific
+//! force against the end's own reference (within `force_limit`; a settling tilts it by
+//! g·angle, a taxi acceleration or a turn's centripetal force moves it by far more). Near each
+//! end the longest still run before the first clear motion (`motion_factor` × either limit)
+//! is the window — not necessarily starting at the first sample; it must also read |ω̄| ≈ Ω
+//! and |f̄| ≈ g, ~5 s are trimmed from each edge that is not the log's, and it must then last
+//! the minimum. The per-axis spread thresholds (from the quietest blocks, with a floor) are
+//! reported beside the windows.
 
 use super::earth::{Earth, EarthModel};
 use super::samples::{SampleKind, Samples};
@@ -25,6 +30,13 @@ pub struct RestOptions {
     /// |ω̄| must be within this fraction of Ω, |f̄| within this fraction of g.
     pub earth_rate_tolerance: f64,
     pub gravity_tolerance: f64,
+    /// A still block's mean turn rate stays below this [rad/s].
+    pub turn_limit_rad_s: f64,
+    /// A still block's mean specific force stays within this of the end's reference [m/s²].
+    pub force_limit_m_s2: f64,
+    /// A block beyond this many times either limit is clear motion (taxi): no window
+    /// reaches past it.
+    pub motion_factor: f64,
 }
 
 impl Default for RestOptions {
@@ -39,6 +51,9 @@ impl Default for RestOptions {
             accel_floor_m_s2: 1e-6,
             earth_rate_tolerance: 0.15,
             gravity_tolerance: 0.01,
+            turn_limit_rad_s: 0.5f64.to_radians(),
+            force_limit_m_s2: 0.15,
+            motion_factor: 3.0,
         }
     }
 }
@@ -86,12 +101,14 @@ impl fmt::Display for End {
 /// Why a log has no usable rest windows.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RestError {
-    #[error("no {end} rest window: the {which} {still_s:.0} s are still, {needed_s:.0} s needed ({trim_s:.0} s trimmed from the inner edge)", which = if *end == End::Initial { "first" } else { "last" })]
+    #[error("no {end} rest window: the {which} {still_s:.0} s are still, {needed_s:.0} s needed ({trim_s:.0} s trimmed from the inner edge){seen}", which = if *end == End::Initial { "first" } else { "last" })]
     TooShort {
         end: End,
         still_s: f64,
         needed_s: f64,
         trim_s: f64,
+        /// What broke the stillness, e.g. "; then at 612 s: turn rate 2.9 °/s (taxi?)".
+        seen: String,
     },
     #[error("no {end} rest window: the {which} {still_s:.0} s look still but read |ω̄| = {rate_deg_h:.2} °/h and |f̄| = {force_m_s2:.4} m/s², not the Earth rate {earth_deg_h:.2} °/h and gravity {g_m_s2:.4} m/s² (moving steadily?)", which = if *end == End::Initial { "first" } else { "last" })]
     NotAtRest {
@@ -110,11 +127,103 @@ pub enum RestError {
     TooShortLog { duration_s: f64 },
 }
 
-/// Spread statistics of one block.
+/// Statistics of one block (as rates).
 struct Block {
     from: usize,
     to: usize,
     spread: [f64; 6],
+    mean: [f64; 6],
+}
+
+impl Block {
+    fn turn_rate(&self) -> f64 {
+        (self.mean[0].powi(2) + self.mean[1].powi(2) + self.mean[2].powi(2)).sqrt()
+    }
+    fn force_change(&self, reference: &[f64; 3]) -> f64 {
+        ((self.mean[3] - reference[0]).powi(2)
+            + (self.mean[4] - reference[1]).powi(2)
+            + (self.mean[5] - reference[2]).powi(2))
+        .sqrt()
+    }
+}
+
+/// How one block reads against the end's reference force.
+#[derive(Clone, Copy, PartialEq)]
+enum Reading {
+    Still,
+    Disturbed,
+    Moving,
+}
+
+fn classify(b: &Block, reference: &[f64; 3], opts: &RestOptions) -> Reading {
+    let (w, f) = (b.turn_rate(), b.force_change(reference));
+    if w > opts.motion_factor * opts.turn_limit_rad_s
+        || f > opts.motion_factor * opts.force_limit_m_s2
+    {
+        Reading::Moving
+    } else if w > opts.turn_limit_rad_s || f > opts.force_limit_m_s2 {
+        Reading::Disturbed
+    } else {
+        Reading::Still
+    }
+}
+
+/// The end's reference force: the median block mean of the outermost 10 blocks, per axis.
+fn reference_force(blocks: &[&Block]) -> [f64; 3] {
+    std::array::from_fn(|i| {
+        let mut v: Vec<f64> = blocks.iter().take(10).map(|b| b.mean[3 + i]).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    })
+}
+
+/// The longest still run among the blocks before the first clear motion, in the order
+/// given (outermost first): `(first, count)` indices into that order, and what ended the
+/// stillness nearest the end.
+fn longest_still_run(readings: &[Reading]) -> (usize, usize) {
+    let limit = readings
+        .iter()
+        .position(|r| *r == Reading::Moving)
+        .unwrap_or(readings.len());
+    let (mut best, mut run_start, mut len) = ((0, 0), 0, 0);
+    for (i, r) in readings[..limit].iter().enumerate() {
+        if *r == Reading::Still {
+            if len == 0 {
+                run_start = i;
+            }
+            len += 1;
+            if len > best.1 {
+                best = (run_start, len);
+            }
+        } else {
+            len = 0;
+        }
+    }
+    best
+}
+
+/// Why the stillness at one end ended: the first block after the chosen run that was not
+/// still, in words.
+fn describe_end_of_stillness(
+    b: Option<&Block>,
+    reference: &[f64; 3],
+    t0: f64,
+    t: &[f64],
+) -> String {
+    let Some(b) = b else {
+        return String::new();
+    };
+    let w = b.turn_rate().to_degrees();
+    let f = b.force_change(reference);
+    format!(
+        "; then at {:.0} s: turn rate {w:.2} °/s, specific force changed by {f:.3} m/s²{}",
+        t[b.from] - t0,
+        if w > 1.5 || f > 0.45 {
+            " (taxi?)"
+        } else {
+            " (the aircraft moved)"
+        }
+    )
 }
 
 /// Finds the initial and final rest windows.
@@ -137,42 +246,68 @@ pub fn find_rest_windows(
     };
     let blocks = block_spreads(samples, per_block, scale);
     let thresholds = thresholds(&blocks, opts);
-    let still: Vec<bool> = blocks
+    let t = &samples.t_s;
+    let tau = 1.0 / samples.rate_hz;
+    let trim = (opts.trim_s * samples.rate_hz).round() as usize;
+    let forward: Vec<&Block> = blocks.iter().collect();
+    let backward: Vec<&Block> = blocks.iter().rev().collect();
+    let (ref_initial, ref_final) = (reference_force(&forward), reference_force(&backward));
+    let read_initial: Vec<Reading> = forward
         .iter()
-        .map(|b| (0..6).all(|i| b.spread[i] <= thresholds[i]))
+        .map(|b| classify(b, &ref_initial, opts))
         .collect();
-    let lead = still.iter().take_while(|s| **s).count();
-    let tail = still.iter().rev().take_while(|s| **s).count();
-    if lead == blocks.len() {
+    let read_final: Vec<Reading> = backward
+        .iter()
+        .map(|b| classify(b, &ref_final, opts))
+        .collect();
+    if read_initial.iter().all(|r| *r == Reading::Still) {
         return Err(RestError::NeverMoves {
             duration_s: samples.duration_s(),
         });
     }
-    let t = &samples.t_s;
-    let tau = 1.0 / samples.rate_hz;
-    let trim = (opts.trim_s * samples.rate_hz).round() as usize;
-
-    // Initial: from the first sample to the last still block's end, minus the trim.
-    let (init_from, init_to) = (0, if lead == 0 { 0 } else { blocks[lead - 1].to });
-    let init_still_s = if lead == 0 {
-        0.0
+    let (i0, lead) = longest_still_run(&read_initial);
+    let (j0, tail) = longest_still_run(&read_final);
+    let lead_why = describe_end_of_stillness(
+        forward[i0 + lead..]
+            .iter()
+            .zip(&read_initial[i0 + lead..])
+            .find(|(_, r)| **r != Reading::Still)
+            .map(|(b, _)| *b),
+        &ref_initial,
+        t[0],
+        t,
+    );
+    let tail_why = describe_end_of_stillness(
+        backward[j0 + tail..]
+            .iter()
+            .zip(&read_final[j0 + tail..])
+            .find(|(_, r)| **r != Reading::Still)
+            .map(|(b, _)| *b),
+        &ref_final,
+        t[0],
+        t,
+    );
+    let span = |first: &Block, last: &Block| t[last.to] - t[first.from] + tau;
+    // Initial: blocks i0 .. i0+lead; trimmed at the inner edge, and at the outer edge when
+    // it is not the log's first sample.
+    let (init_from, init_to, init_still_s) = if lead == 0 {
+        (0, 0, 0.0)
     } else {
-        t[init_to] - t[0] + tau
+        let (a, b) = (forward[i0], forward[i0 + lead - 1]);
+        let from = if a.from == 0 { 0 } else { a.from + trim };
+        (from, b.to.saturating_sub(trim), span(a, b))
     };
-    let init_end = init_to.saturating_sub(trim);
-    // Final: from the first still block of the tail, plus the trim, to the last sample.
-    let fin_from = if tail == 0 {
-        n - 1
+    let (fin_from, fin_to, fin_still_s) = if tail == 0 {
+        (n - 1, n - 1, 0.0)
     } else {
-        blocks[blocks.len() - tail].from
+        let (a, b) = (backward[j0 + tail - 1], backward[j0]);
+        let to = if b.to == n - 1 {
+            n - 1
+        } else {
+            b.to.saturating_sub(trim)
+        };
+        ((a.from + trim).min(n - 1), to, span(a, b))
     };
-    let fin_still_s = if tail == 0 {
-        0.0
-    } else {
-        t[n - 1] - t[fin_from] + tau
-    };
-    let fin_start = (fin_from + trim).min(n - 1);
-
     let check = |end: End, from: usize, to: usize, still_s: f64| -> Result<RestWindow, RestError> {
         let len = if to > from { t[to] - t[from] } else { 0.0 };
         if lead == 0 && end == End::Initial || tail == 0 && end == End::Final || len < opts.min_s {
@@ -181,6 +316,11 @@ pub fn find_rest_windows(
                 still_s,
                 needed_s: opts.min_s + opts.trim_s,
                 trim_s: opts.trim_s,
+                seen: if end == End::Initial {
+                    lead_why.clone()
+                } else {
+                    tail_why.clone()
+                },
             });
         }
         physically_at_rest(samples, from, to, scale, earth, lat_rad, opts).map_err(
@@ -200,8 +340,8 @@ pub fn find_rest_windows(
             end_s: t[to],
         })
     };
-    let initial = check(End::Initial, init_from, init_end, init_still_s)?;
-    let last = check(End::Final, fin_start, n - 1, fin_still_s)?;
+    let initial = check(End::Initial, init_from, init_to, init_still_s)?;
+    let last = check(End::Final, fin_from, fin_to, fin_still_s)?;
     Ok(RestWindows {
         initial,
         last,
@@ -240,7 +380,13 @@ fn block_spreads(s: &Samples, per_block: usize, scale: f64) -> Vec<Block> {
             }
         }
         let spread = var.map(|v| (v / m).sqrt() * scale);
-        out.push(Block { from, to, spread });
+        let mean = mean.map(|v| v * scale);
+        out.push(Block {
+            from,
+            to,
+            spread,
+            mean,
+        });
     }
     out
 }

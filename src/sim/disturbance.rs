@@ -181,7 +181,12 @@ fn bump(s: f64) -> [f64; 3] {
 
 impl Disturbances {
     /// Realises `spec` in the parks `[0, initial_end]` and `[final_start, end]`.
-    pub fn realise(spec: &DisturbanceSpec, initial_end_s: f64, final_start_s: f64, end_s: f64) -> Self {
+    pub fn realise(
+        spec: &DisturbanceSpec,
+        initial_end_s: f64,
+        final_start_s: f64,
+        end_s: f64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5EED_D157);
         let mut out = Disturbances {
             lever_arm_m: spec.lever_arm_m,
@@ -193,7 +198,9 @@ impl Disturbances {
                 continue;
             }
             if spec.rocking_deg > 0.0 && spec.rocking_park.includes(initial) {
-                let t1 = spec.rocking_first_s.map_or(b, |f| (a - MARGIN_S + f).min(b));
+                let t1 = spec
+                    .rocking_first_s
+                    .map_or(b, |f| (a - MARGIN_S + f).min(b));
                 for axis in [Axis::Roll, Axis::Pitch] {
                     // Three incommensurate tones per axis; peak ≤ the configured angle.
                     for _ in 0..3 {
@@ -284,8 +291,16 @@ impl Disturbances {
         }
         for j in &self.jolts {
             let b = bump((t - j.t0) / JOLT_S);
-            add(Axis::Pitch, j.kick_rad[0] * b[0], j.kick_rad[0] * b[1] / JOLT_S);
-            add(Axis::Roll, j.kick_rad[1] * b[0], j.kick_rad[1] * b[1] / JOLT_S);
+            add(
+                Axis::Pitch,
+                j.kick_rad[0] * b[0],
+                j.kick_rad[0] * b[1] / JOLT_S,
+            );
+            add(
+                Axis::Roll,
+                j.kick_rad[1] * b[0],
+                j.kick_rad[1] * b[1] / JOLT_S,
+            );
         }
         out
     }
@@ -360,7 +375,8 @@ impl Recorder {
             *accel = [0.0; 3];
         }
         let jitter = if self.faults.jitter_s > 0.0 {
-            self.rng.gen_range(-self.faults.jitter_s..=self.faults.jitter_s)
+            self.rng
+                .gen_range(-self.faults.jitter_s..=self.faults.jitter_s)
         } else {
             0.0
         };

@@ -11,6 +11,7 @@ pub mod trajectory;
 
 use crate::nav::earth::EarthModel;
 use crate::nav::samples::{SampleKind, Samples};
+use disturbance::{Recorder, RecorderFaults};
 use profile::{FlightPlan, ProfileParams};
 use sensors::{PoweredSensors, SensorErrors};
 use trajectory::{Trajectory, TruthState};
@@ -123,6 +124,38 @@ pub struct SimulatedFlight {
     pub accel_bias_m_s2: [f64; 3],
     pub start_lat_deg: f64,
     pub start_lon_deg: f64,
+}
+
+/// Simulates a whole flight into memory and passes it through a recorder with `faults`
+/// (dropped samples vanish from the samples and the truth alike; see [`disturbance`]).
+pub fn simulate_recorded(config: &SimConfig, faults: &RecorderFaults) -> SimulatedFlight {
+    let mut f = simulate(config);
+    if *faults == RecorderFaults::default() {
+        return f;
+    }
+    let plan = FlightPlan::build(&config.profile);
+    let from = plan.phases.get(1).map_or(0.0, |p| p.1);
+    let to = plan.phases.last().map_or(plan.end_s, |p| p.1);
+    let mut rec = Recorder::new(*faults, config.rate_hz, from, to);
+    let mut out = Samples::with_capacity(f.samples.kind, f.samples.rate_hz, f.samples.len(), true);
+    let mut truth = Vec::with_capacity(f.truth.len());
+    let s = &f.samples;
+    for k in 0..s.len() {
+        let (mut g, mut a) = (s.gyro[k], s.accel[k]);
+        if let Some(t) = rec.record(k, s.t_s[k], &mut g, &mut a) {
+            out.t_s.push(t);
+            out.gyro.push(g);
+            out.accel.push(a);
+            out.baro_alt_m.push(s.baro_alt_m[k]);
+            if let (Some(vs), Some(v)) = (out.baro_vs_m_s.as_mut(), s.baro_vs_m_s.as_ref()) {
+                vs.push(v[k]);
+            }
+            truth.push(f.truth[k]);
+        }
+    }
+    f.samples = out;
+    f.truth = truth;
+    f
 }
 
 /// Simulates a whole flight into memory.

@@ -187,8 +187,8 @@ impl Trajectory {
     /// The attitude alone at `t` (for the lever arm's stencil).
     fn attitude_at(&self, t: f64) -> Euler {
         let plan = &self.plan;
-        let heading = plan.params.initial_heading_deg.to_radians()
-            + plan.turn_rate_rad_s.eval(t).integral;
+        let heading =
+            plan.params.initial_heading_deg.to_radians() + plan.turn_rate_rad_s.eval(t).integral;
         let (v, vz) = (plan.speed_m_s.eval(t).value, plan.v_up_m_s.eval(t).value);
         let fpa = if vz == 0.0 { 0.0 } else { vz.atan2(v) };
         let bank = (v * plan.turn_rate_rad_s.eval(t).value / G_BANK_M_S2).atan();
