@@ -96,11 +96,13 @@ bad = [r[:] for r in short]; bad[10][0], bad[11][0] = bad[11][0], bad[10][0]
 case("rows-swapped.csv", csv(header(), bad), CSV, 400, "log-time", note="rows 11 and 12 swapped (seen as a gap)")
 bad = [r[:] for r in short]; bad[11][0] = bad[10][0]
 case("time-repeated.csv", csv(header(), bad), CSV, 400, "log-time", note="the same t twice")
-bad = short[:25] + short[27:]
-case("gap.csv", csv(header(), bad), CSV, 400, "log-time", note="two samples missing")
+bad = short[:20] + short[36:]
+case("gap.csv", csv(header(), bad), CSV, 400, "log-time", note="16 samples (1.6 s) missing: longer than the 1 s bridged")
+bad = short[:2] + short[4:]
+case("gap-at-start.csv", csv(header(), bad), CSV, 400, "log-time", note="a gap 2 samples after the start: too few neighbours to bridge it")
 case("wrong-rate.csv", csv(header(sample_rate_hz="100"), short), CSV, 400, "log-time", note="header says 100 Hz, samples are 10 Hz")
-bad = [r[:] for r in short]; bad[5][0] += 1e-3
-case("time-off-grid.csv", csv(header(), bad), CSV, 400, "log-time", note="t 1 ms off the grid")
+bad = [r[:] for r in short]; bad[5][0] += 3e-3
+case("time-off-grid.csv", csv(header(), bad), CSV, 400, "log-time", note="t 3 ms off the grid (jitter tolerance: 1 % of the period)")
 case("line-10mb.csv.gz", gz(header().encode() + b"t_s," + b"x" * (10 << 20) + b"\n"), GZ, 400, "log-line-too-long", note="a 10 MB column row (cap 64 KiB)")
 good_gz = gz(ok)
 case("truncated.csv.gz", good_gz[: len(good_gz) // 2], GZ, 400, "log-compression", note="gzip cut in half")
@@ -118,6 +120,10 @@ case("binary-nan.rlog", rlog(header(), bad), BIN, 400, "log-value", note="NaN in
 # Logs that parse but that the method cannot use: accepted (202), the flight ends rejected.
 case("no-final-rest.csv.gz", gz(csv(header(), rows(6000, lambda t: t >= 300.0))), GZ, 202, "", "rejected", "no-final-rest-window", note="still 300 s, then moving to the end")
 case("short-initial-rest.csv.gz", gz(csv(header(started_at="2026-09-02T06:00:00Z"), rows(6000, lambda t: 30.0 <= t < 300.0))), GZ, 202, "", "rejected", "no-initial-rest-window", note="still 30 s only at the start")
+zeroed = rows(6000, lambda t: 200.0 <= t < 400.0)
+for r in zeroed[3000:3005]:
+    r[1:7] = [0.0] * 6
+case("zero-filled.csv.gz", gz(csv(header(started_at="2026-09-04T06:00:00Z"), zeroed)), GZ, 202, "", "rejected", "zero-filled-samples", note="0.5 s in flight read zero on all six IMU channels (a recorder's filled dropout)")
 case("never-moves.csv.gz", gz(csv(header(started_at="2026-09-03T06:00:00Z"), rows(6000))), GZ, 202, "", "rejected", "never-moves", note="parked for 600 s, never flies")
 
 with open(OUT / "cases.tsv", "w") as f:

@@ -78,6 +78,29 @@ pub struct BiasSetJson {
     pub accel_bias_ug: Xyz,
 }
 
+/// Gaps the recorder left in the log, bridged by interpolation (none inside a rest window).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RecorderGapsJson {
+    pub gaps: usize,
+    pub longest_s: f64,
+    pub bridged_samples: usize,
+}
+
+/// The fine alignment's zero-displacement residual in one park: χ² over its measurements.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ParkResidualJson {
+    pub chi2: f64,
+    pub measurements: usize,
+}
+
+/// Both parks' residuals (a park where the IMU travelled fails its χ² test: `suspect`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ParkConsistencyJson {
+    pub initial: ParkResidualJson,
+    #[serde(rename = "final")]
+    pub last: ParkResidualJson,
+}
+
 /// Noise levels the covariance was computed with.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct NoiseJson {
@@ -118,6 +141,11 @@ pub struct EstimateJson {
     pub prior: BiasSetJson,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseJson>,
+    /// Absent in estimates stored before recorder gaps were bridged: none.
+    #[serde(default)]
+    pub recorder_gaps: RecorderGapsJson,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub park_consistency: Option<ParkConsistencyJson>,
 }
 
 impl EstimateJson {
@@ -216,6 +244,25 @@ impl EstimateJson {
                 accel_bias_ug: Xyz::from(prior.accel_m_s2.map(|v| v / MICRO_G)),
             },
             noise,
+            recorder_gaps: RecorderGapsJson {
+                gaps: e.gaps.len(),
+                longest_s: e
+                    .gaps
+                    .iter()
+                    .map(|g| g.duration_s(header.sample_rate_hz))
+                    .fold(0.0, f64::max),
+                bridged_samples: e.gaps.iter().map(|g| g.missing).sum(),
+            },
+            park_consistency: e.park_chi2.map(|[i, f]| ParkConsistencyJson {
+                initial: ParkResidualJson {
+                    chi2: i.0,
+                    measurements: i.1,
+                },
+                last: ParkResidualJson {
+                    chi2: f.0,
+                    measurements: f.1,
+                },
+            }),
         }
     }
 }

@@ -526,6 +526,7 @@ fn a_decompression_bomb_stops_at_the_decoded_size_cap() {
         zst.as_slice(),
         ReadOptions {
             max_decoded_bytes: 1 << 20,
+            ..Default::default()
         },
     )
     .unwrap_err();

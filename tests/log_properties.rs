@@ -44,6 +44,7 @@ fn parse(bytes: Vec<u8>) -> Result<recal::log::FlightLog, LogError> {
             std::io::Cursor::new(bytes),
             ReadOptions {
                 max_decoded_bytes: 1 << 20,
+                ..Default::default()
             },
         );
         let _ = tx.send(r);

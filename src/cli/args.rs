@@ -82,3 +82,18 @@ mod tests {
         assert_eq!(repeatability("intermediate").unwrap(), (0.05, 200.0));
     }
 }
+
+/// `A,B`: two comma-separated finite numbers (a band, or a start and a length).
+pub fn pair(s: &str) -> Result<(f64, f64), String> {
+    let parts: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<Vec<f64>>>()
+        .ok_or_else(|| format!("expected two comma-separated numbers A,B, found `{s}`"))?;
+    match parts[..] {
+        [a, b] => Ok((a, b)),
+        _ => Err(format!(
+            "expected two comma-separated numbers A,B, found `{s}`"
+        )),
+    }
+}

@@ -192,6 +192,21 @@ fn print_table(o: &mut impl Write, e: &EstimateJson) -> std::io::Result<()> {
         "rest windows [s]              initial {:.1}–{:.1}, final {:.1}–{:.1}",
         r.initial[0], r.initial[1], r.last[0], r.last[1]
     )?;
+    let g = &e.recorder_gaps;
+    if g.gaps > 0 {
+        writeln!(
+            o,
+            "recorder gaps                 {} bridged ({} samples, longest {:.3} s; σ includes them)",
+            g.gaps, g.bridged_samples, g.longest_s
+        )?;
+    }
+    if let Some(p) = &e.park_consistency {
+        writeln!(
+            o,
+            "park residual χ²              initial {:.0} / {}, final {:.0} / {}",
+            p.initial.chi2, p.initial.measurements, p.last.chi2, p.last.measurements
+        )?;
+    }
     writeln!(
         o,
         "quality                       {}{}",

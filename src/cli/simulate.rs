@@ -9,6 +9,7 @@ use crate::log::{LogFormat, LogHeader, LogWriter, Row};
 use crate::nav::earth::EarthModel;
 use crate::nav::samples::SampleKind;
 use crate::nav::units::{m_s2_to_ug, rad_s_to_deg_h};
+use crate::sim::disturbance::{Axis, DisturbanceSpec, Park, Recorder, RecorderFaults};
 use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, Simulator};
@@ -76,6 +77,54 @@ pub struct SimulateArgs {
     /// IMU rate [Hz].
     #[arg(long, default_value_t = 100.0)]
     rate_hz: f64,
+    /// Wind rocking in roll and pitch while parked: peak angle [deg].
+    #[arg(long, default_value_t = 0.0)]
+    rock_deg: f64,
+    /// Rocking frequency band LOW,HIGH [Hz].
+    #[arg(long, value_parser = args::pair, default_value = "0.3,1")]
+    rock_hz: (f64, f64),
+    /// Which park rocks: initial, final or both.
+    #[arg(long, default_value = "both")]
+    rock_park: Park,
+    /// Rock only during the first this many seconds of each park.
+    #[arg(long)]
+    rock_first_s: Option<f64>,
+    /// Jolts (baggage, doors) per park.
+    #[arg(long, default_value_t = 0)]
+    jolts: usize,
+    /// Peak acceleration of a jolt [g].
+    #[arg(long, default_value_t = 0.01)]
+    jolt_g: f64,
+    /// Which park is jolted: initial, final or both.
+    #[arg(long, default_value = "both")]
+    jolt_park: Park,
+    /// Slow settling while parked (deplaning, fuel) [deg].
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    settle_deg: f64,
+    /// Duration of the settling [s].
+    #[arg(long, default_value_t = 120.0)]
+    settle_s: f64,
+    /// Axis of the settling: pitch or roll.
+    #[arg(long, default_value = "pitch")]
+    settle_axis: Axis,
+    /// Which park settles: initial, final or both.
+    #[arg(long, default_value = "final")]
+    settle_park: Park,
+    /// Height of the IMU above the rocking axis [m].
+    #[arg(long, default_value_t = 3.0)]
+    lever_arm_m: f64,
+    /// Recorder: single samples dropped at random in flight.
+    #[arg(long, default_value_t = 0)]
+    drop_samples: usize,
+    /// Recorder: a dropout in flight, START,LENGTH [s].
+    #[arg(long, value_parser = args::pair)]
+    dropout_s: Option<(f64, f64)>,
+    /// Recorder: a zero-filled block in flight, START,LENGTH [s].
+    #[arg(long, value_parser = args::pair)]
+    zero_block_s: Option<(f64, f64)>,
+    /// Recorder: timestamp jitter, uniform in ± this [µs].
+    #[arg(long, default_value_t = 0.0)]
+    jitter_us: f64,
     /// Log to write: .csv, .rlog, optionally .gz or .zst.
     #[arg(short = 'o', long = "out")]
     out: PathBuf,
@@ -94,6 +143,21 @@ fn config(a: &SimulateArgs) -> Result<SimConfig> {
     if let Some(p) = a.park_end_s {
         profile.park_end_s = p;
     }
+    profile.disturbances = DisturbanceSpec {
+        rocking_deg: a.rock_deg,
+        rocking_band_hz: a.rock_hz,
+        rocking_park: a.rock_park,
+        rocking_first_s: a.rock_first_s,
+        jolts: a.jolts,
+        jolt_g: a.jolt_g,
+        jolt_park: a.jolt_park,
+        settling_deg: a.settle_deg,
+        settling_s: a.settle_s,
+        settling_axis: a.settle_axis,
+        settling_park: a.settle_park,
+        lever_arm_m: a.lever_arm_m,
+        seed: a.seed,
+    };
     let mut bias = match &a.sensors {
         Some(name) => BiasSet::named(name).with_context(|| {
             format!("unknown sensor set `{name}`; known: table1:1..2, table2:1..11")
@@ -186,10 +250,27 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
         }
         None => None,
     };
+    let faults = RecorderFaults {
+        dropped_samples: a.drop_samples,
+        dropout: a.dropout_s,
+        zero_block: a.zero_block_s,
+        jitter_s: a.jitter_us * 1e-6,
+        seed: a.seed,
+    };
+    let plan = &sim.trajectory.plan;
+    let mut recorder = Recorder::new(
+        faults,
+        cfg.rate_hz,
+        plan.phases.get(1).map_or(0.0, |p| p.1),
+        plan.phases.last().map_or(plan.end_s, |p| p.1),
+    );
     let pb = progress::bar(n as u64, "simulating");
-    for (k, s) in sim.enumerate() {
+    for (k, mut s) in sim.enumerate() {
+        let Some(t_s) = recorder.record(k, s.truth.t_s, &mut s.gyro, &mut s.accel) else {
+            continue;
+        };
         log.write_row(&Row {
-            t_s: s.truth.t_s,
+            t_s,
             gyro: s.gyro,
             accel: s.accel,
             baro_alt_m: s.baro_alt_m,

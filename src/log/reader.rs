@@ -18,12 +18,20 @@ pub const TIME_TOLERANCE_S: f64 = 1e-6;
 pub struct ReadOptions {
     /// Cap on the decoded (decompressed) size in bytes.
     pub max_decoded_bytes: u64,
+    /// Gaps up to this long are passed on for the core to bridge ([`crate::nav::recorder`]);
+    /// longer ones are refused here, naming the line or record [s].
+    pub max_gap_s: f64,
+    /// Timestamp jitter accepted, as a fraction of the sample period.
+    pub jitter_fraction: f64,
 }
 
 impl Default for ReadOptions {
     fn default() -> Self {
+        let r = crate::nav::recorder::RecorderOptions::default();
         Self {
             max_decoded_bytes: u64::MAX,
+            max_gap_s: r.max_gap_s,
+            jitter_fraction: r.jitter_fraction,
         }
     }
 }
@@ -112,7 +120,7 @@ impl<'a> LogReader<'a> {
             let (h, c) = read_text_header(&mut lines, compression)?;
             (h, c, Body::Text(lines))
         };
-        let clock = Clock::new(header.sample_rate_hz);
+        let clock = Clock::new(header.sample_rate_hz, &options);
         Ok(Self {
             header,
             columns,
@@ -336,21 +344,31 @@ fn parse_number(field: &str) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-/// Checks `t_k` against the sample grid `t_0 + k/rate`.
+/// Checks `t_k` against the sample grid `t_0 + m/rate`: within the jitter tolerance of a
+/// slot after the previous one; a skipped slot is a gap, passed on when it is short and has
+/// at least [`crate::nav::recorder::BRIDGE_NEIGHBOURS`] samples since the start or the last gap
+/// (what a bridge needs), refused otherwise.
 pub(super) struct Clock {
     rate_hz: f64,
     t0: f64,
+    /// The next expected slot, and the samples read since the last gap.
     k: u64,
+    since_gap: u64,
     prev: f64,
+    tolerance_s: f64,
+    max_missing: u64,
 }
 
 impl Clock {
-    fn new(rate_hz: f64) -> Self {
+    fn new(rate_hz: f64, options: &ReadOptions) -> Self {
         Self {
             rate_hz,
             t0: f64::NAN,
             k: 0,
+            since_gap: 0,
             prev: f64::NAN,
+            tolerance_s: (options.jitter_fraction / rate_hz).max(TIME_TOLERANCE_S),
+            max_missing: (options.max_gap_s * rate_hz + 1e-9).floor().max(0.0) as u64,
         }
     }
 
@@ -359,36 +377,50 @@ impl Clock {
             self.t0 = t;
             self.prev = t;
             self.k = 1;
+            self.since_gap = 1;
             return Ok(());
         }
+        let err = |msg: String| LogError {
+            kind: LogErrorKind::Time,
+            location: at.clone(),
+            column: Some("t_s".into()),
+            message: msg,
+        };
         let expected = self.t0 + self.k as f64 / self.rate_hz;
-        if (t - expected).abs() > TIME_TOLERANCE_S {
-            let err = |msg: String| LogError {
-                kind: LogErrorKind::Time,
-                location: at.clone(),
-                column: Some("t_s".into()),
-                message: msg,
-            };
-            if t <= self.prev {
-                return Err(err(format!(
-                    "time goes backwards or repeats: t_s = {t} after {}",
-                    self.prev
-                )));
-            }
-            let m = ((t - self.t0) * self.rate_hz).round();
-            if m > self.k as f64 && (t - (self.t0 + m / self.rate_hz)).abs() <= TIME_TOLERANCE_S {
-                let missing = m as u64 - self.k;
-                return Err(err(format!(
-                    "gap: {missing} sample(s) missing before this one (expected t_s = {expected}, found {t})"
-                )));
-            }
+        if t <= self.prev {
             return Err(err(format!(
-                "expected t_s = {expected} (t_0 + k/sample_rate_hz within {TIME_TOLERANCE_S} s at {} Hz), found {t}",
-                self.rate_hz
+                "time goes backwards or repeats: t_s = {t} after {}",
+                self.prev
             )));
         }
+        let m = ((t - self.t0) * self.rate_hz).round();
+        let on_grid = (t - (self.t0 + m / self.rate_hz)).abs() <= self.tolerance_s;
+        if !on_grid || m < self.k as f64 {
+            return Err(err(format!(
+                "expected t_s = {expected} (t_0 + k/sample_rate_hz within {:.1e} s at {} Hz), found {t}",
+                self.tolerance_s, self.rate_hz
+            )));
+        }
+        let missing = m as u64 - self.k;
+        if missing > 0 {
+            let need = crate::nav::recorder::BRIDGE_NEIGHBOURS as u64;
+            if missing > self.max_missing {
+                return Err(err(format!(
+                    "gap: {missing} sample(s) missing before this one (expected t_s = {expected}, found {t}): longer than the {:.3} s bridged",
+                    self.max_missing as f64 / self.rate_hz
+                )));
+            }
+            if self.since_gap < need {
+                return Err(err(format!(
+                    "gap: {missing} sample(s) missing before this one (expected t_s = {expected}, found {t}), only {} sample(s) after the start or the previous gap ({need} needed to bridge it; is sample_rate_hz right?)",
+                    self.since_gap
+                )));
+            }
+            self.since_gap = 0;
+        }
         self.prev = t;
-        self.k += 1;
+        self.k = m as u64 + 1;
+        self.since_gap += 1;
         Ok(())
     }
 }

@@ -15,6 +15,7 @@ use super::equations::{HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
 use super::frames::Vector;
 use super::inputs::{Correction, InputSource};
 use super::park_filter::{ParkFilter, ParkFilterConfig, ParkSolution};
+use super::recorder::{Gap, RecorderError, RecorderOptions, regularise};
 use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
 use super::samples::Samples;
 use super::sins::{self, Start};
@@ -100,6 +101,7 @@ pub struct CalibrationOptions {
     /// Sensor noise densities for the covariance; `None`: no covariance.
     pub noise: Option<NoiseDensities>,
     pub rest: RestOptions,
+    pub recorder: RecorderOptions,
     /// Refuse when the scaled condition number of M exceeds this (method.md §7).
     pub max_condition: f64,
     /// Flag as suspect above this condition number.
@@ -123,6 +125,7 @@ impl Default for CalibrationOptions {
             scheme: None,
             noise: None,
             rest: RestOptions::default(),
+            recorder: RecorderOptions::default(),
             max_condition: 100.0,
             warn_condition: 30.0,
             max_iterations: 10,
@@ -138,6 +141,16 @@ impl Default for CalibrationOptions {
 /// Why a flight cannot be calibrated.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum CalibrationError {
+    #[error(transparent)]
+    Recorder(#[from] RecorderError),
+    #[error(
+        "a gap of {missing} samples at t = {t_s} s lies inside the {end} rest window: the alignment uses no invented samples"
+    )]
+    GapInRest {
+        end: &'static str,
+        t_s: f64,
+        missing: usize,
+    },
     #[error(transparent)]
     Rest(#[from] RestError),
     #[error(transparent)]
@@ -197,6 +210,11 @@ pub struct Estimate {
     /// Covariance of the final position error, north/east [m²].
     pub final_position_covariance_m2: Option<SMatrix<f64, 2, 2>>,
     pub quality: Quality,
+    /// Gaps the recorder left that were bridged (none inside a rest window).
+    pub gaps: Vec<Gap>,
+    /// The fine alignment's weighted residual per park (initial, final) and its degrees of
+    /// freedom (iterated variant).
+    pub park_chi2: Option<[(f64, usize); 2]>,
     /// The last linearisation's F, D_end and M (for reports and experiments).
     pub transition: Transition,
 }
@@ -245,14 +263,31 @@ pub fn calibrate(
     flight: &Flight<'_>,
     opts: &CalibrationOptions,
 ) -> Result<Estimate, CalibrationError> {
+    let (samples, gaps) = regularise(flight.samples, &opts.recorder)?;
+    let flight = &Flight {
+        samples: &samples,
+        ..*flight
+    };
     let windows = find_rest_windows(
         flight.samples,
         flight.earth,
         flight.initial_lat_rad,
         &opts.rest,
     )?;
+    for g in &gaps {
+        for (end, w) in [("initial", windows.initial), ("final", windows.last)] {
+            // A park is where the alignment happens: nothing there may be invented.
+            if g.first <= w.end && g.first + g.missing > w.start {
+                return Err(CalibrationError::GapInRest {
+                    end,
+                    t_s: flight.samples.t_s[g.first],
+                    missing: g.missing,
+                });
+            }
+        }
+    }
     if opts.variant == Variant::Iterated {
-        return calibrate_filtered(flight, windows, opts);
+        return calibrate_filtered(flight, windows, &gaps, opts);
     }
     // The paper variant (method.md §10): one linearisation at the a-priori set.
     let scheme = opts.scheme.unwrap_or(Scheme::Euler);
@@ -294,6 +329,8 @@ pub fn calibrate(
             converged,
             steps,
             rest: windows,
+            gaps: gaps.to_vec(),
+            park_chi2: None,
             covariance,
             position_covariance_rad2,
             transition: pass.f,
@@ -318,6 +355,7 @@ const ATTITUDE_TOLERANCE_RAD: f64 = 1e-7;
 fn calibrate_filtered(
     flight: &Flight<'_>,
     windows: RestWindows,
+    gaps: &[Gap],
     opts: &CalibrationOptions,
 ) -> Result<Estimate, CalibrationError> {
     let step_samples = match opts.scheme {
@@ -349,6 +387,7 @@ fn calibrate_filtered(
             &correction(&eps, prior_y_accel),
             attitude,
             step_samples,
+            gaps,
             opts,
         )?;
         if sins_prior_final.is_none() {
@@ -404,6 +443,10 @@ fn calibrate_filtered(
             converged,
             steps,
             rest: windows,
+            gaps: gaps.to_vec(),
+            park_chi2: Some(std::array::from_fn(|i| {
+                (pass.solution.chi2[i], pass.solution.dof[i])
+            })),
             covariance,
             position_covariance_rad2,
             transition: pass.f,
@@ -419,6 +462,7 @@ fn filtered_pass(
     corr: &Correction,
     attitude: Euler,
     step_samples: usize,
+    gaps: &[Gap],
     opts: &CalibrationOptions,
 ) -> Result<FilteredPass, CalibrationError> {
     let src = InputSource::new(flight.samples, corr, opts.baro_smoothing_s);
@@ -436,8 +480,13 @@ fn filtered_pass(
         sigma_position_m: opts.park_sigma_position_m,
         noise: opts.noise.unwrap_or(WEIGHTING_NOISE),
     };
+    let bridged: Vec<(usize, usize, [f64; 2])> = gaps
+        .iter()
+        .map(|g| (g.first, g.missing, g.error_bound))
+        .collect();
     let tau = flight.samples.period_s();
-    let mut filter = ParkFilter::new(&flight.earth, cfg, tau, w0.start, last);
+    let mut filter =
+        ParkFilter::new(&flight.earth, cfg, tau, w0.start, last).with_bridged_gaps(&bridged);
     let start = Start {
         index: w0.start,
         lat_rad: flight.initial_lat_rad,
@@ -495,6 +544,8 @@ struct Solved {
     converged: bool,
     steps: Vec<Step>,
     rest: RestWindows,
+    gaps: Vec<Gap>,
+    park_chi2: Option<[(f64, usize); 2]>,
     covariance: Option<Matrix5>,
     /// Final position error covariance (δφ, δλ) [rad²].
     position_covariance_rad2: Option<SMatrix<f64, 2, 2>>,
@@ -526,6 +577,18 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
             s.condition, opts.warn_condition
         ));
     }
+    for (end, (chi2, dof)) in ["initial", "final"]
+        .iter()
+        .zip(s.park_chi2.iter().flatten())
+    {
+        // One-sided 0.1 % bound of χ² by its normal approximation.
+        let bound = *dof as f64 + 3.09 * (2.0 * *dof as f64).sqrt();
+        if *chi2 > bound {
+            reasons.push(format!(
+                "the {end} park is not a park: its zero-displacement residual χ² = {chi2:.0} over {dof} measurements exceeds {bound:.0} (the IMU travelled while parked?)"
+            ));
+        }
+    }
     let quality = Quality {
         verdict: if reasons.is_empty() {
             Verdict::Accepted
@@ -551,6 +614,8 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
         covariance: s.covariance,
         final_position_covariance_m2: s.position_covariance_rad2.map(|p| j * p * j),
         quality,
+        gaps: s.gaps,
+        park_chi2: s.park_chi2,
         transition: s.transition,
     }
 }

@@ -35,7 +35,7 @@
 
 use super::earth::Earth;
 use super::equations::{HEADING, LAT, LON, State};
-use super::error_model::{Jacobians, jacobians};
+use super::error_model::{InputJacobian, Jacobians, jacobians};
 use super::inputs::Inputs;
 use super::transition::{DiscreteStep, NoiseDensities, euler_discrete, rk4_discrete};
 use super::units::{DEG_PER_H, MICRO_G};
@@ -125,6 +125,8 @@ pub struct ParkFilter<'e, E: Earth> {
     pending: Vec<Jacobians>,
     /// The sample the filter's state refers to.
     at: usize,
+    /// Bridged gaps: `(first sample, count, interpolation error bound gyro/accel)`.
+    bridged: Vec<(usize, usize, [f64; 2])>,
 }
 
 impl<'e, E: Earth> ParkFilter<'e, E> {
@@ -165,7 +167,31 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             clone: None,
             pending: Vec::with_capacity(3),
             at: start,
+            bridged: Vec::new(),
         }
+    }
+
+    /// Interpolated samples carry an unknown error up to their bound: over a bridge of
+    /// duration T it acts as a constant rate error e, `Δx = G e T`, added as process noise
+    /// `G diag(bound²) Gᵀ T²` in the step that covers it.
+    pub fn with_bridged_gaps(mut self, gaps: &[(usize, usize, [f64; 2])]) -> Self {
+        self.bridged = gaps.to_vec();
+        self
+    }
+
+    fn bridge_noise(&self, g: &InputJacobian, samples: usize) -> SMatrix<f64, 7, 7> {
+        let mut q = SMatrix::<f64, 7, 7>::zeros();
+        let (a, b) = (self.at, self.at + samples);
+        for &(first, count, bound) in &self.bridged {
+            let overlap = (first + count).min(b).saturating_sub(first.max(a));
+            if overlap == 0 {
+                continue;
+            }
+            let t = overlap as f64 * self.tau;
+            let d = SVector::<f64, 6>::from_fn(|i, _| bound[i / 3].powi(2));
+            q += g * SMatrix::<f64, 6, 6>::from_diagonal(&d) * g.transpose() * (t * t);
+        }
+        q
     }
 
     /// Feeds sample `k` (in order, from `start` to `last`) with the SINS state and inputs.
@@ -181,7 +207,8 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             if self.pending.len() == 3 {
                 let (j0, jm, j1) = (self.pending[0], self.pending[1], self.pending[2]);
                 let d = rk4_discrete(&j0, &jm, &j1, self.tau * step as f64);
-                let qd = d.process_noise(&j0, &jm, &j1, &self.q);
+                let qd = d.process_noise(&j0, &jm, &j1, &self.q)
+                    + d.phi * self.bridge_noise(&jm.g, step) * d.phi.transpose();
                 self.propagate(&d, &qd, step);
                 self.pending.clear();
                 self.pending.push(j1);
@@ -194,7 +221,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
         if tail && k < self.last {
             let j = here.unwrap_or_else(|| jacobians(self.earth, x, inputs));
             let d = euler_discrete(&j, self.tau);
-            let qd = j.g * self.q * j.g.transpose() * self.tau;
+            let qd = j.g * self.q * j.g.transpose() * self.tau + self.bridge_noise(&j.g, 1);
             self.propagate(&d, &qd, 1);
         }
     }

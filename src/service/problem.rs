@@ -196,6 +196,15 @@ pub fn calibration_problem_slug(e: &crate::nav::estimator::CalibrationError) -> 
         C::Rest(RestError::NeverMoves { .. }) => "never-moves",
         C::Rest(RestError::TooShortLog { .. }) => "log-too-short",
         C::Align(_) => "alignment-impossible",
+        C::Recorder(crate::nav::recorder::RecorderError::ZeroFilled { .. }) => {
+            "zero-filled-samples"
+        }
+        C::Recorder(crate::nav::recorder::RecorderError::Stuck { .. }) => "stuck-sensor",
+        C::Recorder(crate::nav::recorder::RecorderError::OutOfRange { .. }) => {
+            "sensor-out-of-range"
+        }
+        C::Recorder(_) => "recorder-gap",
+        C::GapInRest { .. } => "gap-in-rest-window",
         C::Singular { .. } => "singular-closing-system",
         C::IllConditioned { .. } => "ill-conditioned",
     }

@@ -133,6 +133,7 @@ fn parse_stream(
         tee,
         ReadOptions {
             max_decoded_bytes: max_decoded,
+            ..Default::default()
         },
     )?;
     let header = log.header().clone();

@@ -96,6 +96,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
             std::io::BufReader::with_capacity(1 << 20, file),
             ReadOptions {
                 max_decoded_bytes: max_decoded,
+                ..Default::default()
             },
         ) {
             Ok(l) => l,

@@ -48,6 +48,17 @@ pub enum Axis {
     Roll,
 }
 
+impl std::str::FromStr for Axis {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "pitch" => Ok(Axis::Pitch),
+            "roll" => Ok(Axis::Roll),
+            o => Err(format!("unknown axis `{o}`, expected pitch or roll")),
+        }
+    }
+}
+
 /// What to add to the parks; every field is off by default.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DisturbanceSpec {

@@ -1,0 +1,434 @@
+//! What recorders do to a log, checked before anything is estimated (docs/robust-alignment.md
+//! §4): timestamps on the nominal grid within a jitter tolerance, short gaps bridged by a
+//! least-squares cubic through the neighbouring samples where their fit bounds the
+//! interpolation error (not through a roll-in), and outputs that no working IMU produces —
+//! all six channels zero, a channel stuck at bit-identical values while the log's noise floor
+//! is above zero, values beyond the sensor's range — refused with the samples named.
+//!
+//! Samples are indexed from 0 (the first data row); `t_s` is relative to the log's clock.
+
+use super::samples::{SampleKind, Samples};
+use std::borrow::Cow;
+
+/// Tolerances; every value configurable.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecorderOptions {
+    /// Longest gap bridged [s].
+    pub max_gap_s: f64,
+    /// Timestamp jitter accepted, as a fraction of the sample period.
+    pub jitter_fraction: f64,
+    /// A channel repeating bit-identical values this many samples in a row is stuck.
+    pub stuck_samples: usize,
+    /// Sensor ranges: |ω| [rad/s], |f| [m/s²] per axis.
+    pub gyro_range_rad_s: f64,
+    pub accel_range_m_s2: f64,
+    /// Largest interpolation error bound accepted for a bridge, as rates [rad/s], [m/s²].
+    pub max_bridge_error: [f64; 2],
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        Self {
+            max_gap_s: 1.0,
+            jitter_fraction: 0.01,
+            stuck_samples: 50,
+            gyro_range_rad_s: 400f64.to_radians(),
+            accel_range_m_s2: 20.0 * 9.80665,
+            max_bridge_error: [1e-3, 0.05],
+        }
+    }
+}
+
+/// One bridged gap: samples `first..first + missing` of the regular grid were interpolated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gap {
+    pub first: usize,
+    pub missing: usize,
+    /// Bound of the interpolation error, as rates: gyro [rad/s], accel [m/s²].
+    pub error_bound: [f64; 2],
+}
+
+impl Gap {
+    pub fn duration_s(&self, rate_hz: f64) -> f64 {
+        self.missing as f64 / rate_hz
+    }
+}
+
+/// Why a log's samples cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RecorderError {
+    #[error(
+        "sample {index} (t = {t_s} s) is off the {rate_hz} Hz grid by {off_s:.2e} s, more than the jitter tolerance {tolerance_s:.2e} s"
+    )]
+    OffGrid {
+        index: usize,
+        t_s: f64,
+        rate_hz: f64,
+        off_s: f64,
+        tolerance_s: f64,
+    },
+    #[error("time goes backwards or repeats at sample {index} (t = {t_s} s)")]
+    Backwards { index: usize, t_s: f64 },
+    #[error(
+        "gap of {missing} samples ({duration_s:.3} s) before sample {index} (t = {t_s} s): longer than the {max_s} s bridged"
+    )]
+    GapTooLong {
+        index: usize,
+        t_s: f64,
+        missing: usize,
+        duration_s: f64,
+        max_s: f64,
+    },
+    #[error(
+        "gap of {missing} samples before sample {index} (t = {t_s} s) cannot be bridged: {why}"
+    )]
+    Unbridgeable {
+        index: usize,
+        t_s: f64,
+        missing: usize,
+        why: String,
+    },
+    #[error(
+        "samples {first}..={last} (t = {t_first_s}–{t_last_s} s) read zero on all six IMU channels: the recorder filled a dropout"
+    )]
+    ZeroFilled {
+        first: usize,
+        last: usize,
+        t_first_s: f64,
+        t_last_s: f64,
+    },
+    #[error(
+        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s) while the log's noise floor is above zero"
+    )]
+    Stuck {
+        channel: &'static str,
+        value: f64,
+        first: usize,
+        last: usize,
+        t_first_s: f64,
+        t_last_s: f64,
+    },
+    #[error(
+        "{channel} reads {value} at sample {index} (t = {t_s} s), beyond the sensor's range {range}"
+    )]
+    OutOfRange {
+        channel: &'static str,
+        value: f64,
+        index: usize,
+        t_s: f64,
+        range: f64,
+    },
+}
+
+const CHANNELS: [&str; 6] = [
+    "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
+];
+
+/// Checks the outputs and the time grid; bridges short gaps. Returns the samples on the
+/// regular grid (borrowed when nothing was bridged) and the gaps.
+pub fn regularise<'a>(
+    s: &'a Samples,
+    opts: &RecorderOptions,
+) -> Result<(Cow<'a, Samples>, Vec<Gap>), RecorderError> {
+    check_plausible(s, opts)?;
+    let slots = grid_slots(s, opts)?;
+    let bridges: Vec<(usize, usize)> = slots
+        .windows(2)
+        .enumerate()
+        .filter(|(_, w)| w[1] - w[0] > 1)
+        .map(|(k, w)| (k + 1, (w[1] - w[0] - 1) as usize))
+        .collect();
+    if bridges.is_empty() {
+        return Ok((Cow::Borrowed(s), Vec::new()));
+    }
+    let tau = 1.0 / s.rate_hz;
+    let mut out = Samples::with_capacity(
+        s.kind,
+        s.rate_hz,
+        slots.last().map_or(0, |m| *m as usize + 1),
+        s.baro_vs_m_s.is_some(),
+    );
+    let mut gaps = Vec::new();
+    let mut next = 0;
+    for &(index, missing) in &bridges {
+        copy_range(s, &mut out, next, index);
+        let t_s = s.t_s[index];
+        if missing as f64 * tau > opts.max_gap_s + 0.5 * tau {
+            return Err(RecorderError::GapTooLong {
+                index,
+                t_s,
+                missing,
+                duration_s: missing as f64 * tau,
+                max_s: opts.max_gap_s,
+            });
+        }
+        let gap = bridge(s, &slots, index, missing, opts, &mut out).map_err(|why| {
+            RecorderError::Unbridgeable {
+                index,
+                t_s,
+                missing,
+                why,
+            }
+        })?;
+        gaps.push(gap);
+        next = index;
+    }
+    copy_range(s, &mut out, next, s.len());
+    Ok((Cow::Owned(out), gaps))
+}
+
+/// Grid slot of every sample: `round((t − t₀)/τ)`, within the jitter tolerance, increasing.
+fn grid_slots(s: &Samples, opts: &RecorderOptions) -> Result<Vec<i64>, RecorderError> {
+    let tau = 1.0 / s.rate_hz;
+    let tolerance_s = (opts.jitter_fraction * tau).max(1e-9);
+    let t0 = s.t_s.first().copied().unwrap_or(0.0);
+    let mut slots = Vec::with_capacity(s.len());
+    let mut prev = -1i64;
+    for (index, &t_s) in s.t_s.iter().enumerate() {
+        let m = ((t_s - t0) * s.rate_hz).round() as i64;
+        let off_s = t_s - (t0 + m as f64 * tau);
+        if m <= prev {
+            return Err(RecorderError::Backwards { index, t_s });
+        }
+        if off_s.abs() > tolerance_s {
+            return Err(RecorderError::OffGrid {
+                index,
+                t_s,
+                rate_hz: s.rate_hz,
+                off_s,
+                tolerance_s,
+            });
+        }
+        slots.push(m);
+        prev = m;
+    }
+    Ok(slots)
+}
+
+fn copy_range(s: &Samples, out: &mut Samples, from: usize, to: usize) {
+    let t0 = s.t_s.first().copied().unwrap_or(0.0);
+    for k in from..to {
+        // On the nominal grid: the jitter is the recorder's, not the IMU's.
+        let slot = ((s.t_s[k] - t0) * s.rate_hz).round();
+        out.t_s.push(t0 + slot / s.rate_hz);
+        out.gyro.push(s.gyro[k]);
+        out.accel.push(s.accel[k]);
+        out.baro_alt_m.push(s.baro_alt_m[k]);
+        if let (Some(o), Some(v)) = (out.baro_vs_m_s.as_mut(), s.baro_vs_m_s.as_ref()) {
+            o.push(v[k]);
+        }
+    }
+}
+
+/// Neighbours used on each side of a gap for the fit.
+pub const BRIDGE_NEIGHBOURS: usize = 8;
+const FIT_SIDE: usize = BRIDGE_NEIGHBOURS;
+
+/// Interpolates the `missing` samples before sample `index` by a least-squares cubic through
+/// `FIT_SIDE` samples on each side; the bound is the fit's distance from the straight line
+/// through the same samples at mid-gap plus its residual scatter, as rates.
+fn bridge(
+    s: &Samples,
+    slots: &[i64],
+    index: usize,
+    missing: usize,
+    opts: &RecorderOptions,
+    out: &mut Samples,
+) -> Result<Gap, String> {
+    if index < FIT_SIDE || index + FIT_SIDE > s.len() {
+        return Err(format!("fewer than {FIT_SIDE} samples on one side of it"));
+    }
+    let neighbours: Vec<usize> = (index - FIT_SIDE..index + FIT_SIDE).collect();
+    if neighbours
+        .windows(2)
+        .any(|w| slots[w[1]] - slots[w[0]] > 1 && w[1] != index)
+    {
+        return Err("another gap lies among its neighbours".into());
+    }
+    let origin = slots[index - 1] as f64;
+    let x: Vec<f64> = neighbours
+        .iter()
+        .map(|&k| slots[k] as f64 - origin)
+        .collect();
+    let mid = 0.5 * (missing as f64 + 1.0);
+    let rate_scale = match s.kind {
+        SampleKind::Rate => 1.0,
+        SampleKind::Increment => s.rate_hz,
+    };
+    let channel = |k: usize, c: usize| {
+        if c < 3 {
+            s.gyro[k][c]
+        } else {
+            s.accel[k][c - 3]
+        }
+    };
+    let mut fits = [[0.0; 4]; 6];
+    let mut bound = [0.0f64; 2];
+    for (c, fit) in fits.iter_mut().enumerate() {
+        let y: Vec<f64> = neighbours.iter().map(|&k| channel(k, c)).collect();
+        let cubic = polyfit::<4>(&x, &y);
+        let line = polyfit::<2>(&x, &y);
+        let resid = (x
+            .iter()
+            .zip(&y)
+            .map(|(xi, yi)| (yi - poly(&cubic, *xi)).powi(2))
+            .sum::<f64>()
+            / (x.len() - 4) as f64)
+            .sqrt();
+        let b = ((poly(&cubic, mid) - poly(&line, mid)).abs() + resid) * rate_scale;
+        bound[c / 3] = bound[c / 3].max(b);
+        *fit = cubic;
+    }
+    for (i, (b, limit)) in bound.iter().zip(opts.max_bridge_error).enumerate() {
+        if *b > limit {
+            return Err(format!(
+                "the {} change too fast around it to bound the interpolation ({b:.2e} above {limit:.2e}{}; a manoeuvre?)",
+                if i == 0 { "gyros" } else { "accelerometers" },
+                if i == 0 { " rad/s" } else { " m/s²" }
+            ));
+        }
+    }
+    let t_prev = out.t_s.last().copied().unwrap_or(0.0);
+    let alt: Vec<f64> = neighbours.iter().map(|&k| s.baro_alt_m[k]).collect();
+    let alt_fit = polyfit::<4>(&x, &alt);
+    let vs_fit = s.baro_vs_m_s.as_ref().map(|vs| {
+        let v: Vec<f64> = neighbours.iter().map(|&k| vs[k]).collect();
+        polyfit::<4>(&x, &v)
+    });
+    let first = out.len();
+    for j in 1..=missing {
+        let xj = j as f64;
+        out.t_s.push(t_prev + xj / s.rate_hz);
+        out.gyro.push(std::array::from_fn(|c| poly(&fits[c], xj)));
+        out.accel
+            .push(std::array::from_fn(|c| poly(&fits[3 + c], xj)));
+        out.baro_alt_m.push(poly(&alt_fit, xj));
+        if let (Some(o), Some(f)) = (out.baro_vs_m_s.as_mut(), vs_fit.as_ref()) {
+            o.push(poly(f, xj));
+        }
+    }
+    Ok(Gap {
+        first,
+        missing,
+        error_bound: bound,
+    })
+}
+
+/// Least-squares polynomial of `N − 1` degree (coefficients from the constant up).
+fn polyfit<const N: usize>(x: &[f64], y: &[f64]) -> [f64; N] {
+    let mut a = nalgebra::DMatrix::<f64>::zeros(N, N);
+    let mut b = nalgebra::DVector::<f64>::zeros(N);
+    for (xi, yi) in x.iter().zip(y) {
+        let p: [f64; N] = std::array::from_fn(|i| xi.powi(i as i32));
+        for i in 0..N {
+            b[i] += p[i] * yi;
+            for j in 0..N {
+                a[(i, j)] += p[i] * p[j];
+            }
+        }
+    }
+    match a.lu().solve(&b) {
+        Some(c) => std::array::from_fn(|i| c[i]),
+        None => [0.0; N],
+    }
+}
+
+fn poly<const N: usize>(c: &[f64; N], x: f64) -> f64 {
+    c.iter().rev().fold(0.0, |acc, ci| acc * x + ci)
+}
+
+/// Zero-filled blocks, stuck channels and values beyond the range.
+fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderError> {
+    let (gyro_range, accel_range) = match s.kind {
+        SampleKind::Rate => (opts.gyro_range_rad_s, opts.accel_range_m_s2),
+        SampleKind::Increment => (
+            opts.gyro_range_rad_s / s.rate_hz,
+            opts.accel_range_m_s2 / s.rate_hz,
+        ),
+    };
+    let value = |k: usize, c: usize| {
+        if c < 3 {
+            s.gyro[k][c]
+        } else {
+            s.accel[k][c - 3]
+        }
+    };
+    let mut zero_from: Option<usize> = None;
+    for k in 0..=s.len() {
+        let zero = k < s.len() && (0..6).all(|c| value(k, c) == 0.0);
+        match (zero, zero_from) {
+            (true, None) => zero_from = Some(k),
+            (false, Some(first)) => {
+                return Err(RecorderError::ZeroFilled {
+                    first,
+                    last: k - 1,
+                    t_first_s: s.t_s[first],
+                    t_last_s: s.t_s[k - 1],
+                });
+            }
+            _ => {}
+        }
+        if k == s.len() {
+            break;
+        }
+        for c in 0..6 {
+            let range = if c < 3 { gyro_range } else { accel_range };
+            let v = value(k, c);
+            if v.abs() > range {
+                return Err(RecorderError::OutOfRange {
+                    channel: CHANNELS[c],
+                    value: v,
+                    index: k,
+                    t_s: s.t_s[k],
+                    range,
+                });
+            }
+        }
+    }
+    check_stuck(s, opts, &value)
+}
+
+/// A channel that repeats itself exactly for `stuck_samples` while the same channel changes
+/// between consecutive samples somewhere else (a noise floor above zero): a noise-free
+/// simulated log, whose parked outputs are constant, is never marked.
+fn check_stuck(
+    s: &Samples,
+    opts: &RecorderOptions,
+    value: &dyn Fn(usize, usize) -> f64,
+) -> Result<(), RecorderError> {
+    let n = opts.stuck_samples.max(2);
+    for c in 0..6 {
+        // Noise floor above zero: the channel changes between consecutive samples in the
+        // quietest stretch too, i.e. almost everywhere.
+        let changes = (1..s.len())
+            .filter(|&k| value(k, c) != value(k - 1, c))
+            .count();
+        if changes * 10 < s.len().saturating_sub(1) * 9 {
+            continue;
+        }
+        let mut run = 1;
+        for k in 1..s.len() {
+            if value(k, c) == value(k - 1, c) {
+                run += 1;
+                if run >= n {
+                    let first = k + 1 - run;
+                    let mut last = k;
+                    while last + 1 < s.len() && value(last + 1, c) == value(k, c) {
+                        last += 1;
+                    }
+                    return Err(RecorderError::Stuck {
+                        channel: CHANNELS[c],
+                        value: value(k, c),
+                        first,
+                        last,
+                        t_first_s: s.t_s[first],
+                        t_last_s: s.t_s[last],
+                    });
+                }
+            } else {
+                run = 1;
+            }
+        }
+    }
+    Ok(())
+}
