@@ -427,6 +427,21 @@ fn refusal_cases() -> Vec<Case> {
             says: "3 sample(s) missing",
         },
         Case {
+            name: "gap longer than bridged",
+            bytes: csv(HEADER, COLUMNS, &{
+                let mut rows = String::new();
+                for k in 0..10 {
+                    rows.push_str(&format!("{},0,0,0,0,9.8,0,1\n", k as f64 / 100.0));
+                }
+                rows.push_str("1.2,0,0,0,0,9.8,0,1\n");
+                rows
+            }),
+            kind: LogErrorKind::Time,
+            line: 18,
+            column: Some("t_s"),
+            says: "longer than the 1.000 s bridged",
+        },
+        Case {
             name: "wrong rate",
             bytes: csv(
                 HEADER,
@@ -583,4 +598,31 @@ fn the_truth_file_round_trips_at_full_precision() {
     let back = read_truth(bytes.as_slice()).unwrap();
     assert_eq!(back.rows, rows);
     assert_eq!(back.meta[0], ("recal-truth".to_string(), "1".to_string()));
+}
+
+#[test]
+fn jitter_within_one_percent_of_the_period_and_a_short_gap_are_read_for_the_core_to_bridge() {
+    let mut rows = String::new();
+    for k in 0..40u32 {
+        if (20..25).contains(&k) {
+            continue; // a 50 ms dropout
+        }
+        // The grid is anchored at the first sample (its own stamp defines t_0).
+        let jitter = match k % 3 {
+            _ if k == 0 => 0.0,
+            0 => 0.9e-4,
+            _ => -0.5e-4,
+        };
+        rows.push_str(&format!("{},0,0,0,0,9.8,0,1\n", k as f64 / 100.0 + jitter));
+    }
+    let s = parse(&csv(HEADER, COLUMNS, &rows))
+        .expect("jitter and a short gap are read")
+        .samples;
+    assert_eq!(s.len(), 35);
+    let (grid, gaps) =
+        recal::nav::recorder::regularise(&s, &recal::nav::recorder::RecorderOptions::default())
+            .expect("the core bridges the gap");
+    assert_eq!(grid.len(), 40);
+    assert_eq!(gaps.len(), 1);
+    assert_eq!((gaps[0].first, gaps[0].missing), (20, 5));
 }

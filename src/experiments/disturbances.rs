@@ -143,27 +143,38 @@ pub fn disturbance_study(
     flights: usize,
     first_seed: u64,
 ) -> (Vec<CaseResult>, Report) {
-    let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
-    let mut results = Vec::new();
-    for case in cases() {
-        let outcomes = on_all_cores(&seeds, |seed| {
-            let p = ProfileParams {
-                disturbances: DisturbanceSpec {
-                    seed,
-                    ..case.disturbances.clone()
-                },
-                ..profile.clone()
-            };
-            let faults = RecorderFaults {
-                seed,
-                ..case.faults
-            };
-            noisy_trial(&p, &faults, seed)
-        });
-        results.push(summarise(&case, &outcomes));
-    }
+    let results: Vec<CaseResult> = cases()
+        .iter()
+        .map(|case| run_case(profile, case, flights, first_seed))
+        .collect();
     let report = report(profile, flights, first_seed, &results);
     (results, report)
+}
+
+/// One case on `flights` noisy flights (seeds from `first_seed`, also seeding the
+/// disturbances and the faults), on all cores.
+pub fn run_case(
+    profile: &ProfileParams,
+    case: &Case,
+    flights: usize,
+    first_seed: u64,
+) -> CaseResult {
+    let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
+    let outcomes = on_all_cores(&seeds, |seed| {
+        let p = ProfileParams {
+            disturbances: DisturbanceSpec {
+                seed,
+                ..case.disturbances.clone()
+            },
+            ..profile.clone()
+        };
+        let faults = RecorderFaults {
+            seed,
+            ..case.faults
+        };
+        noisy_trial(&p, &faults, seed)
+    });
+    summarise(case, &outcomes)
 }
 
 fn summarise(case: &Case, outcomes: &[Outcome]) -> CaseResult {

@@ -11,7 +11,7 @@ mod noise;
 mod table2;
 
 pub use adequacy::{AdequacyCase, adequacy, adequacy_case};
-pub use disturbances::{Case, CaseResult, cases, disturbance_study};
+pub use disturbances::{Case, CaseResult, cases, disturbance_study, run_case};
 pub use next_power_up::{NextPowerUp, next_power_up};
 pub use noise::{NoiseStudy, noise_study};
 pub use table2::table2;

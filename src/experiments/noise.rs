@@ -185,8 +185,11 @@ pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> 
         first_seed,
         first_seed + flights as u64 - 1
     );
-    let _ = writeln!(md, "| quantity | RMS error | mean predicted σ |");
-    let _ = writeln!(md, "|---|---|---|");
+    let _ = writeln!(
+        md,
+        "| quantity | RMS error | mean predicted σ | RMS of error/σ (1 when σ is honest) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|");
     for (i, name) in [
         "gyro X [°/h]",
         "gyro Y [°/h]",
@@ -199,22 +202,25 @@ pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> 
     {
         let _ = writeln!(
             md,
-            "| {name} | {:.4} | {:.4} |",
+            "| {name} | {:.4} | {:.4} | {:.2} |",
             rms(&|t| t.err[i]),
-            mean(&|t| t.sigma[i])
+            mean(&|t| t.sigma[i]),
+            rms(&|t| t.z[i])
         );
     }
     let _ = writeln!(
         md,
-        "| final position north [m] | {:.0} | {:.0} |",
+        "| final position north [m] | {:.0} | {:.0} | {:.2} |",
         rms(&|t| t.pos.0),
-        mean(&|t| t.pos_sigma[0])
+        mean(&|t| t.pos_sigma[0]),
+        rms(&|t| t.pos.0 / t.pos_sigma[0])
     );
     let _ = writeln!(
         md,
-        "| final position east [m] | {:.0} | {:.0} |",
+        "| final position east [m] | {:.0} | {:.0} | {:.2} |",
         rms(&|t| t.pos.1),
-        mean(&|t| t.pos_sigma[1])
+        mean(&|t| t.pos_sigma[1]),
+        rms(&|t| t.pos.1 / t.pos_sigma[1])
     );
     let _ = writeln!(
         md,

@@ -388,47 +388,178 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderEr
     check_stuck(s, opts, &value)
 }
 
-/// A channel that repeats itself exactly for `stuck_samples` while the same channel changes
-/// between consecutive samples somewhere else (a noise floor above zero): a noise-free
-/// simulated log, whose parked outputs are constant, is never marked.
+/// A channel that repeats itself exactly for `stuck_samples` while another channel changes
+/// between nearly all consecutive samples of the same stretch (a noise floor above zero
+/// there): a noise-free simulated log, whose parked outputs are all constant, is never marked.
 fn check_stuck(
     s: &Samples,
     opts: &RecorderOptions,
     value: &dyn Fn(usize, usize) -> f64,
 ) -> Result<(), RecorderError> {
     let n = opts.stuck_samples.max(2);
-    for c in 0..6 {
-        // Noise floor above zero: the channel changes between consecutive samples in the
-        // quietest stretch too, i.e. almost everywhere.
-        let changes = (1..s.len())
+    let noisy = |c: usize, first: usize, last: usize| {
+        let changes = (first + 1..=last)
             .filter(|&k| value(k, c) != value(k - 1, c))
             .count();
-        if changes * 10 < s.len().saturating_sub(1) * 9 {
-            continue;
-        }
-        let mut run = 1;
-        for k in 1..s.len() {
-            if value(k, c) == value(k - 1, c) {
-                run += 1;
-                if run >= n {
-                    let first = k + 1 - run;
-                    let mut last = k;
-                    while last + 1 < s.len() && value(last + 1, c) == value(k, c) {
-                        last += 1;
-                    }
-                    return Err(RecorderError::Stuck {
-                        channel: CHANNELS[c],
-                        value: value(k, c),
-                        first,
-                        last,
-                        t_first_s: s.t_s[first],
-                        t_last_s: s.t_s[last],
-                    });
-                }
-            } else {
-                run = 1;
+        changes * 10 >= (last - first) * 9
+    };
+    for c in 0..6 {
+        let mut k = 1;
+        while k < s.len() {
+            let first = k - 1;
+            while k < s.len() && value(k, c) == value(first, c) {
+                k += 1;
             }
+            let last = k - 1;
+            if last + 1 - first >= n && (0..6).any(|o| o != c && noisy(o, first, last)) {
+                return Err(RecorderError::Stuck {
+                    channel: CHANNELS[c],
+                    value: value(first, c),
+                    first,
+                    last,
+                    t_first_s: s.t_s[first],
+                    t_last_s: s.t_s[last],
+                });
+            }
+            k += 1;
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 100 Hz rate samples of smooth signals (a slow manoeuvre), optionally with a small
+    /// deterministic "noise".
+    fn samples(n: usize, noise: f64) -> Samples {
+        let mut s = Samples::with_capacity(SampleKind::Rate, 100.0, n, false);
+        for k in 0..n {
+            let t = k as f64 / 100.0;
+            let wiggle = noise * ((k * 7919 % 101) as f64 / 50.0 - 1.0);
+            s.t_s.push(t);
+            s.gyro.push([
+                1e-3 * (0.3 * t).sin() + wiggle,
+                2e-4 * t + wiggle,
+                7e-5 + 1e-9 * t - wiggle,
+            ]);
+            s.accel.push([
+                0.1 * (0.2 * t).cos() + wiggle,
+                9.81 + 1e-6 * t + wiggle,
+                0.05 * t.sin(),
+            ]);
+            s.baro_alt_m.push(1000.0 + 3.0 * t);
+        }
+        s
+    }
+
+    fn without(s: &Samples, drop: std::ops::Range<usize>) -> Samples {
+        let keep = |k: &usize| !drop.contains(k);
+        let pick = |v: &[[f64; 3]]| (0..v.len()).filter(keep).map(|k| v[k]).collect();
+        Samples {
+            t_s: (0..s.len()).filter(keep).map(|k| s.t_s[k]).collect(),
+            gyro: pick(&s.gyro),
+            accel: pick(&s.accel),
+            baro_alt_m: (0..s.len()).filter(keep).map(|k| s.baro_alt_m[k]).collect(),
+            ..s.clone()
+        }
+    }
+
+    #[test]
+    fn a_short_gap_is_bridged_within_its_bound_and_restores_the_grid() {
+        let full = samples(400, 0.0);
+        let holed = without(&full, 200..230);
+        let (bridged, gaps) = regularise(&holed, &RecorderOptions::default()).unwrap();
+        assert_eq!(gaps.len(), 1);
+        assert_eq!((gaps[0].first, gaps[0].missing), (200, 30));
+        assert_eq!(bridged.len(), full.len());
+        for k in 200..230 {
+            assert!((bridged.t_s[k] - full.t_s[k]).abs() < 1e-12);
+            for c in 0..3 {
+                let e = (bridged.gyro[k][c] - full.gyro[k][c]).abs();
+                assert!(e <= gaps[0].error_bound[0] + 1e-12, "gyro {c} at {k}: {e}");
+                let e = (bridged.accel[k][c] - full.accel[k][c]).abs();
+                assert!(e <= gaps[0].error_bound[1] + 1e-12, "accel {c} at {k}: {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn jitter_within_the_tolerance_is_accepted_and_beyond_it_refused() {
+        let mut s = samples(100, 1e-6);
+        s.t_s[40] += 0.9e-4; // 0.9 % of the period
+        assert!(regularise(&s, &RecorderOptions::default()).is_ok());
+        s.t_s[40] += 0.2e-4;
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(matches!(e, RecorderError::OffGrid { index: 40, .. }), "{e}");
+    }
+
+    #[test]
+    fn a_gap_longer_than_the_limit_or_through_a_fast_change_is_refused() {
+        let s = samples(600, 0.0);
+        let e = regularise(&without(&s, 100..250), &RecorderOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("longer than the 1 s bridged"), "{e}");
+        let mut fast = samples(400, 0.0);
+        for k in 0..400 {
+            fast.gyro[k][0] = 0.05 * ((k as f64 - 200.0) / 20.0).tanh(); // a roll-in
+        }
+        let e = regularise(&without(&fast, 195..215), &RecorderOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("change too fast"), "{e}");
+    }
+
+    #[test]
+    fn zero_filled_stuck_and_out_of_range_outputs_are_refused_by_sample() {
+        let mut s = samples(300, 1e-6);
+        for k in 120..125 {
+            s.gyro[k] = [0.0; 3];
+            s.accel[k] = [0.0; 3];
+        }
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RecorderError::ZeroFilled {
+                    first: 120,
+                    last: 124,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let mut s = samples(300, 1e-6);
+        for k in 100..200 {
+            s.accel[k][2] = 0.25;
+        }
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RecorderError::Stuck {
+                    channel: "accel_z",
+                    first: 100,
+                    last: 199,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let mut s = samples(300, 1e-6);
+        s.gyro[77][1] = 10.0;
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(e, RecorderError::OutOfRange { index: 77, .. }),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_noise_free_log_that_stands_still_is_not_stuck() {
+        let mut s = samples(300, 0.0);
+        for k in 0..300 {
+            s.gyro[k] = [7e-5, 5e-5, 0.0];
+            s.accel[k] = [0.0, 9.81, 0.0];
+        }
+        assert!(regularise(&s, &RecorderOptions::default()).is_ok());
+    }
 }
