@@ -206,43 +206,37 @@ fn a_half_second_dropout_in_cruise_is_bridged_and_the_sigma_grows() {
     );
 }
 
+/// The refusal of a clean flight recorded with `faults`.
+fn refusal(faults: RecorderFaults) -> String {
+    let f = flight(DisturbanceSpec::default(), faults);
+    estimate(&f, Variant::Iterated).unwrap_err().to_string()
+}
+
 #[test]
 fn a_gap_longer_than_bridged_is_refused() {
-    let f = flight(
-        DisturbanceSpec::default(),
-        RecorderFaults {
-            dropout: Some((1800.0, 1.5)),
-            ..Default::default()
-        },
-    );
-    let err = estimate(&f, Variant::Iterated).unwrap_err().to_string();
+    let err = refusal(RecorderFaults {
+        dropout: Some((1800.0, 1.5)),
+        ..Default::default()
+    });
     assert!(err.contains("longer than the 1 s bridged"), "{err}");
     assert!(err.contains("before sample 180000"), "{err}");
 }
 
 #[test]
 fn a_gap_inside_the_final_park_is_refused() {
-    let f = flight(
-        DisturbanceSpec::default(),
-        RecorderFaults {
-            dropout: Some((3300.0, 0.2)),
-            ..Default::default()
-        },
-    );
-    let err = estimate(&f, Variant::Iterated).unwrap_err().to_string();
+    let err = refusal(RecorderFaults {
+        dropout: Some((3300.0, 0.2)),
+        ..Default::default()
+    });
     assert!(err.contains("inside the final rest window"), "{err}");
 }
 
 #[test]
 fn a_zero_filled_block_is_refused_naming_its_samples() {
-    let f = flight(
-        DisturbanceSpec::default(),
-        RecorderFaults {
-            zero_block: Some((1800.0, 0.1)),
-            ..Default::default()
-        },
-    );
-    let err = estimate(&f, Variant::Iterated).unwrap_err().to_string();
+    let err = refusal(RecorderFaults {
+        zero_block: Some((1800.0, 0.1)),
+        ..Default::default()
+    });
     assert!(
         err.contains("samples 180000..=180009") && err.contains("zero on all six"),
         "{err}"
