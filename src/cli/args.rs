@@ -67,6 +67,21 @@ pub fn repeatability(s: &str) -> Result<(f64, f64), String> {
     Ok((n.arw_deg_sqrt_h, n.vrw_ug_sqrt_hz))
 }
 
+/// `A,B`: two comma-separated finite numbers (a band, or a start and a length).
+pub fn pair(s: &str) -> Result<(f64, f64), String> {
+    let parts: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<Vec<f64>>>()
+        .ok_or_else(|| format!("expected two comma-separated numbers A,B, found `{s}`"))?;
+    match parts[..] {
+        [a, b] => Ok((a, b)),
+        _ => Err(format!(
+            "expected two comma-separated numbers A,B, found `{s}`"
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,20 +95,5 @@ mod tests {
         assert_eq!(noise("0.01,20").unwrap().arw_deg_sqrt_h, 0.01);
         assert!(noise("loud").is_err());
         assert_eq!(repeatability("intermediate").unwrap(), (0.05, 200.0));
-    }
-}
-
-/// `A,B`: two comma-separated finite numbers (a band, or a start and a length).
-pub fn pair(s: &str) -> Result<(f64, f64), String> {
-    let parts: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
-        .collect::<Option<Vec<f64>>>()
-        .ok_or_else(|| format!("expected two comma-separated numbers A,B, found `{s}`"))?;
-    match parts[..] {
-        [a, b] => Ok((a, b)),
-        _ => Err(format!(
-            "expected two comma-separated numbers A,B, found `{s}`"
-        )),
     }
 }

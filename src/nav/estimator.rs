@@ -300,7 +300,7 @@ pub fn calibrate(
         scheme,
         opts,
     )?;
-    let sins_prior_final = Some((pass.final_state[LAT], pass.final_state[LON]));
+    let sins_prior_final = (pass.final_state[LAT], pass.final_state[LON]);
     let (delta, condition) = solve(&pass.m, &pass.y, opts)?;
     let eps = prior + delta;
     let steps = vec![Step {
@@ -323,7 +323,7 @@ pub fn calibrate(
         opts,
         Solved {
             epsilon: eps,
-            sins_final: sins_prior_final.unwrap_or(corrected),
+            sins_final: sins_prior_final,
             corrected,
             condition,
             converged,

@@ -371,12 +371,12 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderEr
         if k == s.len() {
             break;
         }
-        for c in 0..6 {
+        for (c, channel) in CHANNELS.iter().enumerate() {
             let range = if c < 3 { gyro_range } else { accel_range };
             let v = value(k, c);
             if v.abs() > range {
                 return Err(RecorderError::OutOfRange {
-                    channel: CHANNELS[c],
+                    channel,
                     value: v,
                     index: k,
                     t_s: s.t_s[k],
@@ -403,7 +403,7 @@ fn check_stuck(
             .count();
         changes * 10 >= (last - first) * 9
     };
-    for c in 0..6 {
+    for (c, channel) in CHANNELS.iter().enumerate() {
         let mut k = 1;
         while k < s.len() {
             let first = k - 1;
@@ -413,7 +413,7 @@ fn check_stuck(
             let last = k - 1;
             if last + 1 - first >= n && (0..6).any(|o| o != c && noisy(o, first, last)) {
                 return Err(RecorderError::Stuck {
-                    channel: CHANNELS[c],
+                    channel,
                     value: value(first, c),
                     first,
                     last,
