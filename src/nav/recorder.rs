@@ -67,6 +67,10 @@ pub enum RecorderError {
         off_s: f64,
         tolerance_s: f64,
     },
+    #[error(
+        "{missing} samples missing in gaps against {samples} recorded: more than 1 % of the log would be invented"
+    )]
+    TooManyGaps { missing: usize, samples: usize },
     #[error("time goes backwards or repeats at sample {index} (t = {t_s} s)")]
     Backwards { index: usize, t_s: f64 },
     #[error(
@@ -140,6 +144,16 @@ pub fn regularise<'a>(
         .collect();
     if bridges.is_empty() {
         return Ok((Cow::Borrowed(s), Vec::new()));
+    }
+    // Bridging must never multiply the work a log makes: at most 1 % of it invented.
+    let tau0 = 1.0 / s.rate_hz;
+    let within = |m: usize| m as f64 * tau0 <= opts.max_gap_s + 0.5 * tau0;
+    let invented: usize = bridges.iter().map(|b| b.1).sum();
+    if bridges.iter().all(|b| within(b.1)) && invented > (s.len() / 100).max(100) {
+        return Err(RecorderError::TooManyGaps {
+            missing: invented,
+            samples: s.len(),
+        });
     }
     let tau = 1.0 / s.rate_hz;
     let mut out = Samples::with_capacity(
@@ -483,6 +497,21 @@ mod tests {
                 assert!(e <= gaps[0].error_bound[1] + 1e-12, "accel {c} at {k}: {e}");
             }
         }
+    }
+
+    #[test]
+    fn gaps_that_would_invent_more_than_one_percent_of_the_log_are_refused() {
+        let full = samples(30_000, 0.0);
+        let keep: Vec<usize> = (0..30_000).filter(|&k| k % 60 < 20 || k < 100).collect();
+        let holed = Samples {
+            t_s: keep.iter().map(|&k| full.t_s[k]).collect(),
+            gyro: keep.iter().map(|&k| full.gyro[k]).collect(),
+            accel: keep.iter().map(|&k| full.accel[k]).collect(),
+            baro_alt_m: keep.iter().map(|&k| full.baro_alt_m[k]).collect(),
+            ..full.clone()
+        };
+        let e = regularise(&holed, &RecorderOptions::default()).unwrap_err();
+        assert!(matches!(e, RecorderError::TooManyGaps { .. }), "{e}");
     }
 
     #[test]
