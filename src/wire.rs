@@ -91,6 +91,13 @@ pub struct RecorderGapsJson {
 pub struct ParkResidualJson {
     pub chi2: f64,
     pub measurements: usize,
+    /// The second half's mean horizontal specific-force residual minus the first's, north and
+    /// east, after compensation (absent in estimates stored before this check existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves_difference_ug: Option<[f64; 2]>,
+    /// The difference's standard deviation from the sensor noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves_sigma_ug: Option<f64>,
 }
 
 /// Both parks' residuals (a park where the IMU travelled fails its χ² test: `suspect`).
@@ -253,15 +260,19 @@ impl EstimateJson {
                     .fold(0.0, f64::max),
                 bridged_samples: e.gaps.iter().map(|g| g.missing).sum(),
             },
-            park_consistency: e.park_chi2.map(|[i, f]| ParkConsistencyJson {
-                initial: ParkResidualJson {
-                    chi2: i.0,
-                    measurements: i.1,
-                },
-                last: ParkResidualJson {
-                    chi2: f.0,
-                    measurements: f.1,
-                },
+            park_consistency: e.park_chi2.map(|chi2| {
+                let park = |p: usize| ParkResidualJson {
+                    chi2: chi2[p].0,
+                    measurements: chi2[p].1,
+                    halves_difference_ug: e
+                        .park_halves
+                        .map(|h| h[p].difference_m_s2.map(|d| d / MICRO_G)),
+                    halves_sigma_ug: e.park_halves.map(|h| h[p].sigma_m_s2 / MICRO_G),
+                };
+                ParkConsistencyJson {
+                    initial: park(0),
+                    last: park(1),
+                }
             }),
         }
     }

@@ -133,6 +133,37 @@ fn rocking_only_in_the_first_300_s_of_the_initial_park_is_estimated() {
     assert!(g < GYRO_BOUND_DEG_H && a < ACCEL_BOUND_UG, "{g} °/h {a} µg");
 }
 
+/// An accelerometer shift half-way through the final park — a level change the gyros do not
+/// see — is what the halves check targets: the same flight is accepted without it and marked
+/// `suspect`, naming the final park's halves, with it.
+#[test]
+fn a_shift_of_level_inside_the_final_park_splits_its_halves() {
+    let mut f = flight(DisturbanceSpec::default(), RecorderFaults::default());
+    let clean = estimate(&f, Variant::Iterated).unwrap();
+    assert_eq!(clean.quality.verdict, Verdict::Accepted, "{:?}", clean.quality);
+    let [initial, last] = clean.park_halves.unwrap();
+    assert!(initial.agrees() && last.agrees(), "{initial:?} {last:?}");
+    let park = clean.rest.last;
+    let middle = (park.start + park.end) / 2;
+    for a in &mut f.samples.accel[middle..] {
+        a[0] += 100.0 * MICRO_G;
+    }
+    let shifted = estimate(&f, Variant::Iterated).unwrap();
+    let [_, last] = shifted.park_halves.unwrap();
+    eprintln!("{last:?}");
+    assert!(!last.agrees());
+    assert_eq!(shifted.quality.verdict, Verdict::Suspect);
+    assert!(
+        shifted
+            .quality
+            .reasons
+            .iter()
+            .any(|r| r.contains("final park's halves disagree")),
+        "{:?}",
+        shifted.quality.reasons
+    );
+}
+
 #[test]
 fn a_taxi_that_leaves_too_short_a_final_stop_is_named() {
     let mut profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();

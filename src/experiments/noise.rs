@@ -226,6 +226,24 @@ pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> 
         md,
         "\nMean NEES of ε̂: {mean_nees:.2} (χ²₅ expectation 5, 99.7 % band ± {band5:.2}); of the corrected final position: {mean_position_nees:.2} (χ²₂: 2 ± {band2:.2})."
     );
+    let z_pairs = trials.iter().flat_map(|t| t.z).collect::<Vec<_>>();
+    let _ = writeln!(
+        md,
+        "\n|z| > 3 in {} of {} flight × axis pairs, largest {:.2}.",
+        z_pairs.iter().filter(|z| z.abs() > 3.0).count(),
+        z_pairs.len(),
+        z_pairs.iter().fold(0.0f64, |m, z| m.max(z.abs()))
+    );
+    let alarms: Vec<&Trial> = trials.iter().filter(|t| t.suspect).collect();
+    let _ = writeln!(
+        md,
+        "\nFalse alarms (every flight is clean, the checks are designed for 0.1 %): {} of {} marked `suspect`.",
+        alarms.len(),
+        trials.len()
+    );
+    for t in alarms {
+        let _ = writeln!(md, "- {}", t.reasons.join("; "));
+    }
     NoiseStudy {
         report: Report {
             name: "noise".into(),

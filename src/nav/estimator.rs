@@ -15,6 +15,7 @@ use super::equations::{HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
 use super::frames::Vector;
 use super::inputs::{Correction, InputSource};
 use super::park_filter::{ParkFilter, ParkFilterConfig, ParkSolution};
+use super::park_halves::{self, HalvesCheck, HalvesMeter};
 use super::recorder::{Gap, RecorderError, RecorderOptions, regularise};
 use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
 use super::samples::Samples;
@@ -109,6 +110,10 @@ pub struct CalibrationOptions {
     pub max_iterations: usize,
     pub tolerance_gyro_rad_s: f64,
     pub tolerance_accel_m_s2: f64,
+    /// A step below this fraction of its own σ (under the weighting noise) also counts as
+    /// converged: on a noisy 5 h flight Gauss–Newton's steps stall at ~1e-5 °/h and ~0.02 µg,
+    /// the round-off floor of the filter, far above the absolute tolerances and far below σ.
+    pub tolerance_sigma_fraction: f64,
     /// Half-width of the baro smoothing derivative when the log has no `baro_vs_m_s` [s].
     pub baro_smoothing_s: f64,
     /// Use the paper's level closed forms for D instead of the exact Jacobian (report column).
@@ -131,6 +136,7 @@ impl Default for CalibrationOptions {
             max_iterations: 10,
             tolerance_gyro_rad_s: 1e-6 * DEG_PER_H,
             tolerance_accel_m_s2: 1e-3 * MICRO_G,
+            tolerance_sigma_fraction: 0.01,
             baro_smoothing_s: 0.5,
             closed_form_d: false,
             park_sigma_position_m: 0.01,
@@ -215,6 +221,8 @@ pub struct Estimate {
     /// The fine alignment's weighted residual per park (initial, final) and its degrees of
     /// freedom (iterated variant).
     pub park_chi2: Option<[(f64, usize); 2]>,
+    /// Whether each park's two halves agree after compensation (iterated variant).
+    pub park_halves: Option<[HalvesCheck; 2]>,
     /// The last linearisation's F, D_end and M (for reports and experiments).
     pub transition: Transition,
 }
@@ -331,6 +339,7 @@ pub fn calibrate(
             rest: windows,
             gaps: gaps.to_vec(),
             park_chi2: None,
+            park_halves: None,
             covariance,
             position_covariance_rad2,
             transition: pass.f,
@@ -407,9 +416,13 @@ fn calibrate_filtered(
             gyro_max_deg_h: delta.fixed_rows::<3>(0).amax() / DEG_PER_H,
             accel_max_ug: delta.fixed_rows::<2>(3).amax() / MICRO_G,
         });
-        let small = delta.fixed_rows::<3>(0).amax() < opts.tolerance_gyro_rad_s
+        let absolute = delta.fixed_rows::<3>(0).amax() < opts.tolerance_gyro_rad_s
             && delta.fixed_rows::<2>(3).amax() < opts.tolerance_accel_m_s2
             && attitude_step < ATTITUDE_TOLERANCE_RAD;
+        let within_sigma = (0..8).all(|i| {
+            u[i].abs() < opts.tolerance_sigma_fraction * pass.solution.cov_u[(i, i)].sqrt()
+        });
+        let small = absolute || within_sigma;
         converged |= small;
         if small || steps.len() >= opts.max_iterations.max(1) {
             break (pass, condition);
@@ -447,6 +460,7 @@ fn calibrate_filtered(
             park_chi2: Some(std::array::from_fn(|i| {
                 (pass.solution.chi2[i], pass.solution.dof[i])
             })),
+            park_halves: Some(pass.halves),
             covariance,
             position_covariance_rad2,
             transition: pass.f,
@@ -485,8 +499,8 @@ fn filtered_pass(
         .map(|g| (g.first, g.missing, g.error_bound))
         .collect();
     let tau = flight.samples.period_s();
-    let mut filter =
-        ParkFilter::new(&flight.earth, cfg, tau, w0.start, last).with_bridged_gaps(&bridged);
+    let mut filter = ParkFilter::new(&flight.earth, cfg, tau, w0.start, last)
+        .with_bridged_gaps(&bridged);
     let start = Start {
         index: w0.start,
         lat_rad: flight.initial_lat_rad,
@@ -495,9 +509,16 @@ fn filtered_pass(
         v_east_m_s: 0.0,
         attitude,
     };
+    let mut halves = HalvesMeter::new(cfg.parks, flight.samples.rate_hz);
     let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
-        filter.observe(k, x, i)
+        filter.observe(k, x, i);
+        halves.observe(k, x[V_NORTH], x[V_EAST]);
     });
+    let g_m_s2 = flight.earth.gravity(
+        flight.initial_lat_rad.sin(),
+        *flight.samples.baro_alt_m.first().unwrap_or(&0.0),
+    );
+    let halves = halves.finish(&cfg.noise, g_m_s2, tau);
     let solution = filter.solve().map_err(|_| CalibrationError::Singular {
         condition: f64::INFINITY,
     })?;
@@ -515,11 +536,13 @@ fn filtered_pass(
         m: closing_matrix(&f, &d_end),
         f,
         solution,
+        halves,
     })
 }
 
 struct FilteredPass {
     final_state: State<f64>,
+    halves: [HalvesCheck; 2],
     f: Transition,
     m: Matrix5,
     solution: ParkSolution,
@@ -546,6 +569,7 @@ struct Solved {
     rest: RestWindows,
     gaps: Vec<Gap>,
     park_chi2: Option<[(f64, usize); 2]>,
+    park_halves: Option<[HalvesCheck; 2]>,
     covariance: Option<Matrix5>,
     /// Final position error covariance (δφ, δλ) [rad²].
     position_covariance_rad2: Option<SMatrix<f64, 2, 2>>,
@@ -589,6 +613,21 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
             ));
         }
     }
+    for (end, h) in ["initial", "final"]
+        .iter()
+        .zip(s.park_halves.iter().flatten())
+    {
+        if !h.agrees() {
+            reasons.push(format!(
+                "the {end} park's halves disagree: their mean specific force differs by ({:.1}, {:.1}) µg north, east against σ {:.1} µg (χ² = {:.1} above {:.1}) — an accelerometer shift or a tilt the gyros did not see",
+                h.difference_m_s2[0] / MICRO_G,
+                h.difference_m_s2[1] / MICRO_G,
+                h.sigma_m_s2 / MICRO_G,
+                h.chi2,
+                park_halves::CHI2_2_BOUND
+            ));
+        }
+    }
     let quality = Quality {
         verdict: if reasons.is_empty() {
             Verdict::Accepted
@@ -616,6 +655,7 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
         quality,
         gaps: s.gaps,
         park_chi2: s.park_chi2,
+        park_halves: s.park_halves,
         transition: s.transition,
     }
 }
