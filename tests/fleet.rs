@@ -259,3 +259,84 @@ fn the_forecast_crosses_the_limit_at_the_right_hour_for_a_linear_drift() {
         Forecast::OverLimit
     );
 }
+
+/// The incremental state (fleet.md; issue 11): a unit's state advanced input by input as
+/// flights arrive — out of order, with resets and gated flights among them, a late arrival
+/// replayed from the state before its place — ends where a full replay of the sorted history
+/// ends, and so does every step on the way (to 1e-12 relative).
+#[test]
+fn the_incremental_state_equals_a_full_replay_with_resets_gates_and_late_arrivals() {
+    use recal::fleet::filter::UnitState;
+    let m = model();
+    for seed in 0..20u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(1000 + seed);
+        let rate = Vector5::from([3e-6, -1e-6, 2e-6, 1e-4, -2e-4]) * DEG_PER_H;
+        let mut inputs = history(seed, 60, 3.0, Vector5::zeros(), rate);
+        // Two resets, and flights beyond the gate (a 0.5 °/h jump on gyro X).
+        inputs.push(Input::Reset { hours: 31.5 });
+        inputs.push(Input::Reset { hours: 121.5 });
+        for k in [10, 11, 40] {
+            if let Input::Flight { z, .. } = &mut inputs[k] {
+                z[0] += 0.5 * DEG_PER_H;
+            }
+        }
+        // Arrival order: mostly in time, a few flights late by up to 8 places.
+        let mut order: Vec<usize> = (0..inputs.len()).collect();
+        order.sort_by_key(|&i| inputs[i].hours() as i64);
+        for _ in 0..6 {
+            let a = (rand::RngCore::next_u64(&mut rng) as usize) % (order.len() - 9);
+            let item = order.remove(a);
+            order.insert(
+                a + 1 + (rand::RngCore::next_u64(&mut rng) as usize) % 8,
+                item,
+            );
+        }
+
+        // The incremental side keeps what a store keeps: each input with the state after it.
+        let mut kept: Vec<(Input, UnitState)> = Vec::new();
+        let mut replayed = 0;
+        for &i in &order {
+            let input = inputs[i];
+            let at = kept.partition_point(|(k, _)| k.hours() <= input.hours());
+            let before = if at == 0 {
+                UnitState::new(&m)
+            } else {
+                kept[at - 1].1
+            };
+            let mut tail: Vec<Input> = vec![input];
+            tail.extend(kept[at..].iter().map(|(k, _)| *k));
+            replayed += tail.len() - 1;
+            kept.truncate(at);
+            let mut state = before;
+            for input in tail {
+                state = state.advance(&m, &input).0;
+                kept.push((input, state));
+            }
+        }
+        let full = run(&m, &inputs);
+        assert_eq!(full.steps.len(), kept.len());
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
+        for (step, (_, state)) in full.steps.iter().zip(&kept) {
+            let (x, p) = step.filtered;
+            assert!(
+                x.iter().zip(state.x.iter()).all(|(a, b)| close(*a, *b)),
+                "seed {seed}"
+            );
+            assert!(
+                p.iter().zip(state.p.iter()).all(|(a, b)| close(*a, *b)),
+                "seed {seed}"
+            );
+        }
+        let last = kept.last().unwrap().1;
+        assert_eq!(last.suspects, full.state.suspects);
+        assert_eq!(last.fused, full.state.fused);
+        assert_eq!(last.resets, 2);
+        assert!(
+            full.state.suspects >= 2,
+            "the jumps were gated: {:?}",
+            full.state
+        );
+        assert!(replayed > 0, "seed {seed}: no late arrival was exercised");
+        assert_eq!(last.mean_nis(), full.state.mean_nis());
+    }
+}

@@ -140,7 +140,12 @@ fn rocking_only_in_the_first_300_s_of_the_initial_park_is_estimated() {
 fn a_shift_of_level_inside_the_final_park_splits_its_halves() {
     let mut f = flight(DisturbanceSpec::default(), RecorderFaults::default());
     let clean = estimate(&f, Variant::Iterated).unwrap();
-    assert_eq!(clean.quality.verdict, Verdict::Accepted, "{:?}", clean.quality);
+    assert_eq!(
+        clean.quality.verdict,
+        Verdict::Accepted,
+        "{:?}",
+        clean.quality
+    );
     let [initial, last] = clean.park_halves.unwrap();
     assert!(initial.agrees() && last.agrees(), "{initial:?} {last:?}");
     let park = clean.rest.last;

@@ -206,10 +206,11 @@ fn print_table(o: &mut impl Write, e: &EstimateJson) -> std::io::Result<()> {
             "park residual χ²              initial {:.0} / {}, final {:.0} / {}",
             p.initial.chi2, p.initial.measurements, p.last.chi2, p.last.measurements
         )?;
-        let halves = |r: &crate::wire::ParkResidualJson| match (r.halves_difference_ug, r.halves_sigma_ug) {
-            (Some([n, e]), Some(s)) => format!("({n:.1}, {e:.1}) µg ± {s:.1}"),
-            _ => "—".to_string(),
-        };
+        let halves =
+            |r: &crate::wire::ParkResidualJson| match (r.halves_difference_ug, r.halves_sigma_ug) {
+                (Some([n, e]), Some(s)) => format!("({n:.1}, {e:.1}) µg ± {s:.1}"),
+                _ => "—".to_string(),
+            };
         writeln!(
             o,
             "park halves differ by (N, E)  initial {}, final {}",

@@ -120,37 +120,84 @@ pub struct Step {
 #[derive(Clone, Debug, PartialEq)]
 pub struct History {
     pub steps: Vec<Step>,
+    /// The state after the last step (what a stored unit state holds).
+    pub state: UnitState,
 }
 
-/// Runs the filter over inputs (sorted by hours here).
-pub fn run(model: &FilterModel, inputs: &[Input]) -> History {
-    let mut inputs = inputs.to_vec();
-    inputs.sort_by(|a, b| a.hours().total_cmp(&b.hours()));
-    let (mut x, mut p) = model.prior();
-    let mut t = inputs.first().map_or(0.0, Input::hours);
-    let mut steps: Vec<Step> = Vec::with_capacity(inputs.len());
-    let mut last_suspect = false;
-    for input in &inputs {
-        let (f, q) = model.transition(input.hours() - t);
-        t = input.hours();
-        let xp = f * x;
-        let pp = f * p * f.transpose() + q;
-        match *input {
+/// Everything the next input needs of a unit's past (fleet.md): the filtered state, its time
+/// base and the running statistics. Advancing it by one input is O(1) in the history length;
+/// [`run`] is the fold of [`UnitState::advance`] over the inputs, so a stored state advanced
+/// flight by flight and a full replay are the same computation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnitState {
+    pub x: Vector10,
+    pub p: Matrix10,
+    /// Operating hours of the latest input (the time the state refers to); `None` before the
+    /// first input (the first input's time then starts the time base).
+    pub hours: Option<f64>,
+    /// The latest flight was beyond the gate (two in a row are a step change).
+    pub last_suspect: bool,
+    /// Σ NIS and the number of fused flights since the last reset (mean ≈ 5 when the noise
+    /// model holds).
+    pub nis_sum: f64,
+    pub nis_count: u64,
+    /// Over the whole history.
+    pub fused: u64,
+    pub suspects: u64,
+    pub resets: u64,
+}
+
+impl UnitState {
+    /// The state before any input: the model's wide prior.
+    pub fn new(model: &FilterModel) -> Self {
+        let (x, p) = model.prior();
+        Self {
+            x,
+            p,
+            hours: None,
+            last_suspect: false,
+            nis_sum: 0.0,
+            nis_count: 0,
+            fused: 0,
+            suspects: 0,
+            resets: 0,
+        }
+    }
+
+    /// Mean normalised innovation squared of the fused flights since the last reset.
+    pub fn mean_nis(&self) -> Option<f64> {
+        (self.nis_count > 0).then(|| self.nis_sum / self.nis_count as f64)
+    }
+
+    /// Takes one input (at or after [`UnitState::hours`]; an earlier one is a late arrival,
+    /// which the caller replays from the state before it): the new state and what happened.
+    pub fn advance(&self, model: &FilterModel, input: &Input) -> (UnitState, Step) {
+        let (f, q) = model.transition(input.hours() - self.hours.unwrap_or(input.hours()));
+        let xp = f * self.x;
+        let pp = f * self.p * f.transpose() + q;
+        let mut next = UnitState {
+            hours: Some(input.hours()),
+            ..*self
+        };
+        let step = match *input {
             Input::Reset { hours } => {
                 let (x0, p0) = model.prior();
-                x = x0;
-                p = p0;
-                last_suspect = false;
-                steps.push(Step {
+                next.x = x0;
+                next.p = p0;
+                next.last_suspect = false;
+                next.nis_sum = 0.0;
+                next.nis_count = 0;
+                next.resets += 1;
+                Step {
                     hours,
                     reset: true,
                     nis: None,
                     suspect: false,
                     step_change: false,
                     predicted: (xp, pp),
-                    filtered: (x, p),
+                    filtered: (x0, p0),
                     transition: f,
-                });
+                }
             }
             Input::Flight { hours, z, cov } => {
                 let r = cov + Matrix5::from_diagonal(&model.repeat_sigma.map(|s| s * s));
@@ -159,33 +206,63 @@ pub fn run(model: &FilterModel, inputs: &[Input]) -> History {
                 let s = h * pp * h.transpose() + r;
                 let s_inv = s.try_inverse().unwrap_or_else(Matrix5::zeros);
                 let nis = (nu.transpose() * s_inv * nu)[0];
-                let suspect = nis > model.gate;
+                // A NaN innovation (a broken estimate) must never be fused.
+                let suspect = nis.is_nan() || nis > model.gate;
                 if suspect {
-                    x = xp;
-                    p = pp;
+                    next.x = xp;
+                    next.p = pp;
+                    next.suspects += 1;
                 } else {
                     let k = pp * h.transpose() * s_inv;
-                    x = xp + k * nu;
+                    next.x = xp + k * nu;
                     // Joseph form keeps P symmetric and positive.
                     let ikh = Matrix10::identity() - k * h;
-                    p = ikh * pp * ikh.transpose() + k * r * k.transpose();
+                    next.p = ikh * pp * ikh.transpose() + k * r * k.transpose();
+                    next.fused += 1;
+                    next.nis_sum += nis;
+                    next.nis_count += 1;
                 }
-                let step_change = suspect && last_suspect;
-                last_suspect = suspect;
-                steps.push(Step {
+                let step_change = suspect && self.last_suspect;
+                next.last_suspect = suspect;
+                Step {
                     hours,
                     reset: false,
                     nis: Some(nis),
                     suspect,
                     step_change,
                     predicted: (xp, pp),
-                    filtered: (x, p),
+                    filtered: (next.x, next.p),
                     transition: f,
-                });
+                }
             }
-        }
+        };
+        (next, step)
     }
-    History { steps }
+}
+
+impl UnitState {
+    /// Takes `inputs` in the order given (a replay from a stored state: after a late flight
+    /// or a reset, from the state before the affected point).
+    pub fn advance_all(&self, model: &FilterModel, inputs: &[Input]) -> History {
+        let mut state = *self;
+        let steps = inputs
+            .iter()
+            .map(|input| {
+                let (next, step) = state.advance(model, input);
+                state = next;
+                step
+            })
+            .collect();
+        History { steps, state }
+    }
+}
+
+/// Runs the filter over inputs (sorted by hours here, stably): the fold of
+/// [`UnitState::advance`] from the prior.
+pub fn run(model: &FilterModel, inputs: &[Input]) -> History {
+    let mut inputs = inputs.to_vec();
+    inputs.sort_by(|a, b| a.hours().total_cmp(&b.hours()));
+    UnitState::new(model).advance_all(model, &inputs)
 }
 
 impl History {
@@ -197,17 +274,7 @@ impl History {
     /// Mean normalised innovation squared of the fused flights since the last reset (≈ 5 when
     /// the noise model is right).
     pub fn mean_nis(&self) -> Option<f64> {
-        let since = self
-            .steps
-            .iter()
-            .rposition(|s| s.reset)
-            .map_or(0, |i| i + 1);
-        let v: Vec<f64> = self.steps[since..]
-            .iter()
-            .filter(|s| !s.suspect)
-            .filter_map(|s| s.nis)
-            .collect();
-        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        self.state.mean_nis()
     }
 
     /// Rauch–Tung–Striebel smoothed states, one per step (segments split at resets).

@@ -1,4 +1,21 @@
-//! Fleet fusion (fleet.md), pure: the per-unit joint filter over flights, its RTS smoother,
-//! drift rates and limit-crossing forecasts. No I/O, no clocks: time is operating hours.
+//! The fleet domain (fleet.md), pure — no SQL, no HTTP, no clock: the per-unit joint filter
+//! over flights as an incremental state, its RTS smoother, drift rates and limit-crossing
+//! forecasts (`filter`), operating hours against the calendar (`calendar`), the alert rules
+//! (`alerts`) and the fleet's distributions and robust z-scores (`distribution`). Time is
+//! operating hours; every "now" is an argument.
 
+pub mod alerts;
+pub mod calendar;
+pub mod distribution;
 pub mod filter;
+
+use crate::nav::units::{DEG_PER_H, MICRO_G};
+
+/// The five estimated sensors: wire name, boundary unit and its scale from SI.
+pub const SENSORS: [(&str, &str, f64); 5] = [
+    ("gyro_x", "deg_h", DEG_PER_H),
+    ("gyro_y", "deg_h", DEG_PER_H),
+    ("gyro_z", "deg_h", DEG_PER_H),
+    ("accel_x", "ug", MICRO_G),
+    ("accel_z", "ug", MICRO_G),
+];

@@ -499,8 +499,8 @@ fn filtered_pass(
         .map(|g| (g.first, g.missing, g.error_bound))
         .collect();
     let tau = flight.samples.period_s();
-    let mut filter = ParkFilter::new(&flight.earth, cfg, tau, w0.start, last)
-        .with_bridged_gaps(&bridged);
+    let mut filter =
+        ParkFilter::new(&flight.earth, cfg, tau, w0.start, last).with_bridged_gaps(&bridged);
     let start = Start {
         index: w0.start,
         lat_rad: flight.initial_lat_rad,

@@ -87,9 +87,8 @@ impl HalvesMeter {
         std::array::from_fn(|park| {
             let nodes = self.nodes[park];
             let centre = |n: usize| (nodes[n].0 + nodes[n].1 - 1) as f64 / 2.0 * tau_s;
-            let mean = |n: usize, axis: usize| {
-                self.sums[park][n][axis] / (nodes[n].1 - nodes[n].0) as f64
-            };
+            let mean =
+                |n: usize, axis: usize| self.sums[park][n][axis] / (nodes[n].1 - nodes[n].0) as f64;
             let t1 = (centre(1) - centre(0)).max(tau_s);
             let t2 = (centre(2) - centre(1)).max(tau_s);
             let difference_m_s2 = std::array::from_fn(|axis| {

@@ -123,7 +123,7 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     for u in s.store.list_units().await? {
         let f = fuse(&s, &u).await?;
         let t = trend_of(&u, &f);
-        let alerts = alerts_of(&s, &u, &f, &t, now).await?;
+        let alerts = alerts_of(&s, &u, &f, now).await?;
         let inst = s.store.current_installation(u.id).await?;
         let last = f
             .flights

@@ -7,6 +7,10 @@ use super::extract::{ApiJson, ApiPath};
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
 use super::state::Shared;
+pub use crate::fleet::SENSORS;
+use crate::fleet::alerts::{self, SensorStatus, UnitFacts};
+use crate::fleet::calendar::{self, FlightTime};
+use crate::fleet::distribution::{self, outliers};
 use crate::fleet::filter::{self, FilterModel, Forecast, Input, Matrix5};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
@@ -20,20 +24,6 @@ use serde::{Deserialize, Serialize};
 use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
 use utoipa::ToSchema;
-
-/// The five estimated sensors, their boundary unit and scale from SI.
-pub const SENSORS: [(&str, &str, f64); 5] = [
-    ("gyro_x", "deg_h", DEG_PER_H),
-    ("gyro_y", "deg_h", DEG_PER_H),
-    ("gyro_z", "deg_h", DEG_PER_H),
-    ("accel_x", "ug", MICRO_G),
-    ("accel_z", "ug", MICRO_G),
-];
-
-/// Operating hours ahead within which a forecast crossing is an alert.
-pub const FORECAST_HORIZON_H: f64 = 1000.0;
-/// Days without a flight after which a unit is reported silent.
-pub const SILENT_DAYS: f64 = 14.0;
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ResetRequest {
@@ -229,15 +219,17 @@ async fn fuse_with(
             step_of_flight[k] = step;
         }
     }
-    // Operating hours gained over the trailing 30 days, per day (in the trend's time base).
-    let utilisation_h_per_day = flights.last().and_then(|(last, _, h_last)| {
-        let end = parse_time(&last.started_at)?;
-        let from = end - time::Duration::days(30);
-        let (_, _, h_first) = flights
-            .iter()
-            .find(|(f, _, _)| parse_time(&f.started_at).is_some_and(|t| t > from))?;
-        Some((h_last - h_first + last.duration_s / 3600.0) / 30.0)
-    });
+    let times: Vec<FlightTime> = flights
+        .iter()
+        .filter_map(|(f, _, hours)| {
+            Some(FlightTime {
+                started_at: parse_time(&f.started_at)?,
+                hours: *hours,
+                duration_h: f.duration_s / 3600.0,
+            })
+        })
+        .collect();
+    let utilisation_h_per_day = calendar::utilisation_h_per_day(&times);
     Ok(UnitFusion {
         flights,
         history,
@@ -254,14 +246,29 @@ async fn fuse_with(
 }
 
 fn date_after(last: Option<&str>, now_h: f64, at_h: f64, util: Option<f64>) -> Option<String> {
-    let t0 = parse_time(last?)?;
-    let per_day = util.filter(|u| *u > 0.0)?;
-    let days = (at_h - now_h) / per_day;
-    if !days.is_finite() || days > 365.0 * 100.0 {
-        return None;
-    }
-    let t = t0 + time::Duration::seconds_f64(days * 86_400.0);
-    Some(t.date().to_string())
+    calendar::date_at(parse_time(last?)?, now_h, at_h, util).map(|d| d.to_string())
+}
+
+/// Each sensor's current value (boundary units) and forecast from the unit's latest state.
+fn sensor_statuses(u: &Unit, f: &UnitFusion) -> Vec<SensorStatus> {
+    let latest = f.history.latest().filter(|_| !f.flights.is_empty());
+    let now_h = f.flights.last().map_or(0.0, |x| x.2);
+    SENSORS
+        .iter()
+        .enumerate()
+        .map(|(i, (name, unit, scale))| {
+            let limit = limit_si(u, i);
+            SensorStatus {
+                name,
+                unit,
+                limit: limit / scale,
+                current: latest.map(|(x, p)| (x[i] / scale, p[(i, i)].sqrt() / scale)),
+                forecast: latest.map_or(Forecast::NotForecast, |(x, p)| {
+                    filter::forecast(x, p, i, limit, now_h)
+                }),
+            }
+        })
+        .collect()
 }
 
 /// The trend of one unit.
@@ -270,9 +277,9 @@ pub fn trend_of(u: &Unit, f: &UnitFusion) -> TrendJson {
     let latest = f.history.latest();
     let now_h = f.flights.last().map_or(0.0, |x| x.2);
     let last_start = f.flights.last().map(|x| x.0.started_at.as_str());
+    let statuses = sensor_statuses(u, f);
     let mut sensors = Vec::new();
-    for (i, (name, unit, scale)) in SENSORS.iter().enumerate() {
-        let limit = limit_si(u, i);
+    for (i, (status, scale)) in statuses.iter().zip(SENSORS.map(|s| s.2)).enumerate() {
         let history = f
             .flights
             .iter()
@@ -303,23 +310,16 @@ pub fn trend_of(u: &Unit, f: &UnitFusion) -> TrendJson {
                 }
             })
             .collect();
-        let (current, drift, fc) = match latest {
-            Some((x, p)) if !f.flights.is_empty() => {
-                let fc = filter::forecast(x, p, i, limit, now_h);
-                (
-                    Some(ValueSigma {
-                        value: x[i] / scale,
-                        sigma: p[(i, i)].sqrt() / scale,
-                    }),
-                    Some(ValueSigma {
-                        value: x[5 + i] * 1000.0 / scale,
-                        sigma: p[(5 + i, 5 + i)].sqrt() * 1000.0 / scale,
-                    }),
-                    fc,
-                )
-            }
-            _ => (None, None, Forecast::NotForecast),
-        };
+        let current = status
+            .current
+            .map(|(value, sigma)| ValueSigma { value, sigma });
+        let drift = latest
+            .filter(|_| !f.flights.is_empty())
+            .map(|(x, p)| ValueSigma {
+                value: x[5 + i] * 1000.0 / scale,
+                sigma: p[(5 + i, 5 + i)].sqrt() * 1000.0 / scale,
+            });
+        let fc = status.forecast;
         let util = f.utilisation_h_per_day;
         let forecast = match fc {
             Forecast::Crossing {
@@ -351,28 +351,23 @@ pub fn trend_of(u: &Unit, f: &UnitFusion) -> TrendJson {
             },
         };
         sensors.push(SensorTrend {
-            sensor: name.to_string(),
-            unit: unit.to_string(),
-            limit: limit / scale,
+            sensor: status.name.to_string(),
+            unit: status.unit.to_string(),
+            limit: status.limit,
             current,
             drift_per_1000h: drift,
             forecast,
             history,
         });
     }
-    let flights_suspect = f.history.steps.iter().filter(|s| s.suspect).count();
+    let state = &f.history.state;
     TrendJson {
         unit_serial: u.serial.clone(),
         time_base: f.time_base.clone(),
         utilisation_h_per_day: f.utilisation_h_per_day,
         mean_nis: f.history.mean_nis(),
-        flights_fused: f
-            .history
-            .steps
-            .iter()
-            .filter(|s| s.nis.is_some() && !s.suspect)
-            .count(),
-        flights_suspect,
+        flights_fused: state.fused as usize,
+        flights_suspect: state.suspects as usize,
         resets: f.resets,
         sensors,
     }
@@ -592,101 +587,53 @@ pub struct AlertJson {
     pub since: String,
 }
 
-/// The alerts of one unit (fleet.md "one list") from its fused history and trend.
+/// The alerts of one unit (fleet.md "one list", the rules in `fleet::alerts`) from its fused
+/// history, the published version and `now`.
 pub async fn alerts_of(
     s: &Shared,
     u: &Unit,
     f: &UnitFusion,
-    t: &TrendJson,
     now: OffsetDateTime,
 ) -> Result<Vec<AlertJson>, ApiError> {
-    let mut out = Vec::new();
     let Some(last) = f.flights.last() else {
-        return Ok(out);
+        return Ok(Vec::new());
     };
-    let since = last.0.started_at.clone();
-    for st in &t.sensors {
-        if let Some(c) = &st.current {
-            if c.value.abs() > st.limit {
-                out.push(AlertJson {
-                    unit_serial: u.serial.clone(),
-                    sensor: Some(st.sensor.clone()),
-                    kind: "over_limit".into(),
-                    reason: format!(
-                        "{} = {:.4} ± {:.4} (1σ) {} beyond the limit {}",
-                        st.sensor, c.value, c.sigma, st.unit, st.limit
-                    ),
-                    since: since.clone(),
-                });
-            }
-        }
-        if let Some(h) = st.forecast.crossing_operating_hours {
-            if h - last.2 <= FORECAST_HORIZON_H {
-                out.push(AlertJson {
-                    unit_serial: u.serial.clone(),
-                    sensor: Some(st.sensor.clone()),
-                    kind: "forecast_within_horizon".into(),
-                    reason: format!(
-                        "{} forecast to reach its limit at {:.0} operating hours ({} h from now{})",
-                        st.sensor,
-                        h,
-                        (h - last.2).round(),
-                        st.forecast
-                            .crossing_date
-                            .as_ref()
-                            .map(|d| format!(", about {d}"))
-                            .unwrap_or_default()
-                    ),
-                    since: since.clone(),
-                });
-            }
-        }
-    }
+    let Some(last_flight_at) = parse_time(&last.0.started_at) else {
+        return Ok(Vec::new());
+    };
     let steps = &f.history.steps;
     // A reset after the last flight closes that flight's suspect and step-change alerts.
     let reset_since = steps.last().is_some_and(|st| st.reset);
-    if let Some(k) = f
+    let last_step = f
         .step_of_flight
         .last()
         .copied()
         .filter(|k| *k != usize::MAX && !reset_since)
-    {
-        if steps[k].suspect {
-            out.push(AlertJson {
-                unit_serial: u.serial.clone(),
-                sensor: None,
-                kind: "suspect_estimate".into(),
-                reason: format!(
-                    "the last flight's estimate failed the χ² gate (NIS {:.1} > 20.5)",
-                    steps[k].nis.unwrap_or(0.0)
-                ),
-                since: since.clone(),
-            });
-        }
-        if steps[k].step_change {
-            out.push(AlertJson { unit_serial: u.serial.clone(), sensor: None, kind: "step_change".into(), reason: "two suspect estimates in a row: sensor replaced, shock or bench recalibration? Post a reset event".into(), since: since.clone() });
-        }
-    }
-    if let Some(published) = s.store.latest_published(u.id).await? {
-        if let Some(flown) = last.0.compensation_version {
-            if flown < published.version {
-                out.push(AlertJson { unit_serial: u.serial.clone(), sensor: None, kind: "stale_set".into(), reason: format!("the last flight flew compensation version {flown}, version {} is published", published.version), since: since.clone() });
-            }
-        }
-    }
-    if let Some(t0) = parse_time(&last.0.started_at) {
-        let days = (now - t0).as_seconds_f64() / 86_400.0;
-        if days > SILENT_DAYS {
-            out.push(AlertJson {
-                unit_serial: u.serial.clone(),
-                sensor: None,
-                kind: "silent_unit".into(),
-                reason: format!("no flight for {days:.0} days (more than {SILENT_DAYS:.0})"),
-                since,
-            });
-        }
-    }
-    Ok(out)
+        .map(|k| {
+            (
+                steps[k].suspect,
+                steps[k].step_change,
+                steps[k].nis.unwrap_or(0.0),
+            )
+        });
+    let facts = UnitFacts {
+        last_flight_at,
+        now_h: last.2,
+        utilisation_h_per_day: f.utilisation_h_per_day,
+        last_step,
+        flown_version: last.0.compensation_version,
+        published_version: s.store.latest_published(u.id).await?.map(|p| p.version),
+    };
+    Ok(alerts::alerts(&sensor_statuses(u, f), &facts, now)
+        .into_iter()
+        .map(|a| AlertJson {
+            unit_serial: u.serial.clone(),
+            sensor: a.sensor.map(str::to_string),
+            kind: a.kind.as_str().to_string(),
+            reason: a.reason,
+            since: last.0.started_at.clone(),
+        })
+        .collect())
 }
 
 /// The one alert list of the fleet.
@@ -701,8 +648,7 @@ pub async fn fleet_alerts(
     let mut out = Vec::new();
     for u in s.store.list_units().await? {
         let f = fuse(&s, &u).await?;
-        let t = trend_of(&u, &f);
-        out.extend(alerts_of(&s, &u, &f, &t, now).await?);
+        out.extend(alerts_of(&s, &u, &f, now).await?);
     }
     Ok(json_or_csv(&headers, out, |v| alerts_csv(v)))
 }
@@ -729,18 +675,18 @@ pub struct GroupTrend {
     pub outliers: Vec<String>,
 }
 
-fn distribution(mut v: Vec<f64>) -> Distribution {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| {
-        v.get(((v.len() as f64 - 1.0) * p).round() as usize)
-            .copied()
-            .unwrap_or(0.0)
-    };
-    Distribution {
-        median: q(0.5),
-        p90: q(0.9),
-        max: v.last().copied().unwrap_or(0.0),
+impl From<distribution::Distribution> for Distribution {
+    fn from(d: distribution::Distribution) -> Self {
+        Self {
+            median: d.median,
+            p90: d.p90,
+            max: d.max,
+        }
     }
+}
+
+fn dist(v: Vec<f64>) -> Distribution {
+    distribution::distribution(v).into()
 }
 
 /// Distributions by part number and class, with outliers (robust z of the drift > 3).
@@ -781,12 +727,9 @@ pub async fn fleet_trends(
                 continue;
             }
             let drifts: Vec<f64> = rows.iter().map(|r| r.2).collect();
-            let med = distribution(drifts.clone()).median;
-            let mad = distribution(drifts.iter().map(|d| (d - med).abs()).collect()).median;
-            let outliers = rows
-                .iter()
-                .filter(|r| mad > 0.0 && ((r.2 - med) / (1.4826 * mad)).abs() > 3.0)
-                .map(|r| r.0.clone())
+            let outliers = outliers(&drifts)
+                .into_iter()
+                .map(|k| rows[k].0.clone())
                 .collect();
             out.push(GroupTrend {
                 part_number: part.clone(),
@@ -794,8 +737,8 @@ pub async fn fleet_trends(
                 sensor: name.to_string(),
                 unit: unit.to_string(),
                 units: rows.len(),
-                bias_abs: distribution(rows.iter().map(|r| r.1).collect()),
-                drift_per_1000h: distribution(drifts.iter().map(|d| d.abs()).collect()),
+                bias_abs: dist(rows.iter().map(|r| r.1).collect()),
+                drift_per_1000h: dist(drifts.iter().map(|d| d.abs()).collect()),
                 outliers,
             });
         }
