@@ -91,13 +91,14 @@ pub struct RecorderGapsJson {
 pub struct ParkResidualJson {
     pub chi2: f64,
     pub measurements: usize,
-    /// The second half's mean horizontal specific-force residual minus the first's, north and
-    /// east, after compensation (absent in estimates stored before this check existed).
+    /// Each half's (first, second) whitened zero-displacement innovations at the solution,
+    /// summed over √(count), north and east: N(0, 1) each when the park is consistent
+    /// (absent in estimates stored before this check existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub halves_difference_ug: Option<[f64; 2]>,
-    /// The difference's standard deviation from the sensor noise.
+    pub halves_z: Option<[[f64; 2]; 2]>,
+    /// `|z₂ − z₁|² / 2`, χ² with 2 degrees of freedom; above 13.8 the flight is `suspect`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub halves_sigma_ug: Option<f64>,
+    pub halves_chi2: Option<f64>,
 }
 
 /// Both parks' residuals (a park where the IMU travelled fails its χ² test: `suspect`).
@@ -264,10 +265,8 @@ impl EstimateJson {
                 let park = |p: usize| ParkResidualJson {
                     chi2: chi2[p].0,
                     measurements: chi2[p].1,
-                    halves_difference_ug: e
-                        .park_halves
-                        .map(|h| h[p].difference_m_s2.map(|d| d / MICRO_G)),
-                    halves_sigma_ug: e.park_halves.map(|h| h[p].sigma_m_s2 / MICRO_G),
+                    halves_z: e.park_halves.map(|h| h[p].z),
+                    halves_chi2: e.park_halves.map(|h| h[p].chi2),
                 };
                 ParkConsistencyJson {
                     initial: park(0),

@@ -206,14 +206,16 @@ fn print_table(o: &mut impl Write, e: &EstimateJson) -> std::io::Result<()> {
             "park residual χ²              initial {:.0} / {}, final {:.0} / {}",
             p.initial.chi2, p.initial.measurements, p.last.chi2, p.last.measurements
         )?;
-        let halves =
-            |r: &crate::wire::ParkResidualJson| match (r.halves_difference_ug, r.halves_sigma_ug) {
-                (Some([n, e]), Some(s)) => format!("({n:.1}, {e:.1}) µg ± {s:.1}"),
-                _ => "—".to_string(),
-            };
+        let halves = |r: &crate::wire::ParkResidualJson| match (r.halves_z, r.halves_chi2) {
+            (Some([a, b]), Some(c)) => format!(
+                "({:.1}, {:.1}) then ({:.1}, {:.1}) σ, χ² {c:.1}",
+                a[0], a[1], b[0], b[1]
+            ),
+            _ => "—".to_string(),
+        };
         writeln!(
             o,
-            "park halves differ by (N, E)  initial {}, final {}",
+            "park halves (N, E)            initial {}, final {}",
             halves(&p.initial),
             halves(&p.last)
         )?;

@@ -14,8 +14,9 @@ use super::earth::{Earth, EarthModel};
 use super::equations::{HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
 use super::frames::Vector;
 use super::inputs::{Correction, InputSource};
-use super::park_filter::{ParkFilter, ParkFilterConfig, ParkSolution};
-use super::park_halves::{self, HalvesCheck, HalvesMeter};
+use super::park_filter::{
+    HALVES_CHI2_BOUND, HalvesCheck, ParkFilter, ParkFilterConfig, ParkSolution,
+};
 use super::recorder::{Gap, RecorderError, RecorderOptions, regularise};
 use super::rest::{RestError, RestOptions, RestWindows, find_rest_windows};
 use super::samples::Samples;
@@ -460,7 +461,7 @@ fn calibrate_filtered(
             park_chi2: Some(std::array::from_fn(|i| {
                 (pass.solution.chi2[i], pass.solution.dof[i])
             })),
-            park_halves: Some(pass.halves),
+            park_halves: Some(pass.solution.halves),
             covariance,
             position_covariance_rad2,
             transition: pass.f,
@@ -509,16 +510,9 @@ fn filtered_pass(
         v_east_m_s: 0.0,
         attitude,
     };
-    let mut halves = HalvesMeter::new(cfg.parks, flight.samples.rate_hz);
     let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
-        filter.observe(k, x, i);
-        halves.observe(k, x[V_NORTH], x[V_EAST]);
+        filter.observe(k, x, i)
     });
-    let g_m_s2 = flight.earth.gravity(
-        flight.initial_lat_rad.sin(),
-        *flight.samples.baro_alt_m.first().unwrap_or(&0.0),
-    );
-    let halves = halves.finish(&cfg.noise, g_m_s2, tau);
     let solution = filter.solve().map_err(|_| CalibrationError::Singular {
         condition: f64::INFINITY,
     })?;
@@ -536,13 +530,11 @@ fn filtered_pass(
         m: closing_matrix(&f, &d_end),
         f,
         solution,
-        halves,
     })
 }
 
 struct FilteredPass {
     final_state: State<f64>,
-    halves: [HalvesCheck; 2],
     f: Transition,
     m: Matrix5,
     solution: ParkSolution,
@@ -619,12 +611,13 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
     {
         if !h.agrees() {
             reasons.push(format!(
-                "the {end} park's halves disagree: their mean specific force differs by ({:.1}, {:.1}) µg north, east against σ {:.1} µg (χ² = {:.1} above {:.1}) — an accelerometer shift or a tilt the gyros did not see",
-                h.difference_m_s2[0] / MICRO_G,
-                h.difference_m_s2[1] / MICRO_G,
-                h.sigma_m_s2 / MICRO_G,
+                "the {end} park's halves disagree: their zero-displacement innovations read ({:.1}, {:.1}) then ({:.1}, {:.1}) σ north, east (χ² = {:.1} above {:.1}) — an accelerometer shift or a tilt the gyros did not see",
+                h.z[0][0],
+                h.z[0][1],
+                h.z[1][0],
+                h.z[1][1],
                 h.chi2,
-                park_halves::CHI2_2_BOUND
+                HALVES_CHI2_BOUND
             ));
         }
     }

@@ -12,7 +12,6 @@ pub mod estimator;
 pub mod frames;
 pub mod inputs;
 pub mod park_filter;
-pub mod park_halves;
 pub mod recorder;
 pub mod rest;
 pub mod samples;

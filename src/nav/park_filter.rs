@@ -92,6 +92,36 @@ pub struct ParkSolution {
     /// Weighted residual sum of squares and its degrees of freedom, per park.
     pub chi2: [f64; 2],
     pub dof: [usize; 2],
+    /// Whether each park's two halves agree (docs/robust-alignment.md §9.6).
+    pub halves: [HalvesCheck; 2],
+}
+
+/// One-sided 0.1 % point of χ² with 2 degrees of freedom (−2 ln 0.001).
+pub const HALVES_CHI2_BOUND: f64 = 13.815510557964274;
+
+/// The two halves of one park compared: each half's whitened zero-displacement innovations at
+/// û, summed and divided by √(their count) — N(0, 1) per axis (north, east) when the park is
+/// consistent — and `χ² = |z₂ − z₁|² / 2`, χ² with 2 degrees of freedom (conservative: the
+/// fit of û only lowers it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HalvesCheck {
+    /// Per half (first, second): north and east.
+    pub z: [[f64; 2]; 2],
+    pub chi2: f64,
+}
+
+impl HalvesCheck {
+    pub fn agrees(&self) -> bool {
+        self.chi2 <= HALVES_CHI2_BOUND
+    }
+}
+
+/// Per park and half: Σ L⁻¹ν^y, Σ L⁻¹E^u (S = L Lᵀ) and the number of measurements.
+#[derive(Clone, Copy, Debug, Default)]
+struct HalfSums {
+    y: SVector<f64, 2>,
+    u: SMatrix<f64, 2, 8>,
+    n: usize,
 }
 
 /// Why the solve failed.
@@ -120,6 +150,7 @@ pub struct ParkFilter<'e, E: Earth> {
     info_by_park: [Matrix8; 2],
     rhs_by_park: [Unknowns; 2],
     count: [usize; 2],
+    halves: [[HalfSums; 2]; 2],
     /// Which park the clone belongs to, its sample and the SINS position there [rad].
     clone: Option<(usize, usize, [f64; 2])>,
     pending: Vec<Jacobians>,
@@ -164,6 +195,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             info_by_park: [Matrix8::zeros(); 2],
             rhs_by_park: [Unknowns::zeros(); 2],
             count: [0; 2],
+            halves: Default::default(),
             clone: None,
             pending: Vec::with_capacity(3),
             at: start,
@@ -227,17 +259,26 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
     }
 
     /// Advances P, X and the filter estimates over one discrete step of `samples` samples.
+    /// The augmented transition is `diag(Φ, I₂)` (the clone does not move), so only the
+    /// error-state rows change: `P₇₇ ← Φ P₇₇ Φᵀ + Q`, `P₇c ← Φ P₇c`, and the first seven rows
+    /// of X and M — a tenth of the work of the full 9×9 products.
     fn propagate(&mut self, d: &DiscreteStep, qd: &SMatrix<f64, 7, 7>, samples: usize) {
-        let mut phi = P9::identity();
-        phi.fixed_view_mut::<7, 7>(0, 0).copy_from(&d.phi);
-        let mut q9 = P9::zeros();
-        q9.fixed_view_mut::<7, 7>(0, 0).copy_from(qd);
-        self.p = phi * self.p * phi.transpose() + q9;
-        self.p = (self.p + self.p.transpose()) * 0.5;
-        self.xu = phi * self.xu;
+        let phi = &d.phi;
+        let p77 = phi * self.p.fixed_view::<7, 7>(0, 0) * phi.transpose() + qd;
+        let p7c = phi * self.p.fixed_view::<7, 2>(0, CLONE);
+        self.p
+            .fixed_view_mut::<7, 7>(0, 0)
+            .copy_from(&((p77 + p77.transpose()) * 0.5));
+        self.p.fixed_view_mut::<7, 2>(0, CLONE).copy_from(&p7c);
+        self.p
+            .fixed_view_mut::<2, 7>(CLONE, 0)
+            .copy_from(&p7c.transpose());
+        let xu7 = phi * self.xu.fixed_view::<7, 8>(0, 0);
+        self.xu.fixed_view_mut::<7, 8>(0, 0).copy_from(&xu7);
         let mut g = self.xu.fixed_view_mut::<7, 5>(0, 0);
         g += d.gamma;
-        self.m = phi * self.m;
+        let m7 = phi * self.m.fixed_view::<7, 9>(0, 0);
+        self.m.fixed_view_mut::<7, 9>(0, 0).copy_from(&m7);
         self.at += samples;
     }
 
@@ -256,7 +297,9 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             Some((p, at, pos)) if p == park => {
                 let due = (k - at) % self.cfg.measure_every == 0 || k == self.last;
                 if due {
-                    self.measure(park, x, inputs.vertical.alt_m, pos);
+                    let (a, b) = self.cfg.parks[park];
+                    let half = usize::from(2 * k >= a + b.min(self.last));
+                    self.measure(park, half, x, inputs.vertical.alt_m, pos);
                 }
             }
             _ => self.clone_position(park, k, x),
@@ -286,7 +329,14 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
     }
 
     /// One zero-displacement measurement: Kalman update of the filter and GLS accumulation.
-    fn measure(&mut self, park: usize, x: &State<f64>, alt_m: f64, reference: [f64; 2]) {
+    fn measure(
+        &mut self,
+        park: usize,
+        half: usize,
+        x: &State<f64>,
+        alt_m: f64,
+        reference: [f64; 2],
+    ) {
         let radii = self.earth.radii(x[LAT].sin(), alt_m);
         let scale = [radii.north_m, radii.east_m * x[LAT].cos()];
         let mut h = H29::zeros();
@@ -325,6 +375,12 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
         self.rhs_by_park[park] += rhs;
         self.yy[park] += (e_y.transpose() * s_inv * e_y)[(0, 0)];
         self.count[park] += 2;
+        if let Some(l_inv) = s.cholesky().and_then(|c| c.l().try_inverse()) {
+            let sums = &mut self.halves[park][half];
+            sums.y += l_inv * e_y;
+            sums.u += l_inv * e_u;
+            sums.n += 1;
+        }
     }
 
     /// The solution after the last sample.
@@ -350,6 +406,14 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
                 .max(0.0)
         });
         let dof = self.count;
+        let halves = self.halves.map(|park| {
+            let z = park.map(|h| {
+                let s = (h.y - h.u * u_scaled) / (h.n.max(1) as f64).sqrt();
+                [s[0], s[1]]
+            });
+            let chi2 = ((z[1][0] - z[0][0]).powi(2) + (z[1][1] - z[0][1]).powi(2)) / 2.0;
+            HalvesCheck { z, chi2 }
+        });
         Ok(ParkSolution {
             u,
             cov_u,
@@ -358,6 +422,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             sensitivity: xn,
             chi2,
             dof,
+            halves,
         })
     }
 }
