@@ -28,7 +28,9 @@
 //! error state `x̂_N = X_N û + m^y_N − M^u_N û` with covariance
 //! `P_N + (X_N − M^u_N) Cov û (X_N − M^u_N)ᵀ`. The weighted residual
 //! `Σ ν^yᵀ S⁻¹ ν^y − ûᵀ (Σ Eᵀ S⁻¹ ν^y)` is χ² with (measurements − 8) degrees of freedom when
-//! the park really was a park: the consistency check.
+//! the park really was a park: the consistency check. Its targeted companion compares the two
+//! halves of each park: the whitened innovations `L⁻¹(ν^y − E^u û)` summed over each half
+//! (`HalvesCheck`, χ² with 2 degrees of freedom) — a level shift half-way through a park.
 //!
 //! Noise-free, w ≡ 0 and the data are exactly H X u: û is exact whatever the weights, so the
 //! Gauss–Newton fixed point of §9.1 is the truth.
