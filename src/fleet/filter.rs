@@ -222,6 +222,8 @@ impl UnitState {
                     next.nis_sum += nis;
                     next.nis_count += 1;
                 }
+                // Exactly symmetric, so that the stored upper triangle is the whole state.
+                next.p = (next.p + next.p.transpose()) * 0.5;
                 let step_change = suspect && self.last_suspect;
                 next.last_suspect = suspect;
                 Step {

@@ -1,13 +1,15 @@
 //! The fleet domain (fleet.md), pure — no SQL, no HTTP, no clock: the per-unit joint filter
 //! over flights as an incremental state, its RTS smoother, drift rates and limit-crossing
 //! forecasts (`filter`), operating hours against the calendar (`calendar`), the alert rules
-//! (`alerts`) and the fleet's distributions and robust z-scores (`distribution`). Time is
+//! (`alerts`), the fleet's distributions and robust z-scores (`distribution`), and the
+//! versioned stored form of states and inputs (`stored`). Time is
 //! operating hours; every "now" is an argument.
 
 pub mod alerts;
 pub mod calendar;
 pub mod distribution;
 pub mod filter;
+pub mod stored;
 
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 
