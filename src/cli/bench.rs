@@ -3,7 +3,7 @@
 //! CSV, zstd-compressed CSV and binary.
 
 use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, read_log};
-use crate::nav::estimator::{CalibrationOptions, Variant, calibrate};
+use crate::nav::estimator::{CalibrationOptions, PassKind, Variant, calibrate, time_one_pass};
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sins::{self, Start};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
@@ -141,6 +141,7 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
         initial_lon_rad: flight.start_lon_deg.to_radians(),
         earth: cfg.earth,
     };
+    bench_alignment(o, runs, &view)?;
     for variant in [Variant::Iterated, Variant::Paper] {
         let opts = CalibrationOptions {
             variant,
@@ -176,5 +177,50 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
             t.as_secs_f64()
         )?;
     }
+    Ok(())
+}
+
+/// What the fine alignment costs (issue 10's bound: ≤ 0.1 s per 5 h calibrate): one
+/// linearisation pass with the park filter, with the classic gyrocompass + §6 propagator it
+/// replaced, and the bare SINS under both, timed interleaved in the same run.
+fn bench_alignment(
+    o: &mut impl Write,
+    runs: usize,
+    view: &crate::nav::estimator::Flight<'_>,
+) -> Result<()> {
+    let opts = CalibrationOptions::default();
+    let kinds = [
+        PassKind::FineAlignment,
+        PassKind::Classic,
+        PassKind::SinsOnly,
+    ];
+    let mut times: [Vec<Duration>; 3] = Default::default();
+    // Interleaved, so that a slow moment of the machine falls on all three alike.
+    for _ in 0..runs.max(1) {
+        for (i, kind) in kinds.into_iter().enumerate() {
+            let t = Instant::now();
+            std::hint::black_box(time_one_pass(view, &opts, kind)?);
+            times[i].push(t.elapsed());
+        }
+    }
+    let med: Vec<f64> = times
+        .iter_mut()
+        .map(|v| {
+            v.sort();
+            v[v.len() / 2].as_secs_f64()
+        })
+        .collect();
+    let iterations = calibrate(view, &opts)?.iterations;
+    writeln!(
+        o,
+        "one pass: fine alignment {:.3} s, classic alignment {:.3} s, SINS alone {:.3} s",
+        med[0], med[1], med[2]
+    )?;
+    writeln!(
+        o,
+        "fine alignment vs classic: {:+.3} s per pass, {:+.3} s per calibrate ({iterations} passes; goal ≤ +0.1 s)",
+        med[0] - med[1],
+        (med[0] - med[1]) * iterations as f64
+    )?;
     Ok(())
 }

@@ -348,6 +348,12 @@ pub fn calibrate(
     ))
 }
 
+/// The park filter's default error-model step: an even number of samples near 1 s (RK4's
+/// midpoint must fall on a sample).
+fn fine_alignment_step_samples(rate_hz: f64) -> usize {
+    (2.0 * (rate_hz / 2.0).round()).max(2.0) as usize
+}
+
 /// Noise densities that weight the park filter when the caller gave none (the navigation
 /// class of method.md §12); without given noise no covariance is reported, and noise-free
 /// data converge to the same fixed point whatever the weights.
@@ -373,7 +379,7 @@ fn calibrate_filtered(
         Some(Scheme::Rk4 { step_samples }) | Some(Scheme::EulerStep { step_samples }) => {
             step_samples
         }
-        None => (2.0 * (flight.samples.rate_hz / 2.0).round()).max(2.0) as usize,
+        None => fine_alignment_step_samples(flight.samples.rate_hz),
     };
     let prior_y_accel = opts.prior.accel_m_s2[1];
     let mut eps = opts.prior.epsilon();
@@ -836,4 +842,69 @@ fn covariances(pass: &Pass, n: &PassNoise) -> (Matrix5, SMatrix<f64, 2, 2>) {
     let k = f1 * m_inv; // corrected position error = n_r − K n_y
     let pos = p_rr + k * s * k.transpose() - p_ry * k.transpose() - k * p_ry.transpose();
     (sigma, pos)
+}
+
+/// What [`time_one_pass`] runs: the three ways of making one linearisation, for `recal bench`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PassKind {
+    /// The SINS from the initial park's first sample with the park filter beside it (today).
+    FineAlignment,
+    /// Gyrocompass at the initial park's end, the SINS with the §6 transition propagator
+    /// (RK4 at 1 s) beside it — the alignment the fine alignment replaced.
+    Classic,
+    /// The SINS alone from the initial park's first sample: the floor under both.
+    SinsOnly,
+}
+
+/// One linearisation pass of `kind` over `flight`, at the prior, after the same
+/// regularisation, rest windows and coarse attitude as [`calibrate`] — so that a benchmark
+/// can time what the alignment itself costs per pass. The result is the final state only.
+pub fn time_one_pass(
+    flight: &Flight<'_>,
+    opts: &CalibrationOptions,
+    kind: PassKind,
+) -> Result<State<f64>, CalibrationError> {
+    let (samples, gaps) = regularise(flight.samples, &opts.recorder)?;
+    let flight = &Flight {
+        samples: &samples,
+        ..*flight
+    };
+    let windows = find_rest_windows(
+        flight.samples,
+        flight.earth,
+        flight.initial_lat_rad,
+        &opts.rest,
+    )?;
+    let corr = correction(&opts.prior.epsilon(), opts.prior.accel_m_s2[1]);
+    let src = InputSource::new(flight.samples, &corr, opts.baro_smoothing_s);
+    let attitude = gyrocompass(&window_means(
+        &src,
+        windows.initial.start,
+        windows.initial.end,
+    ))?;
+    let per_second = flight.samples.rate_hz.round().max(1.0) as usize;
+    match kind {
+        PassKind::FineAlignment => {
+            let step = fine_alignment_step_samples(flight.samples.rate_hz);
+            filtered_pass(flight, &windows, &corr, attitude, step, &gaps, opts)
+                .map(|p| p.final_state)
+        }
+        PassKind::Classic => {
+            let scheme = Scheme::Rk4 {
+                step_samples: per_second,
+            };
+            linearised_pass(flight, &windows, &corr, scheme, opts).map(|p| p.final_state)
+        }
+        PassKind::SinsOnly => {
+            let start = Start {
+                index: windows.initial.start,
+                lat_rad: flight.initial_lat_rad,
+                lon_rad: flight.initial_lon_rad,
+                v_north_m_s: 0.0,
+                v_east_m_s: 0.0,
+                attitude,
+            };
+            Ok(sins::navigate(&flight.earth, &src, &start, |_, _, _| {}))
+        }
+    }
 }
