@@ -260,74 +260,140 @@ fn the_forecast_crosses_the_limit_at_the_right_hour_for_a_linear_drift() {
     );
 }
 
-/// The incremental state (fleet.md; issue 11): a unit's state advanced input by input as
-/// flights arrive — out of order, with resets and gated flights among them, a late arrival
-/// replayed from the state before its place — ends where a full replay of the sorted history
-/// ends, and so does every step on the way (to 1e-12 relative).
+/// The incremental state (fleet.md; issue 11): a unit's ledger filled entry by entry as
+/// flights arrive — out of order, with resets, gated flights and a flight the core marked
+/// suspect among them, a late arrival replayed from the entry before its place — holds at
+/// every entry the state a full replay of the sorted history reaches there (to 1e-12
+/// relative), and its newest entries the full history's smoothed values. Even seeds place
+/// flights by an hour meter, odd seeds by the sum of logged durations (a late flight then
+/// shifts every later one).
 #[test]
-fn the_incremental_state_equals_a_full_replay_with_resets_gates_and_late_arrivals() {
-    use recal::fleet::filter::UnitState;
+fn the_incremental_ledger_equals_a_full_replay_with_resets_gates_and_late_arrivals() {
+    use recal::fleet::ledger::{Entry, NewEntry, SMOOTH_WINDOW, Source, place, smooth};
     let m = model();
+    const DURATION_H: f64 = 1.0;
+    let ms = |h: f64| (h * 3.6e6) as i64;
     for seed in 0..20u64 {
+        let meter = seed % 2 == 0;
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + seed);
         let rate = Vector5::from([3e-6, -1e-6, 2e-6, 1e-4, -2e-4]) * DEG_PER_H;
-        let mut inputs = history(seed, 60, 3.0, Vector5::zeros(), rate);
-        // Two resets, and flights beyond the gate (a 0.5 °/h jump on gyro X).
-        inputs.push(Input::Reset { hours: 31.5 });
-        inputs.push(Input::Reset { hours: 121.5 });
+        let mut flights = history(seed, 90, 3.0, Vector5::zeros(), rate);
+        // Flights beyond the gate (a 0.5 °/h jump on gyro X).
         for k in [10, 11, 40] {
-            if let Input::Flight { z, .. } = &mut inputs[k] {
+            if let Input::Flight { z, .. } = &mut flights[k] {
                 z[0] += 0.5 * DEG_PER_H;
             }
         }
-        // Arrival order: mostly in time, a few flights late by up to 8 places.
-        let mut order: Vec<usize> = (0..inputs.len()).collect();
-        order.sort_by_key(|&i| inputs[i].hours() as i64);
+        let mut entries: Vec<NewEntry> = flights
+            .iter()
+            .enumerate()
+            .map(|(k, input)| {
+                let Input::Flight { hours, z, cov } = *input else {
+                    unreachable!()
+                };
+                NewEntry {
+                    at_ms: ms(hours),
+                    source: Source::Flight {
+                        id: format!("F{k:03}"),
+                        duration_h: DURATION_H,
+                        meter_h: meter.then_some(hours),
+                        z,
+                        cov,
+                        core_suspect: k == 55,
+                    },
+                }
+            })
+            .collect();
+        for (id, h) in [(1, 31.5), (2, 121.5)] {
+            entries.push(NewEntry {
+                at_ms: ms(h),
+                source: Source::Reset { id },
+            });
+        }
+        // The expected history, built here independently of the ledger: in time order, a
+        // flight at its meter reading or at the end of the flight before, a reset at the end
+        // of the flight before it, the core's suspect flight left out.
+        let mut sorted = entries.clone();
+        sorted.sort_by_key(|e| e.order());
+        let mut expected = Vec::new();
+        let mut end = 0.0;
+        for e in &sorted {
+            match &e.source {
+                Source::Flight {
+                    z,
+                    cov,
+                    core_suspect,
+                    ..
+                } => {
+                    let hours = if meter { e.at_ms as f64 / 3.6e6 } else { end };
+                    end = hours + DURATION_H;
+                    if !core_suspect {
+                        expected.push(Input::Flight {
+                            hours,
+                            z: *z,
+                            cov: *cov,
+                        });
+                    }
+                }
+                Source::Reset { .. } => expected.push(Input::Reset { hours: end }),
+            }
+        }
+        // Arrival order: mostly in time, a few late by up to 8 places.
         for _ in 0..6 {
-            let a = (rand::RngCore::next_u64(&mut rng) as usize) % (order.len() - 9);
-            let item = order.remove(a);
-            order.insert(
+            let a = (rand::RngCore::next_u64(&mut rng) as usize) % (entries.len() - 9);
+            let item = entries.remove(a);
+            entries.insert(
                 a + 1 + (rand::RngCore::next_u64(&mut rng) as usize) % 8,
                 item,
             );
         }
 
-        // The incremental side keeps what a store keeps: each input with the state after it.
-        let mut kept: Vec<(Input, UnitState)> = Vec::new();
+        // The incremental side keeps what the store keeps: the ledger's entries.
+        let mut ledger: Vec<Entry> = Vec::new();
         let mut replayed = 0;
-        for &i in &order {
-            let input = inputs[i];
-            let at = kept.partition_point(|(k, _)| k.hours() <= input.hours());
-            let before = if at == 0 {
-                UnitState::new(&m)
-            } else {
-                kept[at - 1].1
-            };
-            let mut tail: Vec<Input> = vec![input];
-            tail.extend(kept[at..].iter().map(|(k, _)| *k));
-            replayed += tail.len() - 1;
-            kept.truncate(at);
-            let mut state = before;
-            for input in tail {
-                state = state.advance(&m, &input).0;
-                kept.push((input, state));
+        for e in entries {
+            let at = ledger.partition_point(|k| k.order() < e.order());
+            let rewritten = place(&m, at.checked_sub(1).map(|i| &ledger[i]), &ledger[at..], e);
+            replayed += rewritten.len() - 1;
+            ledger.truncate(at);
+            ledger.extend(rewritten);
+            let from = ledger
+                .len()
+                .saturating_sub(SMOOTH_WINDOW.max(ledger.len() - at));
+            smooth(&m, &mut ledger[from..]);
+        }
+        let full = run(&m, &expected);
+        let fused: Vec<&Entry> = ledger.iter().filter(|e| e.input().is_some()).collect();
+        assert_eq!(full.steps.len(), fused.len(), "seed {seed}");
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
+        for (step, e) in full.steps.iter().zip(&fused) {
+            let (x, p) = step.filtered;
+            assert!(close(step.hours, e.hours), "seed {seed}: hours");
+            assert!(
+                x.iter().zip(e.state.x.iter()).all(|(a, b)| close(*a, *b)),
+                "seed {seed}"
+            );
+            assert!(
+                p.iter().zip(e.state.p.iter()).all(|(a, b)| close(*a, *b)),
+                "seed {seed}"
+            );
+            assert_eq!(step.suspect, e.outcome.suspect, "seed {seed}");
+        }
+        let smoothed = full.smoothed();
+        let window = fused.len() - SMOOTH_WINDOW / 2..fused.len();
+        for k in window {
+            let (xs, ps) = &smoothed[k];
+            let got = &fused[k].smoothed;
+            for i in 0..5 {
+                let tol = 1e-9 * ps[(i, i)].sqrt();
+                assert!((xs[i] - got.value[i]).abs() <= tol, "seed {seed} entry {k}");
+                assert!(
+                    (ps[(i, i)].sqrt() - got.sigma[i]).abs() <= tol,
+                    "seed {seed}"
+                );
             }
         }
-        let full = run(&m, &inputs);
-        assert_eq!(full.steps.len(), kept.len());
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1e-300);
-        for (step, (_, state)) in full.steps.iter().zip(&kept) {
-            let (x, p) = step.filtered;
-            assert!(
-                x.iter().zip(state.x.iter()).all(|(a, b)| close(*a, *b)),
-                "seed {seed}"
-            );
-            assert!(
-                p.iter().zip(state.p.iter()).all(|(a, b)| close(*a, *b)),
-                "seed {seed}"
-            );
-        }
-        let last = kept.last().unwrap().1;
+        let last = ledger.last().unwrap().state;
         assert_eq!(last.suspects, full.state.suspects);
         assert_eq!(last.fused, full.state.fused);
         assert_eq!(last.resets, 2);
@@ -335,6 +401,11 @@ fn the_incremental_state_equals_a_full_replay_with_resets_gates_and_late_arrival
             full.state.suspects >= 2,
             "the jumps were gated: {:?}",
             full.state
+        );
+        assert!(
+            ledger
+                .iter()
+                .any(|e| e.outcome.suspect && e.outcome.nis.is_none())
         );
         assert!(replayed > 0, "seed {seed}: no late arrival was exercised");
         assert_eq!(last.mean_nis(), full.state.mean_nis());

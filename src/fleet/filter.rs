@@ -288,17 +288,39 @@ impl History {
             if next.reset {
                 continue; // a reset cuts the history: nothing after it informs before it
             }
-            let (xf, pf) = self.steps[k].filtered;
-            let (xp, pp) = next.predicted;
-            let Some(pp_inv) = pp.try_inverse() else {
-                continue;
-            };
-            let c = pf * next.transition.transpose() * pp_inv;
+            let (xf, pf) = &self.steps[k].filtered;
             let (xs, ps) = out[k + 1];
-            out[k] = (xf + c * (xs - xp), pf + c * (ps - pp) * c.transpose());
+            if let Some(s) = rts_from(xf, pf, &next.predicted, &next.transition, (&xs, &ps)) {
+                out[k] = s;
+            }
         }
         out
     }
+}
+
+/// One backward step of the Rauch–Tung–Striebel smoother from a filtered state `(xf, pf)`
+/// to the next input `dt` operating hours later, whose smoothed state is `next`: the
+/// smoothed state here (`None` when the prediction cannot be inverted).
+pub fn rts_step(
+    model: &FilterModel,
+    (xf, pf): (&Vector10, &Matrix10),
+    dt: f64,
+    next: (&Vector10, &Matrix10),
+) -> Option<(Vector10, Matrix10)> {
+    let (f, q) = model.transition(dt);
+    let predicted = (f * xf, f * pf * f.transpose() + q);
+    rts_from(xf, pf, &predicted, &f, next)
+}
+
+fn rts_from(
+    xf: &Vector10,
+    pf: &Matrix10,
+    (xp, pp): &(Vector10, Matrix10),
+    f: &Matrix10,
+    (xs, ps): (&Vector10, &Matrix10),
+) -> Option<(Vector10, Matrix10)> {
+    let c = pf * f.transpose() * pp.try_inverse()?;
+    Some((xf + c * (xs - xp), pf + c * (ps - pp) * c.transpose()))
 }
 
 /// When a sensor's bias reaches its limit, from a state at `now_h`.

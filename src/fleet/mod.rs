@@ -2,13 +2,15 @@
 //! over flights as an incremental state, its RTS smoother, drift rates and limit-crossing
 //! forecasts (`filter`), operating hours against the calendar (`calendar`), the alert rules
 //! (`alerts`), the fleet's distributions and robust z-scores (`distribution`), and the
-//! versioned stored form of states and inputs (`stored`). Time is
+//! versioned stored form of states and inputs (`stored`), a unit's ledger of entries with the
+//! state after each (`ledger`). Time is
 //! operating hours; every "now" is an argument.
 
 pub mod alerts;
 pub mod calendar;
 pub mod distribution;
 pub mod filter;
+pub mod ledger;
 pub mod stored;
 
 use crate::nav::units::{DEG_PER_H, MICRO_G};

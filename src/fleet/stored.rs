@@ -7,11 +7,13 @@
 //! and that every number is finite, and says which.
 
 use super::filter::{Input, Matrix5, Matrix10, UnitState, Vector5, Vector10};
+use super::ledger::Smoothed;
 
 /// The first byte of every stored value; bump it when the layout changes (and keep a reader
 /// for the old one).
 pub const STATE_VERSION: u8 = 1;
 pub const INPUT_VERSION: u8 = 1;
+pub const SMOOTHED_VERSION: u8 = 1;
 
 /// Why stored bytes could not be read.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -36,6 +38,7 @@ pub enum StoredError {
 
 const STATE_LEN: usize = 1 + 8 * (10 + 55) + 1 + 8 + 1 + 8 + 8 * 4;
 const INPUT_LEN: usize = 1 + 1 + 8 + 8 * (5 + 15);
+const SMOOTHED_LEN: usize = 1 + 8 * 10;
 
 struct Writer(Vec<u8>);
 
@@ -221,6 +224,29 @@ pub fn decode_input(bytes: &[u8]) -> Result<Input, StoredError> {
             kind,
         }),
     }
+}
+
+/// A ledger entry's smoothed biases and σ as stored.
+pub fn encode_smoothed(s: &Smoothed) -> Vec<u8> {
+    let mut w = Writer(Vec::with_capacity(SMOOTHED_LEN));
+    w.u8(SMOOTHED_VERSION);
+    for v in s.value.iter().chain(s.sigma.iter()) {
+        w.f64(*v);
+    }
+    w.0
+}
+
+/// Reads what [`encode_smoothed`] wrote.
+pub fn decode_smoothed(bytes: &[u8]) -> Result<Smoothed, StoredError> {
+    let mut r = reader(bytes, "smoothed biases", SMOOTHED_VERSION, SMOOTHED_LEN)?;
+    let mut out = [0.0; 10];
+    for v in out.iter_mut() {
+        *v = r.f64()?;
+    }
+    Ok(Smoothed {
+        value: Vector5::from_fn(|i, _| out[i]),
+        sigma: Vector5::from_fn(|i, _| out[5 + i]),
+    })
 }
 
 #[cfg(test)]

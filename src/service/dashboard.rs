@@ -4,7 +4,10 @@
 
 use super::auth::{Caller, Role};
 use super::extract::ApiPath;
-use super::fleet::{AlertJson, SENSORS, alerts_of, fuse, trend_of};
+use super::fleet::{
+    AlertJson, SENSORS, alerts_of, fleet_views, published_versions, trend_of, unit_ledger,
+    unit_view,
+};
 use super::problem::ApiError;
 use super::state::Shared;
 use crate::experiments::svg::{HLine, PALETTE, Series, chart};
@@ -120,21 +123,17 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     let now = time::OffsetDateTime::now_utc();
     let mut rows = String::new();
     let mut all_alerts = Vec::new();
-    for u in s.store.list_units().await? {
-        let f = fuse(&s, &u).await?;
-        let t = trend_of(&u, &f);
-        let alerts = alerts_of(&s, &u, &f, now).await?;
+    let published = published_versions(&s).await?;
+    for (u, v) in fleet_views(&s).await? {
+        // The current values and forecasts only: the fleet page never reads a history.
+        let t = trend_of(&u, &v, &[]);
+        let alerts = alerts_of(&u, &v, published.get(&u.serial).copied(), now);
         let inst = s.store.current_installation(u.id).await?;
-        let last = f
-            .flights
-            .last()
-            .map(|x| {
-                format!(
-                    "<a href=\"ui/flights/{}\">{}</a>",
-                    esc(&x.0.id),
-                    esc(&x.0.started_at)
-                )
-            })
+        let last = v
+            .row
+            .as_ref()
+            .and_then(|r| Some((r.last_flight_id.as_ref()?, r.last_flight_at.as_ref()?)))
+            .map(|(id, at)| format!("<a href=\"ui/flights/{}\">{}</a>", esc(id), esc(at)))
             .unwrap_or_else(|| "—".into());
         let _ = write!(
             rows,
@@ -219,8 +218,7 @@ pub async fn unit_page(
     ApiPath(serial): ApiPath<String>,
 ) -> Result<Html<String>, ApiError> {
     let u = super::routes::unit_or_404(&s, &serial).await?;
-    let f = fuse(&s, &u).await?;
-    let t = trend_of(&u, &f);
+    let t = trend_of(&u, &unit_view(&s, &u).await?, &unit_ledger(&s, &u).await?);
     let mut body = format!(
         "<p>{} unit, part number {}, limits {} °/h and {} µg. Time base: {}; mean normalised innovation {}.</p>",
         esc(&u.sensor_class),

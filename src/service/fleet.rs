@@ -4,17 +4,20 @@
 
 use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath};
+use super::fleet_state;
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
 use super::state::Shared;
 pub use crate::fleet::SENSORS;
 use crate::fleet::alerts::{self, SensorStatus, UnitFacts};
-use crate::fleet::calendar::{self, FlightTime};
+use crate::fleet::calendar;
 use crate::fleet::distribution::{self, outliers};
-use crate::fleet::filter::{self, FilterModel, Forecast, Input, Matrix5};
+use crate::fleet::filter::{self, FilterModel, Forecast, UnitState};
+use crate::fleet::ledger::{Entry, Source};
+use crate::fleet::stored;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
-use crate::store::{NewCompensation, Unit};
+use crate::store::{NewCompensation, Unit, UnitFleetRow};
 use crate::wire::EstimateJson;
 use axum::Json;
 use axum::extract::State;
@@ -137,112 +140,66 @@ fn parse_time(s: &str) -> Option<OffsetDateTime> {
     OffsetDateTime::parse(s, &Rfc3339).ok()
 }
 
-/// A unit's history run through the filter.
-pub struct UnitFusion {
-    pub flights: Vec<(crate::store::Flight, EstimateJson, f64)>,
-    pub history: filter::History,
-    pub time_base: String,
-    pub utilisation_h_per_day: Option<f64>,
-    pub resets: usize,
-    /// Step index of each flight in `history.steps`.
-    pub step_of_flight: Vec<usize>,
+/// What the fleet pages know of a unit without reading its history: its stored fleet state.
+pub struct UnitView {
+    pub row: Option<UnitFleetRow>,
+    /// The filter state after the unit's newest entry.
+    pub state: Option<UnitState>,
 }
 
-/// Gathers the unit's done flights and resets and runs the filter.
-pub async fn fuse(s: &Shared, u: &Unit) -> Result<UnitFusion, ApiError> {
-    fuse_with(s, u, None).await
+impl UnitView {
+    /// From the stored row; an unreadable state is reported and treated as none, so that no
+    /// stored value can make a page answer 500.
+    pub fn of(row: Option<UnitFleetRow>) -> Self {
+        let state = row
+            .as_ref()
+            .and_then(|r| match stored::decode_state(&r.state) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    tracing::error!(unit = r.unit_id, error = %e, "stored fleet state unreadable");
+                    None
+                }
+            });
+        Self { row, state }
+    }
+
+    /// The latest filtered state, once a flight was fused.
+    fn latest(&self) -> Option<&UnitState> {
+        self.state
+            .as_ref()
+            .filter(|s| s.fused > 0 || s.suspects > 0)
+    }
+
+    fn now_h(&self) -> f64 {
+        self.row
+            .as_ref()
+            .and_then(|r| r.last_flight_hours)
+            .unwrap_or(0.0)
+    }
 }
 
-/// [`fuse`], with a flight that is not stored as done yet taken in (the worker gates a new
-/// estimate before it is visible, so that a gated flight never shows as accepted).
-async fn fuse_with(
-    s: &Shared,
-    u: &Unit,
-    pending: Option<(&crate::store::Flight, &EstimateJson)>,
-) -> Result<UnitFusion, ApiError> {
-    let mut rows = s.store.unit_estimates(u.id).await?;
-    if let Some((f, e)) = pending {
-        if !rows.iter().any(|(r, _)| r.id == f.id) {
-            let json = serde_json::to_string(e).map_err(|e| ApiError::internal(e.to_string()))?;
-            rows.push((f.clone(), json));
-            rows.sort_by(|a, b| a.0.started_at.cmp(&b.0.started_at));
-        }
-    }
-    let events = s.store.reset_events(u.id).await?;
-    let meter = rows.iter().all(|(f, _)| f.unit_hour_meter_h.is_some()) && !rows.is_empty();
-    let mut flights = Vec::new();
-    let mut cumulative = 0.0;
-    for (f, json) in rows {
-        let e: EstimateJson = serde_json::from_str(&json)
-            .map_err(|e| ApiError::internal(format!("stored estimate unreadable: {e}")))?;
-        let hours = if meter {
-            f.unit_hour_meter_h.unwrap_or(0.0)
-        } else {
-            cumulative
-        };
-        cumulative += f.duration_s / 3600.0;
-        flights.push((f, e, hours));
-    }
-    let mut inputs = Vec::new();
-    let mut kinds = Vec::new(); // true: flight index, false: reset
-    for (k, (_, e, hours)) in flights.iter().enumerate() {
-        let Some(c) = e.covariance_si else { continue };
-        let z = e.epsilon_si();
-        inputs.push(Input::Flight {
-            hours: *hours,
-            z,
-            cov: Matrix5::from_fn(|i, j| c[i][j]),
-        });
-        kinds.push(Some(k));
-    }
-    for ev in &events {
-        // A reset sits after the last flight that started before it.
-        let at = parse_time(&ev.occurred_at);
-        let before = flights
-            .iter()
-            .rev()
-            .find(|(f, _, _)| parse_time(&f.started_at) < at);
-        let hours = before.map_or(0.0, |(f, _, h)| h + f.duration_s / 3600.0);
-        inputs.push(Input::Reset {
-            hours: hours + 1e-6,
-        });
-        kinds.push(None);
-    }
-    // Sort inputs and their kinds together (the filter sorts by hours, stably).
-    let mut order: Vec<usize> = (0..inputs.len()).collect();
-    order.sort_by(|a, b| inputs[*a].hours().total_cmp(&inputs[*b].hours()));
-    let sorted: Vec<Input> = order.iter().map(|i| inputs[*i]).collect();
-    let history = filter::run(&model_of(u), &sorted);
-    let mut step_of_flight = vec![usize::MAX; flights.len()];
-    for (step, i) in order.iter().enumerate() {
-        if let Some(k) = kinds[*i] {
-            step_of_flight[k] = step;
-        }
-    }
-    let times: Vec<FlightTime> = flights
-        .iter()
-        .filter_map(|(f, _, hours)| {
-            Some(FlightTime {
-                started_at: parse_time(&f.started_at)?,
-                hours: *hours,
-                duration_h: f.duration_s / 3600.0,
-            })
-        })
+/// A unit's stored fleet state.
+pub async fn unit_view(s: &Shared, u: &Unit) -> Result<UnitView, ApiError> {
+    Ok(UnitView::of(s.store.fleet_state(u.id).await?))
+}
+
+/// Every unit with its stored fleet state (two reads, whatever the fleet's history).
+pub async fn fleet_views(s: &Shared) -> Result<Vec<(Unit, UnitView)>, ApiError> {
+    let units = s.store.list_units().await?;
+    let mut states: std::collections::HashMap<i64, UnitFleetRow> = s
+        .store
+        .all_fleet_states()
+        .await?
+        .into_iter()
+        .map(|r| (r.unit_id, r))
         .collect();
-    let utilisation_h_per_day = calendar::utilisation_h_per_day(&times);
-    Ok(UnitFusion {
-        flights,
-        history,
-        time_base: if meter {
-            "unit_hour_meter_h"
-        } else {
-            "sum of logged durations"
-        }
-        .into(),
-        utilisation_h_per_day,
-        resets: events.len(),
-        step_of_flight,
-    })
+    Ok(units
+        .into_iter()
+        .map(|u| {
+            let v = UnitView::of(states.remove(&u.id));
+            (u, v)
+        })
+        .collect())
 }
 
 fn date_after(last: Option<&str>, now_h: f64, at_h: f64, util: Option<f64>) -> Option<String> {
@@ -250,9 +207,9 @@ fn date_after(last: Option<&str>, now_h: f64, at_h: f64, util: Option<f64>) -> O
 }
 
 /// Each sensor's current value (boundary units) and forecast from the unit's latest state.
-fn sensor_statuses(u: &Unit, f: &UnitFusion) -> Vec<SensorStatus> {
-    let latest = f.history.latest().filter(|_| !f.flights.is_empty());
-    let now_h = f.flights.last().map_or(0.0, |x| x.2);
+fn sensor_statuses(u: &Unit, v: &UnitView) -> Vec<SensorStatus> {
+    let latest = v.latest();
+    let now_h = v.now_h();
     SENSORS
         .iter()
         .enumerate()
@@ -262,115 +219,158 @@ fn sensor_statuses(u: &Unit, f: &UnitFusion) -> Vec<SensorStatus> {
                 name,
                 unit,
                 limit: limit / scale,
-                current: latest.map(|(x, p)| (x[i] / scale, p[(i, i)].sqrt() / scale)),
-                forecast: latest.map_or(Forecast::NotForecast, |(x, p)| {
-                    filter::forecast(x, p, i, limit, now_h)
+                current: latest.map(|st| (st.x[i] / scale, st.p[(i, i)].sqrt() / scale)),
+                forecast: latest.map_or(Forecast::NotForecast, |st| {
+                    filter::forecast(&st.x, &st.p, i, limit, now_h)
                 }),
             }
         })
         .collect()
 }
 
-/// The trend of one unit.
-pub fn trend_of(u: &Unit, f: &UnitFusion) -> TrendJson {
-    let smoothed = f.history.smoothed();
-    let latest = f.history.latest();
-    let now_h = f.flights.last().map_or(0.0, |x| x.2);
-    let last_start = f.flights.last().map(|x| x.0.started_at.as_str());
-    let statuses = sensor_statuses(u, f);
+/// Drift per 1000 h of sensor `i` (boundary units), from the latest state.
+fn drift_of(v: &UnitView, i: usize) -> Option<ValueSigma> {
+    let scale = SENSORS[i].2;
+    v.latest().map(|st| ValueSigma {
+        value: st.x[5 + i] * 1000.0 / scale,
+        sigma: st.p[(5 + i, 5 + i)].sqrt() * 1000.0 / scale,
+    })
+}
+
+fn forecast_json(
+    fc: Forecast,
+    last_start: Option<&str>,
+    now_h: f64,
+    util: Option<f64>,
+) -> ForecastJson {
+    match fc {
+        Forecast::Crossing {
+            hours,
+            earliest_hours,
+            latest_hours,
+        } => ForecastJson {
+            status: "crossing".into(),
+            crossing_operating_hours: Some(hours),
+            earliest_operating_hours: Some(earliest_hours),
+            latest_operating_hours: latest_hours.is_finite().then_some(latest_hours),
+            crossing_date: date_after(last_start, now_h, hours, util),
+            earliest_date: date_after(last_start, now_h, earliest_hours, util),
+            latest_date: date_after(last_start, now_h, latest_hours, util),
+        },
+        other => ForecastJson {
+            status: match other {
+                Forecast::OverLimit => "over limit",
+                Forecast::NotCrossing => "not crossing",
+                _ => "not forecast",
+            }
+            .into(),
+            crossing_operating_hours: None,
+            earliest_operating_hours: None,
+            latest_operating_hours: None,
+            crossing_date: None,
+            earliest_date: None,
+            latest_date: None,
+        },
+    }
+}
+
+/// The trend of one unit: its stored state and its ledger's flights (no replay).
+pub fn trend_of(u: &Unit, v: &UnitView, ledger: &[LedgerEntry]) -> TrendJson {
+    let now_h = v.now_h();
+    let row = v.row.as_ref();
+    let last_start = row.and_then(|r| r.last_flight_at.as_deref());
+    let util = row.and_then(|r| r.utilisation_h_per_day);
+    let statuses = sensor_statuses(u, v);
     let mut sensors = Vec::new();
     for (i, (status, scale)) in statuses.iter().zip(SENSORS.map(|s| s.2)).enumerate() {
-        let history = f
-            .flights
+        let history = ledger
             .iter()
-            .enumerate()
-            .filter(|(k, _)| f.step_of_flight[*k] != usize::MAX)
-            .map(|(k, (fl, e, hours))| {
-                let st = &f.history.steps[f.step_of_flight[k]];
-                let sm = &smoothed[f.step_of_flight[k]];
-                let est = e.epsilon_si()[i];
-                let est_sigma = e.covariance_si.map_or(0.0, |c| c[i][i].max(0.0).sqrt());
-                TrendPoint {
-                    flight_id: fl.id.clone(),
-                    started_at: fl.started_at.clone(),
-                    operating_hours: *hours,
+            .filter_map(|e| {
+                let Source::Flight { id, z, cov, .. } = &e.source else {
+                    return None;
+                };
+                Some(TrendPoint {
+                    flight_id: id.clone(),
+                    started_at: e.started_at.clone().unwrap_or_default(),
+                    operating_hours: e.entry.hours,
                     estimate: ValueSigma {
-                        value: est / scale,
-                        sigma: est_sigma / scale,
+                        value: z[i] / scale,
+                        sigma: cov[(i, i)].max(0.0).sqrt() / scale,
                     },
                     filtered: ValueSigma {
-                        value: st.filtered.0[i] / scale,
-                        sigma: st.filtered.1[(i, i)].sqrt() / scale,
+                        value: e.entry.state.x[i] / scale,
+                        sigma: e.entry.state.p[(i, i)].max(0.0).sqrt() / scale,
                     },
                     smoothed: ValueSigma {
-                        value: sm.0[i] / scale,
-                        sigma: sm.1[(i, i)].max(0.0).sqrt() / scale,
+                        value: e.entry.smoothed.value[i] / scale,
+                        sigma: e.entry.smoothed.sigma[i] / scale,
                     },
-                    suspect: st.suspect,
-                }
+                    suspect: e.entry.outcome.suspect,
+                })
             })
             .collect();
-        let current = status
-            .current
-            .map(|(value, sigma)| ValueSigma { value, sigma });
-        let drift = latest
-            .filter(|_| !f.flights.is_empty())
-            .map(|(x, p)| ValueSigma {
-                value: x[5 + i] * 1000.0 / scale,
-                sigma: p[(5 + i, 5 + i)].sqrt() * 1000.0 / scale,
-            });
-        let fc = status.forecast;
-        let util = f.utilisation_h_per_day;
-        let forecast = match fc {
-            Forecast::Crossing {
-                hours,
-                earliest_hours,
-                latest_hours,
-            } => ForecastJson {
-                status: "crossing".into(),
-                crossing_operating_hours: Some(hours),
-                earliest_operating_hours: Some(earliest_hours),
-                latest_operating_hours: latest_hours.is_finite().then_some(latest_hours),
-                crossing_date: date_after(last_start, now_h, hours, util),
-                earliest_date: date_after(last_start, now_h, earliest_hours, util),
-                latest_date: date_after(last_start, now_h, latest_hours, util),
-            },
-            other => ForecastJson {
-                status: match other {
-                    Forecast::OverLimit => "over limit",
-                    Forecast::NotCrossing => "not crossing",
-                    _ => "not forecast",
-                }
-                .into(),
-                crossing_operating_hours: None,
-                earliest_operating_hours: None,
-                latest_operating_hours: None,
-                crossing_date: None,
-                earliest_date: None,
-                latest_date: None,
-            },
-        };
         sensors.push(SensorTrend {
             sensor: status.name.to_string(),
             unit: status.unit.to_string(),
             limit: status.limit,
-            current,
-            drift_per_1000h: drift,
-            forecast,
+            current: status
+                .current
+                .map(|(value, sigma)| ValueSigma { value, sigma }),
+            drift_per_1000h: drift_of(v, i),
+            forecast: forecast_json(status.forecast, last_start, now_h, util),
             history,
         });
     }
-    let state = &f.history.state;
+    let suspects = ledger
+        .iter()
+        .filter(|e| e.entry.is_flight() && e.entry.outcome.suspect)
+        .count();
     TrendJson {
         unit_serial: u.serial.clone(),
-        time_base: f.time_base.clone(),
-        utilisation_h_per_day: f.utilisation_h_per_day,
-        mean_nis: f.history.mean_nis(),
-        flights_fused: state.fused as usize,
-        flights_suspect: state.suspects as usize,
-        resets: f.resets,
+        time_base: if row.is_some_and(|r| r.last_flight_has_meter) {
+            "unit_hour_meter_h"
+        } else {
+            "sum of logged durations"
+        }
+        .into(),
+        utilisation_h_per_day: util,
+        mean_nis: v.state.as_ref().and_then(UnitState::mean_nis),
+        flights_fused: v.state.map_or(0, |s| s.fused as usize),
+        flights_suspect: suspects,
+        resets: row.map_or(0, |r| r.resets as usize),
         sensors,
     }
+}
+
+/// A ledger entry with its flight's take-off time, as the trend shows it.
+pub struct LedgerEntry {
+    pub entry: Entry,
+    pub started_at: Option<String>,
+}
+
+impl std::ops::Deref for LedgerEntry {
+    type Target = Entry;
+    fn deref(&self) -> &Entry {
+        &self.entry
+    }
+}
+
+/// A unit's ledger as stored; an unreadable row is reported and left out.
+pub async fn unit_ledger(s: &Shared, u: &Unit) -> Result<Vec<LedgerEntry>, ApiError> {
+    let rows = s.store.ledger(u.id).await?;
+    Ok(rows
+        .iter()
+        .filter_map(|r| match fleet_state::entry_of_row(r) {
+            Ok(entry) => Some(LedgerEntry {
+                entry,
+                started_at: r.started_at.clone(),
+            }),
+            Err(e) => {
+                tracing::error!(unit = %u.serial, entry = %r.source, error = %e, "ledger entry unreadable");
+                None
+            }
+        })
+        .collect())
 }
 
 fn trend_csv(t: &TrendJson) -> String {
@@ -410,7 +410,7 @@ pub async fn trend(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let t = trend_of(&u, &fuse(&s, &u).await?);
+    let t = trend_of(&u, &unit_view(&s, &u).await?, &unit_ledger(&s, &u).await?);
     Ok(json_or_csv(&headers, t, trend_csv))
 }
 
@@ -538,6 +538,10 @@ pub async fn reset_event(
             r.work_order.trim(),
         )
         .await?;
+    if let Err(e) = fleet_state::record_reset(s.store.as_ref(), &u, &ev).await {
+        // The event is stored: the start-up check takes it in if this write did not.
+        tracing::error!(unit = %u.serial, error = %e, "the reset could not be taken into the fleet state");
+    }
     let proposed = s
         .store
         .propose_compensation(&NewCompensation {
@@ -587,52 +591,61 @@ pub struct AlertJson {
     pub since: String,
 }
 
-/// The alerts of one unit (fleet.md "one list", the rules in `fleet::alerts`) from its fused
-/// history, the published version and `now`.
-pub async fn alerts_of(
-    s: &Shared,
+/// The alerts of one unit (fleet.md "one list", the rules in `fleet::alerts`) from its stored
+/// state, the published version and `now` (the time-based rules are evaluated here, at read).
+pub fn alerts_of(
     u: &Unit,
-    f: &UnitFusion,
+    v: &UnitView,
+    published_version: Option<i64>,
     now: OffsetDateTime,
-) -> Result<Vec<AlertJson>, ApiError> {
-    let Some(last) = f.flights.last() else {
-        return Ok(Vec::new());
+) -> Vec<AlertJson> {
+    let Some(row) = v.row.as_ref() else {
+        return Vec::new();
     };
-    let Some(last_flight_at) = parse_time(&last.0.started_at) else {
-        return Ok(Vec::new());
+    let Some(since) = row.last_flight_at.as_deref() else {
+        return Vec::new();
     };
-    let steps = &f.history.steps;
-    // A reset after the last flight closes that flight's suspect and step-change alerts.
-    let reset_since = steps.last().is_some_and(|st| st.reset);
-    let last_step = f
-        .step_of_flight
-        .last()
-        .copied()
-        .filter(|k| *k != usize::MAX && !reset_since)
-        .map(|k| {
-            (
-                steps[k].suspect,
-                steps[k].step_change,
-                steps[k].nis.unwrap_or(0.0),
-            )
-        });
+    let Some(last_flight_at) = parse_time(since) else {
+        return Vec::new();
+    };
+    // A reset after the last flight closes that flight's suspect and step-change alerts; a
+    // flight the core marked suspect was never offered to the gate.
+    let last_step = (!row.last_entry_is_reset && !row.last_core_suspect).then(|| {
+        (
+            row.last_suspect,
+            row.last_step_change,
+            row.last_nis.unwrap_or(0.0),
+        )
+    });
     let facts = UnitFacts {
         last_flight_at,
-        now_h: last.2,
-        utilisation_h_per_day: f.utilisation_h_per_day,
+        now_h: v.now_h(),
+        utilisation_h_per_day: row.utilisation_h_per_day,
         last_step,
-        flown_version: last.0.compensation_version,
-        published_version: s.store.latest_published(u.id).await?.map(|p| p.version),
+        flown_version: row.last_flight_version,
+        published_version,
     };
-    Ok(alerts::alerts(&sensor_statuses(u, f), &facts, now)
+    alerts::alerts(&sensor_statuses(u, v), &facts, now)
         .into_iter()
         .map(|a| AlertJson {
             unit_serial: u.serial.clone(),
             sensor: a.sensor.map(str::to_string),
             kind: a.kind.as_str().to_string(),
             reason: a.reason,
-            since: last.0.started_at.clone(),
+            since: since.to_string(),
         })
+        .collect()
+}
+
+/// The latest published version of every unit (one read).
+pub async fn published_versions(
+    s: &Shared,
+) -> Result<std::collections::HashMap<String, i64>, ApiError> {
+    Ok(s.store
+        .all_latest_published()
+        .await?
+        .into_iter()
+        .map(|c| (c.unit_serial, c.version))
         .collect())
 }
 
@@ -645,10 +658,11 @@ pub async fn fleet_alerts(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let now = OffsetDateTime::now_utc();
+    let published = published_versions(&s).await?;
     let mut out = Vec::new();
-    for u in s.store.list_units().await? {
-        let f = fuse(&s, &u).await?;
-        out.extend(alerts_of(&s, &u, &f, now).await?);
+    for (u, v) in fleet_views(&s).await? {
+        let p = published.get(&u.serial).copied();
+        out.extend(alerts_of(&u, &v, p, now));
     }
     Ok(json_or_csv(&headers, out, |v| alerts_csv(v)))
 }
@@ -697,12 +711,8 @@ pub async fn fleet_trends(
     _c: Caller,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let mut per_unit = Vec::new();
-    for u in s.store.list_units().await? {
-        let t = trend_of(&u, &fuse(&s, &u).await?);
-        per_unit.push((u, t));
-    }
-    let mut groups: std::collections::BTreeMap<(String, String), Vec<&(Unit, TrendJson)>> =
+    let per_unit = fleet_views(&s).await?;
+    let mut groups: std::collections::BTreeMap<(String, String), Vec<&(Unit, UnitView)>> =
         Default::default();
     for ut in &per_unit {
         groups
@@ -715,11 +725,12 @@ pub async fn fleet_trends(
         for (i, (name, unit, _)) in SENSORS.iter().enumerate() {
             let rows: Vec<(String, f64, f64)> = members
                 .iter()
-                .filter_map(|(u, t)| {
+                .filter_map(|(u, v)| {
+                    let st = v.latest()?;
                     Some((
                         u.serial.clone(),
-                        t.sensors[i].current.as_ref()?.value.abs(),
-                        t.sensors[i].drift_per_1000h.as_ref()?.value,
+                        (st.x[i] / SENSORS[i].2).abs(),
+                        drift_of(v, i)?.value,
                     ))
                 })
                 .collect();
@@ -746,52 +757,59 @@ pub async fn fleet_trends(
     Ok(json_or_csv(&headers, out, |v| fleet_trends_csv(v)))
 }
 
-/// The fleet filter's gate on a new estimate, before it is stored: a flight beyond the χ² gate
-/// is kept but marked `suspect`, with the reason. Returns the unit and its fusion with the new
-/// flight in it, for [`propose_from_fusion`] once the estimate is stored (one fusion a flight).
+/// The fleet filter's gate on a new estimate, before it is stored: the flight's place on its
+/// unit's ledger, computed from the stored state (a flight beyond the χ² gate is kept but
+/// marked `suspect`, with the reason; one the core marked suspect is never fused). Returns
+/// the write to store with the estimate and the entry as placed.
 pub async fn gate_new_estimate(
     s: &Shared,
+    u: &Unit,
     flight: &crate::store::Flight,
     e: &mut EstimateJson,
-) -> Result<(Unit, UnitFusion), ApiError> {
-    let u = unit_or_404(s, &flight.unit_serial).await?;
-    let mut f = fuse_with(s, &u, Some((flight, e))).await?;
-    let Some(k) = f.flights.iter().position(|x| x.0.id == flight.id) else {
-        return Ok((u, f));
+) -> Result<Option<(crate::store::FleetWrite, Entry)>, ApiError> {
+    let core_suspect = e.quality.verdict == "suspect";
+    let entry = fleet_state::flight_entry(flight, e, core_suspect).map_err(fleet_error)?;
+    let Some(entry) = entry else {
+        return Ok(None);
     };
-    let suspect = f
-        .history
-        .steps
-        .get(f.step_of_flight[k])
-        .filter(|st| st.suspect);
-    if let Some(step) = suspect {
+    let (write, placed) = fleet_state::plan(
+        s.store.as_ref(),
+        u,
+        entry,
+        (1, 0),
+        flight.compensation_version,
+    )
+    .await
+    .map_err(fleet_error)?;
+    if placed.outcome.suspect && !core_suspect {
         e.quality.verdict = "suspect".into();
         e.quality.reasons.push(format!(
-            "failed the fleet filter's χ² gate: normalised innovation {:.1} > {:.1} (not fused)",
-            step.nis.unwrap_or(0.0),
+            "{}: normalised innovation {:.1} > {:.1} (not fused)",
+            fleet_state::GATE_REASON,
+            placed.outcome.nis.unwrap_or(0.0),
             filter::GATE_CHI2_5
         ));
-        f.flights[k].1 = e.clone();
     }
-    Ok((u, f))
+    Ok(Some((write, placed)))
+}
+
+fn fleet_error(e: fleet_state::FleetStateError) -> ApiError {
+    ApiError::internal(format!("fleet state: {e}"))
 }
 
 /// After every fused flight, a proposal: the filter's current biases (Δa_Y = 0), fleet.md policy.
 pub async fn propose_from_fusion(
     s: &Shared,
     u: &Unit,
-    f: &UnitFusion,
+    placed: &Entry,
+    estimate: &EstimateJson,
     flight_id: &str,
 ) -> Result<(), ApiError> {
-    let Some(k) = f.flights.iter().position(|x| x.0.id == flight_id) else {
-        return Ok(());
-    };
-    let step = f.step_of_flight[k];
-    if step == usize::MAX || f.history.steps[step].suspect {
-        // Not fused (no covariance), or gated: nothing is proposed.
+    if placed.outcome.suspect {
+        // Gated, or marked suspect by the core: nothing is proposed.
         return Ok(());
     }
-    let (x, p) = f.history.steps[step].filtered;
+    let (x, p) = (placed.state.x, placed.state.p);
     let g = [x[0] / DEG_PER_H, x[1] / DEG_PER_H, x[2] / DEG_PER_H];
     let a = [x[3] / MICRO_G, 0.0, x[4] / MICRO_G];
     if super::routes::check_bounds(u, &g, &a).is_err() {
@@ -799,7 +817,6 @@ pub async fn propose_from_fusion(
     }
     let sigma_fraction: [f64; 5] =
         std::array::from_fn(|i| p[(i, i)].max(0.0).sqrt() / limit_si(u, i));
-    let estimate = &f.flights[k].1;
     let set = s
         .store
         .propose_compensation(&NewCompensation {
@@ -810,14 +827,7 @@ pub async fn propose_from_fusion(
             method: "fleet-filter".into(),
             source_flight_id: Some(flight_id.to_string()),
             proposed_by: "recal (fleet filter)".into(),
-            note: Some(format!(
-                "fused state after {} flights",
-                f.history
-                    .steps
-                    .iter()
-                    .filter(|s| s.nis.is_some() && !s.suspect)
-                    .count()
-            )),
+            note: Some(format!("fused state after {} flights", placed.state.fused)),
         })
         .await?;
     super::policy::after_fused_proposal(

@@ -10,6 +10,7 @@ pub mod config;
 pub mod dashboard;
 pub mod extract;
 pub mod fleet;
+pub mod fleet_state;
 pub mod keys;
 pub mod limits;
 pub mod listener;
@@ -346,7 +347,7 @@ impl Running {
     }
 }
 
-/// Opens storage (migrations), re-queues interrupted work, removes orphaned log files, warms
+/// Opens storage (migrations), re-queues interrupted work, brings the fleet state up to date, removes orphaned log files, warms
 /// the power-up cache, starts the workers, and only then opens the listener.
 pub async fn start(config: ServeConfig) -> Result<Running> {
     ops::prometheus();
@@ -361,6 +362,14 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
             requeued,
             "flights left processing by an earlier run are queued again"
         );
+    }
+    // Before any flight is fused or any fleet page read: units whose stored fleet state is
+    // missing or stale (an upgraded database, an interrupted reset) are rebuilt.
+    let (units, entries) = fleet_state::rebuild_stale(&store)
+        .await
+        .context("bringing the fleet state up to date")?;
+    if units > 0 {
+        tracing::info!(units, entries, "fleet state brought up to date");
     }
     let logs = LogStore::open(&config.data).context("opening the log store")?;
     remove_orphans(&store, &logs).await?;

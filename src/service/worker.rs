@@ -10,7 +10,7 @@ use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estim
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
-use crate::store::{Flight, NewEstimate};
+use crate::store::{Flight, NewEstimate, StoreError};
 use crate::wire::{EstimateJson, NoiseJson};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -113,45 +113,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
     crate::crash::point("during-processing");
     match outcome {
         Outcome::Done(e, header) => {
-            let mut json = EstimateJson::new(&header, &e, &opts.prior, noise);
-            let fusion = match super::fleet::gate_new_estimate(s, &f, &mut json).await {
-                Ok(fusion) => Some(fusion),
-                Err(err) => {
-                    tracing::warn!(error = %err.problem.detail, "the fleet gate could not be applied");
-                    None
-                }
-            };
-            let record = NewEstimate {
-                variant: json.variant.clone(),
-                gyro_rad_s: e.gyro_drift_rad_s(),
-                accel_x_m_s2: e.epsilon[3],
-                accel_z_m_s2: e.epsilon[4],
-                final_position_error_m: e.final_position_error_m,
-                corrected_final_deg: [
-                    e.corrected_final_lat_rad.to_degrees(),
-                    e.corrected_final_lon_rad.to_degrees(),
-                ],
-                condition_number: e.condition_number,
-                iterations: e.iterations as i64,
-                initial_rest_s: e.rest.initial.duration_s(),
-                final_rest_s: e.rest.last.duration_s(),
-                verdict: json.quality.verdict.clone(),
-                estimate_json: serde_json::to_string(&json).unwrap_or_default(),
-            };
-            match s.store.finish_done(&f.id, &record).await {
-                Ok(()) => {
-                    metrics::counter!("recal_flights_total", "status" => "done").increment(1);
-                    tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
-                    if let Some((unit, fusion)) = &fusion {
-                        if let Err(e) =
-                            super::fleet::propose_from_fusion(s, unit, fusion, &f.id).await
-                        {
-                            tracing::warn!(error = %e.problem.detail, "no proposal from the fused state");
-                        }
-                    }
-                }
-                Err(err) => fail(s, &f, &format!("storing the estimate failed: {err}")).await,
-            }
+            finish_estimated(s, &f, &e, &header, &opts, noise, started).await
         }
         Outcome::Rejected(err) => {
             let slug = calibration_problem_slug(&err);
@@ -231,3 +193,91 @@ async fn fail(s: &Shared, f: &Flight, reason: &str) {
         }
     }
 }
+
+/// Stores a done flight's estimate together with its unit's fleet-state change (one
+/// transaction); when another write changed the unit's state meanwhile, the change is
+/// recomputed from the new state. Then the fused proposal.
+async fn finish_estimated(
+    s: &Shared,
+    f: &Flight,
+    e: &Estimate,
+    header: &crate::log::LogHeader,
+    opts: &CalibrationOptions,
+    noise: Option<NoiseJson>,
+    started: Instant,
+) {
+    let unit = match s.store.get_unit(&f.unit_serial).await {
+        Ok(Some(u)) => u,
+        Ok(None) => return fail(s, f, "the flight's unit vanished").await,
+        Err(err) => return fail(s, f, &format!("reading the unit failed: {err}")).await,
+    };
+    for _ in 0..FLEET_WRITE_ATTEMPTS {
+        let mut json = EstimateJson::new(header, e, &opts.prior, noise);
+        let fleet = match super::fleet::gate_new_estimate(s, &unit, f, &mut json).await {
+            Ok(w) => w,
+            Err(err) => {
+                return fail(
+                    s,
+                    f,
+                    &format!(
+                        "the fleet state could not be advanced: {}",
+                        err.problem.detail
+                    ),
+                )
+                .await;
+            }
+        };
+        let estimate_json = match serde_json::to_string(&json) {
+            Ok(j) => j,
+            Err(err) => {
+                return fail(s, f, &format!("the estimate would not serialise: {err}")).await;
+            }
+        };
+        let record = NewEstimate {
+            variant: json.variant.clone(),
+            gyro_rad_s: e.gyro_drift_rad_s(),
+            accel_x_m_s2: e.epsilon[3],
+            accel_z_m_s2: e.epsilon[4],
+            final_position_error_m: e.final_position_error_m,
+            corrected_final_deg: [
+                e.corrected_final_lat_rad.to_degrees(),
+                e.corrected_final_lon_rad.to_degrees(),
+            ],
+            condition_number: e.condition_number,
+            iterations: e.iterations as i64,
+            initial_rest_s: e.rest.initial.duration_s(),
+            final_rest_s: e.rest.last.duration_s(),
+            verdict: json.quality.verdict.clone(),
+            estimate_json,
+        };
+        match s
+            .store
+            .finish_done(&f.id, &record, fleet.as_ref().map(|(w, _)| w))
+            .await
+        {
+            Ok(()) => {
+                metrics::counter!("recal_flights_total", "status" => "done").increment(1);
+                tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
+                if let Some((_, placed)) = &fleet {
+                    if let Err(err) =
+                        super::fleet::propose_from_fusion(s, &unit, placed, &json, &f.id).await
+                    {
+                        tracing::warn!(error = %err.problem.detail, "no proposal from the fused state");
+                    }
+                }
+                return;
+            }
+            Err(StoreError::Conflict(_)) => continue,
+            Err(err) => return fail(s, f, &format!("storing the estimate failed: {err}")).await,
+        }
+    }
+    fail(
+        s,
+        f,
+        "the unit's fleet state kept changing while this flight was fused",
+    )
+    .await
+}
+
+/// How often a flight's fleet update is recomputed when another write came first.
+const FLEET_WRITE_ATTEMPTS: usize = 8;

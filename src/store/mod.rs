@@ -232,6 +232,75 @@ pub struct Publication<'a> {
     pub approved_by: Option<&'a str>,
 }
 
+/// One entry of a unit's fleet ledger as stored (the blobs in `fleet::stored`'s form).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LedgerRow {
+    pub at_ms: i64,
+    /// `f:<flight id>` or `r:<reset id>`: orders entries of the same instant.
+    pub source: String,
+    pub flight_id: Option<String>,
+    pub reset_id: Option<i64>,
+    pub hours: f64,
+    pub duration_h: f64,
+    pub meter_h: Option<f64>,
+    pub core_suspect: bool,
+    pub input: Vec<u8>,
+    pub nis: Option<f64>,
+    pub suspect: bool,
+    pub step_change: bool,
+    pub state: Vec<u8>,
+    pub smoothed: Vec<u8>,
+    /// Take-off time of the flight (RFC 3339), joined from `flights` on reads.
+    pub started_at: Option<String>,
+}
+
+/// A unit's latest fleet state and the facts every fleet page needs of it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnitFleetRow {
+    pub unit_id: i64,
+    /// Bumped by every write: a write names the revision it read (compare-and-swap).
+    pub revision: i64,
+    /// Watermark: done flights and reset events taken in.
+    pub flights_done: i64,
+    pub resets: i64,
+    pub entries: i64,
+    pub state: Vec<u8>,
+    pub last_entry_is_reset: bool,
+    pub last_suspect: bool,
+    pub last_core_suspect: bool,
+    pub last_step_change: bool,
+    pub last_nis: Option<f64>,
+    pub last_flight_id: Option<String>,
+    pub last_flight_at: Option<String>,
+    pub last_flight_hours: Option<f64>,
+    pub last_flight_version: Option<i64>,
+    pub last_flight_has_meter: bool,
+    pub utilisation_h_per_day: Option<f64>,
+}
+
+/// A change of a unit's fleet state: ledger rows to upsert and the new latest state, applied
+/// only if the stored revision is still the one it was computed from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FleetWrite {
+    /// `None`: computed from no stored state (the unit's first entry, or a rebuild).
+    pub expected_revision: Option<i64>,
+    /// A rebuild: the unit's ledger is replaced, not amended.
+    pub replace_ledger: bool,
+    pub rows: Vec<LedgerRow>,
+    pub state: UnitFleetRow,
+}
+
+/// What the start-up check compares: a unit's stored done flights and resets against the
+/// watermark of its fleet state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FleetWatermark {
+    pub unit_id: i64,
+    pub flights_done: i64,
+    pub resets: i64,
+    /// `(flights_done, resets)` of the stored fleet state, if any.
+    pub stored: Option<(i64, i64)>,
+}
+
 /// The calibration database.
 #[async_trait]
 pub trait Store: Send + Sync + 'static {
@@ -280,7 +349,31 @@ pub trait Store: Send + Sync + 'static {
     async fn requeue_processing(&self) -> StoreResult<u64>;
     /// Claims the oldest queued flight (status → processing).
     async fn claim_next(&self) -> StoreResult<Option<Flight>>;
-    async fn finish_done(&self, flight_id: &str, estimate: &NewEstimate) -> StoreResult<()>;
+    /// Stores the estimate, marks the flight done and, with `fleet`, applies the unit's fleet
+    /// write — all in one transaction; `Conflict` (nothing written) when the fleet state
+    /// changed since it was read.
+    async fn finish_done(
+        &self,
+        flight_id: &str,
+        estimate: &NewEstimate,
+        fleet: Option<&FleetWrite>,
+    ) -> StoreResult<()>;
+    /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above.
+    async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()>;
+    async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
+    /// Every unit's fleet state (one read).
+    async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>>;
+    /// The `n` ledger entries before `key` (ascending), and every entry from `key` on.
+    async fn ledger_around(
+        &self,
+        unit_id: i64,
+        key: (i64, &str),
+        n: i64,
+    ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)>;
+    /// A unit's whole ledger, in order, with each flight's take-off time.
+    async fn ledger(&self, unit_id: i64) -> StoreResult<Vec<LedgerRow>>;
+    /// Every unit's counts against its fleet state's watermark.
+    async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>>;
     async fn finish_rejected(
         &self,
         flight_id: &str,

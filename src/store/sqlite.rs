@@ -66,6 +66,137 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
     }
 }
 
+macro_rules! ledger_columns {
+    () => {
+        "at_ms, source, flight_id, reset_id, hours, duration_h, meter_h, core_suspect, input, nis, suspect, step_change, state, smoothed"
+    };
+}
+
+macro_rules! unit_fleet_columns {
+    () => {
+        "unit_id, revision, flights_done, resets, entries, state, last_entry_is_reset, last_suspect, last_core_suspect, last_step_change, last_nis, last_flight_id, last_flight_at, last_flight_hours, last_flight_version, last_flight_has_meter, utilisation_h_per_day"
+    };
+}
+
+fn ledger_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<LedgerRow> {
+    Ok(LedgerRow {
+        at_ms: r.try_get("at_ms")?,
+        source: r.try_get("source")?,
+        flight_id: r.try_get("flight_id")?,
+        reset_id: r.try_get("reset_id")?,
+        hours: r.try_get("hours")?,
+        duration_h: r.try_get("duration_h")?,
+        meter_h: r.try_get("meter_h")?,
+        core_suspect: r.try_get("core_suspect")?,
+        input: r.try_get("input")?,
+        nis: r.try_get("nis")?,
+        suspect: r.try_get("suspect")?,
+        step_change: r.try_get("step_change")?,
+        state: r.try_get("state")?,
+        smoothed: r.try_get("smoothed")?,
+        started_at: r.try_get("started_at")?,
+    })
+}
+
+fn unit_fleet_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitFleetRow> {
+    Ok(UnitFleetRow {
+        unit_id: r.try_get("unit_id")?,
+        revision: r.try_get("revision")?,
+        flights_done: r.try_get("flights_done")?,
+        resets: r.try_get("resets")?,
+        entries: r.try_get("entries")?,
+        state: r.try_get("state")?,
+        last_entry_is_reset: r.try_get("last_entry_is_reset")?,
+        last_suspect: r.try_get("last_suspect")?,
+        last_core_suspect: r.try_get("last_core_suspect")?,
+        last_step_change: r.try_get("last_step_change")?,
+        last_nis: r.try_get("last_nis")?,
+        last_flight_id: r.try_get("last_flight_id")?,
+        last_flight_at: r.try_get("last_flight_at")?,
+        last_flight_hours: r.try_get("last_flight_hours")?,
+        last_flight_version: r.try_get("last_flight_version")?,
+        last_flight_has_meter: r.try_get("last_flight_has_meter")?,
+        utilisation_h_per_day: r.try_get("utilisation_h_per_day")?,
+    })
+}
+
+/// A fleet write inside the caller's transaction: the revision check first (compare-and-swap:
+/// a write computed from a state that another writer has since replaced is refused whole),
+/// then the ledger rows and the new state.
+async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreResult<()> {
+    let st = &w.state;
+    let current: Option<i64> =
+        sqlx::query_scalar("SELECT revision FROM unit_fleet WHERE unit_id = ?")
+            .bind(st.unit_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+    if !w.replace_ledger && current != w.expected_revision {
+        return Err(StoreError::Conflict(format!(
+            "the fleet state of unit {} changed while this flight was fused",
+            st.unit_id
+        )));
+    }
+    if w.replace_ledger {
+        sqlx::query("DELETE FROM fleet_ledger WHERE unit_id = ?")
+            .bind(st.unit_id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    for r in &w.rows {
+        sqlx::query(concat!(
+            "INSERT OR REPLACE INTO fleet_ledger (unit_id, ",
+            ledger_columns!(),
+            ") \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(st.unit_id)
+        .bind(r.at_ms)
+        .bind(&r.source)
+        .bind(&r.flight_id)
+        .bind(r.reset_id)
+        .bind(r.hours)
+        .bind(r.duration_h)
+        .bind(r.meter_h)
+        .bind(r.core_suspect)
+        .bind(&r.input)
+        .bind(r.nis)
+        .bind(r.suspect)
+        .bind(r.step_change)
+        .bind(&r.state)
+        .bind(&r.smoothed)
+        .execute(&mut *tx)
+        .await?;
+    }
+    let revision = current.unwrap_or(0) + 1;
+    sqlx::query(concat!(
+        "INSERT OR REPLACE INTO unit_fleet (",
+        unit_fleet_columns!(),
+        ", updated_at) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+    ))
+    .bind(st.unit_id)
+    .bind(revision)
+    .bind(st.flights_done)
+    .bind(st.resets)
+    .bind(st.entries)
+    .bind(&st.state)
+    .bind(st.last_entry_is_reset)
+    .bind(st.last_suspect)
+    .bind(st.last_core_suspect)
+    .bind(st.last_step_change)
+    .bind(st.last_nis)
+    .bind(&st.last_flight_id)
+    .bind(&st.last_flight_at)
+    .bind(st.last_flight_hours)
+    .bind(st.last_flight_version)
+    .bind(st.last_flight_has_meter)
+    .bind(st.utilisation_h_per_day)
+    .bind(now_rfc3339())
+    .execute(&mut *tx)
+    .await?;
+    Ok(())
+}
+
 /// Appends one entry to the audit trail inside the caller's transaction, so that the change
 /// and its record commit together or not at all.
 async fn audit(
@@ -541,9 +672,17 @@ impl Store for SqliteStore {
         }
     }
 
-    async fn finish_done(&self, flight_id: &str, e: &NewEstimate) -> StoreResult<()> {
+    async fn finish_done(
+        &self,
+        flight_id: &str,
+        e: &NewEstimate,
+        fleet: Option<&FleetWrite>,
+    ) -> StoreResult<()> {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        if let Some(w) = fleet {
+            apply_fleet(&mut tx, w).await?;
+        }
         sqlx::query!(
             "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
              final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
@@ -580,6 +719,106 @@ impl Store for SqliteStore {
         .await?;
         tx.commit().await?;
         Ok(())
+    }
+
+    async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        apply_fleet(&mut tx, fleet).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>> {
+        let row = sqlx::query(concat!(
+            "SELECT ",
+            unit_fleet_columns!(),
+            " FROM unit_fleet WHERE unit_id = ?"
+        ))
+        .bind(unit_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(unit_fleet_row).transpose()
+    }
+
+    async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            unit_fleet_columns!(),
+            " FROM unit_fleet ORDER BY unit_id"
+        ))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(unit_fleet_row).collect()
+    }
+
+    async fn ledger_around(
+        &self,
+        unit_id: i64,
+        (at_ms, source): (i64, &str),
+        n: i64,
+    ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)> {
+        let mut before = sqlx::query(concat!("SELECT ", ledger_columns!(), ", NULL AS started_at FROM fleet_ledger \
+             WHERE unit_id = ? AND (at_ms, source) < (?, ?) ORDER BY at_ms DESC, source DESC LIMIT ?"))
+        .bind(unit_id)
+        .bind(at_ms)
+        .bind(source)
+        .bind(n)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect::<StoreResult<Vec<_>>>()?;
+        before.reverse();
+        let after = sqlx::query(concat!(
+            "SELECT ",
+            ledger_columns!(),
+            ", NULL AS started_at FROM fleet_ledger \
+             WHERE unit_id = ? AND (at_ms, source) >= (?, ?) ORDER BY at_ms, source"
+        ))
+        .bind(unit_id)
+        .bind(at_ms)
+        .bind(source)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok((before, after))
+    }
+
+    async fn ledger(&self, unit_id: i64) -> StoreResult<Vec<LedgerRow>> {
+        sqlx::query("SELECT l.at_ms, l.source, l.flight_id, l.reset_id, l.hours, l.duration_h, l.meter_h, l.core_suspect, l.input, l.nis, l.suspect, l.step_change, l.state, l.smoothed, f.started_at AS started_at FROM fleet_ledger l \
+             LEFT JOIN flights f ON f.id = l.flight_id WHERE l.unit_id = ? ORDER BY l.at_ms, l.source")
+        .bind(unit_id)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect()
+    }
+
+    async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>> {
+        let rows = sqlx::query(
+            "SELECT u.id AS unit_id, \
+             (SELECT COUNT(*) FROM flights f WHERE f.unit_id = u.id AND f.status = 'done') AS done, \
+             (SELECT COUNT(*) FROM reset_events r WHERE r.unit_id = u.id) AS resets, \
+             s.flights_done AS stored_done, s.resets AS stored_resets \
+             FROM units u LEFT JOIN unit_fleet s ON s.unit_id = u.id ORDER BY u.id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let stored_done: Option<i64> = r.try_get("stored_done")?;
+                let stored_resets: Option<i64> = r.try_get("stored_resets")?;
+                Ok(FleetWatermark {
+                    unit_id: r.try_get("unit_id")?,
+                    flights_done: r.try_get("done")?,
+                    resets: r.try_get("resets")?,
+                    stored: stored_done.zip(stored_resets),
+                })
+            })
+            .collect()
     }
 
     async fn finish_rejected(

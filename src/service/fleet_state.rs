@@ -1,0 +1,397 @@
+//! The fleet state, stored (issue 11): each done flight and each reset advances its unit's
+//! ledger once, when it arrives — from the stored state of the entry before it — and every
+//! fleet read answers from the stored rows. This file loads rows, calls `fleet::ledger` and
+//! stores the result; the numbers are the pure domain's.
+
+use crate::fleet::calendar::{self, FlightTime};
+use crate::fleet::filter::{Input, Matrix5, UnitState};
+use crate::fleet::ledger::{self, Entry, NewEntry, Outcome, SMOOTH_WINDOW, Source};
+use crate::fleet::stored::{self, StoredError};
+use crate::store::{FleetWrite, LedgerRow, ResetEvent, Store, StoreError, Unit, UnitFleetRow};
+use crate::wire::EstimateJson;
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+
+/// Entries read before a new one: the smoother's window and the utilisation's 30 days (up to
+/// eight flights a day).
+const READ_BEFORE: i64 = 256;
+
+/// How often a write computed from a state that changed meanwhile is recomputed.
+const WRITE_ATTEMPTS: usize = 8;
+
+/// The reason the fleet gate adds to an estimate it did not fuse (also how a rebuild tells
+/// the gate's verdict from the core's).
+pub const GATE_REASON: &str = "failed the fleet filter's χ² gate";
+
+/// Why the stored fleet state could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetStateError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Stored(#[from] StoredError),
+    #[error("{0}")]
+    Input(String),
+}
+
+fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
+    OffsetDateTime::parse(rfc3339, &Rfc3339)
+        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+        .map_err(|e| FleetStateError::Input(format!("time `{rfc3339}` unreadable: {e}")))
+}
+
+fn rfc3339_of(ms: i64) -> Option<String> {
+    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000)
+        .ok()?
+        .format(&Rfc3339)
+        .ok()
+}
+
+/// A stored ledger row as the pure domain's entry.
+pub fn entry_of_row(r: &LedgerRow) -> Result<Entry, FleetStateError> {
+    let input = stored::decode_input(&r.input)?;
+    let source = match (&r.flight_id, r.reset_id, input) {
+        (Some(id), None, Input::Flight { z, cov, .. }) => Source::Flight {
+            id: id.clone(),
+            duration_h: r.duration_h,
+            meter_h: r.meter_h,
+            z,
+            cov,
+            core_suspect: r.core_suspect,
+        },
+        (None, Some(id), Input::Reset { .. }) => Source::Reset { id },
+        _ => {
+            return Err(FleetStateError::Input(format!(
+                "ledger entry {} names neither a flight with an estimate nor a reset",
+                r.source
+            )));
+        }
+    };
+    Ok(Entry {
+        at_ms: r.at_ms,
+        source,
+        hours: r.hours,
+        outcome: Outcome {
+            nis: r.nis,
+            suspect: r.suspect,
+            step_change: r.step_change,
+        },
+        state: stored::decode_state(&r.state)?,
+        smoothed: stored::decode_smoothed(&r.smoothed)?,
+    })
+}
+
+/// The pure domain's entry as a ledger row.
+pub fn row_of_entry(e: &Entry) -> LedgerRow {
+    let (flight_id, reset_id, duration_h, meter_h, core_suspect, input) = match &e.source {
+        Source::Flight {
+            id,
+            duration_h,
+            meter_h,
+            z,
+            cov,
+            core_suspect,
+        } => (
+            Some(id.clone()),
+            None,
+            *duration_h,
+            *meter_h,
+            *core_suspect,
+            Input::Flight {
+                hours: e.hours,
+                z: *z,
+                cov: *cov,
+            },
+        ),
+        Source::Reset { id } => (
+            None,
+            Some(*id),
+            0.0,
+            None,
+            false,
+            Input::Reset { hours: e.hours },
+        ),
+    };
+    LedgerRow {
+        at_ms: e.at_ms,
+        source: e.source.key(),
+        flight_id,
+        reset_id,
+        hours: e.hours,
+        duration_h,
+        meter_h,
+        core_suspect,
+        input: stored::encode_input(&input),
+        nis: e.outcome.nis,
+        suspect: e.outcome.suspect,
+        step_change: e.outcome.step_change,
+        state: stored::encode_state(&e.state),
+        smoothed: stored::encode_smoothed(&e.smoothed),
+        started_at: None,
+    }
+}
+
+/// The ledger entry of a flight's estimate; `None` without a covariance (nothing to fuse).
+pub fn flight_entry(
+    f: &crate::store::Flight,
+    e: &EstimateJson,
+    core_suspect: bool,
+) -> Result<Option<NewEntry>, FleetStateError> {
+    let Some(c) = e.covariance_si else {
+        return Ok(None);
+    };
+    Ok(Some(NewEntry {
+        at_ms: ms_of(&f.started_at)?,
+        source: Source::Flight {
+            id: f.id.clone(),
+            duration_h: f.duration_s / 3600.0,
+            meter_h: f.unit_hour_meter_h,
+            z: e.epsilon_si(),
+            cov: Matrix5::from_fn(|i, j| c[i][j]),
+            core_suspect,
+        },
+    }))
+}
+
+/// The latest-state row after a change whose newest entries are `tail` (in ledger order,
+/// ending with the ledger's last entry).
+fn state_row(
+    model: &crate::fleet::filter::FilterModel,
+    unit_id: i64,
+    tail: &[Entry],
+    counts: (i64, i64, i64),
+    last_flight_version: Option<i64>,
+) -> UnitFleetRow {
+    let (flights_done, resets, entries) = counts;
+    let last = tail.last();
+    let last_flight = tail.iter().rev().find(|e| e.is_flight());
+    let times: Vec<FlightTime> = tail
+        .iter()
+        .filter_map(|e| match &e.source {
+            Source::Flight { duration_h, .. } => Some(FlightTime {
+                started_at: OffsetDateTime::from_unix_timestamp_nanos(e.at_ms as i128 * 1_000_000)
+                    .ok()?,
+                hours: e.hours,
+                duration_h: *duration_h,
+            }),
+            Source::Reset { .. } => None,
+        })
+        .collect();
+    let state = last.map_or_else(|| UnitState::new(model), |e| e.state);
+    let flight_outcome = last.filter(|e| e.is_flight()).map(|e| {
+        let core = matches!(
+            e.source,
+            Source::Flight {
+                core_suspect: true,
+                ..
+            }
+        );
+        (e.outcome, core)
+    });
+    UnitFleetRow {
+        unit_id,
+        revision: 0,
+        flights_done,
+        resets,
+        entries,
+        state: stored::encode_state(&state),
+        last_entry_is_reset: last.is_some_and(|e| !e.is_flight()),
+        last_suspect: flight_outcome.is_some_and(|(o, _)| o.suspect),
+        last_core_suspect: flight_outcome.is_some_and(|(_, core)| core),
+        last_step_change: flight_outcome.is_some_and(|(o, _)| o.step_change),
+        last_nis: flight_outcome.and_then(|(o, _)| o.nis),
+        last_flight_id: last_flight.and_then(|e| match &e.source {
+            Source::Flight { id, .. } => Some(id.clone()),
+            Source::Reset { .. } => None,
+        }),
+        last_flight_at: last_flight.and_then(|e| rfc3339_of(e.at_ms)),
+        last_flight_hours: last_flight.map(|e| e.hours),
+        last_flight_version,
+        last_flight_has_meter: last_flight.is_some_and(|e| {
+            matches!(
+                e.source,
+                Source::Flight {
+                    meter_h: Some(_),
+                    ..
+                }
+            )
+        }),
+        utilisation_h_per_day: calendar::utilisation_h_per_day(&times),
+    }
+}
+
+/// Places `entry` on the unit's stored ledger: reads the entries around its place, replays
+/// the ones after it, re-smooths the newest, and returns the write (to be applied with the
+/// revision it was computed from) and the new entry as placed.
+pub async fn plan(
+    store: &dyn Store,
+    unit: &Unit,
+    entry: NewEntry,
+    counts_delta: (i64, i64),
+    flight_version: Option<i64>,
+) -> Result<(FleetWrite, Entry), FleetStateError> {
+    let model = super::fleet::model_of(unit);
+    let current = store.fleet_state(unit.id).await?;
+    let key = entry.order();
+    let (before, after) = store
+        .ledger_around(unit.id, (key.0, &key.1), READ_BEFORE)
+        .await?;
+    let before: Vec<Entry> = before.iter().map(entry_of_row).collect::<Result<_, _>>()?;
+    let after: Vec<Entry> = after.iter().map(entry_of_row).collect::<Result<_, _>>()?;
+    let is_latest = after.is_empty();
+    let rewritten = ledger::place(&model, before.last(), &after, entry);
+    let placed = rewritten[0].clone();
+    let mut tail = before;
+    let first_rewritten = tail.len();
+    tail.extend(rewritten);
+    let from = tail
+        .len()
+        .saturating_sub(SMOOTH_WINDOW.max(tail.len() - first_rewritten));
+    ledger::smooth(&model, &mut tail[from..]);
+    let rows = tail[from.min(first_rewritten)..]
+        .iter()
+        .map(row_of_entry)
+        .collect();
+    let (done, resets, entries) = current
+        .as_ref()
+        .map_or((0, 0, 0), |c| (c.flights_done, c.resets, c.entries));
+    let version = if is_latest && placed.is_flight() {
+        flight_version
+    } else {
+        current.as_ref().and_then(|c| c.last_flight_version)
+    };
+    let state = state_row(
+        &model,
+        unit.id,
+        &tail,
+        (done + counts_delta.0, resets + counts_delta.1, entries + 1),
+        version,
+    );
+    Ok((
+        FleetWrite {
+            expected_revision: current.map(|c| c.revision),
+            replace_ledger: false,
+            rows,
+            state,
+        },
+        placed,
+    ))
+}
+
+/// Takes a reset event into the unit's ledger (recomputed when another write came first).
+pub async fn record_reset(
+    store: &dyn Store,
+    unit: &Unit,
+    ev: &ResetEvent,
+) -> Result<(), FleetStateError> {
+    for _ in 0..WRITE_ATTEMPTS {
+        let entry = NewEntry {
+            at_ms: ms_of(&ev.occurred_at)?,
+            source: Source::Reset { id: ev.id },
+        };
+        let (write, _) = plan(store, unit, entry, (0, 1), None).await?;
+        match store.write_fleet(&write).await {
+            Err(StoreError::Conflict(_)) => continue,
+            other => return Ok(other?),
+        }
+    }
+    Err(FleetStateError::Input(
+        "the unit's fleet state kept changing; the start-up check will take the reset in".into(),
+    ))
+}
+
+/// Rebuilds one unit's ledger from its stored flights and resets (start-up, when its
+/// watermark differs): in time order, so no entry is replayed; one transaction.
+pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, FleetStateError> {
+    let model = super::fleet::model_of(unit);
+    let flights = store.unit_estimates(unit.id).await?;
+    let events = store.reset_events(unit.id).await?;
+    let mut news: Vec<(NewEntry, Option<i64>)> = Vec::new();
+    for (f, json) in &flights {
+        let Ok(e) = serde_json::from_str::<EstimateJson>(json) else {
+            tracing::warn!(flight = %f.id, "stored estimate unreadable: left off the fleet state");
+            continue;
+        };
+        let core_suspect = e.quality.verdict == "suspect"
+            && !e.quality.reasons.iter().any(|r| r.starts_with(GATE_REASON));
+        if let Some(n) = flight_entry(f, &e, core_suspect)? {
+            news.push((n, f.compensation_version));
+        }
+    }
+    for ev in &events {
+        news.push((
+            NewEntry {
+                at_ms: ms_of(&ev.occurred_at)?,
+                source: Source::Reset { id: ev.id },
+            },
+            None,
+        ));
+    }
+    news.sort_by_key(|(n, _)| n.order());
+    let mut ledger: Vec<Entry> = Vec::with_capacity(news.len());
+    let mut version = None;
+    for (n, v) in news {
+        if n.source.key().starts_with("f:") {
+            version = v;
+        }
+        let placed = ledger::place(&model, ledger.last(), &[], n);
+        ledger.extend(placed);
+    }
+    ledger::smooth(&model, &mut ledger);
+    let state = state_row(
+        &model,
+        unit.id,
+        &ledger,
+        (
+            flights.len() as i64,
+            events.len() as i64,
+            ledger.len() as i64,
+        ),
+        version,
+    );
+    let n = ledger.len();
+    store
+        .write_fleet(&FleetWrite {
+            expected_revision: None,
+            replace_ledger: true,
+            rows: ledger.iter().map(row_of_entry).collect(),
+            state,
+        })
+        .await?;
+    Ok(n)
+}
+
+/// At start, before the listener opens: every unit whose fleet state is missing or stale
+/// (its watermark differs from its stored done flights and resets) is rebuilt, unit by unit
+/// — each commits on its own, so an interrupted upgrade resumes where it stopped.
+pub async fn rebuild_stale(store: &dyn Store) -> Result<(usize, usize), FleetStateError> {
+    let marks = store.fleet_watermarks().await?;
+    let stale: Vec<i64> = marks
+        .iter()
+        .filter(|m| m.stored != Some((m.flights_done, m.resets)))
+        .filter(|m| m.stored.is_some() || m.flights_done + m.resets > 0)
+        .map(|m| m.unit_id)
+        .collect();
+    if stale.is_empty() {
+        return Ok((0, 0));
+    }
+    let units = store.list_units().await?;
+    let started = std::time::Instant::now();
+    let mut entries = 0;
+    for (k, id) in stale.iter().enumerate() {
+        let Some(u) = units.iter().find(|u| u.id == *id) else {
+            continue;
+        };
+        entries += rebuild_unit(store, u).await?;
+        if (k + 1) % 100 == 0 || k + 1 == stale.len() {
+            tracing::info!(
+                units = k + 1,
+                of = stale.len(),
+                entries,
+                seconds = started.elapsed().as_secs_f64(),
+                "fleet state rebuilt"
+            );
+        }
+    }
+    Ok((stale.len(), entries))
+}
