@@ -173,6 +173,29 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     let groups: Value = app.get("/v1/fleet/trends").await.json().await.unwrap();
     assert_eq!(groups.as_array().unwrap().len(), 5);
     assert_eq!(groups[0]["part_number"], "HG-9900");
+
+    // An upgraded database has flights but no stored fleet state: the server rebuilds it at
+    // start, before it listens, and answers exactly as before.
+    let trend_before: Value = app.get("/v1/units/SN-7007/trend").await.json().await.unwrap();
+    let alerts_before: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let dir = app.stop_keeping_data().await;
+    {
+        let url = format!("sqlite://{}", dir.path().join("data/recal.db").display());
+        let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
+        for table in ["fleet_ledger", "unit_fleet"] {
+            sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table}")))
+                .execute(store.pool())
+                .await
+                .unwrap();
+        }
+        store.pool().close().await;
+    }
+    let app = spawn_app_in(dir, |_| {}).await;
+    let trend_after: Value = app.get("/v1/units/SN-7007/trend").await.json().await.unwrap();
+    assert_json_close(&trend_before, &trend_after, "trend");
+    assert_eq!(trend_before["flights_suspect"], trend_after["flights_suspect"]);
+    let alerts_after: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    assert_eq!(alerts_before, alerts_after);
     app.stop().await;
 }
 
