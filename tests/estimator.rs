@@ -289,3 +289,44 @@ fn a_log_that_never_moves_is_refused() {
     .unwrap_err();
     assert!(err.to_string().contains("one still stretch"), "{err}");
 }
+
+/// The estimate's ground track (issue 11: stored by the worker so that no page navigates) is
+/// the flight's route: at most `TRACK_POINTS` points, starting where the aircraft started and
+/// ending within the estimator's residual of where it stopped.
+#[test]
+fn the_estimates_ground_track_follows_the_true_route() {
+    let earth = EarthModel::Wgs84;
+    let f = simulate(&SimConfig {
+        profile: ProfileParams::hop_1h(),
+        sensors: SensorErrors {
+            bias: BiasSet::named("table2:10").unwrap(),
+            ..Default::default()
+        },
+        ..SimConfig::default()
+    });
+    let e = run(&f, earth, Variant::Iterated);
+    let track = &e.ground_track_deg;
+    assert!(
+        track.len() > 50 && track.len() <= recal::nav::estimator::TRACK_POINTS,
+        "{} points",
+        track.len()
+    );
+    let first = f.truth.first().unwrap();
+    let last = f.truth.last().unwrap();
+    let near = |p: [f64; 2], t: &recal::sim::trajectory::TruthState| {
+        let r = earth.radii(t.lat_rad.sin(), t.alt_m);
+        let dn = (p[0].to_radians() - t.lat_rad) * r.north_m;
+        let de = (p[1].to_radians() - t.lon_rad) * r.east_m * t.lat_rad.cos();
+        dn.hypot(de)
+    };
+    assert!(near(track[0], first) < 1.0, "start {:?}", track[0]);
+    // Compensated by the converged set: the SINS ends where the aircraft stopped, up to the
+    // estimator's residual.
+    assert!(
+        near(*track.last().unwrap(), last) < 1500.0,
+        "end {:?}",
+        track.last()
+    );
+    let span = near(track[0], last);
+    assert!(span > 50_000.0, "the route is a real flight: {span} m");
+}

@@ -226,6 +226,37 @@ pub struct Estimate {
     pub park_halves: Option<[HalvesCheck; 2]>,
     /// The last linearisation's F, D_end and M (for reports and experiments).
     pub transition: Transition,
+    /// The SINS solution of the last linearisation (compensated by the set it was
+    /// linearised at), decimated to at most [`TRACK_POINTS`] (lat, lon) pairs [deg]: the
+    /// flight's ground track for plots, at no extra navigation.
+    pub ground_track_deg: Vec<[f64; 2]>,
+}
+
+/// Points of an estimate's decimated ground track, at most.
+pub const TRACK_POINTS: usize = 96;
+
+/// Keeps every n-th SINS position of a pass so that a whole flight fits [`TRACK_POINTS`].
+struct TrackRecorder {
+    start: usize,
+    every: usize,
+    points: Vec<[f64; 2]>,
+}
+
+impl TrackRecorder {
+    fn new(start: usize, last: usize) -> Self {
+        Self {
+            start,
+            // At most TRACK_POINTS − 1 multiples of `every` in [0, last − start], and the last.
+            every: (last - start) / (TRACK_POINTS - 2) + 1,
+            points: Vec::with_capacity(TRACK_POINTS + 1),
+        }
+    }
+
+    fn observe(&mut self, k: usize, x: &State<f64>, last: usize) {
+        if (k - self.start) % self.every == 0 || k == last {
+            self.points.push([x[LAT].to_degrees(), x[LON].to_degrees()]);
+        }
+    }
 }
 
 impl Estimate {
@@ -251,6 +282,7 @@ impl Estimate {
 /// One linearisation: SINS, alignments, F and the closing system at one compensation.
 struct Pass {
     final_state: State<f64>,
+    track: Vec<[f64; 2]>,
     f: Transition,
     m: Matrix5,
     y: Epsilon,
@@ -331,6 +363,7 @@ pub fn calibrate(
         flight,
         opts,
         Solved {
+            track: pass.track,
             epsilon: eps,
             sins_final: sins_prior_final,
             corrected,
@@ -456,6 +489,7 @@ fn calibrate_filtered(
         flight,
         opts,
         Solved {
+            track: pass.track,
             epsilon: eps,
             sins_final: sins_prior_final.unwrap_or(corrected),
             corrected,
@@ -516,7 +550,9 @@ fn filtered_pass(
         v_east_m_s: 0.0,
         attitude,
     };
+    let mut track = TrackRecorder::new(w0.start, last);
     let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
+        track.observe(k, x, last);
         filter.observe(k, x, i)
     });
     let solution = filter.solve().map_err(|_| CalibrationError::Singular {
@@ -533,6 +569,7 @@ fn filtered_pass(
         x_n.fixed_view::<7, 5>(0, 0).into_owned() + x_n.fixed_view::<7, 3>(0, 5) * d_start;
     Ok(FilteredPass {
         final_state,
+        track: track.points,
         m: closing_matrix(&f, &d_end),
         f,
         solution,
@@ -541,6 +578,7 @@ fn filtered_pass(
 
 struct FilteredPass {
     final_state: State<f64>,
+    track: Vec<[f64; 2]>,
     f: Transition,
     m: Matrix5,
     solution: ParkSolution,
@@ -558,6 +596,7 @@ fn closing_matrix(f: &Transition, d_end: &AlignJacobian) -> Matrix5 {
 
 /// What both variants hand to [`finish`].
 struct Solved {
+    track: Vec<[f64; 2]>,
     epsilon: Epsilon,
     sins_final: (f64, f64),
     corrected: (f64, f64),
@@ -656,6 +695,7 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
         park_chi2: s.park_chi2,
         park_halves: s.park_halves,
         transition: s.transition,
+        ground_track_deg: s.track,
     }
 }
 
@@ -736,7 +776,11 @@ fn linearised_pass(
     let tau = flight.samples.period_s();
     let mut prop = Propagator::new(&flight.earth, scheme, tau, start.index, last, f0, p0)
         .with_final_window(w1.start, w1.duration_s() + tau);
-    let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| prop.observe(k, x, i));
+    let mut track = TrackRecorder::new(start.index, last);
+    let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
+        track.observe(k, x, last);
+        prop.observe(k, x, i)
+    });
 
     let end_means = window_means(&src, w1.start, w1.end);
     let end_att = gyrocompass(&end_means)?;
@@ -762,6 +806,7 @@ fn linearised_pass(
     };
     Ok(Pass {
         final_state,
+        track: track.points,
         f,
         m,
         y,

@@ -11,10 +11,6 @@ use super::fleet::{
 use super::problem::ApiError;
 use super::state::Shared;
 use crate::experiments::svg::{HLine, PALETTE, Series, chart};
-use crate::log::{ReadOptions, read_log};
-use crate::nav::equations::{LAT, LON};
-use crate::nav::estimator;
-use crate::nav::inputs::InputSource;
 use crate::wire::EstimateJson;
 use axum::Form;
 use axum::extract::State;
@@ -574,12 +570,14 @@ pub async fn flight_page(
                 format!(" ({})", esc(&e.quality.reasons.join("; ")))
             }
         );
-        let path = s.logs.path_of(&f.log_sha256);
-        let eps = e.epsilon_si();
-        let track = tokio::task::spawn_blocking(move || ground_track(&path, &eps))
-            .await
-            .ok()
-            .flatten();
+        // Computed once by the worker: a page never navigates or reads a log.
+        let track = match s.store.ground_track(&f.id).await {
+            Ok(t) => t.map(|t| t.iter().map(|p| (p[1], p[0])).collect::<Vec<_>>()),
+            Err(err) => {
+                tracing::error!(flight = %f.id, error = %err, "stored ground track unreadable");
+                None
+            }
+        };
         if let Some(points) = track {
             let svg = chart(
                 "Ground track (SINS, compensated by this estimate)",
@@ -595,7 +593,7 @@ pub async fn flight_page(
             );
             let _ = write!(
                 body,
-                "<figure>{svg}<figcaption>The SINS solution of this flight with its own estimate subtracted, every 10 s.</figcaption></figure>"
+                "<figure>{svg}<figcaption>The SINS solution of the estimator's last pass over this flight (compensated by the set it converged at), decimated by the worker when it estimated the flight.</figcaption></figure>"
             );
         }
     }
@@ -605,23 +603,4 @@ pub async fn flight_page(
         Some(&c),
         &body,
     ))
-}
-
-/// (lon, lat) in degrees every 10 s of the SINS run compensated by `eps`.
-fn ground_track(path: &std::path::Path, eps: &estimator::Epsilon) -> Option<Vec<(f64, f64)>> {
-    let log = read_log(
-        std::io::BufReader::new(std::fs::File::open(path).ok()?),
-        ReadOptions::default(),
-    )
-    .ok()?;
-    let start = crate::aligned_start(&log).ok()?;
-    let src = InputSource::new(&log.samples, &estimator::correction(eps, 0.0), 0.5);
-    let every = (10.0 * log.samples.rate_hz) as usize;
-    let mut points = Vec::new();
-    crate::nav::sins::navigate(&log.header.earth_model, &src, &start, |k, x, _| {
-        if (k - start.index) % every.max(1) == 0 {
-            points.push((x[LON].to_degrees(), x[LAT].to_degrees()));
-        }
-    });
-    Some(points)
 }

@@ -249,6 +249,7 @@ async fn finish_estimated(
             final_rest_s: e.rest.last.duration_s(),
             verdict: json.quality.verdict.clone(),
             estimate_json,
+            ground_track_deg: e.ground_track_deg.clone(),
         };
         match s
             .store

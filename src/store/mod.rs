@@ -130,6 +130,8 @@ pub struct NewEstimate {
     pub final_rest_s: f64,
     pub verdict: String,
     pub estimate_json: String,
+    /// The decimated ground track, (lat, lon) [deg].
+    pub ground_track_deg: Vec<[f64; 2]>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -358,6 +360,8 @@ pub trait Store: Send + Sync + 'static {
         estimate: &NewEstimate,
         fleet: Option<&FleetWrite>,
     ) -> StoreResult<()>;
+    /// The flight's stored ground track, (lat, lon) [deg].
+    async fn ground_track(&self, flight_id: &str) -> StoreResult<Option<Vec<[f64; 2]>>>;
     /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above.
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()>;
     async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
@@ -489,4 +493,40 @@ pub fn compensation_sha256(
         h.update(v.to_le_bytes());
     }
     hex::encode(h.finalize())
+}
+
+/// The version byte of a stored ground track.
+const TRACK_VERSION: u8 = 1;
+
+/// A ground track as stored: the version, then (lat, lon) as little-endian f32 — ~1 m at
+/// the equator, plenty for a plot, 8 bytes a point.
+pub fn encode_track(points: &[[f64; 2]]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(1 + 8 * points.len());
+    out.push(TRACK_VERSION);
+    for p in points {
+        out.extend_from_slice(&(p[0] as f32).to_le_bytes());
+        out.extend_from_slice(&(p[1] as f32).to_le_bytes());
+    }
+    out
+}
+
+/// Reads what [`encode_track`] wrote; `Corrupt` names what is wrong.
+pub fn decode_track(bytes: &[u8]) -> StoreResult<Vec<[f64; 2]>> {
+    match bytes.split_first() {
+        Some((&TRACK_VERSION, rest)) if rest.len() % 8 == 0 => Ok(rest
+            .chunks_exact(8)
+            .map(|c| {
+                let f = |b: &[u8]| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                [f(&c[0..4]), f(&c[4..8])]
+            })
+            .collect()),
+        Some((&TRACK_VERSION, rest)) => Err(StoreError::Corrupt(format!(
+            "stored ground track: {} bytes after the version, not whole points",
+            rest.len()
+        ))),
+        Some((v, _)) => Err(StoreError::Corrupt(format!(
+            "stored ground track: unknown version {v}"
+        ))),
+        None => Err(StoreError::Corrupt("stored ground track: empty".into())),
+    }
 }

@@ -710,6 +710,11 @@ impl Store for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
+        sqlx::query("INSERT OR REPLACE INTO flight_tracks (flight_id, points) VALUES (?, ?)")
+            .bind(flight_id)
+            .bind(encode_track(&e.ground_track_deg))
+            .execute(&mut *tx)
+            .await?;
         sqlx::query!(
             "UPDATE flights SET status = 'done', problem_type = NULL, reason = NULL, updated_at = ? WHERE id = ?",
             now,
@@ -719,6 +724,15 @@ impl Store for SqliteStore {
         .await?;
         tx.commit().await?;
         Ok(())
+    }
+
+    async fn ground_track(&self, flight_id: &str) -> StoreResult<Option<Vec<[f64; 2]>>> {
+        let blob: Option<Vec<u8>> =
+            sqlx::query_scalar("SELECT points FROM flight_tracks WHERE flight_id = ?")
+                .bind(flight_id)
+                .fetch_optional(&self.pool)
+                .await?;
+        blob.as_deref().map(decode_track).transpose()
     }
 
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {

@@ -55,6 +55,7 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
     let app = spawn_app_with(|c| c.auth = recal::service::config::AuthMode::Off).await;
     app.unit_on_aircraft("SN-8008", "UR-PSH").await;
     // Logs of early November: the unit is silent by now, which the page must show.
+    let mut flight_id = String::new();
     for day in [1, 2] {
         let log = flight_log(
             "SN-8008",
@@ -64,8 +65,10 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
             LogFormat::Binary,
         );
         let r = app.upload("SN-8008", zstd(&log), "application/zstd").await;
-        app.wait_done(r.headers()["location"].to_str().unwrap())
+        let f = app
+            .wait_done(r.headers()["location"].to_str().unwrap())
             .await;
+        flight_id = f["id"].as_str().unwrap().to_string();
     }
     let url = app.url("/");
     let profile = tempfile::tempdir().unwrap();
@@ -118,5 +121,24 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
         .unwrap();
     let dom = String::from_utf8_lossy(&dom.stdout).to_string();
     assert_eq!(dom.matches("<figure>").count(), 5, "one plot per sensor");
+
+    // No page needs a raw log (issue 11): with the log store emptied, every page and the
+    // trend still answer, and the flight page still draws the ground track the worker stored.
+    std::fs::remove_dir_all(app.dir.path().join("data/logs")).unwrap();
+    let flight_page = reqwest::get(app.url(&format!("/ui/flights/{flight_id}")))
+        .await
+        .unwrap();
+    assert_eq!(flight_page.status(), 200);
+    let html = flight_page.text().await.unwrap();
+    assert!(html.contains("Ground track"), "{html:.800}");
+    for path in [
+        "/",
+        "/ui/units/SN-8008",
+        "/v1/units/SN-8008/trend",
+        "/v1/fleet/alerts",
+    ] {
+        let r = reqwest::get(app.url(path)).await.unwrap();
+        assert_eq!(r.status(), 200, "{path}");
+    }
     app.stop().await;
 }

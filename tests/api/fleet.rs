@@ -176,7 +176,12 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
 
     // An upgraded database has flights but no stored fleet state: the server rebuilds it at
     // start, before it listens, and answers exactly as before.
-    let trend_before: Value = app.get("/v1/units/SN-7007/trend").await.json().await.unwrap();
+    let trend_before: Value = app
+        .get("/v1/units/SN-7007/trend")
+        .await
+        .json()
+        .await
+        .unwrap();
     let alerts_before: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
     let dir = app.stop_keeping_data().await;
     {
@@ -191,9 +196,17 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         store.pool().close().await;
     }
     let app = spawn_app_in(dir, |_| {}).await;
-    let trend_after: Value = app.get("/v1/units/SN-7007/trend").await.json().await.unwrap();
+    let trend_after: Value = app
+        .get("/v1/units/SN-7007/trend")
+        .await
+        .json()
+        .await
+        .unwrap();
     assert_json_close(&trend_before, &trend_after, "trend");
-    assert_eq!(trend_before["flights_suspect"], trend_after["flights_suspect"]);
+    assert_eq!(
+        trend_before["flights_suspect"],
+        trend_after["flights_suspect"]
+    );
     let alerts_after: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
     assert_eq!(alerts_before, alerts_after);
     app.stop().await;
