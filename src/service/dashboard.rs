@@ -122,7 +122,7 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     let published = published_versions(&s).await?;
     for (u, v) in fleet_views(&s).await? {
         // The current values and forecasts only: the fleet page never reads a history.
-        let t = trend_of(&u, &v, &[]);
+        let t = trend_of(&u, &v, &[], None);
         let alerts = alerts_of(&u, &v, published.get(&u.serial).copied(), now);
         let inst = s.store.current_installation(u.id).await?;
         let last = v
@@ -207,6 +207,9 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     Ok(page("Fleet", "", Some(&c), &body))
 }
 
+/// Points per sensor on the unit page's plots (each suspect flight and extreme kept).
+const PLOT_POINTS: usize = 400;
+
 /// The unit page: one plot per sensor, the compensation history with its audit, the flights.
 pub async fn unit_page(
     State(s): State<Shared>,
@@ -214,7 +217,9 @@ pub async fn unit_page(
     ApiPath(serial): ApiPath<String>,
 ) -> Result<Html<String>, ApiError> {
     let u = super::routes::unit_or_404(&s, &serial).await?;
-    let t = trend_of(&u, &unit_view(&s, &u).await?, &unit_ledger(&s, &u).await?);
+    // The plots: the whole history, thinned to what a plot can show.
+    let ledger = unit_ledger(&s, &u, &Default::default()).await?;
+    let t = trend_of(&u, &unit_view(&s, &u).await?, &ledger, Some(PLOT_POINTS));
     let mut body = format!(
         "<p>{} unit, part number {}, limits {} °/h and {} µg. Time base: {}; mean normalised innovation {}.</p>",
         esc(&u.sensor_class),

@@ -3,7 +3,7 @@
 //! `fleet` module; this file only gathers a unit's history and shapes the answers.
 
 use super::auth::Caller;
-use super::extract::{ApiJson, ApiPath};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
 use super::fleet_state;
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
@@ -202,6 +202,104 @@ pub async fn fleet_views(s: &Shared) -> Result<Vec<(Unit, UnitView)>, ApiError> 
         .collect())
 }
 
+/// A sensor's history thinned to `max_points` for a plot (every suspect flight and every
+/// bucket's extremes kept).
+fn thin(history: Vec<TrendPoint>, max_points: Option<usize>) -> Vec<TrendPoint> {
+    let Some(max) = max_points else {
+        return history;
+    };
+    let values: Vec<f64> = history.iter().map(|p| p.estimate.value).collect();
+    let suspect: Vec<bool> = history.iter().map(|p| p.suspect).collect();
+    let keep = crate::fleet::downsample::keep(&values, &suspect, max);
+    let mut keep = keep.into_iter().peekable();
+    history
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| keep.next_if_eq(i).is_some())
+        .map(|(_, p)| p)
+        .collect()
+}
+
+/// The trend's query: a time range (RFC 3339), an operating-hour range, and a plot's budget.
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+pub struct TrendQuery {
+    /// Flights that took off at or after this instant (RFC 3339).
+    pub from: Option<String>,
+    /// Flights that took off before this instant (RFC 3339).
+    pub to: Option<String>,
+    /// Flights at or after this many operating hours.
+    pub from_hours: Option<f64>,
+    /// Flights before this many operating hours.
+    pub to_hours: Option<f64>,
+    /// Thin each sensor's history to about this many points (10–100 000), keeping every
+    /// suspect flight, the first, the last and each stretch's extremes.
+    pub max_points: Option<usize>,
+}
+
+/// A validated [`TrendQuery`] range.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TrendRange {
+    pub from_ms: Option<i64>,
+    pub to_ms: Option<i64>,
+    pub from_hours: Option<f64>,
+    pub to_hours: Option<f64>,
+}
+
+impl TrendRange {
+    fn holds_hours(&self, h: f64) -> bool {
+        self.from_hours.is_none_or(|f| h >= f) && self.to_hours.is_none_or(|t| h < t)
+    }
+}
+
+impl TrendQuery {
+    /// The range and the budget, or a 400 naming the parameter.
+    pub fn validate(&self) -> Result<(TrendRange, Option<usize>), ApiError> {
+        let instant = |name: &str, v: &Option<String>| -> Result<Option<i64>, ApiError> {
+            v.as_deref()
+                .map(|t| {
+                    parse_time(t)
+                        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+                        .ok_or_else(|| {
+                            ApiError::bad_request(
+                                "invalid-query",
+                                format!(
+                                    "{name} must be an RFC 3339 instant, found `{}`",
+                                    crate::log::header::excerpt(t)
+                                ),
+                            )
+                        })
+                })
+                .transpose()
+        };
+        let hours = |name: &str, v: Option<f64>| -> Result<Option<f64>, ApiError> {
+            match v {
+                Some(h) if !h.is_finite() => Err(ApiError::bad_request(
+                    "invalid-query",
+                    format!("{name} must be a finite number of hours"),
+                )),
+                other => Ok(other),
+            }
+        };
+        if let Some(m) = self.max_points {
+            if !(10..=100_000).contains(&m) {
+                return Err(ApiError::bad_request(
+                    "invalid-query",
+                    format!("max_points must be 10–100000, found {m}"),
+                ));
+            }
+        }
+        Ok((
+            TrendRange {
+                from_ms: instant("from", &self.from)?,
+                to_ms: instant("to", &self.to)?,
+                from_hours: hours("from_hours", self.from_hours)?,
+                to_hours: hours("to_hours", self.to_hours)?,
+            },
+            self.max_points,
+        ))
+    }
+}
+
 fn date_after(last: Option<&str>, now_h: f64, at_h: f64, util: Option<f64>) -> Option<String> {
     calendar::date_at(parse_time(last?)?, now_h, at_h, util).map(|d| d.to_string())
 }
@@ -275,7 +373,12 @@ fn forecast_json(
 }
 
 /// The trend of one unit: its stored state and its ledger's flights (no replay).
-pub fn trend_of(u: &Unit, v: &UnitView, ledger: &[LedgerEntry]) -> TrendJson {
+pub fn trend_of(
+    u: &Unit,
+    v: &UnitView,
+    ledger: &[LedgerEntry],
+    max_points: Option<usize>,
+) -> TrendJson {
     let now_h = v.now_h();
     let row = v.row.as_ref();
     let last_start = row.and_then(|r| r.last_flight_at.as_deref());
@@ -309,6 +412,7 @@ pub fn trend_of(u: &Unit, v: &UnitView, ledger: &[LedgerEntry]) -> TrendJson {
                 })
             })
             .collect();
+        let history = thin(history, max_points);
         sensors.push(SensorTrend {
             sensor: status.name.to_string(),
             unit: status.unit.to_string(),
@@ -356,8 +460,12 @@ impl std::ops::Deref for LedgerEntry {
 }
 
 /// A unit's ledger as stored; an unreadable row is reported and left out.
-pub async fn unit_ledger(s: &Shared, u: &Unit) -> Result<Vec<LedgerEntry>, ApiError> {
-    let rows = s.store.ledger(u.id).await?;
+pub async fn unit_ledger(
+    s: &Shared,
+    u: &Unit,
+    range: &TrendRange,
+) -> Result<Vec<LedgerEntry>, ApiError> {
+    let rows = s.store.ledger(u.id, range.from_ms, range.to_ms).await?;
     Ok(rows
         .iter()
         .filter_map(|r| match fleet_state::entry_of_row(r) {
@@ -370,6 +478,7 @@ pub async fn unit_ledger(s: &Shared, u: &Unit) -> Result<Vec<LedgerEntry>, ApiEr
                 None
             }
         })
+        .filter(|e: &LedgerEntry| range.holds_hours(e.entry.hours))
         .collect())
 }
 
@@ -401,16 +510,19 @@ fn trend_csv(t: &TrendJson) -> String {
 }
 
 /// Per sensor: history, filtered and smoothed values, drift per 1000 h, forecast (JSON, or CSV by `Accept: text/csv`).
-#[utoipa::path(get, path = "/v1/units/{serial}/trend", tag = "fleet", params(("serial" = String, Path)),
-    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((TrendJson = "application/json"), (String = "text/csv"))), (status = 404, body = Problem)))]
+#[utoipa::path(get, path = "/v1/units/{serial}/trend", tag = "fleet", params(("serial" = String, Path), TrendQuery),
+    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((TrendJson = "application/json"), (String = "text/csv"))), (status = 400, body = Problem), (status = 404, body = Problem)))]
 pub async fn trend(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
+    ApiQuery(q): ApiQuery<TrendQuery>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
+    let (range, max_points) = q.validate()?;
     let u = unit_or_404(&s, &serial).await?;
-    let t = trend_of(&u, &unit_view(&s, &u).await?, &unit_ledger(&s, &u).await?);
+    let ledger = unit_ledger(&s, &u, &range).await?;
+    let t = trend_of(&u, &unit_view(&s, &u).await?, &ledger, max_points);
     Ok(json_or_csv(&headers, t, trend_csv))
 }
 

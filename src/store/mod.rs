@@ -374,8 +374,14 @@ pub trait Store: Send + Sync + 'static {
         key: (i64, &str),
         n: i64,
     ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)>;
-    /// A unit's whole ledger, in order, with each flight's take-off time.
-    async fn ledger(&self, unit_id: i64) -> StoreResult<Vec<LedgerRow>>;
+    /// A unit's ledger in order, with each flight's take-off time; only entries at or after
+    /// `from_ms` and before `to_ms` when given (one range scan of the unit's rows).
+    async fn ledger(
+        &self,
+        unit_id: i64,
+        from_ms: Option<i64>,
+        to_ms: Option<i64>,
+    ) -> StoreResult<Vec<LedgerRow>>;
     /// Every unit's counts against its fleet state's watermark.
     async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>>;
     async fn finish_rejected(

@@ -800,10 +800,17 @@ impl Store for SqliteStore {
         Ok((before, after))
     }
 
-    async fn ledger(&self, unit_id: i64) -> StoreResult<Vec<LedgerRow>> {
+    async fn ledger(
+        &self,
+        unit_id: i64,
+        from_ms: Option<i64>,
+        to_ms: Option<i64>,
+    ) -> StoreResult<Vec<LedgerRow>> {
         sqlx::query("SELECT l.at_ms, l.source, l.flight_id, l.reset_id, l.hours, l.duration_h, l.meter_h, l.core_suspect, l.input, l.nis, l.suspect, l.step_change, l.state, l.smoothed, f.started_at AS started_at FROM fleet_ledger l \
-             LEFT JOIN flights f ON f.id = l.flight_id WHERE l.unit_id = ? ORDER BY l.at_ms, l.source")
+             LEFT JOIN flights f ON f.id = l.flight_id WHERE l.unit_id = ? AND l.at_ms >= ? AND l.at_ms < ? ORDER BY l.at_ms, l.source")
         .bind(unit_id)
+        .bind(from_ms.unwrap_or(i64::MIN))
+        .bind(to_ms.unwrap_or(i64::MAX))
         .fetch_all(&self.pool)
         .await?
         .iter()

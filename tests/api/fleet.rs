@@ -174,6 +174,52 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     assert_eq!(groups.as_array().unwrap().len(), 5);
     assert_eq!(groups[0]["part_number"], "HG-9900");
 
+    // A time range, an operating-hour range, and a bad one.
+    let history_len = |t: &Value| t["sensors"][0]["history"].as_array().unwrap().len();
+    let all: Value = app
+        .get("/v1/units/SN-7007/trend")
+        .await
+        .json()
+        .await
+        .unwrap();
+    let ranged: Value = app
+        .get("/v1/units/SN-7007/trend?from=2026-11-02T00:00:00Z&to=2026-11-04T00:00:00Z")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(history_len(&ranged), history_len(&all) - 1, "{ranged}");
+    assert_eq!(
+        ranged["sensors"][0]["history"][0]["started_at"],
+        "2026-11-02T06:00:00Z"
+    );
+    let by_hours: Value = app
+        .get("/v1/units/SN-7007/trend?from_hours=0.5&to_hours=1.5")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(history_len(&by_hours), 1, "{by_hours}");
+    // The current state does not depend on the range asked for.
+    assert_eq!(
+        ranged["sensors"][0]["current"],
+        all["sensors"][0]["current"]
+    );
+    assert_problem(
+        app.get("/v1/units/SN-7007/trend?from=yesterday").await,
+        400,
+        "invalid-query",
+        "from must be an RFC 3339 instant",
+    )
+    .await;
+    assert_problem(
+        app.get("/v1/units/SN-7007/trend?max_points=3").await,
+        400,
+        "invalid-query",
+        "max_points must be 10–100000",
+    )
+    .await;
+
     // An upgraded database has flights but no stored fleet state: the server rebuilds it at
     // start, before it listens, and answers exactly as before.
     let trend_before: Value = app
