@@ -5,6 +5,7 @@ mod align;
 mod args;
 mod bare;
 mod bench;
+mod bench_scale;
 mod calibrate;
 mod demo;
 mod experiment;
@@ -54,6 +55,8 @@ enum Command {
     BareServer(bare::BareArgs),
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
+    /// Build an N units × M flights database through the store, serve it, time every read route.
+    BenchScale(bench_scale::BenchScaleArgs),
 }
 
 /// Entry point of the binary.
@@ -72,6 +75,7 @@ pub fn main() -> ExitCode {
         Command::Demo(a) => demo::run(*a),
         Command::BareServer(a) => bare::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::BenchScale(a) => bench_scale::run(a),
     };
     match result {
         Ok(code) => code,

@@ -7,14 +7,15 @@ use crate::fleet::calendar::{self, FlightTime};
 use crate::fleet::filter::{Input, Matrix5, UnitState};
 use crate::fleet::ledger::{self, Entry, NewEntry, Outcome, SMOOTH_WINDOW, Source};
 use crate::fleet::stored::{self, StoredError};
-use crate::store::{FleetWrite, LedgerRow, ResetEvent, Store, StoreError, Unit, UnitFleetRow};
+use crate::store::{
+    FleetWrite, LedgerRow, ResetEvent, SmoothedUpdate, Store, StoreError, Unit, UnitFleetRow,
+};
 use crate::wire::EstimateJson;
 use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
 
-/// Entries read before a new one: the smoother's window and the utilisation's 30 days (up to
-/// eight flights a day).
-const READ_BEFORE: i64 = 256;
+/// Milliseconds of the utilisation's trailing window, and a day's margin.
+const UTILISATION_WINDOW_MS: i64 = (calendar::UTILISATION_WINDOW_DAYS + 1) * 86_400_000;
 
 /// How often a write computed from a state that changed meanwhile is recomputed.
 const WRITE_ATTEMPTS: usize = 8;
@@ -40,11 +41,12 @@ fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
         .map_err(|e| FleetStateError::Input(format!("time `{rfc3339}` unreadable: {e}")))
 }
 
+fn time_of(ms: i64) -> Option<OffsetDateTime> {
+    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000).ok()
+}
+
 fn rfc3339_of(ms: i64) -> Option<String> {
-    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000)
-        .ok()?
-        .format(&Rfc3339)
-        .ok()
+    time_of(ms)?.format(&Rfc3339).ok()
 }
 
 /// A stored ledger row as the pure domain's entry.
@@ -155,9 +157,10 @@ pub fn flight_entry(
 
 /// The latest-state row after a change whose newest entries are `tail` (in ledger order,
 /// ending with the ledger's last entry).
-fn state_row(
+pub fn state_row(
     model: &crate::fleet::filter::FilterModel,
     unit_id: i64,
+    earlier: &[FlightTime],
     tail: &[Entry],
     counts: (i64, i64, i64),
     last_flight_version: Option<i64>,
@@ -165,17 +168,17 @@ fn state_row(
     let (flights_done, resets, entries) = counts;
     let last = tail.last();
     let last_flight = tail.iter().rev().find(|e| e.is_flight());
-    let times: Vec<FlightTime> = tail
+    let times: Vec<FlightTime> = earlier
         .iter()
-        .filter_map(|e| match &e.source {
+        .copied()
+        .chain(tail.iter().filter_map(|e| match &e.source {
             Source::Flight { duration_h, .. } => Some(FlightTime {
-                started_at: OffsetDateTime::from_unix_timestamp_nanos(e.at_ms as i128 * 1_000_000)
-                    .ok()?,
+                started_at: time_of(e.at_ms)?,
                 hours: e.hours,
                 duration_h: *duration_h,
             }),
             Source::Reset { .. } => None,
-        })
+        }))
         .collect();
     let state = last.map_or_else(|| UnitState::new(model), |e| e.state);
     let flight_outcome = last.filter(|e| e.is_flight()).map(|e| {
@@ -234,8 +237,29 @@ pub async fn plan(
     let current = store.fleet_state(unit.id).await?;
     let key = entry.order();
     let (before, after) = store
-        .ledger_around(unit.id, (key.0, &key.1), READ_BEFORE)
+        .ledger_around(unit.id, (key.0, &key.1), SMOOTH_WINDOW as i64)
         .await?;
+    // The utilisation's 30 days before the smoothing window: times only, no states.
+    let newest_ms = after.last().map_or(key.0, |r| r.at_ms.max(key.0));
+    let earlier: Vec<FlightTime> = match before.first() {
+        Some(first) => store
+            .ledger_flight_times(
+                unit.id,
+                newest_ms - UTILISATION_WINDOW_MS,
+                (first.at_ms, &first.source),
+            )
+            .await?
+            .into_iter()
+            .filter_map(|(at_ms, hours, duration_h)| {
+                Some(FlightTime {
+                    started_at: time_of(at_ms)?,
+                    hours,
+                    duration_h,
+                })
+            })
+            .collect(),
+        None => Vec::new(),
+    };
     let before: Vec<Entry> = before.iter().map(entry_of_row).collect::<Result<_, _>>()?;
     let after: Vec<Entry> = after.iter().map(entry_of_row).collect::<Result<_, _>>()?;
     let is_latest = after.is_empty();
@@ -248,10 +272,16 @@ pub async fn plan(
         .len()
         .saturating_sub(SMOOTH_WINDOW.max(tail.len() - first_rewritten));
     ledger::smooth(&model, &mut tail[from..]);
-    let rows = tail[from.min(first_rewritten)..]
+    // Entries before the new one only changed their smoothing: their state stays as stored.
+    let smoothed = tail[from.min(first_rewritten)..first_rewritten]
         .iter()
-        .map(row_of_entry)
+        .map(|e| SmoothedUpdate {
+            at_ms: e.at_ms,
+            source: e.source.key(),
+            smoothed: stored::encode_smoothed(&e.smoothed),
+        })
         .collect();
+    let rows = tail[first_rewritten..].iter().map(row_of_entry).collect();
     let (done, resets, entries) = current
         .as_ref()
         .map_or((0, 0, 0), |c| (c.flights_done, c.resets, c.entries));
@@ -263,6 +293,7 @@ pub async fn plan(
     let state = state_row(
         &model,
         unit.id,
+        &earlier,
         &tail,
         (done + counts_delta.0, resets + counts_delta.1, entries + 1),
         version,
@@ -272,6 +303,7 @@ pub async fn plan(
             expected_revision: current.map(|c| c.revision),
             replace_ledger: false,
             rows,
+            smoothed,
             state,
         },
         placed,
@@ -341,6 +373,7 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
     let state = state_row(
         &model,
         unit.id,
+        &[],
         &ledger,
         (
             flights.len() as i64,
@@ -355,6 +388,7 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
             expected_revision: None,
             replace_ledger: true,
             rows: ledger.iter().map(row_of_entry).collect(),
+            smoothed: Vec::new(),
             state,
         })
         .await?;

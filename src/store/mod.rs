@@ -289,7 +289,17 @@ pub struct FleetWrite {
     /// A rebuild: the unit's ledger is replaced, not amended.
     pub replace_ledger: bool,
     pub rows: Vec<LedgerRow>,
+    /// Entries whose smoothed values alone changed.
+    pub smoothed: Vec<SmoothedUpdate>,
     pub state: UnitFleetRow,
+}
+
+/// A ledger entry's new smoothed values (the rest of the row unchanged).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SmoothedUpdate {
+    pub at_ms: i64,
+    pub source: String,
+    pub smoothed: Vec<u8>,
 }
 
 /// What the start-up check compares: a unit's stored done flights and resets against the
@@ -362,6 +372,13 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<()>;
     /// The flight's stored ground track, (lat, lon) [deg].
     async fn ground_track(&self, flight_id: &str) -> StoreResult<Option<Vec<[f64; 2]>>>;
+    /// Bulk load of flights that were estimated elsewhere (a benchmark's synthetic fleet, a
+    /// migration): each stored `done` with its estimate and track, in one transaction; the
+    /// new flight ids in order. The caller writes the units' fleet state.
+    async fn import_estimated(
+        &self,
+        flights: &[(NewFlight, NewEstimate)],
+    ) -> StoreResult<Vec<String>>;
     /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above.
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()>;
     async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
@@ -374,6 +391,14 @@ pub trait Store: Send + Sync + 'static {
         key: (i64, &str),
         n: i64,
     ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)>;
+    /// `(at_ms, hours, duration_h)` of a unit's flight entries at or after `from_ms` and
+    /// before `before` (the utilisation's window without the entries' states).
+    async fn ledger_flight_times(
+        &self,
+        unit_id: i64,
+        from_ms: i64,
+        before: (i64, &str),
+    ) -> StoreResult<Vec<(i64, f64, f64)>>;
     /// A unit's ledger in order, with each flight's take-off time; only entries at or after
     /// `from_ms` and before `to_ms` when given (one range scan of the unit's rows).
     async fn ledger(

@@ -167,6 +167,17 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
         .execute(&mut *tx)
         .await?;
     }
+    for u in &w.smoothed {
+        sqlx::query(
+            "UPDATE fleet_ledger SET smoothed = ? WHERE unit_id = ? AND at_ms = ? AND source = ?",
+        )
+        .bind(&u.smoothed)
+        .bind(st.unit_id)
+        .bind(u.at_ms)
+        .bind(&u.source)
+        .execute(&mut *tx)
+        .await?;
+    }
     let revision = current.unwrap_or(0) + 1;
     sqlx::query(concat!(
         "INSERT OR REPLACE INTO unit_fleet (",
@@ -735,6 +746,76 @@ impl Store for SqliteStore {
         blob.as_deref().map(decode_track).transpose()
     }
 
+    async fn import_estimated(
+        &self,
+        flights: &[(NewFlight, NewEstimate)],
+    ) -> StoreResult<Vec<String>> {
+        let now = now_rfc3339();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut ids = Vec::with_capacity(flights.len());
+        for (f, e) in flights {
+            let id = uuid::Uuid::now_v7().to_string();
+            sqlx::query(
+                "INSERT INTO flights (id, unit_id, aircraft_registration, started_at, unit_hour_meter_h, compensation_version, \
+                 samples_sha256, log_sha256, log_size_bytes, sample_count, duration_s, sample_kind, earth_model, status, \
+                 attempts, received_at, updated_at) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'done', 0, ?, ?)",
+            )
+            .bind(&id)
+            .bind(f.unit_id)
+            .bind(&f.aircraft_registration)
+            .bind(&f.started_at)
+            .bind(f.unit_hour_meter_h)
+            .bind(f.compensation_version)
+            .bind(&f.samples_sha256)
+            .bind(&f.log_sha256)
+            .bind(f.log_size_bytes)
+            .bind(f.sample_count)
+            .bind(f.duration_s)
+            .bind(&f.sample_kind)
+            .bind(&f.earth_model)
+            .bind(&now)
+            .bind(&now)
+            .execute(&mut *tx)
+            .await
+            .map_err(|err| conflict_if_unique(err, || format!("flight {} exists", f.started_at)))?;
+            sqlx::query(
+                "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
+                 final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
+                 condition_number, iterations, initial_rest_s, final_rest_s, verdict, estimate_json, created_at) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(&id)
+            .bind(&e.variant)
+            .bind(e.gyro_rad_s[0])
+            .bind(e.gyro_rad_s[1])
+            .bind(e.gyro_rad_s[2])
+            .bind(e.accel_x_m_s2)
+            .bind(e.accel_z_m_s2)
+            .bind(e.final_position_error_m[0])
+            .bind(e.final_position_error_m[1])
+            .bind(e.corrected_final_deg[0])
+            .bind(e.corrected_final_deg[1])
+            .bind(e.condition_number)
+            .bind(e.iterations)
+            .bind(e.initial_rest_s)
+            .bind(e.final_rest_s)
+            .bind(&e.verdict)
+            .bind(&e.estimate_json)
+            .bind(&now)
+            .execute(&mut *tx)
+            .await?;
+            sqlx::query("INSERT INTO flight_tracks (flight_id, points) VALUES (?, ?)")
+                .bind(&id)
+                .bind(encode_track(&e.ground_track_deg))
+                .execute(&mut *tx)
+                .await?;
+            ids.push(id);
+        }
+        tx.commit().await?;
+        Ok(ids)
+    }
+
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         apply_fleet(&mut tx, fleet).await?;
@@ -816,6 +897,34 @@ impl Store for SqliteStore {
         .iter()
         .map(ledger_row)
         .collect()
+    }
+
+    async fn ledger_flight_times(
+        &self,
+        unit_id: i64,
+        from_ms: i64,
+        (at_ms, source): (i64, &str),
+    ) -> StoreResult<Vec<(i64, f64, f64)>> {
+        let rows = sqlx::query(
+            "SELECT at_ms, hours, duration_h FROM fleet_ledger \
+             WHERE unit_id = ? AND at_ms >= ? AND (at_ms, source) < (?, ?) AND flight_id IS NOT NULL \
+             ORDER BY at_ms, source",
+        )
+        .bind(unit_id)
+        .bind(from_ms)
+        .bind(at_ms)
+        .bind(source)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok((
+                    r.try_get("at_ms")?,
+                    r.try_get("hours")?,
+                    r.try_get("duration_h")?,
+                ))
+            })
+            .collect()
     }
 
     async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>> {

@@ -1,0 +1,603 @@
+//! `recal bench-scale`: the fleet service at airline scale (issue 11). Builds a database of
+//! N units × M flights through the store layer — synthetic estimates with the core's
+//! covariance and a realistic drift, the fleet ledger computed by the same code as the
+//! worker's — then starts the real service on it and times each read route (median after a
+//! warm-up, p99 of the power-up GET and the unit trend), and one flight's fleet update.
+//! Prints a table with the database size and the process RSS.
+
+use crate::fleet::ledger::{self, NewEntry, Source};
+use crate::nav::estimator::{BiasSet, CalibrationOptions, Flight, calibrate};
+use crate::nav::transition::NoiseDensities;
+use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::service::config::{AuthMode, ServeConfig};
+use crate::service::fleet_state;
+use crate::sim::profile::ProfileParams;
+use crate::sim::sensors::{NAVIGATION, SensorErrors};
+use crate::sim::{SimConfig, simulate};
+use crate::store::sqlite::SqliteStore;
+use crate::store::{FleetWrite, NewEstimate, NewFlight, NewUnit, Publication, Store};
+use crate::wire::{EstimateJson, NoiseJson};
+use anyhow::{Context, Result, bail};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct BenchScaleArgs {
+    /// Units in the fleet.
+    #[arg(long, default_value_t = 100)]
+    units: usize,
+    /// Flights per unit.
+    #[arg(long, default_value_t = 100)]
+    flights: usize,
+    /// Where the database is built (emptied first, kept); default a temporary directory,
+    /// removed at the end.
+    #[arg(long)]
+    dir: Option<PathBuf>,
+    /// Timed requests per route (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    runs: usize,
+    /// Build and query once, print no timings (the CI's smoke run).
+    #[arg(long)]
+    smoke: bool,
+}
+
+/// Bytes the database takes per flight, at most (the free-space check before building).
+const BYTES_PER_FLIGHT_BOUND: u64 = 8 * 1024;
+
+/// Flights per write transaction while building.
+const BATCH: usize = 2_000;
+
+pub fn run(a: BenchScaleArgs) -> Result<ExitCode> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(bench(a))
+}
+
+async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
+    let total = a.units * a.flights;
+    let owned = a.dir.is_none();
+    let dir = a.dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("recal-bench-scale-{}", std::process::id()))
+    });
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).with_context(|| format!("emptying {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(&dir)?;
+    check_free_space(&dir, total as u64 * BYTES_PER_FLIGHT_BOUND)?;
+    let mut o = std::io::stdout().lock();
+    writeln!(o, "machine: {}", super::bench::machine())?;
+    writeln!(
+        o,
+        "fleet: {} units × {} flights = {} estimates, SQLite at {}",
+        a.units,
+        a.flights,
+        total,
+        dir.display()
+    )?;
+    let data = dir.join("data");
+    std::fs::create_dir_all(&data)?;
+    let url = format!("sqlite://{}", data.join("recal.db").display());
+    let store = SqliteStore::open(&url).await?;
+    let built = Instant::now();
+    let fleet = build(&store, a.units, a.flights).await?;
+    let build_s = built.elapsed().as_secs_f64();
+    writeln!(
+        o,
+        "built in {build_s:.1} s ({:.0} flights/s, batched transactions of {BATCH})",
+        total as f64 / build_s
+    )?;
+    let update = time_fleet_update(&store, &fleet, a.runs).await?;
+    store.pool().close().await;
+
+    let mut cfg = ServeConfig::with_data(data.clone());
+    cfg.workers = Some(1);
+    // The dashboard pages without a session: the routes' own cost, not the sign-in's.
+    cfg.auth = AuthMode::Off;
+    cfg.rate_limit_per_min = u32::MAX / 2;
+    cfg.rate_limit_burst = u32::MAX / 2;
+    let started = Instant::now();
+    let running = crate::service::start(cfg).await?;
+    let start_s = started.elapsed().as_secs_f64();
+    let base = format!("http://{}", running.addr);
+    let client = reqwest::Client::new();
+    let unit = &fleet.first_serial;
+    let routes = [
+        ("power-up GET", format!("/v1/units/{unit}/compensation")),
+        ("unit trend", format!("/v1/units/{unit}/trend")),
+        ("fleet alerts", "/v1/fleet/alerts".to_string()),
+        ("fleet trends", "/v1/fleet/trends".to_string()),
+        ("dashboard fleet page", "/".to_string()),
+        ("unit page", format!("/ui/units/{unit}")),
+        (
+            "flight page",
+            format!("/ui/flights/{}", fleet.last_flight_id),
+        ),
+    ];
+    let mut table = Vec::new();
+    for (name, path) in &routes {
+        let url = format!("{base}{path}");
+        let (status, bytes) = fetch(&client, &url).await?;
+        if status != 200 {
+            bail!("{name} {path} answered {status}");
+        }
+        if a.smoke {
+            table.push((name.to_string(), None, None, bytes));
+            continue;
+        }
+        let median = median_of(&client, &url, a.runs).await?;
+        let p99 = if name.contains("power-up") || name.contains("unit trend") {
+            Some(p99_of(&client, &url, 200).await?)
+        } else {
+            None
+        };
+        table.push((name.to_string(), Some(median), p99, bytes));
+    }
+    let rss_mb = rss_mb();
+    running.stop().await?;
+    let db_bytes = db_size(&data);
+    writeln!(
+        o,
+        "service start (migrations, fleet-state check): {start_s:.2} s"
+    )?;
+    writeln!(o)?;
+    writeln!(o, "| route | median | p99 (200 sequential) | body |")?;
+    writeln!(o, "|---|---|---|---|")?;
+    for (name, median, p99, bytes) in &table {
+        let ms = |d: &Option<Duration>| {
+            d.map_or("—".to_string(), |d| {
+                format!("{:.2} ms", d.as_secs_f64() * 1e3)
+            })
+        };
+        writeln!(o, "| {name} | {} | {} | {bytes} B |", ms(median), ms(p99))?;
+    }
+    if !a.smoke {
+        writeln!(
+            o,
+            "| one flight's fleet update through the store (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — |",
+            update.0.as_secs_f64() * 1e3,
+            update.1.as_secs_f64() * 1e3
+        )?;
+    }
+    writeln!(o)?;
+    writeln!(
+        o,
+        "database: {:.1} MB, {:.0} B per flight all in; process RSS at the end: {rss_mb:.0} MB",
+        db_bytes as f64 / 1e6,
+        db_bytes as f64 / total.max(1) as f64
+    )?;
+    if owned {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What the benchmark needs to know of the fleet it built.
+struct BuiltFleet {
+    first_serial: String,
+    first_unit_id: i64,
+    last_flight_id: String,
+    template: EstimateJson,
+    /// Take-off of the next flight of the first unit (ms), for the update timing.
+    next_at_ms: i64,
+}
+
+/// One real estimate of a noisy 1 h flight: the shape every synthetic estimate copies.
+fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
+    let cfg = SimConfig {
+        profile: ProfileParams::hop_1h(),
+        sensors: SensorErrors {
+            bias: crate::sim::sensors::BiasSet::named("table2:10").unwrap_or_default(),
+            arw_deg_sqrt_h: NAVIGATION.arw_deg_sqrt_h,
+            vrw_ug_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz,
+            ..Default::default()
+        },
+        ..SimConfig::default()
+    };
+    let f = simulate(&cfg);
+    let opts = CalibrationOptions {
+        noise: Some(NoiseDensities {
+            gyro_rad_sqrt_s: NAVIGATION.arw_deg_sqrt_h * DEG_PER_SQRT_H,
+            accel_m_s2_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz * MICRO_G,
+        }),
+        ..Default::default()
+    };
+    let e = calibrate(
+        &Flight {
+            samples: &f.samples,
+            initial_lat_rad: f.start_lat_deg.to_radians(),
+            initial_lon_rad: f.start_lon_deg.to_radians(),
+            earth: cfg.earth,
+        },
+        &opts,
+    )?;
+    let header = crate::log::LogHeader::new(
+        "SN-BENCH",
+        time::macros::datetime!(2026-01-01 06:00:00 UTC),
+        f.samples.rate_hz,
+        f.start_lat_deg,
+        f.start_lon_deg,
+    );
+    let noise = NoiseJson {
+        arw_deg_sqrt_h: NAVIGATION.arw_deg_sqrt_h,
+        vrw_ug_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz,
+    };
+    let track = e.ground_track_deg.clone();
+    Ok((
+        EstimateJson::new(&header, &e, &BiasSet::default(), Some(noise)),
+        track,
+    ))
+}
+
+/// Builds the fleet through the store: aircraft of three units each, one published set per
+/// unit, and per unit `flights` flights four a day, each estimate its unit's true biases
+/// (drifting linearly at up to a limit per 10 000 h) plus the template's noise.
+async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<BuiltFleet> {
+    let (template, track) = template_estimate()?;
+    let cov = template
+        .covariance_si
+        .context("the template estimate has a covariance")?;
+    let cov = nalgebra::SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
+    let chol = cov
+        .cholesky()
+        .context("the template covariance is positive definite")?
+        .l();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let t0 = time::macros::datetime!(2026-01-01 06:00:00 UTC);
+    let duration_s = 5400.0;
+    let mut first = None;
+    let mut last_flight_id = String::new();
+    let mut pending: Vec<(NewFlight, NewEstimate)> = Vec::with_capacity(BATCH);
+    let mut pending_units: Vec<(crate::store::Unit, Vec<NewEntry>)> = Vec::new();
+    for u in 0..units {
+        let serial = format!("SN-S{u:05}");
+        let reg = format!("UR-S{:04}", u / 3);
+        if u % 3 == 0 {
+            store.create_aircraft(&reg, "A320").await?;
+        }
+        let unit = store
+            .create_unit(&NewUnit {
+                serial: serial.clone(),
+                part_number: ["HG-9900", "LN-100G"][u % 2].into(),
+                sensor_class: "navigation".into(),
+                limit_gyro_deg_h: NAVIGATION.limit_gyro_deg_h,
+                limit_accel_ug: NAVIGATION.limit_accel_ug,
+            })
+            .await?;
+        if let Some(a) = store.get_aircraft(&reg).await? {
+            store
+                .install(unit.id, Some((a.id, (u % 3) as i64 + 1)))
+                .await?;
+        }
+        let set = store
+            .propose_compensation(&crate::store::NewCompensation {
+                unit_id: unit.id,
+                gyro_deg_h: [0.0; 3],
+                accel_ug: [0.0; 3],
+                source: "bench".into(),
+                method: "bench".into(),
+                source_flight_id: None,
+                proposed_by: "bench-scale".into(),
+                note: None,
+            })
+            .await?;
+        store
+            .publish_compensation(
+                unit.id,
+                set.version,
+                &Publication {
+                    by: "bench-scale",
+                    work_order: "WO-BENCH",
+                    approved_by: None,
+                },
+            )
+            .await?;
+        let limits = [
+            NAVIGATION.limit_gyro_deg_h * DEG_PER_H,
+            NAVIGATION.limit_gyro_deg_h * DEG_PER_H,
+            NAVIGATION.limit_gyro_deg_h * DEG_PER_H,
+            NAVIGATION.limit_accel_ug * MICRO_G,
+            NAVIGATION.limit_accel_ug * MICRO_G,
+        ];
+        let gauss = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
+        let b0: [f64; 5] = std::array::from_fn(|i| 0.3 * limits[i] * gauss(&mut rng));
+        let rate: [f64; 5] = std::array::from_fn(|i| limits[i] / 10_000.0 * gauss(&mut rng));
+        let mut entries = Vec::with_capacity(flights);
+        for k in 0..flights {
+            let started = t0 + time::Duration::hours(6 * k as i64);
+            let hours = k as f64 * duration_s / 3600.0;
+            let noise = chol * nalgebra::SVector::<f64, 5>::from_fn(|_, _| gauss(&mut rng));
+            let z: [f64; 5] = std::array::from_fn(|i| b0[i] + rate[i] * hours + noise[i]);
+            let mut e = template.clone();
+            e.unit_serial = serial.clone();
+            e.started_at = started.format(&time::format_description::well_known::Rfc3339)?;
+            e.gyro_drift_rad_s.x = z[0];
+            e.gyro_drift_rad_s.y = z[1];
+            e.gyro_drift_rad_s.z = z[2];
+            e.accel_bias_m_s2.x = z[3];
+            e.accel_bias_m_s2.z = z[4];
+            e.gyro_drift_deg_h.x = z[0] / DEG_PER_H;
+            e.gyro_drift_deg_h.y = z[1] / DEG_PER_H;
+            e.gyro_drift_deg_h.z = z[2] / DEG_PER_H;
+            e.accel_bias_ug.x = z[3] / MICRO_G;
+            e.accel_bias_ug.z = z[4] / MICRO_G;
+            let flight = NewFlight {
+                unit_id: unit.id,
+                aircraft_registration: Some(reg.clone()),
+                started_at: e.started_at.clone(),
+                unit_hour_meter_h: None,
+                compensation_version: Some(set.version),
+                samples_sha256: format!("{:064x}", (u * flights + k) as u128),
+                log_sha256: format!("{:064x}", (u * flights + k) as u128),
+                log_size_bytes: 0,
+                sample_count: 360_001,
+                duration_s,
+                sample_kind: "rate".into(),
+                earth_model: "wgs84".into(),
+            };
+            let record = NewEstimate {
+                variant: e.variant.clone(),
+                gyro_rad_s: [z[0], z[1], z[2]],
+                accel_x_m_s2: z[3],
+                accel_z_m_s2: z[4],
+                final_position_error_m: [
+                    e.final_position_error_m.north,
+                    e.final_position_error_m.east,
+                ],
+                corrected_final_deg: [
+                    e.corrected_final_position_deg.lat,
+                    e.corrected_final_position_deg.lon,
+                ],
+                condition_number: e.condition_number,
+                iterations: e.iterations as i64,
+                initial_rest_s: e.rest_windows_s.initial[1] - e.rest_windows_s.initial[0],
+                final_rest_s: e.rest_windows_s.last[1] - e.rest_windows_s.last[0],
+                verdict: e.quality.verdict.clone(),
+                estimate_json: serde_json::to_string(&e)?,
+                ground_track_deg: track.clone(),
+            };
+            entries.push((e, started));
+            pending.push((flight, record));
+        }
+        let entries: Vec<NewEntry> = entries
+            .into_iter()
+            .map(|(e, started)| NewEntry {
+                at_ms: (started.unix_timestamp_nanos() / 1_000_000) as i64,
+                source: Source::Flight {
+                    id: String::new(), // the id comes from the import
+                    duration_h: duration_s / 3600.0,
+                    meter_h: None,
+                    z: e.epsilon_si(),
+                    cov,
+                    core_suspect: false,
+                },
+            })
+            .collect();
+        if first.is_none() {
+            first = Some((serial.clone(), unit.id));
+        }
+        pending_units.push((unit, entries));
+        if pending.len() >= BATCH || u + 1 == units {
+            let ids = store.import_estimated(&pending).await?;
+            if let Some(id) = ids.last() {
+                last_flight_id = id.clone();
+            }
+            let mut ids = ids.into_iter();
+            for (unit, entries) in pending_units.drain(..) {
+                write_ledger(
+                    store,
+                    &unit,
+                    entries,
+                    &mut ids,
+                    Some(set_version_of(&pending, &unit)),
+                )
+                .await?;
+            }
+            pending.clear();
+        }
+    }
+    let (first_serial, first_unit_id) = first.context("at least one unit")?;
+    Ok(BuiltFleet {
+        first_serial,
+        first_unit_id,
+        last_flight_id,
+        template,
+        next_at_ms: (t0 + time::Duration::hours(6 * flights as i64)).unix_timestamp_nanos() as i64
+            / 1_000_000,
+    })
+}
+
+fn set_version_of(pending: &[(NewFlight, NewEstimate)], unit: &crate::store::Unit) -> i64 {
+    pending
+        .iter()
+        .find(|(f, _)| f.unit_id == unit.id)
+        .and_then(|(f, _)| f.compensation_version)
+        .unwrap_or(1)
+}
+
+/// A unit's ledger from its flights in time order (the worker's code, without replays), as
+/// one replacing write.
+async fn write_ledger(
+    store: &SqliteStore,
+    unit: &crate::store::Unit,
+    entries: Vec<NewEntry>,
+    ids: &mut impl Iterator<Item = String>,
+    version: Option<i64>,
+) -> Result<()> {
+    let model = crate::service::fleet::model_of(unit);
+    let mut ledger = Vec::with_capacity(entries.len());
+    for mut n in entries {
+        if let Source::Flight { id, .. } = &mut n.source {
+            *id = ids.next().context("an id per imported flight")?;
+        }
+        let placed = ledger::place(&model, ledger.last(), &[], n);
+        ledger.extend(placed);
+    }
+    ledger::smooth(&model, &mut ledger);
+    let n = ledger.len() as i64;
+    let state = fleet_state::state_row(&model, unit.id, &[], &ledger, (n, 0, n), version);
+    store
+        .write_fleet(&FleetWrite {
+            expected_revision: None,
+            replace_ledger: true,
+            rows: ledger.iter().map(fleet_state::row_of_entry).collect(),
+            smoothed: Vec::new(),
+            state,
+        })
+        .await?;
+    Ok(())
+}
+
+/// Median of `runs` fleet updates of one new flight on the first unit: the worker's plan
+/// (state, entries around the place, replay, smoothing) and its write, through the store.
+async fn time_fleet_update(
+    store: &SqliteStore,
+    fleet: &BuiltFleet,
+    runs: usize,
+) -> Result<(Duration, Duration)> {
+    let unit = store
+        .list_units()
+        .await?
+        .into_iter()
+        .find(|u| u.id == fleet.first_unit_id)
+        .context("the first unit")?;
+    let mut times = Vec::new();
+    for k in 0..runs.max(1) {
+        let at_ms = fleet.next_at_ms + k as i64 * 6 * 3_600_000;
+        let started_at =
+            time::OffsetDateTime::from_unix_timestamp_nanos(at_ms as i128 * 1_000_000)?
+                .format(&time::format_description::well_known::Rfc3339)?;
+        let imported = store
+            .import_estimated(&[(
+                NewFlight {
+                    unit_id: unit.id,
+                    aircraft_registration: None,
+                    started_at,
+                    unit_hour_meter_h: None,
+                    compensation_version: Some(1),
+                    samples_sha256: format!("update-{k}"),
+                    log_sha256: format!("update-{k}"),
+                    log_size_bytes: 0,
+                    sample_count: 0,
+                    duration_s: 5400.0,
+                    sample_kind: "rate".into(),
+                    earth_model: "wgs84".into(),
+                },
+                NewEstimate {
+                    variant: "iterated".into(),
+                    gyro_rad_s: [0.0; 3],
+                    accel_x_m_s2: 0.0,
+                    accel_z_m_s2: 0.0,
+                    final_position_error_m: [0.0; 2],
+                    corrected_final_deg: [0.0; 2],
+                    condition_number: 1.0,
+                    iterations: 1,
+                    initial_rest_s: 0.0,
+                    final_rest_s: 0.0,
+                    verdict: "accepted".into(),
+                    estimate_json: serde_json::to_string(&fleet.template)?,
+                    ground_track_deg: Vec::new(),
+                },
+            )])
+            .await?;
+        let entry = NewEntry {
+            at_ms,
+            source: Source::Flight {
+                id: imported[0].clone(),
+                duration_h: 1.5,
+                meter_h: None,
+                z: fleet.template.epsilon_si(),
+                cov: nalgebra::SMatrix::<f64, 5, 5>::from_fn(|i, j| {
+                    fleet.template.covariance_si.map_or(0.0, |c| c[i][j])
+                }),
+                core_suspect: false,
+            },
+        };
+        let t = Instant::now();
+        let (write, _) = fleet_state::plan(store, &unit, entry, (1, 0), Some(1)).await?;
+        let planned = t.elapsed();
+        store.write_fleet(&write).await?;
+        times.push((t.elapsed(), planned));
+    }
+    times.sort();
+    Ok(times[times.len() / 2])
+}
+
+async fn fetch(client: &reqwest::Client, url: &str) -> Result<(u16, usize)> {
+    let r = client.get(url).send().await?;
+    let status = r.status().as_u16();
+    let body = r.bytes().await?;
+    Ok((status, body.len()))
+}
+
+async fn median_of(client: &reqwest::Client, url: &str, runs: usize) -> Result<Duration> {
+    fetch(client, url).await?; // warm-up
+    let mut v = Vec::new();
+    for _ in 0..runs.max(5) {
+        let t = Instant::now();
+        fetch(client, url).await?;
+        v.push(t.elapsed());
+    }
+    v.sort();
+    Ok(v[v.len() / 2])
+}
+
+async fn p99_of(client: &reqwest::Client, url: &str, n: usize) -> Result<Duration> {
+    let mut v = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t = Instant::now();
+        fetch(client, url).await?;
+        v.push(t.elapsed());
+    }
+    v.sort();
+    Ok(v[(v.len() * 99 / 100).min(v.len() - 1)])
+}
+
+fn rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+fn db_size(data: &Path) -> u64 {
+    ["recal.db", "recal.db-wal", "recal.db-shm"]
+        .iter()
+        .filter_map(|f| std::fs::metadata(data.join(f)).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+/// Refuses to start when the disk cannot hold the database (`df` on the directory).
+fn check_free_space(dir: &Path, need: u64) -> Result<()> {
+    let out = std::process::Command::new("df")
+        .arg("-Pk")
+        .arg(dir)
+        .output()
+        .context("running df")?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let free_kb: u64 = text
+        .lines()
+        .nth(1)
+        .and_then(|l| l.split_whitespace().nth(3)?.parse().ok())
+        .context("reading df's free space")?;
+    if free_kb * 1024 < need {
+        bail!(
+            "{} has {:.1} GB free; this fleet needs up to {:.1} GB",
+            dir.display(),
+            free_kb as f64 / 1e6,
+            need as f64 / 1e9
+        );
+    }
+    Ok(())
+}
