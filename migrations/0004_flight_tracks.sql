@@ -5,3 +5,7 @@ CREATE TABLE flight_tracks (
     flight_id  TEXT PRIMARY KEY NOT NULL REFERENCES flights(id),
     points     BLOB NOT NULL
 ) WITHOUT ROWID;
+
+-- The start-up fleet-state check counts each unit's done flights: from this index alone, not
+-- from a million table rows (19 s at 1 M flights without it).
+CREATE INDEX flights_by_unit_status ON flights(unit_id, status);

@@ -299,34 +299,39 @@ struct PassNoise {
     cross: CrossCovariance,
 }
 
-/// Calibrates one flight.
-pub fn calibrate(
-    flight: &Flight<'_>,
+/// What every pass starts from: the samples on their nominal grid with the bridged gaps, and
+/// the rest windows — refused when a gap falls inside a park.
+fn prepare<'a>(
+    flight: &Flight<'a>,
     opts: &CalibrationOptions,
-) -> Result<Estimate, CalibrationError> {
+) -> Result<(std::borrow::Cow<'a, Samples>, Vec<Gap>, RestWindows), CalibrationError> {
     let (samples, gaps) = regularise(flight.samples, &opts.recorder)?;
-    let flight = &Flight {
-        samples: &samples,
-        ..*flight
-    };
-    let windows = find_rest_windows(
-        flight.samples,
-        flight.earth,
-        flight.initial_lat_rad,
-        &opts.rest,
-    )?;
+    let windows = find_rest_windows(&samples, flight.earth, flight.initial_lat_rad, &opts.rest)?;
     for g in &gaps {
         for (end, w) in [("initial", windows.initial), ("final", windows.last)] {
             // A park is where the alignment happens: nothing there may be invented.
             if g.first <= w.end && g.first + g.missing > w.start {
                 return Err(CalibrationError::GapInRest {
                     end,
-                    t_s: flight.samples.t_s[g.first],
+                    t_s: samples.t_s[g.first],
                     missing: g.missing,
                 });
             }
         }
     }
+    Ok((samples, gaps, windows))
+}
+
+/// Calibrates one flight.
+pub fn calibrate(
+    flight: &Flight<'_>,
+    opts: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    let (samples, gaps, windows) = prepare(flight, opts)?;
+    let flight = &Flight {
+        samples: &samples,
+        ..*flight
+    };
     if opts.variant == Variant::Iterated {
         return calibrate_filtered(flight, windows, &gaps, opts);
     }
@@ -902,24 +907,18 @@ pub enum PassKind {
 }
 
 /// One linearisation pass of `kind` over `flight`, at the prior, after the same
-/// regularisation, rest windows and coarse attitude as [`calibrate`] — so that a benchmark
+/// preparation and coarse attitude as [`calibrate`] — so that a benchmark
 /// can time what the alignment itself costs per pass. The result is the final state only.
 pub fn time_one_pass(
     flight: &Flight<'_>,
     opts: &CalibrationOptions,
     kind: PassKind,
 ) -> Result<State<f64>, CalibrationError> {
-    let (samples, gaps) = regularise(flight.samples, &opts.recorder)?;
+    let (samples, gaps, windows) = prepare(flight, opts)?;
     let flight = &Flight {
         samples: &samples,
         ..*flight
     };
-    let windows = find_rest_windows(
-        flight.samples,
-        flight.earth,
-        flight.initial_lat_rad,
-        &opts.rest,
-    )?;
     let corr = correction(&opts.prior.epsilon(), opts.prior.accel_m_s2[1]);
     let src = InputSource::new(flight.samples, &corr, opts.baro_smoothing_s);
     let attitude = gyrocompass(&window_means(
