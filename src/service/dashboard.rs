@@ -120,11 +120,18 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     let mut rows = String::new();
     let mut all_alerts = Vec::new();
     let published = published_versions(&s).await?;
+    let installed: std::collections::HashMap<String, crate::store::Installation> = s
+        .store
+        .current_installations()
+        .await?
+        .into_iter()
+        .map(|i| (i.unit_serial.clone(), i))
+        .collect();
     for (u, v) in fleet_views(&s).await? {
         // The current values and forecasts only: the fleet page never reads a history.
         let t = trend_of(&u, &v, &[], None);
         let alerts = alerts_of(&u, &v, published.get(&u.serial).copied(), now);
-        let inst = s.store.current_installation(u.id).await?;
+        let inst = installed.get(&u.serial);
         let last = v
             .row
             .as_ref()
@@ -134,11 +141,9 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
         let _ = write!(
             rows,
             "<tr><td>{}</td><td>{}</td><td><a href=\"ui/units/{}\">{}</a></td><td>{}</td><td>{last}</td>",
-            inst.as_ref()
-                .map(|i| esc(&i.aircraft_registration))
+            inst.map(|i| esc(&i.aircraft_registration))
                 .unwrap_or_else(|| "—".into()),
-            inst.as_ref()
-                .map(|i| i.position.to_string())
+            inst.map(|i| i.position.to_string())
                 .unwrap_or_else(|| "—".into()),
             esc(&u.serial),
             esc(&u.serial),

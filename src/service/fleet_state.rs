@@ -261,7 +261,14 @@ pub async fn plan(
         None => Vec::new(),
     };
     let before: Vec<Entry> = before.iter().map(entry_of_row).collect::<Result<_, _>>()?;
-    let after: Vec<Entry> = after.iter().map(entry_of_row).collect::<Result<_, _>>()?;
+    let mut after: Vec<Entry> = after.iter().map(entry_of_row).collect::<Result<_, _>>()?;
+    // The same flight or reset again (a re-estimation): it replaces its entry, it does not
+    // add one.
+    let replaces = after.first().is_some_and(|e| e.order() == key);
+    if replaces {
+        after.remove(0);
+    }
+    let counts_delta = if replaces { (0, 0) } else { counts_delta };
     let is_latest = after.is_empty();
     let rewritten = ledger::place(&model, before.last(), &after, entry);
     let placed = rewritten[0].clone();
@@ -295,7 +302,11 @@ pub async fn plan(
         unit.id,
         &earlier,
         &tail,
-        (done + counts_delta.0, resets + counts_delta.1, entries + 1),
+        (
+            done + counts_delta.0,
+            resets + counts_delta.1,
+            entries + i64::from(!replaces),
+        ),
         version,
     );
     Ok((

@@ -332,6 +332,8 @@ pub trait Store: Send + Sync + 'static {
 
     /// The unit's active installation.
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>>;
+    /// Every active installation (one read, for fleet pages).
+    async fn current_installations(&self) -> StoreResult<Vec<Installation>>;
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>>;
     /// The installation that covered instant `at` (RFC 3339), if any.
     async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>>;

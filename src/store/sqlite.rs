@@ -467,6 +467,17 @@ impl Store for SqliteStore {
         .await?)
     }
 
+    async fn current_installations(&self) -> StoreResult<Vec<Installation>> {
+        Ok(sqlx::query_as!(
+            Installation,
+            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
+             WHERE i.removed_at IS NULL"
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>> {
         Ok(sqlx::query_as!(
             Installation,
