@@ -1,6 +1,7 @@
 //! Fleet routes (fleet.md): reset events, each unit's trend (filter, smoother, drift,
 //! forecast), the fleet's distributions and the one alert list. The numbers come from the pure
-//! `fleet` module; this file only gathers a unit's history and shapes the answers.
+//! `fleet` module and the stored fleet state (`fleet_state`); this file loads stored rows and
+//! shapes the answers — no request replays a history.
 
 use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath, ApiQuery};
