@@ -44,6 +44,10 @@ pub struct BenchScaleArgs {
     /// Build and query once, print no timings (the CI's smoke run).
     #[arg(long)]
     smoke: bool,
+    /// Also time each route once with a cold page cache: `sync` and
+    /// `echo 3 > /proc/sys/vm/drop_caches` before the request (Linux, as root).
+    #[arg(long)]
+    cold: bool,
 }
 
 /// Bytes the database takes per flight, at most (the free-space check before building).
@@ -128,16 +132,24 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
             bail!("{name} {path} answered {status}");
         }
         if a.smoke {
-            table.push((name.to_string(), None, None, bytes));
+            table.push((name.to_string(), None, None, None, bytes));
             continue;
         }
+        let cold = if a.cold {
+            drop_page_cache()?;
+            let t = Instant::now();
+            fetch(&client, &url).await?;
+            Some(t.elapsed())
+        } else {
+            None
+        };
         let median = median_of(&client, &url, a.runs).await?;
         let p99 = if name.contains("power-up") || name.contains("unit trend") {
             Some(p99_of(&client, &url, 200).await?)
         } else {
             None
         };
-        table.push((name.to_string(), Some(median), p99, bytes));
+        table.push((name.to_string(), Some(median), p99, cold, bytes));
     }
     let rss_mb = rss_mb();
     running.stop().await?;
@@ -147,20 +159,29 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
         "service start (migrations, fleet-state check): {start_s:.2} s"
     )?;
     writeln!(o)?;
-    writeln!(o, "| route | median | p99 (200 sequential) | body |")?;
-    writeln!(o, "|---|---|---|---|")?;
-    for (name, median, p99, bytes) in &table {
+    writeln!(
+        o,
+        "| route | median | p99 (200 sequential) | cold page cache (one request) | body |"
+    )?;
+    writeln!(o, "|---|---|---|---|---|")?;
+    for (name, median, p99, cold, bytes) in &table {
         let ms = |d: &Option<Duration>| {
             d.map_or("—".to_string(), |d| {
                 format!("{:.2} ms", d.as_secs_f64() * 1e3)
             })
         };
-        writeln!(o, "| {name} | {} | {} | {bytes} B |", ms(median), ms(p99))?;
+        writeln!(
+            o,
+            "| {name} | {} | {} | {} | {bytes} B |",
+            ms(median),
+            ms(p99),
+            ms(cold)
+        )?;
     }
     if !a.smoke {
         writeln!(
             o,
-            "| one flight's fleet update through the store (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — |",
+            "| one flight's fleet update through the store (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — | — |",
             update.0.as_secs_f64() * 1e3,
             update.1.as_secs_f64() * 1e3
         )?;
@@ -557,6 +578,16 @@ async fn p99_of(client: &reqwest::Client, url: &str, n: usize) -> Result<Duratio
     }
     v.sort();
     Ok(v[(v.len() * 99 / 100).min(v.len() - 1)])
+}
+
+/// Empties the kernel's page cache (after writing back dirty pages), or says why it cannot.
+fn drop_page_cache() -> Result<()> {
+    let synced = std::process::Command::new("sync").status()?;
+    if !synced.success() {
+        bail!("sync failed");
+    }
+    std::fs::write("/proc/sys/vm/drop_caches", "3\n")
+        .context("--cold needs to write /proc/sys/vm/drop_caches (Linux, as root)")
 }
 
 fn rss_mb() -> f64 {
