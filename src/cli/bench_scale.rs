@@ -5,7 +5,7 @@
 //! warm-up, p99 of the power-up GET and the unit trend), and one flight's fleet update.
 //! Prints a table with the database size and the process RSS.
 
-use crate::fleet::ledger::{self, NewEntry, Source};
+use crate::fleet::ledger::{NewEntry, Source};
 use crate::nav::estimator::{BiasSet, CalibrationOptions, Flight, calibrate};
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
@@ -15,7 +15,7 @@ use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{NAVIGATION, SensorErrors};
 use crate::sim::{SimConfig, simulate};
 use crate::store::sqlite::SqliteStore;
-use crate::store::{FleetWrite, NewEstimate, NewFlight, NewUnit, Publication, Store};
+use crate::store::{NewEstimate, NewFlight, NewUnit, Publication, Store};
 use crate::wire::{EstimateJson, NoiseJson};
 use anyhow::{Context, Result, bail};
 use rand::SeedableRng;
@@ -452,25 +452,16 @@ async fn write_ledger(
     version: Option<i64>,
 ) -> Result<()> {
     let model = crate::service::fleet::model_of(unit);
-    let mut ledger = Vec::with_capacity(entries.len());
+    let mut news = Vec::with_capacity(entries.len());
     for mut n in entries {
         if let Source::Flight { id, .. } = &mut n.source {
             *id = ids.next().context("an id per imported flight")?;
         }
-        let placed = ledger::place(&model, ledger.last(), &[], n);
-        ledger.extend(placed);
+        news.push((n, version));
     }
-    ledger::smooth(&model, &mut ledger);
-    let n = ledger.len() as i64;
-    let state = fleet_state::state_row(&model, unit.id, &[], &ledger, (n, 0, n), version);
+    let flights = news.len() as i64;
     store
-        .write_fleet(&FleetWrite {
-            expected_revision: None,
-            replace_ledger: true,
-            rows: ledger.iter().map(fleet_state::row_of_entry).collect(),
-            smoothed: Vec::new(),
-            state,
-        })
+        .write_fleet(&fleet_state::rebuilt(&model, unit.id, news, (flights, 0)))
         .await?;
     Ok(())
 }

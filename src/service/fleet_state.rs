@@ -157,7 +157,7 @@ pub fn flight_entry(
 
 /// The latest-state row after a change whose newest entries are `tail` (in ledger order,
 /// ending with the ledger's last entry).
-pub fn state_row(
+fn state_row(
     model: &crate::fleet::filter::FilterModel,
     unit_id: i64,
     earlier: &[FlightTime],
@@ -370,40 +370,52 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
             None,
         ));
     }
+    let write = rebuilt(
+        &model,
+        unit.id,
+        news,
+        (flights.len() as i64, events.len() as i64),
+    );
+    let n = write.rows.len();
+    store.write_fleet(&write).await?;
+    Ok(n)
+}
+
+/// A unit's whole ledger from its entries (each with its flight's compensation version), in
+/// time order so that nothing is replayed, smoothed over its length: one replacing write.
+/// `counts` is the watermark: the unit's done flights and resets.
+pub fn rebuilt(
+    model: &crate::fleet::filter::FilterModel,
+    unit_id: i64,
+    mut news: Vec<(NewEntry, Option<i64>)>,
+    counts: (i64, i64),
+) -> FleetWrite {
     news.sort_by_key(|(n, _)| n.order());
     let mut ledger: Vec<Entry> = Vec::with_capacity(news.len());
     let mut version = None;
     for (n, v) in news {
-        if n.source.key().starts_with("f:") {
+        if matches!(n.source, Source::Flight { .. }) {
             version = v;
         }
-        let placed = ledger::place(&model, ledger.last(), &[], n);
+        let placed = ledger::place(model, ledger.last(), &[], n);
         ledger.extend(placed);
     }
-    ledger::smooth(&model, &mut ledger);
+    ledger::smooth(model, &mut ledger);
     let state = state_row(
-        &model,
-        unit.id,
+        model,
+        unit_id,
         &[],
         &ledger,
-        (
-            flights.len() as i64,
-            events.len() as i64,
-            ledger.len() as i64,
-        ),
+        (counts.0, counts.1, ledger.len() as i64),
         version,
     );
-    let n = ledger.len();
-    store
-        .write_fleet(&FleetWrite {
-            expected_revision: None,
-            replace_ledger: true,
-            rows: ledger.iter().map(row_of_entry).collect(),
-            smoothed: Vec::new(),
-            state,
-        })
-        .await?;
-    Ok(n)
+    FleetWrite {
+        expected_revision: None,
+        replace_ledger: true,
+        rows: ledger.iter().map(row_of_entry).collect(),
+        smoothed: Vec::new(),
+        state,
+    }
 }
 
 /// At start, before the listener opens: every unit whose fleet state is missing or stale
@@ -420,11 +432,16 @@ pub async fn rebuild_stale(store: &dyn Store) -> Result<(usize, usize), FleetSta
     if stale.is_empty() {
         return Ok((0, 0));
     }
-    let units = store.list_units().await?;
+    let units: std::collections::HashMap<i64, Unit> = store
+        .list_units()
+        .await?
+        .into_iter()
+        .map(|u| (u.id, u))
+        .collect();
     let started = std::time::Instant::now();
     let mut entries = 0;
     for (k, id) in stale.iter().enumerate() {
-        let Some(u) = units.iter().find(|u| u.id == *id) else {
+        let Some(u) = units.get(id) else {
             continue;
         };
         entries += rebuild_unit(store, u).await?;
