@@ -181,7 +181,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     if !a.smoke {
         writeln!(
             o,
-            "| one flight's fleet update through the store (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — | — |",
+            "| one flight's fleet update through the store: plan, write, summary (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — | — |",
             update.0.as_secs_f64() * 1e3,
             update.1.as_secs_f64() * 1e3
         )?;
@@ -380,7 +380,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                 initial_rest_s: e.rest_windows_s.initial[1] - e.rest_windows_s.initial[0],
                 final_rest_s: e.rest_windows_s.last[1] - e.rest_windows_s.last[0],
                 verdict: e.quality.verdict.clone(),
-                estimate_json: serde_json::to_string(&e)?,
+                estimate: e.clone(),
                 ground_track_deg: track.clone(),
             };
             entries.push((e, started));
@@ -467,7 +467,8 @@ async fn write_ledger(
 }
 
 /// Median of `runs` fleet updates of one new flight on the first unit: the worker's plan
-/// (state, entries around the place, replay, smoothing) and its write, through the store.
+/// (state, entries around the place, replay, smoothing), its write and the unit's summary
+/// rewrite, through the store.
 async fn time_fleet_update(
     store: &SqliteStore,
     fleet: &BuiltFleet,
@@ -513,7 +514,7 @@ async fn time_fleet_update(
                     initial_rest_s: 0.0,
                     final_rest_s: 0.0,
                     verdict: "accepted".into(),
-                    estimate_json: serde_json::to_string(&fleet.template)?,
+                    estimate: fleet.template.clone(),
                     ground_track_deg: Vec::new(),
                 },
             )])
@@ -535,6 +536,8 @@ async fn time_fleet_update(
         let (write, _) = fleet_state::plan(store, &unit, entry, (1, 0), Some(1)).await?;
         let planned = t.elapsed();
         store.write_fleet(&write).await?;
+        // The worker then rewrites the unit's stored summary: part of a flight's update.
+        crate::service::summary::refresh(store, &unit).await?;
         times.push((t.elapsed(), planned));
     }
     times.sort();

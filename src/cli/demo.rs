@@ -149,6 +149,41 @@ async fn post(client: &reqwest::Client, base: &str, path: &str, body: Value) -> 
     Ok(v)
 }
 
+/// Pages of a list route, followed by `next_cursor` until `stop` says enough (or the last
+/// page): the items seen, in order.
+async fn list(
+    client: &reqwest::Client,
+    base: &str,
+    path: &str,
+    mut stop: impl FnMut(&Value) -> bool,
+) -> Result<Vec<Value>> {
+    let sep = if path.contains('?') { '&' } else { '?' };
+    let mut out = Vec::new();
+    let mut cursor: Option<String> = None;
+    loop {
+        let url = match &cursor {
+            None => format!("{base}{path}{sep}limit=1000"),
+            Some(c) => format!("{base}{path}{sep}limit=1000&cursor={c}"),
+        };
+        let r = client.get(&url).send().await?;
+        let status = r.status();
+        let page: Value = r.json().await.unwrap_or(Value::Null);
+        if !status.is_success() {
+            bail!("{path}: {status}: {page}");
+        }
+        for item in page["items"].as_array().into_iter().flatten() {
+            out.push(item.clone());
+            if stop(item) {
+                return Ok(out);
+            }
+        }
+        match page["next_cursor"].as_str() {
+            Some(c) => cursor = Some(c.to_string()),
+            None => return Ok(out),
+        }
+    }
+}
+
 pub fn run(a: DemoArgs) -> Result<ExitCode> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -166,13 +201,8 @@ async fn demo(a: DemoArgs) -> Result<ExitCode> {
     let running = crate::service::start(cfg).await?;
     let base = format!("http://{}", running.addr);
     let client = reqwest::Client::new();
-    let existing: Value = client
-        .get(format!("{base}/v1/units"))
-        .send()
-        .await?
-        .json()
-        .await?;
-    if existing.as_array().is_some_and(|u| !u.is_empty()) {
+    let existing = list(&client, &base, "/v1/units", |_| true).await?;
+    if !existing.is_empty() {
         eprintln!(
             "{} already holds a fleet: serving it as it is",
             a.data.display()
@@ -180,17 +210,11 @@ async fn demo(a: DemoArgs) -> Result<ExitCode> {
     } else {
         seed_fleet(&client, &base, a.flights_per_unit, a.seed).await?;
     }
-    let alerts: Value = client
-        .get(format!("{base}/v1/fleet/alerts"))
-        .send()
-        .await?
-        .json()
-        .await?;
+    let alerts = list(&client, &base, "/v1/fleet/alerts", |_| false).await?;
     println!("dashboard: {base}/");
     println!("API docs:  {base}/docs/");
-    let list = alerts.as_array().cloned().unwrap_or_default();
-    println!("alerts ({}):", list.len());
-    for al in &list {
+    println!("alerts ({}):", alerts.len());
+    for al in &alerts {
         println!(
             "  {} {}: {}",
             al["unit_serial"].as_str().unwrap_or(""),
@@ -298,16 +322,13 @@ async fn seed_fleet(
         tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     }
     for (n, (u, _, _, _)) in units.iter().enumerate() {
-        let history: Value = client
-            .get(format!("{base}/v1/units/{}/compensation/history", u.serial))
-            .send()
-            .await?
-            .json()
-            .await?;
-        if let Some(v) = history.as_array().and_then(|h| {
-            h.iter()
-                .find(|c| c["status"] == "proposed" && c["source"] == "fused")
-        }) {
+        // The newest fused version (history is newest first): publish it if it waits.
+        let path = format!("/v1/units/{}/compensation/history", u.serial);
+        let history = list(client, base, &path, |c| c["source"] == "fused").await?;
+        if let Some(v) = history
+            .last()
+            .filter(|c| c["source"] == "fused" && c["status"] == "proposed")
+        {
             let version = v["version"].as_i64().unwrap_or(0);
             let set = post(
                 client,

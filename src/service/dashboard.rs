@@ -4,14 +4,15 @@
 
 use super::auth::{Caller, Role};
 use super::extract::ApiPath;
-use super::fleet::{
-    AlertJson, SENSORS, alerts_of, fleet_views, published_versions, trend_of, unit_ledger,
-    unit_view,
-};
+use super::extract::ApiQuery;
+use super::fleet::{AlertJson, FleetQuery, SENSORS, trend_of, unit_ledger, unit_view};
+use super::page::PageQuery;
 use super::problem::ApiError;
 use super::state::Shared;
+use super::summary;
 use crate::experiments::svg::{HLine, PALETTE, Series, chart};
-use crate::wire::EstimateJson;
+use crate::fleet::alerts::AlertKind;
+use crate::store::{AlertSort, UnitKey, UnitSort, UnitSummaryRow};
 use axum::Form;
 use axum::extract::State;
 use axum::response::{Html, IntoResponse, Redirect, Response};
@@ -114,54 +115,160 @@ fn bias_bar(
     )
 }
 
-/// The fleet page.
-pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<String>, ApiError> {
+/// Alerts listed on the fleet page (longest-standing first; the rest through the API).
+const PAGE_ALERTS: i64 = 100;
+
+fn sort_value(r: &UnitSummaryRow, sort: UnitSort) -> f64 {
+    match sort {
+        UnitSort::Serial => 0.0,
+        UnitSort::Worst => r.sort_worst,
+        UnitSort::Forecast => r.sort_forecast_h,
+        UnitSort::LastFlight => r.last_flight_at_ms as f64,
+    }
+}
+
+/// The query string of the fleet page's own filters (for its next-page link).
+fn filter_query(f: &FleetQuery) -> String {
+    let mut q = String::new();
+    for (k, v) in [
+        ("aircraft", &f.aircraft),
+        ("part_number", &f.part_number),
+        ("sensor_class", &f.sensor_class),
+        ("kind", &f.kind),
+        ("sort", &f.sort),
+    ] {
+        if let Some(v) = v.as_ref().filter(|v| !v.is_empty()) {
+            let _ = write!(q, "{k}={}&", url_component(v));
+        }
+    }
+    q
+}
+
+fn url_component(s: &str) -> String {
+    s.bytes()
+        .map(|b| {
+            if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+                (b as char).to_string()
+            } else {
+                format!("%{b:02X}")
+            }
+        })
+        .collect()
+}
+
+/// The filter form: aircraft, part number, class, alert kind, order.
+fn filter_form(f: &FleetQuery) -> String {
+    let text = |name: &str, label: &str, v: &Option<String>| {
+        format!(
+            "<label>{label} <input name=\"{name}\" size=\"10\" value=\"{}\"></label> ",
+            esc(v.as_deref().unwrap_or(""))
+        )
+    };
+    let select = |name: &str, label: &str, options: &[&str], v: &Option<String>| {
+        let mut out = format!("<label>{label} <select name=\"{name}\">");
+        for o in options {
+            let selected = if v.as_deref().unwrap_or("") == *o {
+                " selected"
+            } else {
+                ""
+            };
+            let shown = if o.is_empty() { "any" } else { o };
+            let _ = write!(
+                out,
+                "<option value=\"{o}\"{selected}>{}</option>",
+                shown.replace('_', " ")
+            );
+        }
+        out.push_str("</select></label> ");
+        out
+    };
+    let mut kinds = vec![""];
+    kinds.extend(AlertKind::ALL.map(|k| k.as_str()));
+    format!(
+        "<form method=\"get\" action=\"./\" aria-label=\"filter units\">{}{}{}{}{}<button type=\"submit\">Show</button></form>",
+        text("aircraft", "Aircraft", &f.aircraft),
+        text("part_number", "Part number", &f.part_number),
+        text("sensor_class", "Class", &f.sensor_class),
+        select("kind", "Alert", &kinds, &f.kind),
+        select(
+            "sort",
+            "Order",
+            &["serial", "worst", "forecast", "last_flight"],
+            &f.sort
+        ),
+    )
+}
+
+/// The fleet page: one page of stored unit summaries (filterable, sortable, keyset-paged)
+/// and the longest-standing alerts, with their counts — never a unit's history.
+pub async fn fleet_page(
+    State(s): State<Shared>,
+    c: Caller,
+    ApiQuery(f): ApiQuery<FleetQuery>,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Html<String>, ApiError> {
     let now = time::OffsetDateTime::now_utc();
-    let mut rows = String::new();
-    let mut all_alerts = Vec::new();
-    let published = published_versions(&s).await?;
-    let installed: std::collections::HashMap<String, crate::store::Installation> = s
+    let filter = f.filter(now)?;
+    let sort: UnitSort = f.sort(&["serial", "worst", "forecast", "last_flight"])?;
+    let req = q.request::<UnitKey>(match sort {
+        UnitSort::Serial => "fleet-page-serial",
+        UnitSort::Worst => "fleet-page-worst",
+        UnitSort::Forecast => "fleet-page-forecast",
+        UnitSort::LastFlight => "fleet-page-last-flight",
+    })?;
+    let rows = s
         .store
-        .current_installations()
-        .await?
-        .into_iter()
-        .map(|i| (i.unit_serial.clone(), i))
-        .collect();
-    for (u, v) in fleet_views(&s).await? {
-        // The current values and forecasts only: the fleet page never reads a history.
-        let t = trend_of(&u, &v, &[], None);
-        let alerts = alerts_of(&u, &v, published.get(&u.serial).copied(), now);
-        let inst = installed.get(&u.serial);
-        let last = v
-            .row
+        .summaries_page(&filter, sort, req.after.clone(), req.fetch())
+        .await?;
+    let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r);
+    let ids: Vec<i64> = units.items.iter().map(|r| r.unit_id).collect();
+    let mut badges: std::collections::HashMap<i64, Vec<AlertJson>> = Default::default();
+    for a in s.store.alerts_of_units(&ids).await? {
+        badges
+            .entry(a.unit_id)
+            .or_default()
+            .push(summary::alert_json(a, now));
+    }
+    let mut rows = String::new();
+    for r in &units.items {
+        let mut alerts = badges.remove(&r.unit_id).unwrap_or_default();
+        if summary::is_silent(r, &filter) {
+            alerts.push(summary::alert_json(summary::silent_alert(r, &filter), now));
+        }
+        let last = r
+            .last_flight_id
             .as_ref()
-            .and_then(|r| Some((r.last_flight_id.as_ref()?, r.last_flight_at.as_ref()?)))
+            .zip(r.last_flight_at.as_ref())
             .map(|(id, at)| format!("<a href=\"ui/flights/{}\">{}</a>", esc(id), esc(at)))
             .unwrap_or_else(|| "—".into());
         let _ = write!(
             rows,
             "<tr><td>{}</td><td>{}</td><td><a href=\"ui/units/{}\">{}</a></td><td>{}</td><td>{last}</td>",
-            inst.map(|i| esc(&i.aircraft_registration))
+            r.aircraft_registration
+                .as_deref()
+                .map(esc)
                 .unwrap_or_else(|| "—".into()),
-            inst.map(|i| i.position.to_string())
+            r.position
+                .map(|p| p.to_string())
                 .unwrap_or_else(|| "—".into()),
-            esc(&u.serial),
-            esc(&u.serial),
-            esc(&u.sensor_class)
+            esc(&r.serial),
+            esc(&r.serial),
+            esc(&r.sensor_class)
         );
-        for st in &t.sensors {
-            let drift = st.drift_per_1000h.as_ref().map(|d| (d.value, d.sigma));
-            let _ = write!(
-                rows,
-                "<td>{}</td>",
-                bias_bar(
+        let sensors = summary::sensors_of(r);
+        for (name, unit, _) in SENSORS {
+            let st = sensors.iter().find(|t| t.sensor == name);
+            let cell = match st {
+                Some(st) => bias_bar(
                     &st.sensor,
                     st.current.as_ref().map(|c| c.value),
                     st.limit,
                     &st.unit,
-                    drift
-                )
-            );
+                    st.drift_per_1000h.as_ref().map(|d| (d.value, d.sigma)),
+                ),
+                None => format!("{name} [{unit}]: —"),
+            };
+            let _ = write!(rows, "<td>{cell}</td>");
         }
         let _ = write!(
             rows,
@@ -172,25 +279,47 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
                 alerts.iter().map(badge).collect::<Vec<_>>().join(" ")
             }
         );
-        all_alerts.extend(alerts);
     }
+    let counts = s.store.alert_counts(&filter).await?;
+    let total: i64 = counts.iter().map(|c| c.1).sum();
+    let listed = s
+        .store
+        .alerts_page(&filter, AlertSort::Since, None, PAGE_ALERTS)
+        .await?;
     let mut body = String::new();
+    body.push_str(&filter_form(&f));
     let _ = write!(
         body,
-        "<section aria-labelledby=\"alerts\"><h2 id=\"alerts\">Alerts ({})</h2>",
-        all_alerts.len()
+        "<section aria-labelledby=\"alerts\"><h2 id=\"alerts\">Alerts ({total})</h2>"
     );
-    if all_alerts.is_empty() {
+    if total == 0 {
         body.push_str("<p class=\"ok\">No alerts.</p>");
     } else {
+        let by_kind: Vec<String> = counts
+            .iter()
+            .map(|(k, n)| format!("{} {n}", esc(&k.replace('_', " "))))
+            .collect();
+        let _ = write!(
+            body,
+            "<p>{}. Longest-standing first{}.</p>",
+            by_kind.join(", "),
+            if total > PAGE_ALERTS {
+                format!(
+                    "; the first {PAGE_ALERTS} shown, all of them page by page in <a href=\"v1/fleet/alerts?{}limit=1000\">the alert list</a>",
+                    filter_query(&f)
+                )
+            } else {
+                String::new()
+            }
+        );
         body.push_str("<table><thead><tr><th scope=\"col\">Unit</th><th scope=\"col\">Alert</th><th scope=\"col\">Reason</th><th scope=\"col\">Since</th></tr></thead><tbody>");
-        for a in &all_alerts {
+        for a in listed.into_iter().map(|a| summary::alert_json(a, now)) {
             let _ = write!(
                 body,
                 "<tr><td><a href=\"ui/units/{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 esc(&a.unit_serial),
                 esc(&a.unit_serial),
-                badge(a),
+                badge(&a),
                 esc(&a.reason),
                 esc(&a.since)
             );
@@ -208,7 +337,17 @@ pub async fn fleet_page(State(s): State<Shared>, c: Caller) -> Result<Html<Strin
     }
     body.push_str("<th scope=\"col\">Alerts</th></tr></thead><tbody>");
     body.push_str(&rows);
-    body.push_str("</tbody></table></section>");
+    body.push_str("</tbody></table>");
+    if let Some(next) = &units.next_cursor {
+        let _ = write!(
+            body,
+            "<p><a rel=\"next\" href=\"./?{}limit={}&cursor={}\">Next units</a></p>",
+            filter_query(&f),
+            req.limit,
+            esc(next)
+        );
+    }
+    body.push_str("</section>");
     Ok(page("Fleet", "", Some(&c), &body))
 }
 
@@ -327,7 +466,12 @@ pub async fn unit_page(
         );
     }
     body.push_str("<h2>Compensation history</h2><table><thead><tr><th scope=\"col\">Version</th><th scope=\"col\">Status</th><th scope=\"col\">Gyro X/Y/Z [°/h]</th><th scope=\"col\">Accel X/Y/Z [µg]</th><th scope=\"col\">Source</th><th scope=\"col\">Proposed by, at</th><th scope=\"col\">Published by, at</th><th scope=\"col\">Work order</th><th scope=\"col\">Gates, note</th><th scope=\"col\">Action</th></tr></thead><tbody>");
-    for set in s.store.compensation_history(u.id).await? {
+    let sets = s
+        .store
+        .compensation_history(u.id, None, UNIT_PAGE_ROWS)
+        .await?;
+    let more_sets = sets.len() as i64 == UNIT_PAGE_ROWS;
+    for set in sets {
         let j = super::wire::CompensationJson::from(&set);
         let gates: String = j
             .gates
@@ -377,8 +521,18 @@ pub async fn unit_page(
             compensation_action(&c, &u.serial, &j)
         );
     }
-    body.push_str("</tbody></table><h2>Audit trail</h2><table><thead><tr><th scope=\"col\">When</th><th scope=\"col\">Who</th><th scope=\"col\">What</th><th scope=\"col\">Version</th><th scope=\"col\">Work order</th><th scope=\"col\">Why</th></tr></thead><tbody>");
-    for e in s.store.audit_events(Some(&u.serial), 200).await? {
+    body.push_str("</tbody></table>");
+    body.push_str(&older_rows(
+        more_sets,
+        &format!("../../v1/units/{}/compensation/history", esc(&u.serial)),
+    ));
+    body.push_str("<h2>Audit trail</h2><table><thead><tr><th scope=\"col\">When</th><th scope=\"col\">Who</th><th scope=\"col\">What</th><th scope=\"col\">Version</th><th scope=\"col\">Work order</th><th scope=\"col\">Why</th></tr></thead><tbody>");
+    let events = s
+        .store
+        .audit_events(Some(&u.serial), None, UNIT_PAGE_ROWS)
+        .await?;
+    let more_events = events.len() as i64 == UNIT_PAGE_ROWS;
+    for e in events {
         let _ = write!(
             body,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
@@ -392,8 +546,15 @@ pub async fn unit_page(
             esc(e.reason.as_deref().unwrap_or(""))
         );
     }
-    body.push_str("</tbody></table><h2>Flights</h2><table><thead><tr><th scope=\"col\">Started</th><th scope=\"col\">Status</th><th scope=\"col\">Reason</th></tr></thead><tbody>");
-    for fl in s.store.list_flights(u.id, 200, None).await? {
+    body.push_str("</tbody></table>");
+    body.push_str(&older_rows(
+        more_events,
+        &format!("../../v1/units/{}/audit", esc(&u.serial)),
+    ));
+    body.push_str("<h2>Flights</h2><table><thead><tr><th scope=\"col\">Started</th><th scope=\"col\">Status</th><th scope=\"col\">Reason</th></tr></thead><tbody>");
+    let flights = s.store.list_flights(u.id, UNIT_PAGE_ROWS, None).await?;
+    let more_flights = flights.len() as i64 == UNIT_PAGE_ROWS;
+    for fl in flights {
         let _ = write!(
             body,
             "<tr><td><a href=\"../flights/{}\">{}</a></td><td>{}</td><td>{}</td></tr>",
@@ -404,12 +565,30 @@ pub async fn unit_page(
         );
     }
     body.push_str("</tbody></table>");
+    body.push_str(&older_rows(
+        more_flights,
+        &format!("../../v1/units/{}/flights", esc(&u.serial)),
+    ));
     Ok(page(
         &format!("Unit {}", u.serial),
         "../../",
         Some(&c),
         &body,
     ))
+}
+
+/// How many of a unit's versions, audit entries and flights its page shows (newest first).
+const UNIT_PAGE_ROWS: i64 = 100;
+
+/// Under a table cut at [`UNIT_PAGE_ROWS`]: where the older rows are (the paginated API list).
+fn older_rows(cut: bool, api: &str) -> String {
+    if cut {
+        format!(
+            "<p>The newest {UNIT_PAGE_ROWS} are shown; older ones page by page in <a href=\"{api}?limit=1000\">the API list</a>.</p>"
+        )
+    } else {
+        String::new()
+    }
 }
 
 /// The form a maintenance caller gets beside a proposal: publish (with a work order), or, when
@@ -489,10 +668,7 @@ pub async fn flight_page(
         .get_flight(&id)
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no flight `{id}`")))?;
-    let estimate = match s.store.estimate_json(&id).await? {
-        Some(j) => serde_json::from_str::<EstimateJson>(&j).ok(),
-        None => None,
-    };
+    let estimate = super::routes::readable_estimate(&s, &id).await?;
     let mut body = format!(
         "<p>Unit <a href=\"../units/{}\">{}</a>, aircraft {}, started {}, {:.0} s, {} samples ({}, {}). Status <strong>{}</strong>{}.</p>",
         esc(&f.unit_serial),

@@ -6,11 +6,13 @@
 use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath, ApiQuery};
 use super::fleet_state;
+use super::page::{self, Page, PageQuery, csv_field};
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
 use super::state::Shared;
+use super::summary;
 pub use crate::fleet::SENSORS;
-use crate::fleet::alerts::{self, SensorStatus, UnitFacts};
+use crate::fleet::alerts::{self, AlertKind, SensorStatus, UnitFacts};
 use crate::fleet::calendar;
 use crate::fleet::distribution::{self, outliers};
 use crate::fleet::filter::{self, FilterModel, Forecast, UnitState};
@@ -18,16 +20,18 @@ use crate::fleet::ledger::{Entry, Source};
 use crate::fleet::stored;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
-use crate::store::{NewCompensation, Unit, UnitFleetRow};
+use crate::store::{
+    AlertKey, AlertSort, FleetFilter, NewCompensation, SummaryFigures, Unit, UnitFleetRow,
+};
 use crate::wire::EstimateJson;
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
-use utoipa::ToSchema;
+use utoipa::{IntoParams, ToSchema};
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ResetRequest {
@@ -548,30 +552,6 @@ fn json_or_csv<T: Serialize>(
     Json(v).into_response()
 }
 
-/// One CSV field (RFC 4180): quoted when it holds a comma, quote or line break.
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-fn alerts_csv(alerts: &[AlertJson]) -> String {
-    let mut out = String::from("unit_serial,sensor,kind,reason,since\n");
-    for a in alerts {
-        out.push_str(&format!(
-            "{},{},{},{},{}\n",
-            csv_field(&a.unit_serial),
-            csv_field(a.sensor.as_deref().unwrap_or("")),
-            csv_field(&a.kind),
-            csv_field(&a.reason),
-            csv_field(&a.since)
-        ));
-    }
-    out
-}
-
 fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
     let mut out = String::from(
         "part_number,sensor_class,sensor,unit,units,bias_abs_median,bias_abs_p90,bias_abs_max,drift_per_1000h_abs_median,drift_per_1000h_abs_p90,drift_per_1000h_abs_max,outliers\n",
@@ -762,22 +742,118 @@ pub async fn published_versions(
         .collect())
 }
 
-/// The one alert list of the fleet.
-#[utoipa::path(get, path = "/v1/fleet/alerts", tag = "fleet",
-    responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((Vec<AlertJson> = "application/json"), (String = "text/csv")))))]
+/// What the fleet lists (alerts, the fleet page) are narrowed to and how they are ordered.
+#[derive(Debug, Default, Deserialize, IntoParams)]
+pub struct FleetQuery {
+    /// Only units installed on this aircraft (registration).
+    pub aircraft: Option<String>,
+    pub part_number: Option<String>,
+    /// `navigation`, `tactical`, … (the unit's sensor class).
+    pub sensor_class: Option<String>,
+    /// Alert kinds, comma-separated (`over_limit,step_change`); default any.
+    pub kind: Option<String>,
+    /// Alerts: `unit` (default) or `since`; the fleet page: `serial` (default), `worst`,
+    /// `forecast` or `last_flight`.
+    pub sort: Option<String>,
+}
+
+impl FleetQuery {
+    /// The store's filter at `now`; an unknown kind or an over-long value is refused.
+    pub fn filter(&self, now: OffsetDateTime) -> Result<FleetFilter, ApiError> {
+        for (name, v) in [
+            ("aircraft", &self.aircraft),
+            ("part_number", &self.part_number),
+            ("sensor_class", &self.sensor_class),
+        ] {
+            if v.as_ref().is_some_and(|v| v.is_empty() || v.len() > 64) {
+                return Err(ApiError::bad_request(
+                    "invalid-query",
+                    format!("{name} must be 1–64 characters"),
+                ));
+            }
+        }
+        let mut kinds = Vec::new();
+        for k in self.kind.iter().flat_map(|k| k.split(',')) {
+            let k = k.trim();
+            let kind = AlertKind::parse(k).ok_or_else(|| {
+                ApiError::bad_request(
+                    "invalid-query",
+                    format!(
+                        "kind must be one of {}, found `{}`",
+                        AlertKind::ALL.map(|k| k.as_str()).join(", "),
+                        crate::log::header::excerpt(k)
+                    ),
+                )
+            })?;
+            if !kinds.contains(&kind) {
+                kinds.push(kind);
+            }
+        }
+        Ok(summary::filter_at(
+            self.aircraft.clone(),
+            self.part_number.clone(),
+            self.sensor_class.clone(),
+            kinds,
+            now,
+        ))
+    }
+
+    /// The `sort` value as one of `allowed` (the first is the default).
+    pub fn sort<T: serde::de::DeserializeOwned>(&self, allowed: &[&str]) -> Result<T, ApiError> {
+        let name = self.sort.as_deref().unwrap_or(allowed[0]);
+        if !allowed.contains(&name) {
+            return Err(ApiError::bad_request(
+                "invalid-query",
+                format!(
+                    "sort must be one of {}, found `{}`",
+                    allowed.join(", "),
+                    crate::log::header::excerpt(name)
+                ),
+            ));
+        }
+        serde_json::from_value(serde_json::Value::String(name.into()))
+            .map_err(|e| ApiError::internal(format!("sort `{name}`: {e}")))
+    }
+}
+
+/// The fleet's one alert list, from the stored summaries (paginated, filterable, sortable; CSV
+/// by `Accept: text/csv`). `since` is when the alert began: the flight that raised it (or, for
+/// a stale set, the newer version's publication; for a silent unit, its last flight + 14 days).
+#[utoipa::path(get, path = "/v1/fleet/alerts", tag = "fleet", params(FleetQuery, PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<AlertJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem)))]
 pub async fn fleet_alerts(
     State(s): State<Shared>,
     _c: Caller,
     headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(f): ApiQuery<FleetQuery>,
+    ApiQuery(q): ApiQuery<PageQuery>,
 ) -> Result<Response, ApiError> {
     let now = OffsetDateTime::now_utc();
-    let published = published_versions(&s).await?;
-    let mut out = Vec::new();
-    for (u, v) in fleet_views(&s).await? {
-        let p = published.get(&u.serial).copied();
-        out.extend(alerts_of(&u, &v, p, now));
-    }
-    Ok(json_or_csv(&headers, out, |v| alerts_csv(v)))
+    let filter = f.filter(now)?;
+    let sort: AlertSort = f.sort(&["unit", "since"])?;
+    let req = q.request::<AlertKey>(match sort {
+        AlertSort::Unit => "alerts-by-unit",
+        AlertSort::Since => "alerts-by-since",
+    })?;
+    let rows = s
+        .store
+        .alerts_page(&filter, sort, req.after.clone(), req.fetch())
+        .await?;
+    let page = req.page(
+        rows,
+        |a| {
+            (
+                a.since_ms,
+                a.serial.clone(),
+                a.kind.clone(),
+                a.sensor.clone(),
+            )
+        },
+        |a| summary::alert_json(a, now),
+    );
+    Ok(page::respond(&headers, &uri, page))
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
@@ -816,7 +892,8 @@ fn dist(v: Vec<f64>) -> Distribution {
     distribution::distribution(v).into()
 }
 
-/// Distributions by part number and class, with outliers (robust z of the drift > 3).
+/// Distributions by part number and class, with outliers (robust z of the drift > 3), from
+/// one aggregate read of the stored summaries.
 #[utoipa::path(get, path = "/v1/fleet/trends", tag = "fleet",
     responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((Vec<GroupTrend> = "application/json"), (String = "text/csv")))))]
 pub async fn fleet_trends(
@@ -824,28 +901,21 @@ pub async fn fleet_trends(
     _c: Caller,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let per_unit = fleet_views(&s).await?;
-    let mut groups: std::collections::BTreeMap<(String, String), Vec<&(Unit, UnitView)>> =
+    let figures = s.store.summary_figures().await?;
+    let mut groups: std::collections::BTreeMap<(&str, &str), Vec<&SummaryFigures>> =
         Default::default();
-    for ut in &per_unit {
+    for f in &figures {
         groups
-            .entry((ut.0.part_number.clone(), ut.0.sensor_class.clone()))
+            .entry((&f.part_number, &f.sensor_class))
             .or_default()
-            .push(ut);
+            .push(f);
     }
     let mut out = Vec::new();
     for ((part, class), members) in groups {
         for (i, (name, unit, _)) in SENSORS.iter().enumerate() {
-            let rows: Vec<(String, f64, f64)> = members
+            let rows: Vec<(&str, f64, f64)> = members
                 .iter()
-                .filter_map(|(u, v)| {
-                    let st = v.latest()?;
-                    Some((
-                        u.serial.clone(),
-                        (st.x[i] / SENSORS[i].2).abs(),
-                        drift_of(v, i)?.value,
-                    ))
-                })
+                .filter_map(|f| Some((f.serial.as_str(), f.abs_bias[i]?, f.drift[i]?)))
                 .collect();
             if rows.is_empty() {
                 continue;
@@ -853,11 +923,11 @@ pub async fn fleet_trends(
             let drifts: Vec<f64> = rows.iter().map(|r| r.2).collect();
             let outliers = outliers(&drifts)
                 .into_iter()
-                .map(|k| rows[k].0.clone())
+                .map(|k| rows[k].0.to_string())
                 .collect();
             out.push(GroupTrend {
-                part_number: part.clone(),
-                sensor_class: class.clone(),
+                part_number: part.to_string(),
+                sensor_class: class.to_string(),
                 sensor: name.to_string(),
                 unit: unit.to_string(),
                 units: rows.len(),

@@ -350,10 +350,13 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
     let flights = store.unit_estimates(unit.id).await?;
     let events = store.reset_events(unit.id).await?;
     let mut news: Vec<(NewEntry, Option<i64>)> = Vec::new();
-    for (f, json) in &flights {
-        let Ok(e) = serde_json::from_str::<EstimateJson>(json) else {
-            tracing::warn!(flight = %f.id, "stored estimate unreadable: left off the fleet state");
-            continue;
+    for (f, form) in &flights {
+        let e = match crate::store::estimate_form::decode(form) {
+            Ok(e) => e,
+            Err(err) => {
+                tracing::warn!(flight = %f.id, error = %err, "stored estimate unreadable: left off the fleet state");
+                continue;
+            }
         };
         let core_suspect = e.quality.verdict == "suspect"
             && !e.quality.reasons.iter().any(|r| r.starts_with(GATE_REASON));

@@ -1,14 +1,16 @@
 //! API key routes (admin): create (the token is shown once), list, revoke.
 
 use super::auth::{self, Caller, Role};
-use super::extract::{ApiJson, ApiPath};
+use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::page::{self, Page, PageQuery};
 use super::problem::{ApiError, Problem};
 use super::state::Shared;
 use super::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
 use crate::store::{ApiKey, Store, StoreError};
 use axum::Json;
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::response::Response;
 
 /// Checks a key request and makes the key (with its fresh token), not yet stored.
 pub async fn make_key(
@@ -103,20 +105,28 @@ pub async fn create_key(
     ))
 }
 
-/// List API keys (never their tokens).
-#[utoipa::path(get, path = "/v1/keys", tag = "access", responses((status = 200, body = Vec<KeyJson>)))]
+/// List API keys by creation (never their tokens; paginated, CSV by `Accept`).
+#[utoipa::path(get, path = "/v1/keys", tag = "access", params(PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<KeyJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem)))]
 pub async fn list_keys(
     State(s): State<Shared>,
     _c: Caller,
-) -> Result<Json<Vec<KeyJson>>, ApiError> {
-    Ok(Json(
-        s.store
-            .list_keys()
-            .await?
-            .into_iter()
-            .map(Into::into)
-            .collect(),
-    ))
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
+    let req = q.request::<(String, String)>("keys")?;
+    let rows = s
+        .store
+        .list_keys_page(req.after.clone(), req.fetch())
+        .await?;
+    let page = req.page(
+        rows,
+        |k| (k.created_at.clone(), k.id.clone()),
+        KeyJson::from,
+    );
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// Revoke an API key: it stops working at once, its dashboard sessions end. The last active

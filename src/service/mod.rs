@@ -15,12 +15,14 @@ pub mod keys;
 pub mod limits;
 pub mod listener;
 pub mod ops;
+pub mod page;
 pub mod policy;
 pub mod problem;
 pub mod routes;
 pub mod session;
 pub mod signing_keys;
 pub mod state;
+pub mod summary;
 pub mod upload;
 pub mod wire;
 pub mod worker;
@@ -162,6 +164,41 @@ impl utoipa::Modify for ServerErrors {
             }
         }
     }
+}
+
+/// Estimates rewritten per transaction by the start-up form upgrade.
+const FORM_UPGRADE_BATCH: i64 = 2000;
+
+/// Start-up, after the migrations: every estimate still in the legacy form (JSON text, what
+/// migration 0006 made of rows written before it) is rewritten to the current compact form,
+/// in batches of [`FORM_UPGRADE_BATCH`] — each one transaction, so an interrupted upgrade
+/// resumes where it stopped and loses nothing; progress goes to the log.
+async fn upgrade_estimate_forms(store: &dyn crate::store::Store) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    let (mut after, mut rewritten, mut unreadable) = (0, 0, 0);
+    while let (n, bad, Some(last)) = store
+        .upgrade_estimate_forms(after, FORM_UPGRADE_BATCH)
+        .await
+        .context("rewriting stored estimates to the current form")?
+    {
+        after = last;
+        rewritten += n;
+        unreadable += bad;
+        tracing::info!(
+            rewritten,
+            unreadable,
+            "stored estimates rewritten to the current form"
+        );
+    }
+    if rewritten + unreadable > 0 {
+        tracing::info!(
+            rewritten,
+            unreadable,
+            seconds = t0.elapsed().as_secs_f64(),
+            "stored estimate form upgrade finished"
+        );
+    }
+    Ok(())
 }
 
 /// The API routes with their OpenAPI document.
@@ -363,6 +400,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
             "flights left processing by an earlier run are queued again"
         );
     }
+    upgrade_estimate_forms(&store).await?;
     // Before any flight is fused or any fleet page read: units whose stored fleet state is
     // missing or stale (an upgraded database, an interrupted reset) are rebuilt.
     let (units, entries) = fleet_state::rebuild_stale(&store)
@@ -371,6 +409,18 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     if units > 0 {
         tracing::info!(units, entries, "fleet state brought up to date");
     }
+    // The stored summaries the fleet views read are derived rows: rewritten whole here, so
+    // that none missed by a crash (after its change committed) or made by an older version
+    // survives a start.
+    let t0 = std::time::Instant::now();
+    let summarised = summary::refresh_all(&store)
+        .await
+        .context("rewriting the fleet summaries")?;
+    tracing::info!(
+        units = summarised,
+        seconds = t0.elapsed().as_secs_f64(),
+        "fleet summaries rewritten"
+    );
     let logs = LogStore::open(&config.data).context("opening the log store")?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(

@@ -53,6 +53,7 @@ pub async fn publish(
 ) -> Result<CompensationSet, ApiError> {
     let set = s.store.publish_compensation(u.id, version, p).await?;
     s.cache.put(&set);
+    super::summary::refresh_after_change(s.store.as_ref(), u).await;
     Ok(set)
 }
 
@@ -97,6 +98,7 @@ pub async fn request_publish(
             .store
             .request_approval(u.id, version, &c.name, work_order, &reason)
             .await?;
+        super::summary::refresh_after_change(s.store.as_ref(), u).await;
         return Ok(Outcome::AwaitingApproval(set));
     }
     let set = publish(

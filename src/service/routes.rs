@@ -2,6 +2,7 @@
 
 use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath, ApiQuery};
+use super::page::{self, Page, PageQuery};
 use super::policy;
 use super::problem::{ApiError, Problem};
 use super::state::Shared;
@@ -12,10 +13,8 @@ use crate::store::{NewCompensation, NewUnit, Unit};
 use crate::wire::EstimateJson;
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
-use utoipa::IntoParams;
 
 pub(super) async fn unit_or_404(s: &Shared, serial: &str) -> Result<Unit, ApiError> {
     s.store
@@ -61,20 +60,24 @@ pub async fn create_aircraft(
     Ok((StatusCode::CREATED, Json(created.into())))
 }
 
-/// List aircraft.
-#[utoipa::path(get, path = "/v1/aircraft", tag = "registry", responses((status = 200, body = Vec<AircraftJson>)))]
+/// List aircraft by registration (paginated; CSV by `Accept: text/csv`).
+#[utoipa::path(get, path = "/v1/aircraft", tag = "registry", params(PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<AircraftJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem)))]
 pub async fn list_aircraft(
     State(s): State<Shared>,
     _c: Caller,
-) -> Result<Json<Vec<AircraftJson>>, ApiError> {
-    Ok(Json(
-        s.store
-            .list_aircraft()
-            .await?
-            .into_iter()
-            .map(Into::into)
-            .collect(),
-    ))
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
+    let req = q.request::<String>("aircraft")?;
+    let rows = s
+        .store
+        .list_aircraft(req.after.as_deref(), req.fetch())
+        .await?;
+    let page = req.page(rows, |a| a.registration.clone(), AircraftJson::from);
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// One aircraft.
@@ -136,20 +139,33 @@ pub async fn create_unit(
             limit_accel_ug: la,
         })
         .await?;
+    super::summary::refresh_after_change(s.store.as_ref(), &created).await;
     Ok((StatusCode::CREATED, Json(unit_json(&s, created).await?)))
 }
 
-/// List units with their current installation and latest published compensation.
-#[utoipa::path(get, path = "/v1/units", tag = "registry", responses((status = 200, body = Vec<UnitJson>)))]
+/// List units by serial with their current installation and latest published compensation
+/// (paginated; CSV by `Accept: text/csv`).
+#[utoipa::path(get, path = "/v1/units", tag = "registry", params(PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<UnitJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem)))]
 pub async fn list_units(
     State(s): State<Shared>,
     _c: Caller,
-) -> Result<Json<Vec<UnitJson>>, ApiError> {
-    let mut out = Vec::new();
-    for u in s.store.list_units().await? {
-        out.push(unit_json(&s, u).await?);
-    }
-    Ok(Json(out))
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
+    let req = q.request::<String>("units")?;
+    let rows = s
+        .store
+        .unit_listings(req.after.as_deref(), req.fetch())
+        .await?;
+    let page = req.page(
+        rows,
+        |l| l.unit.serial.clone(),
+        |l| UnitJson::new(l.unit, l.installation, l.published),
+    );
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// One unit.
@@ -200,6 +216,7 @@ pub async fn put_installation(
         }
     };
     let current = s.store.install(u.id, target).await?;
+    super::summary::refresh_after_change(s.store.as_ref(), &u).await;
     let history = s.store.installation_history(u.id).await?;
     Ok(Json(InstallationStateJson {
         unit_serial: serial,
@@ -208,18 +225,28 @@ pub async fn put_installation(
     }))
 }
 
+/// A flight's stored estimate; one whose stored form cannot be read is reported in the log
+/// and served as none (no stored value makes a page answer 500).
+pub(super) async fn readable_estimate(
+    s: &Shared,
+    flight_id: &str,
+) -> Result<Option<EstimateJson>, ApiError> {
+    match s.store.estimate(flight_id).await {
+        Ok(e) => Ok(e),
+        Err(crate::store::StoreError::Corrupt(why)) => {
+            tracing::error!(flight = flight_id, error = %why, "stored estimate unreadable");
+            Ok(None)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// A flight with its estimate.
 pub(super) async fn flight_json(
     s: &Shared,
     f: crate::store::Flight,
 ) -> Result<FlightJson, ApiError> {
-    let estimate = match s.store.estimate_json(&f.id).await? {
-        Some(j) => Some(
-            serde_json::from_str::<EstimateJson>(&j)
-                .map_err(|e| ApiError::internal(format!("stored estimate unreadable: {e}")))?,
-        ),
-        None => None,
-    };
+    let estimate = readable_estimate(s, &f.id).await?;
     Ok(FlightJson::new(f, estimate))
 }
 
@@ -239,63 +266,34 @@ pub async fn get_flight(
     Ok(Json(flight_json(&s, f).await?))
 }
 
-#[derive(Debug, Deserialize, IntoParams)]
-pub struct PageQuery {
-    /// Page size, 1–200 (default 50).
-    pub limit: Option<i64>,
-    /// `next_cursor` of the previous page.
-    pub cursor: Option<String>,
-}
-
-/// A unit's flights, newest first.
+/// A unit's flights, newest first (paginated; CSV by `Accept: text/csv`).
 #[utoipa::path(get, path = "/v1/units/{serial}/flights", tag = "flights", params(("serial" = String, Path), PageQuery),
-    responses((status = 200, body = FlightPageJson), (status = 400, body = Problem), (status = 404, body = Problem)))]
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<FlightJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem), (status = 404, body = Problem)))]
 pub async fn list_flights(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
+    headers: HeaderMap,
+    uri: Uri,
     ApiQuery(q): ApiQuery<PageQuery>,
-) -> Result<Json<FlightPageJson>, ApiError> {
+) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let limit = q.limit.unwrap_or(50);
-    if !(1..=200).contains(&limit) {
-        return Err(ApiError::bad_request(
-            "invalid-query",
-            format!("limit must be 1–200, found {limit}"),
-        ));
+    let req = q.request::<(String, String)>("flights")?;
+    let rows = s
+        .store
+        .list_flights(u.id, req.fetch(), req.after.clone())
+        .await?;
+    let page = req.page(rows, |f| (f.started_at.clone(), f.id.clone()), |f| f);
+    let mut items = Vec::with_capacity(page.items.len());
+    for f in page.items {
+        items.push(flight_json(&s, f).await?);
     }
-    let before = match q.cursor {
-        None => None,
-        Some(c) => Some(decode_cursor(&c).ok_or_else(|| {
-            ApiError::bad_request("invalid-query", "cursor is not one this service issued")
-        })?),
+    let page = Page {
+        items,
+        next_cursor: page.next_cursor,
     };
-    let rows = s.store.list_flights(u.id, limit + 1, before).await?;
-    let more = rows.len() as i64 > limit;
-    let rows: Vec<_> = rows.into_iter().take(limit as usize).collect();
-    let next_cursor = if more {
-        rows.last().map(|f| encode_cursor(&f.started_at, &f.id))
-    } else {
-        None
-    };
-    let mut flights = Vec::new();
-    for f in rows {
-        flights.push(flight_json(&s, f).await?);
-    }
-    Ok(Json(FlightPageJson {
-        flights,
-        next_cursor,
-    }))
-}
-
-fn encode_cursor(started_at: &str, id: &str) -> String {
-    hex::encode(format!("{started_at}|{id}"))
-}
-
-fn decode_cursor(c: &str) -> Option<(String, String)> {
-    let raw = String::from_utf8(hex::decode(c).ok()?).ok()?;
-    let (a, b) = raw.split_once('|')?;
-    Some((a.to_string(), b.to_string()))
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// Bounds for explicit compensation values: 10× the unit's maintenance limits.
@@ -445,51 +443,44 @@ pub async fn approve(
     Ok(Json((&set).into()))
 }
 
-#[derive(Debug, Deserialize, IntoParams)]
-pub struct AuditQuery {
-    /// Most entries, 1–1000 (default 200).
-    pub limit: Option<i64>,
-}
-
-fn audit_limit(q: &AuditQuery) -> Result<i64, ApiError> {
-    let limit = q.limit.unwrap_or(200);
-    if !(1..=1000).contains(&limit) {
-        return Err(ApiError::bad_request(
-            "invalid-query",
-            format!("limit must be 1–1000, found {limit}"),
-        ));
-    }
-    Ok(limit)
-}
-
 /// The unit's audit trail, newest first: every proposal, publish request, approval, publish,
-/// revoke and reset, with who, when, why and the work order.
-#[utoipa::path(get, path = "/v1/units/{serial}/audit", tag = "compensation", params(("serial" = String, Path), AuditQuery),
-    responses((status = 200, body = Vec<AuditJson>), (status = 400, body = Problem), (status = 404, body = Problem)))]
+/// revoke and reset, with who, when, why and the work order (paginated; CSV by `Accept`).
+#[utoipa::path(get, path = "/v1/units/{serial}/audit", tag = "compensation", params(("serial" = String, Path), PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<AuditJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem), (status = 404, body = Problem)))]
 pub async fn unit_audit(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
-    ApiQuery(q): ApiQuery<AuditQuery>,
-) -> Result<Json<Vec<AuditJson>>, ApiError> {
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
+    let req = q.request::<i64>("unit-audit")?;
     let rows = s
         .store
-        .audit_events(Some(&u.serial), audit_limit(&q)?)
+        .audit_events(Some(&u.serial), req.after, req.fetch())
         .await?;
-    Ok(Json(rows.into_iter().map(Into::into).collect()))
+    let page = req.page(rows, |e| e.id, AuditJson::from);
+    Ok(page::respond(&headers, &uri, page))
 }
 
-/// The whole audit trail, newest first (also key creation and revocation).
-#[utoipa::path(get, path = "/v1/audit", tag = "compensation", params(AuditQuery),
-    responses((status = 200, body = Vec<AuditJson>), (status = 400, body = Problem)))]
+/// The whole audit trail, newest first (also key creation and revocation; paginated).
+#[utoipa::path(get, path = "/v1/audit", tag = "compensation", params(PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<AuditJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem)))]
 pub async fn audit(
     State(s): State<Shared>,
     _c: Caller,
-    ApiQuery(q): ApiQuery<AuditQuery>,
-) -> Result<Json<Vec<AuditJson>>, ApiError> {
-    let rows = s.store.audit_events(None, audit_limit(&q)?).await?;
-    Ok(Json(rows.into_iter().map(Into::into).collect()))
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
+    let req = q.request::<i64>("audit")?;
+    let rows = s.store.audit_events(None, req.after, req.fetch()).await?;
+    let page = req.page(rows, |e| e.id, AuditJson::from);
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// Withdraw the published set: publishes a new, higher version with the previous good values.
@@ -515,26 +506,30 @@ pub async fn revoke(
         .revoke_compensation(u.id, version, &c.name, r.work_order.trim(), r.reason.trim())
         .await?;
     s.cache.put(&set);
+    super::summary::refresh_after_change(s.store.as_ref(), &u).await;
     Ok(Json((&set).into()))
 }
 
-/// Every version with its status and audit fields, newest first.
-#[utoipa::path(get, path = "/v1/units/{serial}/compensation/history", tag = "compensation", params(("serial" = String, Path)),
-    responses((status = 200, body = Vec<CompensationJson>), (status = 404, body = Problem)))]
+/// Every version with its status and audit fields, newest first (paginated; CSV by `Accept`).
+#[utoipa::path(get, path = "/v1/units/{serial}/compensation/history", tag = "compensation", params(("serial" = String, Path), PageQuery),
+    responses((status = 200, description = "JSON, or CSV with the next page in `Link`",
+        content((Page<CompensationJson> = "application/json"), (String = "text/csv"))), (status = 400, body = Problem), (status = 404, body = Problem)))]
 pub async fn history(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
-) -> Result<Json<Vec<CompensationJson>>, ApiError> {
+    headers: HeaderMap,
+    uri: Uri,
+    ApiQuery(q): ApiQuery<PageQuery>,
+) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    Ok(Json(
-        s.store
-            .compensation_history(u.id)
-            .await?
-            .iter()
-            .map(Into::into)
-            .collect(),
-    ))
+    let req = q.request::<i64>("history")?;
+    let rows = s
+        .store
+        .compensation_history(u.id, req.after, req.fetch())
+        .await?;
+    let page = req.page(rows, |c| c.version, |c| CompensationJson::from(&c));
+    Ok(page::respond(&headers, &uri, page))
 }
 
 /// The power-up read: the latest published set, with a strong ETag (`If-None-Match` → 304).

@@ -170,13 +170,6 @@ impl FlightJson {
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
-pub struct FlightPageJson {
-    pub flights: Vec<FlightJson>,
-    /// Pass as `cursor` for the next page; absent on the last page.
-    pub next_cursor: Option<String>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct CompensationJson {
     pub unit_serial: String,
     /// Only ever grows for a unit.

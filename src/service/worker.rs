@@ -227,12 +227,6 @@ async fn finish_estimated(
                 .await;
             }
         };
-        let estimate_json = match serde_json::to_string(&json) {
-            Ok(j) => j,
-            Err(err) => {
-                return fail(s, f, &format!("the estimate would not serialise: {err}")).await;
-            }
-        };
         let record = NewEstimate {
             variant: json.variant.clone(),
             gyro_rad_s: e.gyro_drift_rad_s(),
@@ -248,7 +242,7 @@ async fn finish_estimated(
             initial_rest_s: e.rest.initial.duration_s(),
             final_rest_s: e.rest.last.duration_s(),
             verdict: json.quality.verdict.clone(),
-            estimate_json,
+            estimate: json.clone(),
             ground_track_deg: e.ground_track_deg.clone(),
         };
         match s
@@ -266,6 +260,7 @@ async fn finish_estimated(
                         tracing::warn!(error = %err.problem.detail, "no proposal from the fused state");
                     }
                 }
+                super::summary::refresh_after_change(s.store.as_ref(), &unit).await;
                 return;
             }
             Err(StoreError::Conflict(_)) => continue,

@@ -4,6 +4,7 @@
 //! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
 //! in the service.
 
+pub mod estimate_form;
 pub mod logs;
 pub mod sqlite;
 
@@ -115,7 +116,8 @@ pub enum Inserted {
     Existing(Flight),
 }
 
-/// The stored estimate of a flight: key columns plus the full served JSON.
+/// The stored estimate of a flight: key columns plus the whole estimate, which the store
+/// keeps in its own versioned form ([`estimate_form`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewEstimate {
     pub variant: String,
@@ -129,7 +131,7 @@ pub struct NewEstimate {
     pub initial_rest_s: f64,
     pub final_rest_s: f64,
     pub verdict: String,
-    pub estimate_json: String,
+    pub estimate: crate::wire::EstimateJson,
     /// The decimated ground track, (lat, lon) [deg].
     pub ground_track_deg: Vec<[f64; 2]>,
 }
@@ -211,6 +213,14 @@ pub struct Session {
     pub expires_at: String,
 }
 
+/// A unit as `/v1/units` lists it.
+#[derive(Clone, Debug)]
+pub struct UnitListing {
+    pub unit: Unit,
+    pub installation: Option<Installation>,
+    pub published: Option<CompensationSet>,
+}
+
 /// One entry of the append-only audit trail.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AuditEvent {
@@ -280,6 +290,115 @@ pub struct UnitFleetRow {
     pub utilisation_h_per_day: Option<f64>,
 }
 
+/// A unit as the fleet views show it (table `unit_summary`): derived from its fleet state,
+/// installation and compensation sets, rewritten whenever one of them changes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnitSummaryRow {
+    pub unit_id: i64,
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub aircraft_registration: Option<String>,
+    pub position: Option<i64>,
+    pub last_flight_id: Option<String>,
+    pub last_flight_at: Option<String>,
+    /// 0 before the first flight.
+    pub last_flight_at_ms: i64,
+    /// Bit i: `fleet::alerts::AlertKind::ALL[i]` holds (the silent-unit rule is read-time).
+    pub alert_mask: i64,
+    /// max |b|/limit (−1 before the first fused flight).
+    pub sort_worst: f64,
+    /// Operating hours to the earliest forecast crossing ([`NO_FORECAST_H`] when none).
+    pub sort_forecast_h: f64,
+    pub forecast_date: Option<String>,
+    pub published_version: Option<i64>,
+    pub published_at: Option<String>,
+    pub pending_approvals: i64,
+    /// |b| and ḃ per 1000 h of each of the five sensors, in boundary units.
+    pub abs_bias: [Option<f64>; 5],
+    pub drift: [Option<f64>; 5],
+    /// The sensors' current values and forecasts as served (derived; rewritten at start-up).
+    pub sensors_json: String,
+    pub fleet_revision: i64,
+}
+
+/// The sort key of a unit without a forecast crossing.
+pub const NO_FORECAST_H: f64 = 1e300;
+
+/// One active alert (table `unit_alerts`); the silent-unit alerts are made at read from
+/// `unit_summary` and carry an empty `reason`, which the caller words.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AlertRow {
+    pub serial: String,
+    pub kind: String,
+    /// "" for a unit-wide alert.
+    pub sensor: String,
+    pub unit_id: i64,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub aircraft_registration: Option<String>,
+    pub reason: String,
+    pub since: String,
+    pub since_ms: i64,
+}
+
+/// What a fleet list is narrowed to; `None` fields do not narrow.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FleetFilter {
+    pub aircraft: Option<String>,
+    pub part_number: Option<String>,
+    pub sensor_class: Option<String>,
+    /// Alert kinds (wire names); empty: any unit or alert.
+    pub kinds: Vec<String>,
+    /// The stored kinds of `kinds` as `alert_mask` bits.
+    pub kind_mask: i64,
+    /// Units whose last flight is before this instant are silent...
+    pub silent_before_ms: i64,
+    /// ...since that flight plus this.
+    pub silent_after_ms: i64,
+}
+
+/// The order of the fleet page's units; every order ends with the serial, so keys are unique.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnitSort {
+    /// By serial.
+    Serial,
+    /// Nearest its limit first (max |b|/limit, descending).
+    Worst,
+    /// Soonest forecast crossing first.
+    Forecast,
+    /// Longest without a flight first.
+    LastFlight,
+}
+
+/// The order of the fleet alert list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertSort {
+    /// By unit serial, kind, sensor.
+    Unit,
+    /// Longest-standing first.
+    Since,
+}
+
+/// Where a page of units continues: the sort value of the last row and its serial.
+pub type UnitKey = (f64, String);
+/// Where a page of alerts continues: (since_ms, serial, kind, sensor) — `since_ms` unused
+/// when sorting by unit.
+pub type AlertKey = (i64, String, String, String);
+
+/// The inputs of the fleet distributions: each unit's part number, class, serial and its
+/// sensors' |b| and ḃ (one aggregate read of `unit_summary`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SummaryFigures {
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub abs_bias: [Option<f64>; 5],
+    pub drift: [Option<f64>; 5],
+}
+
 /// A change of a unit's fleet state: ledger rows to upsert and the new latest state, applied
 /// only if the stored revision is still the one it was computed from.
 #[derive(Clone, Debug, PartialEq)]
@@ -323,11 +442,17 @@ pub trait Store: Send + Sync + 'static {
         registration: &str,
         aircraft_type: &str,
     ) -> StoreResult<Aircraft>;
-    async fn list_aircraft(&self) -> StoreResult<Vec<Aircraft>>;
+    /// A page of aircraft by registration, after `after`.
+    async fn list_aircraft(&self, after: Option<&str>, limit: i64) -> StoreResult<Vec<Aircraft>>;
     async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>>;
 
     async fn create_unit(&self, unit: &NewUnit) -> StoreResult<Unit>;
+    /// Every unit, by serial (the start-up rebuild's whole scan; routes read pages).
     async fn list_units(&self) -> StoreResult<Vec<Unit>>;
+    /// A page of units by serial, after `after`, each with its active installation and latest
+    /// published set (three range reads, whatever the page size).
+    async fn unit_listings(&self, after: Option<&str>, limit: i64)
+    -> StoreResult<Vec<UnitListing>>;
     async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>>;
 
     /// The unit's active installation.
@@ -354,7 +479,16 @@ pub trait Store: Send + Sync + 'static {
         limit: i64,
         before: Option<(String, String)>,
     ) -> StoreResult<Vec<Flight>>;
-    async fn estimate_json(&self, flight_id: &str) -> StoreResult<Option<String>>;
+    /// The flight's estimate; `Corrupt` when its stored form cannot be read.
+    async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>>;
+    /// Rewrites up to `batch` estimates still in the legacy form (after id `after`) to the
+    /// current one, in one transaction: `(rewritten, unreadable, last id seen)`, `None` as
+    /// the last id when none was left.
+    async fn upgrade_estimate_forms(
+        &self,
+        after: i64,
+        batch: i64,
+    ) -> StoreResult<(usize, usize, Option<i64>)>;
     /// Flights queued or processing.
     async fn queue_depth(&self) -> StoreResult<i64>;
     /// Count per status.
@@ -381,6 +515,35 @@ pub trait Store: Send + Sync + 'static {
         &self,
         flights: &[(NewFlight, NewEstimate)],
     ) -> StoreResult<Vec<String>>;
+    /// Replaces units' summaries and their active alerts, in one transaction.
+    async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
+    /// A unit's stored active alerts (to keep each one's since-when); every unit's with `None`.
+    async fn unit_alerts(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>>;
+    /// The stored alerts of these units (a fleet page's badges).
+    async fn alerts_of_units(&self, unit_ids: &[i64]) -> StoreResult<Vec<AlertRow>>;
+    /// A page of unit summaries in `sort` order after `after`, narrowed by `filter`.
+    async fn summaries_page(
+        &self,
+        filter: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>>;
+    /// A page of active alerts (stored ones and silent units) in `sort` order after `after`.
+    async fn alerts_page(
+        &self,
+        filter: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>>;
+    /// Active alerts per kind under `filter` (silent units included).
+    async fn alert_counts(&self, filter: &FleetFilter) -> StoreResult<Vec<(String, i64)>>;
+    /// Every unit's summary figures (the fleet distributions' one read).
+    async fn summary_figures(&self) -> StoreResult<Vec<SummaryFigures>>;
+    /// Versions proposed and waiting for a second person's approval: `(unit_id, count)` of
+    /// one unit, or of every unit that has some with `None`.
+    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>>;
     /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above.
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()>;
     async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
@@ -426,7 +589,7 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<String>;
 
     /// Done flights of a unit with their stored estimate JSON, oldest first.
-    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, String)>>;
+    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>>;
     async fn add_reset_event(
         &self,
         unit_id: i64,
@@ -467,7 +630,13 @@ pub trait Store: Send + Sync + 'static {
         work_order: &str,
         reason: &str,
     ) -> StoreResult<CompensationSet>;
-    async fn compensation_history(&self, unit_id: i64) -> StoreResult<Vec<CompensationSet>>;
+    /// A page of the unit's versions, newest first, below version `before`.
+    async fn compensation_history(
+        &self,
+        unit_id: i64,
+        before: Option<i64>,
+        limit: i64,
+    ) -> StoreResult<Vec<CompensationSet>>;
     async fn compensation_version(
         &self,
         unit_id: i64,
@@ -476,16 +645,25 @@ pub trait Store: Send + Sync + 'static {
     async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>>;
 
-    /// The audit trail, newest first; of one unit with `Some(serial)`.
+    /// A page of the audit trail, newest first, below event id `before`; of one unit with
+    /// `Some(serial)`.
     async fn audit_events(
         &self,
         unit_serial: Option<&str>,
+        before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<AuditEvent>>;
 
     /// Stores a new key (and audits it).
     async fn create_key(&self, key: &ApiKey) -> StoreResult<()>;
+    /// Every key (the key ring's load and the last-admin check; the route reads pages).
     async fn list_keys(&self) -> StoreResult<Vec<ApiKey>>;
+    /// A page of keys by `(created_at, id)`, after `after`.
+    async fn list_keys_page(
+        &self,
+        after: Option<(String, String)>,
+        limit: i64,
+    ) -> StoreResult<Vec<ApiKey>>;
     /// The key (active or revoked) whose token hashes to `token_sha256`.
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>>;
     /// Marks the key revoked and ends its sessions; `NotFound` when unknown.

@@ -5,6 +5,7 @@
 use super::*;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
+use std::collections::HashMap;
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -64,6 +65,18 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
         sqlx::Error::Database(d) if d.is_unique_violation() => StoreError::Conflict(what()),
         _ => e.into(),
     }
+}
+
+macro_rules! summary_columns {
+    () => {
+        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision"
+    };
+}
+
+macro_rules! alert_columns {
+    () => {
+        "serial, kind, sensor, unit_id, part_number, sensor_class, aircraft_registration, reason, since, since_ms"
+    };
 }
 
 macro_rules! ledger_columns {
@@ -391,10 +404,13 @@ impl Store for SqliteStore {
         })
     }
 
-    async fn list_aircraft(&self) -> StoreResult<Vec<Aircraft>> {
+    async fn list_aircraft(&self, after: Option<&str>, limit: i64) -> StoreResult<Vec<Aircraft>> {
         Ok(sqlx::query_as!(
             Aircraft,
-            "SELECT id, registration, aircraft_type, created_at FROM aircraft ORDER BY registration"
+            "SELECT id, registration, aircraft_type, created_at FROM aircraft \
+             WHERE ?1 IS NULL OR registration > ?1 ORDER BY registration LIMIT ?2",
+            after,
+            limit
         )
         .fetch_all(&self.pool)
         .await?)
@@ -443,6 +459,64 @@ impl Store for SqliteStore {
         )
         .fetch_all(&self.pool)
         .await?)
+    }
+
+    async fn unit_listings(
+        &self,
+        after: Option<&str>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitListing>> {
+        let units = sqlx::query_as!(
+            Unit,
+            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units \
+             WHERE ?1 IS NULL OR serial > ?1 ORDER BY serial LIMIT ?2",
+            after,
+            limit
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        let Some(last) = units.last().map(|u| u.serial.clone()) else {
+            return Ok(Vec::new());
+        };
+        // The page is a serial range: its installations and sets are two range reads.
+        let mut installed: HashMap<String, Installation> = sqlx::query_as!(
+            Installation,
+            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+             FROM units u JOIN installations i ON i.unit_id = u.id JOIN aircraft a ON a.id = i.aircraft_id \
+             WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND i.removed_at IS NULL",
+            after,
+            last
+        )
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|i| (i.unit_serial.clone(), i))
+        .collect();
+        let mut published: HashMap<String, CompensationSet> = sqlx::query_as!(
+            CompRow,
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json \
+             FROM units u JOIN compensation_sets c ON c.unit_id = u.id \
+             WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
+             AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')",
+            after,
+            last
+        )
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| {
+            let c = CompensationSet::from(r);
+            (c.unit_serial.clone(), c)
+        })
+        .collect();
+        Ok(units
+            .into_iter()
+            .map(|u| UnitListing {
+                installation: installed.remove(&u.serial),
+                published: published.remove(&u.serial),
+                unit: u,
+            })
+            .collect())
     }
 
     async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>> {
@@ -641,14 +715,48 @@ impl Store for SqliteStore {
         Ok(rows.into_iter().map(Flight::from).collect())
     }
 
-    async fn estimate_json(&self, flight_id: &str) -> StoreResult<Option<String>> {
-        let r = sqlx::query!(
-            "SELECT estimate_json FROM estimates WHERE flight_id = ?",
-            flight_id
+    async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>> {
+        let r = sqlx::query!("SELECT form FROM estimates WHERE flight_id = ?", flight_id)
+            .fetch_optional(&self.pool)
+            .await?;
+        r.map(|r| {
+            estimate_form::decode(&r.form)
+                .map_err(|e| StoreError::Corrupt(format!("flight {flight_id}: {e}")))
+        })
+        .transpose()
+    }
+
+    async fn upgrade_estimate_forms(
+        &self,
+        after: i64,
+        batch: i64,
+    ) -> StoreResult<(usize, usize, Option<i64>)> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let rows = sqlx::query!(
+            "SELECT id AS \"id!\", form FROM estimates WHERE substr(form, 1, 1) = X'00' AND id > ? ORDER BY id LIMIT ?",
+            after,
+            batch
         )
-        .fetch_optional(&self.pool)
+        .fetch_all(&mut *tx)
         .await?;
-        Ok(r.map(|r| r.estimate_json))
+        let (mut rewritten, mut unreadable) = (0, 0);
+        for r in &rows {
+            match estimate_form::decode(&r.form) {
+                Ok(e) => {
+                    let form = estimate_form::encode(&e);
+                    sqlx::query!("UPDATE estimates SET form = ? WHERE id = ?", form, r.id)
+                        .execute(&mut *tx)
+                        .await?;
+                    rewritten += 1;
+                }
+                Err(err) => {
+                    tracing::warn!(estimate = r.id, error = %err, "stored estimate unreadable: left in its legacy form");
+                    unreadable += 1;
+                }
+            }
+        }
+        tx.commit().await?;
+        Ok((rewritten, unreadable, rows.last().map(|r| r.id)))
     }
 
     async fn queue_depth(&self) -> StoreResult<i64> {
@@ -705,10 +813,11 @@ impl Store for SqliteStore {
         if let Some(w) = fleet {
             apply_fleet(&mut tx, w).await?;
         }
+        let form = estimate_form::encode(&e.estimate);
         sqlx::query!(
             "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
              final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
-             condition_number, iterations, initial_rest_s, final_rest_s, verdict, estimate_json, created_at) \
+             condition_number, iterations, initial_rest_s, final_rest_s, verdict, form, created_at) \
              VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) \
              ON CONFLICT (flight_id) DO NOTHING",
             flight_id,
@@ -727,7 +836,7 @@ impl Store for SqliteStore {
             e.initial_rest_s,
             e.final_rest_s,
             e.verdict,
-            e.estimate_json,
+            form,
             now
         )
         .execute(&mut *tx)
@@ -793,7 +902,7 @@ impl Store for SqliteStore {
             sqlx::query(
                 "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
                  final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
-                 condition_number, iterations, initial_rest_s, final_rest_s, verdict, estimate_json, created_at) \
+                 condition_number, iterations, initial_rest_s, final_rest_s, verdict, form, created_at) \
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(&id)
@@ -812,7 +921,7 @@ impl Store for SqliteStore {
             .bind(e.initial_rest_s)
             .bind(e.final_rest_s)
             .bind(&e.verdict)
-            .bind(&e.estimate_json)
+            .bind(estimate_form::encode(&e.estimate))
             .bind(&now)
             .execute(&mut *tx)
             .await?;
@@ -825,6 +934,66 @@ impl Store for SqliteStore {
         }
         tx.commit().await?;
         Ok(ids)
+    }
+
+    async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()> {
+        self.write_summary_rows(rows).await
+    }
+
+    async fn unit_alerts(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>> {
+        self.unit_alert_rows(unit_id).await
+    }
+
+    async fn alerts_of_units(&self, unit_ids: &[i64]) -> StoreResult<Vec<AlertRow>> {
+        let ids = serde_json::to_string(unit_ids).unwrap_or_else(|_| "[]".into());
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts WHERE unit_id IN (SELECT value FROM json_each(?)) ORDER BY serial, kind, sensor"
+        ))
+        .bind(ids)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(alert_row).collect()
+    }
+
+    async fn summaries_page(
+        &self,
+        filter: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>> {
+        self.summary_rows_page(filter, sort, after, limit).await
+    }
+
+    async fn alerts_page(
+        &self,
+        filter: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>> {
+        self.alert_rows_page(filter, sort, after, limit).await
+    }
+
+    async fn alert_counts(&self, filter: &FleetFilter) -> StoreResult<Vec<(String, i64)>> {
+        self.alert_count_rows(filter).await
+    }
+
+    async fn summary_figures(&self) -> StoreResult<Vec<SummaryFigures>> {
+        self.summary_figure_rows().await
+    }
+
+    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE (?1 IS NULL OR unit_id = ?1) \
+             AND status = 'proposed' AND approval_requested_at IS NOT NULL AND approved_by IS NULL \
+             GROUP BY unit_id",
+        )
+        .bind(unit_id)
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {
@@ -1002,9 +1171,9 @@ impl Store for SqliteStore {
         Ok(r.status)
     }
 
-    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, String)>> {
+    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>> {
         let rows = sqlx::query!(
-            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.estimate_json \
+            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.form \
              FROM flights f JOIN units u ON u.id = f.unit_id JOIN estimates e ON e.flight_id = f.id \
              WHERE f.unit_id = ? AND f.status = 'done' ORDER BY f.started_at, f.id",
             unit_id
@@ -1036,7 +1205,7 @@ impl Store for SqliteStore {
                     received_at: r.received_at,
                     updated_at: r.updated_at,
                 };
-                (f, r.estimate_json)
+                (f, r.form)
             })
             .collect())
     }
@@ -1414,8 +1583,13 @@ impl Store for SqliteStore {
             .ok_or_else(|| StoreError::Corrupt("revocation vanished".into()))
     }
 
-    async fn compensation_history(&self, unit_id: i64) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? ORDER BY c.version DESC", unit_id)
+    async fn compensation_history(
+        &self,
+        unit_id: i64,
+        before: Option<i64>,
+        limit: i64,
+    ) -> StoreResult<Vec<CompensationSet>> {
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1453,13 +1627,15 @@ impl Store for SqliteStore {
     async fn audit_events(
         &self,
         unit_serial: Option<&str>,
+        before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<AuditEvent>> {
         Ok(sqlx::query_as!(
             AuditEvent,
             "SELECT id, at, actor, action, unit_serial, version, work_order, reason FROM audit_events \
-             WHERE (?1 IS NULL OR unit_serial = ?1) ORDER BY id DESC LIMIT ?2",
+             WHERE (?1 IS NULL OR unit_serial = ?1) AND (?2 IS NULL OR id < ?2) ORDER BY id DESC LIMIT ?3",
             unit_serial,
+            before,
             limit
         )
         .fetch_all(&self.pool)
@@ -1512,6 +1688,24 @@ impl Store for SqliteStore {
             ApiKey,
             "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys ORDER BY created_at, id"
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    async fn list_keys_page(
+        &self,
+        after: Option<(String, String)>,
+        limit: i64,
+    ) -> StoreResult<Vec<ApiKey>> {
+        let (at, id) = after.unzip();
+        Ok(sqlx::query_as!(
+            ApiKey,
+            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+             FROM api_keys WHERE ?1 IS NULL OR (created_at, id) > (?1, ?2) ORDER BY created_at, id LIMIT ?3",
+            at,
+            id,
+            limit
         )
         .fetch_all(&self.pool)
         .await?)
@@ -1611,5 +1805,302 @@ impl Store for SqliteStore {
             .execute(&self.pool)
             .await?;
         Ok(())
+    }
+}
+
+// ---- The fleet summary (migration 0005): runtime queries over the summary tables. ----
+
+/// The filter's narrowing of table alias `t` (parameters ?1–?3). Every dynamic query below
+/// is assembled from these constants and literal `match` arms only, every value is bound,
+/// never formatted in — hence `AssertSqlSafe`.
+const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 IS NULL OR t.part_number = ?2) AND (?3 IS NULL OR t.sensor_class = ?3)";
+
+/// A unit is silent (parameters ?6 = wanted, ?7 = before).
+const SILENT_SQL: &str = "(?6 AND t.last_flight_at_ms BETWEEN 1 AND ?7)";
+
+fn kinds_csv(f: &FleetFilter) -> Option<String> {
+    (!f.kinds.is_empty()).then(|| format!(",{},", f.kinds.join(",")))
+}
+
+fn wants_silent(f: &FleetFilter) -> bool {
+    f.kinds.is_empty() || f.kinds.iter().any(|k| k == "silent_unit")
+}
+
+/// Binds ?1–?7 of a fleet filter, in order.
+fn bind_filter<'q>(
+    q: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>,
+    f: &'q FleetFilter,
+) -> sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments> {
+    q.bind(f.aircraft.as_deref())
+        .bind(f.part_number.as_deref())
+        .bind(f.sensor_class.as_deref())
+        .bind(kinds_csv(f))
+        .bind(f.kind_mask)
+        .bind(wants_silent(f))
+        .bind(f.silent_before_ms)
+}
+
+fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
+    let five = |prefix: &str| -> StoreResult<[Option<f64>; 5]> {
+        let mut out = [None; 5];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = r.try_get(format!("{prefix}_{i}").as_str())?;
+        }
+        Ok(out)
+    };
+    Ok(UnitSummaryRow {
+        unit_id: r.try_get("unit_id")?,
+        serial: r.try_get("serial")?,
+        part_number: r.try_get("part_number")?,
+        sensor_class: r.try_get("sensor_class")?,
+        aircraft_registration: r.try_get("aircraft_registration")?,
+        position: r.try_get("position")?,
+        last_flight_id: r.try_get("last_flight_id")?,
+        last_flight_at: r.try_get("last_flight_at")?,
+        last_flight_at_ms: r.try_get("last_flight_at_ms")?,
+        alert_mask: r.try_get("alert_mask")?,
+        sort_worst: r.try_get("sort_worst")?,
+        sort_forecast_h: r.try_get("sort_forecast_h")?,
+        forecast_date: r.try_get("forecast_date")?,
+        published_version: r.try_get("published_version")?,
+        published_at: r.try_get("published_at")?,
+        pending_approvals: r.try_get("pending_approvals")?,
+        abs_bias: five("abs_bias")?,
+        drift: five("drift")?,
+        sensors_json: r.try_get("sensors_json")?,
+        fleet_revision: r.try_get("fleet_revision")?,
+    })
+}
+
+fn alert_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<AlertRow> {
+    Ok(AlertRow {
+        serial: r.try_get("serial")?,
+        kind: r.try_get("kind")?,
+        sensor: r.try_get("sensor")?,
+        unit_id: r.try_get("unit_id")?,
+        part_number: r.try_get("part_number")?,
+        sensor_class: r.try_get("sensor_class")?,
+        aircraft_registration: r.try_get("aircraft_registration")?,
+        reason: r.try_get("reason")?,
+        since: r.try_get("since")?,
+        since_ms: r.try_get("since_ms")?,
+    })
+}
+
+/// One unit's summary and alerts, inside the caller's transaction.
+async fn write_one_summary(
+    tx: &mut sqlx::SqliteConnection,
+    row: &UnitSummaryRow,
+    alerts: &[AlertRow],
+) -> StoreResult<()> {
+    let mut q = sqlx::query(concat!(
+            "INSERT OR REPLACE INTO unit_summary (",
+            summary_columns!(),
+            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(row.unit_id)
+        .bind(&row.serial)
+        .bind(&row.part_number)
+        .bind(&row.sensor_class)
+        .bind(&row.aircraft_registration)
+        .bind(row.position)
+        .bind(&row.last_flight_id)
+        .bind(&row.last_flight_at)
+        .bind(row.last_flight_at_ms)
+        .bind(row.alert_mask)
+        .bind(row.sort_worst)
+        .bind(row.sort_forecast_h)
+        .bind(&row.forecast_date)
+        .bind(row.published_version)
+        .bind(&row.published_at)
+        .bind(row.pending_approvals);
+    for v in row.abs_bias.iter().chain(row.drift.iter()) {
+        q = q.bind(*v);
+    }
+    q.bind(&row.sensors_json)
+        .bind(row.fleet_revision)
+        .bind(now_rfc3339())
+        .execute(&mut *tx)
+        .await?;
+    sqlx::query("DELETE FROM unit_alerts WHERE unit_id = ?")
+        .bind(row.unit_id)
+        .execute(&mut *tx)
+        .await?;
+    for a in alerts {
+        sqlx::query(concat!(
+            "INSERT INTO unit_alerts (",
+            alert_columns!(),
+            ") VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(&a.serial)
+        .bind(&a.kind)
+        .bind(&a.sensor)
+        .bind(a.unit_id)
+        .bind(&a.part_number)
+        .bind(&a.sensor_class)
+        .bind(&a.aircraft_registration)
+        .bind(&a.reason)
+        .bind(&a.since)
+        .bind(a.since_ms)
+        .execute(&mut *tx)
+        .await?;
+    }
+    Ok(())
+}
+
+impl SqliteStore {
+    pub(crate) async fn write_summary_rows(
+        &self,
+        rows: &[(UnitSummaryRow, Vec<AlertRow>)],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        for (row, alerts) in rows {
+            write_one_summary(&mut tx, row, alerts).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    pub(crate) async fn unit_alert_rows(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts WHERE ?1 IS NULL OR unit_id = ?1 ORDER BY serial, kind, sensor"
+        ))
+        .bind(unit_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(alert_row).collect()
+    }
+
+    pub(crate) async fn summary_rows_page(
+        &self,
+        f: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>> {
+        // ?4 (kinds) is bound for the shared binder but only ?5–?7 narrow units.
+        let (keyset, order) = match sort {
+            UnitSort::Serial => ("t.serial > ?9", "t.serial"),
+            UnitSort::Worst => (
+                "(t.sort_worst < ?8 OR (t.sort_worst = ?8 AND t.serial > ?9))",
+                "t.sort_worst DESC, t.serial",
+            ),
+            UnitSort::Forecast => (
+                "(t.sort_forecast_h, t.serial) > (?8, ?9)",
+                "t.sort_forecast_h, t.serial",
+            ),
+            UnitSort::LastFlight => (
+                "(t.last_flight_at_ms, t.serial) > (?8, ?9)",
+                "t.last_flight_at_ms, t.serial",
+            ),
+        };
+        let sql = format!(
+            "SELECT {} FROM unit_summary t WHERE {FILTER_SQL} \
+             AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
+             AND (?9 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?10",
+            summary_columns!()
+        );
+        let (v, serial) = after.unzip();
+        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            .bind(v)
+            .bind(serial)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(summary_row).collect()
+    }
+
+    pub(crate) async fn alert_rows_page(
+        &self,
+        f: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>> {
+        let (keyset, order) = match sort {
+            AlertSort::Unit => (
+                "(serial, kind, sensor) > (?9, ?10, ?11)",
+                "serial, kind, sensor",
+            ),
+            AlertSort::Since => (
+                "(since_ms, serial, kind, sensor) > (?8, ?9, ?10, ?11)",
+                "since_ms, serial, kind, sensor",
+            ),
+        };
+        let sql = format!(
+            "SELECT {cols} FROM ( \
+               SELECT {cols} FROM unit_alerts t WHERE {FILTER_SQL} AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) \
+               UNION ALL \
+               SELECT t.serial, 'silent_unit' AS kind, '' AS sensor, t.unit_id, t.part_number, t.sensor_class, t.aircraft_registration, \
+                      '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?12 AS since_ms \
+               FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} \
+             ) WHERE (?9 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?13",
+            cols = alert_columns!()
+        );
+        let (since_ms, serial, kind, sensor) = match after {
+            Some((a, b, c, d)) => (Some(a), Some(b), Some(c), Some(d)),
+            None => (None, None, None, None),
+        };
+        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            .bind(since_ms)
+            .bind(serial)
+            .bind(kind)
+            .bind(sensor)
+            .bind(f.silent_after_ms)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(alert_row).collect()
+    }
+
+    pub(crate) async fn alert_count_rows(
+        &self,
+        f: &FleetFilter,
+    ) -> StoreResult<Vec<(String, i64)>> {
+        let sql = format!(
+            "SELECT t.kind AS kind, COUNT(*) AS n FROM unit_alerts t WHERE {FILTER_SQL} \
+               AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) GROUP BY t.kind \
+             UNION ALL \
+             SELECT 'silent_unit', COUNT(*) FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL}"
+        );
+        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            .fetch_all(&self.pool)
+            .await?;
+        let mut out = Vec::new();
+        for r in &rows {
+            let n: i64 = r.try_get("n")?;
+            if n > 0 {
+                out.push((r.try_get("kind")?, n));
+            }
+        }
+        Ok(out)
+    }
+
+    pub(crate) async fn summary_figure_rows(&self) -> StoreResult<Vec<SummaryFigures>> {
+        let rows = sqlx::query(
+            "SELECT serial, part_number, sensor_class, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, \
+             drift_0, drift_1, drift_2, drift_3, drift_4 FROM unit_summary ORDER BY part_number, sensor_class, serial",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let mut abs_bias = [None; 5];
+                let mut drift = [None; 5];
+                for i in 0..5 {
+                    abs_bias[i] = r.try_get(format!("abs_bias_{i}").as_str())?;
+                    drift[i] = r.try_get(format!("drift_{i}").as_str())?;
+                }
+                Ok(SummaryFigures {
+                    serial: r.try_get("serial")?,
+                    part_number: r.try_get("part_number")?,
+                    sensor_class: r.try_get("sensor_class")?,
+                    abs_bias,
+                    drift,
+                })
+            })
+            .collect()
     }
 }

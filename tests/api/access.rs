@@ -260,7 +260,7 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
     )
     .await;
     // The last active admin key cannot be revoked.
-    let keys: Value = app.get("/v1/keys").await.json().await.unwrap();
+    let keys = app.all_items("/v1/keys", 1).await;
     let admin = keys
         .as_array()
         .unwrap()
@@ -278,7 +278,7 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
         .unwrap();
     assert_problem(r, 409, "conflict", "last active admin").await;
     // Key changes are audited.
-    let audit: Value = app.get("/v1/audit").await.json().await.unwrap();
+    let audit = app.all_items("/v1/audit", 2).await;
     let actions: Vec<&str> = audit
         .as_array()
         .unwrap()

@@ -98,7 +98,7 @@ async fn every_bad_log_gets_its_answer_and_leaves_nothing_behind() {
         .json()
         .await
         .unwrap();
-    let flights = page["flights"].as_array().unwrap();
+    let flights = page["items"].as_array().unwrap();
     assert_eq!(flights.len(), accepted);
     assert!(flights.iter().all(|f| f["status"] == "rejected"), "{page}");
     let stored = std::fs::read_dir(app.dir.path().join("data/logs"))

@@ -159,7 +159,7 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         .json()
         .await
         .unwrap();
-    let flights = page["flights"].as_array().unwrap();
+    let flights = page["items"].as_array().unwrap();
     assert_eq!(flights.len(), 1, "exactly one flight: {page}");
     let location = format!("/v1/flights/{}", flights[0]["id"].as_str().unwrap());
     let mut flight = Value::Null;
@@ -277,7 +277,7 @@ async fn flights_of(client: &reqwest::Client, base: &str) -> Vec<(String, String
         .json()
         .await
         .unwrap();
-    page["flights"]
+    page["items"]
         .as_array()
         .unwrap()
         .iter()

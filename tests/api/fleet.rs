@@ -72,7 +72,7 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     assert!(csv.starts_with("unit_serial,sensor,unit,flight_id"));
     assert_eq!(csv.lines().count(), 1 + 5 * 3);
     // Accel X of table1:1 is 40 µg against a 100 µg limit: not over it; alerts name their unit.
-    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts = app.all_items("/v1/fleet/alerts", 2).await;
     for a in alerts.as_array().unwrap() {
         assert_eq!(a["unit_serial"], "SN-7007");
         assert!(a["kind"].is_string() && a["reason"].is_string() && a["since"].is_string());
@@ -120,7 +120,7 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         .unwrap();
     assert_eq!(t["flights_fused"], 3);
     assert_eq!(t["flights_suspect"], 1);
-    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts = app.all_items("/v1/fleet/alerts", 2).await;
     assert!(
         alerts
             .as_array()
@@ -149,7 +149,7 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         .unwrap();
     assert_eq!(t["resets"], 1);
     // The reset closed the suspect alert of the flight before it.
-    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts = app.all_items("/v1/fleet/alerts", 2).await;
     assert!(
         !alerts
             .as_array()
@@ -228,12 +228,25 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         .json()
         .await
         .unwrap();
-    let alerts_before: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts_before = app.all_items("/v1/fleet/alerts", 2).await;
+    let flights_before = app.all_items("/v1/units/SN-7007/flights", 3).await;
+    let fleet_page_before = app.get("/").await.text().await.unwrap();
     let dir = app.stop_keeping_data().await;
+    let url = format!("sqlite://{}", dir.path().join("data/recal.db").display());
     {
-        let url = format!("sqlite://{}", dir.path().join("data/recal.db").display());
         let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-        for table in ["fleet_ledger", "unit_fleet"] {
+        // ... and its estimates in the legacy form (the JSON text, as migration 0006 leaves
+        // rows written before it), and no stored summaries (the alerts keep their since-when).
+        for f in flights_before.as_array().unwrap() {
+            let json = serde_json::to_string(&f["estimate"]).unwrap();
+            sqlx::query("UPDATE estimates SET form = ? WHERE flight_id = ?")
+                .bind(recal::store::estimate_form::legacy(&json))
+                .bind(f["id"].as_str().unwrap())
+                .execute(store.pool())
+                .await
+                .unwrap();
+        }
+        for table in ["fleet_ledger", "unit_fleet", "unit_summary"] {
             sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table}")))
                 .execute(store.pool())
                 .await
@@ -253,8 +266,38 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         trend_before["flights_suspect"],
         trend_after["flights_suspect"]
     );
-    let alerts_after: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts_after = app.all_items("/v1/fleet/alerts", 2).await;
     assert_eq!(alerts_before, alerts_after);
+    // Every estimate was rewritten to the compact form and is served exactly as before.
+    let flights_after = app.all_items("/v1/units/SN-7007/flights", 3).await;
+    assert_eq!(flights_before, flights_after);
+    assert_eq!(fleet_page_before, app.get("/").await.text().await.unwrap());
+    let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
+    let legacy: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM estimates WHERE substr(form, 1, 1) = X'00'")
+            .fetch_one(store.pool())
+            .await
+            .unwrap();
+    assert_eq!(legacy, 0);
+    // A stored estimate that cannot be read makes no page answer 500: the flight is served
+    // without it.
+    let id = flights_before[0]["id"].as_str().unwrap();
+    sqlx::query("UPDATE estimates SET form = X'01FF' WHERE flight_id = ?")
+        .bind(id)
+        .execute(store.pool())
+        .await
+        .unwrap();
+    let f: Value = app
+        .get(&format!("/v1/flights/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(f["status"], "done");
+    assert!(f["estimate"].is_null(), "{f}");
+    assert_eq!(app.get(&format!("/ui/flights/{id}")).await.status(), 200);
+    assert_eq!(app.get("/v1/units/SN-7007/flights").await.status(), 200);
+    store.pool().close().await;
     app.stop().await;
 }
 
@@ -274,12 +317,12 @@ async fn fly(app: &TestApp, spec: Flight) -> Value {
     assert_eq!(f["status"], "done", "{f}");
     // The fused proposal follows `done` (not for a gated flight): wait for it to settle.
     for _ in 0..100 {
-        let h: Value = app
-            .get(&format!("/v1/units/{}/compensation/history", spec.serial))
-            .await
-            .json()
-            .await
-            .unwrap();
+        let h = app
+            .all_items(
+                &format!("/v1/units/{}/compensation/history", spec.serial),
+                100,
+            )
+            .await;
         let proposed = h.as_array().unwrap().iter().any(|c| {
             c["source_flight_id"] == f["id"] && !c["gates"].as_array().unwrap().is_empty()
         });
@@ -293,7 +336,7 @@ async fn fly(app: &TestApp, spec: Flight) -> Value {
 
 /// The alerts of one unit as (kind, sensor).
 async fn alerts_of(app: &TestApp, serial: &str) -> Vec<(String, Option<String>)> {
-    let all: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let all = app.all_items("/v1/fleet/alerts", 2).await;
     all.as_array()
         .unwrap()
         .iter()
@@ -491,7 +534,7 @@ async fn each_alert_fires_and_clears_and_the_fleet_routes_speak_csv() {
             r.text().await.unwrap()
         }
     };
-    let alerts: Value = app.get("/v1/fleet/alerts").await.json().await.unwrap();
+    let alerts = app.all_items("/v1/fleet/alerts", 2).await;
     let csv = csv_of("/v1/fleet/alerts").await;
     assert!(
         csv.starts_with("unit_serial,sensor,kind,reason,since\n"),
@@ -524,12 +567,9 @@ async fn automatic_publishing_is_off_by_default_and_when_on_publishes_only_throu
         Flight::new("SN-AP0", &day(1), bias([0.005, 0.0, 0.0], [10.0, 0.0, 0.0])),
     )
     .await;
-    let h: Value = app
-        .get("/v1/units/SN-AP0/compensation/history")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let h = app
+        .all_items("/v1/units/SN-AP0/compensation/history", 100)
+        .await;
     assert_eq!(h[0]["status"], "proposed");
     assert_eq!(h[0]["gates"].as_array().unwrap().len(), 4, "{h}");
     app.stop().await;
@@ -571,12 +611,9 @@ async fn automatic_publishing_is_off_by_default_and_when_on_publishes_only_throu
         Flight::new("SN-AP2", &day(1), bias([0.025, 0.0, 0.0], [10.0, 0.0, 0.0])),
     )
     .await;
-    let h: Value = app
-        .get("/v1/units/SN-AP2/compensation/history")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let h = app
+        .all_items("/v1/units/SN-AP2/compensation/history", 100)
+        .await;
     assert_eq!(h[0]["status"], "proposed");
     let failed: Vec<&str> = h[0]["gates"]
         .as_array()

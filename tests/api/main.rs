@@ -5,6 +5,7 @@ mod access;
 mod bad_input;
 mod browser;
 mod crash;
+mod demo;
 mod fleet;
 mod limits;
 mod signing;
@@ -167,12 +168,9 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     assert_eq!(served["version"], v3);
     assert_eq!(served["accel_bias_ug"], set["accel_bias_ug"]);
     assert_eq!(served["gyro_drift_deg_h"], set["gyro_drift_deg_h"]);
-    let history: Value = app
-        .get("/v1/units/SN-1001/compensation/history")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let history = app
+        .all_items("/v1/units/SN-1001/compensation/history", 3)
+        .await;
     let statuses: Vec<_> = history
         .as_array()
         .unwrap()
@@ -200,12 +198,7 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
         ]
     );
     // Every step is in the append-only audit trail, oldest first here.
-    let audit: Value = app
-        .get("/v1/units/SN-1001/audit")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let audit = app.all_items("/v1/units/SN-1001/audit", 2).await;
     let trail: Vec<(String, String, Option<i64>)> = audit
         .as_array()
         .unwrap()
@@ -298,7 +291,7 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
         .json()
         .await
         .unwrap();
-    assert_eq!(page["flights"].as_array().unwrap().len(), 1);
+    assert_eq!(page["items"].as_array().unwrap().len(), 1);
     let cursor = page["next_cursor"].as_str().unwrap();
     let page2: Value = app
         .get(&format!(
@@ -308,10 +301,10 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
         .json()
         .await
         .unwrap();
-    assert_eq!(page2["flights"].as_array().unwrap().len(), 1);
+    assert_eq!(page2["items"].as_array().unwrap().len(), 1);
     assert!(page2["next_cursor"].is_null());
     assert_eq!(
-        page["flights"][0]["started_at"], "2026-12-03T06:00:00Z",
+        page["items"][0]["started_at"], "2026-12-03T06:00:00Z",
         "newest first"
     );
     // A different log whose time span overlaps an existing flight of the unit is flagged.
@@ -362,7 +355,7 @@ async fn a_decompression_bomb_is_413_at_the_decoded_cap() {
         .json()
         .await
         .unwrap();
-    assert!(page["flights"].as_array().unwrap().is_empty());
+    assert!(page["items"].as_array().unwrap().is_empty());
     app.stop().await;
 }
 
@@ -400,7 +393,7 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         .json()
         .await
         .unwrap();
-    assert!(page["flights"].as_array().unwrap().is_empty());
+    assert!(page["items"].as_array().unwrap().is_empty());
     // 400: the header's unit is another one.
     let mut other = flight_log(
         "SN-OTHER",

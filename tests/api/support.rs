@@ -40,6 +40,31 @@ impl TestApp {
         self.client.get(self.url(path)).send().await.unwrap()
     }
 
+    /// Every item of a paginated list, following `next_cursor` page by page (pages of
+    /// `limit`, so that small lists still cross a page boundary when asked to).
+    pub async fn all_items(&self, path: &str, limit: usize) -> Value {
+        let sep = if path.contains('?') { '&' } else { '?' };
+        let mut items = Vec::new();
+        let mut cursor: Option<String> = None;
+        for _ in 0..10_000 {
+            let url = match &cursor {
+                None => format!("{path}{sep}limit={limit}"),
+                Some(c) => format!("{path}{sep}limit={limit}&cursor={c}"),
+            };
+            let r = self.get(&url).await;
+            assert_eq!(r.status(), 200, "{url}");
+            let page: Value = r.json().await.unwrap();
+            let got = page["items"].as_array().unwrap();
+            assert!(got.len() <= limit, "{url}: {} items > limit", got.len());
+            items.extend(got.iter().cloned());
+            match page["next_cursor"].as_str() {
+                Some(c) => cursor = Some(c.to_string()),
+                None => return Value::Array(items),
+            }
+        }
+        panic!("{path}: no last page");
+    }
+
     /// Creates an API key (as admin) and returns a client that sends it.
     pub async fn key(&self, role: &str, unit: Option<&str>, name: &str) -> reqwest::Client {
         client_with_key(&self.key_token(role, unit, name).await)

@@ -1,0 +1,409 @@
+//! Keyset pagination, shared by every list route: `limit` (default 100, at most 1000) and an
+//! opaque `cursor` in, `{"items": […], "next_cursor": "…" | null}` out — or CSV (by `Accept:
+//! text/csv`) with the next page in a `Link: <…>; rel="next"` header. A cursor names the route
+//! that issued it and the sort key of the last row served, so a page costs one index range
+//! scan however deep it is, and rows written meanwhile are neither skipped nor repeated.
+
+use super::problem::ApiError;
+use axum::Json;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
+use axum::response::{IntoResponse, Response};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use utoipa::{IntoParams, ToSchema};
+
+pub const DEFAULT_LIMIT: i64 = 100;
+pub const MAX_LIMIT: i64 = 1000;
+
+/// The page parameters every list route takes.
+#[derive(Debug, Default, Deserialize, IntoParams)]
+pub struct PageQuery {
+    /// Page size, 1–1000 (default 100).
+    pub limit: Option<i64>,
+    /// `next_cursor` of the previous page (or the `Link` header's, with CSV).
+    pub cursor: Option<String>,
+}
+
+/// One page of a list.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct Page<T> {
+    pub items: Vec<T>,
+    /// Pass as `cursor` for the next page; `null` on the last page.
+    pub next_cursor: Option<String>,
+}
+
+/// A validated page request: how many rows, and the sort key to continue after.
+#[derive(Debug)]
+pub struct PageRequest<K> {
+    pub limit: i64,
+    pub after: Option<K>,
+    route: &'static str,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Cursor<K> {
+    r: String,
+    k: K,
+}
+
+fn invalid(detail: impl Into<String>) -> ApiError {
+    ApiError::bad_request("invalid-query", detail)
+}
+
+impl PageQuery {
+    /// Checks `limit` and decodes `cursor` for the route `route` (a cursor another route
+    /// issued is refused, not misread).
+    pub fn request<K: DeserializeOwned>(
+        &self,
+        route: &'static str,
+    ) -> Result<PageRequest<K>, ApiError> {
+        let limit = self.limit.unwrap_or(DEFAULT_LIMIT);
+        if !(1..=MAX_LIMIT).contains(&limit) {
+            return Err(invalid(format!(
+                "limit must be 1–{MAX_LIMIT}, found {limit}"
+            )));
+        }
+        let after = match &self.cursor {
+            None => None,
+            Some(c) => Some(decode::<K>(c, route)?),
+        };
+        Ok(PageRequest {
+            limit,
+            after,
+            route,
+        })
+    }
+}
+
+fn decode<K: DeserializeOwned>(c: &str, route: &'static str) -> Result<K, ApiError> {
+    let not_ours = || invalid("cursor is not one this service issued");
+    if c.len() > 2048 {
+        return Err(not_ours());
+    }
+    let raw = hex::decode(c).map_err(|_| not_ours())?;
+    let cur: Cursor<K> = serde_json::from_slice(&raw).map_err(|_| not_ours())?;
+    if cur.r != route {
+        return Err(invalid(format!(
+            "cursor was issued by another list (`{}`), not this one (`{route}`)",
+            cur.r
+        )));
+    }
+    Ok(cur.k)
+}
+
+impl<K: Serialize> PageRequest<K> {
+    /// How many rows to ask the store for: one more than the page, to know whether another
+    /// page follows.
+    pub fn fetch(&self) -> i64 {
+        self.limit + 1
+    }
+
+    /// The page of `rows` (fetched with [`fetch`](Self::fetch)), its cursor made from the
+    /// sort key of the last row kept.
+    pub fn page<R, T>(
+        &self,
+        mut rows: Vec<R>,
+        key: impl Fn(&R) -> K,
+        item: impl FnMut(R) -> T,
+    ) -> Page<T> {
+        let more = rows.len() as i64 > self.limit;
+        rows.truncate(self.limit as usize);
+        let next_cursor = more
+            .then(|| rows.last().map(|r| self.cursor_after(key(r))))
+            .flatten();
+        Page {
+            items: rows.into_iter().map(item).collect(),
+            next_cursor,
+        }
+    }
+
+    fn cursor_after(&self, k: K) -> String {
+        let c = Cursor {
+            r: self.route.to_string(),
+            k,
+        };
+        hex::encode(serde_json::to_vec(&c).unwrap_or_default())
+    }
+}
+
+fn wants_csv(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.contains("text/csv"))
+}
+
+/// The request's own path and query with `cursor` replaced: the next page's relative link.
+fn next_link(uri: &Uri, cursor: &str) -> String {
+    let mut pairs: Vec<(String, String)> = uri
+        .query()
+        .map(|q| {
+            url_pairs(q)
+                .filter(|(k, _)| k != "cursor")
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_default();
+    pairs.push(("cursor".into(), cursor.into()));
+    let query = pairs
+        .iter()
+        .map(|(k, v)| format!("{}={}", encode_component(k), encode_component(v)))
+        .collect::<Vec<_>>()
+        .join("&");
+    format!("{}?{query}", uri.path())
+}
+
+fn url_pairs(q: &str) -> impl Iterator<Item = (String, String)> + '_ {
+    q.split('&').filter(|p| !p.is_empty()).map(|p| {
+        let (k, v) = p.split_once('=').unwrap_or((p, ""));
+        (decode_component(k), decode_component(v))
+    })
+}
+
+fn decode_component(s: &str) -> String {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'+' => out.push(b' '),
+            b'%' if i + 2 < bytes.len() => match hex::decode(&bytes[i + 1..i + 3]) {
+                Ok(b) => {
+                    out.push(b[0]);
+                    i += 2;
+                }
+                Err(_) => out.push(b'%'),
+            },
+            b => out.push(b),
+        }
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+fn encode_component(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}
+
+/// A page as the client asked for it: JSON, or CSV with the next page in a `Link` header
+/// (given with JSON too, for clients that follow links).
+pub fn respond<T: Serialize>(headers: &HeaderMap, uri: &Uri, page: Page<T>) -> Response {
+    let link = page
+        .next_cursor
+        .as_deref()
+        .map(|c| format!("<{}>; rel=\"next\"", next_link(uri, c)))
+        .and_then(|l| HeaderValue::from_str(&l).ok());
+    let mut r = if wants_csv(headers) {
+        (
+            StatusCode::OK,
+            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+            csv_of(&page.items),
+        )
+            .into_response()
+    } else {
+        Json(page).into_response()
+    };
+    if let Some(l) = link {
+        r.headers_mut().insert(header::LINK, l);
+    }
+    r
+}
+
+/// One CSV field (RFC 4180): quoted when it holds a comma, quote or line break.
+pub fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Rows of any serialisable items as CSV: nested objects flattened into dotted column names
+/// (`installation.aircraft_registration`), lists as their JSON text, `null` as empty. The
+/// columns are the fields in the order the first item that has them gives; a field that is
+/// `null` in one row and an object in another appears as the object's columns.
+pub fn csv_of<T: Serialize>(items: &[T]) -> String {
+    let rows: Vec<Vec<(String, String)>> = items
+        .iter()
+        .map(|it| {
+            let mut cells = Vec::new();
+            flatten(
+                "",
+                &serde_json::to_value(it).unwrap_or(Value::Null),
+                &mut cells,
+            );
+            cells
+        })
+        .collect();
+    let mut columns: Vec<String> = Vec::new();
+    for row in &rows {
+        for (k, _) in row {
+            if !columns.contains(k) {
+                columns.push(k.clone());
+            }
+        }
+    }
+    // A field that is `null` in one row and an object in another is its sub-columns.
+    let parents: Vec<String> = columns
+        .iter()
+        .filter(|c| columns.iter().any(|d| d.starts_with(&format!("{c}."))))
+        .cloned()
+        .collect();
+    columns.retain(|c| !parents.contains(c));
+    let mut out = columns
+        .iter()
+        .map(|c| csv_field(c))
+        .collect::<Vec<_>>()
+        .join(",");
+    out.push('\n');
+    for row in rows {
+        let line = columns
+            .iter()
+            .map(|c| {
+                row.iter()
+                    .find(|(k, _)| k == c)
+                    .map(|(_, v)| csv_field(v))
+                    .unwrap_or_default()
+            })
+            .collect::<Vec<_>>()
+            .join(",");
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
+}
+
+fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, String)>) {
+    let name = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match v {
+        Value::Object(m) => {
+            for (k, v) in m {
+                flatten(&name(k), v, out);
+            }
+        }
+        Value::Null => out.push((prefix.to_string(), String::new())),
+        Value::String(s) => out.push((prefix.to_string(), s.clone())),
+        Value::Array(_) | Value::Bool(_) | Value::Number(_) => {
+            out.push((prefix.to_string(), v.to_string()))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn req(limit: Option<i64>, cursor: Option<String>) -> PageQuery {
+        PageQuery { limit, cursor }
+    }
+
+    #[test]
+    fn limit_is_bounded() {
+        assert!(req(Some(0), None).request::<String>("units").is_err());
+        assert!(req(Some(1001), None).request::<String>("units").is_err());
+        assert_eq!(
+            req(None, None).request::<String>("units").unwrap().limit,
+            100
+        );
+    }
+
+    #[test]
+    fn cursor_round_trips_and_is_bound_to_its_route() {
+        let r = req(Some(2), None)
+            .request::<(String, i64)>("flights")
+            .unwrap();
+        let p = r.page(
+            vec![
+                ("a".to_string(), 1),
+                ("b".to_string(), 2),
+                ("c".to_string(), 3),
+            ],
+            |x| x.clone(),
+            |x| x.0,
+        );
+        assert_eq!(p.items, vec!["a", "b"]);
+        let c = p.next_cursor.unwrap();
+        let back = req(None, Some(c.clone()))
+            .request::<(String, i64)>("flights")
+            .unwrap();
+        assert_eq!(back.after, Some(("b".to_string(), 2)));
+        assert!(
+            req(None, Some(c))
+                .request::<(String, i64)>("audit")
+                .is_err()
+        );
+        assert!(
+            req(None, Some("zz".into()))
+                .request::<String>("units")
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn last_page_has_no_cursor() {
+        let r = req(Some(3), None).request::<i64>("audit").unwrap();
+        let p = r.page(vec![1, 2, 3], |x| *x, |x| x);
+        assert!(p.next_cursor.is_none());
+    }
+
+    #[test]
+    fn next_link_keeps_filters_and_replaces_cursor() {
+        let uri: Uri = "/v1/fleet/alerts?kind=over_limit&cursor=ab&limit=5"
+            .parse()
+            .unwrap();
+        assert_eq!(
+            next_link(&uri, "cd"),
+            "/v1/fleet/alerts?kind=over_limit&limit=5&cursor=cd"
+        );
+        let uri: Uri = "/v1/units?aircraft=UR%20X".parse().unwrap();
+        assert_eq!(next_link(&uri, "01"), "/v1/units?aircraft=UR%20X&cursor=01");
+    }
+
+    #[test]
+    fn csv_flattens_nested_fields() {
+        #[derive(Serialize)]
+        struct In {
+            reg: String,
+            pos: i64,
+        }
+        #[derive(Serialize)]
+        struct U {
+            serial: String,
+            installation: Option<In>,
+            tags: Vec<i64>,
+        }
+        let csv = csv_of(&[
+            U {
+                serial: "SN,1".into(),
+                installation: None,
+                tags: vec![1, 2],
+            },
+            U {
+                serial: "SN2".into(),
+                installation: Some(In {
+                    reg: "UR-A".into(),
+                    pos: 1,
+                }),
+                tags: vec![],
+            },
+        ]);
+        assert_eq!(
+            csv,
+            "serial,tags,installation.reg,installation.pos\n\"SN,1\",\"[1,2]\",,\nSN2,[],UR-A,1\n"
+        );
+    }
+}

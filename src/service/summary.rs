@@ -1,0 +1,308 @@
+//! The stored per-unit fleet summary (docs/fleet-state.md): each unit's current biases and σ,
+//! drifts, forecast, active alerts with since-when, published version, pending approvals,
+//! last flight and installation, rewritten whenever one of its inputs changes (a flight, a
+//! reset, a publish, an approval, a revoke, an installation). The fleet page, the fleet
+//! alerts and the fleet trends read these rows, never a history; the silent-unit alert,
+//! the only rule that changes with the clock alone, is evaluated at read from stored times.
+
+use super::fleet::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
+use crate::fleet::alerts::{AlertKind, SILENT_DAYS};
+use crate::store::{
+    AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult, Unit,
+    UnitSummaryRow,
+};
+use std::collections::HashMap;
+use time::OffsetDateTime;
+use time::format_description::well_known::Rfc3339;
+
+/// Everything a unit's summary is computed from (all stored rows, read by [`refresh`]).
+pub struct SummaryInputs<'a> {
+    pub unit: &'a Unit,
+    pub view: &'a UnitView,
+    pub installation: Option<Installation>,
+    pub published: Option<CompensationSet>,
+    pub pending_approvals: i64,
+    /// The alerts stored before, whose since-when carries over while they hold.
+    pub prior: &'a [AlertRow],
+}
+
+fn ms_of(t: &str) -> Option<i64> {
+    OffsetDateTime::parse(t, &Rfc3339)
+        .ok()
+        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+}
+
+fn rfc3339_of_ms(ms: i64) -> String {
+    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000)
+        .ok()
+        .and_then(|t| t.format(&Rfc3339).ok())
+        .unwrap_or_default()
+}
+
+/// The bit of a stored alert kind in `alert_mask`.
+pub fn kind_bit(k: AlertKind) -> i64 {
+    1 << AlertKind::ALL.iter().position(|x| *x == k).unwrap_or(0)
+}
+
+/// A unit's summary row and its active stored alerts (pure; `now` only decides which alerts
+/// are time-based and left to read time).
+pub fn summarize(i: &SummaryInputs, now: OffsetDateTime) -> (UnitSummaryRow, Vec<AlertRow>) {
+    let u = i.unit;
+    let row = i.view.row.as_ref();
+    let last_flight_at = row.and_then(|r| r.last_flight_at.clone());
+    let last_ms = last_flight_at.as_deref().and_then(ms_of).unwrap_or(0);
+    let trend = trend_of(u, i.view, &[], None);
+    let now_h = row.and_then(|r| r.last_flight_hours).unwrap_or(0.0);
+    let mut abs_bias = [None; 5];
+    let mut drift = [None; 5];
+    let mut worst = -1.0_f64;
+    let mut forecast: Option<(f64, Option<String>)> = None;
+    for (k, st) in trend.sensors.iter().enumerate().take(5) {
+        abs_bias[k] = st.current.as_ref().map(|c| c.value.abs());
+        drift[k] = st.drift_per_1000h.as_ref().map(|d| d.value);
+        if let Some(c) = &st.current {
+            worst = worst.max(c.value.abs() / st.limit);
+        }
+        if let Some(h) = st.forecast.crossing_operating_hours {
+            let ahead = h - now_h;
+            if forecast.as_ref().is_none_or(|(best, _)| ahead < *best) {
+                forecast = Some((ahead, st.forecast.crossing_date.clone()));
+            }
+        }
+    }
+    let published_version = i.published.as_ref().map(|p| p.version);
+    let stored: Vec<AlertJson> = alerts_of(u, i.view, published_version, now)
+        .into_iter()
+        .filter(|a| a.kind != AlertKind::SilentUnit.as_str())
+        .collect();
+    let mut mask = 0;
+    let alerts = stored
+        .into_iter()
+        .map(|a| {
+            if let Some(k) = AlertKind::parse(&a.kind) {
+                mask |= kind_bit(k);
+            }
+            let sensor = a.sensor.unwrap_or_default();
+            let (since, since_ms) = i
+                .prior
+                .iter()
+                .find(|p| p.kind == a.kind && p.sensor == sensor)
+                .map(|p| (p.since.clone(), p.since_ms))
+                .unwrap_or_else(|| first_seen(&a.kind, &a.since, i.published.as_ref()));
+            AlertRow {
+                serial: u.serial.clone(),
+                kind: a.kind,
+                sensor,
+                unit_id: u.id,
+                part_number: u.part_number.clone(),
+                sensor_class: u.sensor_class.clone(),
+                aircraft_registration: i
+                    .installation
+                    .as_ref()
+                    .map(|x| x.aircraft_registration.clone()),
+                reason: a.reason,
+                since,
+                since_ms,
+            }
+        })
+        .collect();
+    let sensors: Vec<SensorTrend> = trend.sensors;
+    let summary = UnitSummaryRow {
+        unit_id: u.id,
+        serial: u.serial.clone(),
+        part_number: u.part_number.clone(),
+        sensor_class: u.sensor_class.clone(),
+        aircraft_registration: i
+            .installation
+            .as_ref()
+            .map(|x| x.aircraft_registration.clone()),
+        position: i.installation.as_ref().map(|x| x.position),
+        last_flight_id: row.and_then(|r| r.last_flight_id.clone()),
+        last_flight_at,
+        last_flight_at_ms: last_ms,
+        alert_mask: mask,
+        sort_worst: worst,
+        sort_forecast_h: forecast.as_ref().map_or(NO_FORECAST_H, |f| f.0),
+        forecast_date: forecast.and_then(|f| f.1),
+        published_version,
+        published_at: i.published.as_ref().and_then(|p| p.published_at.clone()),
+        pending_approvals: i.pending_approvals,
+        abs_bias,
+        drift,
+        sensors_json: serde_json::to_string(&sensors).unwrap_or_else(|_| "[]".into()),
+        fleet_revision: row.map_or(0, |r| r.revision),
+    };
+    (summary, alerts)
+}
+
+/// When a newly raised alert began: a stale set when the newer version was published, any
+/// other at the flight that raised it.
+fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) -> (String, i64) {
+    let at = if kind == AlertKind::StaleSet.as_str() {
+        published
+            .and_then(|p| p.published_at.clone())
+            .unwrap_or_else(|| flight_at.to_string())
+    } else {
+        flight_at.to_string()
+    };
+    let ms = ms_of(&at).unwrap_or(0);
+    (at, ms)
+}
+
+/// Recomputes and stores one unit's summary from its stored rows.
+pub async fn refresh(store: &dyn Store, u: &Unit) -> StoreResult<()> {
+    let view = UnitView::of(store.fleet_state(u.id).await?);
+    let prior = store.unit_alerts(Some(u.id)).await?;
+    let pending = store.pending_approvals(Some(u.id)).await?;
+    let inputs = SummaryInputs {
+        unit: u,
+        view: &view,
+        installation: store.current_installation(u.id).await?,
+        published: store.latest_published(u.id).await?,
+        pending_approvals: pending.first().map_or(0, |p| p.1),
+        prior: &prior,
+    };
+    let row = summarize(&inputs, OffsetDateTime::now_utc());
+    store.write_summaries(&[row]).await
+}
+
+/// [`refresh`] after a change that is already committed: a failure is logged, not returned —
+/// the change stands, and the next change of the unit or the next start-up rewrites the row.
+pub async fn refresh_after_change(store: &dyn Store, u: &Unit) {
+    if let Err(e) = refresh(store, u).await {
+        tracing::error!(unit = %u.serial, error = %e, "the unit's fleet summary was not updated");
+    }
+}
+
+/// Units per transaction when every summary is rewritten.
+const REFRESH_BATCH: usize = 500;
+
+/// Start-up: every unit's summary rewritten from bulk reads (a summary is derived, so one
+/// missed by a crash after its change committed, or made by an older version, is made right
+/// here); the number of units.
+pub async fn refresh_all(store: &dyn Store) -> StoreResult<usize> {
+    let units = store.list_units().await?;
+    let mut states: HashMap<i64, _> = store
+        .all_fleet_states()
+        .await?
+        .into_iter()
+        .map(|r| (r.unit_id, r))
+        .collect();
+    let mut installed: HashMap<String, Installation> = store
+        .current_installations()
+        .await?
+        .into_iter()
+        .map(|i| (i.unit_serial.clone(), i))
+        .collect();
+    let mut published: HashMap<String, CompensationSet> = store
+        .all_latest_published()
+        .await?
+        .into_iter()
+        .map(|c| (c.unit_serial.clone(), c))
+        .collect();
+    let pending: HashMap<i64, i64> = store.pending_approvals(None).await?.into_iter().collect();
+    let mut prior: HashMap<i64, Vec<AlertRow>> = HashMap::new();
+    for a in store.unit_alerts(None).await? {
+        prior.entry(a.unit_id).or_default().push(a);
+    }
+    let now = OffsetDateTime::now_utc();
+    for chunk in units.chunks(REFRESH_BATCH) {
+        let rows: Vec<_> = chunk
+            .iter()
+            .map(|u| {
+                let view = UnitView::of(states.remove(&u.id));
+                summarize(
+                    &SummaryInputs {
+                        unit: u,
+                        view: &view,
+                        installation: installed.remove(&u.serial),
+                        published: published.remove(&u.serial),
+                        pending_approvals: pending.get(&u.id).copied().unwrap_or(0),
+                        prior: prior.get(&u.id).map_or(&[], Vec::as_slice),
+                    },
+                    now,
+                )
+            })
+            .collect();
+        store.write_summaries(&rows).await?;
+    }
+    Ok(units.len())
+}
+
+/// The filter a fleet list narrows to, with `now`'s silent-unit cut.
+pub fn filter_at(
+    aircraft: Option<String>,
+    part_number: Option<String>,
+    sensor_class: Option<String>,
+    kinds: Vec<AlertKind>,
+    now: OffsetDateTime,
+) -> FleetFilter {
+    let silent_ms = (SILENT_DAYS * 86_400_000.0) as i64;
+    let now_ms = (now.unix_timestamp_nanos() / 1_000_000) as i64;
+    FleetFilter {
+        aircraft,
+        part_number,
+        sensor_class,
+        kind_mask: kinds
+            .iter()
+            .filter(|k| **k != AlertKind::SilentUnit)
+            .map(|k| kind_bit(*k))
+            .fold(0, |a, b| a | b),
+        kinds: kinds.iter().map(|k| k.as_str().to_string()).collect(),
+        silent_before_ms: now_ms - silent_ms,
+        silent_after_ms: silent_ms,
+    }
+}
+
+/// An alert row as served; a silent unit's reason worded at `now`.
+pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
+    let silent = a.kind == AlertKind::SilentUnit.as_str();
+    let reason = if silent {
+        let last_ms = a.since_ms - (SILENT_DAYS * 86_400_000.0) as i64;
+        let now_ms = (now.unix_timestamp_nanos() / 1_000_000) as i64;
+        let days = (now_ms - last_ms) as f64 / 86_400_000.0;
+        format!("no flight for {days:.0} days (more than {SILENT_DAYS:.0})")
+    } else {
+        a.reason
+    };
+    AlertJson {
+        unit_serial: a.serial,
+        sensor: (!a.sensor.is_empty()).then_some(a.sensor),
+        kind: a.kind,
+        reason,
+        since: if silent {
+            rfc3339_of_ms(a.since_ms)
+        } else {
+            a.since
+        },
+    }
+}
+
+/// The sensors of a summary row as stored (an unreadable row reads as none, never a 500).
+pub fn sensors_of(row: &UnitSummaryRow) -> Vec<SensorTrend> {
+    serde_json::from_str(&row.sensors_json).unwrap_or_else(|e| {
+        tracing::error!(unit = %row.serial, error = %e, "stored fleet summary unreadable");
+        Vec::new()
+    })
+}
+
+/// A silent unit's alert row, as the alert list makes it at read.
+pub fn silent_alert(row: &UnitSummaryRow, f: &FleetFilter) -> AlertRow {
+    AlertRow {
+        serial: row.serial.clone(),
+        kind: AlertKind::SilentUnit.as_str().into(),
+        sensor: String::new(),
+        unit_id: row.unit_id,
+        part_number: row.part_number.clone(),
+        sensor_class: row.sensor_class.clone(),
+        aircraft_registration: row.aircraft_registration.clone(),
+        reason: String::new(),
+        since: row.last_flight_at.clone().unwrap_or_default(),
+        since_ms: row.last_flight_at_ms + f.silent_after_ms,
+    }
+}
+
+/// Whether the unit is silent at the filter's `now`.
+pub fn is_silent(row: &UnitSummaryRow, f: &FleetFilter) -> bool {
+    row.last_flight_at_ms > 0 && row.last_flight_at_ms < f.silent_before_ms
+}
