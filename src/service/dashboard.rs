@@ -138,22 +138,10 @@ fn filter_query(f: &FleetQuery) -> String {
         ("sort", &f.sort),
     ] {
         if let Some(v) = v.as_ref().filter(|v| !v.is_empty()) {
-            let _ = write!(q, "{k}={}&", url_component(v));
+            let _ = write!(q, "{k}={}&", super::page::encode_component(v));
         }
     }
     q
-}
-
-fn url_component(s: &str) -> String {
-    s.bytes()
-        .map(|b| {
-            if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
-                (b as char).to_string()
-            } else {
-                format!("%{b:02X}")
-            }
-        })
-        .collect()
 }
 
 /// The filter form: aircraft, part number, class, alert kind, order.
@@ -221,9 +209,9 @@ pub async fn fleet_page(
         .summaries_page(&filter, sort, req.after.clone(), req.fetch())
         .await?;
     let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r);
-    let ids: Vec<i64> = units.items.iter().map(|r| r.unit_id).collect();
+    let serials: Vec<&str> = units.items.iter().map(|r| r.serial.as_str()).collect();
     let mut badges: std::collections::HashMap<i64, Vec<AlertJson>> = Default::default();
-    for a in s.store.alerts_of_units(&ids).await? {
+    for a in s.store.alerts_of_units(&serials).await? {
         badges
             .entry(a.unit_id)
             .or_default()

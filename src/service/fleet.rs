@@ -188,25 +188,6 @@ pub async fn unit_view(s: &Shared, u: &Unit) -> Result<UnitView, ApiError> {
     Ok(UnitView::of(s.store.fleet_state(u.id).await?))
 }
 
-/// Every unit with its stored fleet state (two reads, whatever the fleet's history).
-pub async fn fleet_views(s: &Shared) -> Result<Vec<(Unit, UnitView)>, ApiError> {
-    let units = s.store.list_units().await?;
-    let mut states: std::collections::HashMap<i64, UnitFleetRow> = s
-        .store
-        .all_fleet_states()
-        .await?
-        .into_iter()
-        .map(|r| (r.unit_id, r))
-        .collect();
-    Ok(units
-        .into_iter()
-        .map(|u| {
-            let v = UnitView::of(states.remove(&u.id));
-            (u, v)
-        })
-        .collect())
-}
-
 /// A sensor's history thinned to `max_points` for a plot (every suspect flight and every
 /// bucket's extremes kept).
 fn thin(history: Vec<TrendPoint>, max_points: Option<usize>) -> Vec<TrendPoint> {
@@ -537,11 +518,7 @@ fn json_or_csv<T: Serialize>(
     v: T,
     csv: impl FnOnce(&T) -> String,
 ) -> Response {
-    let wants_csv = headers
-        .get(header::ACCEPT)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.contains("text/csv"));
-    if wants_csv {
+    if page::wants_csv(headers) {
         return (
             StatusCode::OK,
             [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
@@ -730,18 +707,6 @@ pub fn alerts_of(
         .collect()
 }
 
-/// The latest published version of every unit (one read).
-pub async fn published_versions(
-    s: &Shared,
-) -> Result<std::collections::HashMap<String, i64>, ApiError> {
-    Ok(s.store
-        .all_latest_published()
-        .await?
-        .into_iter()
-        .map(|c| (c.unit_serial, c.version))
-        .collect())
-}
-
 /// What the fleet lists (alerts, the fleet page) are narrowed to and how they are ordered.
 #[derive(Debug, Default, Deserialize, IntoParams)]
 pub struct FleetQuery {
@@ -893,7 +858,7 @@ fn dist(v: Vec<f64>) -> Distribution {
 }
 
 /// Distributions by part number and class, with outliers (robust z of the drift > 3), from
-/// one aggregate read of the stored summaries.
+/// one aggregate read of the stored summaries — recomputed only when a summary changed since.
 #[utoipa::path(get, path = "/v1/fleet/trends", tag = "fleet",
     responses((status = 200, description = "JSON, or CSV by `Accept: text/csv`", content((Vec<GroupTrend> = "application/json"), (String = "text/csv")))))]
 pub async fn fleet_trends(
@@ -901,10 +866,34 @@ pub async fn fleet_trends(
     _c: Caller,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
-    let figures = s.store.summary_figures().await?;
+    // The generation is read before the figures: a summary written in between makes the
+    // cached entry look older than it is (one extra recompute), never newer.
+    let generation = s.store.summary_generation().await?;
+    let cached = s.fleet_trends.lock().ok().and_then(|c| {
+        c.as_ref()
+            .filter(|c| c.0 == generation)
+            .map(|c| c.1.clone())
+    });
+    let groups = match cached {
+        Some(g) => g,
+        None => {
+            let g = std::sync::Arc::new(group_trends(&s.store.summary_figures().await?));
+            if let Ok(mut c) = s.fleet_trends.lock() {
+                *c = Some((generation, g.clone()));
+            }
+            g
+        }
+    };
+    Ok(json_or_csv(&headers, groups.as_ref().clone(), |v| {
+        fleet_trends_csv(v)
+    }))
+}
+
+/// The distributions of every (part number, class) group and sensor.
+fn group_trends(figures: &[SummaryFigures]) -> Vec<GroupTrend> {
     let mut groups: std::collections::BTreeMap<(&str, &str), Vec<&SummaryFigures>> =
         Default::default();
-    for f in &figures {
+    for f in figures {
         groups
             .entry((&f.part_number, &f.sensor_class))
             .or_default()
@@ -937,7 +926,7 @@ pub async fn fleet_trends(
             });
         }
     }
-    Ok(json_or_csv(&headers, out, |v| fleet_trends_csv(v)))
+    out
 }
 
 /// The fleet filter's gate on a new estimate, before it is stored: the flight's place on its

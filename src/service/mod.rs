@@ -457,6 +457,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         workers_running: AtomicUsize::new(0),
         rate: limits::RateLimiter::new(config_rate.0, config_rate.1),
         slots: Arc::new(tokio::sync::Semaphore::new(config_rate.2)),
+        fleet_trends: std::sync::Mutex::new(None),
     });
     let (tx, rx) = watch::channel(false);
     let workers = worker::spawn(&state, workers_n, rx.clone());

@@ -127,7 +127,8 @@ impl<K: Serialize> PageRequest<K> {
     }
 }
 
-fn wants_csv(headers: &HeaderMap) -> bool {
+/// Whether the request's `Accept` asks for CSV.
+pub fn wants_csv(headers: &HeaderMap) -> bool {
     headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
@@ -181,7 +182,8 @@ fn decode_component(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-fn encode_component(s: &str) -> String {
+/// A URL query component, percent-encoded (RFC 3986 unreserved characters kept).
+pub fn encode_component(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for b in s.bytes() {
         if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {

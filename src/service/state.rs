@@ -25,6 +25,8 @@ pub struct AppState {
     pub rate: super::limits::RateLimiter,
     /// Request slots (the concurrency limit).
     pub slots: Arc<tokio::sync::Semaphore>,
+    /// The fleet distributions with the summary generation they were computed from.
+    pub fleet_trends: std::sync::Mutex<Option<(i64, Arc<Vec<super::fleet::GroupTrend>>)>>,
 }
 
 pub type Shared = Arc<AppState>;

@@ -152,7 +152,7 @@ fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) 
 /// Recomputes and stores one unit's summary from its stored rows.
 pub async fn refresh(store: &dyn Store, u: &Unit) -> StoreResult<()> {
     let view = UnitView::of(store.fleet_state(u.id).await?);
-    let prior = store.unit_alerts(Some(u.id)).await?;
+    let prior = store.unit_alerts(Some(&u.serial)).await?;
     let pending = store.pending_approvals(Some(u.id)).await?;
     let inputs = SummaryInputs {
         unit: u,

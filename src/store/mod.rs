@@ -518,9 +518,9 @@ pub trait Store: Send + Sync + 'static {
     /// Replaces units' summaries and their active alerts, in one transaction.
     async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
     /// A unit's stored active alerts (to keep each one's since-when); every unit's with `None`.
-    async fn unit_alerts(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>>;
-    /// The stored alerts of these units (a fleet page's badges).
-    async fn alerts_of_units(&self, unit_ids: &[i64]) -> StoreResult<Vec<AlertRow>>;
+    async fn unit_alerts(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>>;
+    /// The stored alerts of these units (a fleet page's badges; key lookups).
+    async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>>;
     /// A page of unit summaries in `sort` order after `after`, narrowed by `filter`.
     async fn summaries_page(
         &self,
@@ -541,6 +541,8 @@ pub trait Store: Send + Sync + 'static {
     async fn alert_counts(&self, filter: &FleetFilter) -> StoreResult<Vec<(String, i64)>>;
     /// Every unit's summary figures (the fleet distributions' one read).
     async fn summary_figures(&self) -> StoreResult<Vec<SummaryFigures>>;
+    /// A number that changes with every summary write (what a derived read is valid for).
+    async fn summary_generation(&self) -> StoreResult<i64>;
     /// Versions proposed and waiting for a second person's approval: `(unit_id, count)` of
     /// one unit, or of every unit that has some with `None`.
     async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>>;

@@ -940,16 +940,16 @@ impl Store for SqliteStore {
         self.write_summary_rows(rows).await
     }
 
-    async fn unit_alerts(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>> {
-        self.unit_alert_rows(unit_id).await
+    async fn unit_alerts(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>> {
+        self.unit_alert_rows(serial).await
     }
 
-    async fn alerts_of_units(&self, unit_ids: &[i64]) -> StoreResult<Vec<AlertRow>> {
-        let ids = serde_json::to_string(unit_ids).unwrap_or_else(|_| "[]".into());
+    async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>> {
+        let ids = serde_json::to_string(serials).unwrap_or_else(|_| "[]".into());
         let rows = sqlx::query(concat!(
             "SELECT ",
             alert_columns!(),
-            " FROM unit_alerts WHERE unit_id IN (SELECT value FROM json_each(?)) ORDER BY serial, kind, sensor"
+            " FROM unit_alerts WHERE serial IN (SELECT value FROM json_each(?)) ORDER BY serial, kind, sensor"
         ))
         .bind(ids)
         .fetch_all(&self.pool)
@@ -985,15 +985,29 @@ impl Store for SqliteStore {
         self.summary_figure_rows().await
     }
 
-    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
-        Ok(sqlx::query_as(
-            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE (?1 IS NULL OR unit_id = ?1) \
-             AND status = 'proposed' AND approval_requested_at IS NOT NULL AND approved_by IS NULL \
-             GROUP BY unit_id",
+    async fn summary_generation(&self) -> StoreResult<i64> {
+        Ok(
+            sqlx::query_scalar("SELECT n FROM summary_generation WHERE id = 1")
+                .fetch_one(&self.pool)
+                .await?,
         )
-        .bind(unit_id)
-        .fetch_all(&self.pool)
-        .await?)
+    }
+
+    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
+        // Two statements, not `?1 IS NULL OR …`: one unit's count must use the (unit, version)
+        // index, not scan every set.
+        let q = match unit_id {
+            Some(id) => sqlx::query_as(
+                "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE unit_id = ? AND status = 'proposed' \
+                 AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+            )
+            .bind(id),
+            None => sqlx::query_as(
+                "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE status = 'proposed' \
+                 AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+            ),
+        };
+        Ok(q.fetch_all(&self.pool).await?)
     }
 
     async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {
@@ -1922,8 +1936,8 @@ async fn write_one_summary(
         .bind(now_rfc3339())
         .execute(&mut *tx)
         .await?;
-    sqlx::query("DELETE FROM unit_alerts WHERE unit_id = ?")
-        .bind(row.unit_id)
+    sqlx::query("DELETE FROM unit_alerts WHERE serial = ?")
+        .bind(&row.serial)
         .execute(&mut *tx)
         .await?;
     for a in alerts {
@@ -1957,19 +1971,28 @@ impl SqliteStore {
         for (row, alerts) in rows {
             write_one_summary(&mut tx, row, alerts).await?;
         }
+        sqlx::query("UPDATE summary_generation SET n = n + 1 WHERE id = 1")
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok(())
     }
 
-    pub(crate) async fn unit_alert_rows(&self, unit_id: Option<i64>) -> StoreResult<Vec<AlertRow>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            alert_columns!(),
-            " FROM unit_alerts WHERE ?1 IS NULL OR unit_id = ?1 ORDER BY serial, kind, sensor"
-        ))
-        .bind(unit_id)
-        .fetch_all(&self.pool)
-        .await?;
+    pub(crate) async fn unit_alert_rows(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>> {
+        let q = match serial {
+            Some(serial) => sqlx::query(concat!(
+                "SELECT ",
+                alert_columns!(),
+                " FROM unit_alerts WHERE serial = ? ORDER BY serial, kind, sensor"
+            ))
+            .bind(serial),
+            None => sqlx::query(concat!(
+                "SELECT ",
+                alert_columns!(),
+                " FROM unit_alerts ORDER BY serial, kind, sensor"
+            )),
+        };
+        let rows = q.fetch_all(&self.pool).await?;
         rows.iter().map(alert_row).collect()
     }
 
@@ -2019,40 +2042,67 @@ impl SqliteStore {
         after: Option<AlertKey>,
         limit: i64,
     ) -> StoreResult<Vec<AlertRow>> {
-        let (keyset, order) = match sort {
+        // Two keyset reads, each in its own index order and each at most a page, merged here:
+        // a union sorted by SQLite would sort every matching alert of the fleet for one page.
+        let (stored_keyset, stored_order, silent_keyset, silent_order) = match sort {
             AlertSort::Unit => (
-                "(serial, kind, sensor) > (?9, ?10, ?11)",
-                "serial, kind, sensor",
+                "(t.serial, t.kind, t.sensor) > (?9, ?10, ?11)",
+                "t.serial, t.kind, t.sensor",
+                "(t.serial, 'silent_unit', '') > (?9, ?10, ?11)",
+                "t.serial",
             ),
             AlertSort::Since => (
-                "(since_ms, serial, kind, sensor) > (?8, ?9, ?10, ?11)",
-                "since_ms, serial, kind, sensor",
+                "(t.since_ms, t.serial, t.kind, t.sensor) > (?8, ?9, ?10, ?11)",
+                "t.since_ms, t.serial, t.kind, t.sensor",
+                "(t.last_flight_at_ms + ?12, t.serial, 'silent_unit', '') > (?8, ?9, ?10, ?11)",
+                "t.last_flight_at_ms, t.serial",
             ),
         };
-        let sql = format!(
-            "SELECT {cols} FROM ( \
-               SELECT {cols} FROM unit_alerts t WHERE {FILTER_SQL} AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) \
-               UNION ALL \
-               SELECT t.serial, 'silent_unit' AS kind, '' AS sensor, t.unit_id, t.part_number, t.sensor_class, t.aircraft_registration, \
-                      '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?12 AS since_ms \
-               FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} \
-             ) WHERE (?9 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?13",
-            cols = alert_columns!()
+        let stored = format!(
+            "SELECT {} FROM unit_alerts t WHERE {FILTER_SQL} AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) \
+             AND (?9 IS NULL OR {stored_keyset}) ORDER BY {stored_order} LIMIT ?13",
+            alert_columns!()
+        );
+        let silent = format!(
+            "SELECT t.serial, 'silent_unit' AS kind, '' AS sensor, t.unit_id, t.part_number, t.sensor_class, \
+                    t.aircraft_registration, '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?12 AS since_ms \
+             FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} AND (?9 IS NULL OR {silent_keyset}) \
+             ORDER BY {silent_order} LIMIT ?13"
         );
         let (since_ms, serial, kind, sensor) = match after {
             Some((a, b, c, d)) => (Some(a), Some(b), Some(c), Some(d)),
             None => (None, None, None, None),
         };
-        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
-            .bind(since_ms)
-            .bind(serial)
-            .bind(kind)
-            .bind(sensor)
-            .bind(f.silent_after_ms)
-            .bind(limit)
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter().map(alert_row).collect()
+        let mut out = Vec::new();
+        for (sql, wanted) in [(stored, true), (silent, wants_silent(f))] {
+            if !wanted {
+                continue;
+            }
+            let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+                .bind(since_ms)
+                .bind(serial.as_deref())
+                .bind(kind.as_deref())
+                .bind(sensor.as_deref())
+                .bind(f.silent_after_ms)
+                .bind(limit)
+                .fetch_all(&self.pool)
+                .await?;
+            for r in &rows {
+                out.push(alert_row(r)?);
+            }
+        }
+        let key = |a: &AlertRow| match sort {
+            AlertSort::Unit => (0, a.serial.clone(), a.kind.clone(), a.sensor.clone()),
+            AlertSort::Since => (
+                a.since_ms,
+                a.serial.clone(),
+                a.kind.clone(),
+                a.sensor.clone(),
+            ),
+        };
+        out.sort_by_key(key);
+        out.truncate(limit.max(0) as usize);
+        Ok(out)
     }
 
     pub(crate) async fn alert_count_rows(
