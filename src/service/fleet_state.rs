@@ -35,7 +35,8 @@ pub enum FleetStateError {
     Input(String),
 }
 
-fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
+/// An RFC 3339 time as Unix milliseconds (the ledger's and the summary's time key).
+pub(super) fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
     OffsetDateTime::parse(rfc3339, &Rfc3339)
         .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
         .map_err(|e| FleetStateError::Input(format!("time `{rfc3339}` unreadable: {e}")))

@@ -27,9 +27,11 @@ pub struct SummaryInputs<'a> {
 }
 
 fn ms_of(t: &str) -> Option<i64> {
-    OffsetDateTime::parse(t, &Rfc3339)
-        .ok()
-        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+    super::fleet_state::ms_of(t).ok()
+}
+
+fn unix_ms(t: OffsetDateTime) -> i64 {
+    (t.unix_timestamp_nanos() / 1_000_000) as i64
 }
 
 fn rfc3339_of_ms(ms: i64) -> String {
@@ -238,7 +240,7 @@ pub fn filter_at(
     now: OffsetDateTime,
 ) -> FleetFilter {
     let silent_ms = (SILENT_DAYS * 86_400_000.0) as i64;
-    let now_ms = (now.unix_timestamp_nanos() / 1_000_000) as i64;
+    let now_ms = unix_ms(now);
     FleetFilter {
         aircraft,
         part_number,
@@ -259,7 +261,7 @@ pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
     let silent = a.kind == AlertKind::SilentUnit.as_str();
     let reason = if silent {
         let last_ms = a.since_ms - (SILENT_DAYS * 86_400_000.0) as i64;
-        let now_ms = (now.unix_timestamp_nanos() / 1_000_000) as i64;
+        let now_ms = unix_ms(now);
         let days = (now_ms - last_ms) as f64 / 86_400_000.0;
         format!("no flight for {days:.0} days (more than {SILENT_DAYS:.0})")
     } else {
