@@ -210,7 +210,9 @@ struct BuiltFleet {
 }
 
 /// One real estimate of a noisy 1 h flight: the shape every synthetic estimate copies.
-fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
+/// One estimate of a simulated 1-h hop with navigation-grade noise, and its ground track:
+/// the template of the synthetic fleet (and of the stored-ledger tests).
+pub fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
     let cfg = SimConfig {
         profile: ProfileParams::hop_1h(),
         sensors: SensorErrors {
@@ -264,7 +266,8 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
     let cov = template
         .covariance_si
         .context("the template estimate has a covariance")?;
-    let cov = nalgebra::SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
+    let cov =
+        crate::fleet::filter::symmetric(&nalgebra::SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]));
     let chol = cov
         .cholesky()
         .context("the template covariance is positive definite")?
@@ -363,23 +366,6 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                 earth_model: "wgs84".into(),
             };
             let record = NewEstimate {
-                variant: e.variant.clone(),
-                gyro_rad_s: [z[0], z[1], z[2]],
-                accel_x_m_s2: z[3],
-                accel_z_m_s2: z[4],
-                final_position_error_m: [
-                    e.final_position_error_m.north,
-                    e.final_position_error_m.east,
-                ],
-                corrected_final_deg: [
-                    e.corrected_final_position_deg.lat,
-                    e.corrected_final_position_deg.lon,
-                ],
-                condition_number: e.condition_number,
-                iterations: e.iterations as i64,
-                initial_rest_s: e.rest_windows_s.initial[1] - e.rest_windows_s.initial[0],
-                final_rest_s: e.rest_windows_s.last[1] - e.rest_windows_s.last[0],
-                verdict: e.quality.verdict.clone(),
                 estimate: e.clone(),
                 ground_track_deg: track.clone(),
             };
@@ -503,17 +489,6 @@ async fn time_fleet_update(
                     earth_model: "wgs84".into(),
                 },
                 NewEstimate {
-                    variant: "iterated".into(),
-                    gyro_rad_s: [0.0; 3],
-                    accel_x_m_s2: 0.0,
-                    accel_z_m_s2: 0.0,
-                    final_position_error_m: [0.0; 2],
-                    corrected_final_deg: [0.0; 2],
-                    condition_number: 1.0,
-                    iterations: 1,
-                    initial_rest_s: 0.0,
-                    final_rest_s: 0.0,
-                    verdict: "accepted".into(),
                     estimate: fleet.template.clone(),
                     ground_track_deg: Vec::new(),
                 },
@@ -526,9 +501,9 @@ async fn time_fleet_update(
                 duration_h: 1.5,
                 meter_h: None,
                 z: fleet.template.epsilon_si(),
-                cov: nalgebra::SMatrix::<f64, 5, 5>::from_fn(|i, j| {
-                    fleet.template.covariance_si.map_or(0.0, |c| c[i][j])
-                }),
+                cov: crate::fleet::filter::symmetric(&nalgebra::SMatrix::<f64, 5, 5>::from_fn(
+                    |i, j| fleet.template.covariance_si.map_or(0.0, |c| c[i][j]),
+                )),
                 core_suspect: false,
             },
         };

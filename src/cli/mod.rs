@@ -6,6 +6,7 @@ mod args;
 mod bare;
 mod bench;
 mod bench_scale;
+pub use bench_scale::template_estimate;
 mod calibrate;
 mod demo;
 mod experiment;

@@ -8,6 +8,13 @@ use nalgebra::{SMatrix, SVector};
 
 pub type Vector5 = SVector<f64, 5>;
 pub type Matrix5 = SMatrix<f64, 5, 5>;
+
+/// A covariance made exactly symmetric: the stored input keeps the upper triangle only, so
+/// every path into the filter (live, replayed, rebuilt) must see the same symmetric matrix to
+/// compute the same state bit for bit.
+pub fn symmetric(c: &Matrix5) -> Matrix5 {
+    (c + c.transpose()) * 0.5
+}
 pub type Vector10 = SVector<f64, 10>;
 pub type Matrix10 = SMatrix<f64, 10, 10>;
 

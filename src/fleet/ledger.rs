@@ -14,6 +14,17 @@ use super::filter::{FilterModel, Input, Matrix5, Matrix10, UnitState, Vector5, V
 /// exact over them; older entries keep the values of their last smoothing.
 pub const SMOOTH_WINDOW: usize = 64;
 
+/// A ledger stores the whole filter state on every `CHECKPOINT_EVERY`-th entry only; the
+/// states between are replayed from the checkpoint before them by [`step`], the very
+/// computation that made them, so they are bit for bit the same (tested).
+pub const CHECKPOINT_EVERY: usize = 16;
+
+/// Whether an entry `since_checkpoint` entries after the last checkpoint (1 = the next one)
+/// is stored as a checkpoint.
+pub fn is_checkpoint(since_checkpoint: usize) -> bool {
+    since_checkpoint >= CHECKPOINT_EVERY
+}
+
 /// What an entry is.
 // Nearly every entry is a flight; boxing its covariance would only add an indirection.
 #[allow(clippy::large_enum_variant)]
@@ -159,30 +170,38 @@ pub fn place(
             } => *m,
             _ => end,
         };
-        match e.input() {
-            Some(input) => {
-                let (next, step) = state.advance(model, &input);
-                state = next;
-                e.outcome = Outcome {
-                    nis: step.nis,
-                    suspect: step.suspect,
-                    step_change: step.step_change,
-                };
-            }
-            None => {
-                // Marked suspect by the core: on the ledger, not in the filter.
-                e.outcome = Outcome {
-                    nis: None,
-                    suspect: true,
-                    step_change: false,
-                };
-            }
-        }
+        (state, e.outcome) = step(model, &state, &e);
         e.state = state;
         end = e.end_hours();
         out.push(e);
     }
     out
+}
+
+/// The filter state after `e` (at its hours) from the state `before` it, and what the filter
+/// made of it: the one step by which [`place`] computes every state, and by which a state
+/// stored only on a checkpoint is replayed.
+pub fn step(model: &FilterModel, before: &UnitState, e: &Entry) -> (UnitState, Outcome) {
+    match e.input() {
+        Some(input) => {
+            let (next, step) = before.advance(model, &input);
+            let outcome = Outcome {
+                nis: step.nis,
+                suspect: step.suspect,
+                step_change: step.step_change,
+            };
+            (next, outcome)
+        }
+        // Marked suspect by the core: on the ledger, not in the filter.
+        None => (
+            *before,
+            Outcome {
+                nis: None,
+                suspect: true,
+                step_change: false,
+            },
+        ),
+    }
 }
 
 /// The filtered biases and σ of a state (a ledger's newest entry is its own smoothing).

@@ -1,7 +1,7 @@
 //! The stored form of the fleet domain's values (issue 11): a unit's [`UnitState`] and a
 //! flight's filter [`Input`] as compact, versioned little-endian bytes — never the API's JSON
 //! shape, so that changing the API never makes a stored row unreadable, and small enough for
-//! 10 M flights (an input is 170 bytes, a state 571).
+//! 10 M flights (an input is 170 bytes, a state 571, stored on checkpoints only).
 //!
 //! Symmetric matrices keep their upper triangle only. Decoding checks the version, the length
 //! and that every number is finite, and says which.
@@ -226,8 +226,8 @@ pub fn decode_input(bytes: &[u8]) -> Result<Input, StoredError> {
     }
 }
 
-/// A ledger entry's smoothed biases and σ as stored.
-pub fn encode_smoothed(s: &Smoothed) -> Vec<u8> {
+/// A ledger entry's filtered or smoothed biases and σ as stored.
+pub fn encode_biases(s: &Smoothed) -> Vec<u8> {
     let mut w = Writer(Vec::with_capacity(SMOOTHED_LEN));
     w.u8(SMOOTHED_VERSION);
     for v in s.value.iter().chain(s.sigma.iter()) {
@@ -236,9 +236,9 @@ pub fn encode_smoothed(s: &Smoothed) -> Vec<u8> {
     w.0
 }
 
-/// Reads what [`encode_smoothed`] wrote.
-pub fn decode_smoothed(bytes: &[u8]) -> Result<Smoothed, StoredError> {
-    let mut r = reader(bytes, "smoothed biases", SMOOTHED_VERSION, SMOOTHED_LEN)?;
+/// Reads what [`encode_biases`] wrote.
+pub fn decode_biases(bytes: &[u8]) -> Result<Smoothed, StoredError> {
+    let mut r = reader(bytes, "biases and σ", SMOOTHED_VERSION, SMOOTHED_LEN)?;
     let mut out = [0.0; 10];
     for v in out.iter_mut() {
         *v = r.f64()?;

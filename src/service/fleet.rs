@@ -16,12 +16,13 @@ use crate::fleet::alerts::{self, AlertKind, SensorStatus, UnitFacts};
 use crate::fleet::calendar;
 use crate::fleet::distribution::{self, outliers};
 use crate::fleet::filter::{self, FilterModel, Forecast, UnitState};
-use crate::fleet::ledger::{Entry, Source};
+use crate::fleet::ledger::{Entry, Outcome, Smoothed, Source};
 use crate::fleet::stored;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::sensors::SensorClass;
 use crate::store::{
-    AlertKey, AlertSort, FleetFilter, NewCompensation, SummaryFigures, Unit, UnitFleetRow,
+    AlertKey, AlertSort, FleetFilter, LedgerRow, NewCompensation, SummaryFigures, Unit,
+    UnitFleetRow,
 };
 use crate::wire::EstimateJson;
 use axum::Json;
@@ -381,20 +382,20 @@ pub fn trend_of(
                 Some(TrendPoint {
                     flight_id: id.clone(),
                     started_at: e.started_at.clone().unwrap_or_default(),
-                    operating_hours: e.entry.hours,
+                    operating_hours: e.hours,
                     estimate: ValueSigma {
                         value: z[i] / scale,
                         sigma: cov[(i, i)].max(0.0).sqrt() / scale,
                     },
                     filtered: ValueSigma {
-                        value: e.entry.state.x[i] / scale,
-                        sigma: e.entry.state.p[(i, i)].max(0.0).sqrt() / scale,
+                        value: e.filtered.value[i] / scale,
+                        sigma: e.filtered.sigma[i] / scale,
                     },
                     smoothed: ValueSigma {
-                        value: e.entry.smoothed.value[i] / scale,
-                        sigma: e.entry.smoothed.sigma[i] / scale,
+                        value: e.smoothed.value[i] / scale,
+                        sigma: e.smoothed.sigma[i] / scale,
                     },
-                    suspect: e.entry.outcome.suspect,
+                    suspect: e.outcome.suspect,
                 })
             })
             .collect();
@@ -413,7 +414,7 @@ pub fn trend_of(
     }
     let suspects = ledger
         .iter()
-        .filter(|e| e.entry.is_flight() && e.entry.outcome.suspect)
+        .filter(|e| e.is_flight() && e.outcome.suspect)
         .count();
     TrendJson {
         unit_serial: u.serial.clone(),
@@ -432,16 +433,36 @@ pub fn trend_of(
     }
 }
 
-/// A ledger entry with its flight's take-off time, as the trend shows it.
+/// A ledger entry as the trend shows it: read from its row alone, no state replayed.
 pub struct LedgerEntry {
-    pub entry: Entry,
+    pub source: Source,
+    /// Operating hours at the entry.
+    pub hours: f64,
+    pub outcome: Outcome,
+    pub filtered: Smoothed,
+    pub smoothed: Smoothed,
+    /// The flight's take-off time (RFC 3339).
     pub started_at: Option<String>,
 }
 
-impl std::ops::Deref for LedgerEntry {
-    type Target = Entry;
-    fn deref(&self) -> &Entry {
-        &self.entry
+impl LedgerEntry {
+    fn of_row(r: &LedgerRow) -> Result<Self, fleet_state::FleetStateError> {
+        Ok(Self {
+            source: fleet_state::source_of_row(r)?,
+            hours: r.hours,
+            outcome: Outcome {
+                nis: r.nis,
+                suspect: r.suspect,
+                step_change: r.step_change,
+            },
+            filtered: fleet_state::filtered_of_row(r)?,
+            smoothed: stored::decode_biases(&r.smoothed)?,
+            started_at: r.started_at.clone(),
+        })
+    }
+
+    pub fn is_flight(&self) -> bool {
+        matches!(self.source, Source::Flight { .. })
     }
 }
 
@@ -454,17 +475,14 @@ pub async fn unit_ledger(
     let rows = s.store.ledger(u.id, range.from_ms, range.to_ms).await?;
     Ok(rows
         .iter()
-        .filter_map(|r| match fleet_state::entry_of_row(r) {
-            Ok(entry) => Some(LedgerEntry {
-                entry,
-                started_at: r.started_at.clone(),
-            }),
+        .filter_map(|r| match LedgerEntry::of_row(r) {
+            Ok(entry) => Some(entry),
             Err(e) => {
                 tracing::error!(unit = %u.serial, entry = %r.source, error = %e, "ledger entry unreadable");
                 None
             }
         })
-        .filter(|e: &LedgerEntry| range.holds_hours(e.entry.hours))
+        .filter(|e| range.holds_hours(e.hours))
         .collect())
 }
 

@@ -4,8 +4,8 @@
 //! stores the result; the numbers are the pure domain's.
 
 use crate::fleet::calendar::{self, FlightTime};
-use crate::fleet::filter::{Input, Matrix5, UnitState};
-use crate::fleet::ledger::{self, Entry, NewEntry, Outcome, SMOOTH_WINDOW, Source};
+use crate::fleet::filter::{FilterModel, Input, Matrix5, UnitState, symmetric};
+use crate::fleet::ledger::{self, Entry, NewEntry, Outcome, SMOOTH_WINDOW, Smoothed, Source};
 use crate::fleet::stored::{self, StoredError};
 use crate::store::{
     FleetWrite, LedgerRow, ResetEvent, SmoothedUpdate, Store, StoreError, Unit, UnitFleetRow,
@@ -50,42 +50,78 @@ fn rfc3339_of(ms: i64) -> Option<String> {
     time_of(ms)?.format(&Rfc3339).ok()
 }
 
-/// A stored ledger row as the pure domain's entry.
-pub fn entry_of_row(r: &LedgerRow) -> Result<Entry, FleetStateError> {
-    let input = stored::decode_input(&r.input)?;
-    let source = match (&r.flight_id, r.reset_id, input) {
-        (Some(id), None, Input::Flight { z, cov, .. }) => Source::Flight {
+/// What a stored ledger row is: a flight with its filter input, or a reset.
+pub fn source_of_row(r: &LedgerRow) -> Result<Source, FleetStateError> {
+    match (&r.flight_id, r.reset_id, stored::decode_input(&r.input)?) {
+        (Some(id), None, Input::Flight { z, cov, .. }) => Ok(Source::Flight {
             id: id.clone(),
             duration_h: r.duration_h,
             meter_h: r.meter_h,
             z,
             cov,
             core_suspect: r.core_suspect,
-        },
-        (None, Some(id), Input::Reset { .. }) => Source::Reset { id },
-        _ => {
-            return Err(FleetStateError::Input(format!(
-                "ledger entry {} names neither a flight with an estimate nor a reset",
-                r.source
-            )));
-        }
-    };
-    Ok(Entry {
-        at_ms: r.at_ms,
-        source,
-        hours: r.hours,
-        outcome: Outcome {
-            nis: r.nis,
-            suspect: r.suspect,
-            step_change: r.step_change,
-        },
-        state: stored::decode_state(&r.state)?,
-        smoothed: stored::decode_smoothed(&r.smoothed)?,
-    })
+        }),
+        (None, Some(id), Input::Reset { .. }) => Ok(Source::Reset { id }),
+        _ => Err(FleetStateError::Input(format!(
+            "ledger entry {} names neither a flight with an estimate nor a reset",
+            r.source
+        ))),
+    }
 }
 
-/// The pure domain's entry as a ledger row.
-pub fn row_of_entry(e: &Entry) -> LedgerRow {
+/// Stored ledger rows (consecutive, ascending) as the pure domain's entries. A row stored
+/// without its state (between checkpoints) gets the state of the entry before it advanced
+/// by its own input — `seed` before the first row — by the step that made it.
+pub fn entries_of_rows(
+    model: &FilterModel,
+    seed: Option<&UnitState>,
+    rows: &[LedgerRow],
+) -> Result<Vec<Entry>, FleetStateError> {
+    let mut out: Vec<Entry> = Vec::with_capacity(rows.len());
+    for r in rows {
+        let before = out.last().map(|e| &e.state).or(seed);
+        let mut e = Entry {
+            at_ms: r.at_ms,
+            source: source_of_row(r)?,
+            hours: r.hours,
+            outcome: Outcome {
+                nis: r.nis,
+                suspect: r.suspect,
+                step_change: r.step_change,
+            },
+            state: UnitState::new(model),
+            smoothed: stored::decode_biases(&r.smoothed)?,
+        };
+        e.state = match (&r.state, before) {
+            (Some(bytes), _) => stored::decode_state(bytes)?,
+            (None, Some(before)) => ledger::step(model, before, &e).0,
+            (None, None) => {
+                return Err(FleetStateError::Input(format!(
+                    "ledger entry {} has no state and no checkpoint before it",
+                    r.source
+                )));
+            }
+        };
+        out.push(e);
+    }
+    Ok(out)
+}
+
+/// The filtered biases and σ of a stored row, without replaying: stored on every row since
+/// migration 0008, read from the state on rows written before (which all have one).
+pub fn filtered_of_row(r: &LedgerRow) -> Result<Smoothed, FleetStateError> {
+    match (&r.filtered, &r.state) {
+        (Some(bytes), _) => Ok(stored::decode_biases(bytes)?),
+        (None, Some(state)) => Ok(ledger::filtered_biases(&stored::decode_state(state)?)),
+        (None, None) => Err(FleetStateError::Input(format!(
+            "ledger entry {} has neither filtered values nor a state",
+            r.source
+        ))),
+    }
+}
+
+/// The pure domain's entry as a ledger row; its whole state only when it is a checkpoint.
+pub fn row_of_entry(e: &Entry, checkpoint: bool) -> LedgerRow {
     let (flight_id, reset_id, duration_h, meter_h, core_suspect, input) = match &e.source {
         Source::Flight {
             id,
@@ -128,10 +164,29 @@ pub fn row_of_entry(e: &Entry) -> LedgerRow {
         nis: e.outcome.nis,
         suspect: e.outcome.suspect,
         step_change: e.outcome.step_change,
-        state: stored::encode_state(&e.state),
-        smoothed: stored::encode_smoothed(&e.smoothed),
+        state: checkpoint.then(|| stored::encode_state(&e.state)),
+        filtered: Some(stored::encode_biases(&ledger::filtered_biases(&e.state))),
+        smoothed: stored::encode_biases(&e.smoothed),
         started_at: None,
     }
+}
+
+/// Ledger rows of `entries`, which follow `since_checkpoint` entries stored without a state
+/// after the last checkpoint (`None`: they start the ledger): every
+/// [`ledger::CHECKPOINT_EVERY`]-th is stored as a checkpoint, the first of a ledger too.
+fn rows_of_entries(entries: &[Entry], since_checkpoint: Option<usize>) -> Vec<LedgerRow> {
+    let mut since = since_checkpoint.unwrap_or(ledger::CHECKPOINT_EVERY - 1);
+    entries
+        .iter()
+        .map(|e| {
+            since += 1;
+            let checkpoint = ledger::is_checkpoint(since);
+            if checkpoint {
+                since = 0;
+            }
+            row_of_entry(e, checkpoint)
+        })
+        .collect()
 }
 
 /// The ledger entry of a flight's estimate; `None` without a covariance (nothing to fuse).
@@ -150,7 +205,7 @@ pub fn flight_entry(
             duration_h: f.duration_s / 3600.0,
             meter_h: f.unit_hour_meter_h,
             z: e.epsilon_si(),
-            cov: Matrix5::from_fn(|i, j| c[i][j]),
+            cov: symmetric(&Matrix5::from_fn(|i, j| c[i][j])),
             core_suspect,
         },
     }))
@@ -159,7 +214,7 @@ pub fn flight_entry(
 /// The latest-state row after a change whose newest entries are `tail` (in ledger order,
 /// ending with the ledger's last entry).
 fn state_row(
-    model: &crate::fleet::filter::FilterModel,
+    model: &FilterModel,
     unit_id: i64,
     earlier: &[FlightTime],
     tail: &[Entry],
@@ -261,8 +316,19 @@ pub async fn plan(
             .collect(),
         None => Vec::new(),
     };
-    let before: Vec<Entry> = before.iter().map(entry_of_row).collect::<Result<_, _>>()?;
-    let mut after: Vec<Entry> = after.iter().map(entry_of_row).collect::<Result<_, _>>()?;
+    // Entries since the last checkpoint before the place (the read starts at one).
+    let since_checkpoint = before
+        .iter()
+        .rposition(|r| r.state.is_some())
+        .map(|k| before.len() - 1 - k);
+    if since_checkpoint.is_none() && !before.is_empty() {
+        return Err(FleetStateError::Input(format!(
+            "unit {}: no ledger checkpoint before entry {}",
+            unit.serial, before[0].source
+        )));
+    }
+    let before: Vec<Entry> = entries_of_rows(&model, None, &before)?;
+    let mut after: Vec<Entry> = entries_of_rows(&model, before.last().map(|e| &e.state), &after)?;
     // The same flight or reset again (a re-estimation): it replaces its entry, it does not
     // add one.
     let replaces = after.first().is_some_and(|e| e.order() == key);
@@ -286,10 +352,10 @@ pub async fn plan(
         .map(|e| SmoothedUpdate {
             at_ms: e.at_ms,
             source: e.source.key(),
-            smoothed: stored::encode_smoothed(&e.smoothed),
+            smoothed: stored::encode_biases(&e.smoothed),
         })
         .collect();
-    let rows = tail[first_rewritten..].iter().map(row_of_entry).collect();
+    let rows = rows_of_entries(&tail[first_rewritten..], since_checkpoint);
     let (done, resets, entries) = current
         .as_ref()
         .map_or((0, 0, 0), |c| (c.flights_done, c.resets, c.entries));
@@ -389,7 +455,7 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
 /// time order so that nothing is replayed, smoothed over its length: one replacing write.
 /// `counts` is the watermark: the unit's done flights and resets.
 pub fn rebuilt(
-    model: &crate::fleet::filter::FilterModel,
+    model: &FilterModel,
     unit_id: i64,
     mut news: Vec<(NewEntry, Option<i64>)>,
     counts: (i64, i64),
@@ -416,7 +482,7 @@ pub fn rebuilt(
     FleetWrite {
         expected_revision: None,
         replace_ledger: true,
-        rows: ledger.iter().map(row_of_entry).collect(),
+        rows: rows_of_entries(&ledger, None),
         smoothed: Vec::new(),
         state,
     }

@@ -228,20 +228,6 @@ async fn finish_estimated(
             }
         };
         let record = NewEstimate {
-            variant: json.variant.clone(),
-            gyro_rad_s: e.gyro_drift_rad_s(),
-            accel_x_m_s2: e.epsilon[3],
-            accel_z_m_s2: e.epsilon[4],
-            final_position_error_m: e.final_position_error_m,
-            corrected_final_deg: [
-                e.corrected_final_lat_rad.to_degrees(),
-                e.corrected_final_lon_rad.to_degrees(),
-            ],
-            condition_number: e.condition_number,
-            iterations: e.iterations as i64,
-            initial_rest_s: e.rest.initial.duration_s(),
-            final_rest_s: e.rest.last.duration_s(),
-            verdict: json.quality.verdict.clone(),
             estimate: json.clone(),
             ground_track_deg: e.ground_track_deg.clone(),
         };

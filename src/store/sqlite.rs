@@ -81,7 +81,7 @@ macro_rules! alert_columns {
 
 macro_rules! ledger_columns {
     () => {
-        "at_ms, source, flight_id, reset_id, hours, duration_h, meter_h, core_suspect, input, nis, suspect, step_change, state, smoothed"
+        "at_ms, source, flight_id, reset_id, hours, duration_h, meter_h, core_suspect, input, nis, suspect, step_change, state, filtered, smoothed"
     };
 }
 
@@ -106,6 +106,7 @@ fn ledger_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<LedgerRow> {
         suspect: r.try_get("suspect")?,
         step_change: r.try_get("step_change")?,
         state: r.try_get("state")?,
+        filtered: r.try_get("filtered")?,
         smoothed: r.try_get("smoothed")?,
         started_at: r.try_get("started_at")?,
     })
@@ -160,7 +161,7 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
             "INSERT OR REPLACE INTO fleet_ledger (unit_id, ",
             ledger_columns!(),
             ") \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
         ))
         .bind(st.unit_id)
         .bind(r.at_ms)
@@ -176,6 +177,7 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
         .bind(r.suspect)
         .bind(r.step_change)
         .bind(&r.state)
+        .bind(&r.filtered)
         .bind(&r.smoothed)
         .execute(&mut *tx)
         .await?;
@@ -761,7 +763,7 @@ impl Store for SqliteStore {
 
     async fn queue_depth(&self) -> StoreResult<i64> {
         let r = sqlx::query!(
-            "SELECT COUNT(*) AS n FROM flights WHERE status IN ('queued', 'processing')"
+            "SELECT COALESCE(SUM(n), 0) AS \"n!: i64\" FROM flight_counts WHERE status IN ('queued', 'processing')"
         )
         .fetch_one(&self.pool)
         .await?;
@@ -769,9 +771,10 @@ impl Store for SqliteStore {
     }
 
     async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>> {
-        let rows = sqlx::query!("SELECT status, COUNT(*) AS n FROM flights GROUP BY status")
-            .fetch_all(&self.pool)
-            .await?;
+        let rows =
+            sqlx::query!("SELECT status, SUM(n) AS \"n!: i64\" FROM flight_counts GROUP BY status")
+                .fetch_all(&self.pool)
+                .await?;
         Ok(rows.into_iter().map(|r| (r.status, r.n)).collect())
     }
 
@@ -814,28 +817,12 @@ impl Store for SqliteStore {
             apply_fleet(&mut tx, w).await?;
         }
         let form = estimate_form::encode(&e.estimate);
+        let verdict = &e.estimate.quality.verdict;
         sqlx::query!(
-            "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
-             final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
-             condition_number, iterations, initial_rest_s, final_rest_s, verdict, form, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) \
+            "INSERT INTO estimates (flight_id, verdict, form, created_at) VALUES (?, ?, ?, ?) \
              ON CONFLICT (flight_id) DO NOTHING",
             flight_id,
-            e.variant,
-            e.gyro_rad_s[0],
-            e.gyro_rad_s[1],
-            e.gyro_rad_s[2],
-            e.accel_x_m_s2,
-            e.accel_z_m_s2,
-            e.final_position_error_m[0],
-            e.final_position_error_m[1],
-            e.corrected_final_deg[0],
-            e.corrected_final_deg[1],
-            e.condition_number,
-            e.iterations,
-            e.initial_rest_s,
-            e.final_rest_s,
-            e.verdict,
+            verdict,
             form,
             now
         )
@@ -900,27 +887,10 @@ impl Store for SqliteStore {
             .await
             .map_err(|err| conflict_if_unique(err, || format!("flight {} exists", f.started_at)))?;
             sqlx::query(
-                "INSERT INTO estimates (flight_id, variant, gyro_x_rad_s, gyro_y_rad_s, gyro_z_rad_s, accel_x_m_s2, accel_z_m_s2, \
-                 final_position_error_north_m, final_position_error_east_m, corrected_final_lat_deg, corrected_final_lon_deg, \
-                 condition_number, iterations, initial_rest_s, final_rest_s, verdict, form, created_at) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO estimates (flight_id, verdict, form, created_at) VALUES (?, ?, ?, ?)",
             )
             .bind(&id)
-            .bind(&e.variant)
-            .bind(e.gyro_rad_s[0])
-            .bind(e.gyro_rad_s[1])
-            .bind(e.gyro_rad_s[2])
-            .bind(e.accel_x_m_s2)
-            .bind(e.accel_z_m_s2)
-            .bind(e.final_position_error_m[0])
-            .bind(e.final_position_error_m[1])
-            .bind(e.corrected_final_deg[0])
-            .bind(e.corrected_final_deg[1])
-            .bind(e.condition_number)
-            .bind(e.iterations)
-            .bind(e.initial_rest_s)
-            .bind(e.final_rest_s)
-            .bind(&e.verdict)
+            .bind(&e.estimate.quality.verdict)
             .bind(estimate_form::encode(&e.estimate))
             .bind(&now)
             .execute(&mut *tx)
@@ -1058,6 +1028,27 @@ impl Store for SqliteStore {
         .map(ledger_row)
         .collect::<StoreResult<Vec<_>>>()?;
         before.reverse();
+        if let Some(first) = before.first().filter(|r| r.state.is_none()) {
+            // The states between checkpoints are replayed: read back to the one before.
+            let mut gap = sqlx::query(concat!("SELECT ", ledger_columns!(), ", NULL AS started_at FROM fleet_ledger \
+                 WHERE unit_id = ? AND (at_ms, source) < (?, ?) AND (at_ms, source) >= \
+                 (SELECT at_ms, source FROM fleet_ledger WHERE unit_id = ? AND (at_ms, source) < (?, ?) \
+                  AND state IS NOT NULL ORDER BY at_ms DESC, source DESC LIMIT 1) \
+                 ORDER BY at_ms, source"))
+            .bind(unit_id)
+            .bind(first.at_ms)
+            .bind(&first.source)
+            .bind(unit_id)
+            .bind(first.at_ms)
+            .bind(&first.source)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(ledger_row)
+            .collect::<StoreResult<Vec<_>>>()?;
+            gap.append(&mut before);
+            before = gap;
+        }
         let after = sqlx::query(concat!(
             "SELECT ",
             ledger_columns!(),
@@ -1081,7 +1072,7 @@ impl Store for SqliteStore {
         from_ms: Option<i64>,
         to_ms: Option<i64>,
     ) -> StoreResult<Vec<LedgerRow>> {
-        sqlx::query("SELECT l.at_ms, l.source, l.flight_id, l.reset_id, l.hours, l.duration_h, l.meter_h, l.core_suspect, l.input, l.nis, l.suspect, l.step_change, l.state, l.smoothed, f.started_at AS started_at FROM fleet_ledger l \
+        sqlx::query("SELECT l.at_ms, l.source, l.flight_id, l.reset_id, l.hours, l.duration_h, l.meter_h, l.core_suspect, l.input, l.nis, l.suspect, l.step_change, l.state, l.filtered, l.smoothed, f.started_at AS started_at FROM fleet_ledger l \
              LEFT JOIN flights f ON f.id = l.flight_id WHERE l.unit_id = ? AND l.at_ms >= ? AND l.at_ms < ? ORDER BY l.at_ms, l.source")
         .bind(unit_id)
         .bind(from_ms.unwrap_or(i64::MIN))
@@ -1124,7 +1115,7 @@ impl Store for SqliteStore {
     async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>> {
         let rows = sqlx::query(
             "SELECT u.id AS unit_id, \
-             (SELECT COUNT(*) FROM flights f WHERE f.unit_id = u.id AND f.status = 'done') AS done, \
+             COALESCE((SELECT c.n FROM flight_counts c WHERE c.status = 'done' AND c.unit_id = u.id), 0) AS done, \
              (SELECT COUNT(*) FROM reset_events r WHERE r.unit_id = u.id) AS resets, \
              s.flights_done AS stored_done, s.resets AS stored_resets \
              FROM units u LEFT JOIN unit_fleet s ON s.unit_id = u.id ORDER BY u.id",
