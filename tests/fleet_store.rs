@@ -120,7 +120,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
         news.push((entry.clone(), Some(1)));
         let delta = if flight.is_some() { (1, 0) } else { (0, 1) };
         let (write, _) = plan(&store, &unit, entry, delta, Some(1)).await.unwrap();
-        store.write_fleet(&write).await.unwrap();
+        store.write_fleet(&write, None).await.unwrap();
     }
 
     let stored = store.ledger(unit.id, None, None).await.unwrap();

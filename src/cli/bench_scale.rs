@@ -48,10 +48,17 @@ pub struct BenchScaleArgs {
     /// `echo 3 > /proc/sys/vm/drop_caches` before the request (Linux, as root).
     #[arg(long)]
     cold: bool,
+    /// Keep the fleet a run with the same `--dir`, `--units` and `--flights` built before
+    /// (its start then also applies any newer migration): a 10 M fleet is built once.
+    #[arg(long, requires = "dir")]
+    reuse: bool,
 }
 
+/// What a reusable build leaves beside its database.
+const MARKER: &str = "bench-scale-fleet.json";
+
 /// Bytes the database takes per flight, at most (the free-space check before building).
-const BYTES_PER_FLIGHT_BOUND: u64 = 8 * 1024;
+const BYTES_PER_FLIGHT_BOUND: u64 = 4 * 1024;
 
 /// Flights per write transaction while building.
 const BATCH: usize = 2_000;
@@ -70,11 +77,19 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     let dir = a.dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("recal-bench-scale-{}", std::process::id()))
     });
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).with_context(|| format!("emptying {}", dir.display()))?;
+    let marker = dir.join(MARKER);
+    let reused: Option<BuiltFleet> = match std::fs::read(&marker) {
+        Ok(bytes) if a.reuse => Some(serde_json::from_slice(&bytes).context("the build's marker")?)
+            .filter(|f: &BuiltFleet| (f.units, f.flights) == (a.units, a.flights)),
+        _ => None,
+    };
+    if reused.is_none() {
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("emptying {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(&dir)?;
+        check_free_space(&dir, total as u64 * BYTES_PER_FLIGHT_BOUND)?;
     }
-    std::fs::create_dir_all(&dir)?;
-    check_free_space(&dir, total as u64 * BYTES_PER_FLIGHT_BOUND)?;
     let mut o = std::io::stdout().lock();
     writeln!(o, "machine: {}", super::bench::machine())?;
     writeln!(
@@ -89,15 +104,34 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&data)?;
     let url = format!("sqlite://{}", data.join("recal.db").display());
     let store = SqliteStore::open(&url).await?;
-    let built = Instant::now();
-    let fleet = build(&store, a.units, a.flights).await?;
-    let build_s = built.elapsed().as_secs_f64();
-    writeln!(
-        o,
-        "built in {build_s:.1} s ({:.0} flights/s, batched transactions of {BATCH})",
-        total as f64 / build_s
-    )?;
+    let mut fleet = match reused {
+        Some(mut f) => {
+            f.template = Some(template_estimate()?.0);
+            writeln!(
+                o,
+                "reused the fleet built before in {:.1} s ({:.0} flights/s, batched transactions of {BATCH})",
+                f.build_s,
+                total as f64 / f.build_s
+            )?;
+            f
+        }
+        None => {
+            let built = Instant::now();
+            let mut fleet = build(&store, a.units, a.flights).await?;
+            fleet.build_s = built.elapsed().as_secs_f64();
+            writeln!(
+                o,
+                "built in {:.1} s ({:.0} flights/s, batched transactions of {BATCH})",
+                fleet.build_s,
+                total as f64 / fleet.build_s
+            )?;
+            fleet
+        }
+    };
     let update = time_fleet_update(&store, &fleet, a.runs).await?;
+    // The timed updates added flights to the first unit: a reuse starts after them.
+    fleet.next_at_ms += a.runs.max(1) as i64 * 6 * 3_600_000;
+    std::fs::write(&marker, serde_json::to_vec(&fleet)?)?;
     store.pool().close().await;
 
     let mut cfg = ServeConfig::with_data(data.clone());
@@ -199,17 +233,23 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// What the benchmark needs to know of the fleet it built.
+/// What the benchmark needs to know of the fleet it built (kept beside a reusable build).
+#[derive(serde::Serialize, serde::Deserialize)]
 struct BuiltFleet {
+    units: usize,
+    flights: usize,
+    /// How long the build took [s].
+    build_s: f64,
     first_serial: String,
     first_unit_id: i64,
     last_flight_id: String,
-    template: EstimateJson,
+    /// Not kept: a reused build recomputes it (same code, same seed).
+    #[serde(skip)]
+    template: Option<EstimateJson>,
     /// Take-off of the next flight of the first unit (ms), for the update timing.
     next_at_ms: i64,
 }
 
-/// One real estimate of a noisy 1 h flight: the shape every synthetic estimate copies.
 /// One estimate of a simulated 1-h hop with navigation-grade noise, and its ground track:
 /// the template of the synthetic fleet (and of the stored-ledger tests).
 pub fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
@@ -411,10 +451,13 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
     }
     let (first_serial, first_unit_id) = first.context("at least one unit")?;
     Ok(BuiltFleet {
+        units,
+        flights,
+        build_s: 0.0,
         first_serial,
         first_unit_id,
         last_flight_id,
-        template,
+        template: Some(template),
         next_at_ms: (t0 + time::Duration::hours(6 * flights as i64)).unix_timestamp_nanos() as i64
             / 1_000_000,
     })
@@ -447,7 +490,11 @@ async fn write_ledger(
     }
     let flights = news.len() as i64;
     store
-        .write_fleet(&fleet_state::rebuilt(&model, unit.id, news, (flights, 0)))
+        // The summaries: rewritten for every unit at the service's start.
+        .write_fleet(
+            &fleet_state::rebuilt(&model, unit.id, news, (flights, 0)),
+            None,
+        )
         .await?;
     Ok(())
 }
@@ -460,6 +507,7 @@ async fn time_fleet_update(
     fleet: &BuiltFleet,
     runs: usize,
 ) -> Result<(Duration, Duration)> {
+    let template = fleet.template.as_ref().context("the template estimate")?;
     let unit = store
         .list_units()
         .await?
@@ -489,7 +537,7 @@ async fn time_fleet_update(
                     earth_model: "wgs84".into(),
                 },
                 NewEstimate {
-                    estimate: fleet.template.clone(),
+                    estimate: template.clone(),
                     ground_track_deg: Vec::new(),
                 },
             )])
@@ -500,9 +548,9 @@ async fn time_fleet_update(
                 id: imported[0].clone(),
                 duration_h: 1.5,
                 meter_h: None,
-                z: fleet.template.epsilon_si(),
+                z: template.epsilon_si(),
                 cov: crate::fleet::filter::symmetric(&nalgebra::SMatrix::<f64, 5, 5>::from_fn(
-                    |i, j| fleet.template.covariance_si.map_or(0.0, |c| c[i][j]),
+                    |i, j| template.covariance_si.map_or(0.0, |c| c[i][j]),
                 )),
                 core_suspect: false,
             },
@@ -510,9 +558,10 @@ async fn time_fleet_update(
         let t = Instant::now();
         let (write, _) = fleet_state::plan(store, &unit, entry, (1, 0), Some(1)).await?;
         let planned = t.elapsed();
-        store.write_fleet(&write).await?;
-        // The worker then rewrites the unit's stored summary: part of a flight's update.
-        crate::service::summary::refresh(store, &unit).await?;
+        // With the unit's summary, in the same transaction, as the worker writes it.
+        store
+            .write_fleet(&write, Some(&crate::service::summary::job(&unit)))
+            .await?;
         times.push((t.elapsed(), planned));
     }
     times.sort();

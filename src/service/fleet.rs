@@ -207,6 +207,9 @@ fn thin(history: Vec<TrendPoint>, max_points: Option<usize>) -> Vec<TrendPoint> 
         .collect()
 }
 
+/// Points per sensor a JSON trend is thinned to unless `max_points` says otherwise.
+pub const TREND_POINTS_JSON: usize = 500;
+
 /// The trend's query: a time range (RFC 3339), an operating-hour range, and a plot's budget.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
 pub struct TrendQuery {
@@ -219,7 +222,9 @@ pub struct TrendQuery {
     /// Flights before this many operating hours.
     pub to_hours: Option<f64>,
     /// Thin each sensor's history to about this many points (10–100 000), keeping every
-    /// suspect flight, the first, the last and each stretch's extremes.
+    /// suspect flight, the first, the last and each stretch's extremes. JSON is thinned to
+    /// 500 by default (a plot's worth; ask for 100000 to get every flight); CSV, an export,
+    /// has every flight unless this is given.
     pub max_points: Option<usize>,
 }
 
@@ -457,7 +462,10 @@ impl LedgerEntry {
             },
             filtered: fleet_state::filtered_of_row(r)?,
             smoothed: stored::decode_biases(&r.smoothed)?,
-            started_at: r.started_at.clone(),
+            started_at: r
+                .started_at
+                .clone()
+                .or_else(|| fleet_state::rfc3339_of(r.at_ms)),
         })
     }
 
@@ -524,6 +532,7 @@ pub async fn trend(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let (range, max_points) = q.validate()?;
+    let max_points = max_points.or((!page::wants_csv(&headers)).then_some(TREND_POINTS_JSON));
     let u = unit_or_404(&s, &serial).await?;
     let ledger = unit_ledger(&s, &u, &range).await?;
     let t = trend_of(&u, &unit_view(&s, &u).await?, &ledger, max_points);

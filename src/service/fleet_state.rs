@@ -46,7 +46,7 @@ fn time_of(ms: i64) -> Option<OffsetDateTime> {
     OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000).ok()
 }
 
-fn rfc3339_of(ms: i64) -> Option<String> {
+pub(super) fn rfc3339_of(ms: i64) -> Option<String> {
     time_of(ms)?.format(&Rfc3339).ok()
 }
 
@@ -400,7 +400,10 @@ pub async fn record_reset(
             source: Source::Reset { id: ev.id },
         };
         let (write, _) = plan(store, unit, entry, (0, 1), None).await?;
-        match store.write_fleet(&write).await {
+        match store
+            .write_fleet(&write, Some(&super::summary::job(unit)))
+            .await
+        {
             Err(StoreError::Conflict(_)) => continue,
             other => return Ok(other?),
         }
@@ -447,7 +450,8 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
         (flights.len() as i64, events.len() as i64),
     );
     let n = write.rows.len();
-    store.write_fleet(&write).await?;
+    // The summaries are rewritten for every unit after the rebuild (start-up).
+    store.write_fleet(&write, None).await?;
     Ok(n)
 }
 

@@ -8,8 +8,8 @@
 use super::fleet::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::fleet::alerts::{AlertKind, SILENT_DAYS};
 use crate::store::{
-    AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult, Unit,
-    UnitSummaryRow,
+    AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult,
+    SummaryJob, SummarySources, Unit, UnitSummaryRow,
 };
 use std::collections::HashMap;
 use time::OffsetDateTime;
@@ -151,21 +151,31 @@ fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) 
     (at, ms)
 }
 
-/// Recomputes and stores one unit's summary from its stored rows.
-pub async fn refresh(store: &dyn Store, u: &Unit) -> StoreResult<()> {
-    let view = UnitView::of(store.fleet_state(u.id).await?);
-    let prior = store.unit_alerts(Some(&u.serial)).await?;
-    let pending = store.pending_approvals(Some(u.id)).await?;
+/// A unit's summary from its stored rows, now.
+fn of_sources(u: &Unit, src: &SummarySources) -> (UnitSummaryRow, Vec<AlertRow>) {
+    let view = UnitView::of(src.fleet.clone());
     let inputs = SummaryInputs {
         unit: u,
         view: &view,
-        installation: store.current_installation(u.id).await?,
-        published: store.latest_published(u.id).await?,
-        pending_approvals: pending.first().map_or(0, |p| p.1),
-        prior: &prior,
+        installation: src.installation.clone(),
+        published: src.published.clone(),
+        pending_approvals: src.pending_approvals,
+        prior: &src.prior,
     };
-    let row = summarize(&inputs, OffsetDateTime::now_utc());
-    store.write_summaries(&[row]).await
+    summarize(&inputs, OffsetDateTime::now_utc())
+}
+
+/// How the store rewrites `u`'s summary inside a write transaction, from rows read there.
+pub fn job(u: &Unit) -> SummaryJob<'_> {
+    SummaryJob {
+        unit: u,
+        summarize: of_sources,
+    }
+}
+
+/// Recomputes and stores one unit's summary from its stored rows (one transaction).
+pub async fn refresh(store: &dyn Store, u: &Unit) -> StoreResult<()> {
+    store.refresh_summary(&job(u)).await
 }
 
 /// [`refresh`] after a change that is already committed: a failure is logged, not returned —

@@ -233,7 +233,12 @@ async fn finish_estimated(
         };
         match s
             .store
-            .finish_done(&f.id, &record, fleet.as_ref().map(|(w, _)| w))
+            .finish_done(
+                &f.id,
+                &record,
+                fleet.as_ref().map(|(w, _)| w),
+                Some(&super::summary::job(&unit)),
+            )
             .await
         {
             Ok(()) => {
@@ -246,7 +251,8 @@ async fn finish_estimated(
                         tracing::warn!(error = %err.problem.detail, "no proposal from the fused state");
                     }
                 }
-                super::summary::refresh_after_change(s.store.as_ref(), &unit).await;
+                // The summary was rewritten with the estimate; a proposal that asks for an
+                // approval or publishes rewrites it again (`policy`).
                 return;
             }
             Err(StoreError::Conflict(_)) => continue,

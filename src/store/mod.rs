@@ -258,8 +258,27 @@ pub struct LedgerRow {
     /// which all have their state).
     pub filtered: Option<Vec<u8>>,
     pub smoothed: Vec<u8>,
-    /// Take-off time of the flight (RFC 3339), joined from `flights` on reads.
+    /// Take-off time of the flight (RFC 3339) when a read joins it (the entry's `at_ms` is
+    /// the same instant).
     pub started_at: Option<String>,
+}
+
+/// The stored rows a unit's summary is computed from.
+pub struct SummarySources {
+    pub fleet: Option<UnitFleetRow>,
+    pub installation: Option<Installation>,
+    pub published: Option<CompensationSet>,
+    pub pending_approvals: i64,
+    /// The alerts stored before, whose since-when carries over while they hold.
+    pub prior: Vec<AlertRow>,
+}
+
+/// How a unit's summary is made from its rows: the store reads them inside its write
+/// transaction and calls `summarize` (the service's) on them.
+#[derive(Clone, Copy)]
+pub struct SummaryJob<'a> {
+    pub unit: &'a Unit,
+    pub summarize: fn(&Unit, &SummarySources) -> (UnitSummaryRow, Vec<AlertRow>),
 }
 
 /// A unit's latest fleet state and the facts every fleet page needs of it.
@@ -496,11 +515,14 @@ pub trait Store: Send + Sync + 'static {
     /// Stores the estimate, marks the flight done and, with `fleet`, applies the unit's fleet
     /// write — all in one transaction; `Conflict` (nothing written) when the fleet state
     /// changed since it was read.
+    /// With `summary`, the unit's summary is rewritten in the same transaction, from rows
+    /// read there (the new fleet state included).
     async fn finish_done(
         &self,
         flight_id: &str,
         estimate: &NewEstimate,
         fleet: Option<&FleetWrite>,
+        summary: Option<&SummaryJob<'_>>,
     ) -> StoreResult<()>;
     /// The flight's stored ground track, (lat, lon) [deg].
     async fn ground_track(&self, flight_id: &str) -> StoreResult<Option<Vec<[f64; 2]>>>;
@@ -513,6 +535,9 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<Vec<String>>;
     /// Replaces units' summaries and their active alerts, in one transaction.
     async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
+    /// Rewrites one unit's summary from its rows, read and written in one transaction (so
+    /// that two rewrites never interleave one's reads with the other's write).
+    async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()>;
     /// A unit's stored active alerts (to keep each one's since-when); every unit's with `None`.
     async fn unit_alerts(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>>;
     /// The stored alerts of these units (a fleet page's badges; key lookups).
@@ -542,8 +567,13 @@ pub trait Store: Send + Sync + 'static {
     /// Versions proposed and waiting for a second person's approval: `(unit_id, count)` of
     /// one unit, or of every unit that has some with `None`.
     async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>>;
-    /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above.
-    async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()>;
+    /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above; with
+    /// `summary` as [`Store::finish_done`].
+    async fn write_fleet(
+        &self,
+        fleet: &FleetWrite,
+        summary: Option<&SummaryJob<'_>>,
+    ) -> StoreResult<()>;
     async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
     /// Every unit's fleet state (one read).
     async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>>;

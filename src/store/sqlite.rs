@@ -532,15 +532,7 @@ impl Store for SqliteStore {
     }
 
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>> {
-        Ok(sqlx::query_as!(
-            Installation,
-            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
-             WHERE i.unit_id = ? AND i.removed_at IS NULL",
-            unit_id
-        )
-        .fetch_optional(&self.pool)
-        .await?)
+        installation_on(&mut *self.pool.acquire().await?, unit_id).await
     }
 
     async fn current_installations(&self) -> StoreResult<Vec<Installation>> {
@@ -810,6 +802,7 @@ impl Store for SqliteStore {
         flight_id: &str,
         e: &NewEstimate,
         fleet: Option<&FleetWrite>,
+        summary: Option<&SummaryJob<'_>>,
     ) -> StoreResult<()> {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
@@ -840,6 +833,9 @@ impl Store for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
+        if let Some(job) = summary {
+            apply_summary(&mut tx, job).await?;
+        }
         tx.commit().await?;
         Ok(())
     }
@@ -964,39 +960,32 @@ impl Store for SqliteStore {
     }
 
     async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
-        // Two statements, not `?1 IS NULL OR …`: one unit's count must use the (unit, version)
-        // index, not scan every set.
-        let q = match unit_id {
-            Some(id) => sqlx::query_as(
-                "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE unit_id = ? AND status = 'proposed' \
-                 AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
-            )
-            .bind(id),
-            None => sqlx::query_as(
-                "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE status = 'proposed' \
-                 AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
-            ),
-        };
-        Ok(q.fetch_all(&self.pool).await?)
+        pending_approvals_on(&mut *self.pool.acquire().await?, unit_id).await
     }
 
-    async fn write_fleet(&self, fleet: &FleetWrite) -> StoreResult<()> {
+    async fn write_fleet(
+        &self,
+        fleet: &FleetWrite,
+        summary: Option<&SummaryJob<'_>>,
+    ) -> StoreResult<()> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         apply_fleet(&mut tx, fleet).await?;
+        if let Some(job) = summary {
+            apply_summary(&mut tx, job).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        apply_summary(&mut tx, job).await?;
         tx.commit().await?;
         Ok(())
     }
 
     async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>> {
-        let row = sqlx::query(concat!(
-            "SELECT ",
-            unit_fleet_columns!(),
-            " FROM unit_fleet WHERE unit_id = ?"
-        ))
-        .bind(unit_id)
-        .fetch_optional(&self.pool)
-        .await?;
-        row.as_ref().map(unit_fleet_row).transpose()
+        fleet_state_on(&mut *self.pool.acquire().await?, unit_id).await
     }
 
     async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>> {
@@ -1072,8 +1061,13 @@ impl Store for SqliteStore {
         from_ms: Option<i64>,
         to_ms: Option<i64>,
     ) -> StoreResult<Vec<LedgerRow>> {
-        sqlx::query("SELECT l.at_ms, l.source, l.flight_id, l.reset_id, l.hours, l.duration_h, l.meter_h, l.core_suspect, l.input, l.nis, l.suspect, l.step_change, l.state, l.filtered, l.smoothed, f.started_at AS started_at FROM fleet_ledger l \
-             LEFT JOIN flights f ON f.id = l.flight_id WHERE l.unit_id = ? AND l.at_ms >= ? AND l.at_ms < ? ORDER BY l.at_ms, l.source")
+        // The take-off time is the entry's own `at_ms`: no join, one range scan.
+        sqlx::query(concat!(
+            "SELECT ",
+            ledger_columns!(),
+            ", NULL AS started_at FROM fleet_ledger \
+             WHERE unit_id = ? AND at_ms >= ? AND at_ms < ? ORDER BY at_ms, source"
+        ))
         .bind(unit_id)
         .bind(from_ms.unwrap_or(i64::MIN))
         .bind(to_ms.unwrap_or(i64::MAX))
@@ -1612,14 +1606,7 @@ impl Store for SqliteStore {
     }
 
     async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(
-            CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
-            unit_id
-        )
-        .fetch_optional(&self.pool)
-        .await?;
-        Ok(row.map(CompensationSet::from))
+        latest_published_on(&mut *self.pool.acquire().await?, unit_id).await
     }
 
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
@@ -1892,6 +1879,120 @@ fn alert_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<AlertRow> {
     })
 }
 
+// The reads a unit's summary is made from, on one connection (a write transaction's, or
+// one from the pool).
+
+async fn installation_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+) -> StoreResult<Option<Installation>> {
+    Ok(sqlx::query_as!(
+        Installation,
+        "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
+         FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
+         WHERE i.unit_id = ? AND i.removed_at IS NULL",
+        unit_id
+    )
+    .fetch_optional(&mut *c)
+    .await?)
+}
+
+async fn latest_published_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+) -> StoreResult<Option<CompensationSet>> {
+    let row = sqlx::query_as!(
+        CompRow,
+        "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+        unit_id
+    )
+    .fetch_optional(&mut *c)
+    .await?;
+    Ok(row.map(CompensationSet::from))
+}
+
+async fn pending_approvals_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: Option<i64>,
+) -> StoreResult<Vec<(i64, i64)>> {
+    // Two statements, not `?1 IS NULL OR …`: one unit's count must use the (unit, version)
+    // index, not scan every set.
+    let q = match unit_id {
+        Some(id) => sqlx::query_as(
+            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE unit_id = ? AND status = 'proposed' \
+             AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+        )
+        .bind(id),
+        None => sqlx::query_as(
+            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE status = 'proposed' \
+             AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+        ),
+    };
+    Ok(q.fetch_all(&mut *c).await?)
+}
+
+async fn fleet_state_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+) -> StoreResult<Option<UnitFleetRow>> {
+    let row = sqlx::query(concat!(
+        "SELECT ",
+        unit_fleet_columns!(),
+        " FROM unit_fleet WHERE unit_id = ?"
+    ))
+    .bind(unit_id)
+    .fetch_optional(&mut *c)
+    .await?;
+    row.as_ref().map(unit_fleet_row).transpose()
+}
+
+async fn unit_alerts_on(
+    c: &mut sqlx::SqliteConnection,
+    serial: Option<&str>,
+) -> StoreResult<Vec<AlertRow>> {
+    let q = match serial {
+        Some(serial) => sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts WHERE serial = ? ORDER BY serial, kind, sensor"
+        ))
+        .bind(serial),
+        None => sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts ORDER BY serial, kind, sensor"
+        )),
+    };
+    let rows = q.fetch_all(&mut *c).await?;
+    rows.iter().map(alert_row).collect()
+}
+
+/// A unit's summary rewritten inside the caller's write transaction from rows read there.
+async fn apply_summary(tx: &mut sqlx::SqliteConnection, job: &SummaryJob<'_>) -> StoreResult<()> {
+    let id = job.unit.id;
+    let sources = SummarySources {
+        fleet: fleet_state_on(tx, id).await?,
+        installation: installation_on(tx, id).await?,
+        published: latest_published_on(tx, id).await?,
+        pending_approvals: pending_approvals_on(tx, Some(id))
+            .await?
+            .first()
+            .map_or(0, |p| p.1),
+        prior: unit_alerts_on(tx, Some(&job.unit.serial)).await?,
+    };
+    let (row, alerts) = (job.summarize)(job.unit, &sources);
+    write_one_summary(tx, &row, &alerts).await?;
+    bump_summary_generation(tx).await
+}
+
+/// Every summary write moves the generation the cached fleet trends are keyed by.
+async fn bump_summary_generation(tx: &mut sqlx::SqliteConnection) -> StoreResult<()> {
+    sqlx::query("UPDATE summary_generation SET n = n + 1 WHERE id = 1")
+        .execute(&mut *tx)
+        .await?;
+    Ok(())
+}
+
 /// One unit's summary and alerts, inside the caller's transaction.
 async fn write_one_summary(
     tx: &mut sqlx::SqliteConnection,
@@ -1962,29 +2063,13 @@ impl SqliteStore {
         for (row, alerts) in rows {
             write_one_summary(&mut tx, row, alerts).await?;
         }
-        sqlx::query("UPDATE summary_generation SET n = n + 1 WHERE id = 1")
-            .execute(&mut *tx)
-            .await?;
+        bump_summary_generation(&mut tx).await?;
         tx.commit().await?;
         Ok(())
     }
 
     pub(crate) async fn unit_alert_rows(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>> {
-        let q = match serial {
-            Some(serial) => sqlx::query(concat!(
-                "SELECT ",
-                alert_columns!(),
-                " FROM unit_alerts WHERE serial = ? ORDER BY serial, kind, sensor"
-            ))
-            .bind(serial),
-            None => sqlx::query(concat!(
-                "SELECT ",
-                alert_columns!(),
-                " FROM unit_alerts ORDER BY serial, kind, sensor"
-            )),
-        };
-        let rows = q.fetch_all(&self.pool).await?;
-        rows.iter().map(alert_row).collect()
+        unit_alerts_on(&mut *self.pool.acquire().await?, serial).await
     }
 
     pub(crate) async fn summary_rows_page(
