@@ -79,6 +79,9 @@ macro_rules! alert_columns {
     };
 }
 
+/// Rows per multi-row statement (16 parameters a ledger row: far below SQLite's 32 766).
+const ROWS_PER_STATEMENT: usize = 100;
+
 macro_rules! ledger_columns {
     () => {
         "at_ms, source, flight_id, reset_id, hours, duration_h, meter_h, core_suspect, input, nis, suspect, step_change, state, filtered, smoothed"
@@ -156,42 +159,48 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
             .execute(&mut *tx)
             .await?;
     }
-    for r in &w.rows {
-        sqlx::query(concat!(
+    for chunk in w.rows.chunks(ROWS_PER_STATEMENT) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(concat!(
             "INSERT OR REPLACE INTO fleet_ledger (unit_id, ",
             ledger_columns!(),
-            ") \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
-        ))
-        .bind(st.unit_id)
-        .bind(r.at_ms)
-        .bind(&r.source)
-        .bind(&r.flight_id)
-        .bind(r.reset_id)
-        .bind(r.hours)
-        .bind(r.duration_h)
-        .bind(r.meter_h)
-        .bind(r.core_suspect)
-        .bind(&r.input)
-        .bind(r.nis)
-        .bind(r.suspect)
-        .bind(r.step_change)
-        .bind(&r.state)
-        .bind(&r.filtered)
-        .bind(&r.smoothed)
-        .execute(&mut *tx)
-        .await?;
+            ") "
+        ));
+        q.push_values(chunk, |mut b, r| {
+            b.push_bind(st.unit_id)
+                .push_bind(r.at_ms)
+                .push_bind(r.source.as_str())
+                .push_bind(r.flight_id.as_deref())
+                .push_bind(r.reset_id)
+                .push_bind(r.hours)
+                .push_bind(r.duration_h)
+                .push_bind(r.meter_h)
+                .push_bind(r.core_suspect)
+                .push_bind(r.input.as_slice())
+                .push_bind(r.nis)
+                .push_bind(r.suspect)
+                .push_bind(r.step_change)
+                .push_bind(r.state.as_deref())
+                .push_bind(r.filtered.as_deref())
+                .push_bind(r.smoothed.as_slice());
+        });
+        q.build().execute(&mut *tx).await?;
     }
-    for u in &w.smoothed {
-        sqlx::query(
-            "UPDATE fleet_ledger SET smoothed = ? WHERE unit_id = ? AND at_ms = ? AND source = ?",
-        )
-        .bind(&u.smoothed)
-        .bind(st.unit_id)
-        .bind(u.at_ms)
-        .bind(&u.source)
-        .execute(&mut *tx)
-        .await?;
+    // The entries before a new one only change their smoothing: one statement per chunk.
+    for chunk in w.smoothed.chunks(ROWS_PER_STATEMENT) {
+        let mut q =
+            sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH v (at_ms, source, smoothed) AS (");
+        q.push_values(chunk, |mut b, u| {
+            b.push_bind(u.at_ms)
+                .push_bind(u.source.as_str())
+                .push_bind(u.smoothed.as_slice());
+        });
+        q.push(
+            ") UPDATE fleet_ledger SET smoothed = v.smoothed FROM v \
+             WHERE fleet_ledger.unit_id = ",
+        );
+        q.push_bind(st.unit_id);
+        q.push(" AND fleet_ledger.at_ms = v.at_ms AND fleet_ledger.source = v.source");
+        q.build().execute(&mut *tx).await?;
     }
     let revision = current.unwrap_or(0) + 1;
     sqlx::query(concat!(
@@ -855,48 +864,67 @@ impl Store for SqliteStore {
     ) -> StoreResult<Vec<String>> {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let mut ids = Vec::with_capacity(flights.len());
-        for (f, e) in flights {
-            let id = uuid::Uuid::now_v7().to_string();
-            sqlx::query(
+        let ids: Vec<String> = flights
+            .iter()
+            .map(|_| uuid::Uuid::now_v7().to_string())
+            .collect();
+        // Multi-row statements: a statement is a round trip to sqlx's SQLite thread, which
+        // costs more than the rows it carries.
+        for (chunk, chunk_ids) in flights
+            .chunks(ROWS_PER_STATEMENT)
+            .zip(ids.chunks(ROWS_PER_STATEMENT))
+        {
+            let rows: Vec<_> = chunk.iter().zip(chunk_ids).collect();
+            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
                 "INSERT INTO flights (id, unit_id, aircraft_registration, started_at, unit_hour_meter_h, compensation_version, \
                  samples_sha256, log_sha256, log_size_bytes, sample_count, duration_s, sample_kind, earth_model, status, \
-                 attempts, received_at, updated_at) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 'done', 0, ?, ?)",
-            )
-            .bind(&id)
-            .bind(f.unit_id)
-            .bind(&f.aircraft_registration)
-            .bind(&f.started_at)
-            .bind(f.unit_hour_meter_h)
-            .bind(f.compensation_version)
-            .bind(&f.samples_sha256)
-            .bind(&f.log_sha256)
-            .bind(f.log_size_bytes)
-            .bind(f.sample_count)
-            .bind(f.duration_s)
-            .bind(&f.sample_kind)
-            .bind(&f.earth_model)
-            .bind(&now)
-            .bind(&now)
-            .execute(&mut *tx)
-            .await
-            .map_err(|err| conflict_if_unique(err, || format!("flight {} exists", f.started_at)))?;
-            sqlx::query(
-                "INSERT INTO estimates (flight_id, verdict, form, created_at) VALUES (?, ?, ?, ?)",
-            )
-            .bind(&id)
-            .bind(&e.estimate.quality.verdict)
-            .bind(estimate_form::encode(&e.estimate))
-            .bind(&now)
-            .execute(&mut *tx)
-            .await?;
-            sqlx::query("INSERT INTO flight_tracks (flight_id, points) VALUES (?, ?)")
-                .bind(&id)
-                .bind(encode_track(&e.ground_track_deg))
-                .execute(&mut *tx)
-                .await?;
-            ids.push(id);
+                 attempts, received_at, updated_at) ",
+            );
+            q.push_values(&rows, |mut b, ((f, _), id)| {
+                b.push_bind(id.as_str())
+                    .push_bind(f.unit_id)
+                    .push_bind(f.aircraft_registration.as_deref())
+                    .push_bind(f.started_at.as_str())
+                    .push_bind(f.unit_hour_meter_h)
+                    .push_bind(f.compensation_version)
+                    .push_bind(f.samples_sha256.as_str())
+                    .push_bind(f.log_sha256.as_str())
+                    .push_bind(f.log_size_bytes)
+                    .push_bind(f.sample_count)
+                    .push_bind(f.duration_s)
+                    .push_bind(f.sample_kind.as_str())
+                    .push_bind(f.earth_model.as_str())
+                    .push_bind("done")
+                    .push_bind(0_i64)
+                    .push_bind(now.as_str())
+                    .push_bind(now.as_str());
+            });
+            q.build().execute(&mut *tx).await.map_err(|err| {
+                conflict_if_unique(err, || {
+                    format!(
+                        "a flight among those from {} exists",
+                        chunk.first().map_or("", |(f, _)| f.started_at.as_str())
+                    )
+                })
+            })?;
+            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                "INSERT INTO estimates (flight_id, verdict, form, created_at) ",
+            );
+            q.push_values(&rows, |mut b, ((_, e), id)| {
+                b.push_bind(id.as_str())
+                    .push_bind(e.estimate.quality.verdict.as_str())
+                    .push_bind(estimate_form::encode(&e.estimate))
+                    .push_bind(now.as_str());
+            });
+            q.build().execute(&mut *tx).await?;
+            let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                "INSERT INTO flight_tracks (flight_id, points) ",
+            );
+            q.push_values(&rows, |mut b, ((_, e), id)| {
+                b.push_bind(id.as_str())
+                    .push_bind(encode_track(&e.ground_track_deg));
+            });
+            q.build().execute(&mut *tx).await?;
         }
         tx.commit().await?;
         Ok(ids)
