@@ -132,6 +132,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     // The timed updates added flights to the first unit: a reuse starts after them.
     fleet.next_at_ms += a.runs.max(1) as i64 * 6 * 3_600_000;
     std::fs::write(&marker, serde_json::to_vec(&fleet)?)?;
+    let rebuild = time_rebuild(&store, a.flights).await?;
     store.pool().close().await;
 
     let mut cfg = ServeConfig::with_data(data.clone());
@@ -218,6 +219,13 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
             "| one flight's fleet update through the store: plan, write, summary (of which the plan: read, replay, smooth) | {:.2} ms ({:.2} ms) | — | — | — |",
             update.0.as_secs_f64() * 1e3,
             update.1.as_secs_f64() * 1e3
+        )?;
+    }
+    if !a.smoke {
+        writeln!(
+            o,
+            "| start-up rebuild of stale fleet states from the stored estimates ({} units) | {:.0} flights/s | — | — | — |",
+            rebuild.0, rebuild.1
         )?;
     }
     writeln!(o)?;
@@ -566,6 +574,27 @@ async fn time_fleet_update(
     }
     times.sort();
     Ok(times[times.len() / 2])
+}
+
+/// Flights (units) whose stale state the rebuild measurement redoes: enough for a steady
+/// rate, few enough for a 10 M fleet.
+const REBUILD_SAMPLE_FLIGHTS: usize = 100_000;
+
+/// The start-up rebuild's rate: the first units' watermarks made stale (as an interrupted
+/// upgrade leaves them), then the service's own `rebuild_stale`, timed. Returns the units and
+/// the flights per second.
+async fn time_rebuild(store: &SqliteStore, flights_per_unit: usize) -> Result<(usize, f64)> {
+    let units = (REBUILD_SAMPLE_FLIGHTS / flights_per_unit.max(1)).max(1);
+    sqlx::query(
+        "UPDATE unit_fleet SET flights_done = -1 \
+         WHERE unit_id IN (SELECT id FROM units ORDER BY id LIMIT ?)",
+    )
+    .bind(units as i64)
+    .execute(store.pool())
+    .await?;
+    let t = Instant::now();
+    let (rebuilt, entries) = fleet_state::rebuild_stale(store).await?;
+    Ok((rebuilt, entries as f64 / t.elapsed().as_secs_f64()))
 }
 
 async fn fetch(client: &reqwest::Client, url: &str) -> Result<(u16, usize)> {

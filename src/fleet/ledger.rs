@@ -1,7 +1,8 @@
 //! A unit's ledger: its flights and resets in time order, each with the filter state after it
 //! — what is stored per flight so that no read replays a history. A new entry is placed by
 //! its time; the entries after it (a late arrival, a late reset) are replayed from the state
-//! of the entry before it, never from the first flight. Every stored state is a checkpoint.
+//! of the entry before it, never from the first flight. The store keeps whole states on
+//! checkpoints ([`CHECKPOINT_EVERY`]) and replays the ones between with [`step`].
 //!
 //! The operating-hour axis: a flight with an hour-meter reading sits at that reading; one
 //! without sits at the end of the entry before it (the sum of logged durations); a reset sits

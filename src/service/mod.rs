@@ -485,16 +485,24 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     })
 }
 
-/// Log files no flight refers to were left by a crash between rename and commit.
+/// Logs whose upload had not settled (a crash between rename and commit, a refused upload)
+/// and that no flight refers to are removed: one read for those few, never every flight.
 async fn remove_orphans(store: &SqliteStore, logs: &LogStore) -> Result<()> {
-    let referenced: std::collections::HashSet<String> =
-        store.referenced_logs().await?.into_iter().collect();
-    for e in std::fs::read_dir(logs.logs_dir())? {
-        let e = e?;
-        let name = e.file_name().to_string_lossy().to_string();
-        if !referenced.contains(&name) {
-            tracing::warn!(file = %name, "removing a log no flight refers to (interrupted upload)");
-            std::fs::remove_file(e.path())?;
+    let unsettled = logs.unsettled();
+    if unsettled.is_empty() {
+        return Ok(());
+    }
+    let referenced: std::collections::HashSet<String> = store
+        .referenced_logs_among(unsettled)
+        .await?
+        .into_iter()
+        .collect();
+    for sha in unsettled {
+        if referenced.contains(sha) {
+            logs.settle(sha)?;
+        } else {
+            tracing::warn!(file = %sha, "removing a log no flight refers to (interrupted or refused upload)");
+            logs.discard(sha)?;
         }
     }
     Ok(())

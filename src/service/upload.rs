@@ -268,23 +268,25 @@ pub async fn upload(
             return Err(e);
         }
     }
-    let inserted = s
-        .store
-        .insert_flight(&NewFlight {
-            unit_id: unit.id,
-            aircraft_registration: header.aircraft.clone(),
-            started_at: header.started_at_rfc3339(),
-            unit_hour_meter_h: header.unit_hour_meter_h,
-            compensation_version: header.compensation_version.map(|v| v as i64),
-            samples_sha256,
-            log_sha256: log_sha,
-            log_size_bytes: size as i64,
-            sample_count,
-            duration_s,
-            sample_kind: header.sample_kind.to_string(),
-            earth_model: header.earth_model.to_string(),
-        })
-        .await?;
+    let inserted = settled(&s, &log_sha, async {
+        s.store
+            .insert_flight(&NewFlight {
+                unit_id: unit.id,
+                aircraft_registration: header.aircraft.clone(),
+                started_at: header.started_at_rfc3339(),
+                unit_hour_meter_h: header.unit_hour_meter_h,
+                compensation_version: header.compensation_version.map(|v| v as i64),
+                samples_sha256,
+                log_sha256: log_sha.clone(),
+                log_size_bytes: size as i64,
+                sample_count,
+                duration_s,
+                sample_kind: header.sample_kind.to_string(),
+                earth_model: header.earth_model.to_string(),
+            })
+            .await
+    })
+    .await?;
     let (status, flight) = match inserted {
         Inserted::New(f) => {
             metrics::counter!("recal_flights_uploaded_total").increment(1);
@@ -297,4 +299,20 @@ pub async fn upload(
         .map_err(|_| ApiError::internal("bad id"))?;
     let body = flight_json(&s, flight).await?;
     Ok((status, [(header::LOCATION, location)], axum::Json(body)).into_response())
+}
+
+/// Runs the flight's insert, then settles the log's marker once the flight is stored (a
+/// failed insert leaves it for the start-up check, which removes the log if no flight has it).
+async fn settled<T>(
+    s: &Shared,
+    log_sha256: &str,
+    insert: impl std::future::Future<Output = crate::store::StoreResult<T>>,
+) -> crate::store::StoreResult<T> {
+    let r = insert.await;
+    if r.is_ok() {
+        if let Err(e) = s.logs.settle(log_sha256) {
+            tracing::warn!(error = %e, "the log's upload marker stays; the next start checks it");
+        }
+    }
+    r
 }

@@ -1,5 +1,9 @@
 //! The content-addressed log store: uploads are written to a temp file, fsynced, renamed to
 //! `logs/<sha256>` and the directory fsynced — only then is a flight acknowledged.
+//!
+//! Before the rename a marker `tmp/<sha256>.pending` is made durable; the upload removes it
+//! once its flight is stored (or refused). A marker found at start names the only logs that
+//! may have no flight (a crash, a refusal): start-up checks those, never every log or flight.
 
 use sha2::{Digest, Sha256};
 use std::fs::{self, File};
@@ -11,7 +15,12 @@ use std::path::{Path, PathBuf};
 pub struct LogStore {
     dir: PathBuf,
     tmp: PathBuf,
+    /// Hashes whose marker was found at open: logs that may have no flight.
+    unsettled: Vec<String>,
 }
+
+/// The marker's suffix in `tmp`.
+const PENDING: &str = ".pending";
 
 impl LogStore {
     /// Opens (creating) `data/logs` and `data/tmp`; leftovers of a crash in `tmp` are removed.
@@ -20,13 +29,51 @@ impl LogStore {
         let tmp = data_dir.join("tmp");
         fs::create_dir_all(&dir)?;
         fs::create_dir_all(&tmp)?;
+        let mut unsettled = Vec::new();
         for e in fs::read_dir(&tmp)? {
             let e = e?;
-            if e.file_type()?.is_file() {
-                fs::remove_file(e.path())?;
+            if !e.file_type()?.is_file() {
+                continue;
+            }
+            let name = e.file_name().to_string_lossy().to_string();
+            match name.strip_suffix(PENDING) {
+                Some(sha) if is_sha256_hex(sha) => unsettled.push(sha.to_string()),
+                _ => fs::remove_file(e.path())?,
             }
         }
-        Ok(Self { dir, tmp })
+        unsettled.sort();
+        Ok(Self {
+            dir,
+            tmp,
+            unsettled,
+        })
+    }
+
+    /// Logs stored by uploads that had not settled when the store was opened (their flight
+    /// may be missing): to be checked against the flights, then [`LogStore::settle`]d.
+    pub fn unsettled(&self) -> &[String] {
+        &self.unsettled
+    }
+
+    /// The upload of `sha256` is over (its flight stored, or refused): its marker goes.
+    pub fn settle(&self, sha256: &str) -> io::Result<()> {
+        match fs::remove_file(self.marker_of(sha256)) {
+            Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
+            _ => Ok(()),
+        }
+    }
+
+    /// Removes the log `sha256` (no flight refers to it) and its marker.
+    pub fn discard(&self, sha256: &str) -> io::Result<()> {
+        match fs::remove_file(self.path_of(sha256)) {
+            Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+        self.settle(sha256)
+    }
+
+    fn marker_of(&self, sha256: &str) -> PathBuf {
+        self.tmp.join(format!("{sha256}{PENDING}"))
     }
 
     pub fn path_of(&self, sha256: &str) -> PathBuf {
@@ -76,11 +123,19 @@ impl TempLog {
         crate::crash::point("after-temp-fsync");
         let sha = hex::encode(std::mem::take(&mut self.hasher).finalize());
         let dest = store.path_of(&sha);
+        // The marker is durable before the rename is: a crash after it leaves a log the
+        // next start checks.
+        File::create(store.marker_of(&sha))?.sync_all()?;
+        File::open(&store.tmp)?.sync_all()?;
         fs::rename(&self.path, &dest)?;
         crate::crash::point("after-rename");
         File::open(&store.dir)?.sync_all()?;
         Ok((sha, self.size))
     }
+}
+
+fn is_sha256_hex(s: &str) -> bool {
+    s.len() == 64 && s.bytes().all(|b| b.is_ascii_hexdigit())
 }
 
 impl Write for TempLog {

@@ -45,7 +45,19 @@ impl SqliteStore {
         Ok(row.try_get::<String, _>(0)?)
     }
 
-    /// Hashes of every log a flight refers to (orphan cleanup at start).
+    /// Hashes of every log a flight refers to (the crash test's check).
+    /// Which of `hashes` a flight refers to (one scan of the flights: run only for the few
+    /// logs whose upload did not settle).
+    pub async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>> {
+        let list = serde_json::to_string(hashes).unwrap_or_else(|_| "[]".into());
+        Ok(sqlx::query_scalar(
+            "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 IN (SELECT value FROM json_each(?))",
+        )
+        .bind(list)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     pub async fn referenced_logs(&self) -> StoreResult<Vec<String>> {
         let rows = sqlx::query!("SELECT DISTINCT log_sha256 FROM flights")
             .fetch_all(&self.pool)
