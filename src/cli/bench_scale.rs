@@ -387,6 +387,10 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             let noise = chol * nalgebra::SVector::<f64, 5>::from_fn(|_, _| gauss(&mut rng));
             let z: [f64; 5] = std::array::from_fn(|i| b0[i] + rate[i] * hours + noise[i]);
             let mut e = template.clone();
+            // Fused as accepted estimates, so stored as such: the template's short hop is one
+            // the core marks suspect, and a rebuild from the stored verdicts must agree.
+            e.quality.verdict = "accepted".into();
+            e.quality.reasons.clear();
             e.unit_serial = serial.clone();
             e.started_at = started.format(&time::format_description::well_known::Rfc3339)?;
             e.gyro_drift_rad_s.x = z[0];
