@@ -79,7 +79,14 @@ pub fn entries_of_rows(
 ) -> Result<Vec<Entry>, FleetStateError> {
     let mut out: Vec<Entry> = Vec::with_capacity(rows.len());
     for r in rows {
-        let before = out.last().map(|e| &e.state).or(seed);
+        let stored_state = r.state.as_deref().map(stored::decode_state).transpose()?;
+        let before = out.last().map(|e| e.state).or(seed.copied());
+        let Some(state) = stored_state.or(before) else {
+            return Err(FleetStateError::Input(format!(
+                "ledger entry {} has no state and no checkpoint before it",
+                r.source
+            )));
+        };
         let mut e = Entry {
             at_ms: r.at_ms,
             source: source_of_row(r)?,
@@ -89,19 +96,13 @@ pub fn entries_of_rows(
                 suspect: r.suspect,
                 step_change: r.step_change,
             },
-            state: UnitState::new(model),
+            state,
             smoothed: stored::decode_biases(&r.smoothed)?,
         };
-        e.state = match (&r.state, before) {
-            (Some(bytes), _) => stored::decode_state(bytes)?,
-            (None, Some(before)) => ledger::step(model, before, &e).0,
-            (None, None) => {
-                return Err(FleetStateError::Input(format!(
-                    "ledger entry {} has no state and no checkpoint before it",
-                    r.source
-                )));
-            }
-        };
+        if stored_state.is_none() {
+            // `state` is the entry before's: advance it by this entry's input.
+            e.state = ledger::step(model, &e.state, &e).0;
+        }
         out.push(e);
     }
     Ok(out)
