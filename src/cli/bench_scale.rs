@@ -52,6 +52,10 @@ pub struct BenchScaleArgs {
     /// (its start then also applies any newer migration): a 10 M fleet is built once.
     #[arg(long, requires = "dir")]
     reuse: bool,
+    /// Seconds of `wrk -t1 -c8 --latency` load on the power-up GET and the unit trend, for
+    /// their p99 under concurrent load (0: none). Needs `wrk` on the PATH (Debian's `wrk`).
+    #[arg(long, default_value_t = 10)]
+    wrk_s: u64,
 }
 
 /// What a reusable build leaves beside its database.
@@ -167,7 +171,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
             bail!("{name} {path} answered {status}");
         }
         if a.smoke {
-            table.push((name.to_string(), None, None, None, bytes));
+            table.push((name.to_string(), None, None, None, None, bytes));
             continue;
         }
         let cold = if a.cold {
@@ -179,12 +183,18 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
             None
         };
         let median = median_of(&client, &url, a.runs).await?;
-        let p99 = if name.contains("power-up") || name.contains("unit trend") {
+        let loaded = name.contains("power-up") || name.contains("unit trend");
+        let p99 = if loaded {
             Some(p99_of(&client, &url, 200).await?)
         } else {
             None
         };
-        table.push((name.to_string(), Some(median), p99, cold, bytes));
+        let under_wrk = if loaded && a.wrk_s > 0 {
+            Some(wrk_load(&url, a.wrk_s).await?)
+        } else {
+            None
+        };
+        table.push((name.to_string(), Some(median), p99, under_wrk, cold, bytes));
     }
     let rss_mb = rss_mb();
     running.stop().await?;
@@ -196,18 +206,22 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     writeln!(o)?;
     writeln!(
         o,
-        "| route | median | p99 (200 sequential) | cold page cache (one request) | body |"
+        "| route | median | p99 (200 sequential) | under wrk -t1 -c8 -d{}s: p99, req/s | cold page cache (one request) | body |",
+        a.wrk_s
     )?;
-    writeln!(o, "|---|---|---|---|---|")?;
-    for (name, median, p99, cold, bytes) in &table {
+    writeln!(o, "|---|---|---|---|---|---|")?;
+    for (name, median, p99, under_wrk, cold, bytes) in &table {
         let ms = |d: &Option<Duration>| {
             d.map_or("—".to_string(), |d| {
                 format!("{:.2} ms", d.as_secs_f64() * 1e3)
             })
         };
+        let loaded = under_wrk.as_ref().map_or("—".to_string(), |w| {
+            format!("{:.2} ms, {:.0} req/s", w.p99_ms, w.requests_per_s)
+        });
         writeln!(
             o,
-            "| {name} | {} | {} | {} | {bytes} B |",
+            "| {name} | {} | {} | {loaded} | {} | {bytes} B |",
             ms(median),
             ms(p99),
             ms(cold)
@@ -631,6 +645,69 @@ async fn p99_of(client: &reqwest::Client, url: &str, n: usize) -> Result<Duratio
     Ok(v[(v.len() * 99 / 100).min(v.len() - 1)])
 }
 
+/// What `wrk --latency` measured.
+#[derive(Debug, PartialEq)]
+struct WrkFigures {
+    p99_ms: f64,
+    requests_per_s: f64,
+}
+
+/// `wrk -t1 -c8 -d<secs>s --latency url` (one load thread, eight connections: the server's
+/// two cores are shared with it, as a loaded machine shares them). Fails when wrk is missing
+/// or any response was not a 2xx.
+async fn wrk_load(url: &str, secs: u64) -> Result<WrkFigures> {
+    let out = tokio::process::Command::new("wrk")
+        .args(["-t1", "-c8", &format!("-d{secs}s"), "--latency", url])
+        .output()
+        .await
+        .context("running wrk (Debian's `wrk`; --wrk-s 0 to go without)")?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        bail!("wrk failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    parse_wrk(&text).with_context(|| format!("reading wrk's report:\n{text}"))
+}
+
+/// The p99 and the request rate of a `wrk --latency` report; refuses one with non-2xx
+/// responses or socket errors.
+fn parse_wrk(report: &str) -> Result<WrkFigures> {
+    if let Some(line) = report
+        .lines()
+        .find(|l| l.contains("Non-2xx") || l.contains("Socket errors"))
+    {
+        bail!("wrk saw errors: {}", line.trim());
+    }
+    let field = |prefix: &str| {
+        report
+            .lines()
+            .map(str::trim)
+            .find_map(|l| l.strip_prefix(prefix).map(str::trim))
+    };
+    let p99 = field("99%").context("no 99% line (was --latency given?)")?;
+    let rate = field("Requests/sec:").context("no Requests/sec line")?;
+    Ok(WrkFigures {
+        p99_ms: wrk_duration_ms(p99)?,
+        requests_per_s: rate.parse().context("Requests/sec")?,
+    })
+}
+
+/// wrk's durations: `812.00us`, `1.23ms`, `2.01s`, `1.5m`.
+fn wrk_duration_ms(s: &str) -> Result<f64> {
+    let split = s
+        .find(|c: char| c.is_ascii_alphabetic())
+        .with_context(|| format!("no unit in {s:?}"))?;
+    let (value, unit) = s.split_at(split);
+    let value: f64 = value.parse().with_context(|| format!("duration {s:?}"))?;
+    let scale = match unit {
+        "us" => 1e-3,
+        "ms" => 1.0,
+        "s" => 1e3,
+        "m" => 60e3,
+        _ => bail!("unknown unit in {s:?}"),
+    };
+    Ok(value * scale)
+}
+
 /// Empties the kernel's page cache (after writing back dirty pages), or says why it cannot.
 fn drop_page_cache() -> Result<()> {
     let synced = std::process::Command::new("sync").status()?;
@@ -682,4 +759,51 @@ fn check_free_space(dir: &Path, need: u64) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A report as wrk 4.1 prints it with `--latency`.
+    const REPORT: &str = "Running 10s test @ http://127.0.0.1:41235/v1/units/SN-S00000/compensation
+  1 threads and 8 connections
+  Thread Stats   Avg      Stdev     Max   +/- Stdev
+    Latency   412.33us  200.11us   8.12ms   93.21%
+    Req/Sec    19.50k     1.20k   21.30k    72.00%
+  Latency Distribution
+     50%  380.00us
+     75%  450.00us
+     90%  550.00us
+     99%    1.20ms
+  194000 requests in 10.00s, 150.00MB read
+Requests/sec:  19400.12
+Transfer/sec:     15.00MB
+";
+
+    #[test]
+    fn a_wrk_report_gives_its_p99_and_rate() {
+        let f = parse_wrk(REPORT).unwrap();
+        assert_eq!(
+            f,
+            WrkFigures {
+                p99_ms: 1.2,
+                requests_per_s: 19400.12
+            }
+        );
+        assert!((wrk_duration_ms("812.00us").unwrap() - 0.812).abs() < 1e-12);
+        assert_eq!(wrk_duration_ms("2.01s").unwrap(), 2010.0);
+        assert!(wrk_duration_ms("3.0h").is_err());
+    }
+
+    #[test]
+    fn a_wrk_report_with_errors_is_refused() {
+        let bad = REPORT.replace(
+            "Requests/sec",
+            "  Non-2xx or 3xx responses: 12\nRequests/sec",
+        );
+        let e = parse_wrk(&bad).unwrap_err().to_string();
+        assert!(e.contains("Non-2xx"), "{e}");
+        assert!(parse_wrk("Running 10s test\n").is_err());
+    }
 }
