@@ -374,3 +374,51 @@ fn the_dcm_and_f_agree_with_the_independent_golden_values() {
     assert!(worst_dcm < 1e-14);
     assert!(worst_f < 1e-11);
 }
+
+/// The SINS's RK4 step turns the start's sines and cosines by each stage's small angle
+/// instead of calling `sin_cos` per stage: the same step as the textbook form to rounding,
+/// at every sample of a flight with turns, climbs and both parks, and the same flight.
+#[test]
+fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
+    let earth = EarthModel::Wgs84;
+    let config = SimConfig {
+        profile: ProfileParams::hop_1h(),
+        earth,
+        sensors: SensorErrors {
+            arw_deg_sqrt_h: 0.002,
+            vrw_ug_sqrt_hz: 10.0,
+            ..SensorErrors::default()
+        },
+        ..SimConfig::default()
+    };
+    let flight = simulate(&config);
+    let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
+    let start = start_from_truth(&flight.truth[0], 0);
+    let tau = src.period_s();
+    let mut worst = [0.0f64; 7];
+    let mut reference = start.state();
+    for k in 0..src.len() - 1 {
+        let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
+        let fast = sins::rk4_step(&earth, &reference, tau, &here, &mid, &next);
+        let plain = sins::rk4_step_reference(&earth, &reference, tau, &here, &mid, &next);
+        for i in 0..7 {
+            // In units in the last place of the state (at least 1e-16 of unity).
+            let ulp = plain[i].abs().max(1.0) * f64::EPSILON;
+            worst[i] = worst[i].max((fast[i] - plain[i]).abs() / ulp);
+        }
+        reference = plain;
+    }
+    eprintln!("worst difference in ulps of the state: {worst:?}");
+    assert!(worst.iter().all(|w| *w <= 4.0), "{worst:?}");
+    let fast_end = sins::navigate(&earth, &src, &start, |_, _, _| {});
+    let t = &flight.truth[src.len() - 1];
+    let radii = earth.radii(t.lat_rad.sin(), t.alt_m);
+    let dn = (fast_end[LAT] - reference[LAT]) * radii.north_m;
+    let de = (fast_end[LON] - reference[LON]) * radii.east_m * t.lat_rad.cos();
+    assert!(dn.hypot(de) < 1e-6, "end positions differ by {} m", dn.hypot(de));
+    let dv = (fast_end[V_NORTH] - reference[V_NORTH]).hypot(fast_end[V_EAST] - reference[V_EAST]);
+    assert!(dv < 1e-9, "end velocities differ by {dv} m/s");
+    for i in [HEADING, PITCH, ROLL] {
+        assert!((fast_end[i] - reference[i]).abs() < 1e-12, "angle {i}");
+    }
+}

@@ -71,6 +71,29 @@ pub fn frame_rates<S: Scalar, E: Earth>(
     }
 }
 
+/// (sin, cos) of the four angles the equations read — φ, ψ, θ, γ — and nothing else of them:
+/// the equations take every angle through its sine and cosine only.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Trig<S> {
+    pub lat: (S, S),
+    pub heading: (S, S),
+    pub pitch: (S, S),
+    pub roll: (S, S),
+}
+
+impl<S: Scalar> Trig<S> {
+    /// The sines and cosines of `x`'s angles.
+    #[inline(always)]
+    pub fn of(x: &State<S>) -> Self {
+        Self {
+            lat: x[LAT].sin_cos(),
+            heading: x[HEADING].sin_cos(),
+            pitch: x[PITCH].sin_cos(),
+            roll: x[ROLL].sin_cos(),
+        }
+    }
+}
+
 /// `f(X, ω, a)`: time derivatives of the seven states, method.md §3 (1)–(3).
 ///
 /// `gyro_rad_s` is the absolute angular rate and `accel_m_s2` the specific force, both in body
@@ -83,14 +106,27 @@ pub fn rates<S: Scalar, E: Earth>(
     gyro_rad_s: &[S; 3],
     accel_m_s2: &[S; 3],
 ) -> State<S> {
-    let lat = x[LAT].sin_cos();
+    rates_with_trig(earth, x, &Trig::of(x), vertical, gyro_rad_s, accel_m_s2)
+}
+
+/// [`rates`] with the angles' sines and cosines given (`trig` must be [`Trig::of`] `x`, to
+/// rounding): the SINS carries them through an RK4 step instead of calling `sin_cos` sixteen
+/// times ([`super::sins::rk4_step`]).
+#[inline(always)]
+pub fn rates_with_trig<S: Scalar, E: Earth>(
+    earth: &E,
+    x: &State<S>,
+    trig: &Trig<S>,
+    vertical: &Vertical<S>,
+    gyro_rad_s: &[S; 3],
+    accel_m_s2: &[S; 3],
+) -> State<S> {
+    let lat = trig.lat;
     let (v_n, v_e, v_h) = (x[V_NORTH], x[V_EAST], vertical.v_up_m_s);
     let fr = frame_rates(earth, lat, vertical.alt_m, v_n, v_e);
     let [w_n, w_h, w_e] = fr.nav_rad_s;
 
-    let psi = x[HEADING].sin_cos();
-    let theta = x[PITCH].sin_cos();
-    let gamma = x[ROLL].sin_cos();
+    let (psi, theta, gamma) = (trig.heading, trig.pitch, trig.roll);
     let (sp, cp) = psi;
     let (st, ct) = theta;
     let (sg, cg) = gamma;

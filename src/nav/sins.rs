@@ -4,7 +4,7 @@
 
 use super::attitude::Euler;
 use super::earth::Earth;
-use super::equations::{self, HEADING, LAT, LON, PITCH, ROLL, State, V_EAST, V_NORTH};
+use super::equations::{self, HEADING, LAT, LON, PITCH, ROLL, State, Trig, V_EAST, V_NORTH};
 use super::inputs::{InputSource, Inputs};
 
 /// Where and how navigation starts: at sample `index`, with this position, velocity and
@@ -39,8 +39,33 @@ pub fn attitude_of(x: &State<f64>) -> Euler {
 }
 
 /// One RK4 step of length `tau` from the inputs at the step's start, middle and end.
+///
+/// The four stages read the angles through their sines and cosines only; those of the stage
+/// states `x + c·k` are the start's turned by the small angle `c·k` (angle addition, the
+/// small angle's own sine and cosine by series) — 4 `sin_cos` calls a step instead of 16, the
+/// same values to rounding (`rk4_step_reference` is the plain form; a test bounds the two).
 #[inline(always)]
 pub fn rk4_step<E: Earth>(
+    earth: &E,
+    x: &State<f64>,
+    tau: f64,
+    start: &Inputs,
+    mid: &Inputs,
+    end: &Inputs,
+) -> State<f64> {
+    let f = |x: &State<f64>, t: &Trig<f64>, i: &Inputs| {
+        equations::rates_with_trig(earth, x, t, &i.vertical, &i.gyro_rad_s, &i.accel_m_s2)
+    };
+    let t0 = Trig::of(x);
+    let k1 = f(x, &t0, start);
+    let k2 = f(&axpy(x, 0.5 * tau, &k1), &turned(x, &t0, 0.5 * tau, &k1), mid);
+    let k3 = f(&axpy(x, 0.5 * tau, &k2), &turned(x, &t0, 0.5 * tau, &k2), mid);
+    let k4 = f(&axpy(x, tau, &k3), &turned(x, &t0, tau, &k3), end);
+    combine(x, tau, [&k1, &k2, &k3, &k4])
+}
+
+/// [`rk4_step`] as written in the textbook: every stage takes its own `sin_cos`.
+pub fn rk4_step_reference<E: Earth>(
     earth: &E,
     x: &State<f64>,
     tau: f64,
@@ -55,12 +80,44 @@ pub fn rk4_step<E: Earth>(
     let k2 = f(&axpy(x, 0.5 * tau, &k1), mid);
     let k3 = f(&axpy(x, 0.5 * tau, &k2), mid);
     let k4 = f(&axpy(x, tau, &k3), end);
+    combine(x, tau, [&k1, &k2, &k3, &k4])
+}
+
+#[inline(always)]
+fn combine(x: &State<f64>, tau: f64, [k1, k2, k3, k4]: [&State<f64>; 4]) -> State<f64> {
     let mut out = *x;
     let w = tau / 6.0;
     for i in 0..7 {
         out[i] += w * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     }
     out
+}
+
+/// Above this a stage's angle step takes `sin_cos` itself [rad] (an RK4 stage at 100 Hz turns
+/// by ~1e-3 rad at 10 °/s; the series below is exact to rounding up to 1e-2).
+const SERIES_LIMIT_RAD: f64 = 1e-2;
+
+/// The trig of `x + c·k` from that of `x`.
+#[inline(always)]
+fn turned(x: &State<f64>, t: &Trig<f64>, c: f64, k: &State<f64>) -> Trig<f64> {
+    let turn = |i: usize, sc: (f64, f64)| {
+        let d = c * k[i];
+        if d.abs() > SERIES_LIMIT_RAD {
+            return (x[i] + d).sin_cos();
+        }
+        // sin d, cos d by their series: the first omitted terms are d⁹/9! and d⁸/8!.
+        let d2 = d * d;
+        let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+        let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+        let (s, co) = sc;
+        (s * cd + co * sd, co * cd - s * sd)
+    };
+    Trig {
+        lat: turn(LAT, t.lat),
+        heading: turn(HEADING, t.heading),
+        pitch: turn(PITCH, t.pitch),
+        roll: turn(ROLL, t.roll),
+    }
 }
 
 #[inline(always)]
