@@ -76,6 +76,8 @@ pub enum Verdict {
     Valid,
     /// Signature good but past its expiry: usable, flagged (a frozen feed shows up here).
     Expired { expired_at_unix_s: i64 },
+    /// Signature good but signed for another unit (a set copied from a neighbour).
+    OtherUnit { serial: String, expected: String },
     /// Signature good but its version is older than the one the unit already has.
     Rollback { version: u64, held: u64 },
     /// No trusted key has this id.
@@ -84,13 +86,23 @@ pub enum Verdict {
     BadSignature,
 }
 
-/// Verifies `f` against the trusted keys (by id), at `now`, given the version the unit holds.
+/// What the unit checking a set knows of itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Holder<'a> {
+    /// Its own serial: a set signed for another unit is refused.
+    pub unit_serial: &'a str,
+    /// The version it holds now: an older set is a rollback.
+    pub held_version: Option<u64>,
+    pub now_unix_s: i64,
+}
+
+/// Verifies `f` against the trusted keys (by id) for the unit `holder`: signature, then the
+/// unit it was signed for, then rollback, then expiry.
 pub fn verify(
     f: &SignedFields,
     signature: &[u8; 64],
     trusted: &[VerifyingKey],
-    now_unix_s: i64,
-    held_version: Option<u64>,
+    holder: &Holder<'_>,
 ) -> Verdict {
     let Some(key) = trusted.iter().find(|k| key_id_of(k) == f.key_id) else {
         return Verdict::UnknownKey {
@@ -103,13 +115,19 @@ pub fn verify(
     {
         return Verdict::BadSignature;
     }
-    if let Some(held) = held_version.filter(|h| f.version < *h) {
+    if f.unit_serial != holder.unit_serial {
+        return Verdict::OtherUnit {
+            serial: f.unit_serial.clone(),
+            expected: holder.unit_serial.to_string(),
+        };
+    }
+    if let Some(held) = holder.held_version.filter(|h| f.version < *h) {
         return Verdict::Rollback {
             version: f.version,
             held,
         };
     }
-    if now_unix_s >= f.expires_at_unix_s {
+    if holder.now_unix_s >= f.expires_at_unix_s {
         return Verdict::Expired {
             expired_at_unix_s: f.expires_at_unix_s,
         };
@@ -146,42 +164,65 @@ mod tests {
     }
 
     #[test]
-    fn tampering_rollback_expiry_and_rotation_are_each_told_apart() {
+    fn tampering_another_unit_rollback_expiry_and_rotation_are_each_told_apart() {
         let old = signing_key(&[1; 32]);
         let new = signing_key(&[2; 32]);
         let trusted = [old.verifying_key(), new.verifying_key()];
         let f = fields(&old);
         let sig = sign(&old, &f);
         let now = f.issued_at_unix_s + 10;
-        assert_eq!(verify(&f, &sig, &trusted, now, Some(6)), Verdict::Valid);
+        let holder = |held_version: Option<u64>, now_unix_s: i64| Holder {
+            unit_serial: "SN-000123",
+            held_version,
+            now_unix_s,
+        };
+        assert_eq!(
+            verify(&f, &sig, &trusted, &holder(Some(6), now)),
+            Verdict::Valid
+        );
         let mut t = f.clone();
         t.accel_ug[0] += 1e-9;
-        assert_eq!(verify(&t, &sig, &trusted, now, None), Verdict::BadSignature);
         assert_eq!(
-            verify(&f, &sig, &trusted, now, Some(8)),
+            verify(&t, &sig, &trusted, &holder(None, now)),
+            Verdict::BadSignature
+        );
+        // A good signature for another unit: refused by the unit that checks it.
+        let neighbour = Holder {
+            unit_serial: "SN-000124",
+            ..holder(None, now)
+        };
+        assert_eq!(
+            verify(&f, &sig, &trusted, &neighbour),
+            Verdict::OtherUnit {
+                serial: "SN-000123".into(),
+                expected: "SN-000124".into()
+            }
+        );
+        assert_eq!(
+            verify(&f, &sig, &trusted, &holder(Some(8), now)),
             Verdict::Rollback {
                 version: 7,
                 held: 8
             }
         );
         assert!(matches!(
-            verify(&f, &sig, &trusted, f.expires_at_unix_s, None),
+            verify(&f, &sig, &trusted, &holder(None, f.expires_at_unix_s)),
             Verdict::Expired { .. }
         ));
         // Rotated: a set signed with the new key is accepted by its id, the old still too.
         let mut g = fields(&new);
         g.version = 8;
         assert_eq!(
-            verify(&g, &sign(&new, &g), &trusted, now, Some(7)),
+            verify(&g, &sign(&new, &g), &trusted, &holder(Some(7), now)),
             Verdict::Valid
         );
         assert!(matches!(
-            verify(&g, &sign(&new, &g), &trusted[..1], now, None),
+            verify(&g, &sign(&new, &g), &trusted[..1], &holder(None, now)),
             Verdict::UnknownKey { .. }
         ));
         // A signature by another key under this key's id is refused.
         assert_eq!(
-            verify(&f, &sign(&new, &f), &trusted, now, None),
+            verify(&f, &sign(&new, &f), &trusted, &holder(None, now)),
             Verdict::BadSignature
         );
     }

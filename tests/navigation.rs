@@ -415,7 +415,11 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
     let radii = earth.radii(t.lat_rad.sin(), t.alt_m);
     let dn = (fast_end[LAT] - reference[LAT]) * radii.north_m;
     let de = (fast_end[LON] - reference[LON]) * radii.east_m * t.lat_rad.cos();
-    assert!(dn.hypot(de) < 1e-6, "end positions differ by {} m", dn.hypot(de));
+    assert!(
+        dn.hypot(de) < 1e-6,
+        "end positions differ by {} m",
+        dn.hypot(de)
+    );
     let dv = (fast_end[V_NORTH] - reference[V_NORTH]).hypot(fast_end[V_EAST] - reference[V_EAST]);
     assert!(dv < 1e-9, "end velocities differ by {dv} m/s");
     for i in [HEADING, PITCH, ROLL] {

@@ -1,6 +1,9 @@
-//! `recal verify-compensation FILE --public-key KEY`: checks a compensation set as served at
-//! power-up, offline, as a unit would — signature by key id, rollback against the version the
-//! unit holds, expiry. Exit 0 valid, 3 valid but expired (usable, flagged), 4 refused.
+//! `recal verify-compensation FILE --unit-serial SN --public-key KEY`: checks a compensation
+//! set as served at power-up, offline, as the unit `SN` would — signature by key id, the unit
+//! it was signed for, rollback against the version the unit holds, expiry — and prints only
+//! what the signature covers (times from the signed `*_unix_s` fields, never the display
+//! strings beside them). Exit 0 valid, 3 valid but expired (usable, flagged), 4 refused
+//! (tampered, unknown key, rollback), 5 signed for another unit.
 
 use crate::service::wire::{CompensationJson, SigningKeysJson};
 use crate::signing::{self, Verdict};
@@ -17,6 +20,9 @@ pub struct VerifyArgs {
     /// `GET /v1/signing-key` (every key in it). Repeat for several.
     #[arg(long = "public-key", required = true)]
     public_key: Vec<String>,
+    /// The serial of the unit that would apply the set: a set signed for another is refused.
+    #[arg(long, required = true)]
+    unit_serial: String,
     /// The version the unit holds now: an older set is refused as a rollback.
     #[arg(long)]
     held_version: Option<u64>,
@@ -76,27 +82,31 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
         &fields,
         &sig_bytes,
         &trusted,
-        now.unix_timestamp(),
-        a.held_version,
+        &signing::Holder {
+            unit_serial: &a.unit_serial,
+            held_version: a.held_version,
+            now_unix_s: now.unix_timestamp(),
+        },
     );
     let who = format!(
         "{} version {} (key {})",
         fields.unit_serial, fields.version, fields.key_id
     );
+    let signed = signed_summary(&fields);
     Ok(match verdict {
         Verdict::Valid => {
-            println!(
-                "valid: {who}, expires {}",
-                set.signature.map(|s| s.expires_at).unwrap_or_default()
-            );
+            println!("valid: {who}, {signed}");
             ExitCode::SUCCESS
         }
         Verdict::Expired { .. } => {
-            println!(
-                "expired: {who} expired at {} — usable, flag it",
-                set.signature.map(|s| s.expires_at).unwrap_or_default()
-            );
+            println!("expired: {who} — usable, flag it; {signed}");
             ExitCode::from(3)
+        }
+        Verdict::OtherUnit { serial, expected } => {
+            println!(
+                "refused: signed for unit {serial}, not for {expected} — another unit's set ({who})"
+            );
+            ExitCode::from(5)
         }
         Verdict::Rollback { version, held } => {
             println!(
@@ -113,4 +123,24 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             ExitCode::from(4)
         }
     })
+}
+
+/// The signed times and values, as the signature covers them.
+fn signed_summary(f: &signing::SignedFields) -> String {
+    let at = |unix_s: i64| {
+        time::OffsetDateTime::from_unix_timestamp(unix_s)
+            .ok()
+            .and_then(|t| {
+                t.format(&time::format_description::well_known::Rfc3339)
+                    .ok()
+            })
+            .unwrap_or_else(|| format!("{unix_s} (Unix s, off the calendar)"))
+    };
+    format!(
+        "issued {}, expires {}, gyro_drift_deg_h {:?}, accel_bias_ug {:?}",
+        at(f.issued_at_unix_s),
+        at(f.expires_at_unix_s),
+        f.gyro_deg_h,
+        f.accel_ug
+    )
 }

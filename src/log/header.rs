@@ -284,10 +284,10 @@ impl Builder {
                 Err(m) => return bad(m),
             },
             "unit_hour_meter_h" => match parse_f64(&value) {
-                Some(v) if v >= 0.0 => self.hours = Some(v),
+                Some(v) if (0.0..=MAX_HOUR_METER_H).contains(&v) => self.hours = Some(v),
                 _ => {
                     return bad(format!(
-                        "expected operating hours ≥ 0, found `{}`",
+                        "expected operating hours in [0, {MAX_HOUR_METER_H}], found `{}`",
                         excerpt(&value)
                     ));
                 }
@@ -343,12 +343,18 @@ impl Builder {
     }
 }
 
-/// Serials and registrations: they appear in URLs, so a conservative alphabet.
+/// Serials and registrations: they appear in URLs and file names, so a conservative alphabet,
+/// starting with a letter or digit (no `.`, `..` or hidden names).
 pub fn is_identifier(s: &str) -> bool {
     (1..=64).contains(&s.len())
+        && s.bytes().next().is_some_and(|b| b.is_ascii_alphanumeric())
         && s.bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_' || b == b'.')
 }
+
+/// The largest hour-meter reading a log may give [h] (a century of continuous running):
+/// beyond it the reading is a corrupt field, and it would drive the fleet's time base.
+pub const MAX_HOUR_METER_H: f64 = 1e6;
 
 /// A finite f64 in any decimal form Rust reads (`1`, `1.`, `.5`, `+2e-3`).
 pub fn parse_f64(s: &str) -> Option<f64> {

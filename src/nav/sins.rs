@@ -58,8 +58,16 @@ pub fn rk4_step<E: Earth>(
     };
     let t0 = Trig::of(x);
     let k1 = f(x, &t0, start);
-    let k2 = f(&axpy(x, 0.5 * tau, &k1), &turned(x, &t0, 0.5 * tau, &k1), mid);
-    let k3 = f(&axpy(x, 0.5 * tau, &k2), &turned(x, &t0, 0.5 * tau, &k2), mid);
+    let k2 = f(
+        &axpy(x, 0.5 * tau, &k1),
+        &turned(x, &t0, 0.5 * tau, &k1),
+        mid,
+    );
+    let k3 = f(
+        &axpy(x, 0.5 * tau, &k2),
+        &turned(x, &t0, 0.5 * tau, &k2),
+        mid,
+    );
     let k4 = f(&axpy(x, tau, &k3), &turned(x, &t0, tau, &k3), end);
     combine(x, tau, [&k1, &k2, &k3, &k4])
 }

@@ -30,7 +30,7 @@ fn check_identifier(what: &str, v: &str) -> Result<(), ApiError> {
         Err(ApiError::unprocessable(
             "invalid-identifier",
             format!(
-                "{what} must be 1–64 of A–Z a–z 0–9 - _ ., found `{}`",
+                "{what} must be 1–64 of A–Z a–z 0–9 - _ ., starting with a letter or digit, found `{}`",
                 crate::log::header::excerpt(v)
             ),
         ))

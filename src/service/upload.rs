@@ -8,9 +8,9 @@ use super::problem::{ApiError, Problem};
 use super::routes::{flight_json, unit_or_404};
 use super::state::Shared;
 use super::wire::FlightJson;
-use crate::log::{LogReader, ReadOptions};
+use crate::log::{LogHeader, LogReader, ReadOptions};
 use crate::store::logs::TempLog;
-use crate::store::{Inserted, NewFlight};
+use crate::store::{Inserted, NewFlight, Unit};
 use axum::body::Body;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -195,6 +195,7 @@ fn parse_stream(
         (status = 400, description = "Malformed log: the line and field at fault", body = Problem),
         (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at`", body = Problem),
         (status = 413, body = Problem), (status = 415, body = Problem),
+        (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock", body = Problem),
         (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -227,47 +228,26 @@ pub async fn upload(
     let (max_up, max_dec) = (s.config.max_upload_bytes(), s.config.max_decoded_bytes());
     let serial2 = serial.clone();
     let logs = s.logs.clone();
-    let (parsed, log_sha, size) = tokio::task::spawn_blocking(move || -> Result<_, ApiError> {
-        let parsed = parse_stream(reader, &serial2, temp, max_up, max_dec)?;
-        crate::crash::point("after-parse");
-        let Parsed {
-            header,
-            samples_sha256,
-            sample_count,
-            duration_s,
-            temp,
-        } = parsed;
-        let (sha, size) = temp
-            .commit(&logs)
-            .map_err(|e| ApiError::internal(format!("cannot store the log durably: {e}")))?;
-        Ok((
-            (header, samples_sha256, sample_count, duration_s),
-            sha,
-            size,
-        ))
-    })
-    .await
-    .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
-    let (header, samples_sha256, sample_count, duration_s) = parsed;
-    // The log's aircraft must be the one the unit was installed on when the flight started.
-    if let (Some(logged), Some(inst)) = (
-        &header.aircraft,
-        s.store
-            .installation_at(unit.id, &header.started_at_rfc3339())
-            .await?,
-    ) {
-        if logged != &inst.aircraft_registration {
-            let mut e = ApiError::conflict(format!(
-                "the log says aircraft `{logged}` but at {} unit `{serial}` was installed on `{}` (position {})",
-                header.started_at_rfc3339(),
-                inst.aircraft_registration,
-                inst.position
-            ));
-            e.problem.problem_type = super::problem::type_uri("aircraft-mismatch");
-            e.problem.field = Some("aircraft".into());
-            return Err(e);
-        }
-    }
+    let parsed =
+        tokio::task::spawn_blocking(move || parse_stream(reader, &serial2, temp, max_up, max_dec))
+            .await
+            .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
+    crate::crash::point("after-parse");
+    let Parsed {
+        header,
+        samples_sha256,
+        sample_count,
+        duration_s,
+        temp,
+    } = parsed;
+    // Every refusal comes before the log is stored: a refused upload leaves no file (the
+    // temp file goes with `temp`).
+    check_started_at(&header, time::OffsetDateTime::now_utc())?;
+    check_aircraft(&s, &unit, &header).await?;
+    let (log_sha, size) = tokio::task::spawn_blocking(move || temp.commit(&logs))
+        .await
+        .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))?
+        .map_err(|e| ApiError::internal(format!("cannot store the log durably: {e}")))?;
     let inserted = settled(&s, &log_sha, async {
         s.store
             .insert_flight(&NewFlight {
@@ -293,7 +273,16 @@ pub async fn upload(
             s.work.notify_one();
             (StatusCode::ACCEPTED, f)
         }
-        Inserted::Existing(f) => (StatusCode::OK, f),
+        Inserted::Existing(f) => {
+            // The same samples came before in other bytes (another compression, say): the
+            // new file is nobody's (one flight per unit and samples, and the bytes name both).
+            if f.log_sha256 != log_sha {
+                if let Err(e) = s.logs.discard(&log_sha) {
+                    tracing::warn!(error = %e, file = %log_sha, "a duplicate's log stays until the next start");
+                }
+            }
+            (StatusCode::OK, f)
+        }
     };
     let location = HeaderValue::from_str(&format!("/v1/flights/{}", flight.id))
         .map_err(|_| ApiError::internal("bad id"))?;
@@ -303,6 +292,60 @@ pub async fn upload(
 
 /// Runs the flight's insert, then settles the log's marker once the flight is stored (a
 /// failed insert leaves it for the start-up check, which removes the log if no flight has it).
+/// Earliest take-off the service accepts (a log before it is a wrong clock, not a flight).
+const EARLIEST_STARTED_AT: time::OffsetDateTime = time::macros::datetime!(2000-01-01 00:00 UTC);
+
+/// How far ahead of the server's clock a take-off may lie (recorder clocks drift; a far-future
+/// date would drive every forecast and silence computation of the unit).
+const MAX_STARTED_AHEAD: time::Duration = time::Duration::DAY;
+
+/// `started_at` within [2000-01-01, now + 1 day], else 422 naming the field.
+fn check_started_at(header: &LogHeader, now: time::OffsetDateTime) -> Result<(), ApiError> {
+    let t = header.started_at;
+    let detail = if t < EARLIEST_STARTED_AT {
+        format!(
+            "started_at {} is before 2000-01-01: the recorder's clock is wrong",
+            header.started_at_rfc3339()
+        )
+    } else if t > now + MAX_STARTED_AHEAD {
+        format!(
+            "started_at {} is more than a day ahead of the server's clock ({})",
+            header.started_at_rfc3339(),
+            now.replace_nanosecond(0).unwrap_or(now)
+        )
+    } else {
+        return Ok(());
+    };
+    let mut e = ApiError::unprocessable("invalid-started-at", detail);
+    e.problem.field = Some("started_at".into());
+    Err(e)
+}
+
+/// The log's aircraft must be the one the unit was installed on when the flight started.
+async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(), ApiError> {
+    let (Some(logged), Some(inst)) = (
+        &header.aircraft,
+        s.store
+            .installation_at(unit.id, &header.started_at_rfc3339())
+            .await?,
+    ) else {
+        return Ok(());
+    };
+    if logged == &inst.aircraft_registration {
+        return Ok(());
+    }
+    let mut e = ApiError::conflict(format!(
+        "the log says aircraft `{logged}` but at {} unit `{}` was installed on `{}` (position {})",
+        header.started_at_rfc3339(),
+        unit.serial,
+        inst.aircraft_registration,
+        inst.position
+    ));
+    e.problem.problem_type = super::problem::type_uri("aircraft-mismatch");
+    e.problem.field = Some("aircraft".into());
+    Err(e)
+}
+
 async fn settled<T>(
     s: &Shared,
     log_sha256: &str,

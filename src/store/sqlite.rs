@@ -410,15 +410,24 @@ impl Store for SqliteStore {
         aircraft_type: &str,
     ) -> StoreResult<Aircraft> {
         let now = now_rfc3339();
+        // One statement: the case-insensitive check and the insert cannot be interleaved.
         let r = sqlx::query!(
-            "INSERT INTO aircraft (registration, aircraft_type, created_at) VALUES (?, ?, ?) RETURNING id",
+            "INSERT INTO aircraft (registration, aircraft_type, created_at) \
+             SELECT ?1, ?2, ?3 WHERE NOT EXISTS \
+               (SELECT 1 FROM aircraft WHERE registration = ?1 COLLATE NOCASE) \
+             RETURNING id",
             registration,
             aircraft_type,
             now
         )
-        .fetch_one(&self.pool)
+        .fetch_optional(&self.pool)
         .await
-        .map_err(|e| conflict_if_unique(e, || format!("aircraft {registration} is already registered")))?;
+        .map_err(|e| conflict_if_unique(e, || format!("aircraft {registration} is already registered")))?
+        .ok_or_else(|| {
+            StoreError::Conflict(format!(
+                "aircraft {registration} is already registered (registrations are unique regardless of case)"
+            ))
+        })?;
         Ok(Aircraft {
             id: r.id,
             registration: registration.into(),
@@ -451,9 +460,12 @@ impl Store for SqliteStore {
 
     async fn create_unit(&self, u: &NewUnit) -> StoreResult<Unit> {
         let now = now_rfc3339();
+        // One statement: the case-insensitive check and the insert cannot be interleaved.
         let r = sqlx::query!(
             "INSERT INTO units (serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
+             SELECT ?1, ?2, ?3, ?4, ?5, ?6 WHERE NOT EXISTS \
+               (SELECT 1 FROM units WHERE serial = ?1 COLLATE NOCASE) \
+             RETURNING id AS \"id!\"",
             u.serial,
             u.part_number,
             u.sensor_class,
@@ -461,9 +473,15 @@ impl Store for SqliteStore {
             u.limit_accel_ug,
             now
         )
-        .fetch_one(&self.pool)
+        .fetch_optional(&self.pool)
         .await
-        .map_err(|e| conflict_if_unique(e, || format!("unit {} is already registered", u.serial)))?;
+        .map_err(|e| conflict_if_unique(e, || format!("unit {} is already registered", u.serial)))?
+        .ok_or_else(|| {
+            StoreError::Conflict(format!(
+                "unit {} is already registered (serials are unique regardless of case)",
+                u.serial
+            ))
+        })?;
         Ok(Unit {
             id: r.id,
             serial: u.serial.clone(),

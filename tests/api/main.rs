@@ -321,6 +321,90 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
     assert_eq!(r.status(), 202);
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["overlaps_flight_id"], id["id"], "{v}");
+    // Three flights, three logs: the re-uploads in other bytes left no file, nothing pending.
+    let logs = app.files_in("logs");
+    assert_eq!(logs.0, 3, "{logs:?}");
+    assert_eq!(app.files_in("tmp"), (0, 0));
+    app.stop().await;
+}
+
+/// A refused upload leaves nothing behind: every refusal after the body was read (a wrong
+/// take-off time, another aircraft) comes before the log is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_take_off_before_2000_or_over_a_day_ahead_is_refused_and_leaves_no_file() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-2010", "UR-PSA").await;
+    let at = |t: time::OffsetDateTime| {
+        t.replace_nanosecond(0)
+            .unwrap()
+            .format(&time::format_description::well_known::Rfc3339)
+            .unwrap()
+    };
+    let now = time::OffsetDateTime::now_utc();
+    for (started, says) in [
+        ("1999-12-31T23:00:00Z".to_string(), "before 2000-01-01"),
+        (at(now + time::Duration::hours(25)), "more than a day ahead"),
+        ("9999-12-31T23:00:00Z".to_string(), "more than a day ahead"),
+    ] {
+        let log = flight_log("SN-2010", &started, "table2:1", None, LogFormat::Binary);
+        let v = assert_problem(
+            app.upload("SN-2010", zstd(&log), "application/zstd").await,
+            422,
+            "invalid-started-at",
+            says,
+        )
+        .await;
+        assert_eq!(v["field"], "started_at", "{v}");
+    }
+    // Another aircraft than the installation's: 409, and no file either.
+    let r = app
+        .post_json(
+            "/v1/aircraft",
+            json!({"registration": "UR-PSX", "aircraft_type": "B777-200ER"}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let r = app
+        .client
+        .put(app.url("/v1/units/SN-2010/installation"))
+        .json(&json!({"aircraft_registration": "UR-PSX", "position": 2}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let log = flight_log(
+        "SN-2010",
+        &at(now + time::Duration::HOUR),
+        "table2:1",
+        None,
+        LogFormat::Binary,
+    );
+    assert_problem(
+        app.upload("SN-2010", log, "application/octet-stream").await,
+        409,
+        "aircraft-mismatch",
+        "UR-PSX",
+    )
+    .await;
+    assert_eq!(app.files_in("logs"), (0, 0));
+    assert_eq!(app.files_in("tmp"), (0, 0));
+    // Within the day ahead is accepted (a recorder's clock may run fast).
+    app.client
+        .put(app.url("/v1/units/SN-2010/installation"))
+        .json(&json!({"aircraft_registration": "UR-PSA", "position": 3}))
+        .send()
+        .await
+        .unwrap();
+    let log = flight_log(
+        "SN-2010",
+        &at(now + time::Duration::hours(23)),
+        "table2:1",
+        None,
+        LogFormat::Binary,
+    );
+    let r = app.upload("SN-2010", log, "application/octet-stream").await;
+    assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
+    assert_eq!(app.files_in("logs").0, 1);
     app.stop().await;
 }
 
@@ -445,14 +529,51 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         "already registered",
     )
     .await;
-    // 409: the log's aircraft (UR-PSA) is not where the unit was installed at started_at.
-    let mut later = flight_log(
-        "SN-3003",
-        "2027-01-01T06:00:00Z",
-        "table2:1",
-        None,
-        LogFormat::Csv,
-    );
+    // Unique regardless of case, for units and aircraft alike.
+    assert_problem(
+        app.post_json(
+            "/v1/units",
+            json!({"serial": "sn-3004", "part_number": "P", "sensor_class": "navigation"}),
+        )
+        .await,
+        409,
+        "conflict",
+        "regardless of case",
+    )
+    .await;
+    assert_problem(
+        app.post_json(
+            "/v1/aircraft",
+            json!({"registration": "ur-psc", "aircraft_type": "B777-200ER"}),
+        )
+        .await,
+        409,
+        "conflict",
+        "regardless of case",
+    )
+    .await;
+    // Dot segments and hidden names are no serials.
+    for serial in [".", "..", ".SN-1"] {
+        assert_problem(
+            app.post_json(
+                "/v1/units",
+                json!({"serial": serial, "part_number": "P", "sensor_class": "navigation"}),
+            )
+            .await,
+            422,
+            "invalid-identifier",
+            "starting with a letter or digit",
+        )
+        .await;
+    }
+    // 409: the log's aircraft (UR-PSA) is not where the unit was installed at started_at
+    // (an hour from now: after the installation, within the day ahead a clock may be off).
+    let soon = (time::OffsetDateTime::now_utc() + time::Duration::HOUR)
+        .replace_nanosecond(0)
+        .unwrap()
+        .format(&time::format_description::well_known::Rfc3339)
+        .unwrap();
+    let mut later = flight_log("SN-3003", &soon, "table2:1", None, LogFormat::Csv);
     later.truncate(200_000);
     let v = assert_problem(
         app.upload("SN-3003", zstd(&later), "application/zstd")

@@ -48,9 +48,20 @@ fn the_layout_and_signature_match_the_independent_test_vector() {
 }
 
 fn verify(set: &std::path::Path, keys: &std::path::Path, extra: &[&str]) -> (i32, String) {
+    verify_as("SN-SIG", set, keys, extra)
+}
+
+/// `recal verify-compensation` as unit `serial` would run it.
+fn verify_as(
+    serial: &str,
+    set: &std::path::Path,
+    keys: &std::path::Path,
+    extra: &[&str],
+) -> (i32, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_recal"))
         .arg("verify-compensation")
         .arg(set)
+        .args(["--unit-serial", serial])
         .arg("--public-key")
         .arg(keys)
         .args(extra)
@@ -122,6 +133,26 @@ async fn a_served_set_verifies_offline_and_tampering_rollback_expiry_and_rotatio
     std::fs::write(&set_path, &set_text).unwrap();
     let (code, out) = verify(&set_path, &keys_path, &[]);
     assert_eq!(code, 0, "{out}");
+    // Another unit's set, signature good: refused with its own exit code.
+    let (code, out) = verify_as("SN-NEIGHBOUR", &set_path, &keys_path, &[]);
+    assert_eq!(code, 5, "{out}");
+    assert!(out.contains("signed for unit SN-SIG"), "{out}");
+    // What is printed is what is signed: an edited display time neither fails (it is not
+    // signed) nor shows — the signed instant does.
+    let signed_expiry = time::OffsetDateTime::from_unix_timestamp(
+        set["signature"]["expires_at_unix_s"].as_i64().unwrap(),
+    )
+    .unwrap()
+    .format(&time::format_description::well_known::Rfc3339)
+    .unwrap();
+    let mut edited = set.clone();
+    edited["signature"]["expires_at"] = json!("2099-01-01T00:00:00Z");
+    let edited_path = work.join("edited-display.json");
+    std::fs::write(&edited_path, edited.to_string()).unwrap();
+    let (code, out) = verify(&edited_path, &keys_path, &[]);
+    assert_eq!(code, 0, "{out}");
+    assert!(!out.contains("2099"), "{out}");
+    assert!(out.contains(&format!("expires {signed_expiry}")), "{out}");
     // Tampered: one value changed.
     let mut t = set.clone();
     t["accel_bias_ug"]["x"] = json!(1.5);

@@ -137,6 +137,16 @@ impl TestApp {
         panic!("flight {location} never finished");
     }
 
+    /// Files under `data/<sub>` and their total size in bytes.
+    pub fn files_in(&self, sub: &str) -> (usize, u64) {
+        let dir = self.dir.path().join("data").join(sub);
+        std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().metadata().unwrap())
+            .filter(|m| m.is_file())
+            .fold((0, 0), |(n, b), m| (n + 1, b + m.len()))
+    }
+
     pub async fn stop(mut self) {
         if let Some(r) = self.running.take() {
             r.stop().await.unwrap();
