@@ -129,7 +129,9 @@ fn flight_bytes(p: &UnitPlan, k: usize, per_unit: usize, reg: &str, seed: u64) -
     let mut h = LogHeader::new(&p.serial, start, 100.0, f.start_lat_deg, f.start_lon_deg);
     h.aircraft = Some(reg.to_string());
     h.unit_hour_meter_h = Some(hours);
-    let enc = zstd::stream::write::Encoder::new(Vec::new(), 3)?;
+    // Level 1: the seeding is CPU-bound; level 3 took a fifth of it and made these noisy logs no
+    // smaller (a 1 h log: 18.0 MB at 3, 17.8 MB at 1, 25.9 MB plain).
+    let enc = zstd::stream::write::Encoder::new(Vec::new(), 1)?;
     let mut w = LogWriter::new(enc, &h, LogFormat::Binary, true)?;
     w.write_samples(&f.samples)?;
     Ok(w.finish()?.finish()?)
