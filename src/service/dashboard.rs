@@ -622,13 +622,8 @@ pub async fn publish_form(
 ) -> Result<Response, ApiError> {
     super::session::check_csrf(&s, &c, &f.csrf)?;
     let u = super::routes::unit_or_404(&s, &serial).await?;
-    if f.work_order.trim().is_empty() {
-        return Err(ApiError::unprocessable(
-            "work-order-required",
-            "publishing needs a work-order reference",
-        ));
-    }
-    super::policy::request_publish(&s, &u, version, &c, f.work_order.trim()).await?;
+    let work_order = super::extract::work_order(&f.work_order, "publishing")?;
+    super::policy::request_publish(&s, &u, version, &c, work_order).await?;
     Ok(back_to_unit(&serial))
 }
 

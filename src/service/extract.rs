@@ -2,11 +2,91 @@
 
 use super::problem::ApiError;
 use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
-use axum::extract::{FromRequest, FromRequestParts};
+use axum::extract::{FromRequest, FromRequestParts, Request};
+use serde::de::DeserializeOwned;
+use serde_json::Value;
 
-#[derive(FromRequest)]
-#[from_request(via(axum::Json), rejection(ApiError))]
+/// The longest string a JSON request body may hold anywhere [bytes]: reasons, notes and work
+/// orders end up in audit rows that are never deleted. Names are held to [`MAX_NAME_CHARS`]
+/// by the handlers that take them.
+pub const MAX_TEXT_BYTES: usize = 2048;
+
+/// The longest name (a key's, an operator's, a part number, an aircraft type) [characters].
+pub const MAX_NAME_CHARS: usize = 200;
+
+/// A JSON body, refused as a problem when it is not JSON, holds a string over
+/// [`MAX_TEXT_BYTES`] anywhere (422 `text-too-long`, naming the field), or does not fit `T`
+/// (422 `invalid-json-body`, naming the field).
 pub struct ApiJson<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
+        let axum::Json(v) = axum::Json::<Value>::from_request(req, state).await?;
+        if let Some(field) = overlong_text(&v, "") {
+            let mut e = ApiError::unprocessable(
+                "text-too-long",
+                format!("`{field}` is over {MAX_TEXT_BYTES} bytes"),
+            );
+            e.problem.field = Some(field);
+            return Err(e);
+        }
+        serde_path_to_error::deserialize(v)
+            .map(ApiJson)
+            .map_err(|e| {
+                let field = e.path().to_string();
+                let mut p = ApiError::unprocessable(
+                    "invalid-json-body",
+                    format!(
+                        "Failed to deserialize the JSON body into the target type: {field}: {}",
+                        e.inner()
+                    ),
+                );
+                p.problem.field = Some(field).filter(|f| f != ".");
+                p
+            })
+    }
+}
+
+/// The path of the first string (or key) in `v` longer than [`MAX_TEXT_BYTES`].
+fn overlong_text(v: &Value, at: &str) -> Option<String> {
+    let join = |k: &str| {
+        if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        }
+    };
+    match v {
+        Value::String(s) if s.len() > MAX_TEXT_BYTES => Some(at.to_string()),
+        Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .find_map(|(i, x)| overlong_text(x, &format!("{at}[{i}]"))),
+        Value::Object(m) => m.iter().find_map(|(k, x)| {
+            if k.len() > MAX_TEXT_BYTES {
+                Some(join(&crate::log::header::excerpt(k)))
+            } else {
+                overlong_text(x, &join(k))
+            }
+        }),
+        _ => None,
+    }
+}
+
+/// 422 `invalid-field` unless `value` is at most [`MAX_NAME_CHARS`] characters.
+pub fn check_name(field: &str, value: &str) -> Result<(), ApiError> {
+    if value.chars().count() <= MAX_NAME_CHARS {
+        return Ok(());
+    }
+    let mut e = ApiError::unprocessable(
+        "invalid-field",
+        format!("`{field}` is over {MAX_NAME_CHARS} characters"),
+    );
+    e.problem.field = Some(field.to_string());
+    Err(e)
+}
 
 #[derive(FromRequestParts)]
 #[from_request(via(axum::extract::Path), rejection(ApiError))]
@@ -39,4 +119,20 @@ impl From<QueryRejection> for ApiError {
     fn from(r: QueryRejection) -> Self {
         ApiError::new(r.status(), "invalid-query", r.body_text())
     }
+}
+
+/// A work-order reference: trimmed, present, at most [`MAX_NAME_CHARS`] characters (422
+/// `work-order-required` when empty, saying what it is needed for).
+pub fn work_order<'a>(raw: &'a str, needed_for: &str) -> Result<&'a str, ApiError> {
+    let w = raw.trim();
+    if w.is_empty() {
+        let mut e = ApiError::unprocessable(
+            "work-order-required",
+            format!("{needed_for} needs a work-order reference"),
+        );
+        e.problem.field = Some("work_order".into());
+        return Err(e);
+    }
+    check_name("work_order", w)?;
+    Ok(w)
 }

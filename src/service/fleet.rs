@@ -600,12 +600,10 @@ pub async fn reset_event(
             ),
         ));
     }
-    if r.work_order.trim().is_empty() {
-        return Err(ApiError::unprocessable(
-            "work-order-required",
-            "a reset publishes a compensation version: give a work-order reference",
-        ));
-    }
+    super::extract::work_order(
+        &r.work_order,
+        "a reset publishes a compensation version: it",
+    )?;
     let occurred_at = match &r.occurred_at {
         Some(t) => parse_time(t).map(|_| t.clone()).ok_or_else(|| {
             ApiError::unprocessable("invalid-field", "occurred_at must be RFC 3339")

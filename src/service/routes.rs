@@ -112,6 +112,7 @@ pub async fn create_unit(
     ApiJson(u): ApiJson<NewUnitJson>,
 ) -> Result<(StatusCode, Json<UnitJson>), ApiError> {
     check_identifier("serial", &u.serial)?;
+    super::extract::check_name("part_number", &u.part_number)?;
     let Some(class) = SensorClass::named(&u.sensor_class) else {
         return Err(ApiError::unprocessable(
             "invalid-field",
@@ -411,14 +412,9 @@ pub async fn publish(
     ApiJson(r): ApiJson<PublishRequest>,
 ) -> Result<(StatusCode, Json<CompensationJson>), ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    if r.work_order.trim().is_empty() {
-        return Err(ApiError::unprocessable(
-            "work-order-required",
-            "publishing needs a work-order reference",
-        ));
-    }
+    let work_order = super::extract::work_order(&r.work_order, "publishing")?;
     Ok(
-        match policy::request_publish(&s, &u, version, &c, r.work_order.trim()).await? {
+        match policy::request_publish(&s, &u, version, &c, work_order).await? {
             policy::Outcome::Published(set) => (StatusCode::OK, Json((&set).into())),
             policy::Outcome::AwaitingApproval(set) => (StatusCode::ACCEPTED, Json((&set).into())),
         },
@@ -495,7 +491,8 @@ pub async fn revoke(
     ApiJson(r): ApiJson<RevokeRequest>,
 ) -> Result<Json<CompensationJson>, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    if r.work_order.trim().is_empty() || r.reason.trim().is_empty() {
+    let work_order = super::extract::work_order(&r.work_order, "revoking")?;
+    if r.reason.trim().is_empty() {
         return Err(ApiError::unprocessable(
             "work-order-required",
             "revoking needs a work-order reference and a reason",
@@ -503,7 +500,7 @@ pub async fn revoke(
     }
     let set = s
         .store
-        .revoke_compensation(u.id, version, &c.name, r.work_order.trim(), r.reason.trim())
+        .revoke_compensation(u.id, version, &c.name, work_order, r.reason.trim())
         .await?;
     s.cache.put(&set);
     super::summary::refresh_after_change(s.store.as_ref(), &u).await;

@@ -552,6 +552,56 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         "regardless of case",
     )
     .await;
+    // Free text is bounded at the boundary: any string over 2 KiB anywhere in a body, names
+    // and work orders over 200 characters.
+    let long = "x".repeat(2049);
+    let v = assert_problem(
+        app.post_json(
+            "/v1/aircraft",
+            json!({"registration": "UR-LONG", "aircraft_type": long}),
+        )
+        .await,
+        422,
+        "text-too-long",
+        "aircraft_type",
+    )
+    .await;
+    assert_eq!(v["field"], "aircraft_type");
+    let v = assert_problem(
+        app.post_json(
+            "/v1/units/SN-3004/compensation",
+            json!({"values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0},
+                   "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}, "note": long}}),
+        )
+        .await,
+        422,
+        "text-too-long",
+        "values.note",
+    )
+    .await;
+    assert_eq!(v["field"], "values.note");
+    assert_problem(
+        app.post_json(
+            "/v1/units",
+            json!({"serial": "SN-3005", "part_number": "P".repeat(201), "sensor_class": "navigation"}),
+        )
+        .await,
+        422,
+        "invalid-field",
+        "part_number",
+    )
+    .await;
+    assert_problem(
+        app.post_json(
+            "/v1/units/SN-3004/compensation/1/publish",
+            json!({"work_order": "W".repeat(201)}),
+        )
+        .await,
+        422,
+        "invalid-field",
+        "work_order",
+    )
+    .await;
     // Dot segments and hidden names are no serials.
     for serial in [".", "..", ".SN-1"] {
         assert_problem(
