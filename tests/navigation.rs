@@ -375,6 +375,24 @@ fn the_dcm_and_f_agree_with_the_independent_golden_values() {
     assert!(worst_f < 1e-11);
 }
 
+/// RK4 over method.md §3 as the textbook writes it: every stage takes its own `sin_cos`.
+fn textbook_rk4_step(
+    earth: &EarthModel,
+    x: &[f64; 7],
+    tau: f64,
+    [start, mid, end]: [&recal::nav::inputs::Inputs; 3],
+) -> [f64; 7] {
+    let f = |x: &[f64; 7], i: &recal::nav::inputs::Inputs| {
+        equations::rates(earth, x, &i.vertical, &i.gyro_rad_s, &i.accel_m_s2)
+    };
+    let stage = |c: f64, k: &[f64; 7]| std::array::from_fn(|i| x[i] + c * k[i]);
+    let k1 = f(x, start);
+    let k2 = f(&stage(0.5 * tau, &k1), mid);
+    let k3 = f(&stage(0.5 * tau, &k2), mid);
+    let k4 = f(&stage(tau, &k3), end);
+    std::array::from_fn(|i| x[i] + tau / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]))
+}
+
 /// The SINS's RK4 step turns the start's sines and cosines by each stage's small angle
 /// instead of calling `sin_cos` per stage: the same step as the textbook form to rounding,
 /// at every sample of a flight with turns, climbs and both parks, and the same flight.
@@ -400,7 +418,7 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
     for k in 0..src.len() - 1 {
         let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
         let fast = sins::rk4_step(&earth, &reference, tau, &here, &mid, &next);
-        let plain = sins::rk4_step_reference(&earth, &reference, tau, &here, &mid, &next);
+        let plain = textbook_rk4_step(&earth, &reference, tau, [&here, &mid, &next]);
         for i in 0..7 {
             // In units in the last place of the state (at least 1e-16 of unity).
             let ulp = plain[i].abs().max(1.0) * f64::EPSILON;

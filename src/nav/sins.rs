@@ -43,7 +43,7 @@ pub fn attitude_of(x: &State<f64>) -> Euler {
 /// The four stages read the angles through their sines and cosines only; those of the stage
 /// states `x + c·k` are the start's turned by the small angle `c·k` (angle addition, the
 /// small angle's own sine and cosine by series) — 4 `sin_cos` calls a step instead of 16, the
-/// same values to rounding (`rk4_step_reference` is the plain form; a test bounds the two).
+/// same values to rounding (tests/navigation.rs bounds it against the textbook step).
 #[inline(always)]
 pub fn rk4_step<E: Earth>(
     earth: &E,
@@ -69,25 +69,6 @@ pub fn rk4_step<E: Earth>(
         mid,
     );
     let k4 = f(&axpy(x, tau, &k3), &turned(x, &t0, tau, &k3), end);
-    combine(x, tau, [&k1, &k2, &k3, &k4])
-}
-
-/// [`rk4_step`] as written in the textbook: every stage takes its own `sin_cos`.
-pub fn rk4_step_reference<E: Earth>(
-    earth: &E,
-    x: &State<f64>,
-    tau: f64,
-    start: &Inputs,
-    mid: &Inputs,
-    end: &Inputs,
-) -> State<f64> {
-    let f = |x: &State<f64>, i: &Inputs| {
-        equations::rates(earth, x, &i.vertical, &i.gyro_rad_s, &i.accel_m_s2)
-    };
-    let k1 = f(x, start);
-    let k2 = f(&axpy(x, 0.5 * tau, &k1), mid);
-    let k3 = f(&axpy(x, 0.5 * tau, &k2), mid);
-    let k4 = f(&axpy(x, tau, &k3), end);
     combine(x, tau, [&k1, &k2, &k3, &k4])
 }
 

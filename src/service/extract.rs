@@ -51,13 +51,7 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
 
 /// The path of the first string (or key) in `v` longer than [`MAX_TEXT_BYTES`].
 fn overlong_text(v: &Value, at: &str) -> Option<String> {
-    let join = |k: &str| {
-        if at.is_empty() {
-            k.to_string()
-        } else {
-            format!("{at}.{k}")
-        }
-    };
+    let join = |k: &str| super::page::dotted(at, k);
     match v {
         Value::String(s) if s.len() > MAX_TEXT_BYTES => Some(at.to_string()),
         Value::Array(items) => items

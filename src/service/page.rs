@@ -283,18 +283,21 @@ pub fn csv_of<T: Serialize>(items: &[T]) -> String {
     out
 }
 
+/// The dotted path of member `key` inside `prefix` (`""` is the document itself): the CSV
+/// column names and the field a body problem names.
+pub fn dotted(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
 fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, String)>) {
-    let name = |k: &str| {
-        if prefix.is_empty() {
-            k.to_string()
-        } else {
-            format!("{prefix}.{k}")
-        }
-    };
     match v {
         Value::Object(m) => {
             for (k, v) in m {
-                flatten(&name(k), v, out);
+                flatten(&dotted(prefix, k), v, out);
             }
         }
         Value::Null => out.push((prefix.to_string(), String::new())),
