@@ -195,7 +195,7 @@ fn parse_stream(
         (status = 400, description = "Malformed log: the line and field at fault", body = Problem),
         (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at`", body = Problem),
         (status = 413, body = Problem), (status = 415, body = Problem),
-        (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock", body = Problem),
+        (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock, or a `compensation_version` the unit never had", body = Problem),
         (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -244,6 +244,7 @@ pub async fn upload(
     // temp file goes with `temp`).
     check_started_at(&header, time::OffsetDateTime::now_utc())?;
     check_aircraft(&s, &unit, &header).await?;
+    check_compensation_version(&s, &unit, &header).await?;
     let (log_sha, size) = tokio::task::spawn_blocking(move || temp.commit(&logs))
         .await
         .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))?
@@ -343,6 +344,35 @@ async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(
     ));
     e.problem.problem_type = super::problem::type_uri("aircraft-mismatch");
     e.problem.field = Some("aircraft".into());
+    Err(e)
+}
+
+/// The compensation version a log says the unit flew with must be one of the unit's sets:
+/// it is the estimate's prior, and estimating against a zero prior instead would hand back
+/// a wrong correction without a word. 422 `unknown-compensation-version`.
+async fn check_compensation_version(
+    s: &Shared,
+    unit: &Unit,
+    header: &LogHeader,
+) -> Result<(), ApiError> {
+    let Some(v) = header.compensation_version else {
+        return Ok(());
+    };
+    let known = match i64::try_from(v) {
+        Ok(v) => s.store.compensation_version(unit.id, v).await?.is_some(),
+        Err(_) => false,
+    };
+    if known {
+        return Ok(());
+    }
+    let mut e = ApiError::unprocessable(
+        "unknown-compensation-version",
+        format!(
+            "the log says unit `{}` flew with compensation version {v}, which it never had",
+            unit.serial
+        ),
+    );
+    e.problem.field = Some("compensation_version".into());
     Err(e)
 }
 

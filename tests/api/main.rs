@@ -12,6 +12,7 @@ mod signing;
 mod support;
 
 use recal::log::LogFormat;
+use recal::sim::sensors::BiasSet;
 use serde_json::{Value, json};
 use support::*;
 
@@ -356,6 +357,23 @@ async fn a_take_off_before_2000_or_over_a_day_ahead_is_refused_and_leaves_no_fil
         .await;
         assert_eq!(v["field"], "started_at", "{v}");
     }
+    // A compensation version the unit never had: the estimate's prior would be a guess.
+    let log = flight_log_of(&Flight {
+        compensation_version: Some(7),
+        ..Flight::new(
+            "SN-2010",
+            &at(now - time::Duration::HOUR),
+            BiasSet::named("table2:1").unwrap(),
+        )
+    });
+    let v = assert_problem(
+        app.upload("SN-2010", log, "application/octet-stream").await,
+        422,
+        "unknown-compensation-version",
+        "version 7",
+    )
+    .await;
+    assert_eq!(v["field"], "compensation_version", "{v}");
     // Another aircraft than the installation's: 409, and no file either.
     let r = app
         .post_json(
