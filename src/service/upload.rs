@@ -291,8 +291,6 @@ pub async fn upload(
     Ok((status, [(header::LOCATION, location)], axum::Json(body)).into_response())
 }
 
-/// Runs the flight's insert, then settles the log's marker once the flight is stored (a
-/// failed insert leaves it for the start-up check, which removes the log if no flight has it).
 /// Earliest take-off the service accepts (a log before it is a wrong clock, not a flight).
 const EARLIEST_STARTED_AT: time::OffsetDateTime = time::macros::datetime!(2000-01-01 00:00 UTC);
 
@@ -376,6 +374,8 @@ async fn check_compensation_version(
     Err(e)
 }
 
+/// Runs the flight's insert, then settles the log's marker once the flight is stored (a
+/// failed insert leaves it for the start-up check, which removes the log if no flight has it).
 async fn settled<T>(
     s: &Shared,
     log_sha256: &str,
