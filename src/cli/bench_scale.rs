@@ -792,7 +792,7 @@ Transfer/sec:     15.00MB
             }
         );
         assert!((wrk_duration_ms("812.00us").unwrap() - 0.812).abs() < 1e-12);
-        assert_eq!(wrk_duration_ms("2.01s").unwrap(), 2010.0);
+        assert!((wrk_duration_ms("2.01s").unwrap() - 2010.0).abs() < 1e-9);
         assert!(wrk_duration_ms("3.0h").is_err());
     }
 
