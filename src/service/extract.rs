@@ -25,26 +25,29 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
         let axum::Json(v) = axum::Json::<Value>::from_request(req, state).await?;
         if let Some(field) = overlong_text(&v, "") {
-            let mut e = ApiError::unprocessable(
+            let e = ApiError::unprocessable(
                 "text-too-long",
                 format!("`{field}` is over {MAX_TEXT_BYTES} bytes"),
             );
-            e.problem.field = Some(field);
-            return Err(e);
+            return Err(if field.is_empty() {
+                e
+            } else {
+                e.with_field(field)
+            });
         }
         serde_path_to_error::deserialize(v)
             .map(ApiJson)
             .map_err(|e| {
                 let field = e.path().to_string();
-                let mut p = ApiError::unprocessable(
+                let p = ApiError::unprocessable(
                     "invalid-json-body",
                     format!(
                         "Failed to deserialize the JSON body into the target type: {field}: {}",
                         e.inner()
                     ),
                 );
-                p.problem.field = Some(field).filter(|f| f != ".");
-                p
+                // "." is the body itself: no field to name.
+                if field == "." { p } else { p.with_field(field) }
             })
     }
 }
@@ -74,11 +77,11 @@ pub fn check_name(field: &str, value: &str) -> Result<(), ApiError> {
     if value.chars().count() <= MAX_NAME_CHARS {
         return Ok(());
     }
-    let mut e = ApiError::unprocessable(
+    let e = ApiError::unprocessable(
         "invalid-field",
         format!("`{field}` is over {MAX_NAME_CHARS} characters"),
-    );
-    e.problem.field = Some(field.to_string());
+    )
+    .with_field(field);
     Err(e)
 }
 
@@ -120,11 +123,11 @@ impl From<QueryRejection> for ApiError {
 pub fn work_order<'a>(raw: &'a str, needed_for: &str) -> Result<&'a str, ApiError> {
     let w = raw.trim();
     if w.is_empty() {
-        let mut e = ApiError::unprocessable(
+        let e = ApiError::unprocessable(
             "work-order-required",
             format!("{needed_for} needs a work-order reference"),
-        );
-        e.problem.field = Some("work_order".into());
+        )
+        .with_field("work_order");
         return Err(e);
     }
     check_name("work_order", w)?;

@@ -39,11 +39,11 @@ pub async fn make_key(
     match (role, &unit_serial) {
         (Role::Unit, Some(serial)) => {
             if store.get_unit(serial).await?.is_none() {
-                let mut e = ApiError::unprocessable(
+                let e = ApiError::unprocessable(
                     "unknown-unit",
                     format!("no unit with serial `{serial}` to bind the key to"),
-                );
-                e.problem.field = Some("unit_serial".into());
+                )
+                .with_field("unit_serial");
                 return Err(e);
             }
         }

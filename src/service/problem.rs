@@ -89,6 +89,12 @@ impl ApiError {
         e
     }
 
+    /// The same problem naming the request field at fault.
+    pub fn with_field(mut self, field: impl Into<String>) -> Self {
+        self.problem.field = Some(field.into());
+        self
+    }
+
     /// The generic problem for a bare status (middleware, fallbacks).
     pub fn for_status(status: StatusCode) -> Self {
         let (slug, detail) = match status {

@@ -310,11 +310,11 @@ pub(super) fn check_bounds(u: &Unit, g: &[f64; 3], a: &[f64; 3]) -> Result<(), A
         ("accel_bias_ug.z", a[2], ab),
     ] {
         if !v.is_finite() || v.abs() > b {
-            let mut e = ApiError::unprocessable(
+            let e = ApiError::unprocessable(
                 "value-out-of-bounds",
                 format!("{name} = {v} is beyond its bound ±{b} (10× the unit's maintenance limit)"),
-            );
-            e.problem.field = Some(name.into());
+            )
+            .with_field(name);
             return Err(e);
         }
     }

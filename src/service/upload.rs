@@ -138,14 +138,14 @@ fn parse_stream(
     )?;
     let header = log.header().clone();
     if header.unit_serial != serial {
-        let mut e = ApiError::bad_request(
+        let e = ApiError::bad_request(
             "unit-mismatch",
             format!(
                 "the log's unit_serial is `{}` but it was sent to unit `{serial}`",
                 header.unit_serial
             ),
-        );
-        e.problem.field = Some("unit_serial".into());
+        )
+        .with_field("unit_serial");
         return Err(e);
     }
     let mut hasher = Sha256::new();
@@ -315,8 +315,7 @@ fn check_started_at(header: &LogHeader, now: time::OffsetDateTime) -> Result<(),
     } else {
         return Ok(());
     };
-    let mut e = ApiError::unprocessable("invalid-started-at", detail);
-    e.problem.field = Some("started_at".into());
+    let e = ApiError::unprocessable("invalid-started-at", detail).with_field("started_at");
     Err(e)
 }
 
@@ -333,16 +332,18 @@ async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(
     if logged == &inst.aircraft_registration {
         return Ok(());
     }
-    let mut e = ApiError::conflict(format!(
-        "the log says aircraft `{logged}` but at {} unit `{}` was installed on `{}` (position {})",
-        header.started_at_rfc3339(),
-        unit.serial,
-        inst.aircraft_registration,
-        inst.position
-    ));
-    e.problem.problem_type = super::problem::type_uri("aircraft-mismatch");
-    e.problem.field = Some("aircraft".into());
-    Err(e)
+    Err(ApiError::new(
+        StatusCode::CONFLICT,
+        "aircraft-mismatch",
+        format!(
+            "the log says aircraft `{logged}` but at {} unit `{}` was installed on `{}` (position {})",
+            header.started_at_rfc3339(),
+            unit.serial,
+            inst.aircraft_registration,
+            inst.position
+        ),
+    )
+    .with_field("aircraft"))
 }
 
 /// The compensation version a log says the unit flew with must be one of the unit's sets:
@@ -363,14 +364,14 @@ async fn check_compensation_version(
     if known {
         return Ok(());
     }
-    let mut e = ApiError::unprocessable(
+    let e = ApiError::unprocessable(
         "unknown-compensation-version",
         format!(
             "the log says unit `{}` flew with compensation version {v}, which it never had",
             unit.serial
         ),
-    );
-    e.problem.field = Some("compensation_version".into());
+    )
+    .with_field("compensation_version");
     Err(e)
 }
 
