@@ -29,6 +29,18 @@ pub fn calibrate(
 ) -> Result<Estimate, CalibrationError> {
     nav::estimator::calibrate(&flight_of(log), options)
 }
+
+/// [`calibrate`] on a log the caller gives up: its gaps are bridged in place, so that the
+/// job never holds a second copy of the samples (what bounds a worker's memory by the log's
+/// size, issue 13). The same estimate as [`calibrate`].
+pub fn calibrate_log(
+    mut log: log::FlightLog,
+    options: &CalibrationOptions,
+) -> Result<(Estimate, log::LogHeader), CalibrationError> {
+    let gaps = nav::recorder::regularise_in_place(&mut log.samples, &options.recorder)?;
+    let estimate = nav::estimator::calibrate_regular(&flight_of(&log), gaps, options)?;
+    Ok((estimate, log.header))
+}
 pub mod experiments;
 pub mod fleet;
 pub mod service;

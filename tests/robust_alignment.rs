@@ -240,6 +240,22 @@ fn a_half_second_dropout_in_cruise_is_bridged_and_the_sigma_grows() {
         g < 3.0 * s[1] / DEG_PER_H && a < 3.0 * s[3] / MICRO_G,
         "{g} °/h {a} µg"
     );
+    // The worker's path, which bridges in place instead of in a copy: the same estimate.
+    let mut samples = with_gap.samples.clone();
+    let gaps = recal::nav::recorder::regularise_in_place(&mut samples, &opts.recorder).unwrap();
+    let in_place = recal::nav::estimator::calibrate_regular(
+        &Flight {
+            samples: &samples,
+            initial_lat_rad: with_gap.start_lat_deg.to_radians(),
+            initial_lon_rad: with_gap.start_lon_deg.to_radians(),
+            earth: EarthModel::Wgs84,
+        },
+        gaps,
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(in_place.epsilon, e.epsilon);
+    assert_eq!(in_place.gaps, e.gaps);
 }
 
 /// The refusal of a clean flight recorded with `faults`.

@@ -17,6 +17,18 @@ pub struct BenchArgs {
     /// Repetitions per figure (the median is reported).
     #[arg(long, default_value_t = 5)]
     runs: usize,
+    /// Instead: the peak memory of one worker job on a maximum-size log (and one with gaps).
+    #[arg(long)]
+    job_memory: bool,
+    /// Samples of that log (the service's default cap).
+    #[arg(long, default_value_t = 8_000_000, requires = "job_memory")]
+    job_samples: u64,
+    /// Fail when a job passes this multiple of the design bound (200 MB + 80 B a sample).
+    #[arg(long, default_value_t = 1.0, requires = "job_memory")]
+    job_bound_factor: f64,
+    /// The child's side of `--job-memory`: one job on this log, then its peak RSS.
+    #[arg(long, hide = true)]
+    job_memory_of: Option<std::path::PathBuf>,
 }
 
 /// Median wall time of `runs` calls of `f`.
@@ -66,6 +78,13 @@ pub fn machine() -> String {
 pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let runs = a.runs;
     let mut o = std::io::stdout().lock();
+    if let Some(path) = &a.job_memory_of {
+        return super::bench_job::job_of(path, &mut o);
+    }
+    if a.job_memory {
+        writeln!(o, "machine: {}", machine())?;
+        return super::bench_job::run(a.job_samples, a.job_bound_factor, &mut o);
+    }
     writeln!(o, "machine: {}", machine())?;
     writeln!(o, "medians of {runs} runs, one thread")?;
 

@@ -5,6 +5,8 @@ mod align;
 mod args;
 mod bare;
 mod bench;
+mod bench_abuse;
+mod bench_job;
 mod bench_scale;
 pub use bench_scale::template_estimate;
 mod calibrate;
@@ -58,6 +60,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Build an N units × M flights database through the store, serve it, time every read route.
     BenchScale(bench_scale::BenchScaleArgs),
+    /// The service under hundreds of slow clients: the power-up GET's p99 and health's statuses.
+    BenchAbuse(bench_abuse::BenchAbuseArgs),
 }
 
 /// Entry point of the binary.
@@ -77,6 +81,7 @@ pub fn main() -> ExitCode {
         Command::BareServer(a) => bare::run(a),
         Command::Bench(a) => bench::run(a),
         Command::BenchScale(a) => bench_scale::run(a),
+        Command::BenchAbuse(a) => bench_abuse::run(a),
     };
     match result {
         Ok(code) => code,

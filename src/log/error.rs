@@ -32,6 +32,8 @@ pub enum LogErrorKind {
     NoSamples,
     /// The decoded log exceeds the configured size cap.
     TooLarge,
+    /// More samples, or a longer flight, than the configured caps.
+    TooLong,
 }
 
 impl LogErrorKind {
@@ -51,6 +53,7 @@ impl LogErrorKind {
             LogErrorKind::Truncated => "truncated",
             LogErrorKind::NoSamples => "no-samples",
             LogErrorKind::TooLarge => "too-large",
+            LogErrorKind::TooLong => "too-long",
         }
     }
 }

@@ -23,6 +23,10 @@ pub struct ReadOptions {
     pub max_gap_s: f64,
     /// Timestamp jitter accepted, as a fraction of the sample period.
     pub jitter_fraction: f64,
+    /// Most samples a log may have (what bounds the memory of the job that reads it).
+    pub max_samples: u64,
+    /// Longest a log may run, first sample to last [s].
+    pub max_duration_s: f64,
 }
 
 impl Default for ReadOptions {
@@ -32,6 +36,8 @@ impl Default for ReadOptions {
             max_decoded_bytes: u64::MAX,
             max_gap_s: r.max_gap_s,
             jitter_fraction: r.jitter_fraction,
+            max_samples: u64::MAX,
+            max_duration_s: f64::INFINITY,
         }
     }
 }
@@ -89,6 +95,9 @@ pub struct LogReader<'a> {
     clock: Clock,
     compression: Compression,
     rows: u64,
+    first_t_s: f64,
+    max_samples: u64,
+    max_duration_s: f64,
     fields: Vec<(usize, usize)>,
 }
 
@@ -128,6 +137,9 @@ impl<'a> LogReader<'a> {
             clock,
             compression,
             rows: 0,
+            first_t_s: 0.0,
+            max_samples: options.max_samples,
+            max_duration_s: options.max_duration_s,
             fields: Vec::with_capacity(SLOTS),
         })
     }
@@ -177,8 +189,42 @@ impl<'a> LogReader<'a> {
         };
         let row = Row::from_slots(&slots, self.columns.has_vs);
         self.clock.check(row.t_s, &location)?;
+        self.check_caps(row.t_s, location)?;
         self.rows += 1;
         Ok(Some(row))
+    }
+
+    /// The sample and duration caps, at the first row past either.
+    fn check_caps(&mut self, t_s: f64, location: Location) -> Result<(), LogError> {
+        if self.rows == 0 {
+            self.first_t_s = t_s;
+        }
+        let too_long = |column: Option<&str>, message: String| LogError {
+            kind: LogErrorKind::TooLong,
+            location: location.clone(),
+            column: column.map(str::to_string),
+            message,
+        };
+        if self.rows >= self.max_samples {
+            return Err(too_long(
+                None,
+                format!(
+                    "the log has more than the {} samples a log may have",
+                    self.max_samples
+                ),
+            ));
+        }
+        let duration_s = t_s - self.first_t_s;
+        if duration_s > self.max_duration_s {
+            return Err(too_long(
+                Some("t_s"),
+                format!(
+                    "the log runs longer than the {:.0} s a log may run ({duration_s:.0} s after its first sample)",
+                    self.max_duration_s
+                ),
+            ));
+        }
+        Ok(())
     }
 
     fn end(&self, at: Location) -> Result<Option<Row>, LogError> {

@@ -300,12 +300,17 @@ struct PassNoise {
 }
 
 /// What every pass starts from: the samples on their nominal grid with the bridged gaps, and
-/// the rest windows — refused when a gap falls inside a park.
+/// the rest windows — refused when a gap falls inside a park. `regular`: the gaps of samples
+/// the caller already put on the grid ([`super::recorder::regularise_in_place`]).
 fn prepare<'a>(
     flight: &Flight<'a>,
+    regular: Option<Vec<Gap>>,
     opts: &CalibrationOptions,
 ) -> Result<(std::borrow::Cow<'a, Samples>, Vec<Gap>, RestWindows), CalibrationError> {
-    let (samples, gaps) = regularise(flight.samples, &opts.recorder)?;
+    let (samples, gaps) = match regular {
+        Some(gaps) => (std::borrow::Cow::Borrowed(flight.samples), gaps),
+        None => regularise(flight.samples, &opts.recorder)?,
+    };
     let windows = find_rest_windows(&samples, flight.earth, flight.initial_lat_rad, &opts.rest)?;
     for g in &gaps {
         for (end, w) in [("initial", windows.initial), ("final", windows.last)] {
@@ -327,7 +332,26 @@ pub fn calibrate(
     flight: &Flight<'_>,
     opts: &CalibrationOptions,
 ) -> Result<Estimate, CalibrationError> {
-    let (samples, gaps, windows) = prepare(flight, opts)?;
+    calibrate_prepared(flight, None, opts)
+}
+
+/// Calibrates one flight whose samples are already on the grid with `gaps` bridged (by
+/// [`super::recorder::regularise_in_place`], which spares the copy [`calibrate`] makes of a
+/// log with gaps).
+pub fn calibrate_regular(
+    flight: &Flight<'_>,
+    gaps: Vec<Gap>,
+    opts: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    calibrate_prepared(flight, Some(gaps), opts)
+}
+
+fn calibrate_prepared(
+    flight: &Flight<'_>,
+    regular: Option<Vec<Gap>>,
+    opts: &CalibrationOptions,
+) -> Result<Estimate, CalibrationError> {
+    let (samples, gaps, windows) = prepare(flight, regular, opts)?;
     let flight = &Flight {
         samples: &samples,
         ..*flight
@@ -914,7 +938,7 @@ pub fn time_one_pass(
     opts: &CalibrationOptions,
     kind: PassKind,
 ) -> Result<State<f64>, CalibrationError> {
-    let (samples, gaps, windows) = prepare(flight, opts)?;
+    let (samples, gaps, windows) = prepare(flight, None, opts)?;
     let flight = &Flight {
         samples: &samples,
         ..*flight

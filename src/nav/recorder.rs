@@ -134,40 +134,63 @@ pub fn regularise<'a>(
     s: &'a Samples,
     opts: &RecorderOptions,
 ) -> Result<(Cow<'a, Samples>, Vec<Gap>), RecorderError> {
+    let bridges = plan_bridges(s, opts)?;
+    if bridges.is_empty() {
+        return Ok((Cow::Borrowed(s), Vec::new()));
+    }
+    let mut out = s.clone();
+    let gaps = apply_bridges(&mut out, bridges);
+    Ok((Cow::Owned(out), gaps))
+}
+
+/// [`regularise`] on samples the caller owns, without a second copy of them: the bridges
+/// (at most 1 % of the log) are computed first, then the samples are moved up in place to
+/// make room for them. The memory a job takes is then the log's samples and that 1 %.
+pub fn regularise_in_place(
+    s: &mut Samples,
+    opts: &RecorderOptions,
+) -> Result<Vec<Gap>, RecorderError> {
+    let bridges = plan_bridges(s, opts)?;
+    if bridges.is_empty() {
+        return Ok(Vec::new());
+    }
+    Ok(apply_bridges(s, bridges))
+}
+
+/// One gap's interpolated samples, before sample `index` of the log as read.
+struct Bridge {
+    index: usize,
+    fill: Samples,
+    error_bound: [f64; 2],
+}
+
+/// Checks the outputs and the grid, and computes every bridge from the samples as read.
+fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, RecorderError> {
     check_plausible(s, opts)?;
     let slots = grid_slots(s, opts)?;
-    let bridges: Vec<(usize, usize)> = slots
+    let holes: Vec<(usize, usize)> = slots
         .windows(2)
         .enumerate()
         .filter(|(_, w)| w[1] - w[0] > 1)
         .map(|(k, w)| (k + 1, (w[1] - w[0] - 1) as usize))
         .collect();
-    if bridges.is_empty() {
-        return Ok((Cow::Borrowed(s), Vec::new()));
+    if holes.is_empty() {
+        return Ok(Vec::new());
     }
     // Bridging must never multiply the work a log makes: at most 1 % of it invented.
-    let tau0 = 1.0 / s.rate_hz;
-    let within = |m: usize| m as f64 * tau0 <= opts.max_gap_s + 0.5 * tau0;
-    let invented: usize = bridges.iter().map(|b| b.1).sum();
-    if bridges.iter().all(|b| within(b.1)) && invented > (s.len() / 100).max(100) {
+    let tau = 1.0 / s.rate_hz;
+    let within = |m: usize| m as f64 * tau <= opts.max_gap_s + 0.5 * tau;
+    let invented: usize = holes.iter().map(|b| b.1).sum();
+    if holes.iter().all(|b| within(b.1)) && invented > (s.len() / 100).max(100) {
         return Err(RecorderError::TooManyGaps {
             missing: invented,
             samples: s.len(),
         });
     }
-    let tau = 1.0 / s.rate_hz;
-    let mut out = Samples::with_capacity(
-        s.kind,
-        s.rate_hz,
-        slots.last().map_or(0, |m| *m as usize + 1),
-        s.baro_vs_m_s.is_some(),
-    );
-    let mut gaps = Vec::new();
-    let mut next = 0;
-    for &(index, missing) in &bridges {
-        copy_range(s, &mut out, next, index);
+    let mut bridges = Vec::with_capacity(holes.len());
+    for &(index, missing) in &holes {
         let t_s = s.t_s[index];
-        if missing as f64 * tau > opts.max_gap_s + 0.5 * tau {
+        if !within(missing) {
             return Err(RecorderError::GapTooLong {
                 index,
                 t_s,
@@ -176,19 +199,82 @@ pub fn regularise<'a>(
                 max_s: opts.max_gap_s,
             });
         }
-        let gap = bridge(s, &slots, index, missing, opts, &mut out).map_err(|why| {
-            RecorderError::Unbridgeable {
+        let (fill, error_bound) =
+            bridge(s, &slots, index, missing, opts).map_err(|why| RecorderError::Unbridgeable {
                 index,
                 t_s,
                 missing,
                 why,
-            }
-        })?;
-        gaps.push(gap);
-        next = index;
+            })?;
+        bridges.push(Bridge {
+            index,
+            fill,
+            error_bound,
+        });
     }
-    copy_range(s, &mut out, next, s.len());
-    Ok((Cow::Owned(out), gaps))
+    Ok(bridges)
+}
+
+/// Makes `s` the regular grid: every sample moved up past the bridges before it (from the
+/// back, so nothing is overwritten before it moved), each bridge written into its hole, and
+/// every time stamp put on the nominal grid (the jitter is the recorder's, not the IMU's).
+fn apply_bridges(s: &mut Samples, bridges: Vec<Bridge>) -> Vec<Gap> {
+    let old_len = s.len();
+    let invented: usize = bridges.iter().map(|b| b.fill.len()).sum();
+    let new_len = old_len + invented;
+    let has_vs = s.baro_vs_m_s.is_some();
+    s.t_s.resize(new_len, 0.0);
+    s.gyro.resize(new_len, [0.0; 3]);
+    s.accel.resize(new_len, [0.0; 3]);
+    s.baro_alt_m.resize(new_len, 0.0);
+    if let Some(vs) = s.baro_vs_m_s.as_mut() {
+        vs.resize(new_len, 0.0);
+    }
+    let mut end = old_len;
+    let mut shift = invented;
+    let mut gaps = Vec::with_capacity(bridges.len());
+    for b in bridges.iter().rev() {
+        // Samples index..end move up by the bridges up to and including this one.
+        move_up(s, b.index..end, shift, has_vs);
+        shift -= b.fill.len();
+        let first = b.index + shift;
+        write_fill(s, first, &b.fill);
+        gaps.push(Gap {
+            first,
+            missing: b.fill.len(),
+            error_bound: b.error_bound,
+        });
+        end = b.index;
+    }
+    gaps.reverse();
+    let t0 = s.t_s.first().copied().unwrap_or(0.0);
+    for (k, t) in s.t_s.iter_mut().enumerate() {
+        *t = t0 + k as f64 / s.rate_hz;
+    }
+    gaps
+}
+
+fn move_up(s: &mut Samples, range: std::ops::Range<usize>, by: usize, has_vs: bool) {
+    let to = range.start + by;
+    s.t_s.copy_within(range.clone(), to);
+    s.gyro.copy_within(range.clone(), to);
+    s.accel.copy_within(range.clone(), to);
+    s.baro_alt_m.copy_within(range.clone(), to);
+    if has_vs {
+        if let Some(vs) = s.baro_vs_m_s.as_mut() {
+            vs.copy_within(range, to);
+        }
+    }
+}
+
+fn write_fill(s: &mut Samples, at: usize, fill: &Samples) {
+    let n = fill.len();
+    s.gyro[at..at + n].copy_from_slice(&fill.gyro);
+    s.accel[at..at + n].copy_from_slice(&fill.accel);
+    s.baro_alt_m[at..at + n].copy_from_slice(&fill.baro_alt_m);
+    if let (Some(vs), Some(f)) = (s.baro_vs_m_s.as_mut(), fill.baro_vs_m_s.as_ref()) {
+        vs[at..at + n].copy_from_slice(f);
+    }
 }
 
 /// Grid slot of every sample: `round((t − t₀)/τ)`, within the jitter tolerance, increasing.
@@ -219,36 +305,21 @@ fn grid_slots(s: &Samples, opts: &RecorderOptions) -> Result<Vec<i64>, RecorderE
     Ok(slots)
 }
 
-fn copy_range(s: &Samples, out: &mut Samples, from: usize, to: usize) {
-    let t0 = s.t_s.first().copied().unwrap_or(0.0);
-    for k in from..to {
-        // On the nominal grid: the jitter is the recorder's, not the IMU's.
-        let slot = ((s.t_s[k] - t0) * s.rate_hz).round();
-        out.t_s.push(t0 + slot / s.rate_hz);
-        out.gyro.push(s.gyro[k]);
-        out.accel.push(s.accel[k]);
-        out.baro_alt_m.push(s.baro_alt_m[k]);
-        if let (Some(o), Some(v)) = (out.baro_vs_m_s.as_mut(), s.baro_vs_m_s.as_ref()) {
-            o.push(v[k]);
-        }
-    }
-}
-
 /// Neighbours used on each side of a gap for the fit.
 pub const BRIDGE_NEIGHBOURS: usize = 8;
 const FIT_SIDE: usize = BRIDGE_NEIGHBOURS;
 
 /// Interpolates the `missing` samples before sample `index` by a least-squares cubic through
 /// `FIT_SIDE` samples on each side; the bound is the fit's distance from the straight line
-/// through the same samples at mid-gap plus its residual scatter, as rates.
+/// through the same samples at mid-gap plus its residual scatter, as rates. The samples (time
+/// stamps left for the caller to put on the grid) and that bound.
 fn bridge(
     s: &Samples,
     slots: &[i64],
     index: usize,
     missing: usize,
     opts: &RecorderOptions,
-    out: &mut Samples,
-) -> Result<Gap, String> {
+) -> Result<(Samples, [f64; 2]), String> {
     if index < FIT_SIDE || index + FIT_SIDE > s.len() {
         return Err(format!("fewer than {FIT_SIDE} samples on one side of it"));
     }
@@ -302,17 +373,16 @@ fn bridge(
             ));
         }
     }
-    let t_prev = out.t_s.last().copied().unwrap_or(0.0);
     let alt: Vec<f64> = neighbours.iter().map(|&k| s.baro_alt_m[k]).collect();
     let alt_fit = polyfit::<4>(&x, &alt);
     let vs_fit = s.baro_vs_m_s.as_ref().map(|vs| {
         let v: Vec<f64> = neighbours.iter().map(|&k| vs[k]).collect();
         polyfit::<4>(&x, &v)
     });
-    let first = out.len();
+    let mut out = Samples::with_capacity(s.kind, s.rate_hz, missing, s.baro_vs_m_s.is_some());
     for j in 1..=missing {
         let xj = j as f64;
-        out.t_s.push(t_prev + xj / s.rate_hz);
+        out.t_s.push(0.0);
         out.gyro.push(std::array::from_fn(|c| poly(&fits[c], xj)));
         out.accel
             .push(std::array::from_fn(|c| poly(&fits[3 + c], xj)));
@@ -321,11 +391,7 @@ fn bridge(
             o.push(poly(f, xj));
         }
     }
-    Ok(Gap {
-        first,
-        missing,
-        error_bound: bound,
-    })
+    Ok((out, bound))
 }
 
 /// Least-squares polynomial of `N − 1` degree (coefficients from the constant up).
@@ -497,6 +563,56 @@ mod tests {
                 assert!(e <= gaps[0].error_bound[1] + 1e-12, "accel {c} at {k}: {e}");
             }
         }
+    }
+
+    #[test]
+    fn bridging_in_place_gives_the_same_samples_and_gaps_as_bridging_a_copy() {
+        let full = samples(2_000, 0.0);
+        // Three gaps of different lengths, the middle one close to the first.
+        let keep = |k: &usize| {
+            !(300..312).contains(k) && !(340..343).contains(k) && !(1500..1530).contains(k)
+        };
+        let holed = Samples {
+            t_s: (0..full.len()).filter(keep).map(|k| full.t_s[k]).collect(),
+            gyro: (0..full.len()).filter(keep).map(|k| full.gyro[k]).collect(),
+            accel: (0..full.len())
+                .filter(keep)
+                .map(|k| full.accel[k])
+                .collect(),
+            baro_alt_m: (0..full.len())
+                .filter(keep)
+                .map(|k| full.baro_alt_m[k])
+                .collect(),
+            ..full.clone()
+        };
+        let opts = RecorderOptions::default();
+        let (copied, gaps) = regularise(&holed, &opts).unwrap();
+        assert_eq!(gaps.len(), 3);
+        let mut in_place = holed.clone();
+        let gaps_in_place = regularise_in_place(&mut in_place, &opts).unwrap();
+        assert_eq!(gaps_in_place, gaps);
+        assert_eq!(&in_place, copied.as_ref());
+        assert_eq!(
+            gaps.iter()
+                .map(|g| (g.first, g.missing))
+                .collect::<Vec<_>>(),
+            [(300, 12), (340, 3), (1500, 30)],
+            "each gap where the missing samples were"
+        );
+        for k in (0..full.len()).filter(keep) {
+            assert_eq!(
+                in_place.gyro[k], full.gyro[k],
+                "recorded sample {k} kept as it was"
+            );
+            assert!((in_place.t_s[k] - full.t_s[k]).abs() < 1e-9);
+        }
+        let mut untouched = full.clone();
+        assert!(
+            regularise_in_place(&mut untouched, &opts)
+                .unwrap()
+                .is_empty()
+        );
+        assert_eq!(untouched, full, "nothing to bridge: nothing moved");
     }
 
     #[test]

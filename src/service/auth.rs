@@ -7,6 +7,7 @@
 //! stands apart and may only read its own compensation and upload its own logs. A unit key
 //! asking for another unit's data gets the same 404 as for a unit that does not exist.
 
+use super::limits::{Client, ClientAddr};
 use super::problem::ApiError;
 use super::state::Shared;
 use crate::store::{ApiKey, Store, StoreResult, now_rfc3339};
@@ -447,9 +448,12 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     let need = need_of(&parts.method, &route);
     let power_up = parts.method == Method::GET && route == "/v1/units/{serial}/compensation";
     let rate_limited = !power_up || s.config.rate_limit_power_up;
+    let addr = client_addr(&parts);
     if need == Need::Public {
-        if rate_limited {
-            if let Err(wait) = s.rate.take(&peer_of(&parts)) {
+        // Health and sign-in are never rate-limited: a load balancer or a person behind the
+        // same address as an abuser still gets them (sign-in's key check has its own limit).
+        if rate_limited && !is_always_open(&route) {
+            if let Err(wait) = s.limits.take(&Client::Address(addr)) {
                 return super::limits::rate_limited(wait).into_response();
             }
         }
@@ -466,6 +470,9 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     let caller = if !s.config.auth_enabled() {
         Caller::operator(&parts.headers)
     } else {
+        if let Some(wait) = s.limits.locked_out(addr) {
+            return super::limits::locked_out(wait).into_response();
+        }
         match authenticate(&s, &parts).await {
             Ok(Some(c)) => c,
             Ok(None) if is_ui(parts.uri.path()) && parts.method == Method::GET => {
@@ -477,17 +484,21 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
                 );
             }
             Err(e) => {
-                // A wrong key costs the client address a token: guessing is rate-limited too.
-                if let Err(wait) = s.rate.take(&peer_of(&parts)) {
-                    return super::limits::rate_limited(wait).into_response();
+                // A wrong key is charged to the address: guessing is bounded, and a store
+                // lookup per unknown token with it.
+                if let Some(wait) = s.limits.wrong_key(addr) {
+                    return super::limits::locked_out(wait).into_response();
                 }
                 return e.into_response();
             }
         }
     };
     if rate_limited {
-        let client = caller.key_id.clone().unwrap_or_else(|| peer_of(&parts));
-        if let Err(wait) = s.rate.take(&client) {
+        let client = caller
+            .key_id
+            .clone()
+            .map_or(Client::Address(addr), Client::Key);
+        if let Err(wait) = s.limits.take(&client) {
             return super::limits::rate_limited(wait).into_response();
         }
     }
@@ -498,13 +509,28 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     next.run(Request::from_parts(parts, body)).await
 }
 
-/// The client address (the rate limiter's key for callers without an API key).
-fn peer_of(parts: &axum::http::request::Parts) -> String {
+/// The client address decided at admission (the peer, or a trusted proxy's header).
+pub fn client_addr(parts: &axum::http::request::Parts) -> std::net::IpAddr {
     parts
         .extensions
-        .get::<super::listener::Peer>()
-        .map(|c| c.0.ip().to_string())
-        .unwrap_or_else(|| "unknown".into())
+        .get::<ClientAddr>()
+        .map_or(std::net::IpAddr::from([127, 0, 0, 1]), |a| a.0)
+}
+
+/// Public routes that no rate limit may close: health, and the sign-in page.
+fn is_always_open(route: &str) -> bool {
+    matches!(route, "/healthz" | "/readyz" | "/ui/sign-in")
+}
+
+/// The id of the active key a request's bearer token names, from the ring alone (admission
+/// counts a request against its key before authentication; unknown tokens count against
+/// the address).
+pub fn known_key_id(ring: &KeyRing, headers: &HeaderMap) -> Option<String> {
+    let token = bearer(headers)?;
+    if !is_token(token) {
+        return None;
+    }
+    ring.lookup(&sha256(token)).map(|k| k.id)
 }
 
 /// Bearer key first; on dashboard pages, the session cookie.

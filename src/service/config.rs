@@ -24,6 +24,13 @@ pub struct ServeConfig {
     /// Largest upload once decompressed [MiB] (a decompression bomb is 413).
     #[arg(long, env = "RECAL_MAX_DECODED_MB", default_value_t = 4096)]
     pub max_decoded_mb: u64,
+    /// Most samples a log may have (413 `log-too-long` above): a job's memory is bounded by
+    /// it (about 80 bytes a sample).
+    #[arg(long, env = "RECAL_MAX_SAMPLES", default_value_t = 8_000_000)]
+    pub max_samples: u64,
+    /// Longest a log may run, first sample to last [h] (413 `log-too-long` above).
+    #[arg(long, env = "RECAL_MAX_FLIGHT_H", default_value_t = 24.0)]
+    pub max_flight_h: f64,
     /// Most flights queued or processing before uploads get 503.
     #[arg(long, env = "RECAL_QUEUE_LIMIT", default_value_t = 1000)]
     pub queue_limit: i64,
@@ -39,6 +46,41 @@ pub struct ServeConfig {
     /// Requests served at once; more are answered 503 + Retry-After.
     #[arg(long, env = "RECAL_MAX_CONCURRENT_REQUESTS", default_value_t = 512)]
     pub max_concurrent_requests: usize,
+    /// Power-up GETs, `/healthz` and `/readyz` served at once, apart from the other routes
+    /// (a lane of their own that no flood of other routes can take).
+    #[arg(
+        long,
+        env = "RECAL_RESERVED_CONCURRENT_REQUESTS",
+        default_value_t = 256
+    )]
+    pub reserved_concurrent_requests: usize,
+    /// Requests one client (API key, else address) may have in flight in each lane.
+    #[arg(long, env = "RECAL_MAX_IN_FLIGHT_PER_CLIENT", default_value_t = 16)]
+    pub max_in_flight_per_client: usize,
+    /// Slowest request body accepted [bytes/s], averaged over each window (0 disables).
+    #[arg(long, env = "RECAL_MIN_BODY_RATE_BYTES_S", default_value_t = 1024)]
+    pub min_body_rate_bytes_s: u64,
+    /// The window over which a body's rate is judged, the first one included [s].
+    #[arg(long, env = "RECAL_BODY_RATE_WINDOW_S", default_value_t = 10)]
+    pub body_rate_window_s: u64,
+    /// Wrong keys per minute from one address before it is locked out of key checks.
+    #[arg(long, env = "RECAL_WRONG_KEYS_PER_MIN", default_value_t = 30)]
+    pub wrong_keys_per_min: u32,
+    /// Proxies (addresses or networks, comma-separated) whose client-address header is
+    /// believed; from anyone else the peer address is the client.
+    #[arg(
+        long = "trusted-proxy",
+        env = "RECAL_TRUSTED_PROXIES",
+        value_delimiter = ','
+    )]
+    pub trusted_proxies: Vec<String>,
+    /// The header a trusted proxy names the client in (rightmost untrusted hop is taken).
+    #[arg(
+        long,
+        env = "RECAL_CLIENT_IP_HEADER",
+        default_value = "X-Forwarded-For"
+    )]
+    pub client_ip_header: String,
     /// Requests per minute per API key (per client address without one); 0 disables.
     #[arg(long, env = "RECAL_RATE_LIMIT_PER_MIN", default_value_t = 6000)]
     pub rate_limit_per_min: u32,
@@ -112,11 +154,20 @@ impl ServeConfig {
             workers: None,
             max_upload_mb: 1024,
             max_decoded_mb: 4096,
+            max_samples: 8_000_000,
+            max_flight_h: 24.0,
             queue_limit: 1000,
             max_attempts: 3,
             request_timeout_s: 30,
             header_timeout_s: 10,
             max_concurrent_requests: 512,
+            reserved_concurrent_requests: 256,
+            max_in_flight_per_client: 16,
+            min_body_rate_bytes_s: 1024,
+            body_rate_window_s: 10,
+            wrong_keys_per_min: 30,
+            trusted_proxies: Vec::new(),
+            client_ip_header: "X-Forwarded-For".into(),
             rate_limit_per_min: 6000,
             rate_limit_burst: 1000,
             rate_limit_power_up: false,
@@ -150,5 +201,20 @@ impl ServeConfig {
 
     pub fn max_decoded_bytes(&self) -> u64 {
         self.max_decoded_mb.saturating_mul(1 << 20)
+    }
+
+    /// How every log is read, at upload and in the worker: the size, sample and duration
+    /// caps (the recorder's tolerances at their defaults).
+    pub fn read_options(&self) -> crate::log::ReadOptions {
+        crate::log::ReadOptions {
+            max_decoded_bytes: self.max_decoded_bytes(),
+            max_samples: self.max_samples,
+            max_duration_s: if self.max_flight_h.is_finite() && self.max_flight_h > 0.0 {
+                self.max_flight_h * 3600.0
+            } else {
+                f64::INFINITY
+            },
+            ..Default::default()
+        }
     }
 }

@@ -33,7 +33,7 @@ use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result};
 use axum::Router;
 use axum::extract::{MatchedPath, Request};
-use axum::http::{Method, StatusCode, header};
+use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use config::ServeConfig;
@@ -130,8 +130,14 @@ impl utoipa::Modify for ServerErrors {
                     .responses
                     .entry("500".into())
                     .or_insert_with(|| problem("Internal error"));
+                op.responses.responses.entry("408".into()).or_insert_with(|| {
+                    problem("The request head or body came too slowly (`header-timeout`, `body-too-slow`), or the request took too long (`timeout`)")
+                });
                 for (code, what) in [
-                    ("429", "Over the key's rate limit (see Retry-After)"),
+                    (
+                        "429",
+                        "Over the key's rate limit (`rate-limited`), its share of requests in flight (`too-many-in-flight`), or the address locked out after wrong keys (`too-many-wrong-keys`); see Retry-After",
+                    ),
                     ("503", "Overloaded (see Retry-After)"),
                 ] {
                     op.responses
@@ -246,7 +252,6 @@ pub fn openapi_document() -> String {
 /// The whole application: routes, docs, and the middleware stack.
 pub fn app(state: Shared) -> Router {
     let (api_router, _) = api();
-    let slots = state.slots.clone();
     let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
         .config(utoipa_swagger_ui::Config::from("/openapi.json"));
@@ -281,11 +286,12 @@ pub fn app(state: Shared) -> Router {
             auth::authorize,
         ))
         .fallback(|| async { ApiError::for_status(StatusCode::NOT_FOUND) });
+    let state_for_admission = state.clone();
     router
         .with_state(state)
         .layer(middleware::from_fn(move |req: Request, next: Next| timeout_except_uploads(req, next, timeout)))
         .layer(middleware::from_fn(problem_for_every_error))
-        .layer(middleware::from_fn_with_state(slots, limit_concurrency))
+        .layer(middleware::from_fn_with_state(state_for_admission, admit))
         .layer(middleware::from_fn(track_metrics))
         .layer(tower_http::catch_panic::CatchPanicLayer::new())
         .layer(PropagateRequestIdLayer::x_request_id())
@@ -296,16 +302,47 @@ pub fn app(state: Shared) -> Router {
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
 }
 
-/// The concurrency limit: a request slot, or 503 + Retry-After at once (no unbounded queue).
-async fn limit_concurrency(
-    axum::extract::State(slots): axum::extract::State<Arc<tokio::sync::Semaphore>>,
-    req: Request,
+/// Admission (limits.rs): the client's address and identity, a place in its lane, and the
+/// body-rate floor; a body cut for coming too slowly is answered 408 whatever the handler
+/// made of the broken body.
+async fn admit(
+    axum::extract::State(s): axum::extract::State<Shared>,
+    mut req: Request,
     next: Next,
 ) -> Response {
-    match slots.try_acquire_owned() {
-        Ok(_permit) => next.run(req).await,
-        Err(_) => limits::overloaded().into_response(),
+    let peer = req
+        .extensions()
+        .get::<listener::Peer>()
+        .map_or(std::net::IpAddr::from([127, 0, 0, 1]), |c| c.0.ip());
+    let addr = s.limits.proxies.client_addr(peer, req.headers());
+    req.extensions_mut().insert(limits::ClientAddr(addr));
+    let lane = limits::Lane::of(req.method(), req.uri().path());
+    let client = auth::known_key_id(&s.keys, req.headers())
+        .map_or(limits::Client::Address(addr), limits::Client::Key);
+    let _admitted = match s.limits.admit(lane, client) {
+        Ok(a) => a,
+        Err(e) => return e.into_response(),
+    };
+    let Some(floor) = s.limits.body_floor else {
+        return next.run(req).await;
+    };
+    let (parts, body) = req.into_parts();
+    if http_body::Body::is_end_stream(&body) {
+        return next.run(Request::from_parts(parts, body)).await;
     }
+    let floored = limits::FlooredBody::new(body, floor);
+    let cut = floored.cut.clone();
+    let response = next
+        .run(Request::from_parts(parts, axum::body::Body::new(floored)))
+        .await;
+    if cut.load(std::sync::atomic::Ordering::Relaxed) {
+        let mut r = limits::body_too_slow(floor).into_response();
+        // The rest of the body is not wanted: the connection closes after the answer.
+        r.headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+        return r;
+    }
+    response
 }
 
 /// The request timeout for everything but uploads (which stream for as long as they need).
@@ -441,11 +478,8 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let workers_n = config.workers();
     let bind = config.bind;
     let header_timeout = Duration::from_secs(config.header_timeout_s.max(1));
-    let config_rate = (
-        config.rate_limit_per_min,
-        config.rate_limit_burst,
-        config.max_concurrent_requests.max(1),
-    );
+    let limits =
+        limits::Limits::new(&config).map_err(|e| anyhow::anyhow!("--trusted-proxy: {e}"))?;
     let state: Shared = Arc::new(AppState {
         store: Arc::new(store),
         logs,
@@ -455,8 +489,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         config,
         work: Notify::new(),
         workers_running: AtomicUsize::new(0),
-        rate: limits::RateLimiter::new(config_rate.0, config_rate.1),
-        slots: Arc::new(tokio::sync::Semaphore::new(config_rate.2)),
+        limits,
         fleet_trends: std::sync::Mutex::new(None),
     });
     let (tx, rx) = watch::channel(false);

@@ -162,6 +162,7 @@ impl From<LogError> for ApiError {
     fn from(e: LogError) -> Self {
         let (status, slug) = match e.kind {
             LogErrorKind::TooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "too-large".to_string()),
+            LogErrorKind::TooLong => (StatusCode::PAYLOAD_TOO_LARGE, "log-too-long".to_string()),
             LogErrorKind::Io => (StatusCode::BAD_REQUEST, "upload-interrupted".to_string()),
             k => (StatusCode::BAD_REQUEST, format!("log-{}", k.slug())),
         };

@@ -4,10 +4,11 @@
 
 use super::auth::{self, Caller, Role, SESSION_COOKIE, SESSION_TTL_S};
 use super::dashboard;
+use super::limits::{self, ClientAddr};
 use super::problem::ApiError;
 use super::state::Shared;
 use axum::Form;
-use axum::extract::State;
+use axum::extract::{Extension, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Redirect, Response};
 use serde::Deserialize;
@@ -54,13 +55,21 @@ pub async fn sign_in_page(State(s): State<Shared>) -> Response {
 /// Checks the key and starts a session: `Set-Cookie` and a redirect to the fleet page.
 pub async fn sign_in(
     State(s): State<Shared>,
+    Extension(ClientAddr(addr)): Extension<ClientAddr>,
     Form(f): Form<SignInForm>,
 ) -> Result<Response, ApiError> {
     if !s.config.auth_enabled() {
         return Ok(Redirect::to("../").into_response());
     }
+    // The form is a key check like a bearer token: the same wrong-key limit per address.
+    if let Some(wait) = s.limits.locked_out(addr) {
+        return Err(limits::locked_out(wait));
+    }
     let key = auth::key_of_token(&s.keys, s.store.as_ref(), f.api_key.trim()).await?;
     let Some(key) = key.filter(|k| k.role.includes(Role::Viewer)) else {
+        if let Some(wait) = s.limits.wrong_key(addr) {
+            return Err(limits::locked_out(wait));
+        }
         return Ok((
             StatusCode::UNAUTHORIZED,
             sign_in_html(Some(

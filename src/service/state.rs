@@ -21,10 +21,8 @@ pub struct AppState {
     /// Wakes a worker when a flight is queued.
     pub work: Notify,
     pub workers_running: AtomicUsize,
-    /// Per-key token buckets.
-    pub rate: super::limits::RateLimiter,
-    /// Request slots (the concurrency limit).
-    pub slots: Arc<tokio::sync::Semaphore>,
+    /// Lanes, per-client shares, rate buckets, wrong-key lockouts, the body-rate floor.
+    pub limits: super::limits::Limits,
     /// The fleet distributions with the summary generation they were computed from.
     pub fleet_trends: std::sync::Mutex<Option<(i64, Arc<Vec<super::fleet::GroupTrend>>)>>,
 }

@@ -120,7 +120,7 @@ fn parse_stream(
     serial: &str,
     temp: TempLog,
     max_upload: u64,
-    max_decoded: u64,
+    read: ReadOptions,
 ) -> Result<Parsed, ApiError> {
     let shared = Arc::new(Mutex::new(Some(temp)));
     let tee = Tee {
@@ -129,13 +129,7 @@ fn parse_stream(
         limit: max_upload,
         seen: 0,
     };
-    let mut log = LogReader::new(
-        tee,
-        ReadOptions {
-            max_decoded_bytes: max_decoded,
-            ..Default::default()
-        },
-    )?;
+    let mut log = LogReader::new(tee, read)?;
     let header = log.header().clone();
     if header.unit_serial != serial {
         let e = ApiError::bad_request(
@@ -194,7 +188,7 @@ fn parse_stream(
         (status = 200, description = "The same log was already uploaded: the existing flight", body = FlightJson, headers(("Location" = String))),
         (status = 400, description = "Malformed log: the line and field at fault", body = Problem),
         (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at`", body = Problem),
-        (status = 413, body = Problem), (status = 415, body = Problem),
+        (status = 413, description = "Over the size as sent or decoded (`too-large`), or over the sample or duration cap (`log-too-long`)", body = Problem), (status = 415, body = Problem),
         (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock, or a `compensation_version` the unit never had", body = Problem),
         (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
 pub async fn upload(
@@ -225,11 +219,11 @@ pub async fn upload(
         .logs
         .temp()
         .map_err(|e| ApiError::internal(format!("cannot create a temp file: {e}")))?;
-    let (max_up, max_dec) = (s.config.max_upload_bytes(), s.config.max_decoded_bytes());
+    let (max_up, read) = (s.config.max_upload_bytes(), s.config.read_options());
     let serial2 = serial.clone();
     let logs = s.logs.clone();
     let parsed =
-        tokio::task::spawn_blocking(move || parse_stream(reader, &serial2, temp, max_up, max_dec))
+        tokio::task::spawn_blocking(move || parse_stream(reader, &serial2, temp, max_up, read))
             .await
             .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
     crate::crash::point("after-parse");

@@ -5,7 +5,7 @@
 
 use super::problem::{calibration_problem_slug, type_uri};
 use super::state::Shared;
-use crate::log::{ReadOptions, read_log};
+use crate::log::read_log;
 use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
@@ -80,7 +80,9 @@ async fn process_in_span(s: &Shared, f: Flight) {
         Err(reason) => return fail(s, &f, &reason).await,
     };
     let path = s.logs.path_of(&f.log_sha256);
-    let max_decoded = s.config.max_decoded_bytes();
+    // The same caps as at upload: a log stored before them (or under looser ones) is
+    // refused here rather than taking more memory than a job is meant to.
+    let read = s.config.read_options();
     let started = Instant::now();
     let outcome = tokio::task::spawn_blocking(move || {
         let file = match std::fs::File::open(&path) {
@@ -92,18 +94,12 @@ async fn process_in_span(s: &Shared, f: Flight) {
                 ));
             }
         };
-        let log = match read_log(
-            std::io::BufReader::with_capacity(1 << 20, file),
-            ReadOptions {
-                max_decoded_bytes: max_decoded,
-                ..Default::default()
-            },
-        ) {
+        let log = match read_log(std::io::BufReader::with_capacity(1 << 20, file), read) {
             Ok(l) => l,
             Err(e) => return Outcome::Error(format!("the stored log no longer reads: {e}")),
         };
-        match crate::calibrate(&log, &opts) {
-            Ok(e) => Outcome::Done(Box::new(e), log.header),
+        match crate::calibrate_log(log, &opts) {
+            Ok((e, header)) => Outcome::Done(Box::new(e), header),
             Err(e) => Outcome::Rejected(e),
         }
     })

@@ -243,13 +243,38 @@ async fn upload_all(
                 logs[k].1.clone(),
             );
             tokio::spawn(async move {
-                let r = client
-                    .post(url)
-                    .header("content-type", "application/zstd")
-                    .body(body)
-                    .send()
-                    .await
-                    .ok()?;
+                // As a unit would: a 429 or 503 (its key's share of requests in flight, a
+                // full queue) is tried again after its Retry-After — also when the refusal
+                // came while the body was still going out and broke the connection. A
+                // server that is not there (killed) ends the attempt.
+                let mut tries = 0;
+                let r = loop {
+                    tries += 1;
+                    let sent = client
+                        .post(&url)
+                        .header("content-type", "application/zstd")
+                        .body(body.clone())
+                        .send()
+                        .await;
+                    let r = match sent {
+                        Ok(r) => r,
+                        Err(e) if !e.is_connect() && tries <= 30 => {
+                            tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+                            continue;
+                        }
+                        Err(_) => return None,
+                    };
+                    let busy = r.status() == 429 || r.status() == 503;
+                    if !busy || tries > 30 {
+                        break r;
+                    }
+                    let wait: u64 = r
+                        .headers()
+                        .get("retry-after")
+                        .and_then(|v| v.to_str().ok()?.parse().ok())
+                        .unwrap_or(1);
+                    tokio::time::sleep(std::time::Duration::from_secs(wait)).await;
+                };
                 if r.status() != 202 && r.status() != 200 {
                     return None;
                 }

@@ -332,6 +332,42 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
 /// A refused upload leaves nothing behind: every refusal after the body was read (a wrong
 /// take-off time, another aircraft) comes before the log is stored.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_log_over_the_sample_or_duration_cap_is_refused_while_read_and_leaves_no_file() {
+    // Settings: at most 100 000 samples (1000 s at 100 Hz), then at most 0.1 h.
+    let app = spawn_app_with(|c| c.max_samples = 100_000).await;
+    app.unit_on_aircraft("SN-2011", "UR-CAP").await;
+    let log = flight_log(
+        "SN-2011",
+        "2026-01-01T08:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    let v = assert_problem(
+        app.upload("SN-2011", log.clone(), "text/csv").await,
+        413,
+        "log-too-long",
+        "more than the 100000 samples",
+    )
+    .await;
+    assert!(v["line"].as_u64().is_some(), "names where: {v}");
+    assert_eq!(app.files_in("logs"), (0, 0), "a refused log leaves no file");
+    app.stop().await;
+    let app = spawn_app_with(|c| c.max_flight_h = 0.1).await;
+    app.unit_on_aircraft("SN-2011", "UR-CAP").await;
+    let v = assert_problem(
+        app.upload("SN-2011", log, "text/csv").await,
+        413,
+        "log-too-long",
+        "longer than the 360 s",
+    )
+    .await;
+    assert_eq!(v["field"], "t_s", "{v}");
+    assert_eq!(app.files_in("logs"), (0, 0));
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_take_off_before_2000_or_over_a_day_ahead_is_refused_and_leaves_no_file() {
     let app = spawn_app().await;
     app.unit_on_aircraft("SN-2010", "UR-PSA").await;
