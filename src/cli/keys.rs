@@ -106,8 +106,6 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             }
         }
         Action::Revoke { id } => {
-            crate::service::keys::check_revocable(&store.list_keys().await?, &id)
-                .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
             let k = store.revoke_key(&id, &by).await?;
             println!("revoked {} ({} of {})", k.id, k.role, k.name);
         }

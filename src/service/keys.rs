@@ -66,24 +66,6 @@ pub async fn make_key(
     Ok((token, key))
 }
 
-/// A key may be revoked unless it is unknown (404) or the last active admin key (409: nobody
-/// could make keys any more).
-pub fn check_revocable(keys: &[ApiKey], id: &str) -> Result<(), ApiError> {
-    let Some(target) = keys.iter().find(|k| k.id == id) else {
-        return Err(ApiError::not_found(format!("no key `{id}`")));
-    };
-    let active_admins = keys
-        .iter()
-        .filter(|k| k.role == "admin" && k.revoked_at.is_none())
-        .count();
-    if target.role == "admin" && target.revoked_at.is_none() && active_admins == 1 {
-        return Err(ApiError::conflict(
-            "this is the last active admin key; create another admin key first",
-        ));
-    }
-    Ok(())
-}
-
 /// Create an API key. Its token is in this answer only; only its SHA-256 is kept.
 #[utoipa::path(post, path = "/v1/keys", tag = "access", request_body = NewKeyJson,
     responses((status = 201, body = CreatedKeyJson), (status = 400, body = Problem), (status = 415, body = Problem),
@@ -138,7 +120,6 @@ pub async fn revoke_key(
     c: Caller,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<KeyJson>, ApiError> {
-    check_revocable(&s.store.list_keys().await?, &id)?;
     let k = s
         .store
         .revoke_key(&id, &c.name)

@@ -695,7 +695,9 @@ pub trait Store: Send + Sync + 'static {
     ) -> StoreResult<Vec<ApiKey>>;
     /// The key (active or revoked) whose token hashes to `token_sha256`.
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>>;
-    /// Marks the key revoked and ends its sessions; `NotFound` when unknown.
+    /// Marks the key revoked and ends its sessions; `NotFound` when unknown, `Conflict`
+    /// (nothing written) when it is the last active admin key — decided inside the revoking
+    /// transaction, so that concurrent revokes cannot leave no admin.
     async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey>;
     async fn create_session(
         &self,

@@ -1774,7 +1774,28 @@ impl Store for SqliteStore {
 
     async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey> {
         let now = now_rfc3339();
+        // IMMEDIATE: the write lock from the first read, so that two admins revoking each
+        // other at once are serialised and the second sees the first's revoke.
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let target = sqlx::query!(
+            "SELECT role, revoked_at IS NULL AS \"active!: bool\" FROM api_keys WHERE id = ?",
+            id
+        )
+        .fetch_optional(&mut *tx)
+        .await?
+        .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
+        if target.role == "admin" && target.active {
+            let admins = sqlx::query_scalar!(
+                "SELECT COUNT(*) AS \"n!: i64\" FROM api_keys WHERE role = 'admin' AND revoked_at IS NULL"
+            )
+            .fetch_one(&mut *tx)
+            .await?;
+            if admins <= 1 {
+                return Err(StoreError::Conflict(
+                    "this is the last active admin key; create another admin key first".into(),
+                ));
+            }
+        }
         let n = sqlx::query!(
             "UPDATE api_keys SET revoked_at = ?, revoked_by = ? WHERE id = ? AND revoked_at IS NULL",
             now,

@@ -616,3 +616,80 @@ async fn the_binary_prints_a_first_admin_token_once_says_when_auth_is_off_and_fi
     child.kill().unwrap();
     child.wait().unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_admins_revoking_each_other_at_once_leave_one_admin() {
+    for round in 0..10 {
+        let app = spawn_app().await;
+        // Two more admins; the first (the test client's) is revoked first, so that the two
+        // left revoke each other.
+        let created = |name: &'static str| {
+            let app = &app;
+            async move {
+                let r = app
+                    .post_json("/v1/keys", json!({"role": "admin", "name": name}))
+                    .await;
+                assert_eq!(r.status(), 201);
+                let v: Value = r.json().await.unwrap();
+                (
+                    v["key"]["id"].as_str().unwrap().to_string(),
+                    client_with_key(v["token"].as_str().unwrap()),
+                )
+            }
+        };
+        let (a_id, a) = created("alice").await;
+        let (b_id, b) = created("bob").await;
+        let keys = app.all_items("/v1/keys", 10).await;
+        let first = keys
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|k| k["role"] == "admin" && k["name"] != "alice" && k["name"] != "bob")
+            .unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let r = a
+            .delete(app.url(&format!("/v1/keys/{first}")))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let barrier = std::sync::Arc::new(tokio::sync::Barrier::new(2));
+        let revoke = |who: reqwest::Client, other: String| {
+            let (url, barrier) = (app.url(&format!("/v1/keys/{other}")), barrier.clone());
+            tokio::spawn(async move {
+                barrier.wait().await;
+                who.delete(url).send().await.unwrap().status().as_u16()
+            })
+        };
+        let (ra, rb) = (
+            revoke(a.clone(), b_id.clone()),
+            revoke(b.clone(), a_id.clone()),
+        );
+        let mut statuses = [ra.await.unwrap(), rb.await.unwrap()];
+        statuses.sort();
+        // One revoke wins; the other is refused as the last admin's (409) or, when the
+        // winner revoked its key first, as an unknown key (401).
+        assert!(
+            statuses == [200, 409] || statuses == [200, 401],
+            "round {round}: {statuses:?}"
+        );
+        let mut listed = None;
+        for who in [&a, &b] {
+            let r = who.get(app.url("/v1/keys?limit=100")).send().await.unwrap();
+            if r.status() == 200 {
+                listed = Some(r.json::<Value>().await.unwrap());
+            }
+        }
+        let listed = listed.expect("one of the two keys still works");
+        let admins = listed["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|k| k["role"] == "admin" && k["revoked_at"].is_null())
+            .count();
+        assert_eq!(admins, 1, "round {round}: exactly one admin left");
+        app.stop().await;
+    }
+}
