@@ -55,7 +55,8 @@ pub struct ResetJson {
     pub note: Option<String>,
     pub created_by: String,
     pub created_at: String,
-    /// The compensation version the reset published.
+    /// The compensation version the reset published (`201`), or the one waiting for a
+    /// second person's approval (`202`, status `proposed`).
     pub published: super::wire::CompensationJson,
 }
 
@@ -583,7 +584,9 @@ fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
 /// A reset event (bench calibration, sensor replaced): re-initialises the unit's filter and
 /// publishes a new, higher compensation version (the bench values, default zero).
 #[utoipa::path(post, path = "/v1/units/{serial}/events", tag = "fleet", params(("serial" = String, Path)), request_body = ResetRequest,
-    responses((status = 201, body = ResetJson), (status = 400, body = Problem), (status = 404, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
+    responses((status = 201, description = "Recorded; its set published", body = ResetJson),
+        (status = 202, description = "Recorded; its set's change from the last approved set is above the bound: it waits for a second person (`published` is that waiting set)", body = ResetJson),
+        (status = 400, body = Problem), (status = 404, body = Problem), (status = 415, body = Problem), (status = 422, body = Problem)))]
 pub async fn reset_event(
     State(s): State<Shared>,
     c: Caller,
@@ -650,19 +653,16 @@ pub async fn reset_event(
             note: Some(format!("reset: {}", r.kind)),
         })
         .await?;
-    let published = super::policy::publish(
-        &s,
-        &u,
-        proposed.version,
-        &crate::store::Publication {
-            by: &c.name,
-            work_order: r.work_order.trim(),
-            approved_by: None,
-        },
-    )
-    .await?;
+    // The reset's set goes through the same four-eyes rule as any publish.
+    let (status, published) =
+        match super::policy::request_publish(&s, &u, proposed.version, &c, r.work_order.trim())
+            .await?
+        {
+            super::policy::Outcome::Published(set) => (StatusCode::CREATED, set),
+            super::policy::Outcome::AwaitingApproval(set) => (StatusCode::ACCEPTED, set),
+        };
     Ok((
-        StatusCode::CREATED,
+        status,
         Json(ResetJson {
             unit_serial: ev.unit_serial,
             kind: ev.kind,

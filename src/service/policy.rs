@@ -1,6 +1,10 @@
 //! The compensation policy (fleet.md "Compensation policy", service.md "Publishing"): how a
-//! publish is decided — directly, or waiting for a second person when the change from the
-//! published set exceeds the bound — and the gates of automatic publishing.
+//! publish is decided — directly, or waiting for a second person when the change exceeds the
+//! bound — and the gates of automatic publishing. One four-eyes rule on every path that
+//! changes what a unit receives (publish, a reset's set, automatic publishing): the change is
+//! measured against the last set a second person approved (zero when none was), so that
+//! steps each under the bound cannot walk past it. A revoke goes back to an earlier set and
+//! is never held.
 
 use super::auth::Caller;
 use super::config::PolicyConfig;
@@ -13,18 +17,19 @@ use axum::http::StatusCode;
 /// Who publishes automatically (the "who" of the audit trail).
 pub const AUTO_PUBLISHER: &str = "recal (auto-publish)";
 
-/// The largest change of a set from the published one, as a fraction of each sensor's limit,
-/// and the sensor it is in. With nothing published the change is from zero.
+/// The largest change of a set from `baseline` (the last second-person-approved set), as a
+/// fraction of each sensor's limit, and the sensor it is in. Without a baseline the change is
+/// from zero.
 pub fn largest_change(
     u: &Unit,
     set: &CompensationSet,
-    published: Option<&CompensationSet>,
+    baseline: Option<&CompensationSet>,
 ) -> (f64, &'static str) {
     const NAMES: [&str; 6] = [
         "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
     ];
     let old = |i: usize| {
-        published.map_or(0.0, |p| {
+        baseline.map_or(0.0, |p| {
             if i < 3 {
                 p.gyro_deg_h[i]
             } else {
@@ -86,12 +91,17 @@ pub async fn request_publish(
     work_order: &str,
 ) -> Result<Outcome, ApiError> {
     let set = proposal(s, u, version).await?;
-    let published = s.store.latest_published(u.id).await?;
-    let (change, sensor) = largest_change(u, &set, published.as_ref());
+    let baseline = s.store.last_approved(u.id).await?;
+    let (change, sensor) = largest_change(u, &set, baseline.as_ref());
     let bound = s.config.policy.approval_bound;
     if set.status == "proposed" && change > bound {
+        let from = baseline
+            .as_ref()
+            .map_or("zero (no set was approved yet)".to_string(), |b| {
+                format!("version {}, the last a second person approved", b.version)
+            });
         let reason = format!(
-            "change of {sensor} is {:.2}× its limit, above the bound {bound:.2}×: a second person must approve",
+            "change of {sensor} from {from} is {:.2}× its limit, above the bound {bound:.2}×: a second person must approve",
             change
         );
         let set = s
@@ -165,7 +175,8 @@ pub struct GateInputs {
     pub condition_number: f64,
     /// σ of each fused bias as a fraction of its limit (gyro x, y, z, accel x, z).
     pub sigma_fraction: [f64; 5],
-    /// The largest change from the published set as a fraction of its limit, and where.
+    /// The largest change from the last second-person-approved set as a fraction of its
+    /// limit, and where.
     pub change: (f64, &'static str),
 }
 
@@ -207,7 +218,7 @@ pub fn gates(p: &PolicyConfig, g: &GateInputs) -> Vec<GateJson> {
             gate: "change_bound".into(),
             passed: g.change.0 <= p.approval_bound,
             detail: format!(
-                "largest change from the published set is {:.3}× the limit ({}; bound {:.3}×)",
+                "largest change from the last approved set is {:.3}× the limit ({}; bound {:.3}×)",
                 g.change.0, g.change.1, p.approval_bound
             ),
         },
@@ -225,14 +236,14 @@ pub async fn after_fused_proposal(
     sigma_fraction: [f64; 5],
     flight_id: &str,
 ) -> Result<(), ApiError> {
-    let published = s.store.latest_published(u.id).await?;
+    let baseline = s.store.last_approved(u.id).await?;
     let g = gates(
         &s.config.policy,
         &GateInputs {
             verdict: verdict.into(),
             condition_number,
             sigma_fraction,
-            change: largest_change(u, set, published.as_ref()),
+            change: largest_change(u, set, baseline.as_ref()),
         },
     );
     if s.config.policy.auto_publish && g.iter().all(|g| g.passed) {

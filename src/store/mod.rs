@@ -638,6 +638,9 @@ pub trait Store: Send + Sync + 'static {
         version: i64,
         publication: &Publication<'_>,
     ) -> StoreResult<CompensationSet>;
+    /// The latest set a second person approved that is still in force or was superseded (not
+    /// revoked): what the four-eyes bound measures every change against (fleet.md).
+    async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
     /// Records a publish request that waits for a second person (the set stays proposed).
     async fn request_approval(
         &self,

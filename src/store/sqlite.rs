@@ -1667,6 +1667,17 @@ impl Store for SqliteStore {
         latest_published_on(&mut *self.pool.acquire().await?, unit_id).await
     }
 
+    async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
+        let row = sqlx::query_as!(
+            CompRow,
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+            unit_id
+        )
+        .fetch_optional(&mut *self.pool.acquire().await?)
+        .await?;
+        Ok(row.map(CompensationSet::from))
+    }
+
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
         let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
             .fetch_all(&self.pool)

@@ -693,3 +693,125 @@ async fn two_admins_revoking_each_other_at_once_leave_one_admin() {
         app.stop().await;
     }
 }
+
+/// The reason of the unit SN-4EYE's latest audit event.
+async fn last_reason(app: &TestApp) -> String {
+    let v: Value = app
+        .get("/v1/units/SN-4EYE/audit?limit=1")
+        .await
+        .json()
+        .await
+        .unwrap();
+    v["items"][0]["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string()
+}
+
+/// Proposes explicit values (accel X in µg) and asks to publish them: the status and set.
+async fn publish_accel_x(app: &TestApp, serial: &str, ug: f64, wo: &str) -> (u16, Value) {
+    let r = app
+        .post_json(
+            &format!("/v1/units/{serial}/compensation"),
+            json!({"values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0},
+                              "accel_bias_ug": {"x": ug, "y": 0.0, "z": 0.0}}}),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+    let v = r.json::<Value>().await.unwrap()["version"]
+        .as_i64()
+        .unwrap();
+    let r = app
+        .post_json(
+            &format!("/v1/units/{serial}/compensation/{v}/publish"),
+            json!({"work_order": wo}),
+        )
+        .await;
+    (r.status().as_u16(), r.json().await.unwrap())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_path_to_the_power_up_set_measures_its_change_from_the_last_approved_set() {
+    // Navigation class: accel limit 100 µg, approval bound 0.5 × → 50 µg.
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-4EYE", "UR-4EY").await;
+    let bob = app.key("maintenance", None, "bob").await;
+    let approve = |v: &Value| {
+        let url = app.url(&format!(
+            "/v1/units/SN-4EYE/compensation/{}/approve",
+            v["version"]
+        ));
+        bob.post(url).json(&json!({})).send()
+    };
+    // Nothing approved yet: changes are measured from zero, not from the published set.
+    let (s, _) = publish_accel_x(&app, "SN-4EYE", 30.0, "WO-1").await;
+    assert_eq!(s, 200, "30 µg from zero is within the bound");
+    let (s, waiting) = publish_accel_x(&app, "SN-4EYE", 60.0, "WO-2").await;
+    assert_eq!(
+        s, 202,
+        "60 µg from zero needs a second person, though 30 from the published"
+    );
+    assert_eq!(waiting["status"], "proposed");
+    assert!(last_reason(&app).await.contains("from zero"));
+    assert_eq!(approve(&waiting).await.unwrap().status(), 200);
+    // Steps each under the bound from the published set cannot walk past it.
+    let (s, _) = publish_accel_x(&app, "SN-4EYE", 100.0, "WO-3").await;
+    assert_eq!(s, 200, "40 µg from the approved 60");
+    let (s, waiting) = publish_accel_x(&app, "SN-4EYE", 130.0, "WO-4").await;
+    assert_eq!(
+        s, 202,
+        "30 µg from the published 100, but 70 from the approved 60"
+    );
+    assert!(
+        last_reason(&app)
+            .await
+            .contains("the last a second person approved")
+    );
+    let power_up = app.get("/v1/units/SN-4EYE/compensation").await;
+    let served: Value = power_up.json().await.unwrap();
+    assert_eq!(
+        served["accel_bias_ug"]["x"], 100.0,
+        "the held set is not served"
+    );
+    // A reset with values is held the same way (maintenance key alone).
+    let r = app
+        .post_json(
+            "/v1/units/SN-4EYE/events",
+            json!({"kind": "bench_calibration", "work_order": "WO-5",
+                   "values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0},
+                              "accel_bias_ug": {"x": 150.0, "y": 0.0, "z": 0.0}}}),
+        )
+        .await;
+    assert_eq!(r.status(), 202, "90 µg from the approved 60");
+    let reset: Value = r.json().await.unwrap();
+    assert_eq!(reset["published"]["status"], "proposed", "{reset}");
+    let served: Value = app
+        .get("/v1/units/SN-4EYE/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(served["accel_bias_ug"]["x"], 100.0);
+    // A revoke goes back to an earlier set and is never held.
+    let r = app
+        .post_json(
+            &format!(
+                "/v1/units/SN-4EYE/compensation/{}/revoke",
+                served["version"]
+            ),
+            json!({"work_order": "WO-6", "reason": "step not wanted"}),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let served: Value = app
+        .get("/v1/units/SN-4EYE/compensation")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        served["accel_bias_ug"]["x"], 60.0,
+        "back to the approved set, at once"
+    );
+    app.stop().await;
+}
