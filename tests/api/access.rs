@@ -757,7 +757,7 @@ async fn every_path_to_the_power_up_set_measures_its_change_from_the_last_approv
     // Steps each under the bound from the published set cannot walk past it.
     let (s, _) = publish_accel_x(&app, "SN-4EYE", 100.0, "WO-3").await;
     assert_eq!(s, 200, "40 µg from the approved 60");
-    let (s, waiting) = publish_accel_x(&app, "SN-4EYE", 130.0, "WO-4").await;
+    let (s, _) = publish_accel_x(&app, "SN-4EYE", 130.0, "WO-4").await;
     assert_eq!(
         s, 202,
         "30 µg from the published 100, but 70 from the approved 60"
