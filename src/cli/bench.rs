@@ -44,17 +44,21 @@ fn median(runs: usize, mut f: impl FnMut()) -> Duration {
     v[v.len() / 2]
 }
 
-fn encode(flight: &SimulatedFlight, format: LogFormat) -> Result<Vec<u8>> {
-    let s = &flight.samples;
-    let header = LogHeader::new(
-        "SN-BENCH",
+/// The header of a benchmark's simulated flight, for unit `serial`.
+pub(super) fn bench_header(serial: &str, flight: &SimulatedFlight) -> LogHeader {
+    LogHeader::new(
+        serial,
         time::macros::datetime!(2026-12-01 06:00:00 UTC),
-        s.rate_hz,
+        flight.samples.rate_hz,
         flight.start_lat_deg,
         flight.start_lon_deg,
-    );
+    )
+}
+
+fn encode(flight: &SimulatedFlight, format: LogFormat) -> Result<Vec<u8>> {
+    let header = bench_header("SN-BENCH", flight);
     let mut w = LogWriter::new(Vec::with_capacity(300 << 20), &header, format, true)?;
-    w.write_samples(s)?;
+    w.write_samples(&flight.samples)?;
     Ok(w.finish()?)
 }
 

@@ -171,7 +171,10 @@ async fn set_up(base: &str, n: usize) -> Result<Vec<(String, String)>> {
     let admin = reqwest::Client::builder()
         .default_headers(headers)
         .build()?;
-    let post = |path: String, body: Value| post_as(&admin, base, path, body);
+    let post = |path: String, body: Value| {
+        let admin = admin.clone();
+        async move { super::demo::post(&admin, base, &path, body).await }
+    };
     post(
         "/v1/aircraft".into(),
         json!({"registration": "UR-ABU", "aircraft_type": "B777-200ER"}),
@@ -207,20 +210,6 @@ async fn set_up(base: &str, n: usize) -> Result<Vec<(String, String)>> {
     )
     .await?;
     Ok(out)
-}
-
-async fn post_as(client: &reqwest::Client, base: &str, path: String, body: Value) -> Result<Value> {
-    let r = client
-        .post(format!("{base}{path}"))
-        .json(&body)
-        .send()
-        .await?;
-    let status = r.status();
-    let v: Value = r.json().await.unwrap_or(Value::Null);
-    if !status.is_success() {
-        bail!("{path}: {status} {v}");
-    }
-    Ok(v)
 }
 
 /// One slow client: sends `head`, then a byte a second, until answered or closed; records

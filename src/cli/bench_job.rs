@@ -46,20 +46,23 @@ fn measure(samples: u64, bound_factor: f64, dir: &Path, o: &mut impl Write) -> R
     let mut ok = true;
     for (name, path) in [("as recorded", &plain), ("with gaps bridged", &holed)] {
         let (peak, outcome) = job_in_child(path)?;
-        let per_sample = (peak as f64 - JOB_FIXED_BYTES).max(0.0) / n as f64;
         writeln!(
             o,
-            "  {name:<18} {n} samples: {:.0} MB ({:.1} B/sample above 200 MB; bound {:.0} MB) — {outcome}",
+            "  {name:<18} {n} samples: {:.0} MB ({:.1} B a sample all told; bound {:.0} MB) — {outcome}",
             peak as f64 / 1e6,
-            per_sample,
+            peak as f64 / n as f64,
             bound / 1e6
         )?;
-        ok &= peak as f64 <= bound * bound_factor;
+        // A job that stopped early measured less than a whole job: not a pass.
+        ok &= peak as f64 <= bound * bound_factor && outcome.starts_with("estimated");
     }
     Ok(if ok {
         ExitCode::SUCCESS
     } else {
-        writeln!(o, "FAIL: a job passed {bound_factor} × its bound")?;
+        writeln!(
+            o,
+            "FAIL: a job passed {bound_factor} × its bound, or was not estimated"
+        )?;
         ExitCode::from(1)
     })
 }
@@ -74,13 +77,7 @@ fn write_logs(samples: u64, plain: &Path, holed: &Path) -> Result<u64> {
         ..base
     };
     let flight = simulate(&cfg);
-    let header = LogHeader::new(
-        "SN-BENCH-JOB",
-        time::macros::datetime!(2026-12-01 06:00:00 UTC),
-        cfg.rate_hz,
-        flight.start_lat_deg,
-        flight.start_lon_deg,
-    );
+    let header = super::bench::bench_header("SN-BENCH-JOB", &flight);
     let n = flight.samples.len() as u64;
     write_log(plain, &header, &flight.samples)?;
     let samples = flight.samples;

@@ -137,7 +137,13 @@ fn flight_bytes(p: &UnitPlan, k: usize, per_unit: usize, reg: &str, seed: u64) -
     Ok(w.finish()?.finish()?)
 }
 
-async fn post(client: &reqwest::Client, base: &str, path: &str, body: Value) -> Result<Value> {
+/// POSTs JSON and returns the answer's JSON; an error status is an error naming the path.
+pub(super) async fn post(
+    client: &reqwest::Client,
+    base: &str,
+    path: &str,
+    body: Value,
+) -> Result<Value> {
     let r = client
         .post(format!("{base}{path}"))
         .json(&body)
