@@ -180,3 +180,76 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
         (flights, resets, 72)
     );
 }
+
+/// The four-eyes rule holds in the store itself, inside the publishing transaction: a request
+/// cannot be approved under the requester's own identity, whatever the names say.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
+    use recal::store::{NewCompensation, Person, Publication, StoreError};
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("recal.db").display());
+    let store = SqliteStore::open(&url).await.unwrap();
+    let unit = store
+        .create_unit(&NewUnit {
+            serial: "SN-4EYE".into(),
+            part_number: "HG-9900".into(),
+            sensor_class: "navigation".into(),
+            limit_gyro_deg_h: 0.05,
+            limit_accel_ug: 100.0,
+        })
+        .await
+        .unwrap();
+    let set = store
+        .propose_compensation(&NewCompensation {
+            unit_id: unit.id,
+            gyro_deg_h: [0.0; 3],
+            accel_ug: [80.0, 0.0, 0.0],
+            source: "manual".into(),
+            method: "manual".into(),
+            source_flight_id: None,
+            proposed_by: "ann".into(),
+            note: None,
+        })
+        .await
+        .unwrap();
+    let ann = Person {
+        name: "ann",
+        id: "key:k1",
+    };
+    let waiting = store
+        .request_approval(unit.id, set.version, ann, "WO-1", "above the bound")
+        .await
+        .unwrap();
+    assert_eq!(waiting.approval_requested_by_id.as_deref(), Some("key:k1"));
+    let publish = |approver: Person<'static>| {
+        let store = &store;
+        async move {
+            store
+                .publish_compensation(
+                    unit.id,
+                    set.version,
+                    &Publication {
+                        by: "ann",
+                        work_order: "WO-1",
+                        approved_by: Some(approver),
+                    },
+                )
+                .await
+        }
+    };
+    let same_key_other_name = Person {
+        name: "someone else",
+        id: "key:k1",
+    };
+    assert!(matches!(
+        publish(same_key_other_name).await,
+        Err(StoreError::Conflict(_))
+    ));
+    let other_key_same_name = Person {
+        name: "ann",
+        id: "key:k2",
+    };
+    let published = publish(other_key_same_name).await.unwrap();
+    assert_eq!(published.status, "published");
+    assert_eq!(published.approved_by_id.as_deref(), Some("key:k2"));
+}

@@ -119,6 +119,16 @@ impl Caller {
     pub fn may(&self, need: Role) -> bool {
         self.role.includes(need)
     }
+
+    /// Who this is to the four-eyes rule: the key id, never the free-text name (two keys may
+    /// share a name); with auth off the operator named by `X-Recal-Operator`, which is then
+    /// all that rule rests on (the start banner says so).
+    pub fn identity(&self) -> String {
+        match &self.key_id {
+            Some(id) => format!("key:{id}"),
+            None => format!("operator:{}", self.name),
+        }
+    }
 }
 
 impl<S: Send + Sync> axum::extract::FromRequestParts<S> for Caller {

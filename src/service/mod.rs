@@ -471,7 +471,9 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let admin_token = if config.auth_enabled() {
         auth::bootstrap_admin(&store, config.admin_token.as_deref()).await?
     } else {
-        tracing::warn!("access control is OFF (--auth off): every caller is an admin");
+        tracing::warn!(
+            "access control is OFF (--auth off): every caller is an admin, and four-eyes approval compares X-Recal-Operator values"
+        );
         None
     };
     let keys = auth::KeyRing::load(&store.list_keys().await?);
@@ -566,7 +568,8 @@ pub fn announce_access(running: &Running) {
     let _ = if !running.state.config.auth_enabled() {
         writeln!(
             out,
-            "access control is OFF (--auth off): anyone who can reach this port is an admin"
+            "access control is OFF (--auth off): anyone who can reach this port is an admin; \
+             four-eyes approval then rests on the X-Recal-Operator header alone: it compares the operators it names"
         )
     } else {
         match &running.admin_token {

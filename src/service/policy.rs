@@ -11,7 +11,7 @@ use super::config::PolicyConfig;
 use super::problem::ApiError;
 use super::state::Shared;
 use super::wire::GateJson;
-use crate::store::{CompensationSet, Publication, Unit};
+use crate::store::{CompensationSet, Person, Publication, Unit};
 use axum::http::StatusCode;
 
 /// Who publishes automatically (the "who" of the audit trail).
@@ -104,9 +104,14 @@ pub async fn request_publish(
             "change of {sensor} from {from} is {:.2}× its limit, above the bound {bound:.2}×: a second person must approve",
             change
         );
+        let me = c.identity();
+        let by = Person {
+            name: &c.name,
+            id: &me,
+        };
         let set = s
             .store
-            .request_approval(u.id, version, &c.name, work_order, &reason)
+            .request_approval(u.id, version, by, work_order, &reason)
             .await?;
         super::summary::refresh_after_change(s.store.as_ref(), u).await;
         return Ok(Outcome::AwaitingApproval(set));
@@ -147,11 +152,19 @@ pub async fn approve(
             set.status
         )));
     }
-    if requester == c.name {
+    let me = c.identity();
+    // Identities, not names (issue 13): a request older than identities compares names.
+    let same_person = match set.approval_requested_by_id.as_deref() {
+        Some(id) => id == me,
+        None => requester == c.name,
+    };
+    if same_person {
         return Err(ApiError::new(
             StatusCode::FORBIDDEN,
             "second-person-required",
-            format!("{requester} requested this publish; another person must approve it"),
+            format!(
+                "{requester} requested this publish; another person (another key) must approve it"
+            ),
         ));
     }
     let set = publish(
@@ -161,7 +174,10 @@ pub async fn approve(
         &Publication {
             by: requester,
             work_order,
-            approved_by: Some(&c.name),
+            approved_by: Some(Person {
+                name: &c.name,
+                id: &me,
+            }),
         },
     )
     .await?;

@@ -147,9 +147,12 @@ pub struct CompensationSet {
     pub note: Option<String>,
     /// A publish above the approval bound waits here for a second person.
     pub approval_requested_by: Option<String>,
+    /// The requester's identity ([`Person::id`]); `None` for a request recorded before ids.
+    pub approval_requested_by_id: Option<String>,
     pub approval_requested_at: Option<String>,
     pub approval_work_order: Option<String>,
     pub approved_by: Option<String>,
+    pub approved_by_id: Option<String>,
     /// The automatic-publishing gates evaluated on a fused proposal (JSON list).
     pub gates_json: Option<String>,
 }
@@ -232,7 +235,16 @@ pub struct AuditEvent {
 pub struct Publication<'a> {
     pub by: &'a str,
     pub work_order: &'a str,
-    pub approved_by: Option<&'a str>,
+    /// The second person, for a publish that waited for approval.
+    pub approved_by: Option<Person<'a>>,
+}
+
+/// A person as the audit trail names them (`name`) and as the four-eyes rule tells them apart
+/// (`id`: `key:<key id>`, or `operator:<name>` with access control off).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Person<'a> {
+    pub name: &'a str,
+    pub id: &'a str,
 }
 
 /// One entry of a unit's fleet ledger as stored (the blobs in `fleet::stored`'s form).
@@ -646,7 +658,7 @@ pub trait Store: Send + Sync + 'static {
         &self,
         unit_id: i64,
         version: i64,
-        by: &str,
+        by: Person<'_>,
         work_order: &str,
         reason: &str,
     ) -> StoreResult<CompensationSet>;

@@ -346,9 +346,11 @@ struct CompRow {
     work_order: Option<String>,
     note: Option<String>,
     approval_requested_by: Option<String>,
+    approval_requested_by_id: Option<String>,
     approval_requested_at: Option<String>,
     approval_work_order: Option<String>,
     approved_by: Option<String>,
+    approved_by_id: Option<String>,
     gates_json: Option<String>,
 }
 
@@ -372,9 +374,11 @@ impl From<CompRow> for CompensationSet {
             work_order: r.work_order,
             note: r.note,
             approval_requested_by: r.approval_requested_by,
+            approval_requested_by_id: r.approval_requested_by_id,
             approval_requested_at: r.approval_requested_at,
             approval_work_order: r.approval_work_order,
             approved_by: r.approved_by,
+            approved_by_id: r.approved_by_id,
             gates_json: r.gates_json,
         }
     }
@@ -535,7 +539,7 @@ impl Store for SqliteStore {
         .collect();
         let mut published: HashMap<String, CompensationSet> = sqlx::query_as!(
             CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json \
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json \
              FROM units u JOIN compensation_sets c ON c.unit_id = u.id \
              WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
              AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')",
@@ -1427,19 +1431,31 @@ impl Store for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
-        sqlx::query!(
-            "UPDATE compensation_sets SET status = 'published', published_by = ?, published_at = ?, work_order = ?, approved_by = ? \
-             WHERE unit_id = ? AND version = ?",
+        let (approver_name, approver_id) = p.approved_by.map(|a| (a.name, a.id)).unzip();
+        // The four-eyes rule once more inside the transaction: an approver is never the
+        // person who asked (compared by identity; by name for a request older than ids).
+        let done = sqlx::query!(
+            "UPDATE compensation_sets SET status = 'published', published_by = ?1, published_at = ?2, work_order = ?3, approved_by = ?4, approved_by_id = ?5 \
+             WHERE unit_id = ?6 AND version = ?7 \
+               AND (?5 IS NULL OR (approval_requested_by_id IS NOT NULL AND approval_requested_by_id <> ?5) \
+                    OR (approval_requested_by_id IS NULL AND approval_requested_by IS NOT ?4))",
             p.by,
             now,
             p.work_order,
-            p.approved_by,
+            approver_name,
+            approver_id,
             unit_id,
             version
         )
         .execute(&mut *tx)
-        .await?;
-        if let Some(approver) = p.approved_by {
+        .await?
+        .rows_affected();
+        if done == 0 {
+            return Err(StoreError::Conflict(format!(
+                "version {version} was requested by its approver: a second person must approve it"
+            )));
+        }
+        if let Some(approver) = approver_name {
             let reason = format!("second person for the publish requested by {}", p.by);
             audit(
                 &mut tx,
@@ -1472,7 +1488,7 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         version: i64,
-        by: &str,
+        by: Person<'_>,
         work_order: &str,
         reason: &str,
     ) -> StoreResult<CompensationSet> {
@@ -1480,9 +1496,10 @@ impl Store for SqliteStore {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let done = sqlx::query!(
-            "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_at = ?, approval_work_order = ? \
+            "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_by_id = ?, approval_requested_at = ?, approval_work_order = ? \
              WHERE unit_id = ? AND version = ? AND status = 'proposed'",
-            by,
+            by.name,
+            by.id,
             now,
             work_order,
             unit_id,
@@ -1498,7 +1515,7 @@ impl Store for SqliteStore {
         }
         audit(
             &mut tx,
-            by,
+            by.name,
             "request-approval",
             Some(&serial),
             Some(version),
@@ -1646,7 +1663,7 @@ impl Store for SqliteStore {
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1657,7 +1674,7 @@ impl Store for SqliteStore {
         unit_id: i64,
         version: i64,
     ) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(CompensationSet::from))
@@ -1670,7 +1687,7 @@ impl Store for SqliteStore {
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
         let row = sqlx::query_as!(
             CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
             unit_id
         )
         .fetch_optional(&mut *self.pool.acquire().await?)
@@ -1679,7 +1696,7 @@ impl Store for SqliteStore {
     }
 
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1993,7 +2010,7 @@ async fn latest_published_on(
 ) -> StoreResult<Option<CompensationSet>> {
     let row = sqlx::query_as!(
         CompRow,
-        "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_at, c.approval_work_order, c.approved_by, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+        "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
         unit_id
     )
     .fetch_optional(&mut *c)

@@ -425,12 +425,7 @@ async fn the_dashboard_signs_in_with_a_key_and_its_forms_need_the_csrf_token() {
     .await;
     assert_eq!(r.status(), 303);
     assert_eq!(r.headers()["location"], "../../../SN-UI");
-    let set: Value = app
-        .get("/v1/units/SN-UI/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let set: Value = app.served("SN-UI").await;
     assert_eq!(set["published_by"], "max");
     assert_eq!(set["work_order"], "WO-M");
     // Signing out needs the token too, and ends the session.
@@ -499,12 +494,7 @@ async fn a_second_person_approves_from_the_dashboard() {
     )
     .await;
     assert_eq!(r.status(), 303);
-    let set: Value = app
-        .get("/v1/units/SN-UJ/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let set: Value = app.served("SN-UJ").await;
     assert_eq!(
         (set["published_by"].as_str(), set["approved_by"].as_str()),
         (Some("ann"), Some("ben"))
@@ -607,10 +597,16 @@ async fn the_binary_prints_a_first_admin_token_once_says_when_auth_is_off_and_fi
         listed.contains("dora") && !listed.contains(&cli_token),
         "{listed}"
     );
-    // `--auth off` says so on every start.
+    // `--auth off` says so on every start, and what four-eyes then rests on.
     let (mut child, _, lines) = start_binary_with(&data, None, &["--auth", "off"], false);
     assert!(
         lines.iter().any(|l| l.contains("access control is OFF")),
+        "{lines:?}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("four-eyes approval then rests on the X-Recal-Operator header")),
         "{lines:?}"
     );
     child.kill().unwrap();
@@ -767,8 +763,7 @@ async fn every_path_to_the_power_up_set_measures_its_change_from_the_last_approv
             .await
             .contains("the last a second person approved")
     );
-    let power_up = app.get("/v1/units/SN-4EYE/compensation").await;
-    let served: Value = power_up.json().await.unwrap();
+    let served = app.served("SN-4EYE").await;
     assert_eq!(
         served["accel_bias_ug"]["x"], 100.0,
         "the held set is not served"
@@ -785,12 +780,7 @@ async fn every_path_to_the_power_up_set_measures_its_change_from_the_last_approv
     assert_eq!(r.status(), 202, "90 µg from the approved 60");
     let reset: Value = r.json().await.unwrap();
     assert_eq!(reset["published"]["status"], "proposed", "{reset}");
-    let served: Value = app
-        .get("/v1/units/SN-4EYE/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let served: Value = app.served("SN-4EYE").await;
     assert_eq!(served["accel_bias_ug"]["x"], 100.0);
     // A revoke goes back to an earlier set and is never held.
     let r = app
@@ -803,15 +793,95 @@ async fn every_path_to_the_power_up_set_measures_its_change_from_the_last_approv
         )
         .await;
     assert_eq!(r.status(), 200);
-    let served: Value = app
-        .get("/v1/units/SN-4EYE/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let served: Value = app.served("SN-4EYE").await;
     assert_eq!(
         served["accel_bias_ug"]["x"], 60.0,
         "back to the approved set, at once"
+    );
+    app.stop().await;
+}
+
+/// `who` proposes accel X = `ug` for SN-4EYE and asks to publish it (above the bound, so it
+/// waits): the approve URL.
+async fn ask_to_publish(who: &reqwest::Client, app: &TestApp, ug: f64) -> String {
+    let url = app.url("/v1/units/SN-4EYE/compensation");
+    let r = who
+        .post(&url)
+        .json(
+            &json!({"values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                 "accel_bias_ug": {"x": ug, "y": 0.0, "z": 0.0}}}),
+        )
+        .send()
+        .await
+        .unwrap();
+    let v = r.json::<Value>().await.unwrap()["version"]
+        .as_i64()
+        .unwrap();
+    let r = who
+        .post(format!("{url}/{v}/publish"))
+        .json(&json!({"work_order": "WO-ANN"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202, "{ug} µg from zero waits");
+    format!("{url}/{v}/approve")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_second_person_is_another_key_not_another_name() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-4EYE", "UR-4EY").await;
+    // Two keys under one name are two people to the rule; one key under any name is one.
+    let ann = app.key("maintenance", None, "ann").await;
+    let ann_too = app.key("maintenance", None, "ann").await;
+    let approve = |who: &reqwest::Client, url: &str| who.post(url).json(&json!({})).send();
+    let url = ask_to_publish(&ann, &app, 80.0).await;
+    let r = approve(&ann, &url).await.unwrap();
+    assert_problem(r, 403, "second-person-required", "another key").await;
+    assert_eq!(
+        app.get("/v1/units/SN-4EYE/compensation").await.status(),
+        404
+    );
+    let r = approve(&ann_too, &url).await.unwrap();
+    assert_eq!(
+        r.status(),
+        200,
+        "another key id approves, whatever its name"
+    );
+    let served = app.served("SN-4EYE").await;
+    assert_eq!(
+        (
+            served["accel_bias_ug"]["x"].as_f64(),
+            served["approved_by"].as_str()
+        ),
+        (Some(80.0), Some("ann"))
+    );
+    app.stop().await;
+
+    // With access control off, the operators named by X-Recal-Operator are the people.
+    let app = spawn_app_with(|c| c.auth = recal::service::config::AuthMode::Off).await;
+    app.unit_on_aircraft("SN-4EYE", "UR-4EY").await;
+    let operator = |name: &str| {
+        let mut h = reqwest::header::HeaderMap::new();
+        h.insert("x-recal-operator", name.parse().unwrap());
+        reqwest::Client::builder()
+            .default_headers(h)
+            .build()
+            .unwrap()
+    };
+    let (olga, oleg) = (operator("olga"), operator("oleg"));
+    let url = ask_to_publish(&olga, &app, 90.0).await;
+    let r = approve(&olga, &url).await.unwrap();
+    assert_problem(r, 403, "second-person-required", "olga requested").await;
+    let r = approve(&oleg, &url).await.unwrap();
+    assert_eq!(r.status(), 200);
+    let served = app.served("SN-4EYE").await;
+    assert_eq!(
+        (
+            served["published_by"].as_str(),
+            served["approved_by"].as_str()
+        ),
+        (Some("olga"), Some("oleg"))
     );
     app.stop().await;
 }

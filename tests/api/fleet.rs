@@ -134,12 +134,7 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     assert_eq!(r.status(), 201);
     let ev: Value = r.json().await.unwrap();
     assert_eq!(ev["published"]["status"], "published");
-    let set: Value = app
-        .get("/v1/units/SN-7007/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let set: Value = app.served("SN-7007").await;
     assert_eq!(set["version"], ev["published"]["version"]);
     let t: Value = app
         .get("/v1/units/SN-7007/trend")
@@ -590,12 +585,7 @@ async fn automatic_publishing_is_off_by_default_and_when_on_publishes_only_throu
         Flight::new("SN-AP1", &day(1), bias([0.005, 0.0, 0.0], [10.0, 0.0, 0.0])),
     )
     .await;
-    let set: Value = app
-        .get("/v1/units/SN-AP1/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let set: Value = app.served("SN-AP1").await;
     assert_eq!(set["published_by"], "recal (auto-publish)");
     assert_eq!(set["source"], "fused");
     assert!(

@@ -145,12 +145,7 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
         .await;
     assert_eq!(r.status(), 202, "a 395 µg change needs a second person too");
     assert_eq!(approve(v2).await.unwrap().status(), 200);
-    let now: Value = app
-        .get("/v1/units/SN-1001/compensation")
-        .await
-        .json()
-        .await
-        .unwrap();
+    let now: Value = app.served("SN-1001").await;
     assert_eq!(now["version"], v2);
     let r = app
         .post_json(

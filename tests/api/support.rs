@@ -40,6 +40,13 @@ impl TestApp {
         self.client.get(self.url(path)).send().await.unwrap()
     }
 
+    /// The set the unit `serial` receives at power-up (asserting that it is served).
+    pub async fn served(&self, serial: &str) -> Value {
+        let r = self.get(&format!("/v1/units/{serial}/compensation")).await;
+        assert_eq!(r.status(), 200, "{serial}: no set served");
+        r.json().await.unwrap()
+    }
+
     /// Every item of a paginated list, following `next_cursor` page by page (pages of
     /// `limit`, so that small lists still cross a page boundary when asked to).
     pub async fn all_items(&self, path: &str, limit: usize) -> Value {
