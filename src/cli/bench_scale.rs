@@ -358,7 +358,11 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             .await?;
         if let Some(a) = store.get_aircraft(&reg).await? {
             store
-                .install(unit.id, Some((a.id, (u % 3) as i64 + 1)))
+                .install(
+                    unit.id,
+                    Some((a.id, (u % 3) as i64 + 1)),
+                    &crate::store::now_rfc3339(),
+                )
                 .await?;
         }
         let set = store

@@ -252,6 +252,16 @@ async fn seed_fleet(
         )
         .await?;
     }
+    // Installed before the first flight (36 h apart, the last one yesterday), so that every
+    // upload is checked against its installation.
+    let installed_at = (time::OffsetDateTime::now_utc()
+        - time::Duration::hours(36 * (per_unit as i64 + 1)))
+    .replace_nanosecond(0)
+    .ok()
+    .and_then(|t| {
+        t.format(&time::format_description::well_known::Rfc3339)
+            .ok()
+    });
     for (u, reg, pos, part) in &units {
         post(
             client,
@@ -262,7 +272,7 @@ async fn seed_fleet(
         .await?;
         let r = client
             .put(format!("{base}/v1/units/{}/installation", u.serial))
-            .json(&json!({"aircraft_registration": reg, "position": pos}))
+            .json(&json!({"aircraft_registration": reg, "position": pos, "installed_at": installed_at}))
             .send()
             .await?;
         if !r.status().is_success() {

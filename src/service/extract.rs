@@ -133,3 +133,35 @@ pub fn work_order<'a>(raw: &'a str, needed_for: &str) -> Result<&'a str, ApiErro
     check_name("work_order", w)?;
     Ok(w)
 }
+
+/// The earliest instant any date at the boundary may name: nothing this product handles
+/// happened before it, and a year-0001 or year-9999 date would only drive date arithmetic
+/// into its edges.
+pub const EARLIEST_TIME: time::OffsetDateTime = time::macros::datetime!(2000-01-01 00:00 UTC);
+
+/// How far past the server's clock a time given as "when it happened" may lie (clocks differ
+/// a little; a change in the future would be in force already).
+pub const CLOCK_SKEW: time::Duration = time::Duration::minutes(5);
+
+/// An RFC 3339 time from a request within [2000-01-01, `latest`], else 422 `invalid-field`
+/// naming `field` and why.
+pub fn time_field(
+    field: &str,
+    text: &str,
+    latest: time::OffsetDateTime,
+) -> Result<time::OffsetDateTime, ApiError> {
+    use time::format_description::well_known::Rfc3339;
+    let why = match time::OffsetDateTime::parse(text, &Rfc3339) {
+        Err(_) => format!(
+            "`{field}` must be an RFC 3339 time, found `{}`",
+            crate::log::header::excerpt(text)
+        ),
+        Ok(t) if t < EARLIEST_TIME => format!("`{field}` {text} is before 2000-01-01"),
+        Ok(t) if t > latest => format!(
+            "`{field}` {text} is after {}",
+            crate::store::rfc3339(latest)
+        ),
+        Ok(t) => return Ok(t),
+    };
+    Err(ApiError::unprocessable("invalid-field", why).with_field(field))
+}

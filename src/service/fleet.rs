@@ -607,10 +607,9 @@ pub async fn reset_event(
         &r.work_order,
         "a reset publishes a compensation version: it",
     )?;
+    let latest = time::OffsetDateTime::now_utc() + super::extract::CLOCK_SKEW;
     let occurred_at = match &r.occurred_at {
-        Some(t) => parse_time(t).map(|_| t.clone()).ok_or_else(|| {
-            ApiError::unprocessable("invalid-field", "occurred_at must be RFC 3339")
-        })?,
+        Some(t) => crate::store::rfc3339(super::extract::time_field("occurred_at", t, latest)?),
         None => crate::store::now_rfc3339(),
     };
     let (g, a) = match &r.values {

@@ -216,7 +216,12 @@ pub async fn put_installation(
             ));
         }
     };
-    let current = s.store.install(u.id, target).await?;
+    let latest = time::OffsetDateTime::now_utc() + super::extract::CLOCK_SKEW;
+    let at = match &r.installed_at {
+        Some(t) => crate::store::rfc3339(super::extract::time_field("installed_at", t, latest)?),
+        None => crate::store::now_rfc3339(),
+    };
+    let current = s.store.install(u.id, target, &at).await?;
     super::summary::refresh_after_change(s.store.as_ref(), &u).await;
     let history = s.store.installation_history(u.id).await?;
     Ok(Json(InstallationStateJson {

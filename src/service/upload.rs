@@ -187,7 +187,7 @@ fn parse_stream(
         (status = 202, description = "Stored durably and queued", body = FlightJson, headers(("Location" = String))),
         (status = 200, description = "The same log was already uploaded: the existing flight", body = FlightJson, headers(("Location" = String))),
         (status = 400, description = "Malformed log: the line and field at fault", body = Problem),
-        (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at`", body = Problem),
+        (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at` (`aircraft-mismatch`), or no installation covers `started_at` and the aircraft is not registered (`aircraft-unknown`)", body = Problem),
         (status = 413, description = "Over the size as sent or decoded (`too-large`), or over the sample or duration cap (`log-too-long`)", body = Problem), (status = 415, body = Problem),
         (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock, or a `compensation_version` the unit never had", body = Problem),
         (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
@@ -285,9 +285,6 @@ pub async fn upload(
     Ok((status, [(header::LOCATION, location)], axum::Json(body)).into_response())
 }
 
-/// Earliest take-off the service accepts (a log before it is a wrong clock, not a flight).
-const EARLIEST_STARTED_AT: time::OffsetDateTime = time::macros::datetime!(2000-01-01 00:00 UTC);
-
 /// How far ahead of the server's clock a take-off may lie (recorder clocks drift; a far-future
 /// date would drive every forecast and silence computation of the unit).
 const MAX_STARTED_AHEAD: time::Duration = time::Duration::DAY;
@@ -295,7 +292,7 @@ const MAX_STARTED_AHEAD: time::Duration = time::Duration::DAY;
 /// `started_at` within [2000-01-01, now + 1 day], else 422 naming the field.
 fn check_started_at(header: &LogHeader, now: time::OffsetDateTime) -> Result<(), ApiError> {
     let t = header.started_at;
-    let detail = if t < EARLIEST_STARTED_AT {
+    let detail = if t < super::extract::EARLIEST_TIME {
         format!(
             "started_at {} is before 2000-01-01: the recorder's clock is wrong",
             header.started_at_rfc3339()
@@ -313,25 +310,40 @@ fn check_started_at(header: &LogHeader, now: time::OffsetDateTime) -> Result<(),
     Err(e)
 }
 
-/// The log's aircraft must be the one the unit was installed on when the flight started.
+/// The log's aircraft must be the one the unit was installed on when the flight started
+/// (409 `aircraft-mismatch`); with no installation covering that time, an aircraft that is
+/// registered (409 `aircraft-unknown` otherwise). Registrations compare case-insensitively,
+/// as they are unique.
 async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(), ApiError> {
-    let (Some(logged), Some(inst)) = (
-        &header.aircraft,
-        s.store
-            .installation_at(unit.id, &header.started_at_rfc3339())
-            .await?,
-    ) else {
+    let Some(logged) = &header.aircraft else {
         return Ok(());
     };
-    if logged == &inst.aircraft_registration {
+    let at = header.started_at_rfc3339();
+    let Some(inst) = s.store.installation_at(unit.id, &at).await? else {
+        if s.store.get_aircraft(logged).await?.is_some() {
+            return Ok(());
+        }
+        let e = ApiError::new(
+            StatusCode::CONFLICT,
+            "aircraft-unknown",
+            format!(
+                "the log says aircraft `{}`, which is not registered, and unit `{}` was not installed on any aircraft at {at}: register it (POST /v1/aircraft) or record the installation (PUT /v1/units/{}/installation with installed_at)",
+                crate::log::header::excerpt(logged),
+                unit.serial,
+                unit.serial
+            ),
+        );
+        return Err(e.with_field("aircraft"));
+    };
+    if logged.eq_ignore_ascii_case(&inst.aircraft_registration) {
         return Ok(());
     }
     Err(ApiError::new(
         StatusCode::CONFLICT,
         "aircraft-mismatch",
         format!(
-            "the log says aircraft `{logged}` but at {} unit `{}` was installed on `{}` (position {})",
-            header.started_at_rfc3339(),
+            "the log says aircraft `{}` but at {at} unit `{}` was installed on `{}` (position {})",
+            crate::log::header::excerpt(logged),
             unit.serial,
             inst.aircraft_registration,
             inst.position

@@ -103,6 +103,11 @@ impl UnitJson {
 pub struct InstallRequest {
     pub aircraft_registration: Option<String>,
     pub position: Option<i64>,
+    /// When the change happened (RFC 3339, not before 2000 nor in the future, not before the
+    /// current installation began); now when absent. Closes the current installation then
+    /// and, for an install, opens the new one then — for paperwork entered after the fact.
+    #[serde(default)]
+    pub installed_at: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]

@@ -489,12 +489,15 @@ pub trait Store: Send + Sync + 'static {
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>>;
     /// The installation that covered instant `at` (RFC 3339), if any.
     async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>>;
-    /// Ends the active installation (if any) and, with `Some((aircraft, position))`, starts a
-    /// new one. `Conflict` when the position is taken.
+    /// Ends the active installation (if any) at `at` (stored form, [`rfc3339`]) and, with
+    /// `Some((aircraft, position))`, starts a new one then. `Conflict` when the position is
+    /// or was held by another unit since `at`, or when `at` is before the active
+    /// installation began (history does not overlap).
     async fn install(
         &self,
         unit_id: i64,
         target: Option<(i64, i64)>,
+        at: &str,
     ) -> StoreResult<Option<Installation>>;
 
     async fn insert_flight(&self, flight: &NewFlight) -> StoreResult<Inserted>;
@@ -727,7 +730,13 @@ pub trait Store: Send + Sync + 'static {
 
 /// RFC 3339 UTC now, at millisecond resolution.
 pub fn now_rfc3339() -> String {
-    let t = time::OffsetDateTime::now_utc();
+    rfc3339(time::OffsetDateTime::now_utc())
+}
+
+/// The stored form of an instant: RFC 3339 in UTC at millisecond resolution (so that stored
+/// times also sort as text).
+pub fn rfc3339(t: time::OffsetDateTime) -> String {
+    let t = t.to_offset(time::UtcOffset::UTC);
     let t = t
         .replace_nanosecond(t.millisecond() as u32 * 1_000_000)
         .unwrap_or(t);

@@ -455,7 +455,7 @@ impl Store for SqliteStore {
     async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>> {
         Ok(sqlx::query_as!(
             Aircraft,
-            "SELECT id, registration, aircraft_type, created_at FROM aircraft WHERE registration = ?",
+            "SELECT id, registration, aircraft_type, created_at FROM aircraft WHERE registration = ? COLLATE NOCASE",
             registration
         )
         .fetch_optional(&self.pool)
@@ -621,23 +621,61 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         target: Option<(i64, i64)>,
+        at: &str,
     ) -> StoreResult<Option<Installation>> {
-        let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let began = sqlx::query!(
+            "SELECT installed_at FROM installations WHERE unit_id = ? AND removed_at IS NULL \
+             AND julianday(?) < julianday(installed_at)",
+            unit_id,
+            at
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        if let Some(b) = began {
+            return Err(StoreError::Conflict(format!(
+                "the unit's current installation began at {}, after {at}: an installation history does not overlap",
+                b.installed_at
+            )));
+        }
         sqlx::query!(
             "UPDATE installations SET removed_at = ? WHERE unit_id = ? AND removed_at IS NULL",
-            now,
+            at,
             unit_id
         )
         .execute(&mut *tx)
         .await?;
         if let Some((aircraft_id, position)) = target {
+            // Another unit in that position at or after `at` (now, or removed since).
+            let held = sqlx::query!(
+                "SELECT u.serial, i.removed_at FROM installations i JOIN units u ON u.id = i.unit_id \
+                 WHERE i.aircraft_id = ? AND i.position = ? AND i.unit_id != ? \
+                 AND (i.removed_at IS NULL OR julianday(?) < julianday(i.removed_at)) LIMIT 1",
+                aircraft_id,
+                position,
+                unit_id,
+                at
+            )
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some(h) = held {
+                return Err(StoreError::Conflict(match h.removed_at {
+                    None => format!(
+                        "position {position} of that aircraft holds unit `{}`",
+                        h.serial
+                    ),
+                    Some(r) => format!(
+                        "position {position} of that aircraft held unit `{}` until {r}, after {at}",
+                        h.serial
+                    ),
+                }));
+            }
             sqlx::query!(
                 "INSERT INTO installations (unit_id, aircraft_id, position, installed_at) VALUES (?, ?, ?, ?)",
                 unit_id,
                 aircraft_id,
                 position,
-                now
+                at
             )
             .execute(&mut *tx)
             .await

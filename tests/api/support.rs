@@ -232,6 +232,9 @@ pub struct Flight {
     pub format: LogFormat,
     pub hour_meter_h: Option<f64>,
     pub compensation_version: Option<u64>,
+    /// The header's aircraft: none unless a test is about it (the header field is optional,
+    /// and a named aircraft must be the installation's or a registered one).
+    pub aircraft: Option<String>,
 }
 
 impl Flight {
@@ -244,6 +247,15 @@ impl Flight {
             format: LogFormat::Binary,
             hour_meter_h: None,
             compensation_version: None,
+            aircraft: None,
+        }
+    }
+
+    /// The same flight, its header naming aircraft `reg`.
+    pub fn on(self, reg: &str) -> Self {
+        Self {
+            aircraft: Some(reg.into()),
+            ..self
         }
     }
 }
@@ -277,7 +289,7 @@ pub fn flight_log_of(spec: &Flight) -> Vec<u8> {
         f.start_lat_deg,
         f.start_lon_deg,
     );
-    h.aircraft = Some("UR-PSA".into());
+    h.aircraft = spec.aircraft.clone();
     h.unit_hour_meter_h = spec.hour_meter_h;
     h.compensation_version = spec.compensation_version;
     let mut w = LogWriter::new(Vec::new(), &h, spec.format, true).unwrap();
