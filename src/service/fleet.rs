@@ -754,10 +754,14 @@ impl FleetQuery {
             ("part_number", &self.part_number),
             ("sensor_class", &self.sensor_class),
         ] {
-            if v.as_ref().is_some_and(|v| v.is_empty() || v.len() > 64) {
+            // As long as the longest stored value (a part number's 200 characters).
+            let max = super::extract::MAX_NAME_CHARS;
+            if v.as_ref()
+                .is_some_and(|v| v.is_empty() || v.chars().count() > max)
+            {
                 return Err(ApiError::bad_request(
                     "invalid-query",
-                    format!("{name} must be 1–64 characters"),
+                    format!("{name} must be 1–{max} characters"),
                 ));
             }
         }

@@ -30,7 +30,7 @@ pub async fn make_key(
         ));
     };
     let name = name.trim();
-    if name.is_empty() || name.len() > 128 {
+    if name.is_empty() || name.chars().count() > 128 {
         return Err(ApiError::unprocessable(
             "invalid-field",
             "name (whose key it is) must be 1–128 characters",

@@ -37,6 +37,23 @@ fn check_identifier(what: &str, v: &str) -> Result<(), ApiError> {
     }
 }
 
+/// The range a unit's maintenance limits may take: from far below a navigation-grade sensor's
+/// to far above a consumer-grade one's. Every forecast and alert divides by a limit.
+pub const LIMIT_GYRO_DEG_H: (f64, f64) = (1e-4, 1e3);
+pub const LIMIT_ACCEL_UG: (f64, f64) = (0.1, 1e5);
+
+/// 422 `invalid-field` unless `v` lies in `range`.
+fn check_limit(field: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), ApiError> {
+    if (lo..=hi).contains(&v) {
+        return Ok(());
+    }
+    let e = ApiError::unprocessable(
+        "invalid-field",
+        format!("{field} must lie in [{lo}, {hi}], found {v}"),
+    );
+    Err(e.with_field(field))
+}
+
 /// Register an aircraft.
 #[utoipa::path(post, path = "/v1/aircraft", tag = "registry", request_body = NewAircraftJson,
     responses((status = 201, body = AircraftJson), (status = 400, body = Problem), (status = 409, body = Problem),
@@ -47,7 +64,7 @@ pub async fn create_aircraft(
     ApiJson(a): ApiJson<NewAircraftJson>,
 ) -> Result<(StatusCode, Json<AircraftJson>), ApiError> {
     check_identifier("registration", &a.registration)?;
-    if a.aircraft_type.trim().is_empty() || a.aircraft_type.len() > 64 {
+    if a.aircraft_type.trim().is_empty() || a.aircraft_type.chars().count() > 64 {
         return Err(ApiError::unprocessable(
             "invalid-field",
             "aircraft_type must be 1–64 characters",
@@ -124,12 +141,8 @@ pub async fn create_unit(
     };
     let lg = u.limit_gyro_deg_h.unwrap_or(class.limit_gyro_deg_h);
     let la = u.limit_accel_ug.unwrap_or(class.limit_accel_ug);
-    if !(lg.is_finite() && lg > 0.0 && la.is_finite() && la > 0.0) {
-        return Err(ApiError::unprocessable(
-            "invalid-field",
-            "maintenance limits must be positive",
-        ));
-    }
+    check_limit("limit_gyro_deg_h", lg, LIMIT_GYRO_DEG_H)?;
+    check_limit("limit_accel_ug", la, LIMIT_ACCEL_UG)?;
     let created = s
         .store
         .create_unit(&NewUnit {

@@ -37,10 +37,10 @@ pub struct NewUnitJson {
     pub part_number: String,
     /// `navigation` or `intermediate` (method.md §12).
     pub sensor_class: String,
-    /// Maintenance limit of the gyro drifts [°/h]; default from the class.
+    /// Maintenance limit of the gyro drifts [°/h], in [1e-4, 1e3]; default from the class.
     #[serde(default)]
     pub limit_gyro_deg_h: Option<f64>,
-    /// Maintenance limit of the accelerometer biases [µg]; default from the class.
+    /// Maintenance limit of the accelerometer biases [µg], in [0.1, 1e5]; default from the class.
     #[serde(default)]
     pub limit_accel_ug: Option<f64>,
 }

@@ -6,6 +6,7 @@ mod bad_input;
 mod browser;
 mod crash;
 mod demo;
+mod extremes;
 mod fleet;
 mod limits;
 mod signing;
