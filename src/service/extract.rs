@@ -3,7 +3,10 @@
 use super::problem::ApiError;
 use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
-use serde::de::DeserializeOwned;
+use axum::http::StatusCode;
+use bytes::Bytes;
+use serde::de::{DeserializeOwned, Error as _, MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer};
 use serde_json::Value;
 
 /// The longest string a JSON request body may hold anywhere [bytes]: reasons, notes and work
@@ -14,7 +17,9 @@ pub const MAX_TEXT_BYTES: usize = 2048;
 /// The longest name (a key's, an operator's, a part number, an aircraft type) [characters].
 pub const MAX_NAME_CHARS: usize = 200;
 
-/// A JSON body, refused as a problem when it is not JSON, holds a string over
+/// A JSON body, refused as a problem when it is not JSON (415 `unsupported-media-type`, 400
+/// `malformed-json`), names one key twice in an object (422 `duplicate-json-key`: which of
+/// the two was meant is a guess — serde's default keeps the last), holds a string over
 /// [`MAX_TEXT_BYTES`] anywhere (422 `text-too-long`, naming the field), or does not fit `T`
 /// (422 `invalid-json-body`, naming the field).
 pub struct ApiJson<T>(pub T);
@@ -23,7 +28,22 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
-        let axum::Json(v) = axum::Json::<Value>::from_request(req, state).await?;
+        if !is_json(req.headers()) {
+            return Err(ApiError::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported-media-type",
+                "Expected request with `Content-Type: application/json`",
+            ));
+        }
+        let bytes = Bytes::from_request(req, state).await.map_err(|r| {
+            let slug = if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                "too-large"
+            } else {
+                "bad-request"
+            };
+            ApiError::new(r.status(), slug, r.body_text())
+        })?;
+        let v = strict_json(&bytes)?;
         if let Some(field) = overlong_text(&v, "") {
             let e = ApiError::unprocessable(
                 "text-too-long",
@@ -49,6 +69,108 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
                 // "." is the body itself: no field to name.
                 if field == "." { p } else { p.with_field(field) }
             })
+    }
+}
+
+/// `application/json` or any `+json` type, as axum's `Json` accepts.
+fn is_json(headers: &axum::http::HeaderMap) -> bool {
+    let Some(ct) = headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+    else {
+        return false;
+    };
+    let essence = ct
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    essence == "application/json"
+        || (essence.starts_with("application/") && essence.ends_with("+json"))
+}
+
+/// What marks a duplicate key in a serde error (the visitor's own message).
+const DUPLICATE: &str = "duplicate key ";
+
+/// Parses JSON, refusing an object that names a key twice (at any depth).
+fn strict_json(bytes: &[u8]) -> Result<Value, ApiError> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let parsed = StrictValue::deserialize(&mut de).and_then(|v| de.end().map(|()| v.0));
+    parsed.map_err(|e| {
+        let text = e.to_string();
+        match text.strip_prefix(DUPLICATE) {
+            Some(rest) => {
+                let key = rest.split('`').nth(1).unwrap_or("").to_string();
+                ApiError::unprocessable("duplicate-json-key", format!("{DUPLICATE}{rest}"))
+                    .with_field(crate::log::header::excerpt(&key))
+            }
+            None => ApiError::bad_request(
+                "malformed-json",
+                format!("Failed to parse the request body as JSON: {text}"),
+            ),
+        }
+    })
+}
+
+/// A JSON value whose objects have unique keys.
+struct StrictValue(Value);
+
+impl<'de> Deserialize<'de> for StrictValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(StrictVisitor).map(StrictValue)
+    }
+}
+
+struct StrictVisitor;
+
+impl<'de> Visitor<'de> for StrictVisitor {
+    type Value = Value;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, v: bool) -> Result<Value, E> {
+        Ok(Value::Bool(v))
+    }
+    fn visit_i64<E>(self, v: i64) -> Result<Value, E> {
+        Ok(v.into())
+    }
+    fn visit_u64<E>(self, v: u64) -> Result<Value, E> {
+        Ok(v.into())
+    }
+    fn visit_f64<E>(self, v: f64) -> Result<Value, E> {
+        Ok(serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number))
+    }
+    fn visit_str<E>(self, v: &str) -> Result<Value, E> {
+        Ok(Value::String(v.to_string()))
+    }
+    fn visit_string<E>(self, v: String) -> Result<Value, E> {
+        Ok(Value::String(v))
+    }
+    fn visit_unit<E>(self) -> Result<Value, E> {
+        Ok(Value::Null)
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Value, A::Error> {
+        let mut items = Vec::new();
+        while let Some(StrictValue(v)) = seq.next_element()? {
+            items.push(v);
+        }
+        Ok(Value::Array(items))
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Value, A::Error> {
+        let mut m = serde_json::Map::new();
+        while let Some(k) = map.next_key::<String>()? {
+            let StrictValue(v) = map.next_value()?;
+            if m.contains_key(&k) {
+                return Err(A::Error::custom(format!(
+                    "{DUPLICATE}`{}` in one object",
+                    crate::log::header::excerpt(&k)
+                )));
+            }
+            m.insert(k, v);
+        }
+        Ok(Value::Object(m))
     }
 }
 

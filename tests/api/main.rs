@@ -747,6 +747,35 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         .await
         .unwrap();
     assert_problem(r, 400, "malformed-json", "").await;
+    // One key twice is ambiguous (which was meant?): refused, naming the key, at any depth.
+    for body in [
+        r#"{"registration": "UR-DUP", "registration": "UR-DUQ", "aircraft_type": "A320"}"#,
+        r#"{"values": {"gyro_drift_deg_h": {"x": 0.0, "x": 0.01, "y": 0.0, "z": 0.0}}}"#,
+    ] {
+        let r = app
+            .client
+            .post(app.url("/v1/aircraft"))
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        let v = assert_problem(r, 422, "duplicate-json-key", "duplicate key").await;
+        assert!(v["detail"].as_str().unwrap().contains("column"), "{v}");
+        assert!(v["field"] == "registration" || v["field"] == "x", "{v}");
+    }
+    let r = app
+        .client
+        .post(app.url("/v1/aircraft"))
+        .header(
+            "content-type",
+            "application/merge-patch+json; charset=utf-8",
+        )
+        .body(r#"{"registration": "UR-PLUS", "aircraft_type": "A320"}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201, "a +json media type is JSON");
     assert_problem(
         app.post_json("/v1/aircraft", json!({"registration": "X"}))
             .await,
