@@ -458,7 +458,11 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     let need = need_of(&parts.method, &route);
     let power_up = parts.method == Method::GET && route == "/v1/units/{serial}/compensation";
     let rate_limited = !power_up || s.config.rate_limit_power_up;
-    let addr = client_addr(&parts);
+    // Admission, the outer layer, decided the client's address; without it no limit below
+    // would know whom it limits.
+    let Some(ClientAddr(addr)) = parts.extensions.get::<ClientAddr>().copied() else {
+        return ApiError::internal("the request passed no admission").into_response();
+    };
     if need == Need::Public {
         // Health and sign-in are never rate-limited: a load balancer or a person behind the
         // same address as an abuser still gets them (sign-in's key check has its own limit).
@@ -517,14 +521,6 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     }
     parts.extensions.insert(caller);
     next.run(Request::from_parts(parts, body)).await
-}
-
-/// The client address decided at admission (the peer, or a trusted proxy's header).
-pub fn client_addr(parts: &axum::http::request::Parts) -> std::net::IpAddr {
-    parts
-        .extensions
-        .get::<ClientAddr>()
-        .map_or(std::net::IpAddr::from([127, 0, 0, 1]), |a| a.0)
 }
 
 /// Public routes that no rate limit may close: health, and the sign-in page.

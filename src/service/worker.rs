@@ -61,6 +61,9 @@ async fn run(s: &Shared, id: usize, stop: &mut watch::Receiver<bool>) {
 enum Outcome {
     Done(Box<Estimate>, crate::log::LogHeader),
     Rejected(CalibrationError),
+    /// The stored log exceeds today's caps (stored before them, or under looser ones): no
+    /// attempt would read it, so it is rejected once.
+    OverCaps(crate::log::LogError),
     /// I/O or storage trouble: worth another attempt.
     Error(String),
 }
@@ -96,6 +99,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
         };
         let log = match read_log(std::io::BufReader::with_capacity(1 << 20, file), read) {
             Ok(l) => l,
+            Err(e) if e.kind == crate::log::LogErrorKind::TooLong => return Outcome::OverCaps(e),
             Err(e) => return Outcome::Error(format!("the stored log no longer reads: {e}")),
         };
         match crate::calibrate_log(log, &opts) {
@@ -112,20 +116,26 @@ async fn process_in_span(s: &Shared, f: Flight) {
             finish_estimated(s, &f, &e, &header, &opts, noise, started).await
         }
         Outcome::Rejected(err) => {
-            let slug = calibration_problem_slug(&err);
-            match s
-                .store
-                .finish_rejected(&f.id, &type_uri(slug), &err.to_string())
-                .await
-            {
-                Ok(()) => {
-                    metrics::counter!("recal_flights_total", "status" => "rejected").increment(1);
-                    tracing::info!(reason = %err, "rejected");
-                }
-                Err(e) => fail(s, &f, &format!("storing the rejection failed: {e}")).await,
-            }
+            reject(s, &f, calibration_problem_slug(&err), &err.to_string()).await
         }
+        Outcome::OverCaps(err) => reject(s, &f, "log-too-long", &err.to_string()).await,
         Outcome::Error(reason) => fail(s, &f, &reason).await,
+    }
+}
+
+/// Ends a flight `rejected` with the problem `slug` and `reason` (an attempt more would
+/// change nothing).
+async fn reject(s: &Shared, f: &Flight, slug: &str, reason: &str) {
+    match s
+        .store
+        .finish_rejected(&f.id, &type_uri(slug), reason)
+        .await
+    {
+        Ok(()) => {
+            metrics::counter!("recal_flights_total", "status" => "rejected").increment(1);
+            tracing::info!(reason, "rejected");
+        }
+        Err(e) => fail(s, f, &format!("storing the rejection failed: {e}")).await,
     }
 }
 

@@ -96,12 +96,10 @@ pub fn launch(
     Ok((child, base, lines))
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attempt_used() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
-    let client = client_with_key(ADMIN_TOKEN);
-    let (mut child, base) = start_binary(&data, Some("after-claim"));
+/// Uploads one log to a server that aborts right after a worker claims it, and waits for it to
+/// die: the flight is left `processing`.
+async fn a_flight_claimed_when_the_server_died(data: &std::path::Path, client: &reqwest::Client) {
+    let (mut child, base) = start_binary(data, Some("after-claim"));
     let post = |path: &str, body: Value| client.post(format!("{base}{path}")).json(&body).send();
     assert_eq!(
         post(
@@ -137,7 +135,7 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         .send()
         .await;
     // The worker may claim the flight — and abort the process — before the 202 reaches us:
-    // the row is committed first, so either way the flight exists and must end done.
+    // the row is committed first, so either way the flight exists.
     if let Ok(r) = &r {
         assert_eq!(r.status(), 202, "acknowledged before the crash");
     }
@@ -149,8 +147,10 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         !status.success(),
         "the server must have died at the crash point"
     );
+}
 
-    let (mut child, base) = start_binary(&data, None);
+/// The one flight of SN-CRASH once it has left queued/processing.
+async fn the_one_flight_when_settled(base: &str, client: &reqwest::Client) -> Value {
     let page: Value = client
         .get(format!("{base}/v1/units/SN-CRASH/flights"))
         .send()
@@ -177,6 +177,17 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         }
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
+    flight
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attempt_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let client = client_with_key(ADMIN_TOKEN);
+    a_flight_claimed_when_the_server_died(&data, &client).await;
+    let (mut child, base) = start_binary(&data, None);
+    let flight = the_one_flight_when_settled(&base, &client).await;
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(flight["status"], "done", "{flight}");
@@ -192,6 +203,29 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         .unwrap();
     assert_eq!(n, 1);
     assert_eq!(store.integrity_check().await.unwrap(), "ok");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_log_over_todays_caps_is_rejected_once_not_retried() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let client = client_with_key(ADMIN_TOKEN);
+    a_flight_claimed_when_the_server_died(&data, &client).await;
+    // Restarted with a sample cap below the stored log's 1 h at 100 Hz.
+    let (mut child, base, _) = start_binary_with(&data, None, &["--max-samples", "100000"], true);
+    let flight = the_one_flight_when_settled(&base, &client).await;
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(flight["status"], "rejected", "{flight}");
+    assert_eq!(flight["attempts"], 0, "no attempt spent on it: {flight}");
+    assert_eq!(
+        flight["problem_type"], "urn:recal:problem:log-too-long",
+        "{flight}"
+    );
+    assert!(
+        flight["reason"].as_str().unwrap().contains("100000"),
+        "{flight}"
+    );
 }
 
 /// The logs of the crash test: one simulated flight under many start times (distinct flights).
