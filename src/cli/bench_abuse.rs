@@ -30,6 +30,11 @@ pub struct BenchAbuseArgs {
     /// Fails the run when the power-up GET's p99 is above this [ms].
     #[arg(long, default_value_t = 50.0)]
     max_p99_ms: f64,
+    /// First runs the same attack against the server with its fairness limits off (one
+    /// shared pool of request slots, no per-client share, no body-rate floor), for a
+    /// same-run comparison; only the run with the limits on can fail the benchmark.
+    #[arg(long)]
+    baseline: bool,
 }
 
 /// The first admin token of the benchmark's server.
@@ -48,15 +53,31 @@ type Outcomes = Arc<Mutex<BTreeMap<String, u64>>>;
 async fn bench(a: BenchAbuseArgs) -> Result<ExitCode> {
     let dir = std::env::temp_dir().join(format!("recal-bench-abuse-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let result = attack(&a, &dir).await;
+    if a.baseline {
+        let result = attack(&a, &dir, false).await;
+        let _ = std::fs::remove_dir_all(&dir);
+        result?;
+        println!();
+    }
+    let result = attack(&a, &dir, true).await;
     let _ = std::fs::remove_dir_all(&dir);
-    result
+    Ok(if result? {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
-async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path) -> Result<ExitCode> {
+/// One attack on a fresh server, its fairness limits on or off; whether it held.
+async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path, limits: bool) -> Result<bool> {
     let mut cfg = ServeConfig::with_data(dir.join("data"));
     cfg.workers = Some(1);
     cfg.admin_token = Some(ADMIN.into());
+    if !limits {
+        cfg.reserved_concurrent_requests = 0;
+        cfg.max_in_flight_per_client = usize::MAX;
+        cfg.min_body_rate_bytes_s = 0;
+    }
     let running = crate::service::start(cfg).await?;
     let base = format!("http://{}", running.addr);
     let addr = running.addr.to_string();
@@ -116,8 +137,15 @@ async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path) -> Result<ExitCode> {
         *power_up_statuses.entry(*s).or_insert(0u64) += 1;
     }
     println!(
-        "## bench-abuse: {} slow clients ({} keys) for {} s",
-        a.slow, keys, a.seconds
+        "## bench-abuse: {} slow clients ({} keys) for {} s, fairness limits {}",
+        a.slow,
+        keys,
+        a.seconds,
+        if limits {
+            "on"
+        } else {
+            "off (baseline)"
+        }
     );
     println!();
     println!("| what | figure |");
@@ -136,15 +164,15 @@ async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path) -> Result<ExitCode> {
         println!("| attackers: {what} | {n} |");
     }
     let health_ok = health.keys().all(|s| *s == 200);
-    if !health_ok || bad_power_ups > 0 || ms(p99) > a.max_p99_ms {
+    let held = health_ok && bad_power_ups == 0 && ms(p99) <= a.max_p99_ms;
+    if limits && !held {
         eprintln!(
             "FAIL: health {health:?}, power-up not 200: {bad_power_ups}, p99 {:.2} ms (bound {} ms)",
             ms(p99),
             a.max_p99_ms
         );
-        return Ok(ExitCode::from(1));
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(held)
 }
 
 /// `n × status` for each status seen (0: no answer).

@@ -47,7 +47,8 @@ pub struct ServeConfig {
     #[arg(long, env = "RECAL_MAX_CONCURRENT_REQUESTS", default_value_t = 512)]
     pub max_concurrent_requests: usize,
     /// Power-up GETs, `/healthz` and `/readyz` served at once, apart from the other routes
-    /// (a lane of their own that no flood of other routes can take).
+    /// (a lane of their own that no flood of other routes can take); 0 puts them in the
+    /// general lane.
     #[arg(
         long,
         env = "RECAL_RESERVED_CONCURRENT_REQUESTS",

@@ -134,7 +134,7 @@ pub struct BodyFloor {
 /// Every limit's state.
 pub struct Limits {
     general: Arc<Semaphore>,
-    reserved: Arc<Semaphore>,
+    reserved: Option<Arc<Semaphore>>,
     per_client: usize,
     in_flight: Arc<DashMap<(Lane, Client), usize>>,
     rate: Option<DefaultKeyedRateLimiter<Client>>,
@@ -183,7 +183,12 @@ impl Limits {
             .ok_or("the wrong-key quota must be positive")?;
         Ok(Self {
             general: Arc::new(Semaphore::new(c.max_concurrent_requests.max(1))),
-            reserved: Arc::new(Semaphore::new(c.reserved_concurrent_requests.max(1))),
+            // 0: no lane of their own — the reserved routes share the general one (the
+            // benchmark's baseline; a deployment has no reason to want it).
+            reserved: match c.reserved_concurrent_requests {
+                0 => None,
+                n => Some(Arc::new(Semaphore::new(n))),
+            },
             per_client: c.max_in_flight_per_client.max(1),
             in_flight: Arc::new(DashMap::new()),
             rate: quota(c.rate_limit_per_min, c.rate_limit_burst)
@@ -214,9 +219,9 @@ impl Limits {
             }
             *n += 1;
         }
-        let semaphore = match lane {
-            Lane::Reserved => &self.reserved,
-            Lane::General => &self.general,
+        let semaphore = match (lane, &self.reserved) {
+            (Lane::Reserved, Some(reserved)) => reserved,
+            _ => &self.general,
         };
         let Ok(slot) = semaphore.clone().try_acquire_owned() else {
             release(&self.in_flight, &key);
