@@ -494,6 +494,22 @@ mod tests {
     }
 
     #[test]
+    fn with_no_reserved_slots_the_reserved_routes_share_the_general_lane() {
+        let mut c = config();
+        c.max_concurrent_requests = 1;
+        c.reserved_concurrent_requests = 0;
+        let l = Limits::new(&c).expect("limits");
+        let _held = l
+            .admit(Lane::General, Client::Key("a".into()))
+            .expect("slot");
+        let full = l
+            .admit(Lane::Reserved, Client::Key("b".into()))
+            .err()
+            .expect("the one shared slot is taken");
+        assert_eq!(full.problem.status, 503);
+    }
+
+    #[test]
     fn a_full_lane_is_503_and_leaves_the_other_lane_and_the_counts_alone() {
         let mut c = config();
         c.max_concurrent_requests = 1;
