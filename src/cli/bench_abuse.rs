@@ -141,11 +141,7 @@ async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path, limits: bool) -> Resu
         a.slow,
         keys,
         a.seconds,
-        if limits {
-            "on"
-        } else {
-            "off (baseline)"
-        }
+        if limits { "on" } else { "off (baseline)" }
     );
     println!();
     println!("| what | figure |");

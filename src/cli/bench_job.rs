@@ -97,20 +97,7 @@ fn write_log(path: &Path, header: &LogHeader, s: &Samples) -> Result<()> {
 /// `s` with `GAP_MISSING` samples dropped every `GAP_EVERY` in the middle half (cruise).
 fn with_gaps(mut s: Samples) -> Samples {
     let n = s.len();
-    let dropped = |k: usize| (n / 4..3 * n / 4).contains(&k) && k % GAP_EVERY < GAP_MISSING;
-    let mask: Vec<bool> = (0..n).map(|k| !dropped(k)).collect();
-    let mut i = 0;
-    s.t_s.retain(|_| (mask[i], i += 1).0);
-    i = 0;
-    s.gyro.retain(|_| (mask[i], i += 1).0);
-    i = 0;
-    s.accel.retain(|_| (mask[i], i += 1).0);
-    i = 0;
-    s.baro_alt_m.retain(|_| (mask[i], i += 1).0);
-    if let Some(vs) = s.baro_vs_m_s.as_mut() {
-        i = 0;
-        vs.retain(|_| (mask[i], i += 1).0);
-    }
+    s.retain_indices(|k| !((n / 4..3 * n / 4).contains(&k) && k % GAP_EVERY < GAP_MISSING));
     s
 }
 

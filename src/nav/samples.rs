@@ -92,4 +92,49 @@ impl Samples {
             _ => 0.0,
         }
     }
+
+    /// Keeps, in order, the samples whose index `keep` accepts — every column alike (a
+    /// recorder that dropped them).
+    pub fn retain_indices(&mut self, keep: impl FnMut(usize) -> bool) {
+        let mask: Vec<bool> = (0..self.len()).map(keep).collect();
+        fn by_mask<T>(v: &mut Vec<T>, mask: &[bool]) {
+            let mut k = mask.iter();
+            v.retain(|_| k.next().copied().unwrap_or(false));
+        }
+        by_mask(&mut self.t_s, &mask);
+        by_mask(&mut self.gyro, &mask);
+        by_mask(&mut self.accel, &mask);
+        by_mask(&mut self.baro_alt_m, &mask);
+        if let Some(vs) = self.baro_vs_m_s.as_mut() {
+            by_mask(vs, &mask);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn retained_samples_keep_their_columns_together_and_in_order() {
+        let mut s = Samples::with_capacity(SampleKind::Rate, 100.0, 6, true);
+        for k in 0..6 {
+            let x = k as f64;
+            s.t_s.push(x);
+            s.gyro.push([x, x + 0.1, x + 0.2]);
+            s.accel.push([-x; 3]);
+            s.baro_alt_m.push(10.0 * x);
+            if let Some(vs) = s.baro_vs_m_s.as_mut() {
+                vs.push(100.0 * x);
+            }
+        }
+        s.retain_indices(|k| k % 3 != 1);
+        assert_eq!(s.t_s, vec![0.0, 2.0, 3.0, 5.0]);
+        for (i, t) in s.t_s.iter().enumerate() {
+            assert_eq!(s.gyro[i], [*t, t + 0.1, t + 0.2]);
+            assert_eq!(s.accel[i], [-t; 3]);
+            assert_eq!(s.baro_alt_m[i], 10.0 * t);
+            assert_eq!(s.baro_vs_m_s.as_ref().map(|v| v[i]), Some(100.0 * t));
+        }
+    }
 }
