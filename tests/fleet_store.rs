@@ -15,14 +15,14 @@ use recal::store::{NewEstimate, NewFlight, NewUnit, Store};
 
 const HOUR_MS: i64 = 3_600_000;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
+/// A fresh store (a real SQLite file, the real migrations) holding one navigation-class unit.
+async fn store_with_unit(serial: &str) -> (tempfile::TempDir, SqliteStore, recal::store::Unit) {
     let dir = tempfile::tempdir().unwrap();
     let url = format!("sqlite://{}", dir.path().join("recal.db").display());
     let store = SqliteStore::open(&url).await.unwrap();
     let unit = store
         .create_unit(&NewUnit {
-            serial: "SN-LEDGER".into(),
+            serial: serial.into(),
             part_number: "HG-9900".into(),
             sensor_class: "navigation".into(),
             limit_gyro_deg_h: 0.05,
@@ -30,6 +30,12 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
         })
         .await
         .unwrap();
+    (dir, store, unit)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
+    let (_dir, store, unit) = store_with_unit("SN-LEDGER").await;
     let model = model_of(&unit);
     let (template, _) = recal::cli::template_estimate().unwrap();
     let c = template.covariance_si.unwrap();
@@ -186,19 +192,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
     use recal::store::{NewCompensation, Person, Publication, StoreError};
-    let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("recal.db").display());
-    let store = SqliteStore::open(&url).await.unwrap();
-    let unit = store
-        .create_unit(&NewUnit {
-            serial: "SN-4EYE".into(),
-            part_number: "HG-9900".into(),
-            sensor_class: "navigation".into(),
-            limit_gyro_deg_h: 0.05,
-            limit_accel_ug: 100.0,
-        })
-        .await
-        .unwrap();
+    let (_dir, store, unit) = store_with_unit("SN-4EYE").await;
     let set = store
         .propose_compensation(&NewCompensation {
             unit_id: unit.id,

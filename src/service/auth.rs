@@ -382,11 +382,33 @@ pub fn need_of(method: &Method, route: &str) -> Need {
     if route == "/docs" || route.starts_with("/docs/") {
         return Need::Public;
     }
-    POLICY
+    // HEAD is a GET without its body: the same rule.
+    let m = if method == Method::HEAD {
+        "GET"
+    } else {
+        method.as_str()
+    };
+    match POLICY.iter().find(|(pm, r, _)| *pm == m && *r == route) {
+        Some((_, _, n)) => *n,
+        // A known route asked with a method it does not have: `authorize` answers it (204 to
+        // OPTIONS, else 405) with `Allow` — never an auth error.
+        None if POLICY.iter().any(|(_, r, _)| *r == route) => Need::Public,
+        None => Need::Role(Role::Admin),
+    }
+}
+
+/// The methods `route` answers, for `Allow` (HEAD wherever GET, OPTIONS everywhere).
+pub fn allowed_methods(route: &str) -> String {
+    let mut methods: Vec<&str> = POLICY
         .iter()
-        .find(|(m, r, _)| *m == method.as_str() && *r == route)
-        .map(|(_, _, n)| *n)
-        .unwrap_or(Need::Role(Role::Admin))
+        .filter(|(_, r, _)| *r == route)
+        .map(|(m, _, _)| *m)
+        .collect();
+    if methods.contains(&"GET") {
+        methods.push("HEAD");
+    }
+    methods.push("OPTIONS");
+    methods.join(", ")
 }
 
 /// Is this a dashboard page (where a session cookie is accepted)?
@@ -463,6 +485,28 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     let Some(ClientAddr(addr)) = parts.extensions.get::<ClientAddr>().copied() else {
         return ApiError::internal("the request passed no admission").into_response();
     };
+    // A known route's methods are answered before any key is asked for: OPTIONS lists them,
+    // another method is 405 with the same list.
+    if POLICY.iter().any(|(_, r, _)| *r == route) {
+        let allow = HeaderValue::from_str(&allowed_methods(&route))
+            .unwrap_or(HeaderValue::from_static("OPTIONS"));
+        let m = if parts.method == Method::HEAD {
+            Method::GET
+        } else {
+            parts.method.clone()
+        };
+        if parts.method == Method::OPTIONS {
+            return (StatusCode::NO_CONTENT, [(header::ALLOW, allow)]).into_response();
+        }
+        if !POLICY
+            .iter()
+            .any(|(pm, r, _)| *r == route && *pm == m.as_str())
+        {
+            let mut e = ApiError::for_status(StatusCode::METHOD_NOT_ALLOWED).into_response();
+            e.headers_mut().insert(header::ALLOW, allow);
+            return e;
+        }
+    }
     if need == Need::Public {
         // Health and sign-in are never rate-limited: a load balancer or a person behind the
         // same address as an abuser still gets them (sign-in's key check has its own limit).

@@ -1,7 +1,7 @@
 //! axum extractors whose rejections are problem documents (JSON body, path, query).
 
 use super::problem::ApiError;
-use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
+use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::StatusCode;
 use bytes::Bytes;
@@ -214,19 +214,6 @@ pub struct ApiPath<T>(pub T);
 #[derive(FromRequestParts)]
 #[from_request(via(axum::extract::Query), rejection(ApiError))]
 pub struct ApiQuery<T>(pub T);
-
-impl From<JsonRejection> for ApiError {
-    fn from(r: JsonRejection) -> Self {
-        let status = r.status();
-        let slug = match r {
-            JsonRejection::JsonDataError(_) => "invalid-json-body",
-            JsonRejection::JsonSyntaxError(_) => "malformed-json",
-            JsonRejection::MissingJsonContentType(_) => "unsupported-media-type",
-            _ => "bad-request",
-        };
-        ApiError::new(status, slug, r.body_text())
-    }
-}
 
 impl From<PathRejection> for ApiError {
     fn from(r: PathRejection) -> Self {

@@ -277,7 +277,8 @@ pub fn app(state: Shared) -> Router {
             "/ui/sign-in",
             axum::routing::get(session::sign_in_page).post(session::sign_in),
         )
-        .route("/ui/sign-out", axum::routing::post(session::sign_out));
+        .route("/ui/sign-out", axum::routing::post(session::sign_out))
+        .layer(middleware::from_fn(page_security_headers));
     let router: Router<Shared> = api_router
         .merge(docs)
         .merge(ui)
@@ -379,6 +380,29 @@ async fn problem_for_every_error(req: Request, next: Next) -> Response {
         }
         return p;
     }
+    r
+}
+
+/// The dashboard's pages draw on nothing but themselves: no scripts at all, their own inline
+/// CSS and SVG, forms posting to this origin, never framed, no referrer sent on.
+async fn page_security_headers(req: Request, next: Next) -> Response {
+    let mut r = next.run(req).await;
+    let h = r.headers_mut();
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(
+            "default-src 'none'; style-src 'unsafe-inline'; img-src 'self' data:; form-action 'self'; base-uri 'none'; frame-ancestors 'none'",
+        ),
+    );
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    h.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    h.insert(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY"));
     r
 }
 

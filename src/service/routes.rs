@@ -579,13 +579,16 @@ pub async fn power_up(
         }
     };
     let etag = HeaderValue::from_str(&cached.etag).map_err(|_| ApiError::internal("bad etag"))?;
+    // RFC 9110 §13.1.2: If-None-Match compares weakly (a `W/` prefix on either side is
+    // ignored), and `*` matches any current representation.
+    let opaque = |t: &str| t.trim().trim_start_matches("W/").to_string();
+    let ours = opaque(&cached.etag);
     let matches = headers
-        .get(header::IF_NONE_MATCH)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| {
-            v.split(',')
-                .any(|t| t.trim() == cached.etag || t.trim() == "*")
-        });
+        .get_all(header::IF_NONE_MATCH)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|t| t.trim() == "*" || opaque(t) == ours);
     if matches {
         return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, etag)]).into_response());
     }

@@ -885,3 +885,64 @@ async fn the_second_person_is_another_key_not_another_name() {
     );
     app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn head_is_a_get_options_says_allow_and_a_wrong_method_is_405_never_an_auth_error() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-A", "UR-A").await;
+    let anon = reqwest::Client::new();
+    let viewer = app.key("viewer", None, "vera").await;
+    for (method, route, _) in TABLE {
+        let path = route
+            .replace("{serial}", "SN-A")
+            .replace("{registration}", "UR-A")
+            .replace("{version}", "99")
+            .replace("{id}", "nope");
+        // HEAD answers as the GET does, for the same callers, without a body.
+        if *method == "GET" {
+            for client in [&anon, &viewer] {
+                let get = client.get(app.url(&path)).send().await.unwrap();
+                let head = client.head(app.url(&path)).send().await.unwrap();
+                assert_eq!(head.status(), get.status(), "HEAD {path}");
+                assert!(
+                    head.bytes().await.unwrap().is_empty(),
+                    "HEAD {path}: no body"
+                );
+            }
+        }
+        // OPTIONS: 204 with the route's methods, to anyone.
+        let r = anon
+            .request(reqwest::Method::OPTIONS, app.url(&path))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 204, "OPTIONS {path}");
+        let allow = r.headers()["allow"].to_str().unwrap().to_string();
+        assert!(
+            allow.contains(method) && allow.contains("OPTIONS"),
+            "{path}: {allow}"
+        );
+        // A method the route does not have: 405 + Allow as a problem, key or not.
+        let r = anon
+            .request(reqwest::Method::PATCH, app.url(&path))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(
+            r.headers()["allow"].to_str().unwrap(),
+            allow,
+            "PATCH {path}"
+        );
+        assert_problem(r, 405, "method-not-allowed", "").await;
+    }
+    // The dashboard's pages carry their security headers; the API's JSON need not.
+    for page in ["/ui/sign-in", "/"] {
+        let r = anon.get(app.url(page)).send().await.unwrap();
+        let h = r.headers();
+        let csp = h["content-security-policy"].to_str().unwrap();
+        assert!(csp.contains("default-src 'none'") && csp.contains("frame-ancestors 'none'"));
+        assert_eq!(h["x-content-type-options"], "nosniff");
+        assert_eq!(h["referrer-policy"], "no-referrer");
+    }
+    app.stop().await;
+}

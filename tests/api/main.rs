@@ -131,6 +131,29 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
         .await
         .unwrap();
     assert_eq!(r.status(), 304);
+    // If-None-Match compares weakly (RFC 9110): a W/ tag, `*`, ours in a list all match.
+    for tag in [
+        format!("W/{etag}"),
+        "*".to_string(),
+        format!("\"other\", {etag}"),
+    ] {
+        let r = app
+            .client
+            .get(app.url("/v1/units/SN-1001/compensation"))
+            .header("if-none-match", &tag)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 304, "If-None-Match: {tag}");
+    }
+    let r = app
+        .client
+        .get(app.url("/v1/units/SN-1001/compensation"))
+        .header("if-none-match", "\"other\"")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
 
     // A second, explicit set published, then revoked: a new, higher version with the values
     // of the first — served at power-up immediately (the cache follows every change).
