@@ -20,17 +20,60 @@ static PROMETHEUS: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 pub fn prometheus() -> Option<&'static PrometheusHandle> {
     PROMETHEUS
         .get_or_init(|| {
+            // From 100 µs: the power-up GET's median is well under a millisecond.
             let recorder = metrics_exporter_prometheus::PrometheusBuilder::new()
                 .set_buckets(&[
-                    0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 30.0, 60.0,
+                    0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25,
+                    0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0,
                 ])
                 .ok()?
                 .build_recorder();
             let handle = recorder.handle();
             metrics::set_global_recorder(recorder).ok()?;
+            describe_metrics();
             Some(handle)
         })
         .as_ref()
+}
+
+/// `# HELP` (and base units) for every family the service records; the build's version.
+fn describe_metrics() {
+    use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
+    describe_counter!(
+        "recal_http_requests_total",
+        "HTTP requests answered, by route, method and status"
+    );
+    describe_histogram!(
+        "recal_http_request_duration_seconds",
+        Unit::Seconds,
+        "Time to answer an HTTP request, by route and method"
+    );
+    describe_counter!(
+        "recal_flights_uploaded_total",
+        "Post-flight logs stored and queued (duplicates not counted)"
+    );
+    describe_counter!(
+        "recal_flights_total",
+        "Flights the workers finished, by outcome (done, rejected, failed)"
+    );
+    describe_gauge!(
+        "recal_flights_by_status",
+        "Flights in the database, by status, when /metrics was read"
+    );
+    describe_gauge!(
+        "recal_queue_depth",
+        "Flights queued or processing, when /metrics was read"
+    );
+    describe_histogram!(
+        "recal_core_duration_seconds",
+        Unit::Seconds,
+        "Time the core took on one flight's log (read, navigate, estimate)"
+    );
+    describe_gauge!(
+        "recal_build_info",
+        "Always 1; the labels name the running build"
+    );
+    metrics::gauge!("recal_build_info", "version" => env!("CARGO_PKG_VERSION")).set(1.0);
 }
 
 /// Liveness.
@@ -73,7 +116,7 @@ pub async fn metrics_text(State(s): State<Shared>) -> Response {
     }
     if let Ok(counts) = s.store.status_counts().await {
         for (status, n) in counts {
-            metrics::gauge!("recal_flights", "status" => status).set(n as f64);
+            metrics::gauge!("recal_flights_by_status", "status" => status).set(n as f64);
         }
     }
     let body = prometheus().map(|h| h.render()).unwrap_or_default();

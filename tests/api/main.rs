@@ -943,6 +943,36 @@ async fn readiness_health_and_metrics_answer_from_the_first_request() {
     ] {
         assert!(m.contains(name), "{name} missing from /metrics");
     }
+    // Prometheus conventions: every family has HELP and TYPE, `_total` only on counters,
+    // no two families sharing a name once `_total` is taken off, the build named.
+    let families: Vec<(&str, &str)> = m
+        .lines()
+        .filter_map(|l| l.strip_prefix("# TYPE "))
+        .filter_map(|l| l.split_once(' '))
+        .collect();
+    assert!(families.len() >= 4, "{m}");
+    for (name, kind) in &families {
+        assert!(
+            m.lines().any(|l| l.starts_with(&format!("# HELP {name} "))),
+            "{name} has no HELP"
+        );
+        assert_eq!(
+            name.ends_with("_total"),
+            *kind == "counter",
+            "{name} is a {kind}"
+        );
+        let base = name.trim_end_matches("_total");
+        assert_eq!(
+            families
+                .iter()
+                .filter(|(n, _)| n.trim_end_matches("_total") == base)
+                .count(),
+            1,
+            "{base} is two families"
+        );
+    }
+    assert!(m.contains("recal_build_info{version=\""), "{m}");
+    assert!(m.contains("le=\"0.0001\""), "buckets from 100 µs: {m}");
     assert!(
         app.get("/v1/units")
             .await
