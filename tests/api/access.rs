@@ -706,23 +706,8 @@ async fn last_reason(app: &TestApp) -> String {
 
 /// Proposes explicit values (accel X in µg) and asks to publish them: the status and set.
 async fn publish_accel_x(app: &TestApp, serial: &str, ug: f64, wo: &str) -> (u16, Value) {
-    let r = app
-        .post_json(
-            &format!("/v1/units/{serial}/compensation"),
-            json!({"values": {"gyro_drift_deg_h": {"x": 0.0, "y": 0.0, "z": 0.0},
-                              "accel_bias_ug": {"x": ug, "y": 0.0, "z": 0.0}}}),
-        )
-        .await;
-    assert_eq!(r.status(), 201);
-    let v = r.json::<Value>().await.unwrap()["version"]
-        .as_i64()
-        .unwrap();
-    let r = app
-        .post_json(
-            &format!("/v1/units/{serial}/compensation/{v}/publish"),
-            json!({"work_order": wo}),
-        )
-        .await;
+    let v = app.propose(serial, [0.0; 3], [ug, 0.0, 0.0]).await;
+    let r = app.publish(serial, v, wo).await;
     (r.status().as_u16(), r.json().await.unwrap())
 }
 

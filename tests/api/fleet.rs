@@ -471,17 +471,8 @@ async fn step_change_fires_and_clears(app: &TestApp) {
 async fn stale_set_fires_and_clears(app: &TestApp) {
     app.unit_on_aircraft("SN-STALE", "UR-STL").await;
     let publish = |g: f64| async move {
-        let r = app.post_json("/v1/units/SN-STALE/compensation", json!({"values": {"gyro_drift_deg_h": {"x": g, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
-        let v = r.json::<Value>().await.unwrap()["version"]
-            .as_i64()
-            .unwrap();
-        let r = app
-            .post_json(
-                &format!("/v1/units/SN-STALE/compensation/{v}/publish"),
-                json!({"work_order": "WO-S"}),
-            )
-            .await;
-        assert_eq!(r.status(), 200);
+        let v = app.propose("SN-STALE", [g, 0.0, 0.0], [0.0; 3]).await;
+        assert_eq!(app.publish("SN-STALE", v, "WO-S").await.status(), 200);
         v as u64
     };
     let v1 = publish(0.001).await;

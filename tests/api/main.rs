@@ -157,16 +157,10 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
 
     // A second, explicit set published, then revoked: a new, higher version with the values
     // of the first — served at power-up immediately (the cache follows every change).
-    let r = app.post_json("/v1/units/SN-1001/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.01, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 5.0, "y": 0.0, "z": 1.0}}})).await;
-    let v2 = r.json::<Value>().await.unwrap()["version"]
-        .as_i64()
-        .unwrap();
-    let r = app
-        .post_json(
-            &format!("/v1/units/SN-1001/compensation/{v2}/publish"),
-            json!({"work_order": "WO-2"}),
-        )
+    let v2 = app
+        .propose("SN-1001", [0.01, 0.0, 0.0], [5.0, 0.0, 1.0])
         .await;
+    let r = app.publish("SN-1001", v2, "WO-2").await;
     assert_eq!(r.status(), 202, "a 395 µg change needs a second person too");
     assert_eq!(approve(v2).await.unwrap().status(), 200);
     let now: Value = app.served("SN-1001").await;
@@ -745,16 +739,9 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
     let r = app.post_json("/v1/units/SN-3003/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 5.0, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
     let v = assert_problem(r, 422, "value-out-of-bounds", "gyro_drift_deg_h.x").await;
     assert_eq!(v["field"], "gyro_drift_deg_h.x");
-    let r = app.post_json("/v1/units/SN-3003/compensation", json!({"values": {"gyro_drift_deg_h": {"x": 0.01, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 0.0, "y": 0.0, "z": 0.0}}})).await;
-    let version = r.json::<Value>().await.unwrap()["version"]
-        .as_i64()
-        .unwrap();
+    let version = app.propose("SN-3003", [0.01, 0.0, 0.0], [0.0; 3]).await;
     assert_problem(
-        app.post_json(
-            &format!("/v1/units/SN-3003/compensation/{version}/publish"),
-            json!({"work_order": " "}),
-        )
-        .await,
+        app.publish("SN-3003", version, " ").await,
         422,
         "work-order-required",
         "work-order",

@@ -74,17 +74,8 @@ fn verify_as(
 }
 
 async fn publish(app: &TestApp, serial: &str, g: f64) -> i64 {
-    let r = app.post_json(&format!("/v1/units/{serial}/compensation"), json!({"values": {"gyro_drift_deg_h": {"x": g, "y": 0.0, "z": 0.0}, "accel_bias_ug": {"x": 1.0, "y": 0.0, "z": 2.0}}})).await;
-    let v = r.json::<Value>().await.unwrap()["version"]
-        .as_i64()
-        .unwrap();
-    let r = app
-        .post_json(
-            &format!("/v1/units/{serial}/compensation/{v}/publish"),
-            json!({"work_order": "WO-SIG"}),
-        )
-        .await;
-    assert_eq!(r.status(), 200);
+    let v = app.propose(serial, [g, 0.0, 0.0], [1.0, 0.0, 2.0]).await;
+    assert_eq!(app.publish(serial, v, "WO-SIG").await.status(), 200);
     v
 }
 

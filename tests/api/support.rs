@@ -40,6 +40,32 @@ impl TestApp {
         self.client.get(self.url(path)).send().await.unwrap()
     }
 
+    /// Proposes explicit values (gyro drifts °/h, accel biases µg) for `serial`, as the admin:
+    /// the new version.
+    pub async fn propose(&self, serial: &str, gyro: [f64; 3], accel: [f64; 3]) -> i64 {
+        let r = self
+            .post_json(
+                &format!("/v1/units/{serial}/compensation"),
+                json!({"values": {
+                    "gyro_drift_deg_h": {"x": gyro[0], "y": gyro[1], "z": gyro[2]},
+                    "accel_bias_ug": {"x": accel[0], "y": accel[1], "z": accel[2]}}}),
+            )
+            .await;
+        assert_eq!(r.status(), 201, "proposing for {serial}");
+        r.json::<Value>().await.unwrap()["version"]
+            .as_i64()
+            .unwrap()
+    }
+
+    /// Asks to publish `version` of `serial` under `work_order`, as the admin.
+    pub async fn publish(&self, serial: &str, version: i64, work_order: &str) -> reqwest::Response {
+        self.post_json(
+            &format!("/v1/units/{serial}/compensation/{version}/publish"),
+            json!({"work_order": work_order}),
+        )
+        .await
+    }
+
     /// The set the unit `serial` receives at power-up (asserting that it is served).
     pub async fn served(&self, serial: &str) -> Value {
         let r = self.get(&format!("/v1/units/{serial}/compensation")).await;
