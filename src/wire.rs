@@ -8,6 +8,39 @@ use crate::nav::units::{DEG_PER_H, MICRO_G};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+/// A closed set of strings as a schema: `enum` with the given values. The values are the
+/// code's own list (or the migration's CHECK), so the document cannot drift from the server.
+macro_rules! closed_set {
+    ($(#[doc = $doc:literal])+ $name:ident = $values:expr;) => {
+        $(#[doc = $doc])+
+        pub struct $name;
+        impl utoipa::PartialSchema for $name {
+            fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+                $crate::wire::closed_set_schema(concat!($($doc),+).trim(), $values.iter().map(|v| v.to_string()))
+            }
+        }
+        impl utoipa::ToSchema for $name {}
+    };
+}
+pub(crate) use closed_set;
+
+pub fn closed_set_schema(
+    description: &str,
+    values: impl Iterator<Item = String>,
+) -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+    utoipa::openapi::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::schema::Type::String)
+        .description(Some(description))
+        .enum_values(Some(values.collect::<Vec<_>>()))
+        .into()
+}
+
+closed_set! {
+    /// The estimator's verdict: `suspect` estimates carry their reasons and are never
+    /// published automatically.
+    VerdictName = ["accepted", "suspect"];
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Xyz {
     pub x: f64,
@@ -66,7 +99,7 @@ pub struct StepJson {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct QualityJson {
-    /// `accepted` or `suspect`.
+    #[schema(value_type = VerdictName)]
     pub verdict: String,
     pub reasons: Vec<String>,
 }
@@ -120,6 +153,7 @@ pub struct NoiseJson {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct EstimateJson {
     pub unit_serial: String,
+    #[schema(format = DateTime)]
     pub started_at: String,
     pub variant: String,
     /// Total errors of the raw outputs (measured − true), a-priori included.

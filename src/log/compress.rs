@@ -88,13 +88,33 @@ impl<R: Read> Read for Source<R> {
     }
 }
 
-/// The decoded-size cap was exceeded.
+/// A size cap was exceeded: of the decoded log, or (`as_sent`) of the bytes as they came.
 #[derive(Debug)]
-pub struct TooLarge(pub u64);
+pub struct TooLarge {
+    pub limit: u64,
+    pub as_sent: bool,
+}
 
 impl std::fmt::Display for TooLarge {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "decoded log larger than the {} byte limit", self.0)
+        let what = if self.as_sent {
+            "log as sent"
+        } else {
+            "decoded log"
+        };
+        write!(f, "{what} larger than the {} byte limit", self.limit)
+    }
+}
+
+impl TooLarge {
+    /// The cap behind `e`, directly or under the [`SourceError`] a source's error is tagged
+    /// with (a cap enforced while the bytes arrive fails the source).
+    pub fn behind(e: &io::Error) -> Option<&TooLarge> {
+        let inner = e.get_ref()?;
+        inner.downcast_ref::<TooLarge>().or_else(|| {
+            let SourceError(source) = inner.downcast_ref::<SourceError>()?;
+            source.get_ref()?.downcast_ref::<TooLarge>()
+        })
     }
 }
 impl std::error::Error for TooLarge {}
@@ -121,7 +141,10 @@ impl<R: Read> Read for Capped<R> {
         let n = self.inner.read(buf)?;
         self.seen += n as u64;
         if self.seen > self.limit {
-            return Err(io::Error::other(TooLarge(self.limit)));
+            return Err(io::Error::other(TooLarge {
+                limit: self.limit,
+                as_sent: false,
+            }));
         }
         Ok(n)
     }

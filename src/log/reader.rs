@@ -473,7 +473,7 @@ impl Clock {
 
 /// Classifies a read failure: the size cap, a corrupt compressed stream, or the source itself.
 pub(super) fn io_error(e: io::Error, at: Location, compression: Compression) -> LogError {
-    let (kind, message) = if let Some(t) = e.get_ref().and_then(|i| i.downcast_ref::<TooLarge>()) {
+    let (kind, message) = if let Some(t) = TooLarge::behind(&e) {
         (LogErrorKind::TooLarge, t.to_string())
     } else if let Some(s) = e.get_ref().and_then(|i| i.downcast_ref::<SourceError>()) {
         (LogErrorKind::Io, format!("reading the log failed: {s}"))

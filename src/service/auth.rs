@@ -39,6 +39,8 @@ pub enum Role {
 }
 
 impl Role {
+    pub const ALL: [Role; 4] = [Role::Admin, Role::Maintenance, Role::Viewer, Role::Unit];
+
     pub fn parse(s: &str) -> Option<Role> {
         match s {
             "admin" => Some(Role::Admin),
@@ -329,6 +331,7 @@ pub const POLICY: &[(&str, &str, Need)] = {
             Need::RoleOrOwnUnit(Role::Viewer),
         ),
         ("GET", "/v1/units/{serial}/compensation/history", VIEWER),
+        ("GET", "/v1/units/{serial}/compensation/{version}", VIEWER),
         ("POST", "/v1/units/{serial}/compensation", MAINTENANCE),
         (
             "POST",
@@ -352,6 +355,7 @@ pub const POLICY: &[(&str, &str, Need)] = {
         ("GET", "/v1/audit", ADMIN),
         ("POST", "/v1/keys", ADMIN),
         ("GET", "/v1/keys", ADMIN),
+        ("GET", "/v1/keys/{id}", ADMIN),
         ("DELETE", "/v1/keys/{id}", ADMIN),
         ("GET", "/v1/signing-key", PUBLIC),
         ("GET", "/openapi.json", PUBLIC),

@@ -37,7 +37,7 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
         }
         let bytes = Bytes::from_request(req, state).await.map_err(|r| {
             let slug = if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                "too-large"
+                "payload-too-large"
             } else {
                 "bad-request"
             };

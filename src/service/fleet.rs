@@ -6,6 +6,7 @@
 use super::auth::Caller;
 use super::extract::{ApiJson, ApiPath, ApiQuery};
 use super::fleet_state;
+use super::openapi::*;
 use super::page::{self, Page, PageQuery, csv_field};
 use super::problem::{ApiError, Problem};
 use super::routes::unit_or_404;
@@ -34,11 +35,24 @@ use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
 use utoipa::{IntoParams, ToSchema};
 
+/// A forecast's status (`ForecastJson::status`).
+pub const FORECAST_STATUSES: [&str; 4] = ["crossing", "not forecast", "over limit", "not crossing"];
+
+/// What a trend's operating hours are counted from (`TrendJson::time_base`).
+pub const TIME_BASES: [&str; 2] = ["unit_hour_meter_h", "sum of logged durations"];
+
+/// How the alert list may be sorted (`FleetQuery::sort`).
+pub const ALERT_SORTS: [&str; 2] = ["unit", "since"];
+
+/// What a reset event may be.
+pub const RESET_KINDS: [&str; 2] = ["bench_calibration", "sensor_replaced"];
+
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ResetRequest {
-    /// `bench_calibration` or `sensor_replaced`.
+    #[schema(value_type = ResetKind)]
     pub kind: String,
     /// When it happened (RFC 3339); default now.
+    #[schema(format = DateTime)]
     pub occurred_at: Option<String>,
     pub note: Option<String>,
     /// Work-order reference (required: a reset publishes a new compensation version).
@@ -50,17 +64,20 @@ pub struct ResetRequest {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ResetJson {
     pub unit_serial: String,
+    #[schema(value_type = ResetKind)]
     pub kind: String,
+    #[schema(format = DateTime)]
     pub occurred_at: String,
     pub note: Option<String>,
     pub created_by: String,
+    #[schema(format = DateTime)]
     pub created_at: String,
     /// The compensation version the reset published (`201`), or the one waiting for a
     /// second person's approval (`202`, status `proposed`).
     pub published: super::wire::CompensationJson,
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ValueSigma {
     pub value: f64,
     pub sigma: f64,
@@ -68,7 +85,9 @@ pub struct ValueSigma {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct TrendPoint {
+    #[schema(format = Uuid)]
     pub flight_id: String,
+    #[schema(format = DateTime)]
     pub started_at: String,
     pub operating_hours: f64,
     /// The flight's own estimate and σ.
@@ -81,22 +100,26 @@ pub struct TrendPoint {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ForecastJson {
-    /// `crossing`, `not forecast`, `over limit` or `not crossing`.
+    #[schema(value_type = ForecastStatus)]
     pub status: String,
     pub crossing_operating_hours: Option<f64>,
     pub earliest_operating_hours: Option<f64>,
     pub latest_operating_hours: Option<f64>,
     /// Calendar date through the trailing 30-day utilisation.
+    #[schema(format = Date)]
     pub crossing_date: Option<String>,
+    #[schema(format = Date)]
     pub earliest_date: Option<String>,
+    #[schema(format = Date)]
     pub latest_date: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct SensorTrend {
-    /// `gyro_x`, `gyro_y`, `gyro_z`, `accel_x`, `accel_z`.
+    #[schema(value_type = SensorName)]
     pub sensor: String,
-    /// `deg_h` or `ug`; drift is per 1000 operating hours in the same unit.
+    /// Drift is per 1000 operating hours in the same unit.
+    #[schema(value_type = SensorUnit)]
     pub unit: String,
     pub limit: f64,
     pub current: Option<ValueSigma>,
@@ -108,7 +131,7 @@ pub struct SensorTrend {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct TrendJson {
     pub unit_serial: String,
-    /// `unit_hour_meter_h` (from the logs) or `sum of logged durations`.
+    #[schema(value_type = TimeBase)]
     pub time_base: String,
     /// Operating hours per day over the trailing 30 days.
     pub utilisation_h_per_day: Option<f64>,
@@ -213,10 +236,13 @@ pub const TREND_POINTS_JSON: usize = 500;
 
 /// The trend's query: a time range (RFC 3339), an operating-hour range, and a plot's budget.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct TrendQuery {
     /// Flights that took off at or after this instant (RFC 3339).
+    #[param(format = DateTime)]
     pub from: Option<String>,
     /// Flights that took off before this instant (RFC 3339).
+    #[param(format = DateTime)]
     pub to: Option<String>,
     /// Flights at or after this many operating hours.
     pub from_hours: Option<f64>,
@@ -226,6 +252,7 @@ pub struct TrendQuery {
     /// suspect flight, the first, the last and each stretch's extremes. JSON is thinned to
     /// 500 by default (a plot's worth; ask for 100000 to get every flight); CSV, an export,
     /// has every flight unless this is given.
+    #[param(minimum = 10, maximum = 100000)]
     pub max_points: Option<usize>,
 }
 
@@ -495,29 +522,101 @@ pub async fn unit_ledger(
         .collect())
 }
 
+/// The trend as CSV: one row per flight, the five sensors side by side, every value column
+/// named with its unit (`gyro_x_deg_h`, `accel_x_sigma_ug`), and each sensor's limit, drift
+/// and forecast repeated on every row so that one row is self-contained. A flight a thinned
+/// sensor history left out has empty cells for that sensor.
+/// A CSV real that reads back as one: `1.0`, never `1` (a column of whole values would load
+/// as integers), `1e-5` for small ones.
+fn csv_f64(v: f64) -> String {
+    format!("{v:?}")
+}
+
 fn trend_csv(t: &TrendJson) -> String {
-    let mut out = String::from(
-        "unit_serial,sensor,unit,flight_id,started_at,operating_hours,estimate,estimate_sigma,filtered,filtered_sigma,smoothed,smoothed_sigma,suspect\n",
-    );
+    let mut columns: Vec<String> = [
+        "unit_serial",
+        "flight_id",
+        "started_at",
+        "operating_hours",
+        "suspect",
+    ]
+    .map(String::from)
+    .to_vec();
     for s in &t.sensors {
-        for p in &s.history {
-            out.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                csv_field(&t.unit_serial),
-                s.sensor,
-                s.unit,
-                p.flight_id,
-                p.started_at,
-                p.operating_hours,
-                p.estimate.value,
-                p.estimate.sigma,
-                p.filtered.value,
-                p.filtered.sigma,
-                p.smoothed.value,
-                p.smoothed.sigma,
-                p.suspect
-            ));
+        let (name, unit) = (&s.sensor, &s.unit);
+        for what in [
+            "",
+            "_sigma",
+            "_filtered",
+            "_filtered_sigma",
+            "_smoothed",
+            "_smoothed_sigma",
+            "_limit",
+        ] {
+            columns.push(format!("{name}{what}_{unit}"));
         }
+        columns.push(format!("{name}_drift_{unit}_per_1000h"));
+        columns.push(format!("{name}_drift_sigma_{unit}_per_1000h"));
+        for what in [
+            "forecast_status",
+            "crossing_operating_hours",
+            "earliest_operating_hours",
+            "latest_operating_hours",
+            "crossing_date",
+            "earliest_date",
+            "latest_date",
+        ] {
+            columns.push(format!("{name}_{what}"));
+        }
+    }
+    // The flights in time order, each once, from whichever sensor histories hold them.
+    let mut flights: Vec<&TrendPoint> = Vec::new();
+    for p in t.sensors.iter().flat_map(|s| &s.history) {
+        if !flights.iter().any(|f| f.flight_id == p.flight_id) {
+            flights.push(p);
+        }
+    }
+    flights.sort_by(|a, b| {
+        a.operating_hours
+            .total_cmp(&b.operating_hours)
+            .then(a.started_at.cmp(&b.started_at))
+    });
+    let opt = |v: Option<f64>| v.map(csv_f64).unwrap_or_default();
+    let mut out = columns.join(",");
+    out.push('\n');
+    for f in flights {
+        let mut row = vec![
+            csv_field(&t.unit_serial),
+            f.flight_id.clone(),
+            f.started_at.clone(),
+            csv_f64(f.operating_hours),
+            f.suspect.to_string(),
+        ];
+        for s in &t.sensors {
+            match s.history.iter().find(|p| p.flight_id == f.flight_id) {
+                Some(p) => row.extend(
+                    [p.estimate, p.filtered, p.smoothed]
+                        .iter()
+                        .flat_map(|v| [csv_f64(v.value), csv_f64(v.sigma)]),
+                ),
+                None => row.extend(std::iter::repeat_n(String::new(), 6)),
+            }
+            let fc = &s.forecast;
+            row.extend([
+                csv_f64(s.limit),
+                opt(s.drift_per_1000h.map(|d| d.value)),
+                opt(s.drift_per_1000h.map(|d| d.sigma)),
+                csv_field(&fc.status),
+                opt(fc.crossing_operating_hours),
+                opt(fc.earliest_operating_hours),
+                opt(fc.latest_operating_hours),
+                fc.crossing_date.clone().unwrap_or_default(),
+                fc.earliest_date.clone().unwrap_or_default(),
+                fc.latest_date.clone().unwrap_or_default(),
+            ]);
+        }
+        out.push_str(&row.join(","));
+        out.push('\n');
     }
     out
 }
@@ -559,7 +658,7 @@ fn json_or_csv<T: Serialize>(
 
 fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
     let mut out = String::from(
-        "part_number,sensor_class,sensor,unit,units,bias_abs_median,bias_abs_p90,bias_abs_max,drift_per_1000h_abs_median,drift_per_1000h_abs_p90,drift_per_1000h_abs_max,outliers\n",
+        "part_number,sensor_class,sensor,value_unit,unit_count,bias_abs_median,bias_abs_p90,bias_abs_max,drift_per_1000h_abs_median,drift_per_1000h_abs_p90,drift_per_1000h_abs_max,outlier_serials\n",
     );
     for g in groups {
         out.push_str(&format!(
@@ -569,12 +668,12 @@ fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
             g.sensor,
             g.unit,
             g.units,
-            g.bias_abs.median,
-            g.bias_abs.p90,
-            g.bias_abs.max,
-            g.drift_per_1000h.median,
-            g.drift_per_1000h.p90,
-            g.drift_per_1000h.max,
+            csv_f64(g.bias_abs.median),
+            csv_f64(g.bias_abs.p90),
+            csv_f64(g.bias_abs.max),
+            csv_f64(g.drift_per_1000h.median),
+            csv_f64(g.drift_per_1000h.p90),
+            csv_f64(g.drift_per_1000h.max),
             csv_field(&g.outliers.join(";"))
         ));
     }
@@ -592,9 +691,9 @@ pub async fn reset_event(
     c: Caller,
     ApiPath(serial): ApiPath<String>,
     ApiJson(r): ApiJson<ResetRequest>,
-) -> Result<(StatusCode, Json<ResetJson>), ApiError> {
+) -> Result<super::routes::Created<ResetJson>, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    if !["bench_calibration", "sensor_replaced"].contains(&r.kind.as_str()) {
+    if !RESET_KINDS.contains(&r.kind.as_str()) {
         return Err(ApiError::unprocessable(
             "invalid-field",
             format!(
@@ -660,9 +759,10 @@ pub async fn reset_event(
             super::policy::Outcome::Published(set) => (StatusCode::CREATED, set),
             super::policy::Outcome::AwaitingApproval(set) => (StatusCode::ACCEPTED, set),
         };
-    Ok((
-        status,
-        Json(ResetJson {
+    // The event's Location is the set it published (or that waits for approval).
+    let mut answer = super::routes::created(
+        &super::routes::compensation_path(&published),
+        ResetJson {
             unit_serial: ev.unit_serial,
             kind: ev.kind,
             occurred_at: ev.occurred_at,
@@ -670,18 +770,23 @@ pub async fn reset_event(
             created_by: ev.created_by,
             created_at: ev.created_at,
             published: (&published).into(),
-        }),
-    ))
+        },
+    );
+    answer.0 = status;
+    Ok(answer)
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct AlertJson {
     pub unit_serial: String,
+    #[schema(value_type = Option<SensorName>)]
     pub sensor: Option<String>,
     /// `over_limit`, `forecast_within_horizon`, `suspect_estimate`, `step_change`, `stale_set`, `silent_unit`.
+    #[schema(value_type = AlertKindName)]
     pub kind: String,
     pub reason: String,
     /// Since when (RFC 3339).
+    #[schema(format = DateTime)]
     pub since: String,
 }
 
@@ -733,16 +838,20 @@ pub fn alerts_of(
 
 /// What the fleet lists (alerts, the fleet page) are narrowed to and how they are ordered.
 #[derive(Debug, Default, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct FleetQuery {
     /// Only units installed on this aircraft (registration).
     pub aircraft: Option<String>,
     pub part_number: Option<String>,
-    /// `navigation`, `tactical`, … (the unit's sensor class).
+    /// The unit's sensor class.
+    #[param(value_type = Option<SensorClassName>)]
     pub sensor_class: Option<String>,
     /// Alert kinds, comma-separated (`over_limit,step_change`); default any.
+    #[param(value_type = Option<Vec<AlertKindName>>, style = Form, explode = false)]
     pub kind: Option<String>,
     /// Alerts: `unit` (default) or `since`; the fleet page: `serial` (default), `worst`,
     /// `forecast` or `last_flight`.
+    #[param(value_type = Option<AlertSortName>)]
     pub sort: Option<String>,
 }
 
@@ -825,7 +934,7 @@ pub async fn fleet_alerts(
 ) -> Result<Response, ApiError> {
     let now = OffsetDateTime::now_utc();
     let filter = f.filter(now)?;
-    let sort: AlertSort = f.sort(&["unit", "since"])?;
+    let sort: AlertSort = f.sort(&ALERT_SORTS)?;
     let req = q.request::<AlertKey>(match sort {
         AlertSort::Unit => "alerts-by-unit",
         AlertSort::Since => "alerts-by-since",
@@ -859,8 +968,11 @@ pub struct Distribution {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct GroupTrend {
     pub part_number: String,
+    #[schema(value_type = SensorClassName)]
     pub sensor_class: String,
+    #[schema(value_type = SensorName)]
     pub sensor: String,
+    #[schema(value_type = SensorUnit)]
     pub unit: String,
     pub units: usize,
     /// Of |b| now.

@@ -1,4 +1,4 @@
-//! API key routes (admin): create (the token is shown once), list, revoke.
+//! API key routes (admin): create (the token is shown once), list, read, revoke.
 
 use super::auth::{self, Caller, Role};
 use super::extract::{ApiJson, ApiPath, ApiQuery};
@@ -9,7 +9,7 @@ use super::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
 use crate::store::{ApiKey, Store, StoreError};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 
 /// Checks a key request and makes the key (with its fresh token), not yet stored.
@@ -74,17 +74,32 @@ pub async fn create_key(
     State(s): State<Shared>,
     c: Caller,
     ApiJson(r): ApiJson<NewKeyJson>,
-) -> Result<(StatusCode, Json<CreatedKeyJson>), ApiError> {
+) -> Result<super::routes::Created<CreatedKeyJson>, ApiError> {
     let (token, key) = make_key(s.store.as_ref(), &r.role, r.unit_serial, &r.name, &c.name).await?;
     s.store.create_key(&key).await?;
     s.keys.insert(&key);
-    Ok((
-        StatusCode::CREATED,
-        Json(CreatedKeyJson {
+    let at = format!("/v1/keys/{}", key.id);
+    Ok(super::routes::created(
+        &at,
+        CreatedKeyJson {
             token,
             key: key.into(),
-        }),
+        },
     ))
+}
+
+/// One API key (never its token), active or revoked.
+#[utoipa::path(get, path = "/v1/keys/{id}", tag = "access", params(("id" = String, Path)),
+    responses((status = 200, description = "The key", body = KeyJson), (status = 404, body = Problem)))]
+pub async fn get_key(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Json<KeyJson>, ApiError> {
+    let k = s.store.get_key(&id).await?.ok_or_else(|| {
+        ApiError::not_found(format!("no key `{}`", crate::log::header::excerpt(&id)))
+    })?;
+    Ok(Json(k.into()))
 }
 
 /// List API keys by creation (never their tokens; paginated, CSV by `Accept`).

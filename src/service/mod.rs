@@ -14,10 +14,12 @@ pub mod fleet_state;
 pub mod keys;
 pub mod limits;
 pub mod listener;
+pub mod openapi;
 pub mod ops;
 pub mod page;
 pub mod policy;
 pub mod problem;
+pub mod process_metrics;
 pub mod routes;
 pub mod session;
 pub mod signing_keys;
@@ -48,129 +50,6 @@ use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetReques
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
-
-#[derive(OpenApi)]
-#[openapi(
-    info(title = "recal", description = "Post-flight recalibration of strapdown inertial navigation units: calibration database, log uploads, compensation sets at power-up.", version = "1"),
-    tags(
-        (name = "registry", description = "Aircraft, units, installations"),
-        (name = "flights", description = "Post-flight log uploads and their estimates"),
-        (name = "compensation", description = "Compensation sets: propose, publish, revoke, power-up read"),
-        (name = "fleet", description = "Per-unit fusion, trends, forecasts, reset events, fleet statistics and alerts"),
-        (name = "access", description = "API keys (admin)"),
-        (name = "operations", description = "Health, readiness, metrics, this document")
-    )
-)]
-struct ApiDoc;
-
-/// Every operation can also answer 500 (and, except uploads, 408) with a problem; every one
-/// that needs a key (auth::POLICY) declares the bearer scheme and 401/403.
-struct ServerErrors;
-
-impl utoipa::Modify for ServerErrors {
-    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::security::{
-            HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme,
-        };
-        use utoipa::openapi::{ContentBuilder, RefOr, ResponseBuilder};
-        let components = api.components.get_or_insert_with(Default::default);
-        components.add_security_scheme(
-            "api_key",
-            SecurityScheme::Http(
-                HttpBuilder::new()
-                    .scheme(HttpAuthScheme::Bearer)
-                    .description(Some(
-                        "An API key, `recal_` + 64 hex digits (`recal keys create`, POST /v1/keys)",
-                    ))
-                    .build(),
-            ),
-        );
-        let problem_response = |d: &str, retry_after: bool| {
-            let mut r = ResponseBuilder::new().description(d).content(
-                PROBLEM_JSON,
-                ContentBuilder::new()
-                    .schema(Some(utoipa::openapi::Ref::from_schema_name("Problem")))
-                    .build(),
-            );
-            if retry_after {
-                let header = utoipa::openapi::HeaderBuilder::new()
-                    .schema(Some(
-                        utoipa::openapi::ObjectBuilder::new()
-                            .schema_type(utoipa::openapi::schema::Type::Integer),
-                    ))
-                    .description(Some("Seconds to wait"))
-                    .build();
-                r = r.header("Retry-After", header);
-            }
-            RefOr::T(r.build())
-        };
-        let problem = |d: &str| problem_response(d, false);
-        let retry_after = |d: &str| problem_response(d, true);
-        for (path, item) in api.paths.paths.iter_mut() {
-            for (method, op) in [
-                ("get", item.get.as_mut()),
-                ("post", item.post.as_mut()),
-                ("put", item.put.as_mut()),
-                ("delete", item.delete.as_mut()),
-            ] {
-                let Some(op) = op else { continue };
-                // Every error is a problem document: declared as `application/problem+json`
-                // (utoipa writes `body = Problem` as application/json).
-                for (code, r) in op.responses.responses.iter_mut() {
-                    if !(code.starts_with('4') || code.starts_with('5')) {
-                        continue;
-                    }
-                    if let RefOr::T(r) = r {
-                        if let Some(c) = r.content.shift_remove("application/json") {
-                            r.content.insert(PROBLEM_JSON.to_string(), c);
-                        }
-                    }
-                }
-                op.responses
-                    .responses
-                    .entry("500".into())
-                    .or_insert_with(|| problem("Internal error"));
-                op.responses.responses.entry("408".into()).or_insert_with(|| {
-                    problem("The request head or body came too slowly (`header-timeout`, `body-too-slow`), or the request took too long (`timeout`)")
-                });
-                for (code, what) in [
-                    (
-                        "429",
-                        "Over the key's rate limit (`rate-limited`), its share of requests in flight (`too-many-in-flight`), or the address locked out after wrong keys (`too-many-wrong-keys`); see Retry-After",
-                    ),
-                    ("503", "Overloaded (see Retry-After)"),
-                ] {
-                    op.responses
-                        .responses
-                        .entry(code.into())
-                        .or_insert_with(|| retry_after(what));
-                }
-                let m = Method::from_bytes(method.to_uppercase().as_bytes()).unwrap_or(Method::GET);
-                if auth::need_of(&m, path) != auth::Need::Public {
-                    op.security = Some(vec![SecurityRequirement::new(
-                        "api_key",
-                        Vec::<String>::new(),
-                    )]);
-                    op.responses
-                        .responses
-                        .entry("401".into())
-                        .or_insert_with(|| problem("No API key, or an unknown or revoked one"));
-                    op.responses
-                        .responses
-                        .entry("403".into())
-                        .or_insert_with(|| problem("The key's role may not call this"));
-                }
-                let is_upload = method == "post" && path.ends_with("/flights");
-                if !is_upload {
-                    op.responses
-                        .responses
-                        .entry("408".into())
-                        .or_insert_with(|| problem("Request timeout"));
-                }
-            }
-        }
-    }
-}
 
 /// Estimates rewritten per transaction by the start-up form upgrade.
 const FORM_UPGRADE_BATCH: i64 = 2000;
@@ -209,7 +88,7 @@ async fn upgrade_estimate_forms(store: &dyn crate::store::Store) -> Result<()> {
 
 /// The API routes with their OpenAPI document.
 pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
-    let (router, mut doc) = OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let (router, mut doc) = OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .routes(routes!(routes::create_aircraft, routes::list_aircraft))
         .routes(routes!(routes::get_aircraft))
         .routes(routes!(routes::create_unit, routes::list_units))
@@ -219,13 +98,14 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(routes::get_flight))
         .routes(routes!(routes::propose, routes::power_up))
         .routes(routes!(routes::history))
+        .routes(routes!(routes::get_compensation))
         .routes(routes!(routes::publish))
         .routes(routes!(routes::approve))
         .routes(routes!(routes::revoke))
         .routes(routes!(routes::unit_audit))
         .routes(routes!(routes::audit))
         .routes(routes!(keys::create_key, keys::list_keys))
-        .routes(routes!(keys::revoke_key))
+        .routes(routes!(keys::get_key, keys::revoke_key))
         .routes(routes!(fleet::trend))
         .routes(routes!(fleet::reset_event))
         .routes(routes!(fleet::fleet_alerts))
@@ -237,7 +117,7 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
         .routes(routes!(ops::signing_key))
         .split_for_parts();
     // After the routes: a modifier in the derive would run before any path exists.
-    utoipa::Modify::modify(&ServerErrors, &mut doc);
+    utoipa::Modify::modify(&openapi::Completion, &mut doc);
     (router, doc)
 }
 

@@ -67,13 +67,22 @@ fn describe_metrics() {
     describe_histogram!(
         "recal_core_duration_seconds",
         Unit::Seconds,
-        "Time the core took on one flight's log (read, navigate, estimate)"
+        "Time the core took on one flight's log (read, navigate, estimate), by outcome (estimated, rejected, log_too_long, error)"
+    );
+    describe_gauge!(
+        "recal_fleet_alerts",
+        "Active fleet alerts by kind (silent units included), when /metrics was read"
     );
     describe_gauge!(
         "recal_build_info",
         "Always 1; the labels name the running build"
     );
-    metrics::gauge!("recal_build_info", "version" => env!("CARGO_PKG_VERSION")).set(1.0);
+    metrics::gauge!(
+        "recal_build_info",
+        "version" => env!("CARGO_PKG_VERSION"),
+        "commit" => env!("RECAL_COMMIT")
+    )
+    .set(1.0);
 }
 
 /// Liveness.
@@ -119,13 +128,34 @@ pub async fn metrics_text(State(s): State<Shared>) -> Response {
             metrics::gauge!("recal_flights_by_status", "status" => status).set(n as f64);
         }
     }
-    let body = prometheus().map(|h| h.render()).unwrap_or_default();
+    record_alert_counts(&s).await;
+    let mut body = prometheus().map(|h| h.render()).unwrap_or_default();
+    body.push_str(&super::process_metrics::render());
     (
         StatusCode::OK,
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         body,
     )
         .into_response()
+}
+
+/// Every alert kind's count, zero included (a kind that stops firing must read 0, not stay
+/// at its last value). From the stored summaries: one indexed count per kind.
+async fn record_alert_counts(s: &Shared) {
+    let Ok(filter) = super::fleet::FleetQuery::default().filter(time::OffsetDateTime::now_utc())
+    else {
+        return;
+    };
+    let Ok(counts) = s.store.alert_counts(&filter).await else {
+        return;
+    };
+    for kind in crate::fleet::alerts::AlertKind::ALL {
+        let n = counts
+            .iter()
+            .find(|(k, _)| k == kind.as_str())
+            .map_or(0, |(_, n)| *n);
+        metrics::gauge!("recal_fleet_alerts", "kind" => kind.as_str()).set(n as f64);
+    }
 }
 
 /// This document.

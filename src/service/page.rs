@@ -18,8 +18,10 @@ pub const MAX_LIMIT: i64 = 1000;
 
 /// The page parameters every list route takes.
 #[derive(Debug, Default, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct PageQuery {
     /// Page size, 1–1000 (default 100).
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<i64>,
     /// `next_cursor` of the previous page (or the `Link` header's, with CSV).
     pub cursor: Option<String>,
@@ -229,7 +231,8 @@ pub fn csv_field(s: &str) -> String {
 }
 
 /// Rows of any serialisable items as CSV: nested objects flattened into dotted column names
-/// (`installation.aircraft_registration`), lists as their JSON text, `null` as empty. The
+/// (`installation.aircraft_registration`), a vector's components named with their unit last
+/// (`estimate.gyro_drift_x_deg_h`), lists as their JSON text, `null` as empty. The
 /// columns are the fields in the order the first item that has them gives; a field that is
 /// `null` in one row and an object in another appears as the object's columns.
 pub fn csv_of<T: Serialize>(items: &[T]) -> String {
@@ -293,11 +296,32 @@ pub fn dotted(prefix: &str, key: &str) -> String {
     }
 }
 
+/// Unit suffixes of the wire's field names, longest first.
+const UNIT_SUFFIXES: [&str; 6] = ["deg_h", "ug", "m2", "m", "rad", "s"];
+
+/// The components a vector field is made of (`Xyz`, `Xz`, `NorthEast`, `LatLon`).
+const AXES: [&str; 7] = ["x", "y", "z", "north", "east", "lat", "lon"];
+
+/// A vector component's column: its unit moved last, so every column names its own unit
+/// (`gyro_drift_deg_h` . `x` → `gyro_drift_x_deg_h`); other members are dotted.
+fn member_column(prefix: &str, key: &str, all_axes: bool) -> String {
+    let unit = UNIT_SUFFIXES
+        .iter()
+        .find(|u| prefix.len() > u.len() + 1 && prefix.ends_with(&format!("_{u}")));
+    match unit {
+        Some(u) if all_axes => {
+            format!("{}_{key}_{u}", &prefix[..prefix.len() - u.len() - 1])
+        }
+        _ => dotted(prefix, key),
+    }
+}
+
 fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, String)>) {
     match v {
         Value::Object(m) => {
+            let all_axes = !m.is_empty() && m.keys().all(|k| AXES.contains(&k.as_str()));
             for (k, v) in m {
-                flatten(&dotted(prefix, k), v, out);
+                flatten(&member_column(prefix, k, all_axes), v, out);
             }
         }
         Value::Null => out.push((prefix.to_string(), String::new())),
@@ -409,6 +433,27 @@ mod tests {
         assert_eq!(
             csv,
             "serial,tags,installation.reg,installation.pos\n\"SN,1\",\"[1,2]\",,\nSN2,[],UR-A,1\n"
+        );
+    }
+
+    #[test]
+    fn csv_names_every_vector_component_with_its_unit_last() {
+        let item = serde_json::json!({
+            "estimate": {
+                "gyro_drift_deg_h": {"x": 0.01, "y": 0.02, "z": 0.03},
+                "accel_bias_ug": {"x": 40.0, "z": -5.0},
+                "final_position_error_m": {"north": 100.0, "east": -50.0},
+                "duration_s": 3600.0,
+                "step": {"gyro_max_deg_h": 0.1},
+            }
+        });
+        let header = csv_of(&[item]).lines().next().unwrap().to_string();
+        assert_eq!(
+            header,
+            "estimate.gyro_drift_x_deg_h,estimate.gyro_drift_y_deg_h,estimate.gyro_drift_z_deg_h,\
+             estimate.accel_bias_x_ug,estimate.accel_bias_z_ug,\
+             estimate.final_position_error_north_m,estimate.final_position_error_east_m,\
+             estimate.duration_s,estimate.step.gyro_max_deg_h"
         );
     }
 }

@@ -103,7 +103,7 @@ impl ApiError {
                 ("method-not-allowed", "this route does not take that method")
             }
             StatusCode::PAYLOAD_TOO_LARGE => (
-                "too-large",
+                "payload-too-large",
                 "the request body is larger than the configured limit",
             ),
             StatusCode::REQUEST_TIMEOUT => (
@@ -161,7 +161,10 @@ impl From<StoreError> for ApiError {
 impl From<LogError> for ApiError {
     fn from(e: LogError) -> Self {
         let (status, slug) = match e.kind {
-            LogErrorKind::TooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "too-large".to_string()),
+            LogErrorKind::TooLarge => (
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "payload-too-large".to_string(),
+            ),
             LogErrorKind::TooLong => (StatusCode::PAYLOAD_TOO_LARGE, "log-too-long".to_string()),
             LogErrorKind::Io => (StatusCode::BAD_REQUEST, "upload-interrupted".to_string()),
             k => (StatusCode::BAD_REQUEST, format!("log-{}", k.slug())),

@@ -54,6 +54,16 @@ fn check_limit(field: &str, v: f64, (lo, hi): (f64, f64)) -> Result<(), ApiError
     Err(e.with_field(field))
 }
 
+/// A `201 Created` with the new resource's `Location`.
+pub(super) type Created<T> = (StatusCode, [(header::HeaderName, HeaderValue); 1], Json<T>);
+
+/// [`Created`] at `path`: made of validated identifiers (`check_identifier`), numbers and key
+/// ids, so always a valid header value.
+pub(super) fn created<T>(path: &str, body: T) -> Created<T> {
+    let v = HeaderValue::from_str(path).unwrap_or_else(|_| HeaderValue::from_static("/"));
+    (StatusCode::CREATED, [(header::LOCATION, v)], Json(body))
+}
+
 /// Register an aircraft.
 #[utoipa::path(post, path = "/v1/aircraft", tag = "registry", request_body = NewAircraftJson,
     responses((status = 201, body = AircraftJson), (status = 400, body = Problem), (status = 409, body = Problem),
@@ -62,7 +72,7 @@ pub async fn create_aircraft(
     State(s): State<Shared>,
     _c: Caller,
     ApiJson(a): ApiJson<NewAircraftJson>,
-) -> Result<(StatusCode, Json<AircraftJson>), ApiError> {
+) -> Result<Created<AircraftJson>, ApiError> {
     check_identifier("registration", &a.registration)?;
     if a.aircraft_type.trim().is_empty() || a.aircraft_type.chars().count() > 64 {
         return Err(ApiError::unprocessable(
@@ -70,11 +80,12 @@ pub async fn create_aircraft(
             "aircraft_type must be 1–64 characters",
         ));
     }
-    let created = s
+    let aircraft = s
         .store
         .create_aircraft(&a.registration, a.aircraft_type.trim())
         .await?;
-    Ok((StatusCode::CREATED, Json(created.into())))
+    let at = format!("/v1/aircraft/{}", aircraft.registration);
+    Ok(created(&at, aircraft.into()))
 }
 
 /// List aircraft by registration (paginated; CSV by `Accept: text/csv`).
@@ -127,7 +138,7 @@ pub async fn create_unit(
     State(s): State<Shared>,
     _c: Caller,
     ApiJson(u): ApiJson<NewUnitJson>,
-) -> Result<(StatusCode, Json<UnitJson>), ApiError> {
+) -> Result<Created<UnitJson>, ApiError> {
     check_identifier("serial", &u.serial)?;
     super::extract::check_name("part_number", &u.part_number)?;
     let Some(class) = SensorClass::named(&u.sensor_class) else {
@@ -143,7 +154,7 @@ pub async fn create_unit(
     let la = u.limit_accel_ug.unwrap_or(class.limit_accel_ug);
     check_limit("limit_gyro_deg_h", lg, LIMIT_GYRO_DEG_H)?;
     check_limit("limit_accel_ug", la, LIMIT_ACCEL_UG)?;
-    let created = s
+    let unit = s
         .store
         .create_unit(&NewUnit {
             serial: u.serial,
@@ -153,8 +164,9 @@ pub async fn create_unit(
             limit_accel_ug: la,
         })
         .await?;
-    super::summary::refresh_after_change(s.store.as_ref(), &created).await;
-    Ok((StatusCode::CREATED, Json(unit_json(&s, created).await?)))
+    super::summary::refresh_after_change(s.store.as_ref(), &unit).await;
+    let at = format!("/v1/units/{}", unit.serial);
+    Ok(created(&at, unit_json(&s, unit).await?))
 }
 
 /// List units by serial with their current installation and latest published compensation
@@ -349,7 +361,7 @@ pub async fn propose(
     c: Caller,
     ApiPath(serial): ApiPath<String>,
     ApiJson(r): ApiJson<ProposeRequest>,
-) -> Result<(StatusCode, Json<CompensationJson>), ApiError> {
+) -> Result<Created<CompensationJson>, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
     let (g, a, source, method, flight) = match (r.from_flight_id, r.values) {
         (Some(id), None) => {
@@ -412,7 +424,34 @@ pub async fn propose(
             note: r.note,
         })
         .await?;
-    Ok((StatusCode::CREATED, Json((&set).into())))
+    Ok(created(&compensation_path(&set), (&set).into()))
+}
+
+/// Where a compensation version is read.
+pub(super) fn compensation_path(set: &crate::store::CompensationSet) -> String {
+    format!("/v1/units/{}/compensation/{}", set.unit_serial, set.version)
+}
+
+/// One compensation version of a unit, whatever its status.
+#[utoipa::path(get, path = "/v1/units/{serial}/compensation/{version}", tag = "compensation",
+    params(("serial" = String, Path), ("version" = i64, Path, minimum = 1)),
+    responses((status = 200, description = "The set", body = CompensationJson), (status = 404, body = Problem)))]
+pub async fn get_compensation(
+    State(s): State<Shared>,
+    _c: Caller,
+    ApiPath((serial, version)): ApiPath<(String, i64)>,
+) -> Result<Json<CompensationJson>, ApiError> {
+    let u = unit_or_404(&s, &serial).await?;
+    let set = s
+        .store
+        .compensation_version(u.id, version)
+        .await?
+        .ok_or_else(|| {
+            ApiError::not_found(format!(
+                "unit `{serial}` has no compensation version {version}"
+            ))
+        })?;
+    Ok(Json((&set).into()))
 }
 
 /// Publish a proposed set (work-order reference required). A change from the published set

@@ -31,6 +31,22 @@ pub const LOG_MEDIA_TYPES: [&str; 7] = [
     "application/vnd.recal.log",
 ];
 
+/// A log's bytes in the document: binary, whatever its form (the server sniffs it).
+pub struct LogBytes;
+
+impl utoipa::PartialSchema for LogBytes {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        utoipa::openapi::ObjectBuilder::new()
+            .schema_type(utoipa::openapi::schema::Type::String)
+            .format(Some(utoipa::openapi::SchemaFormat::KnownFormat(
+                utoipa::openapi::KnownFormat::Binary,
+            )))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for LogBytes {}
+
 /// What the parse of an upload found.
 struct Parsed {
     header: crate::log::LogHeader,
@@ -53,7 +69,10 @@ impl<R: Read> Read for Tee<R> {
         let n = self.inner.read(buf)?;
         self.seen += n as u64;
         if self.seen > self.limit {
-            return Err(io::Error::other(crate::log::compress::TooLarge(self.limit)));
+            return Err(io::Error::other(crate::log::compress::TooLarge {
+                limit: self.limit,
+                as_sent: true,
+            }));
         }
         let mut guard = self
             .temp
@@ -105,7 +124,7 @@ fn check_before_read(headers: &HeaderMap, max_bytes: u64) -> Result<(), ApiError
         if len > max_bytes {
             return Err(ApiError::new(
                 StatusCode::PAYLOAD_TOO_LARGE,
-                "too-large",
+                "payload-too-large",
                 format!("the log is {len} bytes, the limit is {max_bytes} bytes (--max-upload-mb)"),
             ));
         }
@@ -182,7 +201,8 @@ fn parse_stream(
 
 /// Upload a post-flight log (CSV or binary, plain, gzip or zstd; streamed).
 #[utoipa::path(post, path = "/v1/units/{serial}/flights", tag = "flights", params(("serial" = String, Path)),
-    request_body(content = String, description = "A flight log, format v1 (CSV or binary `.rlog`), optionally gzip- or zstd-compressed", content_type = "text/csv"),
+    request_body(content = LogBytes, content_type = "application/octet-stream",
+        description = "A flight log, format v1 (README § Log format): CSV or the binary `.rlog`, plain or gzip- or zstd-compressed. The server tells them apart by their first bytes (gzip and zstd magic numbers, the `.rlog` magic, else CSV text), so `application/octet-stream` fits every form; `text/csv`, `text/plain`, `application/gzip`, `application/zstd`, `application/x-recal-log` and `application/vnd.recal.log` are accepted too, as is `Content-Encoding: gzip` or `zstd`. Streamed: the body is parsed as it arrives, never held whole."),
     responses(
         (status = 202, description = "Stored durably and queued", body = FlightJson, headers(("Location" = String))),
         (status = 200, description = "The same log was already uploaded: the existing flight", body = FlightJson, headers(("Location" = String))),
@@ -190,7 +210,7 @@ fn parse_stream(
         (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at` (`aircraft-mismatch`), or no installation covers `started_at` and the aircraft is not registered (`aircraft-unknown`)", body = Problem),
         (status = 413, description = "Over the size as sent or decoded (`too-large`), or over the sample or duration cap (`log-too-long`)", body = Problem), (status = 415, body = Problem),
         (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock, or a `compensation_version` the unit never had", body = Problem),
-        (status = 503, description = "Queue full", body = Problem, headers(("Retry-After" = String)))))]
+        (status = 503, description = "Queue full (`queue-full`) or overloaded (`overloaded`)", body = Problem)))]
 pub async fn upload(
     State(s): State<Shared>,
     _c: Caller,

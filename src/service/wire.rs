@@ -1,6 +1,7 @@
 //! The HTTP API's JSON shapes (requests and responses), documented by utoipa. Units are part
 //! of every field name; vectors are `{x, y, z}` objects.
 
+use super::openapi::*;
 use crate::store::{Aircraft, CompensationSet, Flight, Installation, Unit};
 use crate::wire::{EstimateJson, Xyz};
 use serde::{Deserialize, Serialize};
@@ -8,9 +9,11 @@ use utoipa::ToSchema;
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct NewAircraftJson {
-    /// Unique registration, e.g. `UR-PSA`.
+    /// Unique registration, e.g. `UR-PSA` (compared regardless of case).
+    #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")]
     pub registration: String,
     /// Aircraft type, e.g. `B777-200ER`.
+    #[schema(min_length = 1, max_length = 64, pattern = "\\S")]
     pub aircraft_type: String,
 }
 
@@ -18,6 +21,7 @@ pub struct NewAircraftJson {
 pub struct AircraftJson {
     pub registration: String,
     pub aircraft_type: String,
+    #[schema(format = DateTime)]
     pub created_at: String,
 }
 
@@ -33,15 +37,19 @@ impl From<Aircraft> for AircraftJson {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct NewUnitJson {
+    #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")]
     pub serial: String,
+    #[schema(max_length = 200)]
     pub part_number: String,
-    /// `navigation` or `intermediate` (method.md §12).
+    #[schema(value_type = SensorClassName)]
     pub sensor_class: String,
     /// Maintenance limit of the gyro drifts [°/h], in [1e-4, 1e3]; default from the class.
     #[serde(default)]
+    #[schema(minimum = 1e-4, maximum = 1e3)]
     pub limit_gyro_deg_h: Option<f64>,
     /// Maintenance limit of the accelerometer biases [µg], in [0.1, 1e5]; default from the class.
     #[serde(default)]
+    #[schema(minimum = 0.1, maximum = 1e5)]
     pub limit_accel_ug: Option<f64>,
 }
 
@@ -51,7 +59,9 @@ pub struct InstallationJson {
     pub aircraft_registration: String,
     /// 1, 2 or 3.
     pub position: i64,
+    #[schema(format = DateTime)]
     pub installed_at: String,
+    #[schema(format = DateTime)]
     pub removed_at: Option<String>,
 }
 
@@ -71,9 +81,11 @@ impl From<Installation> for InstallationJson {
 pub struct UnitJson {
     pub serial: String,
     pub part_number: String,
+    #[schema(value_type = SensorClassName)]
     pub sensor_class: String,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
+    #[schema(format = DateTime)]
     pub created_at: String,
     pub installation: Option<InstallationJson>,
     pub compensation: Option<CompensationJson>,
@@ -101,12 +113,16 @@ impl UnitJson {
 /// Install on an aircraft position, or remove (both fields absent or null).
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct InstallRequest {
+    #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")]
     pub aircraft_registration: Option<String>,
+    /// 1, 2 or 3.
+    #[schema(minimum = 1, maximum = 3)]
     pub position: Option<i64>,
     /// When the change happened (RFC 3339, not before 2000 nor in the future, not before the
     /// current installation began); now when absent. Closes the current installation then
     /// and, for an install, opens the new one then — for paperwork entered after the fact.
     #[serde(default)]
+    #[schema(format = DateTime)]
     pub installed_at: Option<String>,
 }
 
@@ -119,20 +135,24 @@ pub struct InstallationStateJson {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct FlightJson {
+    #[schema(format = Uuid)]
     pub id: String,
     pub unit_serial: String,
     pub aircraft_registration: Option<String>,
+    #[schema(format = DateTime)]
     pub started_at: String,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,
-    /// `queued`, `processing`, `done`, `rejected` or `failed`.
+    #[schema(value_type = FlightStatus)]
     pub status: String,
     /// Problem type when rejected.
     pub problem_type: Option<String>,
     /// Why, when not done.
     pub reason: Option<String>,
     pub attempts: i64,
+    #[schema(pattern = "^[0-9a-f]{64}$")]
     pub samples_sha256: String,
+    #[schema(pattern = "^[0-9a-f]{64}$")]
     pub log_sha256: String,
     pub log_size_bytes: i64,
     pub sample_count: i64,
@@ -140,8 +160,11 @@ pub struct FlightJson {
     pub sample_kind: String,
     pub earth_model: String,
     /// Another flight of this unit whose time span overlaps this one.
+    #[schema(format = Uuid)]
     pub overlaps_flight_id: Option<String>,
+    #[schema(format = DateTime)]
     pub received_at: String,
+    #[schema(format = DateTime)]
     pub updated_at: String,
     pub estimate: Option<EstimateJson>,
 }
@@ -179,20 +202,24 @@ pub struct CompensationJson {
     pub unit_serial: String,
     /// Only ever grows for a unit.
     pub version: i64,
-    /// `proposed`, `published`, `superseded` or `revoked`.
+    #[schema(value_type = CompensationStatus)]
     pub status: String,
     /// Gyro drifts to subtract [°/h].
     pub gyro_drift_deg_h: Xyz,
     /// Accelerometer biases to subtract [µg] (Y is 0 unless known).
     pub accel_bias_ug: Xyz,
-    /// `flight`, `explicit` or `revoke`.
+    #[schema(value_type = CompensationSource)]
     pub source: String,
     pub method: String,
+    #[schema(format = Uuid)]
     pub source_flight_id: Option<String>,
+    #[schema(pattern = "^[0-9a-f]{64}$")]
     pub content_sha256: String,
     pub proposed_by: String,
+    #[schema(format = DateTime)]
     pub proposed_at: String,
     pub published_by: Option<String>,
+    #[schema(format = DateTime)]
     pub published_at: Option<String>,
     pub work_order: Option<String>,
     pub note: Option<String>,
@@ -217,12 +244,15 @@ pub struct SignatureJson {
     pub layout: String,
     /// Which service key signed (`GET /v1/signing-key`).
     pub key_id: String,
+    #[schema(format = DateTime)]
     pub issued_at: String,
     pub issued_at_unix_s: i64,
     /// After this a unit may still use the set but flags it expired.
+    #[schema(format = DateTime)]
     pub expires_at: String,
     pub expires_at_unix_s: i64,
     /// 64 bytes, hex.
+    #[schema(pattern = "^[0-9a-f]{128}$")]
     pub signature_hex: String,
 }
 
@@ -264,6 +294,7 @@ pub struct SigningKeysJson {
 pub struct PublicKeyJson {
     pub key_id: String,
     /// 32 bytes, hex.
+    #[schema(pattern = "^[0-9a-f]{64}$")]
     pub public_key_hex: String,
 }
 
@@ -271,6 +302,7 @@ pub struct PublicKeyJson {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ApprovalJson {
     pub requested_by: String,
+    #[schema(format = DateTime)]
     pub requested_at: String,
     pub work_order: String,
 }
@@ -329,10 +361,12 @@ impl From<&CompensationSet> for CompensationJson {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct AuditJson {
     pub id: i64,
+    #[schema(format = DateTime)]
     pub at: String,
     /// Who: the name of the key (or, with auth off, the operator header).
     pub actor: String,
     /// `propose`, `request-approval`, `approve`, `publish`, `revoke`, `reset`, `key-create`, `key-revoke`.
+    #[schema(value_type = AuditAction)]
     pub action: String,
     pub unit_serial: Option<String>,
     pub version: Option<i64>,
@@ -366,25 +400,30 @@ pub struct ApproveRequest {
 /// Create an API key.
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct NewKeyJson {
-    /// `admin`, `maintenance`, `viewer` or `unit`.
+    #[schema(value_type = Role)]
     pub role: String,
     /// Required for (and only for) a `unit` key: the serial it is bound to.
     pub unit_serial: Option<String>,
     /// Whose key: the person (or unit) recorded in the audit trail.
+    #[schema(max_length = 128, pattern = "\\S")]
     pub name: String,
 }
 
 /// An API key as listed (the token is never shown again).
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct KeyJson {
+    #[schema(pattern = "^key_[0-9a-f]{12}$")]
     pub id: String,
     /// The token's first characters, to recognise it.
     pub token_prefix: String,
+    #[schema(value_type = Role)]
     pub role: String,
     pub unit_serial: Option<String>,
     pub name: String,
     pub created_by: String,
+    #[schema(format = DateTime)]
     pub created_at: String,
+    #[schema(format = DateTime)]
     pub revoked_at: Option<String>,
     pub revoked_by: Option<String>,
 }
@@ -423,6 +462,7 @@ pub struct CompensationValuesJson {
 /// A proposal: from a flight's estimate, or explicit values (exactly one).
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ProposeRequest {
+    #[schema(format = Uuid)]
     pub from_flight_id: Option<String>,
     pub values: Option<CompensationValuesJson>,
     pub note: Option<String>,
@@ -431,12 +471,15 @@ pub struct ProposeRequest {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct PublishRequest {
     /// Maintenance work-order reference (required).
+    #[schema(pattern = "\\S")]
     pub work_order: String,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct RevokeRequest {
+    #[schema(pattern = "\\S")]
     pub work_order: String,
+    #[schema(pattern = "\\S")]
     pub reason: String,
 }
 

@@ -109,7 +109,14 @@ async fn process_in_span(s: &Shared, f: Flight) {
     })
     .await
     .unwrap_or_else(|e| Outcome::Error(format!("the core crashed: {e}")));
-    metrics::histogram!("recal_core_duration_seconds").record(started.elapsed().as_secs_f64());
+    let label = match &outcome {
+        Outcome::Done(..) => "estimated",
+        Outcome::Rejected(_) => "rejected",
+        Outcome::OverCaps(_) => "log_too_long",
+        Outcome::Error(_) => "error",
+    };
+    metrics::histogram!("recal_core_duration_seconds", "outcome" => label)
+        .record(started.elapsed().as_secs_f64());
     crate::crash::point("during-processing");
     match outcome {
         Outcome::Done(e, header) => {

@@ -41,6 +41,9 @@ pub const INTERMEDIATE: SensorClass = SensorClass {
 };
 
 impl SensorClass {
+    /// Every class [`SensorClass::named`] knows (migration 0001's CHECK on `units`).
+    pub const NAMES: [&str; 2] = ["navigation", "intermediate"];
+
     pub fn named(name: &str) -> Option<SensorClass> {
         match name {
             "navigation" => Some(NAVIGATION),

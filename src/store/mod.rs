@@ -68,6 +68,24 @@ pub struct Installation {
 /// Flight status: `queued → processing → done | rejected | failed`.
 pub const STATUSES: [&str; 5] = ["queued", "processing", "done", "rejected", "failed"];
 
+/// Compensation set status (migration 0001's CHECK).
+pub const COMPENSATION_STATUSES: [&str; 4] = ["proposed", "published", "superseded", "revoked"];
+
+/// What a compensation set came from (`NewCompensation::source`).
+pub const COMPENSATION_SOURCES: [&str; 5] = ["flight", "explicit", "revoke", "reset", "fused"];
+
+/// What an audit entry records (`AuditEvent::action`).
+pub const AUDIT_ACTIONS: [&str; 8] = [
+    "propose",
+    "request-approval",
+    "approve",
+    "publish",
+    "revoke",
+    "reset",
+    "key-create",
+    "key-revoke",
+];
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Flight {
     pub id: String,
@@ -711,6 +729,8 @@ pub trait Store: Send + Sync + 'static {
         after: Option<(String, String)>,
         limit: i64,
     ) -> StoreResult<Vec<ApiKey>>;
+    /// The key (active or revoked) with this id.
+    async fn get_key(&self, id: &str) -> StoreResult<Option<ApiKey>>;
     /// The key (active or revoked) whose token hashes to `token_sha256`.
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>>;
     /// Marks the key revoked and ends its sessions; `NotFound` when unknown, `Conflict`

@@ -1827,6 +1827,17 @@ impl Store for SqliteStore {
         .await?)
     }
 
+    async fn get_key(&self, id: &str) -> StoreResult<Option<ApiKey>> {
+        Ok(sqlx::query_as!(
+            ApiKey,
+            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+             FROM api_keys WHERE id = ?",
+            id
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>> {
         Ok(sqlx::query_as!(
             ApiKey,

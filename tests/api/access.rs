@@ -22,6 +22,7 @@ const TABLE: &[(&str, &str, &str)] = &[
     ("GET", "/v1/flights/{id}", "viewer"),
     ("GET", "/v1/units/{serial}/compensation", "unit+viewer"),
     ("GET", "/v1/units/{serial}/compensation/history", "viewer"),
+    ("GET", "/v1/units/{serial}/compensation/{version}", "viewer"),
     ("POST", "/v1/units/{serial}/compensation", "maintenance"),
     (
         "POST",
@@ -45,6 +46,7 @@ const TABLE: &[(&str, &str, &str)] = &[
     ("GET", "/v1/audit", "admin"),
     ("POST", "/v1/keys", "admin"),
     ("GET", "/v1/keys", "admin"),
+    ("GET", "/v1/keys/{id}", "admin"),
     ("DELETE", "/v1/keys/{id}", "admin"),
     ("GET", "/openapi.json", "public"),
     ("GET", "/healthz", "public"),

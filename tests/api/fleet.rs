@@ -69,8 +69,17 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
             .starts_with("text/csv")
     );
     let csv = r.text().await.unwrap();
-    assert!(csv.starts_with("unit_serial,sensor,unit,flight_id"));
-    assert_eq!(csv.lines().count(), 1 + 5 * 3);
+    assert!(
+        csv.starts_with("unit_serial,flight_id,started_at,operating_hours,suspect,gyro_x_deg_h,gyro_x_sigma_deg_h,"),
+        "{csv}"
+    );
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .contains(",accel_z_limit_ug,accel_z_drift_ug_per_1000h,")
+    );
+    assert_eq!(csv.lines().count(), 1 + 3, "one row per flight: {csv}");
     // Accel X of table1:1 is 40 µg against a 100 µg limit: not over it; alerts name their unit.
     let alerts = app.all_items("/v1/fleet/alerts", 2).await;
     for a in alerts.as_array().unwrap() {
@@ -537,7 +546,9 @@ async fn each_alert_fires_and_clears_and_the_fleet_routes_speak_csv() {
     }
     let trends: Value = app.get("/v1/fleet/trends").await.json().await.unwrap();
     let csv = csv_of("/v1/fleet/trends").await;
-    assert!(csv.starts_with("part_number,sensor_class,sensor,unit,units,bias_abs_median"));
+    assert!(
+        csv.starts_with("part_number,sensor_class,sensor,value_unit,unit_count,bias_abs_median")
+    );
     assert_eq!(csv.lines().count(), 1 + trends.as_array().unwrap().len());
     assert!(csv.contains("HG-9900,navigation,gyro_x,deg_h,"), "{csv}");
     app.stop().await;

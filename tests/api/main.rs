@@ -497,7 +497,7 @@ async fn a_decompression_bomb_is_413_at_the_decoded_cap() {
     assert_problem(
         app.upload("SN-6006", packed, "application/zstd").await,
         413,
-        "too-large",
+        "payload-too-large",
         "limit",
     )
     .await;
@@ -716,7 +716,8 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
     assert_eq!(status, 413, "{text}");
     assert!(!text.contains("100 Continue"), "{text}");
     assert!(
-        text.contains("application/problem+json") && text.contains("urn:recal:problem:too-large"),
+        text.contains("application/problem+json")
+            && text.contains("urn:recal:problem:payload-too-large"),
         "{text}"
     );
     // The same for an unknown unit: 404 before any byte of the body.
@@ -876,10 +877,15 @@ async fn the_served_openapi_document_is_the_committed_one_and_matches_the_code()
     let served = app.get("/openapi.json").await.text().await.unwrap();
     assert_eq!(served, committed);
     let doc: Value = serde_json::from_str(&committed).unwrap();
-    assert!(
-        doc.pointer("/servers").is_none(),
-        "no run-time servers entry"
+    // One server, relative: the document never bakes in a host, clients resolve `/` against
+    // where they fetched it (redocly's `no-empty-servers` wants the entry).
+    assert_eq!(
+        doc["servers"].as_array().map(Vec::len),
+        Some(1),
+        "{}",
+        doc["servers"]
     );
+    assert_eq!(doc["servers"][0]["url"], "/");
     for path in [
         "/v1/units/{serial}/flights",
         "/v1/units/{serial}/compensation",
@@ -1133,5 +1139,116 @@ async fn a_log_off_any_installation_needs_a_registered_aircraft_and_installation
         .await;
     let v = assert_problem(r, 422, "invalid-field", "is after").await;
     assert_eq!(v["field"], "occurred_at", "{v}");
+    app.stop().await;
+}
+
+/// Writes `raw` to a fresh connection and reads until the server closes it or 10 s pass.
+async fn raw_exchange(addr: &str, raw: &[u8]) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    // The server may answer (and close) before it has read everything: a write error then
+    // is the answer arriving early, not a failure.
+    let _ = s.write_all(raw).await;
+    let mut got = Vec::new();
+    let _ = tokio::time::timeout(std::time::Duration::from_secs(10), s.read_to_end(&mut got)).await;
+    String::from_utf8_lossy(&got).to_string()
+}
+
+fn chunked(body: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    for c in body.chunks(64 << 10) {
+        out.extend_from_slice(format!("{:x}\r\n", c.len()).as_bytes());
+        out.extend_from_slice(c);
+        out.extend_from_slice(b"\r\n");
+    }
+    out.extend_from_slice(b"0\r\n\r\n");
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_over_size_body_is_payload_too_large_chunked_or_not_and_hyper_answers_its_own_bare() {
+    let app = spawn_app_with(|c| c.max_upload_mb = 1).await;
+    app.unit_on_aircraft("SN-BIG", "UR-BIG").await;
+    let addr = app.base.trim_start_matches("http://").to_string();
+    let auth = format!("Authorization: Bearer {ADMIN_TOKEN}\r\n");
+    let is_413_problem = |text: &str| {
+        text.starts_with("HTTP/1.1 413")
+            && text.contains("application/problem+json")
+            && text.contains("urn:recal:problem:payload-too-large")
+    };
+    // A JSON body over the 2 MiB JSON limit, declared and chunked.
+    let json = format!("{{\"note\":\"{}\"}}", "a".repeat(3 << 20));
+    for framing in ["declared", "chunked"] {
+        let mut raw = format!(
+            "POST /v1/units/SN-BIG/compensation HTTP/1.1\r\nHost: x\r\n{auth}Content-Type: application/json\r\n"
+        )
+        .into_bytes();
+        if framing == "declared" {
+            raw.extend_from_slice(format!("Content-Length: {}\r\n\r\n", json.len()).as_bytes());
+            raw.extend_from_slice(json.as_bytes());
+        } else {
+            raw.extend_from_slice(b"Transfer-Encoding: chunked\r\n\r\n");
+            raw.extend_from_slice(&chunked(json.as_bytes()));
+        }
+        let text = raw_exchange(&addr, &raw).await;
+        assert!(
+            is_413_problem(&text),
+            "JSON {framing}: {}",
+            &text[..text.len().min(600)]
+        );
+    }
+    // An upload over the 1 MiB compressed cap, chunked (no Content-Length to refuse it by).
+    let log = flight_log(
+        "SN-BIG",
+        "2026-12-01T06:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    assert!(log.len() > 2 << 20, "{}", log.len());
+    let mut raw = format!(
+        "POST /v1/units/SN-BIG/flights HTTP/1.1\r\nHost: x\r\n{auth}Content-Type: text/csv\r\nTransfer-Encoding: chunked\r\n\r\n"
+    )
+    .into_bytes();
+    raw.extend_from_slice(&chunked(&log));
+    let text = raw_exchange(&addr, &raw).await;
+    assert!(
+        is_413_problem(&text),
+        "chunked upload: {}",
+        &text[..text.len().min(600)]
+    );
+    // Before any handler, hyper answers alone — bare, empty, and closing (README says so):
+    // a head over its limits is 431, a head that does not parse 400.
+    let many = (0..200)
+        .map(|i| format!("X-H{i}: v\r\n"))
+        .collect::<String>();
+    let text = raw_exchange(
+        &addr,
+        format!("GET /healthz HTTP/1.1\r\nHost: x\r\n{many}\r\n").as_bytes(),
+    )
+    .await;
+    assert!(text.starts_with("HTTP/1.1 431"), "{text}");
+    assert!(
+        text.contains("content-length: 0") && text.contains("connection: close"),
+        "{text}"
+    );
+    let text = raw_exchange(
+        &addr,
+        b"POST /v1/aircraft HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\nContent-Length: 7\r\n\r\nhello",
+    )
+    .await;
+    assert!(text.starts_with("HTTP/1.1 400"), "{text}");
+    assert!(
+        text.contains("content-length: 0") && text.contains("connection: close"),
+        "{text}"
+    );
+    // Nothing was stored by any of it.
+    let page: Value = app
+        .get("/v1/units/SN-BIG/flights")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(page["items"].as_array().unwrap().is_empty(), "{page}");
     app.stop().await;
 }
