@@ -17,8 +17,8 @@ pub const MAX_TEXT_BYTES: usize = 2048;
 /// The longest name (a key's, an operator's, a part number, an aircraft type) [characters].
 pub const MAX_NAME_CHARS: usize = 200;
 
-/// A JSON body, refused as a problem when it is not JSON (415 `unsupported-media-type`, 400
-/// `malformed-json`), names one key twice in an object (422 `duplicate-json-key`: which of
+/// A JSON object body, refused as a problem when it is not JSON (415 `unsupported-media-type`,
+/// 400 `malformed-json`), not an object (422 `invalid-json-body`), names one key twice in an object (422 `duplicate-json-key`: which of
 /// the two was meant is a guess — serde's default keeps the last), holds a string over
 /// [`MAX_TEXT_BYTES`] anywhere (422 `text-too-long`, naming the field), or does not fit `T`
 /// (422 `invalid-json-body`, naming the field).
@@ -44,6 +44,14 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
             ApiError::new(r.status(), slug, r.body_text())
         })?;
         let v = strict_json(&bytes)?;
+        // Every request body is an object; serde would also build a struct from an array of
+        // its fields in order (`[null, null]` as an installation), which no client means.
+        if !v.is_object() {
+            return Err(ApiError::unprocessable(
+                "invalid-json-body",
+                "the body must be a JSON object",
+            ));
+        }
         if let Some(field) = overlong_text(&v, "") {
             let e = ApiError::unprocessable(
                 "text-too-long",

@@ -175,6 +175,11 @@ fn complete(path: &str, method: &Method, op: &mut Operation) {
             problem("The body is over its size limit (`payload-too-large`)")
         });
     }
+    if op.parameters.as_ref().is_some_and(|p| !p.is_empty()) {
+        add("400", || {
+            problem("A path or query parameter does not parse (`invalid-path`, `invalid-query`)")
+        });
+    }
     if auth::need_of(method, path) == auth::Need::Public {
         // Declared, not implied: anonymous callers are welcome here.
         op.security = Some(Vec::new());

@@ -775,6 +775,31 @@ async fn every_error_status_is_a_problem_saying_what_is_wrong() {
         assert!(v["detail"].as_str().unwrap().contains("column"), "{v}");
         assert!(v["field"] == "registration" || v["field"] == "x", "{v}");
     }
+    // A body is an object: serde alone would build a struct from an array of its fields
+    // (`[null, null]` as an installation request, which removed the unit's installation).
+    for (method, path, body) in [
+        (
+            reqwest::Method::PUT,
+            "/v1/units/SN-3003/installation",
+            "[null, null]",
+        ),
+        (
+            reqwest::Method::POST,
+            "/v1/aircraft",
+            r#"["UR-ARR", "A320"]"#,
+        ),
+        (reqwest::Method::POST, "/v1/aircraft", "42"),
+    ] {
+        let r = app
+            .client
+            .request(method, app.url(path))
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_problem(r, 422, "invalid-json-body", "must be a JSON object").await;
+    }
     let r = app
         .client
         .post(app.url("/v1/aircraft"))
