@@ -56,6 +56,7 @@ pub struct ResetRequest {
     pub occurred_at: Option<String>,
     pub note: Option<String>,
     /// Work-order reference (required: a reset publishes a new compensation version).
+    #[schema(pattern = "\\S")]
     pub work_order: String,
     /// Bench values to publish (default zero).
     pub values: Option<super::wire::CompensationValuesJson>,
@@ -841,7 +842,9 @@ pub fn alerts_of(
 #[into_params(parameter_in = Query)]
 pub struct FleetQuery {
     /// Only units installed on this aircraft (registration).
+    #[param(min_length = 1, max_length = 200)]
     pub aircraft: Option<String>,
+    #[param(min_length = 1, max_length = 200)]
     pub part_number: Option<String>,
     /// The unit's sensor class.
     #[param(value_type = Option<SensorClassName>)]

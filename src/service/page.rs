@@ -23,7 +23,9 @@ pub struct PageQuery {
     /// Page size, 1–1000 (default 100).
     #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<i64>,
-    /// `next_cursor` of the previous page (or the `Link` header's, with CSV).
+    /// `next_cursor` of the previous page (or the `Link` header's, with CSV): opaque, only
+    /// what this service issued.
+    #[param(min_length = 1)]
     pub cursor: Option<String>,
 }
 
