@@ -12,6 +12,9 @@ use axum::extract::State;
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 
+/// The longest name a key may carry [characters] (the person or unit it is for).
+pub const MAX_KEY_NAME_CHARS: usize = 128;
+
 /// Checks a key request and makes the key (with its fresh token), not yet stored.
 pub async fn make_key(
     store: &dyn Store,
@@ -30,7 +33,7 @@ pub async fn make_key(
         ));
     };
     let name = name.trim();
-    if name.is_empty() || name.chars().count() > 128 {
+    if name.is_empty() || name.chars().count() > MAX_KEY_NAME_CHARS {
         return Err(ApiError::unprocessable(
             "invalid-field",
             "name (whose key it is) must be 1–128 characters",

@@ -376,3 +376,67 @@ fn links_of(operation_id: &str) -> Vec<(&'static str, utoipa::openapi::link::Lin
         _ => Vec::new(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use serde_json::Value;
+
+    /// The bounds the document declares are written as literals in the schema attributes;
+    /// this holds them to the constants the handlers check against.
+    #[test]
+    fn declared_bounds_are_the_handlers_own() {
+        let doc: Value = serde_json::from_str(&super::super::openapi_document()).unwrap();
+        let schema = |name: &str, field: &str| {
+            doc["components"]["schemas"][name]["properties"][field].clone()
+        };
+        let (g, a) = (
+            super::super::routes::LIMIT_GYRO_DEG_H,
+            super::super::routes::LIMIT_ACCEL_UG,
+        );
+        let gyro = schema("NewUnitJson", "limit_gyro_deg_h");
+        assert_eq!(
+            (gyro["minimum"].as_f64(), gyro["maximum"].as_f64()),
+            (Some(g.0), Some(g.1))
+        );
+        let accel = schema("NewUnitJson", "limit_accel_ug");
+        assert_eq!(
+            (accel["minimum"].as_f64(), accel["maximum"].as_f64()),
+            (Some(a.0), Some(a.1))
+        );
+        let max_name = super::super::extract::MAX_NAME_CHARS as u64;
+        assert_eq!(
+            schema("NewUnitJson", "part_number")["maxLength"].as_u64(),
+            Some(max_name)
+        );
+        assert_eq!(
+            schema("NewKeyJson", "name")["maxLength"].as_u64(),
+            Some(super::super::keys::MAX_KEY_NAME_CHARS as u64)
+        );
+        let alerts = &doc["paths"]["/v1/fleet/alerts"]["get"]["parameters"];
+        let aircraft = alerts
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == "aircraft")
+            .unwrap();
+        assert_eq!(aircraft["schema"]["maxLength"].as_u64(), Some(max_name));
+        // The identifier pattern says what `is_identifier` accepts: 1–64 of A–Z a–z 0–9 - _ .,
+        // starting with a letter or digit.
+        let pattern = schema("NewAircraftJson", "registration")["pattern"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        assert_eq!(pattern, "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$");
+        for (s, ok) in [
+            ("UR-PSA", true),
+            ("a", true),
+            ("-A", false),
+            ("", false),
+            ("A B", false),
+        ] {
+            assert_eq!(crate::log::header::is_identifier(s), ok, "{s}");
+        }
+        assert!(crate::log::header::is_identifier(&"A".repeat(64)));
+        assert!(!crate::log::header::is_identifier(&"A".repeat(65)));
+    }
+}
