@@ -343,6 +343,9 @@ impl Builder {
     }
 }
 
+/// What [`is_identifier`] accepts, as a regular expression (for the OpenAPI document).
+pub const IDENTIFIER_PATTERN: &str = "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$";
+
 /// Serials and registrations: they appear in URLs and file names, so a conservative alphabet,
 /// starting with a letter or digit (no `.`, `..` or hidden names).
 pub fn is_identifier(s: &str) -> bool {

@@ -64,7 +64,9 @@ pub struct ServeConfig {
     /// The window over which a body's rate is judged, the first one included [s].
     #[arg(long, env = "RECAL_BODY_RATE_WINDOW_S", default_value_t = 10)]
     pub body_rate_window_s: u64,
-    /// Wrong keys per minute from one address before it is locked out of key checks.
+    /// Wrong keys per minute from one address before it is locked out of key checks (0 turns
+    /// the lockout off: for a test harness that probes with wrong keys on purpose, or behind a
+    /// proxy that does its own).
     #[arg(long, env = "RECAL_WRONG_KEYS_PER_MIN", default_value_t = 30)]
     pub wrong_keys_per_min: u32,
     /// Proxies (addresses or networks, comma-separated) whose client-address header is

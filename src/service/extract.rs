@@ -202,17 +202,17 @@ fn overlong_text(v: &Value, at: &str) -> Option<String> {
     }
 }
 
-/// 422 `invalid-field` unless `value` is at most [`MAX_NAME_CHARS`] characters.
+/// 422 `invalid-field` unless `value` holds something besides white space and is at most
+/// [`MAX_NAME_CHARS`] characters (a blank name groups nothing and identifies no one).
 pub fn check_name(field: &str, value: &str) -> Result<(), ApiError> {
-    if value.chars().count() <= MAX_NAME_CHARS {
+    let problem = if value.trim().is_empty() {
+        format!("`{field}` is blank")
+    } else if value.chars().count() > MAX_NAME_CHARS {
+        format!("`{field}` is over {MAX_NAME_CHARS} characters")
+    } else {
         return Ok(());
-    }
-    let e = ApiError::unprocessable(
-        "invalid-field",
-        format!("`{field}` is over {MAX_NAME_CHARS} characters"),
-    )
-    .with_field(field);
-    Err(e)
+    };
+    Err(ApiError::unprocessable("invalid-field", problem).with_field(field))
 }
 
 #[derive(FromRequestParts)]

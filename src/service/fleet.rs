@@ -859,7 +859,8 @@ pub struct FleetQuery {
 }
 
 impl FleetQuery {
-    /// The store's filter at `now`; an unknown kind or an over-long value is refused.
+    /// The store's filter at `now`; an unknown kind or sensor class, or an over-long value, is
+    /// refused.
     pub fn filter(&self, now: OffsetDateTime) -> Result<FleetFilter, ApiError> {
         for (name, v) in [
             ("aircraft", &self.aircraft),
@@ -876,6 +877,18 @@ impl FleetQuery {
                     format!("{name} must be 1–{max} characters"),
                 ));
             }
+        }
+        if let Some(class) = &self.sensor_class
+            && SensorClass::named(class).is_none()
+        {
+            return Err(ApiError::bad_request(
+                "invalid-query",
+                format!(
+                    "sensor_class must be one of {}, found `{}`",
+                    SensorClass::NAMES.join(", "),
+                    crate::log::header::excerpt(class)
+                ),
+            ));
         }
         let mut kinds = Vec::new();
         for k in self.kind.iter().flat_map(|k| k.split(',')) {

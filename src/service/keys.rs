@@ -9,7 +9,7 @@ use super::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
 use crate::store::{ApiKey, Store, StoreError};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, Uri};
+use axum::http::{HeaderMap, StatusCode, Uri};
 use axum::response::Response;
 
 /// The longest name a key may carry [characters] (the person or unit it is for).
@@ -91,9 +91,11 @@ pub async fn create_key(
     ))
 }
 
-/// One API key (never its token), active or revoked.
+/// One active API key (never its token). A revoked key is gone (`410 key-revoked`, naming when
+/// and by whom): the `DELETE` took it away; the key list and the audit trail keep its history.
 #[utoipa::path(get, path = "/v1/keys/{id}", tag = "access", params(("id" = String, Path)),
-    responses((status = 200, description = "The key", body = KeyJson), (status = 404, body = Problem)))]
+    responses((status = 200, description = "The key", body = KeyJson), (status = 404, body = Problem),
+              (status = 410, description = "The key was revoked (`key-revoked`)", body = Problem)))]
 pub async fn get_key(
     State(s): State<Shared>,
     _c: Caller,
@@ -102,6 +104,16 @@ pub async fn get_key(
     let k = s.store.get_key(&id).await?.ok_or_else(|| {
         ApiError::not_found(format!("no key `{}`", crate::log::header::excerpt(&id)))
     })?;
+    if let Some(at) = &k.revoked_at {
+        return Err(ApiError::new(
+            StatusCode::GONE,
+            "key-revoked",
+            format!(
+                "key `{id}` was revoked at {at} by {}",
+                k.revoked_by.as_deref().unwrap_or("an admin")
+            ),
+        ));
+    }
     Ok(Json(k.into()))
 }
 
@@ -130,7 +142,8 @@ pub async fn list_keys(
 }
 
 /// Revoke an API key: it stops working at once, its dashboard sessions end. The last active
-/// admin key cannot be revoked (nobody could make keys any more).
+/// admin key cannot be revoked (nobody could make keys any more), nor can a key revoke itself
+/// (the caller would lock itself out mid-work: revoke it with another admin key).
 #[utoipa::path(delete, path = "/v1/keys/{id}", tag = "access", params(("id" = String, Path)),
     responses((status = 200, body = KeyJson), (status = 404, body = Problem), (status = 409, body = Problem)))]
 pub async fn revoke_key(
@@ -138,6 +151,11 @@ pub async fn revoke_key(
     c: Caller,
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<KeyJson>, ApiError> {
+    if c.key_id.as_deref() == Some(id.as_str()) {
+        return Err(ApiError::conflict(
+            "a key cannot revoke itself: revoke it with another admin key",
+        ));
+    }
     let k = s
         .store
         .revoke_key(&id, &c.name)

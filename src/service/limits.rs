@@ -138,7 +138,8 @@ pub struct Limits {
     per_client: usize,
     in_flight: Arc<DashMap<(Lane, Client), usize>>,
     rate: Option<DefaultKeyedRateLimiter<Client>>,
-    guesses: DefaultKeyedRateLimiter<IpAddr>,
+    /// `None` when the lockout is off (`--wrong-keys-per-min 0`).
+    guesses: Option<DefaultKeyedRateLimiter<IpAddr>>,
     /// Addresses locked out of key checks, until when.
     locked: DashMap<IpAddr, Instant>,
     checks: AtomicU64,
@@ -179,8 +180,6 @@ const FORGET_EVERY: u64 = 4096;
 
 impl Limits {
     pub fn new(c: &ServeConfig) -> Result<Self, String> {
-        let guesses = quota(c.wrong_keys_per_min.max(1), c.wrong_keys_per_min.max(1))
-            .ok_or("the wrong-key quota must be positive")?;
         Ok(Self {
             general: Arc::new(Semaphore::new(c.max_concurrent_requests.max(1))),
             // 0: no lane of their own — the reserved routes share the general one (the
@@ -193,7 +192,8 @@ impl Limits {
             in_flight: Arc::new(DashMap::new()),
             rate: quota(c.rate_limit_per_min, c.rate_limit_burst)
                 .map(DefaultKeyedRateLimiter::dashmap),
-            guesses: DefaultKeyedRateLimiter::dashmap(guesses),
+            guesses: quota(c.wrong_keys_per_min, c.wrong_keys_per_min)
+                .map(DefaultKeyedRateLimiter::dashmap),
             locked: DashMap::new(),
             checks: AtomicU64::new(0),
             body_floor: (c.min_body_rate_bytes_s > 0).then(|| BodyFloor {
@@ -258,7 +258,8 @@ impl Limits {
     /// Charges a wrong key to `addr`; over its quota, locks the address out and says how long.
     pub fn wrong_key(&self, addr: IpAddr) -> Option<u64> {
         self.maybe_forget();
-        match self.guesses.check_key(&addr) {
+        let guesses = self.guesses.as_ref()?;
+        match guesses.check_key(&addr) {
             Ok(()) => None,
             Err(n) => {
                 let wait = n.wait_time_from(DefaultClock::default().now());
@@ -278,8 +279,10 @@ impl Limits {
             rate.retain_recent();
             rate.shrink_to_fit();
         }
-        self.guesses.retain_recent();
-        self.guesses.shrink_to_fit();
+        if let Some(guesses) = &self.guesses {
+            guesses.retain_recent();
+            guesses.shrink_to_fit();
+        }
         let now = Instant::now();
         self.locked.retain(|_, until| *until > now);
     }
@@ -570,6 +573,12 @@ mod tests {
         assert!(wait >= 1);
         assert!(l.locked_out(bad).is_some());
         assert!(l.locked_out(good).is_none());
+        c.wrong_keys_per_min = 0;
+        let off = Limits::new(&c).expect("limits");
+        for _ in 0..100 {
+            assert_eq!(off.wrong_key(bad), None, "0 turns the lockout off");
+        }
+        assert!(off.locked_out(bad).is_none());
     }
 
     #[test]

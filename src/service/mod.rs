@@ -124,7 +124,9 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
 /// The generated OpenAPI document, pretty JSON (what `openapi/openapi.json` must equal).
 pub fn openapi_document() -> String {
     let (_, api) = api();
-    let mut s = api.to_pretty_json().unwrap_or_default();
+    let mut doc = serde_json::to_value(&api).unwrap_or_default();
+    openapi::cross_field_rules(&mut doc);
+    let mut s = serde_json::to_string_pretty(&doc).unwrap_or_default();
     s.push('\n');
     s
 }

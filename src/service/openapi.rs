@@ -150,6 +150,50 @@ fn refer_page_items(components: &mut utoipa::openapi::Components) {
     }
 }
 
+/// The rules between fields that a struct's derive cannot say, written as JSON Schema
+/// `if`/`then`/`else` beside the derived properties (so generated clients keep one type per
+/// body — they read the properties and pass over the conditionals — and fuzzers generate only
+/// what the handlers accept): a key is bound to a unit exactly when its role is `unit`
+/// (`keys::make_key`), and a proposal names exactly one of a flight or explicit values
+/// (`routes::propose`). Not `oneOf`: its branches would overlap on optional properties, which
+/// linters refuse and generators turn into extra models.
+pub fn cross_field_rules(doc: &mut serde_json::Value) {
+    let rules = [
+        (
+            "NewKeyJson",
+            serde_json::json!({
+                "if": {"properties": {"role": {"const": auth::Role::Unit.as_str()}}},
+                "then": {"required": ["unit_serial"], "properties": {
+                    "unit_serial": {"type": "string", "pattern": crate::log::header::IDENTIFIER_PATTERN}}},
+                "else": {"properties": {"unit_serial": {"type": "null"}}}
+            }),
+        ),
+        (
+            "ProposeRequest",
+            serde_json::json!({
+                "if": {"required": ["from_flight_id"], "properties": {"from_flight_id": {"type": "string"}}},
+                "then": {"properties": {
+                    "from_flight_id": {"pattern": UUID_PATTERN},
+                    "values": {"type": "null"}}},
+                "else": {"required": ["values"], "properties": {"values": {"type": "object"}}}
+            }),
+        ),
+    ];
+    // On the JSON: utoipa's schema types hold no conditionals.
+    for (name, conditional) in rules {
+        if let (Some(schema), Some(rule)) = (
+            doc.pointer_mut(&format!("/components/schemas/{name}"))
+                .and_then(|s| s.as_object_mut()),
+            conditional.as_object(),
+        ) {
+            schema.extend(rule.clone());
+        }
+    }
+}
+
+/// A UUID as the service writes it (lower-case hex, hyphenated).
+const UUID_PATTERN: &str = "^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$";
+
 fn complete(path: &str, method: &Method, op: &mut Operation) {
     problems_as_problem_json(op);
     let responses = &mut op.responses.responses;
@@ -225,6 +269,10 @@ fn complete(path: &str, method: &Method, op: &mut Operation) {
                     "`<…>; rel=\"next\"` on every page but the last",
                 )),
             );
+        }
+        if paged && code == "200" {
+            r.links
+                .insert("NextPage".into(), RefOr::T(next_page_link(path, &op_id)));
         }
         if code.starts_with('2') {
             for (name, link) in links_of(&op_id) {
@@ -311,6 +359,21 @@ fn default_description(code: &str) -> &'static str {
     }
 }
 
+/// A page's link to the next: the same list (its path parameters as asked), `cursor` from the
+/// page's `next_cursor`.
+fn next_page_link(path: &str, operation_id: &str) -> utoipa::openapi::link::Link {
+    let path_params = path
+        .split('/')
+        .filter_map(|seg| seg.strip_prefix('{')?.strip_suffix('}'));
+    path_params
+        .fold(LinkBuilder::new().operation_id(operation_id), |b, name| {
+            b.parameter(name, format!("$request.path.{name}"))
+        })
+        .parameter("cursor", "$response.body#/next_cursor")
+        .description("The next page (while `next_cursor` is not null)")
+        .build()
+}
+
 /// OpenAPI links: from each created (or returned) resource to the operations that read or
 /// act on it, so stateful clients can chain them.
 fn links_of(operation_id: &str) -> Vec<(&'static str, utoipa::openapi::link::Link)> {
@@ -337,6 +400,10 @@ fn links_of(operation_id: &str) -> Vec<(&'static str, utoipa::openapi::link::Lin
             ("History", link("history", &[SERIAL])),
             ("Trend", link("trend", &[SERIAL])),
             ("UnitAudit", link("unit_audit", &[SERIAL])),
+            ("Upload", link("upload", &[SERIAL])),
+            ("Propose", link("propose", &[SERIAL])),
+            ("Install", link("put_installation", &[SERIAL])),
+            ("Reset", link("reset_event", &[SERIAL])),
         ],
         "upload" => vec![
             (
@@ -360,6 +427,7 @@ fn links_of(operation_id: &str) -> Vec<(&'static str, utoipa::openapi::link::Lin
                 link("get_compensation", &[UNIT, VERSION]),
             ),
             ("Approve", link("approve", &[UNIT, VERSION])),
+            ("Revoke", link("revoke", &[UNIT, VERSION])),
             ("PowerUp", link("power_up", &[UNIT])),
         ],
         "reset_event" => vec![
@@ -426,7 +494,7 @@ mod tests {
             .as_str()
             .unwrap()
             .to_string();
-        assert_eq!(pattern, "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$");
+        assert_eq!(pattern, crate::log::header::IDENTIFIER_PATTERN);
         for (s, ok) in [
             ("UR-PSA", true),
             ("a", true),
@@ -438,5 +506,32 @@ mod tests {
         }
         assert!(crate::log::header::is_identifier(&"A".repeat(64)));
         assert!(!crate::log::header::is_identifier(&"A".repeat(65)));
+    }
+
+    /// The conditionals name the bodies' own fields (a renamed field would leave a rule that
+    /// constrains nothing), and the unit branch is keyed on the role the handler binds.
+    #[test]
+    fn cross_field_rules_name_real_fields() {
+        let doc: Value = serde_json::from_str(&super::super::openapi_document()).unwrap();
+        for name in ["NewKeyJson", "ProposeRequest"] {
+            let schema = &doc["components"]["schemas"][name];
+            let fields = schema["properties"].as_object().unwrap();
+            for part in ["if", "then", "else"] {
+                let rule = &schema[part];
+                assert!(rule.is_object(), "{name} has no `{part}`");
+                let named = rule["properties"].as_object().into_iter().flatten();
+                let required = rule["required"].as_array().into_iter().flatten();
+                for field in named
+                    .map(|(k, _)| k.as_str())
+                    .chain(required.filter_map(Value::as_str))
+                {
+                    assert!(fields.contains_key(field), "{name}.{part} names `{field}`");
+                }
+            }
+        }
+        assert_eq!(
+            doc["components"]["schemas"]["NewKeyJson"]["if"]["properties"]["role"]["const"],
+            super::super::auth::Role::Unit.as_str()
+        );
     }
 }

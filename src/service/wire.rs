@@ -39,7 +39,7 @@ impl From<Aircraft> for AircraftJson {
 pub struct NewUnitJson {
     #[schema(pattern = "^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")]
     pub serial: String,
-    #[schema(max_length = 200)]
+    #[schema(max_length = 200, pattern = "\\S")]
     pub part_number: String,
     #[schema(value_type = SensorClassName)]
     pub sensor_class: String,

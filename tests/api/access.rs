@@ -221,6 +221,20 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
     assert_eq!(r.status(), 200);
     let v: Value = r.json().await.unwrap();
     assert!(v["revoked_at"].is_string());
+    // Gone from its own address (a DELETE that left it readable would be a use after free);
+    // the list keeps it, revoked.
+    assert_problem(
+        app.get(&format!("/v1/keys/{id}")).await,
+        410,
+        "key-revoked",
+        "was revoked at",
+    )
+    .await;
+    let listed = app.get("/v1/keys").await.text().await.unwrap();
+    assert!(
+        listed.contains(&id) && listed.contains("revoked_at"),
+        "{listed}"
+    );
     assert_problem(
         carol.get(app.url("/v1/units")).send().await.unwrap(),
         401,
@@ -261,7 +275,8 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
         "role",
     )
     .await;
-    // The last active admin key cannot be revoked.
+    // A key cannot revoke itself (here the last active admin key, which the store would refuse
+    // too; two admins revoking each other at once is the test below).
     let keys = app.all_items("/v1/keys", 1).await;
     let admin = keys
         .as_array()
@@ -278,7 +293,7 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
         .send()
         .await
         .unwrap();
-    assert_problem(r, 409, "conflict", "last active admin").await;
+    assert_problem(r, 409, "conflict", "cannot revoke itself").await;
     // Key changes are audited.
     let audit = app.all_items("/v1/audit", 2).await;
     let actions: Vec<&str> = audit

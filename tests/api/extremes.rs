@@ -119,6 +119,17 @@ async fn extreme_accepted_values_never_make_a_read_route_or_page_fail() {
         let p = assert_problem(r, 422, "invalid-field", "must lie in").await;
         assert_eq!(p["field"], field);
     }
+    // A part number groups the fleet's statistics: a blank one would be a group of nothing.
+    for blank in ["", "  \t"] {
+        let r = app
+            .post_json(
+                "/v1/units",
+                json!({"serial": "SN-BLANK", "part_number": blank, "sensor_class": "navigation"}),
+            )
+            .await;
+        let p = assert_problem(r, 422, "invalid-field", "`part_number` is blank").await;
+        assert_eq!(p["field"], "part_number");
+    }
     let mut stored = Vec::new();
     let mut uploads = Vec::new();
     for k in 0..UNITS {

@@ -223,6 +223,20 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
         "max_points must be 10–100000",
     )
     .await;
+    // A closed set is refused outside its values, not read as a filter that matches nothing.
+    for (query, says) in [
+        ("sensor_class=AAA", "sensor_class must be one of navigation"),
+        ("kind=over_limit,bogus", "kind must be one of"),
+        ("sort=worst", "sort must be one of unit, since"),
+    ] {
+        assert_problem(
+            app.get(&format!("/v1/fleet/alerts?{query}")).await,
+            400,
+            "invalid-query",
+            says,
+        )
+        .await;
+    }
 
     // An upgraded database has flights but no stored fleet state: the server rebuilds it at
     // start, before it listens, and answers exactly as before.
