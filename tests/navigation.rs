@@ -444,3 +444,55 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
         assert!((fast_end[i] - reference[i]).abs() < 1e-12, "angle {i}");
     }
 }
+
+/// The sines and cosines [`sins::navigate`] carries from step to step (each step's end turned
+/// from its start by the step's own angle increment) stay on `sin_cos` of the integrated
+/// angles: over a whole hop with turns, climbs and both parks, with no re-anchoring at all,
+/// and closer still with navigate's anchor every 256 steps.
+#[test]
+fn carried_sines_and_cosines_stay_on_the_integrated_angles() {
+    let earth = EarthModel::Wgs84;
+    let config = SimConfig {
+        profile: ProfileParams::hop_1h(),
+        earth,
+        sensors: SensorErrors {
+            arw_deg_sqrt_h: 0.002,
+            vrw_ug_sqrt_hz: 10.0,
+            ..SensorErrors::default()
+        },
+        ..SimConfig::default()
+    };
+    let flight = simulate(&config);
+    let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
+    let tau = src.period_s();
+    let worst_with = |anchor_every: usize| {
+        let mut x = start_from_truth(&flight.truth[0], 0).state();
+        let mut trig = equations::Trig::of(&x);
+        let mut worst = 0.0f64;
+        for k in 0..src.len() - 1 {
+            let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
+            (x, trig) = sins::rk4_step_with_trig(&earth, &x, &trig, tau, &here, &mid, &next);
+            let exact = equations::Trig::of(&x);
+            for (a, b) in [
+                (trig.lat, exact.lat),
+                (trig.heading, exact.heading),
+                (trig.pitch, exact.pitch),
+                (trig.roll, exact.roll),
+            ] {
+                worst = worst.max((a.0 - b.0).abs()).max((a.1 - b.1).abs());
+            }
+            if (k + 1) % anchor_every == 0 {
+                trig = exact;
+            }
+        }
+        worst
+    };
+    let (never, anchored) = (worst_with(usize::MAX), worst_with(sins::TRIG_ANCHOR_STEPS));
+    eprintln!(
+        "carried sin/cos over {} steps, worst: {never:e} never anchored, {anchored:e} anchored every {}",
+        src.len() - 1,
+        sins::TRIG_ANCHOR_STEPS
+    );
+    assert!(never < 2e-13, "{never:e}");
+    assert!(anchored < 1e-14, "{anchored:e}");
+}

@@ -209,8 +209,26 @@ fn a_half_second_dropout_in_cruise_is_bridged_and_the_sigma_grows() {
         dropout: Some((1800.0, 0.5)),
         ..Default::default()
     };
-    let with_gap = flight(DisturbanceSpec::default(), faults);
-    let clean = flight(DisturbanceSpec::default(), RecorderFaults::default());
+    // Navigation-class noise: the bridge's error bound is then the noise's, not rounding.
+    let noisy = |faults: &RecorderFaults| {
+        let mut profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();
+        profile.disturbances = DisturbanceSpec::default();
+        simulate_recorded(
+            &SimConfig {
+                profile,
+                sensors: SensorErrors {
+                    bias: BiasSet::named("table1:1").unwrap(),
+                    arw_deg_sqrt_h: 0.002,
+                    vrw_ug_sqrt_hz: 10.0,
+                    ..Default::default()
+                },
+                ..SimConfig::default()
+            },
+            faults,
+        )
+    };
+    let with_gap = noisy(&faults);
+    let clean = noisy(&RecorderFaults::default());
     let opts = CalibrationOptions {
         noise: Some(recal::nav::transition::NoiseDensities {
             gyro_rad_sqrt_s: 0.002 * recal::nav::units::DEG_PER_SQRT_H,
@@ -233,6 +251,7 @@ fn a_half_second_dropout_in_cruise_is_bridged_and_the_sigma_grows() {
     let (e, c) = (run(&with_gap), run(&clean));
     assert_eq!(e.gaps.len(), 1);
     assert_eq!(e.gaps[0].missing, 50);
+    // The bridged flight's σ is above the clean flight's on every axis.
     let (s, s0) = (e.sigma().unwrap(), c.sigma().unwrap());
     assert!((0..5).all(|i| s[i] >= s0[i]), "{s:?} vs {s0:?}");
     let (g, a) = errors(&with_gap, &e);
@@ -256,6 +275,34 @@ fn a_half_second_dropout_in_cruise_is_bridged_and_the_sigma_grows() {
     .unwrap();
     assert_eq!(in_place.epsilon, e.epsilon);
     assert_eq!(in_place.gaps, e.gaps);
+    // The same bridged samples with the bridge's error bound left out of the covariance (as
+    // if the interpolated samples had been measured): the bound's σ is nowhere smaller and
+    // visibly larger somewhere (+0.9 % on gyro X here) — the inflation itself, on identical
+    // samples, not the two flights' different noise.
+    let unmarked = recal::nav::estimator::calibrate_regular(
+        &Flight {
+            samples: &samples,
+            initial_lat_rad: with_gap.start_lat_deg.to_radians(),
+            initial_lon_rad: with_gap.start_lon_deg.to_radians(),
+            earth: EarthModel::Wgs84,
+        },
+        Vec::new(),
+        &opts,
+    )
+    .unwrap();
+    let s_unmarked = unmarked.sigma().unwrap();
+    eprintln!(
+        "bridge bound {:?}; σ with it {s:?}, without {s_unmarked:?}",
+        e.gaps[0].error_bound
+    );
+    assert!(
+        (0..5).all(|i| s[i] >= s_unmarked[i]),
+        "{s:?} vs {s_unmarked:?}"
+    );
+    assert!(
+        (0..5).any(|i| s[i] > s_unmarked[i] * 1.001),
+        "{s:?} vs {s_unmarked:?}"
+    );
 }
 
 /// The refusal of a clean flight recorded with `faults`.

@@ -83,9 +83,10 @@ impl Earth for Wgs84 {
     #[inline(always)]
     fn radii<S: Scalar>(&self, sin_lat: S, alt_m: S) -> Radii<S> {
         let w2 = S::constant(1.0) - sin_lat * sin_lat * WGS84_E2;
-        let w = w2.sqrt();
-        let n = S::constant(WGS84_A_M) / w;
-        let m = S::constant(WGS84_A_M * (1.0 - WGS84_E2)) / (w2 * w);
+        // One division: N = a/w, M = a(1 − e²)/w³.
+        let inv_w = S::constant(1.0) / w2.sqrt();
+        let n = inv_w * WGS84_A_M;
+        let m = inv_w * inv_w * inv_w * (WGS84_A_M * (1.0 - WGS84_E2));
         Radii {
             north_m: m + alt_m,
             east_m: n + alt_m,

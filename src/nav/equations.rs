@@ -42,6 +42,9 @@ pub struct FrameRates<S> {
     pub earth_rad_s: [S; 3],
     /// Absolute rate of the nav frame `ω_n` (Earth rate + transport rate).
     pub nav_rad_s: [S; 3],
+    /// `λ' = v_E / ((N + H) cos φ)`, method.md §3 (3): the transport rate about north over
+    /// cos φ, which also gives the transport part of `ω_H` (`λ' sin φ`).
+    pub lon_rate_rad_s: S,
     pub radii: Radii<S>,
 }
 
@@ -60,13 +63,15 @@ pub fn frame_rates<S: Scalar, E: Earth>(
     let earth_n = c_lat * omega;
     let earth_h = s_lat * omega;
     let transport_n = v_east_m_s / radii.east_m;
+    let lon_rate = transport_n * (S::constant(1.0) / c_lat);
     FrameRates {
         earth_rad_s: [earth_n, earth_h, S::constant(0.0)],
         nav_rad_s: [
             earth_n + transport_n,
-            earth_h + transport_n * s_lat / c_lat,
+            earth_h + lon_rate * s_lat,
             -(v_north_m_s / radii.north_m),
         ],
+        lon_rate_rad_s: lon_rate,
         radii,
     }
 }
@@ -130,15 +135,17 @@ pub fn rates_with_trig<S: Scalar, E: Earth>(
     let (sp, cp) = psi;
     let (st, ct) = theta;
     let (sg, cg) = gamma;
-    let tan_theta = st / ct;
+    // One division for the three uses of 1/cos θ (a division costs ten multiplications).
+    let sec_theta = S::constant(1.0) / ct;
+    let tan_theta = st * sec_theta;
     let [wx, wy, wz] = *gyro_rad_s;
 
     // Attitude (1), method.md §3.
     let wy_level = wy * cg - wz * sg;
     let nav_horizontal = w_n * cp + w_e * sp;
-    let heading_rate = -(wy_level / ct) - tan_theta * nav_horizontal + w_h;
+    let heading_rate = -(wy_level * sec_theta) - tan_theta * nav_horizontal + w_h;
     let pitch_rate = wy * sg + wz * cg + w_n * sp - w_e * cp;
-    let roll_rate = wx - tan_theta * wy_level - nav_horizontal / ct;
+    let roll_rate = wx - tan_theta * wy_level - nav_horizontal * sec_theta;
 
     // Velocity (2): a_n = Aᵀ a, u = Ω_n + ω_n, v' = a_n + g_n − u × v (g_N = g_E = 0).
     let a = dcm_rows(psi, theta, gamma);
@@ -151,9 +158,10 @@ pub fn rates_with_trig<S: Scalar, E: Earth>(
     let v_north_rate = a_north - u_h * v_e + u_e * v_h;
     let v_east_rate = a_east - u_n * v_h + u_h * v_n;
 
-    // Position (3).
-    let lat_rate = v_n / fr.radii.north_m;
-    let lon_rate = v_e / (fr.radii.east_m * lat.1);
+    // Position (3): φ' = v_N/(M + H) is the nav frame's rate about east with its sign
+    // turned, λ' came with the frame rates.
+    let lat_rate = -w_e;
+    let lon_rate = fr.lon_rate_rad_s;
 
     [
         lat_rate,

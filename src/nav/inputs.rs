@@ -107,10 +107,16 @@ impl<'a> InputSource<'a> {
     /// Inputs half-way between samples `k` and `k + 1`.
     pub fn midpoint(&self, k: usize) -> Inputs {
         let s = self.samples;
+        let n = s.len();
+        if n < 4 {
+            return self.midpoint_of_few(k);
+        }
+        // One stencil for all four signals (they share the sample grid).
+        let (first, w) = midpoint_stencil(k, n);
         let (gyro, accel) = match s.kind {
             SampleKind::Rate => (
-                midpoint_vec(&s.gyro, k, s.len()),
-                midpoint_vec(&s.accel, k, s.len()),
+                stencil_vec(&s.gyro, first, w),
+                stencil_vec(&s.accel, first, w),
             ),
             SampleKind::Increment => (
                 self.midpoint_rate_from_increments(&s.gyro, k),
@@ -121,8 +127,31 @@ impl<'a> InputSource<'a> {
             gyro_rad_s: sub(gyro, self.gyro_bias),
             accel_m_s2: sub(accel, self.accel_bias),
             vertical: Vertical {
-                alt_m: midpoint_scalar(&s.baro_alt_m, k),
-                v_up_m_s: midpoint_scalar(&self.v_up, k),
+                alt_m: stencil_scalar(&s.baro_alt_m, first, w),
+                v_up_m_s: stencil_scalar(&self.v_up, first, w),
+            },
+        }
+    }
+
+    /// [`Self::midpoint`] of a log too short for a cubic: the mean of the two neighbours.
+    fn midpoint_of_few(&self, k: usize) -> Inputs {
+        let s = self.samples;
+        let (gyro, accel) = match s.kind {
+            SampleKind::Rate => (
+                combine2(&s.gyro[k], &s.gyro[k + 1], 0.5),
+                combine2(&s.accel[k], &s.accel[k + 1], 0.5),
+            ),
+            SampleKind::Increment => (
+                self.midpoint_rate_from_increments(&s.gyro, k),
+                self.midpoint_rate_from_increments(&s.accel, k),
+            ),
+        };
+        Inputs {
+            gyro_rad_s: sub(gyro, self.gyro_bias),
+            accel_m_s2: sub(accel, self.accel_bias),
+            vertical: Vertical {
+                alt_m: 0.5 * (s.baro_alt_m[k] + s.baro_alt_m[k + 1]),
+                v_up_m_s: 0.5 * (self.v_up[k] + self.v_up[k + 1]),
             },
         }
     }
@@ -205,21 +234,17 @@ fn midpoint_stencil(k: usize, n: usize) -> (usize, [f64; 4]) {
     }
 }
 
-fn midpoint_vec(y: &[[f64; 3]], k: usize, n: usize) -> [f64; 3] {
-    if n < 4 {
-        return combine2(&y[k], &y[k + 1], 0.5);
-    }
-    let (s, w) = midpoint_stencil(k, n);
-    combine4([&y[s], &y[s + 1], &y[s + 2], &y[s + 3]], w, 1.0)
+/// The four samples from `first` weighted by `w` (one bounds check for the four).
+#[inline(always)]
+fn stencil_vec(y: &[[f64; 3]], first: usize, w: [f64; 4]) -> [f64; 3] {
+    let y = &y[first..first + 4];
+    combine4([&y[0], &y[1], &y[2], &y[3]], w, 1.0)
 }
 
-fn midpoint_scalar(y: &[f64], k: usize) -> f64 {
-    let n = y.len();
-    if n < 4 {
-        return 0.5 * (y[k] + y[k + 1]);
-    }
-    let (s, w) = midpoint_stencil(k, n);
-    w[0] * y[s] + w[1] * y[s + 1] + w[2] * y[s + 2] + w[3] * y[s + 3]
+#[inline(always)]
+fn stencil_scalar(y: &[f64], first: usize, w: [f64; 4]) -> f64 {
+    let y = &y[first..first + 4];
+    w[0] * y[0] + w[1] * y[1] + w[2] * y[2] + w[3] * y[3]
 }
 
 /// Least-squares slope of `y` over a centred window of ±`half_window_s` (shrunk at the edges),
