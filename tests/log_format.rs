@@ -5,7 +5,7 @@ use recal::log::compress::CompressedWriter;
 use recal::log::truth::{TruthRow, TruthWriter, read_truth};
 use recal::log::{
     FlightLog, LogErrorKind, LogFormat, LogHeader, LogWriter, ReadOptions, Row, read_log,
-    read_log_file,
+    read_log_file, read_log_threaded,
 };
 use recal::nav::samples::SampleKind;
 use std::io::Write;
@@ -480,6 +480,17 @@ fn refusal_cases() -> Vec<Case> {
 fn each_refusal_names_its_line_and_field() {
     for c in refusal_cases() {
         let e = parse(&c.bytes).expect_err(c.name);
+        // The worker's path — compressed, decoded on a second thread — refuses it the same
+        // way at the same place.
+        let zst = zstd::encode_all(c.bytes.as_slice(), 1).unwrap();
+        let threaded =
+            read_log_threaded(std::io::Cursor::new(zst), ReadOptions::default()).expect_err(c.name);
+        assert_eq!(
+            (threaded.kind, threaded.line(), threaded.column.as_deref()),
+            (e.kind, e.line(), e.column.as_deref()),
+            "{}: {threaded}",
+            c.name
+        );
         let shown = e.to_string();
         assert_eq!(e.kind, c.kind, "{}: {shown}", c.name);
         assert_eq!(e.line(), Some(c.line), "{}: {shown}", c.name);
@@ -519,14 +530,20 @@ fn truncated_gzip_and_zstd_streams_are_refused_as_corrupt_not_read_as_shorter_lo
     for (name, bytes) in [("gzip", gz), ("zstd", zst)] {
         assert_eq!(parse(&bytes).unwrap().samples.len(), 3000, "{name}");
         for cut in [bytes.len() / 2, bytes.len() - 3] {
-            let e = parse(&bytes[..cut]).expect_err(name);
-            assert_eq!(
-                e.kind,
-                LogErrorKind::Compression,
-                "{name} cut at {cut}: {e}"
-            );
-            assert!(e.to_string().contains(name), "{e}");
-            assert!(e.line().is_some());
+            let cut_off = bytes[..cut].to_vec();
+            let threaded = read_log_threaded(std::io::Cursor::new(cut_off), ReadOptions::default());
+            for e in [
+                parse(&bytes[..cut]).expect_err(name),
+                threaded.expect_err(name),
+            ] {
+                assert_eq!(
+                    e.kind,
+                    LogErrorKind::Compression,
+                    "{name} cut at {cut}: {e}"
+                );
+                assert!(e.to_string().contains(name), "{e}");
+                assert!(e.line().is_some());
+            }
         }
     }
 }
@@ -537,14 +554,16 @@ fn a_decompression_bomb_stops_at_the_decoded_size_cap() {
     let zst = zstd::encode_all(log.as_slice(), 9).unwrap();
     assert!(zst.len() * 10 < log.len(), "{} of {}", zst.len(), log.len());
     assert_eq!(parse(&zst).unwrap().samples.len(), 200_000);
-    let e = read_log(
-        zst.as_slice(),
-        ReadOptions {
-            max_decoded_bytes: 1 << 20,
-            ..Default::default()
-        },
-    )
-    .unwrap_err();
+    let capped = ReadOptions {
+        max_decoded_bytes: 1 << 20,
+        ..Default::default()
+    };
+    let e = read_log(zst.as_slice(), capped).unwrap_err();
+    assert_eq!(e.kind, LogErrorKind::TooLarge, "{e}");
+    // Decoded on a second thread, the cap still holds (the thread is only a few blocks ahead).
+    let whole = read_log_threaded(std::io::Cursor::new(zst.clone()), ReadOptions::default());
+    assert_eq!(whole.unwrap().samples.len(), 200_000);
+    let e = read_log_threaded(std::io::Cursor::new(zst), capped).unwrap_err();
     assert_eq!(e.kind, LogErrorKind::TooLarge, "{e}");
 }
 

@@ -2,7 +2,7 @@
 //! core — simulation of the 5 h reference flight, one SINS pass over it, and parsing it as
 //! CSV, zstd-compressed CSV and binary.
 
-use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, read_log};
+use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, read_log, read_log_threaded};
 use crate::nav::estimator::{CalibrationOptions, PassKind, Variant, calibrate, time_one_pass};
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sins::{self, Start};
@@ -10,6 +10,7 @@ use crate::sim::{SimConfig, SimulatedFlight, simulate};
 use anyhow::Result;
 use std::io::Write;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
@@ -123,23 +124,36 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         n as f64 / sins_t.as_secs_f64() / 1e6
     )?;
 
-    let csv = encode(&flight, LogFormat::Csv)?;
-    let bin = encode(&flight, LogFormat::Binary)?;
-    let zst = zstd::encode_all(csv.as_slice(), 3)?;
-    for (name, bytes, decoded) in [
-        ("parse CSV", &csv, csv.len()),
-        ("parse CSV.zst", &zst, csv.len()),
-        ("parse binary", &bin, bin.len()),
+    let csv: Arc<[u8]> = encode(&flight, LogFormat::Csv)?.into();
+    let bin: Arc<[u8]> = encode(&flight, LogFormat::Binary)?.into();
+    let zst: Arc<[u8]> = zstd::encode_all(&csv[..], 3)?.into();
+    let bin_zst: Arc<[u8]> = zstd::encode_all(&bin[..], 3)?.into();
+    // Goals of issue 17 item 2, in MB/s of decoded log.
+    for (name, bytes, decoded, goal) in [
+        ("parse CSV", &csv, csv.len(), 500),
+        ("parse CSV.zst", &zst, csv.len(), 400),
+        ("parse binary", &bin, bin.len(), 1500),
+        ("parse .rlog.zst", &bin_zst, bin.len(), 0),
     ] {
-        let t = median(runs.min(3), || {
-            std::hint::black_box(read_log(bytes.as_slice(), ReadOptions::default()).ok());
+        let one = median(runs.min(3), || {
+            std::hint::black_box(read_log(&bytes[..], ReadOptions::default()).ok());
         });
+        // What the worker runs: a compressed log's decoding on a second thread.
+        let threaded = median(runs.min(3), || {
+            let r = std::io::Cursor::new(bytes.clone());
+            std::hint::black_box(read_log_threaded(r, ReadOptions::default()).ok());
+        });
+        let rate = |t: Duration| decoded as f64 / 1e6 / t.as_secs_f64();
+        let goal = match goal {
+            0 => String::new(),
+            g => format!(" (goal ≥ {g})"),
+        };
         writeln!(
             o,
-            "{name:<14} {:>6.1} MB in {:.3} s: {:>6.0} MB/s of decoded log (goal ≥ 400 for CSV)",
+            "{name:<16}{:>6.1} MB decoded: {:>5.0} MB/s on one thread, {:>5.0} MB/s decoding beside{goal}",
             decoded as f64 / 1e6,
-            t.as_secs_f64(),
-            decoded as f64 / 1e6 / t.as_secs_f64()
+            rate(one),
+            rate(threaded)
         )?;
     }
     writeln!(

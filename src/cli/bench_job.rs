@@ -7,7 +7,7 @@
 //! process: binary, runtime and all). The bound the service is designed to: 200 MB + 80 bytes
 //! a sample per concurrent job.
 
-use crate::log::{LogFormat, LogHeader, LogWriter, read_log};
+use crate::log::{LogFormat, LogHeader, LogWriter, read_log_threaded};
 use crate::nav::estimator::CalibrationOptions;
 use crate::nav::samples::Samples;
 use crate::service::config::ServeConfig;
@@ -130,7 +130,7 @@ fn job_in_child(path: &Path) -> Result<(u64, String)> {
 pub fn job_of(path: &PathBuf, o: &mut impl Write) -> Result<ExitCode> {
     let read = ServeConfig::with_data(PathBuf::from(".")).read_options();
     let file = std::fs::File::open(path)?;
-    let outcome = match read_log(std::io::BufReader::with_capacity(1 << 20, file), read) {
+    let outcome = match read_log_threaded(std::io::BufReader::with_capacity(1 << 20, file), read) {
         Err(e) => format!("refused: {e}"),
         Ok(log) => match crate::calibrate_log(log, &CalibrationOptions::default()) {
             Ok((e, _)) => format!(

@@ -12,7 +12,7 @@
 //! decoded stream.
 
 use super::columns::{ColumnMap, SLOTS};
-use super::compress::Compression;
+use super::compress::{Compression, read_full};
 use super::error::{Location, LogError, LogErrorKind};
 use super::header::LogHeader;
 use super::lines::LineReader;
@@ -78,20 +78,6 @@ pub(super) fn open<'a>(
         compression,
     };
     Ok((header, columns, records))
-}
-
-/// Reads until `buf` is full or the stream ends; returns how many bytes came.
-fn read_full(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 /// Reads fixed-size records.

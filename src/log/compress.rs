@@ -52,15 +52,7 @@ pub fn peek<'a, R: Read + Send + 'a>(
     n: usize,
 ) -> io::Result<(Vec<u8>, Box<dyn Read + Send + 'a>)> {
     let mut prefix = vec![0u8; n];
-    let mut got = 0;
-    while got < n {
-        match r.read(&mut prefix[got..]) {
-            Ok(0) => break,
-            Ok(k) => got += k,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
+    let got = read_full(&mut r, &mut prefix)?;
     prefix.truncate(got);
     let head = io::Cursor::new(prefix.clone());
     Ok((prefix, Box::new(head.chain(r))))
@@ -162,6 +154,109 @@ pub fn decoder<'a>(
     })
 }
 
+/// Decoded bytes per block handed from the decoding thread to the parser (small enough to
+/// stay in the caches between the two).
+const BLOCK_BYTES: usize = 1 << 17;
+/// Blocks decoded ahead of the parser at most: with the two in hand, the pipeline holds
+/// `(BLOCKS_AHEAD + 2) × BLOCK_BYTES` (1.25 MiB) whatever the log's size.
+const BLOCKS_AHEAD: usize = 8;
+
+/// Runs `decoded` (a decompressor) on a thread of its own, `BLOCKS_AHEAD` blocks ahead of
+/// whoever reads the result: decompression and parsing then share the two cores instead of
+/// taking turns on one. Errors arrive in order, as the decoder raised them (their kinds and
+/// the [`TooLarge`] / [`SourceError`] behind them intact); dropping the reader stops the
+/// thread at its next block. Consumed blocks go back to the thread for reuse, so a long log
+/// costs no more allocation than a short one.
+pub fn on_own_thread(decoded: Box<dyn Read + Send + 'static>) -> io::Result<Threaded> {
+    use std::sync::mpsc::{channel, sync_channel};
+    let (blocks_tx, blocks) = sync_channel::<io::Result<Vec<u8>>>(BLOCKS_AHEAD);
+    let (spent, spent_rx) = channel::<Vec<u8>>();
+    std::thread::Builder::new()
+        .name("recal-decode".into())
+        .spawn(move || {
+            let mut decoded = decoded;
+            loop {
+                let mut block = spent_rx.try_recv().unwrap_or_default();
+                block.resize(BLOCK_BYTES, 0);
+                let (filled, end) = match read_full(&mut decoded, &mut block) {
+                    Ok(filled) => (filled, filled < BLOCK_BYTES),
+                    Err(e) => {
+                        let _ = blocks_tx.send(Err(e));
+                        return;
+                    }
+                };
+                block.truncate(filled);
+                // A send fails only when the reader is gone: nothing left to do.
+                if (filled > 0 && blocks_tx.send(Ok(block)).is_err()) || end {
+                    return;
+                }
+            }
+        })?;
+    Ok(Threaded {
+        blocks,
+        spent,
+        current: Vec::new(),
+        at: 0,
+        failed: false,
+    })
+}
+
+/// Reads until `buf` is full or the stream ends; returns how many bytes came.
+pub fn read_full(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+/// The reading end of [`on_own_thread`].
+pub struct Threaded {
+    blocks: std::sync::mpsc::Receiver<io::Result<Vec<u8>>>,
+    spent: std::sync::mpsc::Sender<Vec<u8>>,
+    current: Vec<u8>,
+    at: usize,
+    failed: bool,
+}
+
+impl Read for Threaded {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        while self.at == self.current.len() {
+            if self.failed {
+                return Err(io::Error::other("the decoder stopped at an earlier error"));
+            }
+            match self.blocks.recv() {
+                Ok(Ok(block)) => {
+                    let spent = std::mem::replace(&mut self.current, block);
+                    // The thread may have finished: then the block is simply dropped.
+                    let _ = self.spent.send(spent);
+                    self.at = 0;
+                }
+                Ok(Err(e)) => {
+                    self.failed = true;
+                    return Err(e);
+                }
+                // The thread ended after its last block: the end of the stream.
+                Err(_) => return Ok(0),
+            }
+        }
+        let n = buf.len().min(self.current.len() - self.at);
+        buf[..n].copy_from_slice(&self.current[self.at..self.at + n]);
+        self.at += n;
+        Ok(n)
+    }
+}
+
+/// Whether a second core is there to decode on.
+pub fn second_core() -> bool {
+    std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2)
+}
+
 /// A file being written, optionally compressed; `finish` must be called to complete it.
 pub enum CompressedWriter {
     Plain(BufWriter<File>),
@@ -211,5 +306,120 @@ impl Write for CompressedWriter {
             CompressedWriter::Gzip(w) => w.flush(),
             CompressedWriter::Zstd(w) => w.flush(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Gives `data` in reads of varying length, then fails with `fail` if given.
+    struct Uneven {
+        data: Vec<u8>,
+        at: usize,
+        step: usize,
+        fail: Option<io::ErrorKind>,
+    }
+
+    impl Read for Uneven {
+        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+            if self.at == self.data.len() {
+                return match self.fail {
+                    Some(kind) => Err(io::Error::new(kind, "the source broke")),
+                    None => Ok(0),
+                };
+            }
+            self.step = self.step % 7919 + 1;
+            let n = buf.len().min(self.step).min(self.data.len() - self.at);
+            buf[..n].copy_from_slice(&self.data[self.at..self.at + n]);
+            self.at += n;
+            Ok(n)
+        }
+    }
+
+    fn pattern(n: usize) -> Vec<u8> {
+        (0..n).map(|i| (i * 31 % 251) as u8).collect()
+    }
+
+    #[test]
+    fn a_stream_of_many_blocks_arrives_whole_and_in_order() {
+        for n in [0, 1, BLOCK_BYTES - 1, BLOCK_BYTES, 5 * BLOCK_BYTES + 12_345] {
+            let data = pattern(n);
+            let source = Uneven {
+                data: data.clone(),
+                at: 0,
+                step: 0,
+                fail: None,
+            };
+            let mut threaded = on_own_thread(Box::new(source)).unwrap();
+            let mut got = Vec::new();
+            // Odd-sized reads on this side too.
+            let mut buf = vec![0u8; 4099];
+            loop {
+                let k = threaded.read(&mut buf).unwrap();
+                if k == 0 {
+                    break;
+                }
+                got.extend_from_slice(&buf[..k]);
+            }
+            assert_eq!(got.len(), n);
+            assert!(got == data, "{n} bytes differ");
+            assert_eq!(threaded.read(&mut buf).unwrap(), 0, "the end stays the end");
+        }
+    }
+
+    #[test]
+    fn an_error_arrives_after_the_bytes_before_it_with_its_kind_and_cause() {
+        let data = pattern(3 * BLOCK_BYTES / 2);
+        let source = Uneven {
+            data: data.clone(),
+            at: 0,
+            step: 0,
+            fail: Some(io::ErrorKind::InvalidData),
+        };
+        let mut threaded = on_own_thread(Box::new(Source(source))).unwrap();
+        let mut got = Vec::new();
+        let e = threaded.read_to_end(&mut got).unwrap_err();
+        // The bytes of the full first block came before it; the partial second block was
+        // lost with the error, as a failing decoder loses what it had not returned.
+        assert!(
+            got.len() >= BLOCK_BYTES && data.starts_with(&got),
+            "{}",
+            got.len()
+        );
+        assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+        assert!(e.get_ref().is_some_and(|i| i.is::<SourceError>()), "{e}");
+        let again = threaded.read(&mut [0u8; 16]).unwrap_err();
+        assert!(again.to_string().contains("earlier error"), "{again}");
+    }
+
+    #[test]
+    fn dropping_the_reader_stops_the_thread() {
+        // An endless source: only the dropped reader can end the thread.
+        struct Endless;
+        impl Read for Endless {
+            fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+                buf.fill(7);
+                Ok(buf.len())
+            }
+        }
+        let (done_tx, done) = std::sync::mpsc::channel();
+        struct Signal(std::sync::mpsc::Sender<()>, Endless);
+        impl Read for Signal {
+            fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+                self.1.read(buf)
+            }
+        }
+        impl Drop for Signal {
+            fn drop(&mut self) {
+                let _ = self.0.send(());
+            }
+        }
+        let mut threaded = on_own_thread(Box::new(Signal(done_tx, Endless))).unwrap();
+        let mut buf = [0u8; 1000];
+        threaded.read_exact(&mut buf).unwrap();
+        drop(threaded);
+        done.recv_timeout(std::time::Duration::from_secs(10))
+            .expect("the decoding thread ends once its reader is gone");
     }
 }

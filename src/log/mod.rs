@@ -33,7 +33,19 @@ pub fn read_log<'a, R: Read + Send + 'a>(
     r: R,
     options: ReadOptions,
 ) -> Result<FlightLog, LogError> {
-    let mut reader = LogReader::new(r, options)?;
+    read_whole(LogReader::new(r, options)?)
+}
+
+/// [`read_log`] with a compressed log decoded on a second thread beside the parser (see
+/// [`LogReader::new_threaded`]).
+pub fn read_log_threaded<R: Read + Send + 'static>(
+    r: R,
+    options: ReadOptions,
+) -> Result<FlightLog, LogError> {
+    read_whole(LogReader::new_threaded(r, options)?)
+}
+
+fn read_whole(mut reader: LogReader<'_>) -> Result<FlightLog, LogError> {
     let samples = reader.read_samples()?;
     Ok(FlightLog {
         header: reader.header().clone(),
@@ -60,6 +72,6 @@ pub fn read_log_file(path: &Path) -> Result<FlightLog, LogFileError> {
         path: name.clone(),
         source,
     })?;
-    read_log(file, ReadOptions::default())
+    read_log_threaded(file, ReadOptions::default())
         .map_err(|source| LogFileError::Log { path: name, source })
 }

@@ -105,10 +105,24 @@ impl<'a> LogReader<'a> {
     /// Opens a log: recognises gzip/zstd and the text or binary format, reads the header and
     /// the column row. Nothing of the samples is read yet.
     pub fn new<R: Read + Send + 'a>(raw: R, options: ReadOptions) -> Result<Self, LogError> {
+        Self::open(raw, options, Ok)
+    }
+
+    /// Opens a log from `raw` with decoding on `decode_on` (the decompressor as it is, or
+    /// moved to a thread).
+    fn open<R: Read + Send + 'a>(
+        raw: R,
+        options: ReadOptions,
+        decode_on: impl FnOnce(Box<dyn Read + Send + 'a>) -> io::Result<Box<dyn Read + Send + 'a>>,
+    ) -> Result<Self, LogError> {
         let at_start = |e: io::Error| io_error(e, Location::Line(1), Compression::None);
         let (prefix, raw) = compress::peek(Source(raw), 4).map_err(at_start)?;
         let compression = Compression::sniff(&prefix);
         let decoded = compress::decoder(compression, raw)
+            .and_then(|d| match compression {
+                Compression::None => Ok(d),
+                _ => decode_on(d),
+            })
             .map_err(|e| io_error(e, Location::Line(1), compression))?;
         let capped: Box<dyn Read + Send + 'a> =
             Box::new(Capped::new(decoded, options.max_decoded_bytes));
@@ -141,6 +155,21 @@ impl<'a> LogReader<'a> {
             max_samples: options.max_samples,
             max_duration_s: options.max_duration_s,
             fields: Vec::with_capacity(SLOTS),
+        })
+    }
+
+    /// [`Self::new`] with a compressed log's decompression on a thread of its own when a
+    /// second core is there ([`compress::on_own_thread`]): the parser never waits for a
+    /// block it could have had decoded meanwhile. Same rows, same errors.
+    pub fn new_threaded<R: Read + Send + 'static>(
+        raw: R,
+        options: ReadOptions,
+    ) -> Result<LogReader<'static>, LogError> {
+        if !compress::second_core() {
+            return LogReader::new(raw, options);
+        }
+        LogReader::open(raw, options, |d| {
+            compress::on_own_thread(d).map(|t| Box::new(t) as Box<dyn Read + Send>)
         })
     }
 

@@ -11,8 +11,13 @@ pub struct Dual<const N: usize> {
     pub d: [f64; N],
 }
 
+// Every operation is `#[inline(always)]`: the duals are 13 wide, and one of them left as a
+// call (it happened to `constant` and `sin_cos` when an unrelated module changed the
+// crate's code-generation units) makes every Jacobian pass its operands through memory — a
+// `paper` calibrate, a Jacobian per sample, took 1.7× as long.
 impl<const N: usize> Dual<N> {
     /// The `i`-th independent variable with value `v`.
+    #[inline(always)]
     pub fn variable(v: f64, i: usize) -> Self {
         let mut d = [0.0; N];
         d[i] = 1.0;
@@ -135,23 +140,29 @@ impl<const N: usize> Div<f64> for Dual<N> {
 }
 
 impl<const N: usize> Scalar for Dual<N> {
+    #[inline(always)]
     fn constant(x: f64) -> Self {
         Self { v: x, d: [0.0; N] }
     }
+    #[inline(always)]
     fn value(self) -> f64 {
         self.v
     }
+    #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         let (s, c) = self.v.sin_cos();
         (self.chain(s, c), self.chain(c, -s))
     }
+    #[inline(always)]
     fn sqrt(self) -> Self {
         let r = self.v.sqrt();
         self.chain(r, 0.5 / r)
     }
+    #[inline(always)]
     fn asin(self) -> Self {
         self.chain(self.v.asin(), 1.0 / (1.0 - self.v * self.v).sqrt())
     }
+    #[inline(always)]
     fn atan2(self, x: Self) -> Self {
         // d atan2(y, x) = (x dy − y dx)/(x² + y²)
         let (y, xv) = (self.v, x.v);

@@ -143,6 +143,7 @@ pub struct ParkFilter<'e, E: Earth> {
     /// Samples from which the tail is integrated by Euler at τ.
     euler_from: usize,
     q: SMatrix<f64, 6, 6>,
+    q_roots: SVector<f64, 6>,
     p: P9,
     xu: X9,
     m: M9,
@@ -188,6 +189,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             start,
             last,
             q: cfg.noise.q(),
+            q_roots: cfg.noise.roots(),
             p: P9::zeros(),
             xu,
             m: M9::zeros(),
@@ -241,7 +243,7 @@ impl<'e, E: Earth> ParkFilter<'e, E> {
             if self.pending.len() == 3 {
                 let (j0, jm, j1) = (self.pending[0], self.pending[1], self.pending[2]);
                 let d = rk4_discrete(&j0, &jm, &j1, self.tau * step as f64);
-                let qd = d.process_noise(&j0, &jm, &j1, &self.q)
+                let qd = d.process_noise(&j0, &jm, &j1, &self.q_roots)
                     + d.phi * self.bridge_noise(&jm.g, step) * d.phi.transpose();
                 self.propagate(&d, &qd, step);
                 self.pending.clear();

@@ -43,6 +43,13 @@ impl NoiseDensities {
         let a = self.accel_m_s2_sqrt_hz.powi(2);
         SMatrix::<f64, 6, 6>::from_diagonal(&SVector::<f64, 6>::from([g, g, g, a, a, a]))
     }
+
+    /// The square roots of [`Self::q`]'s diagonal (the densities per channel): `Q = L Lᵀ` with
+    /// `L = diag(roots)`.
+    pub fn roots(&self) -> SVector<f64, 6> {
+        let (g, a) = (self.gyro_rad_sqrt_s, self.accel_m_s2_sqrt_hz);
+        SVector::<f64, 6>::from([g, g, g, a, a, a])
+    }
 }
 
 /// Propagates F (and P) while the SINS runs: feed it every sample with [`Propagator::observe`].
@@ -57,6 +64,7 @@ pub struct Propagator<'e, E: Earth> {
     f: Transition,
     p: Option<Covariance7>,
     q: SMatrix<f64, 6, 6>,
+    q_roots: SVector<f64, 6>,
     pending: Vec<Jacobians>,
     /// `(sample, F)` every `record_every` samples, when asked.
     pub recorded: Vec<(usize, Transition)>,
@@ -105,6 +113,7 @@ impl<'e, E: Earth> Propagator<'e, E> {
             f: f0,
             p: noise.map(|n| n.1),
             q: noise.map(|n| n.0.q()).unwrap_or_else(SMatrix::zeros),
+            q_roots: noise.map(|n| n.0.roots()).unwrap_or_else(SVector::zeros),
             pending: Vec::with_capacity(3),
             recorded: Vec::new(),
             record_every: None,
@@ -198,7 +207,8 @@ impl<'e, E: Earth> Propagator<'e, E> {
         let step = rk4_discrete(&j0, &jm, &j1, h);
         self.f = step.phi * self.f + step.gamma;
         if let Some(p) = self.p.as_mut() {
-            *p = step.phi * *p * step.phi.transpose() + step.process_noise(&j0, &jm, &j1, &self.q);
+            *p = step.phi * *p * step.phi.transpose()
+                + step.process_noise(&j0, &jm, &j1, &self.q_roots);
             let steps = (h / self.tau).round() as usize;
             let (w0, wm, w1) = (
                 self.window_weight(self.at),
@@ -242,18 +252,27 @@ pub struct DiscreteStep {
 }
 
 impl DiscreteStep {
-    /// `Q_d = ∫ Φ(h, s) G Q Gᵀ Φ(h, s)ᵀ ds` by Simpson's rule over the step's three nodes.
+    /// `Q_d = ∫ Φ(h, s) G Q Gᵀ Φ(h, s)ᵀ ds` by Simpson's rule over the step's three nodes,
+    /// with `Q = diag(roots)²` ([`NoiseDensities::roots`]): each node's term is `N Nᵀ` with
+    /// `N = Φ G diag(roots)` — a third of the products of forming `G Q Gᵀ` and sandwiching it.
     pub fn process_noise(
         &self,
         j0: &Jacobians,
         jm: &Jacobians,
         j1: &Jacobians,
-        q: &SMatrix<f64, 6, 6>,
+        roots: &SVector<f64, 6>,
     ) -> Covariance7 {
-        let gq = |g: &InputJacobian| g * q * g.transpose();
-        (self.phi * gq(&j0.g) * self.phi.transpose()
-            + self.half * gq(&jm.g) * self.half.transpose() * 4.0
-            + gq(&j1.g))
+        let scaled = |g: &InputJacobian| {
+            let mut l = *g;
+            for (c, r) in roots.iter().enumerate() {
+                l.column_mut(c).scale_mut(*r);
+            }
+            l
+        };
+        let outer = |n: SMatrix<f64, 7, 6>| n * n.transpose();
+        (outer(self.phi * scaled(&j0.g))
+            + outer(self.half * scaled(&jm.g)) * 4.0
+            + outer(scaled(&j1.g)))
             * (self.h / 6.0)
     }
 }
@@ -292,5 +311,40 @@ pub fn euler_discrete(j: &Jacobians, h: f64) -> DiscreteStep {
         gamma: j.b() * h,
         half: StateJacobian::identity(),
         h,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The factored Simpson sum equals the textbook one, `Φ G Q Gᵀ Φᵀ` at each node with the
+    /// full `Q`, to rounding.
+    #[test]
+    fn the_factored_process_noise_is_the_sandwiched_one() {
+        let m = |seed: f64| Jacobians {
+            a: StateJacobian::from_fn(|i, k| ((i * 7 + k) as f64 * seed).sin() * 1e-3),
+            g: InputJacobian::from_fn(|i, k| ((i * 6 + k) as f64 * seed).cos()),
+        };
+        let (j0, jm, j1) = (m(0.37), m(1.91), m(2.53));
+        let d = rk4_discrete(&j0, &jm, &j1, 1.0);
+        let noise = NoiseDensities {
+            gyro_rad_sqrt_s: 1e-6,
+            accel_m_s2_sqrt_hz: 1e-4,
+        };
+        let q = noise.q();
+        let gq = |g: &InputJacobian| g * q * g.transpose();
+        let textbook = (d.phi * gq(&j0.g) * d.phi.transpose()
+            + d.half * gq(&jm.g) * d.half.transpose() * 4.0
+            + gq(&j1.g))
+            * (d.h / 6.0);
+        let factored = d.process_noise(&j0, &jm, &j1, &noise.roots());
+        let scale = textbook.amax();
+        assert!(scale > 0.0);
+        assert!(
+            (factored - textbook).amax() <= 1e-14 * scale,
+            "{}",
+            (factored - textbook).amax() / scale
+        );
     }
 }

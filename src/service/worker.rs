@@ -5,7 +5,7 @@
 
 use super::problem::{calibration_problem_slug, type_uri};
 use super::state::Shared;
-use crate::log::read_log;
+use crate::log::read_log_threaded;
 use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
 use crate::nav::transition::NoiseDensities;
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
@@ -97,7 +97,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
                 ));
             }
         };
-        let log = match read_log(std::io::BufReader::with_capacity(1 << 20, file), read) {
+        let log = match read_log_threaded(std::io::BufReader::with_capacity(1 << 20, file), read) {
             Ok(l) => l,
             Err(e) if e.kind == crate::log::LogErrorKind::TooLong => return Outcome::OverCaps(e),
             Err(e) => return Outcome::Error(format!("the stored log no longer reads: {e}")),
