@@ -164,40 +164,60 @@ const BLOCKS_AHEAD: usize = 8;
 /// Runs `decoded` (a decompressor) on a thread of its own, `BLOCKS_AHEAD` blocks ahead of
 /// whoever reads the result: decompression and parsing then share the two cores instead of
 /// taking turns on one. Errors arrive in order, as the decoder raised them (their kinds and
-/// the [`TooLarge`] / [`SourceError`] behind them intact); dropping the reader stops the
-/// thread at its next block. Consumed blocks go back to the thread for reuse, so a long log
-/// costs no more allocation than a short one.
-pub fn on_own_thread(decoded: Box<dyn Read + Send + 'static>) -> io::Result<Threaded> {
+/// the [`TooLarge`] / [`SourceError`] behind them intact); the end of the stream is an
+/// explicit empty block, so a thread that died is an error, never a shorter log; dropping
+/// the reader stops the thread at its next block. Consumed blocks go back to the thread for
+/// reuse, so a long log costs no more allocation than a short one. When no thread can be
+/// started, `decoded` is returned as it was: one thread, the same bytes.
+pub fn on_own_thread(decoded: Box<dyn Read + Send + 'static>) -> Box<dyn Read + Send + 'static> {
     use std::sync::mpsc::{channel, sync_channel};
     let (blocks_tx, blocks) = sync_channel::<io::Result<Vec<u8>>>(BLOCKS_AHEAD);
     let (spent, spent_rx) = channel::<Vec<u8>>();
-    std::thread::Builder::new()
+    // The decoder is handed over once the thread exists, so that a failed spawn keeps it.
+    let (hand_over, handed) = sync_channel::<Box<dyn Read + Send + 'static>>(1);
+    let spawned = std::thread::Builder::new()
         .name("recal-decode".into())
         .spawn(move || {
-            let mut decoded = decoded;
+            let Ok(mut decoded) = handed.recv() else {
+                return;
+            };
             loop {
                 let mut block = spent_rx.try_recv().unwrap_or_default();
                 block.resize(BLOCK_BYTES, 0);
-                let (filled, end) = match read_full(&mut decoded, &mut block) {
-                    Ok(filled) => (filled, filled < BLOCK_BYTES),
-                    Err(e) => {
-                        let _ = blocks_tx.send(Err(e));
-                        return;
+                let message = match read_full(&mut decoded, &mut block) {
+                    Ok(filled) => {
+                        block.truncate(filled);
+                        Ok(block)
                     }
+                    Err(e) => Err(e),
                 };
-                block.truncate(filled);
-                // A send fails only when the reader is gone: nothing left to do.
-                if (filled > 0 && blocks_tx.send(Ok(block)).is_err()) || end {
+                // A short block is the last; the end itself is an empty block (sent after a
+                // short one). A failed send means the reader is gone: nothing left to do.
+                let full = matches!(&message, Ok(b) if b.len() == BLOCK_BYTES);
+                let short = matches!(&message, Ok(b) if !b.is_empty() && b.len() < BLOCK_BYTES);
+                if blocks_tx.send(message).is_err() {
+                    return;
+                }
+                if short {
+                    let _ = blocks_tx.send(Ok(Vec::new()));
+                }
+                if !full {
                     return;
                 }
             }
-        })?;
-    Ok(Threaded {
+        });
+    if spawned.is_err() {
+        return decoded;
+    }
+    if let Err(std::sync::mpsc::SendError(decoded)) = hand_over.send(decoded) {
+        return decoded;
+    }
+    Box::new(Threaded {
         blocks,
         spent,
         current: Vec::new(),
         at: 0,
-        failed: false,
+        state: Flow::Open,
     })
 }
 
@@ -215,22 +235,35 @@ pub fn read_full(r: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
     Ok(got)
 }
 
+/// Where a [`Threaded`] stream stands.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    Open,
+    Ended,
+    Failed,
+}
+
 /// The reading end of [`on_own_thread`].
-pub struct Threaded {
+struct Threaded {
     blocks: std::sync::mpsc::Receiver<io::Result<Vec<u8>>>,
     spent: std::sync::mpsc::Sender<Vec<u8>>,
     current: Vec<u8>,
     at: usize,
-    failed: bool,
+    state: Flow,
 }
 
 impl Read for Threaded {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         while self.at == self.current.len() {
-            if self.failed {
-                return Err(io::Error::other("the decoder stopped at an earlier error"));
+            match self.state {
+                Flow::Ended => return Ok(0),
+                Flow::Failed => {
+                    return Err(io::Error::other("the decoder stopped at an earlier error"));
+                }
+                Flow::Open => {}
             }
             match self.blocks.recv() {
+                Ok(Ok(block)) if block.is_empty() => self.state = Flow::Ended,
                 Ok(Ok(block)) => {
                     let spent = std::mem::replace(&mut self.current, block);
                     // The thread may have finished: then the block is simply dropped.
@@ -238,11 +271,15 @@ impl Read for Threaded {
                     self.at = 0;
                 }
                 Ok(Err(e)) => {
-                    self.failed = true;
+                    self.state = Flow::Failed;
                     return Err(e);
                 }
-                // The thread ended after its last block: the end of the stream.
-                Err(_) => return Ok(0),
+                Err(_) => {
+                    self.state = Flow::Failed;
+                    return Err(io::Error::other(
+                        "the decoding thread ended before the end of the log",
+                    ));
+                }
             }
         }
         let n = buf.len().min(self.current.len() - self.at);
@@ -351,7 +388,7 @@ mod tests {
                 step: 0,
                 fail: None,
             };
-            let mut threaded = on_own_thread(Box::new(source)).unwrap();
+            let mut threaded = on_own_thread(Box::new(source));
             let mut got = Vec::new();
             // Odd-sized reads on this side too.
             let mut buf = vec![0u8; 4099];
@@ -377,7 +414,7 @@ mod tests {
             step: 0,
             fail: Some(io::ErrorKind::InvalidData),
         };
-        let mut threaded = on_own_thread(Box::new(Source(source))).unwrap();
+        let mut threaded = on_own_thread(Box::new(Source(source)));
         let mut got = Vec::new();
         let e = threaded.read_to_end(&mut got).unwrap_err();
         // The bytes of the full first block came before it; the partial second block was
@@ -391,6 +428,24 @@ mod tests {
         assert!(e.get_ref().is_some_and(|i| i.is::<SourceError>()), "{e}");
         let again = threaded.read(&mut [0u8; 16]).unwrap_err();
         assert!(again.to_string().contains("earlier error"), "{again}");
+    }
+
+    #[test]
+    fn a_decoder_that_dies_is_an_error_not_a_shorter_stream() {
+        struct Dies(usize);
+        impl Read for Dies {
+            fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+                assert!(self.0 < 3 * BLOCK_BYTES, "decoder bug");
+                let n = buf.len().min(4096);
+                self.0 += n;
+                Ok(n)
+            }
+        }
+        let mut threaded = on_own_thread(Box::new(Dies(0)));
+        let mut got = Vec::new();
+        let e = threaded.read_to_end(&mut got).unwrap_err();
+        assert!(e.to_string().contains("before the end of the log"), "{e}");
+        assert!(got.len() <= 3 * BLOCK_BYTES);
     }
 
     #[test]
@@ -415,7 +470,7 @@ mod tests {
                 let _ = self.0.send(());
             }
         }
-        let mut threaded = on_own_thread(Box::new(Signal(done_tx, Endless))).unwrap();
+        let mut threaded = on_own_thread(Box::new(Signal(done_tx, Endless)));
         let mut buf = [0u8; 1000];
         threaded.read_exact(&mut buf).unwrap();
         drop(threaded);

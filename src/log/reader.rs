@@ -168,9 +168,7 @@ impl<'a> LogReader<'a> {
         if !compress::second_core() {
             return LogReader::new(raw, options);
         }
-        LogReader::open(raw, options, |d| {
-            compress::on_own_thread(d).map(|t| Box::new(t) as Box<dyn Read + Send>)
-        })
+        LogReader::open(raw, options, |d| Ok(compress::on_own_thread(d)))
     }
 
     pub fn header(&self) -> &LogHeader {
