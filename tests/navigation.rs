@@ -393,11 +393,8 @@ fn textbook_rk4_step(
     std::array::from_fn(|i| x[i] + tau / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]))
 }
 
-/// The SINS's RK4 step turns the start's sines and cosines by each stage's small angle
-/// instead of calling `sin_cos` per stage: the same step as the textbook form to rounding,
-/// at every sample of a flight with turns, climbs and both parks, and the same flight.
-#[test]
-fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
+/// A 1 h hop on WGS84 with turns, climbs and both parks, navigation-class white noise.
+fn noisy_hop() -> (EarthModel, recal::sim::SimulatedFlight) {
     let earth = EarthModel::Wgs84;
     let config = SimConfig {
         profile: ProfileParams::hop_1h(),
@@ -409,7 +406,15 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
         },
         ..SimConfig::default()
     };
-    let flight = simulate(&config);
+    (earth, simulate(&config))
+}
+
+/// The SINS's RK4 step turns the start's sines and cosines by each stage's small angle
+/// instead of calling `sin_cos` per stage: the same step as the textbook form to rounding,
+/// at every sample of a flight with turns, climbs and both parks, and the same flight.
+#[test]
+fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
+    let (earth, flight) = noisy_hop();
     let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
     let start = start_from_truth(&flight.truth[0], 0);
     let tau = src.period_s();
@@ -451,18 +456,7 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
 /// and closer still with navigate's anchor every 256 steps.
 #[test]
 fn carried_sines_and_cosines_stay_on_the_integrated_angles() {
-    let earth = EarthModel::Wgs84;
-    let config = SimConfig {
-        profile: ProfileParams::hop_1h(),
-        earth,
-        sensors: SensorErrors {
-            arw_deg_sqrt_h: 0.002,
-            vrw_ug_sqrt_hz: 10.0,
-            ..SensorErrors::default()
-        },
-        ..SimConfig::default()
-    };
-    let flight = simulate(&config);
+    let (earth, flight) = noisy_hop();
     let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
     let tau = src.period_s();
     let worst_with = |anchor_every: usize| {

@@ -94,43 +94,25 @@ impl<'a> InputSource<'a> {
                 self.rate_from_increments(&s.accel, k),
             ),
         };
-        Inputs {
-            gyro_rad_s: sub(gyro, self.gyro_bias),
-            accel_m_s2: sub(accel, self.accel_bias),
-            vertical: Vertical {
-                alt_m: s.baro_alt_m[k],
-                v_up_m_s: self.v_up[k],
-            },
-        }
+        self.corrected(gyro, accel, s.baro_alt_m[k], self.v_up[k])
     }
 
     /// Inputs half-way between samples `k` and `k + 1`.
     pub fn midpoint(&self, k: usize) -> Inputs {
         let s = self.samples;
-        let n = s.len();
-        if n < 4 {
-            return self.midpoint_of_few(k);
-        }
         // One stencil for all four signals (they share the sample grid).
-        let (first, w) = midpoint_stencil(k, n);
+        let Some((first, w)) = midpoint_stencil(k, s.len()) else {
+            return self.midpoint_of_few(k);
+        };
         let (gyro, accel) = match s.kind {
             SampleKind::Rate => (
                 stencil_vec(&s.gyro, first, w),
                 stencil_vec(&s.accel, first, w),
             ),
-            SampleKind::Increment => (
-                self.midpoint_rate_from_increments(&s.gyro, k),
-                self.midpoint_rate_from_increments(&s.accel, k),
-            ),
+            SampleKind::Increment => self.midpoint_rates_from_increments(k),
         };
-        Inputs {
-            gyro_rad_s: sub(gyro, self.gyro_bias),
-            accel_m_s2: sub(accel, self.accel_bias),
-            vertical: Vertical {
-                alt_m: stencil_scalar(&s.baro_alt_m, first, w),
-                v_up_m_s: stencil_scalar(&self.v_up, first, w),
-            },
-        }
+        let alt_m = stencil_scalar(&s.baro_alt_m, first, w);
+        self.corrected(gyro, accel, alt_m, stencil_scalar(&self.v_up, first, w))
     }
 
     /// [`Self::midpoint`] of a log too short for a cubic: the mean of the two neighbours.
@@ -141,18 +123,30 @@ impl<'a> InputSource<'a> {
                 combine2(&s.gyro[k], &s.gyro[k + 1], 0.5),
                 combine2(&s.accel[k], &s.accel[k + 1], 0.5),
             ),
-            SampleKind::Increment => (
-                self.midpoint_rate_from_increments(&s.gyro, k),
-                self.midpoint_rate_from_increments(&s.accel, k),
-            ),
+            SampleKind::Increment => self.midpoint_rates_from_increments(k),
         };
+        let alt_m = 0.5 * (s.baro_alt_m[k] + s.baro_alt_m[k + 1]);
+        self.corrected(gyro, accel, alt_m, 0.5 * (self.v_up[k] + self.v_up[k + 1]))
+    }
+
+    /// Gyro and accelerometer rates half-way between samples `k` and `k + 1` of an
+    /// increment log.
+    #[inline(always)]
+    fn midpoint_rates_from_increments(&self, k: usize) -> ([f64; 3], [f64; 3]) {
+        let s = self.samples;
+        (
+            self.midpoint_rate_from_increments(&s.gyro, k),
+            self.midpoint_rate_from_increments(&s.accel, k),
+        )
+    }
+
+    /// Raw rates at one instant with the correction subtracted, and the vertical channel.
+    #[inline(always)]
+    fn corrected(&self, gyro: [f64; 3], accel: [f64; 3], alt_m: f64, v_up_m_s: f64) -> Inputs {
         Inputs {
             gyro_rad_s: sub(gyro, self.gyro_bias),
             accel_m_s2: sub(accel, self.accel_bias),
-            vertical: Vertical {
-                alt_m: 0.5 * (s.baro_alt_m[k] + s.baro_alt_m[k + 1]),
-                v_up_m_s: 0.5 * (self.v_up[k] + self.v_up[k + 1]),
-            },
+            vertical: Vertical { alt_m, v_up_m_s },
         }
     }
 
@@ -216,21 +210,21 @@ fn combine4(y: [&[f64; 3]; 4], w: [f64; 4], k: f64) -> [f64; 3] {
 }
 
 /// Weights of the cubic through four consecutive samples evaluated half-way between samples
-/// `k` and `k + 1`, choosing the most centred stencil the data allows: `(start, weights)`.
+/// `k` and `k + 1`, choosing the most centred stencil the data allows: `(start, weights)`;
+/// `None` when there are fewer than four samples.
 #[inline(always)]
-fn midpoint_stencil(k: usize, n: usize) -> (usize, [f64; 4]) {
+fn midpoint_stencil(k: usize, n: usize) -> Option<(usize, [f64; 4])> {
     const CENTRED: [f64; 4] = [-1.0 / 16.0, 9.0 / 16.0, 9.0 / 16.0, -1.0 / 16.0];
     const FIRST: [f64; 4] = [5.0 / 16.0, 15.0 / 16.0, -5.0 / 16.0, 1.0 / 16.0];
     const LAST: [f64; 4] = [1.0 / 16.0, -5.0 / 16.0, 15.0 / 16.0, 5.0 / 16.0];
     if n < 4 {
-        return (k, [0.0, 0.0, 0.0, 0.0]);
-    }
-    if k == 0 {
-        (0, FIRST)
+        None
+    } else if k == 0 {
+        Some((0, FIRST))
     } else if k + 2 >= n {
-        (n - 4, LAST)
+        Some((n - 4, LAST))
     } else {
-        (k - 1, CENTRED)
+        Some((k - 1, CENTRED))
     }
 }
 
