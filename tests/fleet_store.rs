@@ -8,8 +8,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::fleet::filter::{Matrix5, symmetric};
 use recal::fleet::ledger::{CHECKPOINT_EVERY, NewEntry, Source};
-use recal::service::fleet::model_of;
-use recal::service::fleet_state::{entries_of_rows, plan, rebuilt};
+use recal::service::fleet::rows::entries_of_rows;
+use recal::service::fleet::state::{plan, rebuilt};
+use recal::service::fleet::views::model_of;
 use recal::store::sqlite::SqliteStore;
 use recal::store::{NewEstimate, NewFlight, NewUnit, Store};
 

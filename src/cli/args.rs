@@ -33,7 +33,7 @@ pub fn noise(s: &str) -> Result<Noise, String> {
             vrw_ug_sqrt_hz: 0.0,
         });
     }
-    if let Some(c) = crate::sim::sensors::SensorClass::named(s) {
+    if let Some(c) = crate::nav::sensor_class::SensorClass::named(s) {
         return Ok(Noise {
             arw_deg_sqrt_h: c.arw_deg_sqrt_h,
             vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
@@ -60,7 +60,7 @@ pub fn repeatability(s: &str) -> Result<(f64, f64), String> {
     if s == "none" {
         return Ok((0.0, 0.0));
     }
-    if let Some(c) = crate::sim::sensors::SensorClass::named(s) {
+    if let Some(c) = crate::nav::sensor_class::SensorClass::named(s) {
         return Ok((c.repeatability_gyro_deg_h, c.repeatability_accel_ug));
     }
     let n = noise(s)?;

@@ -2,9 +2,11 @@
 //! core — simulation of the 5 h reference flight, one SINS pass over it, and parsing it as
 //! CSV, zstd-compressed CSV and binary.
 
-use crate::log::{LogFormat, LogHeader, LogWriter, ReadOptions, read_log, read_log_threaded};
+use super::bench_machine::{bench_header, machine};
+use crate::log::{LogFormat, LogWriter, ReadOptions, read_log, read_log_threaded};
 use crate::nav::estimator::{CalibrationOptions, PassKind, Variant, calibrate, time_one_pass};
 use crate::nav::inputs::{Correction, InputSource};
+use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::sins::{self, Start};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
 use anyhow::Result;
@@ -27,6 +29,10 @@ pub struct BenchArgs {
     /// Fail when a job passes this multiple of the design bound (200 MB + 80 B a sample).
     #[arg(long, default_value_t = 1.0, requires = "job_memory")]
     job_bound_factor: f64,
+    /// Instead: only the fine alignment's cost against the classic alignment (issue 10), e.g.
+    /// under `valgrind --tool=callgrind` for instruction counts.
+    #[arg(long)]
+    alignment_only: bool,
     /// The child's side of `--job-memory`: one job on this log, then its peak RSS.
     #[arg(long, hide = true)]
     job_memory_of: Option<std::path::PathBuf>,
@@ -45,39 +51,11 @@ fn median(runs: usize, mut f: impl FnMut()) -> Duration {
     v[v.len() / 2]
 }
 
-/// The header of a benchmark's simulated flight, for unit `serial`.
-pub(super) fn bench_header(serial: &str, flight: &SimulatedFlight) -> LogHeader {
-    LogHeader::new(
-        serial,
-        time::macros::datetime!(2026-12-01 06:00:00 UTC),
-        flight.samples.rate_hz,
-        flight.start_lat_deg,
-        flight.start_lon_deg,
-    )
-}
-
 fn encode(flight: &SimulatedFlight, format: LogFormat) -> Result<Vec<u8>> {
     let header = bench_header("SN-BENCH", flight);
     let mut w = LogWriter::new(Vec::with_capacity(300 << 20), &header, format, true)?;
     w.write_samples(&flight.samples)?;
     Ok(w.finish()?)
-}
-
-/// CPU model and core count, for the report.
-pub fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|s| s.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
-    format!("{cpu}, {cores} cores")
 }
 
 pub fn run(a: BenchArgs) -> Result<ExitCode> {
@@ -92,6 +70,11 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     }
     writeln!(o, "machine: {}", machine())?;
     writeln!(o, "medians of {runs} runs, one thread")?;
+    if a.alignment_only {
+        let flight = set10_flight();
+        bench_alignment(&mut o, runs, &flight_view(&flight))?;
+        return Ok(ExitCode::SUCCESS);
+    }
 
     let config = SimConfig::default();
     let mut flight = None;
@@ -165,19 +148,27 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The estimator on a 5 h flight with set 10: both variants, parse excluded and included.
-fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
-    let cfg = SimConfig {
+/// The 5 h reference flight with the paper's set 10 (Table 2), noise-free.
+fn set10_flight() -> SimulatedFlight {
+    simulate(&SimConfig {
         sensors: crate::experiments::biases("table2:10"),
         ..SimConfig::default()
-    };
-    let flight = simulate(&cfg);
-    let view = crate::nav::estimator::Flight {
+    })
+}
+
+fn flight_view(flight: &SimulatedFlight) -> crate::nav::estimator::Flight<'_> {
+    crate::nav::estimator::Flight {
         samples: &flight.samples,
         initial_lat_rad: flight.start_lat_deg.to_radians(),
         initial_lon_rad: flight.start_lon_deg.to_radians(),
-        earth: cfg.earth,
-    };
+        earth: SimConfig::default().earth,
+    }
+}
+
+/// The estimator on a 5 h flight with set 10: both variants, parse excluded and included.
+fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
+    let flight = set10_flight();
+    let view = flight_view(&flight);
     bench_alignment(o, runs, &view)?;
     for variant in [Variant::Iterated, Variant::Paper] {
         let opts = CalibrationOptions {
@@ -219,45 +210,61 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
 
 /// What the fine alignment costs (issue 10's bound: ≤ 0.1 s per 5 h calibrate): one
 /// linearisation pass with the park filter, with the classic gyrocompass + §6 propagator it
-/// replaced, and the bare SINS under both, timed interleaved in the same run.
+/// replaced, and the bare SINS under both, timed interleaved in the same run — once as the
+/// service calibrates (the unit's class noise given, so both carry a covariance) and once
+/// without noise (the CLI's default: the classic pass then skips its covariance, the park
+/// filter still needs its weights).
 fn bench_alignment(
     o: &mut impl Write,
     runs: usize,
     view: &crate::nav::estimator::Flight<'_>,
 ) -> Result<()> {
-    let opts = CalibrationOptions::default();
+    let configurations = [
+        (
+            "with the class noise, as the service runs it",
+            CalibrationOptions {
+                noise: Some(NAVIGATION.noise_densities()),
+                ..CalibrationOptions::default()
+            },
+        ),
+        ("without noise", CalibrationOptions::default()),
+    ];
     let kinds = [
         PassKind::FineAlignment,
         PassKind::Classic,
         PassKind::SinsOnly,
     ];
-    let mut times: [Vec<Duration>; 3] = Default::default();
-    // Interleaved, so that a slow moment of the machine falls on all three alike.
+    let mut times: [[Vec<Duration>; 3]; 2] = Default::default();
+    // Interleaved, so that a slow moment of the machine falls on all kinds alike.
     for _ in 0..runs.max(1) {
-        for (i, kind) in kinds.into_iter().enumerate() {
-            let t = Instant::now();
-            std::hint::black_box(time_one_pass(view, &opts, kind)?);
-            times[i].push(t.elapsed());
+        for (c, (_, opts)) in configurations.iter().enumerate() {
+            for (i, kind) in kinds.into_iter().enumerate() {
+                let t = Instant::now();
+                std::hint::black_box(time_one_pass(view, opts, kind)?);
+                times[c][i].push(t.elapsed());
+            }
         }
     }
-    let med: Vec<f64> = times
-        .iter_mut()
-        .map(|v| {
-            v.sort();
-            v[v.len() / 2].as_secs_f64()
-        })
-        .collect();
-    let iterations = calibrate(view, &opts)?.iterations;
-    writeln!(
-        o,
-        "one pass: fine alignment {:.3} s, classic alignment {:.3} s, SINS alone {:.3} s",
-        med[0], med[1], med[2]
-    )?;
-    writeln!(
-        o,
-        "fine alignment vs classic: {:+.3} s per pass, {:+.3} s per calibrate ({iterations} passes; goal ≤ +0.1 s)",
-        med[0] - med[1],
-        (med[0] - med[1]) * iterations as f64
-    )?;
+    for ((name, opts), times) in configurations.iter().zip(&mut times) {
+        let med: Vec<f64> = times
+            .iter_mut()
+            .map(|v| {
+                v.sort();
+                v[v.len() / 2].as_secs_f64()
+            })
+            .collect();
+        let iterations = calibrate(view, opts)?.iterations;
+        writeln!(
+            o,
+            "one pass {name}: fine alignment {:.3} s, classic alignment {:.3} s, SINS alone {:.3} s",
+            med[0], med[1], med[2]
+        )?;
+        writeln!(
+            o,
+            "  fine alignment vs classic: {:+.3} s per pass, {:+.3} s per calibrate ({iterations} passes; goal ≤ +0.1 s)",
+            med[0] - med[1],
+            (med[0] - med[1]) * iterations as f64
+        )?;
+    }
     Ok(())
 }

@@ -77,7 +77,7 @@ fn write_logs(samples: u64, plain: &Path, holed: &Path) -> Result<u64> {
         ..base
     };
     let flight = simulate(&cfg);
-    let header = super::bench::bench_header("SN-BENCH-JOB", &flight);
+    let header = super::bench_machine::bench_header("SN-BENCH-JOB", &flight);
     let n = flight.samples.len() as u64;
     write_log(plain, &header, &flight.samples)?;
     let samples = flight.samples;

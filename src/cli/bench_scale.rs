@@ -7,12 +7,12 @@
 
 use crate::fleet::ledger::{NewEntry, Source};
 use crate::nav::estimator::{BiasSet, CalibrationOptions, Flight, calibrate};
-use crate::nav::transition::NoiseDensities;
-use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::nav::sensor_class::NAVIGATION;
+use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::config::{AuthMode, ServeConfig};
-use crate::service::fleet_state;
+use crate::service::fleet::state as fleet_state;
 use crate::sim::profile::ProfileParams;
-use crate::sim::sensors::{NAVIGATION, SensorErrors};
+use crate::sim::sensors::SensorErrors;
 use crate::sim::{SimConfig, simulate};
 use crate::store::sqlite::SqliteStore;
 use crate::store::{NewEstimate, NewFlight, NewUnit, Publication, Store};
@@ -95,7 +95,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
         check_free_space(&dir, total as u64 * BYTES_PER_FLIGHT_BOUND)?;
     }
     let mut o = std::io::stdout().lock();
-    writeln!(o, "machine: {}", super::bench::machine())?;
+    writeln!(o, "machine: {}", super::bench_machine::machine())?;
     writeln!(
         o,
         "fleet: {} units × {} flights = {} estimates, SQLite at {}",
@@ -287,10 +287,7 @@ pub fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
     };
     let f = simulate(&cfg);
     let opts = CalibrationOptions {
-        noise: Some(NoiseDensities {
-            gyro_rad_sqrt_s: NAVIGATION.arw_deg_sqrt_h * DEG_PER_SQRT_H,
-            accel_m_s2_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz * MICRO_G,
-        }),
+        noise: Some(NAVIGATION.noise_densities()),
         ..Default::default()
     };
     let e = calibrate(
@@ -510,7 +507,7 @@ async fn write_ledger(
     ids: &mut impl Iterator<Item = String>,
     version: Option<i64>,
 ) -> Result<()> {
-    let model = crate::service::fleet::model_of(unit);
+    let model = crate::service::fleet::views::model_of(unit);
     let mut news = Vec::with_capacity(entries.len());
     for mut n in entries {
         if let Source::Flight { id, .. } = &mut n.source {
@@ -590,7 +587,7 @@ async fn time_fleet_update(
         let planned = t.elapsed();
         // With the unit's summary, in the same transaction, as the worker writes it.
         store
-            .write_fleet(&write, Some(&crate::service::summary::job(&unit)))
+            .write_fleet(&write, Some(&crate::service::fleet::summary::job(&unit)))
             .await?;
         times.push((t.elapsed(), planned));
     }

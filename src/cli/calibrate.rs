@@ -6,9 +6,9 @@
 use super::args::{self, Noise};
 use crate::log::read_log_file;
 use crate::nav::estimator::{BiasSet, CalibrationOptions, Variant};
+use crate::nav::sensor_class::SensorClass;
 use crate::nav::transition::{NoiseDensities, Scheme};
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
-use crate::sim::sensors::SensorClass;
 use crate::wire::{EstimateJson, NoiseJson};
 use anyhow::{Result, bail};
 use std::io::Write;

@@ -6,9 +6,10 @@
 
 use super::progress;
 use crate::log::{LogFormat, LogHeader, LogWriter};
+use crate::nav::sensor_class::NAVIGATION;
 use crate::service::config::ServeConfig;
 use crate::sim::profile::ProfileParams;
-use crate::sim::sensors::{BiasSet, NAVIGATION, SensorErrors};
+use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, simulate};
 use anyhow::{Context, Result, bail};
 use rand::{Rng, SeedableRng};

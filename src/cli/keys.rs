@@ -54,7 +54,7 @@ pub fn run(a: KeysArgs) -> Result<ExitCode> {
 
 async fn keys(a: KeysArgs) -> Result<ExitCode> {
     if let Action::RotateSigningKey = a.action {
-        let id = crate::service::signing_keys::SigningKeys::rotate(&a.data)?;
+        let id = crate::service::compensation::signing_keys::SigningKeys::rotate(&a.data)?;
         println!("signing key {id} is now current");
         return Ok(ExitCode::SUCCESS);
     }
@@ -74,7 +74,7 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             let name = name
                 .or_else(|| unit.clone())
                 .unwrap_or_else(|| role.clone());
-            let (token, key) = crate::service::keys::make_key(&store, &role, unit, &name, &by)
+            let (token, key) = crate::service::api::keys::make_key(&store, &role, unit, &name, &by)
                 .await
                 .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
             store.create_key(&key).await?;

@@ -7,6 +7,7 @@ mod bare;
 mod bench;
 mod bench_abuse;
 mod bench_job;
+mod bench_machine;
 mod bench_scale;
 pub use bench_scale::template_estimate;
 mod calibrate;

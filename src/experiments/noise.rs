@@ -4,11 +4,11 @@
 use super::{Report, to_metres};
 use crate::nav::earth::EarthModel;
 use crate::nav::estimator::{CalibrationOptions, Flight, calibrate};
-use crate::nav::transition::NoiseDensities;
-use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
+use crate::nav::sensor_class::NAVIGATION;
+use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::disturbance::RecorderFaults;
 use crate::sim::profile::ProfileParams;
-use crate::sim::sensors::{BiasSet, NAVIGATION, SensorErrors};
+use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, simulate_recorded};
 use nalgebra::SVector;
 use std::fmt::Write;
@@ -76,10 +76,7 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         initial_lon_rad: f.start_lon_deg.to_radians(),
         earth,
     };
-    let noise = NoiseDensities {
-        gyro_rad_sqrt_s: c.arw_deg_sqrt_h * DEG_PER_SQRT_H,
-        accel_m_s2_sqrt_hz: c.vrw_ug_sqrt_hz * MICRO_G,
-    };
+    let noise = c.noise_densities();
     let e = match calibrate(
         &flight,
         &CalibrationOptions {

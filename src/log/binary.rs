@@ -13,10 +13,9 @@
 
 use super::columns::{ColumnMap, SLOTS};
 use super::compress::{Compression, read_full};
-use super::error::{Location, LogError, LogErrorKind};
-use super::header::LogHeader;
+use super::error::{Location, LogError, LogErrorKind, io_error};
+use super::header::{LogHeader, read_text_header};
 use super::lines::LineReader;
-use super::reader::{io_error, read_text_header};
 use std::io::{self, Read};
 
 /// The first eight bytes of every binary log.

@@ -83,7 +83,7 @@ impl ColumnMap {
             };
             let list = unknown
                 .iter()
-                .map(|u| format!("`{}`", super::header::excerpt(u)))
+                .map(|u| format!("`{}`", super::error::excerpt(u)))
                 .collect::<Vec<_>>()
                 .join(", ");
             return Err(err(format!(

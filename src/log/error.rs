@@ -1,7 +1,9 @@
 //! The log layer's one error type: what is wrong and where (line, or record and byte, and the
 //! column), with a stable kind for the HTTP problem `type`.
 
+use super::compress::{Compression, SourceError, TooLarge};
 use std::fmt;
+use std::io;
 
 /// What class of problem a log has; stable names (see [`LogErrorKind::slug`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -114,3 +116,39 @@ impl fmt::Display for LogError {
 }
 
 impl std::error::Error for LogError {}
+
+/// At most 40 characters of untrusted text, for messages.
+pub fn excerpt(s: &str) -> String {
+    let mut out: String = s.chars().take(40).collect();
+    if s.chars().count() > 40 {
+        out.push('…');
+    }
+    out.chars()
+        .map(|c| if c.is_control() { '\u{FFFD}' } else { c })
+        .collect()
+}
+
+/// Classifies a read failure: the size cap, a corrupt compressed stream, or the source itself.
+pub(super) fn io_error(e: io::Error, at: Location, compression: Compression) -> LogError {
+    let (kind, message) = if let Some(t) = TooLarge::behind(&e) {
+        (LogErrorKind::TooLarge, t.to_string())
+    } else if let Some(s) = e.get_ref().and_then(|i| i.downcast_ref::<SourceError>()) {
+        (LogErrorKind::Io, format!("reading the log failed: {s}"))
+    } else if compression != Compression::None {
+        (
+            LogErrorKind::Compression,
+            format!(
+                "the {} stream is corrupt or ends early: {e}",
+                compression.name()
+            ),
+        )
+    } else {
+        (LogErrorKind::Io, format!("reading the log failed: {e}"))
+    };
+    LogError {
+        kind,
+        location: at,
+        column: None,
+        message,
+    }
+}

@@ -1,9 +1,13 @@
 //! The flight-log header (service.md, log format v1): `# key: value` lines, required and
 //! optional keys, validation with the line of every problem.
 
-use super::error::{LogError, LogErrorKind};
+use super::columns::ColumnMap;
+use super::compress::Compression;
+use super::error::{Location, LogError, LogErrorKind, excerpt, io_error};
+use super::lines::LineReader;
 use crate::nav::earth::EarthModel;
 use crate::nav::samples::SampleKind;
+use std::io::Read;
 use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
 
@@ -364,13 +368,63 @@ pub fn parse_f64(s: &str) -> Option<f64> {
     s.trim().parse::<f64>().ok().filter(|v| v.is_finite())
 }
 
-/// At most 40 characters of untrusted text, for messages.
-pub fn excerpt(s: &str) -> String {
-    let mut out: String = s.chars().take(40).collect();
-    if s.chars().count() > 40 {
-        out.push('…');
+/// Reads the `#` lines and the column row of a text log (also the header block of a binary log).
+pub(super) fn read_text_header<R: Read>(
+    lines: &mut LineReader<R>,
+    compression: Compression,
+) -> Result<(LogHeader, ColumnMap), LogError> {
+    let mut parser = HeaderParser::default();
+    loop {
+        let next = lines.next_line(|e, l| io_error(e, Location::Line(l), compression))?;
+        let Some((no, raw)) = next else {
+            let after = lines.line_number() + 1;
+            return Err(if parser.is_started() {
+                LogError::at_line(
+                    LogErrorKind::Columns,
+                    after,
+                    "the log ended before its column row (expected `t_s,...` after the header)",
+                )
+            } else {
+                LogError::at_line(
+                    LogErrorKind::Empty,
+                    1,
+                    "empty log: expected `# recal-log: 1` on the first line",
+                )
+            });
+        };
+        let raw = if no == 1 {
+            raw.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(raw)
+        } else {
+            raw
+        };
+        let Ok(text) = std::str::from_utf8(raw) else {
+            let kind = if no == 1 {
+                LogErrorKind::NotALog
+            } else {
+                LogErrorKind::Header
+            };
+            return Err(LogError::at_line(
+                kind,
+                no,
+                "not UTF-8 text: expected `# key: value` header lines",
+            ));
+        };
+        if text.starts_with('#') {
+            parser.push(text, no)?;
+            continue;
+        }
+        if !parser.is_started() {
+            return Err(LogError::at_line(
+                LogErrorKind::NotALog,
+                no,
+                format!(
+                    "expected `# recal-log: 1` as the first line, found `{}`",
+                    excerpt(text)
+                ),
+            ));
+        }
+        let header = parser.finish(no)?;
+        let columns = ColumnMap::parse(text, header.sample_kind, no)?;
+        return Ok((header, columns));
     }
-    out.chars()
-        .map(|c| if c.is_control() { '\u{FFFD}' } else { c })
-        .collect()
 }

@@ -3,9 +3,9 @@
 
 use super::binary::{self, RLOG_MAGIC};
 use super::columns::{ColumnMap, SLOT_BARO_VS, SLOT_T, SLOTS};
-use super::compress::{self, Capped, Compression, Source, SourceError, TooLarge};
-use super::error::{Location, LogError, LogErrorKind};
-use super::header::{HeaderParser, LogHeader, excerpt};
+use super::compress::{self, Capped, Compression, Source};
+use super::error::{Location, LogError, LogErrorKind, excerpt, io_error};
+use super::header::{LogHeader, read_text_header};
 use super::lines::LineReader;
 use crate::nav::samples::Samples;
 use std::io::{self, Read};
@@ -293,67 +293,6 @@ pub fn push_row(s: &mut Samples, row: &Row) {
     }
 }
 
-/// Reads the `#` lines and the column row of a text log (also the header block of a binary log).
-pub(super) fn read_text_header<R: Read>(
-    lines: &mut LineReader<R>,
-    compression: Compression,
-) -> Result<(LogHeader, ColumnMap), LogError> {
-    let mut parser = HeaderParser::default();
-    loop {
-        let next = lines.next_line(|e, l| io_error(e, Location::Line(l), compression))?;
-        let Some((no, raw)) = next else {
-            let after = lines.line_number() + 1;
-            return Err(if parser.is_started() {
-                LogError::at_line(
-                    LogErrorKind::Columns,
-                    after,
-                    "the log ended before its column row (expected `t_s,...` after the header)",
-                )
-            } else {
-                LogError::at_line(
-                    LogErrorKind::Empty,
-                    1,
-                    "empty log: expected `# recal-log: 1` on the first line",
-                )
-            });
-        };
-        let raw = if no == 1 {
-            raw.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(raw)
-        } else {
-            raw
-        };
-        let Ok(text) = std::str::from_utf8(raw) else {
-            let kind = if no == 1 {
-                LogErrorKind::NotALog
-            } else {
-                LogErrorKind::Header
-            };
-            return Err(LogError::at_line(
-                kind,
-                no,
-                "not UTF-8 text: expected `# key: value` header lines",
-            ));
-        };
-        if text.starts_with('#') {
-            parser.push(text, no)?;
-            continue;
-        }
-        if !parser.is_started() {
-            return Err(LogError::at_line(
-                LogErrorKind::NotALog,
-                no,
-                format!(
-                    "expected `# recal-log: 1` as the first line, found `{}`",
-                    excerpt(text)
-                ),
-            ));
-        }
-        let header = parser.finish(no)?;
-        let columns = ColumnMap::parse(text, header.sample_kind, no)?;
-        return Ok((header, columns));
-    }
-}
-
 /// Splits and parses one CSV data row into canonical slots.
 fn parse_text_row(
     line: &[u8],
@@ -495,30 +434,5 @@ impl Clock {
         self.k = m as u64 + 1;
         self.since_gap += 1;
         Ok(())
-    }
-}
-
-/// Classifies a read failure: the size cap, a corrupt compressed stream, or the source itself.
-pub(super) fn io_error(e: io::Error, at: Location, compression: Compression) -> LogError {
-    let (kind, message) = if let Some(t) = TooLarge::behind(&e) {
-        (LogErrorKind::TooLarge, t.to_string())
-    } else if let Some(s) = e.get_ref().and_then(|i| i.downcast_ref::<SourceError>()) {
-        (LogErrorKind::Io, format!("reading the log failed: {s}"))
-    } else if compression != Compression::None {
-        (
-            LogErrorKind::Compression,
-            format!(
-                "the {} stream is corrupt or ends early: {e}",
-                compression.name()
-            ),
-        )
-    } else {
-        (LogErrorKind::Io, format!("reading the log failed: {e}"))
-    };
-    LogError {
-        kind,
-        location: at,
-        column: None,
-        message,
     }
 }

@@ -4,8 +4,8 @@
 //! Columns: `t_s,lat_deg,lon_deg,alt_m,v_north_m_s,v_up_m_s,v_east_m_s,heading_deg,pitch_deg,roll_deg`
 //! (heading in (−180°, 180°]).
 
+use super::error::excerpt;
 use super::error::{LogError, LogErrorKind};
-use super::header::excerpt;
 use super::lines::LineReader;
 use crate::nav::attitude::wrap_deg;
 use std::io::{self, Read, Write};

@@ -21,6 +21,13 @@ pub type BiasJacobian = SMatrix<f64, 7, 5>;
 /// G (7×6): ∂f/∂(ω_X, ω_Y, ω_Z, a_X, a_Y, a_Z).
 pub type InputJacobian = SMatrix<f64, 7, 6>;
 
+/// Where G can be non-zero (method.md §3): the gyros drive only the attitude rows
+/// (ψ, θ, γ) and the accelerometers only the horizontal velocity rows; no sensor enters the
+/// position rates directly. The process noise is formed over these blocks alone.
+pub const ATTITUDE_ROWS: std::ops::Range<usize> = 4..7;
+pub const VELOCITY_ROWS: std::ops::Range<usize> = 2..4;
+pub const GYRO_COLUMNS: std::ops::Range<usize> = 0..3;
+
 /// Columns of G that form B: the three gyros and accelerometers X and Z.
 pub const BIAS_COLUMNS: [usize; 5] = [0, 1, 2, 3, 5];
 
@@ -53,5 +60,52 @@ pub fn jacobians<E: Earth>(earth: &E, x: &State<f64>, inputs: &Inputs) -> Jacobi
     Jacobians {
         a: StateJacobian::from_fn(|i, j| f[i].d[j]),
         g: InputJacobian::from_fn(|i, j| f[i].d[7 + j]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nav::earth::EarthModel;
+    use crate::nav::equations::Vertical;
+
+    /// G is exactly zero outside [`ATTITUDE_ROWS`] × gyros and [`VELOCITY_ROWS`] ×
+    /// accelerometers, on both Earth models, parked and in a banked climbing turn — what
+    /// [`crate::nav::transition::DiscreteStep::process_noise`] relies on.
+    #[test]
+    fn the_input_jacobian_is_zero_outside_its_two_blocks() {
+        let states: [State<f64>; 3] = [
+            [0.87, 0.54, 0.0, 0.0, 1.2, 0.01, -0.02],
+            [-0.6, 3.1, 180.0, -95.0, -2.9, 0.12, 0.4],
+            [1.35, -1.0, -20.0, 240.0, 0.3, -0.05, -0.43],
+        ];
+        let inputs = Inputs {
+            gyro_rad_s: [1e-4, -2e-3, 5e-2],
+            accel_m_s2: [0.3, -1.1, 9.9],
+            vertical: Vertical {
+                alt_m: 10_500.0,
+                v_up_m_s: 7.5,
+            },
+        };
+        for earth in [EarthModel::Sphere, EarthModel::Wgs84] {
+            for x in &states {
+                let g = jacobians(&earth, x, &inputs).g;
+                for r in 0..7 {
+                    for c in 0..6 {
+                        let rows = if GYRO_COLUMNS.contains(&c) {
+                            ATTITUDE_ROWS
+                        } else {
+                            VELOCITY_ROWS
+                        };
+                        if !rows.contains(&r) {
+                            assert_eq!(g[(r, c)], 0.0, "G[{r}][{c}] at {x:?}");
+                        }
+                    }
+                }
+                // Both blocks are really there (the test is not passing on a zero G).
+                assert!(g.fixed_view::<3, 3>(4, 0).amax() > 0.0);
+                assert!(g.fixed_view::<2, 3>(2, 3).amax() > 0.0);
+            }
+        }
     }
 }

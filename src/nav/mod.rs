@@ -16,6 +16,7 @@ pub mod recorder;
 pub mod rest;
 pub mod samples;
 pub mod scalar;
+pub mod sensor_class;
 pub mod sins;
 pub mod transition;
 pub mod units;

@@ -8,7 +8,9 @@
 
 use super::earth::Earth;
 use super::equations::State;
-use super::error_model::{BiasJacobian, InputJacobian, Jacobians, StateJacobian, jacobians};
+use super::error_model::{
+    ATTITUDE_ROWS, BiasJacobian, InputJacobian, Jacobians, StateJacobian, VELOCITY_ROWS, jacobians,
+};
 use super::inputs::Inputs;
 use nalgebra::{SMatrix, SVector};
 
@@ -262,18 +264,45 @@ impl DiscreteStep {
         j1: &Jacobians,
         roots: &SVector<f64, 6>,
     ) -> Covariance7 {
-        let scaled = |g: &InputJacobian| {
-            let mut l = *g;
-            for (c, r) in roots.iter().enumerate() {
-                l.column_mut(c).scale_mut(*r);
-            }
-            l
-        };
-        let outer = |n: SMatrix<f64, 7, 6>| n * n.transpose();
-        (outer(self.phi * scaled(&j0.g))
-            + outer(self.half * scaled(&jm.g)) * 4.0
-            + outer(scaled(&j1.g)))
-            * (self.h / 6.0)
+        let w = self.h / 6.0;
+        let mut q = Covariance7::zeros();
+        add_node_noise(&mut q, Some(&self.phi), &j0.g, roots, w);
+        add_node_noise(&mut q, Some(&self.half), &jm.g, roots, 4.0 * w);
+        add_node_noise(&mut q, None, &j1.g, roots, w);
+        q
+    }
+}
+
+/// Adds one Simpson node's `weight · N Nᵀ` to `q`, with
+/// `N = Φ G diag(roots)` (`Φ = I` when `phi` is `None`) formed over G's two non-zero blocks
+/// only ([`ATTITUDE_ROWS`] × gyros, [`VELOCITY_ROWS`] × accelerometers): a third of the
+/// multiplications of the dense product, the same sums.
+fn add_node_noise(
+    q: &mut Covariance7,
+    phi: Option<&StateJacobian>,
+    g: &InputJacobian,
+    roots: &SVector<f64, 6>,
+    weight: f64,
+) {
+    let (att, vel) = (ATTITUDE_ROWS.start, VELOCITY_ROWS.start);
+    let mut gyro = g.fixed_view::<3, 3>(att, 0).into_owned();
+    let mut accel = g.fixed_view::<2, 3>(vel, 3).into_owned();
+    for c in 0..3 {
+        gyro.column_mut(c).scale_mut(roots[c]);
+        accel.column_mut(c).scale_mut(roots[3 + c]);
+    }
+    match phi {
+        Some(phi) => {
+            let n_gyro = phi.fixed_columns::<3>(att) * gyro;
+            let n_accel = phi.fixed_columns::<2>(vel) * accel;
+            *q += (n_gyro * n_gyro.transpose() + n_accel * n_accel.transpose()) * weight;
+        }
+        None => {
+            let mut block = q.fixed_view_mut::<3, 3>(att, att);
+            block += gyro * gyro.transpose() * weight;
+            let mut block = q.fixed_view_mut::<2, 2>(vel, vel);
+            block += accel * accel.transpose() * weight;
+        }
     }
 }
 
@@ -317,14 +346,27 @@ pub fn euler_discrete(j: &Jacobians, h: f64) -> DiscreteStep {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nav::error_model::GYRO_COLUMNS;
 
     /// The factored Simpson sum equals the textbook one, `Φ G Q Gᵀ Φᵀ` at each node with the
-    /// full `Q`, to rounding.
+    /// full `Q`, to rounding, for any G of the error model's pattern (that the real G has it
+    /// is `error_model`'s test).
     #[test]
     fn the_factored_process_noise_is_the_sandwiched_one() {
         let m = |seed: f64| Jacobians {
             a: StateJacobian::from_fn(|i, k| ((i * 7 + k) as f64 * seed).sin() * 1e-3),
-            g: InputJacobian::from_fn(|i, k| ((i * 6 + k) as f64 * seed).cos()),
+            g: InputJacobian::from_fn(|i, k| {
+                let rows = if GYRO_COLUMNS.contains(&k) {
+                    ATTITUDE_ROWS
+                } else {
+                    VELOCITY_ROWS
+                };
+                if rows.contains(&i) {
+                    ((i * 6 + k) as f64 * seed).cos()
+                } else {
+                    0.0
+                }
+            }),
         };
         let (j0, jm, j1) = (m(0.37), m(1.91), m(2.53));
         let d = rk4_discrete(&j0, &jm, &j1, 1.0);

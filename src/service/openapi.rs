@@ -6,8 +6,10 @@
 //! The document is generated (`recal openapi`); `openapi/openapi.json` must equal it (drift
 //! test), and it must pass `openapi-spec-validator` and `redocly lint` (scripts/openapi-lint).
 
-use super::auth;
-use super::problem::PROBLEM_JSON;
+use crate::service::access::roles::{self, Need};
+use crate::service::access::route_table::need_of;
+use crate::service::closed_sets::*;
+use crate::service::http::problem::PROBLEM_JSON;
 use axum::http::Method;
 use utoipa::OpenApi;
 use utoipa::openapi::header::HeaderBuilder;
@@ -33,65 +35,8 @@ use utoipa::openapi::{ContentBuilder, Ref, RefOr, Response, ResponseBuilder, Ser
 )]
 pub struct ApiDoc;
 
-use crate::wire::closed_set;
-
-closed_set! {
-    /// Where a flight is in its processing (migration 0001's CHECK).
-    FlightStatus = crate::store::STATUSES;
-}
-closed_set! {
-    /// A compensation set's state; only `published` sets reach the units.
-    CompensationStatus = crate::store::COMPENSATION_STATUSES;
-}
-closed_set! {
-    /// What a compensation set came from: a flight's estimate, explicit values, a revoke
-    /// (the set before the revoked one), a reset event, or the fleet filter's fused state.
-    CompensationSource = crate::store::COMPENSATION_SOURCES;
-}
-closed_set! {
-    /// An API key's role (migration 0002's CHECK); `unit` keys are bound to one serial.
-    Role = auth::Role::ALL.map(auth::Role::as_str);
-}
-closed_set! {
-    /// A unit's sensor class (method.md §12; migration 0001's CHECK).
-    SensorClassName = crate::sim::sensors::SensorClass::NAMES;
-}
-closed_set! {
-    /// A fleet alert's kind.
-    AlertKindName = crate::fleet::alerts::AlertKind::ALL.map(crate::fleet::alerts::AlertKind::as_str);
-}
-closed_set! {
-    /// A reset event's kind.
-    ResetKind = super::fleet::RESET_KINDS;
-}
-closed_set! {
-    /// What an audit entry records.
-    AuditAction = crate::store::AUDIT_ACTIONS;
-}
-closed_set! {
-    /// How the alert list is sorted: by unit serial (default) or by when each alert began.
-    AlertSortName = super::fleet::ALERT_SORTS;
-}
-closed_set! {
-    /// A limit-crossing forecast's status.
-    ForecastStatus = super::fleet::FORECAST_STATUSES;
-}
-closed_set! {
-    /// What a trend's operating hours are counted from: the logs' hour meters, or the sum of
-    /// the logged flight durations when a log lacks one.
-    TimeBase = super::fleet::TIME_BASES;
-}
-closed_set! {
-    /// A sensor's boundary unit: °/h for gyros, µg for accelerometers.
-    SensorUnit = ["deg_h", "ug"];
-}
-closed_set! {
-    /// One of the five observable sensor errors (method.md §6).
-    SensorName = crate::fleet::SENSORS.map(|(name, _, _)| name);
-}
-
 /// Every operation completed: the error responses every route can give, a description on every
-/// response, the headers, security matching `auth::POLICY`, links, and `servers`.
+/// response, the headers, security matching `access::route_table::POLICY`, links, and `servers`.
 pub struct Completion;
 
 impl utoipa::Modify for Completion {
@@ -162,7 +107,7 @@ pub fn cross_field_rules(doc: &mut serde_json::Value) {
         (
             "NewKeyJson",
             serde_json::json!({
-                "if": {"properties": {"role": {"const": auth::Role::Unit.as_str()}}},
+                "if": {"properties": {"role": {"const": roles::Role::Unit.as_str()}}},
                 "then": {"required": ["unit_serial"], "properties": {
                     "unit_serial": {"type": "string", "pattern": crate::log::header::IDENTIFIER_PATTERN}}},
                 "else": {"properties": {"unit_serial": {"type": "null"}}}
@@ -224,7 +169,7 @@ fn complete(path: &str, method: &Method, op: &mut Operation) {
             problem("A path or query parameter does not parse (`invalid-path`, `invalid-query`)")
         });
     }
-    if auth::need_of(method, path) == auth::Need::Public {
+    if need_of(method, path) == Need::Public {
         // Declared, not implied: anonymous callers are welcome here.
         op.security = Some(Vec::new());
     } else {
@@ -442,96 +387,5 @@ fn links_of(operation_id: &str) -> Vec<(&'static str, utoipa::openapi::link::Lin
             link("get_key", &[("id", "$response.body#/key/id")]),
         )],
         _ => Vec::new(),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use serde_json::Value;
-
-    /// The bounds the document declares are written as literals in the schema attributes;
-    /// this holds them to the constants the handlers check against.
-    #[test]
-    fn declared_bounds_are_the_handlers_own() {
-        let doc: Value = serde_json::from_str(&super::super::openapi_document()).unwrap();
-        let schema = |name: &str, field: &str| {
-            doc["components"]["schemas"][name]["properties"][field].clone()
-        };
-        let (g, a) = (
-            super::super::routes::LIMIT_GYRO_DEG_H,
-            super::super::routes::LIMIT_ACCEL_UG,
-        );
-        let gyro = schema("NewUnitJson", "limit_gyro_deg_h");
-        assert_eq!(
-            (gyro["minimum"].as_f64(), gyro["maximum"].as_f64()),
-            (Some(g.0), Some(g.1))
-        );
-        let accel = schema("NewUnitJson", "limit_accel_ug");
-        assert_eq!(
-            (accel["minimum"].as_f64(), accel["maximum"].as_f64()),
-            (Some(a.0), Some(a.1))
-        );
-        let max_name = super::super::extract::MAX_NAME_CHARS as u64;
-        assert_eq!(
-            schema("NewUnitJson", "part_number")["maxLength"].as_u64(),
-            Some(max_name)
-        );
-        assert_eq!(
-            schema("NewKeyJson", "name")["maxLength"].as_u64(),
-            Some(super::super::keys::MAX_KEY_NAME_CHARS as u64)
-        );
-        let alerts = &doc["paths"]["/v1/fleet/alerts"]["get"]["parameters"];
-        let aircraft = alerts
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p["name"] == "aircraft")
-            .unwrap();
-        assert_eq!(aircraft["schema"]["maxLength"].as_u64(), Some(max_name));
-        // The identifier pattern says what `is_identifier` accepts: 1–64 of A–Z a–z 0–9 - _ .,
-        // starting with a letter or digit.
-        let pattern = schema("NewAircraftJson", "registration")["pattern"]
-            .as_str()
-            .unwrap()
-            .to_string();
-        assert_eq!(pattern, crate::log::header::IDENTIFIER_PATTERN);
-        for (s, ok) in [
-            ("UR-PSA", true),
-            ("a", true),
-            ("-A", false),
-            ("", false),
-            ("A B", false),
-        ] {
-            assert_eq!(crate::log::header::is_identifier(s), ok, "{s}");
-        }
-        assert!(crate::log::header::is_identifier(&"A".repeat(64)));
-        assert!(!crate::log::header::is_identifier(&"A".repeat(65)));
-    }
-
-    /// The conditionals name the bodies' own fields (a renamed field would leave a rule that
-    /// constrains nothing), and the unit branch is keyed on the role the handler binds.
-    #[test]
-    fn cross_field_rules_name_real_fields() {
-        let doc: Value = serde_json::from_str(&super::super::openapi_document()).unwrap();
-        for name in ["NewKeyJson", "ProposeRequest"] {
-            let schema = &doc["components"]["schemas"][name];
-            let fields = schema["properties"].as_object().unwrap();
-            for part in ["if", "then", "else"] {
-                let rule = &schema[part];
-                assert!(rule.is_object(), "{name} has no `{part}`");
-                let named = rule["properties"].as_object().into_iter().flatten();
-                let required = rule["required"].as_array().into_iter().flatten();
-                for field in named
-                    .map(|(k, _)| k.as_str())
-                    .chain(required.filter_map(Value::as_str))
-                {
-                    assert!(fields.contains_key(field), "{name}.{part} names `{field}`");
-                }
-            }
-        }
-        assert_eq!(
-            doc["components"]["schemas"]["NewKeyJson"]["if"]["properties"]["role"]["const"],
-            super::super::auth::Role::Unit.as_str()
-        );
     }
 }

@@ -1,8 +1,8 @@
 //! Shared state of the running service.
 
-use super::auth::KeyRing;
-use super::cache::CompensationCache;
-use super::config::ServeConfig;
+use crate::service::access::key_ring::KeyRing;
+use crate::service::compensation::cache::CompensationCache;
+use crate::service::config::ServeConfig;
 use crate::store::Store;
 use crate::store::logs::LogStore;
 use std::sync::Arc;
@@ -14,7 +14,7 @@ pub struct AppState {
     pub logs: LogStore,
     pub cache: CompensationCache,
     /// The keys that sign power-up sets.
-    pub signer: Arc<super::signing_keys::SigningKeys>,
+    pub signer: Arc<crate::service::compensation::signing_keys::SigningKeys>,
     /// Active API keys, by token hash.
     pub keys: KeyRing,
     pub config: ServeConfig,
@@ -22,9 +22,10 @@ pub struct AppState {
     pub work: Notify,
     pub workers_running: AtomicUsize,
     /// Lanes, per-client shares, rate buckets, wrong-key lockouts, the body-rate floor.
-    pub limits: super::limits::Limits,
+    pub limits: crate::service::http::limits::Limits,
     /// The fleet distributions with the summary generation they were computed from.
-    pub fleet_trends: std::sync::Mutex<Option<(i64, Arc<Vec<super::fleet::GroupTrend>>)>>,
+    pub fleet_trends:
+        std::sync::Mutex<Option<(i64, Arc<Vec<crate::service::fleet::views::GroupTrend>>)>>,
 }
 
 pub type Shared = Arc<AppState>;

@@ -1,7 +1,7 @@
 //! The HTTP API's JSON shapes (requests and responses), documented by utoipa. Units are part
 //! of every field name; vectors are `{x, y, z}` objects.
 
-use super::openapi::*;
+use crate::service::closed_sets::*;
 use crate::store::{Aircraft, CompensationSet, Flight, Installation, Unit};
 use crate::wire::{EstimateJson, Xyz};
 use serde::{Deserialize, Serialize};

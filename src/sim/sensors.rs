@@ -8,51 +8,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// A sensor class (method.md §12); every value is a default, configurable.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SensorClass {
-    pub name: &'static str,
-    pub arw_deg_sqrt_h: f64,
-    pub vrw_ug_sqrt_hz: f64,
-    pub repeatability_gyro_deg_h: f64,
-    pub repeatability_accel_ug: f64,
-    pub limit_gyro_deg_h: f64,
-    pub limit_accel_ug: f64,
-}
-
-pub const NAVIGATION: SensorClass = SensorClass {
-    name: "navigation",
-    arw_deg_sqrt_h: 0.002,
-    vrw_ug_sqrt_hz: 10.0,
-    repeatability_gyro_deg_h: 0.003,
-    repeatability_accel_ug: 20.0,
-    limit_gyro_deg_h: 0.03,
-    limit_accel_ug: 100.0,
-};
-
-pub const INTERMEDIATE: SensorClass = SensorClass {
-    name: "intermediate",
-    arw_deg_sqrt_h: 0.02,
-    vrw_ug_sqrt_hz: 50.0,
-    repeatability_gyro_deg_h: 0.05,
-    repeatability_accel_ug: 200.0,
-    limit_gyro_deg_h: 0.5,
-    limit_accel_ug: 1000.0,
-};
-
-impl SensorClass {
-    /// Every class [`SensorClass::named`] knows (migration 0001's CHECK on `units`).
-    pub const NAMES: [&str; 2] = ["navigation", "intermediate"];
-
-    pub fn named(name: &str) -> Option<SensorClass> {
-        match name {
-            "navigation" => Some(NAVIGATION),
-            "intermediate" => Some(INTERMEDIATE),
-            _ => None,
-        }
-    }
-}
-
 /// A constant bias set in boundary units: gyro drifts X/Y/Z [°/h], accel biases X/Y/Z [µg].
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct BiasSet {

@@ -1,6 +1,6 @@
 //! axum extractors whose rejections are problem documents (JSON body, path, query).
 
-use super::problem::ApiError;
+use crate::service::http::problem::ApiError;
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::StatusCode;
@@ -111,7 +111,7 @@ fn strict_json(bytes: &[u8]) -> Result<Value, ApiError> {
             Some(rest) => {
                 let key = rest.split('`').nth(1).unwrap_or("").to_string();
                 ApiError::unprocessable("duplicate-json-key", format!("{DUPLICATE}{rest}"))
-                    .with_field(crate::log::header::excerpt(&key))
+                    .with_field(crate::log::error::excerpt(&key))
             }
             None => ApiError::bad_request(
                 "malformed-json",
@@ -173,7 +173,7 @@ impl<'de> Visitor<'de> for StrictVisitor {
             if m.contains_key(&k) {
                 return Err(A::Error::custom(format!(
                     "{DUPLICATE}`{}` in one object",
-                    crate::log::header::excerpt(&k)
+                    crate::log::error::excerpt(&k)
                 )));
             }
             m.insert(k, v);
@@ -184,7 +184,7 @@ impl<'de> Visitor<'de> for StrictVisitor {
 
 /// The path of the first string (or key) in `v` longer than [`MAX_TEXT_BYTES`].
 fn overlong_text(v: &Value, at: &str) -> Option<String> {
-    let join = |k: &str| super::page::dotted(at, k);
+    let join = |k: &str| crate::service::http::page::dotted(at, k);
     match v {
         Value::String(s) if s.len() > MAX_TEXT_BYTES => Some(at.to_string()),
         Value::Array(items) => items
@@ -193,7 +193,7 @@ fn overlong_text(v: &Value, at: &str) -> Option<String> {
             .find_map(|(i, x)| overlong_text(x, &format!("{at}[{i}]"))),
         Value::Object(m) => m.iter().find_map(|(k, x)| {
             if k.len() > MAX_TEXT_BYTES {
-                Some(join(&crate::log::header::excerpt(k)))
+                Some(join(&crate::log::error::excerpt(k)))
             } else {
                 overlong_text(x, &join(k))
             }
@@ -271,7 +271,7 @@ pub fn time_field(
     let why = match time::OffsetDateTime::parse(text, &Rfc3339) {
         Err(_) => format!(
             "`{field}` must be an RFC 3339 time, found `{}`",
-            crate::log::header::excerpt(text)
+            crate::log::error::excerpt(text)
         ),
         Ok(t) if t < EARLIEST_TIME => format!("`{field}` {text} is before 2000-01-01"),
         Ok(t) if t > latest => format!(

@@ -3,13 +3,12 @@
 //! at start (not an attempt); errors of the core's I/O or of storage count attempts; a log the
 //! method cannot use ends `rejected` with the core's problem type.
 
-use super::problem::{calibration_problem_slug, type_uri};
-use super::state::Shared;
 use crate::log::read_log_threaded;
 use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
-use crate::nav::transition::NoiseDensities;
-use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
-use crate::sim::sensors::SensorClass;
+use crate::nav::sensor_class::SensorClass;
+use crate::nav::units::{DEG_PER_H, MICRO_G};
+use crate::service::http::problem::{calibration_problem_slug, type_uri};
+use crate::service::state::Shared;
 use crate::store::{Flight, NewEstimate, StoreError};
 use crate::wire::{EstimateJson, NoiseJson};
 use std::sync::atomic::Ordering;
@@ -181,10 +180,7 @@ async fn prepare(
     };
     let opts = CalibrationOptions {
         prior,
-        noise: Some(NoiseDensities {
-            gyro_rad_sqrt_s: class.arw_deg_sqrt_h * DEG_PER_SQRT_H,
-            accel_m_s2_sqrt_hz: class.vrw_ug_sqrt_hz * MICRO_G,
-        }),
+        noise: Some(class.noise_densities()),
         ..Default::default()
     };
     Ok((opts, Some(noise)))
@@ -226,20 +222,21 @@ async fn finish_estimated(
     };
     for _ in 0..FLEET_WRITE_ATTEMPTS {
         let mut json = EstimateJson::new(header, e, &opts.prior, noise);
-        let fleet = match super::fleet::gate_new_estimate(s, &unit, f, &mut json).await {
-            Ok(w) => w,
-            Err(err) => {
-                return fail(
-                    s,
-                    f,
-                    &format!(
-                        "the fleet state could not be advanced: {}",
-                        err.problem.detail
-                    ),
-                )
-                .await;
-            }
-        };
+        let fleet =
+            match crate::service::fleet::fusion::gate_new_estimate(s, &unit, f, &mut json).await {
+                Ok(w) => w,
+                Err(err) => {
+                    return fail(
+                        s,
+                        f,
+                        &format!(
+                            "the fleet state could not be advanced: {}",
+                            err.problem.detail
+                        ),
+                    )
+                    .await;
+                }
+            };
         let record = NewEstimate {
             estimate: json.clone(),
             ground_track_deg: e.ground_track_deg.clone(),
@@ -250,7 +247,7 @@ async fn finish_estimated(
                 &f.id,
                 &record,
                 fleet.as_ref().map(|(w, _)| w),
-                Some(&super::summary::job(&unit)),
+                Some(&crate::service::fleet::summary::job(&unit)),
             )
             .await
         {
@@ -258,8 +255,10 @@ async fn finish_estimated(
                 metrics::counter!("recal_flights_total", "status" => "done").increment(1);
                 tracing::info!(seconds = started.elapsed().as_secs_f64(), "estimated");
                 if let Some((_, placed)) = &fleet {
-                    if let Err(err) =
-                        super::fleet::propose_from_fusion(s, &unit, placed, &json, &f.id).await
+                    if let Err(err) = crate::service::fleet::fusion::propose_from_fusion(
+                        s, &unit, placed, &json, &f.id,
+                    )
+                    .await
                     {
                         tracing::warn!(error = %err.problem.detail, "no proposal from the fused state");
                     }

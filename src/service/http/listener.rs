@@ -2,7 +2,7 @@
 //! request with `408` problem+json (hyper alone would just close), the peer address for the
 //! rate limiter, and graceful shutdown (in-flight requests finish).
 
-use super::problem::PROBLEM_JSON;
+use crate::service::http::problem::PROBLEM_JSON;
 use axum::Router;
 use axum::extract::ConnectInfo;
 use hyper::body::Incoming;

@@ -2,8 +2,8 @@
 //! serialised once, with its strong ETag, held in memory and replaced right after every
 //! publish and revoke.
 
-use super::signing_keys::SigningKeys;
-use super::wire::{CompensationJson, SignatureJson};
+use crate::service::compensation::signing_keys::SigningKeys;
+use crate::service::wire::{CompensationJson, SignatureJson};
 use crate::signing::SignedFields;
 use crate::store::CompensationSet;
 use std::collections::HashMap;

@@ -2,16 +2,17 @@
 //! assets (it must work on an offline maintenance laptop), relative links only. Fleet page at
 //! `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`.
 
-use super::auth::{Caller, Role};
-use super::extract::ApiPath;
-use super::extract::ApiQuery;
-use super::fleet::{AlertJson, FleetQuery, SENSORS, trend_of, unit_ledger, unit_view};
-use super::page::PageQuery;
-use super::problem::ApiError;
-use super::state::Shared;
-use super::summary;
 use crate::experiments::svg::{HLine, PALETTE, Series, chart};
 use crate::fleet::alerts::AlertKind;
+use crate::service::access::roles::{Caller, Role};
+use crate::service::api::fleet::FleetQuery;
+use crate::service::fleet::summary;
+use crate::service::fleet::views::{AlertJson, SENSORS, trend_of, unit_ledger, unit_view};
+use crate::service::http::extract::ApiPath;
+use crate::service::http::extract::ApiQuery;
+use crate::service::http::page::PageQuery;
+use crate::service::http::problem::ApiError;
+use crate::service::state::Shared;
 use crate::store::{AlertSort, UnitKey, UnitSort, UnitSummaryRow};
 use axum::Form;
 use axum::extract::State;
@@ -138,7 +139,11 @@ fn filter_query(f: &FleetQuery) -> String {
         ("sort", &f.sort),
     ] {
         if let Some(v) = v.as_ref().filter(|v| !v.is_empty()) {
-            let _ = write!(q, "{k}={}&", super::page::encode_component(v));
+            let _ = write!(
+                q,
+                "{k}={}&",
+                crate::service::http::page::encode_component(v)
+            );
         }
     }
     q
@@ -348,10 +353,15 @@ pub async fn unit_page(
     c: Caller,
     ApiPath(serial): ApiPath<String>,
 ) -> Result<Html<String>, ApiError> {
-    let u = super::routes::unit_or_404(&s, &serial).await?;
+    let u = crate::service::api::common::unit_or_404(&s, &serial).await?;
     // The plots: the whole history, thinned to what a plot can show.
-    let ledger = unit_ledger(&s, &u, &Default::default()).await?;
-    let t = trend_of(&u, &unit_view(&s, &u).await?, &ledger, Some(PLOT_POINTS));
+    let ledger = unit_ledger(s.store.as_ref(), &u, &Default::default()).await?;
+    let t = trend_of(
+        &u,
+        &unit_view(s.store.as_ref(), &u).await?,
+        &ledger,
+        Some(PLOT_POINTS),
+    );
     let mut body = format!(
         "<p>{} unit, part number {}, limits {} °/h and {} µg. Time base: {}; mean normalised innovation {}.</p>",
         esc(&u.sensor_class),
@@ -460,7 +470,7 @@ pub async fn unit_page(
         .await?;
     let more_sets = sets.len() as i64 == UNIT_PAGE_ROWS;
     for set in sets {
-        let j = super::wire::CompensationJson::from(&set);
+        let j = crate::service::wire::CompensationJson::from(&set);
         let gates: String = j
             .gates
             .iter()
@@ -581,7 +591,11 @@ fn older_rows(cut: bool, api: &str) -> String {
 
 /// The form a maintenance caller gets beside a proposal: publish (with a work order), or, when
 /// a publish waits for a second person, approve.
-fn compensation_action(c: &Caller, serial: &str, j: &super::wire::CompensationJson) -> String {
+fn compensation_action(
+    c: &Caller,
+    serial: &str,
+    j: &crate::service::wire::CompensationJson,
+) -> String {
     if j.status != "proposed" || !c.may(Role::Maintenance) {
         return String::new();
     }
@@ -620,10 +634,10 @@ pub async fn publish_form(
     ApiPath((serial, version)): ApiPath<(String, i64)>,
     Form(f): Form<PublishForm>,
 ) -> Result<Response, ApiError> {
-    super::session::check_csrf(&s, &c, &f.csrf)?;
-    let u = super::routes::unit_or_404(&s, &serial).await?;
-    let work_order = super::extract::work_order(&f.work_order, "publishing")?;
-    super::policy::request_publish(&s, &u, version, &c, work_order).await?;
+    crate::service::access::sessions::check_csrf(&s, &c, &f.csrf)?;
+    let u = crate::service::api::common::unit_or_404(&s, &serial).await?;
+    let work_order = crate::service::http::extract::work_order(&f.work_order, "publishing")?;
+    crate::service::compensation::policy::request_publish(&s, &u, version, &c, work_order).await?;
     Ok(back_to_unit(&serial))
 }
 
@@ -632,11 +646,11 @@ pub async fn approve_form(
     State(s): State<Shared>,
     c: Caller,
     ApiPath((serial, version)): ApiPath<(String, i64)>,
-    Form(f): Form<super::session::CsrfForm>,
+    Form(f): Form<crate::service::access::sessions::CsrfForm>,
 ) -> Result<Response, ApiError> {
-    super::session::check_csrf(&s, &c, &f.csrf)?;
-    let u = super::routes::unit_or_404(&s, &serial).await?;
-    super::policy::approve(&s, &u, version, &c).await?;
+    crate::service::access::sessions::check_csrf(&s, &c, &f.csrf)?;
+    let u = crate::service::api::common::unit_or_404(&s, &serial).await?;
+    crate::service::compensation::policy::approve(&s, &u, version, &c).await?;
     Ok(back_to_unit(&serial))
 }
 
@@ -651,7 +665,7 @@ pub async fn flight_page(
         .get_flight(&id)
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no flight `{id}`")))?;
-    let estimate = super::routes::readable_estimate(&s, &id).await?;
+    let estimate = crate::service::api::flights::readable_estimate(&s, &id).await?;
     let mut body = format!(
         "<p>Unit <a href=\"../units/{}\">{}</a>, aircraft {}, started {}, {:.0} s, {} samples ({}, {}). Status <strong>{}</strong>{}.</p>",
         esc(&f.unit_serial),

@@ -4,7 +4,7 @@
 //! that issued it and the sort key of the last row served, so a page costs one index range
 //! scan however deep it is, and rows written meanwhile are neither skipped nor repeated.
 
-use super::problem::ApiError;
+use crate::service::http::problem::ApiError;
 use axum::Json;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};

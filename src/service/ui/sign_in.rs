@@ -1,28 +1,24 @@
-//! Dashboard sign-in and sign-out: an API key (viewer role and up) buys an HttpOnly,
-//! SameSite=Strict session cookie; the session carries the CSRF token that the dashboard's
-//! state-changing forms must send back.
+//! Dashboard sign-in and sign-out pages: an API key (viewer role and up) buys a session
+//! ([`crate::service::access::sessions`]); sign-out ends it and clears the cookie.
 
-use super::auth::{self, Caller, Role, SESSION_COOKIE, SESSION_TTL_S};
-use super::dashboard;
-use super::limits::{self, ClientAddr};
-use super::problem::ApiError;
-use super::state::Shared;
+use crate::service::access::key_ring::key_of_token;
+use crate::service::access::roles::Role;
+use crate::service::access::sessions::{
+    CsrfForm, SESSION_COOKIE, SESSION_TTL_S, check_csrf, cookie, session_caller,
+};
+use crate::service::access::tokens::sha256;
+use crate::service::http::limits::{self, ClientAddr};
+use crate::service::http::problem::ApiError;
+use crate::service::state::Shared;
 use axum::Form;
 use axum::extract::{Extension, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{Html, IntoResponse, Redirect, Response};
 use serde::Deserialize;
-use subtle::ConstantTimeEq;
 
 #[derive(Debug, Deserialize)]
 pub struct SignInForm {
     pub api_key: String,
-}
-
-#[derive(Debug, Deserialize)]
-pub struct CsrfForm {
-    #[serde(default)]
-    pub csrf: String,
 }
 
 fn sign_in_html(message: Option<&str>) -> Html<String> {
@@ -30,11 +26,11 @@ fn sign_in_html(message: Option<&str>) -> Html<String> {
         .map(|m| {
             format!(
                 "<p role=\"alert\" class=\"badge\">{}</p>",
-                dashboard::esc(m)
+                crate::service::ui::pages::esc(m)
             )
         })
         .unwrap_or_default();
-    dashboard::page(
+    crate::service::ui::pages::page(
         "Sign in",
         "../",
         None,
@@ -65,7 +61,7 @@ pub async fn sign_in(
     if let Some(wait) = s.limits.locked_out(addr) {
         return Err(limits::locked_out(wait));
     }
-    let key = auth::key_of_token(&s.keys, s.store.as_ref(), f.api_key.trim()).await?;
+    let key = key_of_token(&s.keys, s.store.as_ref(), f.api_key.trim()).await?;
     let Some(key) = key.filter(|k| k.role.includes(Role::Viewer)) else {
         if let Some(wait) = s.limits.wrong_key(addr) {
             return Err(limits::locked_out(wait));
@@ -78,14 +74,14 @@ pub async fn sign_in(
         )
             .into_response());
     };
-    let token = auth::random_hex32();
-    let csrf = auth::random_hex32();
+    let token = crate::secret::random_hex32();
+    let csrf = crate::secret::random_hex32();
     let expires = time::OffsetDateTime::now_utc() + time::Duration::seconds(SESSION_TTL_S);
     let expires = expires
         .format(&time::format_description::well_known::Rfc3339)
         .map_err(|e| ApiError::internal(e.to_string()))?;
     s.store
-        .create_session(&hex::encode(auth::sha256(&token)), &key.id, &csrf, &expires)
+        .create_session(&hex::encode(sha256(&token)), &key.id, &csrf, &expires)
         .await?;
     let cookie = format!(
         "{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age={SESSION_TTL_S}{}",
@@ -109,12 +105,10 @@ pub async fn sign_out(
     headers: HeaderMap,
     Form(f): Form<CsrfForm>,
 ) -> Result<Response, ApiError> {
-    if let Some(c) = auth::session_caller(&s, &headers).await? {
+    if let Some(c) = session_caller(&s, &headers).await? {
         check_csrf(&s, &c, &f.csrf)?;
-        if let Some(token) = auth::cookie(&headers, SESSION_COOKIE) {
-            s.store
-                .delete_session(&hex::encode(auth::sha256(token)))
-                .await?;
+        if let Some(token) = cookie(&headers, SESSION_COOKIE) {
+            s.store.delete_session(&hex::encode(sha256(token))).await?;
         }
     }
     let mut r = Redirect::to("sign-in").into_response();
@@ -123,23 +117,4 @@ pub async fn sign_out(
         HeaderValue::from_static("recal_session=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0"),
     );
     Ok(r)
-}
-
-/// A state-changing form from a session must carry that session's CSRF token. (A caller with
-/// a bearer key has no ambient credential to abuse, and with auth off there is no session.)
-pub fn check_csrf(s: &Shared, c: &Caller, sent: &str) -> Result<(), ApiError> {
-    match &c.csrf {
-        Some(expected) if s.config.auth_enabled() => {
-            if bool::from(expected.as_bytes().ct_eq(sent.as_bytes())) {
-                Ok(())
-            } else {
-                Err(ApiError::new(
-                    StatusCode::FORBIDDEN,
-                    "csrf-failed",
-                    "the form's CSRF token is missing or does not match this session; reload the page",
-                ))
-            }
-        }
-        _ => Ok(()),
-    }
 }

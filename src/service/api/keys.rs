@@ -1,11 +1,13 @@
 //! API key routes (admin): create (the token is shown once), list, read, revoke.
 
-use super::auth::{self, Caller, Role};
-use super::extract::{ApiJson, ApiPath, ApiQuery};
-use super::page::{self, Page, PageQuery};
-use super::problem::{ApiError, Problem};
-use super::state::Shared;
-use super::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
+use crate::service::access::key_ring::new_key;
+use crate::service::access::roles::{Caller, Role};
+use crate::service::access::tokens::new_token;
+use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
+use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::problem::{ApiError, Problem};
+use crate::service::state::Shared;
+use crate::service::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
 use crate::store::{ApiKey, Store, StoreError};
 use axum::Json;
 use axum::extract::State;
@@ -28,7 +30,7 @@ pub async fn make_key(
             "invalid-field",
             format!(
                 "role must be admin, maintenance, viewer or unit, found `{}`",
-                crate::log::header::excerpt(role)
+                crate::log::error::excerpt(role)
             ),
         ));
     };
@@ -64,8 +66,8 @@ pub async fn make_key(
         }
         (_, None) => {}
     }
-    let token = auth::new_token();
-    let key = auth::new_key(&token, role, unit_serial, name, by);
+    let token = new_token();
+    let key = new_key(&token, role, unit_serial, name, by);
     Ok((token, key))
 }
 
@@ -77,12 +79,12 @@ pub async fn create_key(
     State(s): State<Shared>,
     c: Caller,
     ApiJson(r): ApiJson<NewKeyJson>,
-) -> Result<super::routes::Created<CreatedKeyJson>, ApiError> {
+) -> Result<crate::service::api::common::Created<CreatedKeyJson>, ApiError> {
     let (token, key) = make_key(s.store.as_ref(), &r.role, r.unit_serial, &r.name, &c.name).await?;
     s.store.create_key(&key).await?;
     s.keys.insert(&key);
     let at = format!("/v1/keys/{}", key.id);
-    Ok(super::routes::created(
+    Ok(crate::service::api::common::created(
         &at,
         CreatedKeyJson {
             token,
@@ -102,7 +104,7 @@ pub async fn get_key(
     ApiPath(id): ApiPath<String>,
 ) -> Result<Json<KeyJson>, ApiError> {
     let k = s.store.get_key(&id).await?.ok_or_else(|| {
-        ApiError::not_found(format!("no key `{}`", crate::log::header::excerpt(&id)))
+        ApiError::not_found(format!("no key `{}`", crate::log::error::excerpt(&id)))
     })?;
     if let Some(at) = &k.revoked_at {
         return Err(ApiError::new(
@@ -166,4 +168,11 @@ pub async fn revoke_key(
         })?;
     s.keys.remove(&id);
     Ok(Json(k.into()))
+}
+
+/// The routes of API keys, with their OpenAPI operations.
+pub fn router() -> utoipa_axum::router::OpenApiRouter<Shared> {
+    utoipa_axum::router::OpenApiRouter::new()
+        .routes(utoipa_axum::routes!(create_key, list_keys))
+        .routes(utoipa_axum::routes!(get_key, revoke_key))
 }

@@ -2,13 +2,14 @@
 //! before acknowledged, idempotent (service.md "Nothing lost", "Idempotent", "Checked before
 //! read").
 
-use super::auth::Caller;
-use super::extract::ApiPath;
-use super::problem::{ApiError, Problem};
-use super::routes::{flight_json, unit_or_404};
-use super::state::Shared;
-use super::wire::FlightJson;
 use crate::log::{LogHeader, LogReader, ReadOptions};
+use crate::service::access::roles::Caller;
+use crate::service::api::common::unit_or_404;
+use crate::service::api::flights::flight_json;
+use crate::service::http::extract::ApiPath;
+use crate::service::http::problem::{ApiError, Problem};
+use crate::service::state::Shared;
+use crate::service::wire::FlightJson;
 use crate::store::logs::TempLog;
 use crate::store::{Inserted, NewFlight, Unit};
 use axum::body::Body;
@@ -312,7 +313,7 @@ const MAX_STARTED_AHEAD: time::Duration = time::Duration::DAY;
 /// `started_at` within [2000-01-01, now + 1 day], else 422 naming the field.
 fn check_started_at(header: &LogHeader, now: time::OffsetDateTime) -> Result<(), ApiError> {
     let t = header.started_at;
-    let detail = if t < super::extract::EARLIEST_TIME {
+    let detail = if t < crate::service::http::extract::EARLIEST_TIME {
         format!(
             "started_at {} is before 2000-01-01: the recorder's clock is wrong",
             header.started_at_rfc3339()
@@ -348,7 +349,7 @@ async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(
             "aircraft-unknown",
             format!(
                 "the log says aircraft `{}`, which is not registered, and unit `{}` was not installed on any aircraft at {at}: register it (POST /v1/aircraft) or record the installation (PUT /v1/units/{}/installation with installed_at)",
-                crate::log::header::excerpt(logged),
+                crate::log::error::excerpt(logged),
                 unit.serial,
                 unit.serial
             ),
@@ -363,7 +364,7 @@ async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(
         "aircraft-mismatch",
         format!(
             "the log says aircraft `{}` but at {at} unit `{}` was installed on `{}` (position {})",
-            crate::log::header::excerpt(logged),
+            crate::log::error::excerpt(logged),
             unit.serial,
             inst.aircraft_registration,
             inst.position
@@ -415,4 +416,12 @@ async fn settled<T>(
         }
     }
     r
+}
+
+/// The routes of a unit's flights: the upload (POST) and the list (GET) share the path.
+pub fn router() -> utoipa_axum::router::OpenApiRouter<Shared> {
+    utoipa_axum::router::OpenApiRouter::new().routes(utoipa_axum::routes!(
+        upload,
+        crate::service::api::flights::list_flights
+    ))
 }

@@ -1,8 +1,8 @@
 //! Operations routes: liveness, readiness, Prometheus metrics, the OpenAPI document.
 
-use super::problem::Problem;
-use super::state::Shared;
-use super::wire::{HealthJson, PublicKeyJson, ReadyJson, SigningKeysJson};
+use crate::service::http::problem::Problem;
+use crate::service::state::Shared;
+use crate::service::wire::{HealthJson, PublicKeyJson, ReadyJson, SigningKeysJson};
 use axum::Json;
 use axum::extract::State;
 use axum::http::{StatusCode, header};
@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 use std::sync::atomic::Ordering;
 
 /// The committed OpenAPI document, served byte for byte.
-pub const OPENAPI_JSON: &str = include_str!("../../openapi/openapi.json");
+pub const OPENAPI_JSON: &str = include_str!("../../../openapi/openapi.json");
 
 static PROMETHEUS: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 
@@ -106,9 +106,13 @@ pub async fn readyz(State(s): State<Shared>) -> Response {
             queue_depth: d,
         })
         .into_response(),
-        Ok(_) => super::problem::ApiError::unavailable("not-ready", "no worker is running", 5)
-            .into_response(),
-        Err(e) => super::problem::ApiError::unavailable(
+        Ok(_) => crate::service::http::problem::ApiError::unavailable(
+            "not-ready",
+            "no worker is running",
+            5,
+        )
+        .into_response(),
+        Err(e) => crate::service::http::problem::ApiError::unavailable(
             "not-ready",
             format!("the database does not answer: {e}"),
             5,
@@ -130,7 +134,7 @@ pub async fn metrics_text(State(s): State<Shared>) -> Response {
     }
     record_alert_counts(&s).await;
     let mut body = prometheus().map(|h| h.render()).unwrap_or_default();
-    body.push_str(&super::process_metrics::render());
+    body.push_str(&crate::service::process_metrics::render());
     (
         StatusCode::OK,
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
@@ -142,7 +146,8 @@ pub async fn metrics_text(State(s): State<Shared>) -> Response {
 /// Every alert kind's count, zero included (a kind that stops firing must read 0, not stay
 /// at its last value). From the stored summaries: one indexed count per kind.
 async fn record_alert_counts(s: &Shared) {
-    let Ok(filter) = super::fleet::FleetQuery::default().filter(time::OffsetDateTime::now_utc())
+    let Ok(filter) =
+        crate::service::api::fleet::FleetQuery::default().filter(time::OffsetDateTime::now_utc())
     else {
         return;
     };
@@ -185,4 +190,14 @@ pub async fn signing_key(State(s): State<Shared>) -> Json<SigningKeysJson> {
             })
             .collect(),
     })
+}
+
+/// The routes of health, readiness, metrics, the document and the signing key, with their OpenAPI operations.
+pub fn router() -> utoipa_axum::router::OpenApiRouter<Shared> {
+    utoipa_axum::router::OpenApiRouter::new()
+        .routes(utoipa_axum::routes!(healthz))
+        .routes(utoipa_axum::routes!(readyz))
+        .routes(utoipa_axum::routes!(metrics_text))
+        .routes(utoipa_axum::routes!(openapi_json))
+        .routes(utoipa_axum::routes!(signing_key))
 }

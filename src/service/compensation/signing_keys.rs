@@ -108,7 +108,7 @@ impl SigningKeys {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))?;
         }
-        let seed = super::auth::random_bytes::<32>();
+        let seed = crate::secret::random_bytes::<32>();
         let id = signing::key_id_of(&signing::signing_key(&seed).verifying_key());
         write_private(
             &dir.join(format!("{id}.ed25519")),

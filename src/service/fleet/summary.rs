@@ -5,8 +5,8 @@
 //! alerts and the fleet trends read these rows, never a history; the silent-unit alert,
 //! the only rule that changes with the clock alone, is evaluated at read from stored times.
 
-use super::fleet::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::fleet::alerts::{AlertKind, SILENT_DAYS};
+use crate::service::fleet::views::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::store::{
     AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult,
     SummaryJob, SummarySources, Unit, UnitSummaryRow,
@@ -27,7 +27,7 @@ pub struct SummaryInputs<'a> {
 }
 
 fn ms_of(t: &str) -> Option<i64> {
-    super::fleet_state::ms_of(t).ok()
+    crate::service::fleet::rows::ms_of(t).ok()
 }
 
 fn unix_ms(t: OffsetDateTime) -> i64 {

@@ -15,8 +15,8 @@
 //! The keyed state lives in sharded maps (`governor` over `dashmap`): no global lock per
 //! request, memory bounded by forgetting idle clients.
 
-use super::config::ServeConfig;
-use super::problem::ApiError;
+use crate::service::config::ServeConfig;
+use crate::service::http::problem::ApiError;
 use axum::body::Body;
 use axum::http::{HeaderMap, Method, StatusCode};
 use bytes::Bytes;

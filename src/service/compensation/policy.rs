@@ -6,11 +6,11 @@
 //! steps each under the bound cannot walk past it. A revoke goes back to an earlier set and
 //! is never held.
 
-use super::auth::Caller;
-use super::config::PolicyConfig;
-use super::problem::ApiError;
-use super::state::Shared;
-use super::wire::GateJson;
+use crate::service::access::roles::Caller;
+use crate::service::config::PolicyConfig;
+use crate::service::http::problem::ApiError;
+use crate::service::state::Shared;
+use crate::service::wire::GateJson;
 use crate::store::{CompensationSet, Person, Publication, Unit};
 use axum::http::StatusCode;
 
@@ -58,7 +58,7 @@ pub async fn publish(
 ) -> Result<CompensationSet, ApiError> {
     let set = s.store.publish_compensation(u.id, version, p).await?;
     s.cache.put(&set);
-    super::summary::refresh_after_change(s.store.as_ref(), u).await;
+    crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
     Ok(set)
 }
 
@@ -113,7 +113,7 @@ pub async fn request_publish(
             .store
             .request_approval(u.id, version, by, work_order, &reason)
             .await?;
-        super::summary::refresh_after_change(s.store.as_ref(), u).await;
+        crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
         return Ok(Outcome::AwaitingApproval(set));
     }
     let set = publish(
@@ -279,6 +279,30 @@ pub async fn after_fused_proposal(
     // Recorded last: a proposal with its gates is settled (published or waiting).
     let json = serde_json::to_string(&g).map_err(|e| ApiError::internal(e.to_string()))?;
     s.store.set_gates(u.id, set.version, &json).await?;
+    Ok(())
+}
+
+/// Bounds for explicit compensation values: 10× the unit's maintenance limits.
+pub fn check_bounds(u: &Unit, g: &[f64; 3], a: &[f64; 3]) -> Result<(), ApiError> {
+    let gb = 10.0 * u.limit_gyro_deg_h;
+    let ab = 10.0 * u.limit_accel_ug;
+    for (name, v, b) in [
+        ("gyro_drift_deg_h.x", g[0], gb),
+        ("gyro_drift_deg_h.y", g[1], gb),
+        ("gyro_drift_deg_h.z", g[2], gb),
+        ("accel_bias_ug.x", a[0], ab),
+        ("accel_bias_ug.y", a[1], ab),
+        ("accel_bias_ug.z", a[2], ab),
+    ] {
+        if !v.is_finite() || v.abs() > b {
+            let e = ApiError::unprocessable(
+                "value-out-of-bounds",
+                format!("{name} = {v} is beyond its bound ±{b} (10× the unit's maintenance limit)"),
+            )
+            .with_field(name);
+            return Err(e);
+        }
+    }
     Ok(())
 }
 

@@ -1,0 +1,168 @@
+//! The active keys: in memory by token hash (the power-up GET must stay fast), found in the
+//! database on first use when made offline, compared in constant time; new key records and
+//! the first start's admin key.
+
+use super::roles::{Caller, Role};
+use super::tokens::{TOKEN_PREFIX, bearer, is_token, new_token, sha256};
+use crate::store::{ApiKey, Store, StoreResult, now_rfc3339};
+use axum::http::HeaderMap;
+use std::collections::HashMap;
+use std::sync::RwLock;
+use subtle::ConstantTimeEq;
+
+/// A key as the ring holds it.
+#[derive(Clone, Debug)]
+pub struct KeyInfo {
+    pub id: String,
+    pub hash: [u8; 32],
+    pub role: Role,
+    pub unit_serial: Option<String>,
+    pub name: String,
+}
+
+impl KeyInfo {
+    /// The caller this key stands for (`csrf`: a dashboard session's token).
+    pub fn caller(&self, csrf: Option<String>) -> Caller {
+        Caller {
+            name: self.name.clone(),
+            role: self.role,
+            key_id: Some(self.id.clone()),
+            unit_serial: self.unit_serial.clone(),
+            csrf,
+        }
+    }
+
+    fn of(k: &ApiKey) -> Option<KeyInfo> {
+        let mut hash = [0u8; 32];
+        hex::decode_to_slice(&k.token_sha256, &mut hash).ok()?;
+        Some(KeyInfo {
+            id: k.id.clone(),
+            hash,
+            role: Role::parse(&k.role)?,
+            unit_serial: k.unit_serial.clone(),
+            name: k.name.clone(),
+        })
+    }
+}
+
+/// The active keys in memory, by token hash. Keys made by `recal keys create` while the
+/// service runs are found in the database on first use and then kept here.
+#[derive(Default)]
+pub struct KeyRing {
+    by_hash: RwLock<HashMap<[u8; 32], KeyInfo>>,
+}
+
+impl KeyRing {
+    pub fn load(keys: &[ApiKey]) -> KeyRing {
+        let ring = KeyRing::default();
+        for k in keys.iter().filter(|k| k.revoked_at.is_none()) {
+            ring.insert(k);
+        }
+        ring
+    }
+
+    pub fn insert(&self, k: &ApiKey) {
+        if let Some(info) = KeyInfo::of(k) {
+            if let Ok(mut m) = self.by_hash.write() {
+                m.insert(info.hash, info);
+            }
+        }
+    }
+
+    pub fn remove(&self, id: &str) {
+        if let Ok(mut m) = self.by_hash.write() {
+            m.retain(|_, k| k.id != id);
+        }
+    }
+
+    pub fn by_id(&self, id: &str) -> Option<KeyInfo> {
+        let m = self.by_hash.read().ok()?;
+        m.values().find(|k| k.id == id).cloned()
+    }
+
+    /// The key of `token`, if active. The map is keyed by the token's SHA-256 (which leaks
+    /// nothing usable about a token through timing); the stored hash is then compared in
+    /// constant time all the same.
+    fn lookup(&self, hash: &[u8; 32]) -> Option<KeyInfo> {
+        let m = self.by_hash.read().ok()?;
+        let k = m.get(hash)?;
+        bool::from(k.hash.ct_eq(hash)).then(|| k.clone())
+    }
+}
+
+/// Finds the active key of a token: the ring first, then the database (keys made offline).
+pub async fn key_of_token(
+    ring: &KeyRing,
+    store: &dyn Store,
+    token: &str,
+) -> StoreResult<Option<KeyInfo>> {
+    if !is_token(token) {
+        return Ok(None);
+    }
+    let hash = sha256(token);
+    if let Some(k) = ring.lookup(&hash) {
+        return Ok(Some(k));
+    }
+    let Some(k) = store.find_key(&hex::encode(hash)).await? else {
+        return Ok(None);
+    };
+    if k.revoked_at.is_some() {
+        return Ok(None);
+    }
+    ring.insert(&k);
+    Ok(ring.lookup(&hash))
+}
+
+/// A new key record for `token` (its hash, prefix and a fresh id).
+pub fn new_key(
+    token: &str,
+    role: Role,
+    unit_serial: Option<String>,
+    name: &str,
+    by: &str,
+) -> ApiKey {
+    ApiKey {
+        id: format!("key_{}", hex::encode(crate::secret::random_bytes::<6>())),
+        token_sha256: hex::encode(sha256(token)),
+        token_prefix: token.chars().take(TOKEN_PREFIX.len() + 6).collect(),
+        role: role.as_str().into(),
+        unit_serial,
+        name: name.into(),
+        created_by: by.into(),
+        created_at: now_rfc3339(),
+        revoked_at: None,
+        revoked_by: None,
+    }
+}
+
+/// The id of the active key a request's bearer token names, from the ring alone (admission
+/// counts a request against its key before authentication; unknown tokens count against
+/// the address).
+pub fn known_key_id(ring: &KeyRing, headers: &HeaderMap) -> Option<String> {
+    let token = bearer(headers)?;
+    if !is_token(token) {
+        return None;
+    }
+    ring.lookup(&sha256(token)).map(|k| k.id)
+}
+
+/// First start with auth on and no keys at all: creates the admin key of `RECAL_ADMIN_TOKEN`,
+/// or of a fresh token, and returns the fresh token (to print once).
+pub async fn bootstrap_admin(
+    store: &dyn Store,
+    given: Option<&str>,
+) -> anyhow::Result<Option<String>> {
+    if !store.list_keys().await?.is_empty() {
+        return Ok(None);
+    }
+    let (token, fresh) = match given {
+        Some(t) if is_token(t) => (t.to_string(), false),
+        Some(_) => anyhow::bail!(
+            "RECAL_ADMIN_TOKEN must be `{TOKEN_PREFIX}` followed by 64 lowercase hex digits"
+        ),
+        None => (new_token(), true),
+    };
+    let key = new_key(&token, Role::Admin, None, "admin", "recal (first start)");
+    store.create_key(&key).await?;
+    Ok(fresh.then_some(token))
+}

@@ -1,0 +1,6 @@
+//! Compensation sets after the estimate: the publishing policy (bounds, second-person
+//! approval, automatic-publishing gates), the signed power-up cache, and the signing keys.
+
+pub mod cache;
+pub mod policy;
+pub mod signing_keys;
