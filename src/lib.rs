@@ -43,6 +43,7 @@ pub fn calibrate_log(
 }
 pub mod experiments;
 pub mod fleet;
+pub mod plot;
 pub mod secret;
 pub mod service;
 pub mod signing;

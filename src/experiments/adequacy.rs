@@ -2,7 +2,6 @@
 //! (perturbed SINS − ideal SINS, both aligned from their own data) against the error model's
 //! prediction `x_n = F_n ε`, over the flight, with F by Euler at τ, Euler at 1 s and RK4 at 1 s.
 
-use super::svg::{PALETTE, Series, line_chart};
 use super::{Report, aligned_run, biases, csv, to_metres, windows_of};
 use crate::nav::alignment::{self, window_means};
 use crate::nav::earth::EarthModel;
@@ -10,6 +9,7 @@ use crate::nav::equations::{HEADING, LAT, LON};
 use crate::nav::estimator::Epsilon;
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::transition::{Propagator, Scheme, Transition};
+use crate::plot::{PALETTE, Series, line_chart};
 use crate::sim::{SimConfig, simulate};
 use std::fmt::Write;
 

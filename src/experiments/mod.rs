@@ -2,8 +2,6 @@
 //! E2 Table 2, E3 next power-up, and the noise Monte Carlo. Each returns a report — Markdown
 //! plus CSV and SVG files — that the CLI writes to disk; nothing here does I/O.
 
-pub mod svg;
-
 mod adequacy;
 mod disturbances;
 mod next_power_up;

@@ -2,11 +2,11 @@
 //! *different* flight (other route and seed) with the same sensors, uncompensated and
 //! compensated by each estimate, and compare the position errors over time.
 
-use super::svg::{PALETTE, Series, line_chart};
 use super::{Report, aligned_run, biases, csv, position_error_m, windows_of};
 use crate::nav::earth::EarthModel;
 use crate::nav::estimator::{self, CalibrationOptions, Flight, Variant, calibrate};
 use crate::nav::inputs::Correction;
+use crate::plot::{PALETTE, Series, line_chart};
 use crate::sim::profile::ProfileParams;
 use crate::sim::{SimConfig, simulate};
 use std::fmt::Write;

@@ -10,6 +10,10 @@ use std::str::FromStr;
 
 /// Earth rotation rate Ω [rad/s] (the same in both models).
 pub const EARTH_RATE_RAD_S: f64 = 7.292115e-5;
+/// The paper's round gravity, in its closed-form alignment Jacobian and its µg (method.md §2).
+pub const PAPER_G_M_S2: f64 = 9.81;
+/// Standard gravity (ISO 80000-3): the g of sensor ranges and of jolts stated in g.
+pub const STANDARD_GRAVITY_M_S2: f64 = 9.80665;
 /// The paper's sphere radius R [m].
 pub const SPHERE_RADIUS_M: f64 = 6_370_000.0;
 /// The paper's gravity at the surface g0 [m/s²].

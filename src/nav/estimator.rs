@@ -747,7 +747,7 @@ fn alignment_jacobian(
         return alignment::jacobian(m);
     }
     let omega_c = super::earth::EARTH_RATE_RAD_S * lat_rad.cos();
-    let g = 9.81;
+    let g = super::earth::PAPER_G_M_S2;
     let mut d = AlignJacobian::zeros();
     d[(0, 0)] = -heading_rad.sin() / omega_c;
     d[(0, 2)] = -heading_rad.cos() / omega_c;

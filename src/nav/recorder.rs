@@ -33,7 +33,7 @@ impl Default for RecorderOptions {
             jitter_fraction: 0.01,
             stuck_samples: 50,
             gyro_range_rad_s: 400f64.to_radians(),
-            accel_range_m_s2: 20.0 * 9.80665,
+            accel_range_m_s2: 20.0 * super::earth::STANDARD_GRAVITY_M_S2,
             max_bridge_error: [1e-3, 0.05],
         }
     }

@@ -245,7 +245,7 @@ impl Disturbances {
                     let dir = rng.gen_range(0.0..std::f64::consts::TAU);
                     // Peak of |d²/dt² sin⁴(πt/T)| is 4π²/T² (at the middle).
                     let peak = 4.0 * std::f64::consts::PI.powi(2) / (JOLT_S * JOLT_S);
-                    let d = spec.jolt_g * 9.80665 / peak;
+                    let d = spec.jolt_g * crate::nav::earth::STANDARD_GRAVITY_M_S2 / peak;
                     let kick = rng.gen_range(-1.0..1.0) * 0.002f64.to_radians();
                     out.jolts.push(Jolt {
                         t0,

@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Gravity used only to turn a bank angle into a turn rate when laying out a profile.
-const G_LAYOUT_M_S2: f64 = 9.81;
+const G_LAYOUT_M_S2: f64 = crate::nav::earth::PAPER_G_M_S2;
 
 /// The named profiles.
 pub const PROFILE_NAMES: [&str; 4] = ["heavy-5h", "short-2h", "hop-1h", "parked"];

@@ -9,7 +9,7 @@ use crate::nav::frames::{Nav, Vector};
 
 /// Gravity used by the coordinated-turn bank formula of the trajectory definition (any smooth
 /// roll would do; this one makes turns look coordinated).
-const G_BANK_M_S2: f64 = 9.81;
+const G_BANK_M_S2: f64 = crate::nav::earth::PAPER_G_M_S2;
 
 /// Everything about the true motion at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]

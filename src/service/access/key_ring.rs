@@ -7,7 +7,7 @@ use super::tokens::{TOKEN_PREFIX, bearer, is_token, new_token, sha256};
 use crate::store::{ApiKey, Store, StoreResult, now_rfc3339};
 use axum::http::HeaderMap;
 use std::collections::HashMap;
-use std::sync::RwLock;
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use subtle::ConstantTimeEq;
 
 /// A key as the ring holds it.
@@ -53,6 +53,18 @@ pub struct KeyRing {
 }
 
 impl KeyRing {
+    /// The map, even after a panic elsewhere poisoned the lock: no operation here can leave
+    /// it half-changed (an insert, a retain, a read), and a key ring that stopped taking
+    /// revocations on a poisoned lock would keep a revoked key working — the one failure
+    /// it must never have.
+    fn read(&self) -> RwLockReadGuard<'_, HashMap<[u8; 32], KeyInfo>> {
+        self.by_hash.read().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn write(&self) -> RwLockWriteGuard<'_, HashMap<[u8; 32], KeyInfo>> {
+        self.by_hash.write().unwrap_or_else(PoisonError::into_inner)
+    }
+
     pub fn load(keys: &[ApiKey]) -> KeyRing {
         let ring = KeyRing::default();
         for k in keys.iter().filter(|k| k.revoked_at.is_none()) {
@@ -63,28 +75,23 @@ impl KeyRing {
 
     pub fn insert(&self, k: &ApiKey) {
         if let Some(info) = KeyInfo::of(k) {
-            if let Ok(mut m) = self.by_hash.write() {
-                m.insert(info.hash, info);
-            }
+            self.write().insert(info.hash, info);
         }
     }
 
     pub fn remove(&self, id: &str) {
-        if let Ok(mut m) = self.by_hash.write() {
-            m.retain(|_, k| k.id != id);
-        }
+        self.write().retain(|_, k| k.id != id);
     }
 
     pub fn by_id(&self, id: &str) -> Option<KeyInfo> {
-        let m = self.by_hash.read().ok()?;
-        m.values().find(|k| k.id == id).cloned()
+        self.read().values().find(|k| k.id == id).cloned()
     }
 
     /// The key of `token`, if active. The map is keyed by the token's SHA-256 (which leaks
     /// nothing usable about a token through timing); the stored hash is then compared in
     /// constant time all the same.
     fn lookup(&self, hash: &[u8; 32]) -> Option<KeyInfo> {
-        let m = self.by_hash.read().ok()?;
+        let m = self.read();
         let k = m.get(hash)?;
         bool::from(k.hash.ct_eq(hash)).then(|| k.clone())
     }
@@ -165,4 +172,34 @@ pub async fn bootstrap_admin(
     let key = new_key(&token, Role::Admin, None, "admin", "recal (first start)");
     store.create_key(&key).await?;
     Ok(fresh.then_some(token))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(id: &str, token: &str) -> ApiKey {
+        let mut k = new_key(token, Role::Viewer, None, id, "test");
+        k.id = id.into();
+        k
+    }
+
+    /// A panic while the lock was held (elsewhere, any time) does not stop the ring: a revoked
+    /// key is still removed and a live one still found.
+    #[test]
+    fn a_poisoned_ring_still_revokes_and_finds_keys() {
+        let (t1, t2) = (new_token(), new_token());
+        let ring = std::sync::Arc::new(KeyRing::load(&[key("k1", &t1), key("k2", &t2)]));
+        let poisoner = ring.clone();
+        let _ = std::thread::spawn(move || {
+            let _guard = poisoner.by_hash.write();
+            panic!("poisons the lock");
+        })
+        .join();
+        assert!(ring.by_hash.is_poisoned());
+        ring.remove("k1");
+        assert!(ring.by_id("k1").is_none());
+        assert!(ring.lookup(&sha256(&t1)).is_none());
+        assert_eq!(ring.lookup(&sha256(&t2)).map(|k| k.id), Some("k2".into()));
+    }
 }

@@ -2,8 +2,8 @@
 //! assets (it must work on an offline maintenance laptop), relative links only. Fleet page at
 //! `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`.
 
-use crate::experiments::svg::{HLine, PALETTE, Series, chart};
 use crate::fleet::alerts::AlertKind;
+use crate::plot::{HLine, PALETTE, Series, chart};
 use crate::service::access::roles::{Caller, Role};
 use crate::service::api::fleet::FleetQuery;
 use crate::service::fleet::summary;

@@ -1,7 +1,19 @@
-//! Minimal, dependency-free SVG line charts for the experiment reports (and later the
-//! dashboard): axes with round ticks, a legend, a title and a text alternative.
+//! Minimal, dependency-free SVG line charts for the experiment reports and the dashboard's
+//! pages: axes with round ticks, a legend, a title and a text alternative. A chart's element
+//! ids are its own (derived from what it shows), so that several charts inlined in one page
+//! never share an id.
 
 use std::fmt::Write;
+
+/// An id for one chart's elements: FNV-1a of what it shows, so that it is stable from one
+/// rendering to the next and differs between the charts of a page.
+fn chart_id(parts: &[&str]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in parts.iter().flat_map(|p| p.bytes().chain([0])) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("chart-{h:016x}")
+}
 
 /// One line of a chart.
 #[derive(Clone, Debug, Default)]
@@ -121,10 +133,11 @@ pub fn chart(
     let sy = |y: f64| top + (y1 - y) / (y1 - y0) * (h - top - bottom);
     let mut s = String::new();
     let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
+    let id = chart_id(&[title, x_label, y_label, &names.join("\n")]);
     let _ = write!(
         s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-labelledby="t d" font-family="sans-serif" font-size="12">
-<title id="t">{}</title><desc id="d">{} against {}: {}</desc>
+        r#"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-labelledby="{id}-t {id}-d" font-family="sans-serif" font-size="12">
+<title id="{id}-t">{}</title><desc id="{id}-d">{} against {}: {}</desc>
 <rect width="{w}" height="{h}" fill="white"/>
 <text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>
 "#,
@@ -289,7 +302,43 @@ mod tests {
                 },
             ],
         );
-        assert!(s.starts_with("<svg") && s.contains("<title id=\"t\">lat error</title>"));
+        assert!(s.starts_with("<svg") && s.contains("lat error</title>"));
         assert!(s.contains("model &lt;F&gt;") && s.matches("<path").count() == 2);
+    }
+
+    /// Two charts inlined in one page share no element id, and each chart's
+    /// `aria-labelledby` names ids it defines.
+    #[test]
+    fn charts_of_one_page_have_ids_of_their_own() {
+        let one = |title: &str| {
+            line_chart(
+                title,
+                "t [h]",
+                "drift [°/h]",
+                &[Series {
+                    name: "gyro".into(),
+                    points: vec![(0.0, 1.0), (1.0, 2.0)],
+                    color: PALETTE[0],
+                    ..Default::default()
+                }],
+            )
+        };
+        let ids = |svg: &str| -> Vec<String> {
+            svg.split(" id=\"")
+                .skip(1)
+                .filter_map(|rest| rest.split('"').next().map(String::from))
+                .collect()
+        };
+        let (a, b) = (one("gyro X"), one("gyro Y"));
+        let (ia, ib) = (ids(&a), ids(&b));
+        assert_eq!(ia.len(), 2);
+        assert!(ia.iter().all(|i| !ib.contains(i)), "{ia:?} {ib:?}");
+        let labelled = a
+            .split("aria-labelledby=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .unwrap_or_default();
+        assert_eq!(labelled.split(' ').collect::<Vec<_>>(), ia);
+        assert_eq!(one("gyro X"), a, "the same chart renders the same ids");
     }
 }
