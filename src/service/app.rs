@@ -99,7 +99,7 @@ pub fn app(state: Shared) -> Router {
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
 }
 
-/// Admission (limits.rs): the client's address and identity, a place in its lane, and the
+/// Admission (`http::limits`): the client's address and identity, a place in its lane, and the
 /// body-rate floor; a body cut for coming too slowly is answered 408 whatever the handler
 /// made of the broken body.
 async fn admit(

@@ -100,7 +100,7 @@ fn refer_page_items(components: &mut utoipa::openapi::Components) {
 /// body — they read the properties and pass over the conditionals — and fuzzers generate only
 /// what the handlers accept): a key is bound to a unit exactly when its role is `unit`
 /// (`keys::make_key`), and a proposal names exactly one of a flight or explicit values
-/// (`routes::propose`). Not `oneOf`: its branches would overlap on optional properties, which
+/// (`api::compensation::propose`). Not `oneOf`: its branches would overlap on optional properties, which
 /// linters refuse and generators turn into extra models.
 pub fn cross_field_rules(doc: &mut serde_json::Value) {
     let rules = [

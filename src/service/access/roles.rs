@@ -154,7 +154,7 @@ pub fn check(caller: &Caller, need: Need, serial: Option<&str>) -> Result<(), Ap
     }
 }
 
-/// The same answer as for a unit that does not exist (routes::unit_or_404).
+/// The same answer as for a unit that does not exist (`api::common::unit_or_404`).
 pub fn no_such_unit(serial: &str) -> ApiError {
     ApiError::not_found(format!("no unit with serial `{serial}`"))
 }
