@@ -64,7 +64,41 @@ enum Outcome {
     /// attempt would read it, so it is rejected once.
     OverCaps(crate::log::LogError),
     /// I/O or storage trouble: worth another attempt.
-    Error(String),
+    Error(AttemptFailure),
+}
+
+/// Why an attempt failed and another may succeed; its text is what the flight records as
+/// `last_error`.
+#[derive(Debug, thiserror::Error)]
+enum AttemptFailure {
+    #[error("{doing} failed: {source}")]
+    Store {
+        doing: &'static str,
+        source: StoreError,
+    },
+    #[error("the flight's unit vanished")]
+    UnitVanished,
+    #[error("the unit's sensor class `{0}` is unknown")]
+    UnknownSensorClass(String),
+    #[error("cannot open the stored log {path}: {source}")]
+    OpenLog {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the stored log no longer reads: {0}")]
+    LogUnreadable(crate::log::LogError),
+    #[error("the core crashed: {0}")]
+    CoreCrashed(tokio::task::JoinError),
+    #[error("the fleet state could not be advanced: {0}")]
+    FleetState(String),
+    #[error("the unit's fleet state kept changing while this flight was fused")]
+    FleetKeptChanging,
+}
+
+impl AttemptFailure {
+    fn store(doing: &'static str) -> impl FnOnce(StoreError) -> AttemptFailure {
+        move |source| AttemptFailure::Store { doing, source }
+    }
 }
 
 async fn process(s: &Shared, f: Flight) {
@@ -79,7 +113,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
     let prepared = prepare(s, &f).await;
     let (opts, noise) = match prepared {
         Ok(p) => p,
-        Err(reason) => return fail(s, &f, &reason).await,
+        Err(failure) => return fail(s, &f, &failure).await,
     };
     let path = s.logs.path_of(&f.log_sha256);
     // The same caps as at upload: a log stored before them (or under looser ones) is
@@ -89,17 +123,12 @@ async fn process_in_span(s: &Shared, f: Flight) {
     let outcome = tokio::task::spawn_blocking(move || {
         let file = match std::fs::File::open(&path) {
             Ok(f) => f,
-            Err(e) => {
-                return Outcome::Error(format!(
-                    "cannot open the stored log {}: {e}",
-                    path.display()
-                ));
-            }
+            Err(source) => return Outcome::Error(AttemptFailure::OpenLog { path, source }),
         };
         let log = match read_log_threaded(std::io::BufReader::with_capacity(1 << 20, file), read) {
             Ok(l) => l,
             Err(e) if e.kind == crate::log::LogErrorKind::TooLong => return Outcome::OverCaps(e),
-            Err(e) => return Outcome::Error(format!("the stored log no longer reads: {e}")),
+            Err(e) => return Outcome::Error(AttemptFailure::LogUnreadable(e)),
         };
         match crate::calibrate_log(log, &opts) {
             Ok((e, header)) => Outcome::Done(Box::new(e), header),
@@ -107,7 +136,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
         }
     })
     .await
-    .unwrap_or_else(|e| Outcome::Error(format!("the core crashed: {e}")));
+    .unwrap_or_else(|e| Outcome::Error(AttemptFailure::CoreCrashed(e)));
     let label = match &outcome {
         Outcome::Done(..) => "estimated",
         Outcome::Rejected(_) => "rejected",
@@ -125,7 +154,7 @@ async fn process_in_span(s: &Shared, f: Flight) {
             reject(s, &f, calibration_problem_slug(&err), &err.to_string()).await
         }
         Outcome::OverCaps(err) => reject(s, &f, "log-too-long", &err.to_string()).await,
-        Outcome::Error(reason) => fail(s, &f, &reason).await,
+        Outcome::Error(failure) => fail(s, &f, &failure).await,
     }
 }
 
@@ -141,7 +170,7 @@ async fn reject(s: &Shared, f: &Flight, slug: &str, reason: &str) {
             metrics::counter!("recal_flights_total", "status" => "rejected").increment(1);
             tracing::info!(reason, "rejected");
         }
-        Err(e) => fail(s, f, &format!("storing the rejection failed: {e}")).await,
+        Err(e) => fail(s, f, &AttemptFailure::store("storing the rejection")(e)).await,
     }
 }
 
@@ -150,30 +179,26 @@ async fn reject(s: &Shared, f: &Flight, slug: &str, reason: &str) {
 async fn prepare(
     s: &Shared,
     f: &Flight,
-) -> Result<(CalibrationOptions, Option<NoiseJson>), String> {
+) -> Result<(CalibrationOptions, Option<NoiseJson>), AttemptFailure> {
     let unit = s
         .store
         .get_unit(&f.unit_serial)
         .await
-        .map_err(|e| e.to_string())?
-        .ok_or("the flight's unit vanished")?;
+        .map_err(AttemptFailure::store("reading the unit"))?
+        .ok_or(AttemptFailure::UnitVanished)?;
     let set = match f.compensation_version {
-        Some(v) => s
-            .store
-            .compensation_version(unit.id, v)
-            .await
-            .map_err(|e| e.to_string())?,
-        None => s
-            .store
-            .latest_published(unit.id)
-            .await
-            .map_err(|e| e.to_string())?,
-    };
+        Some(v) => s.store.compensation_version(unit.id, v).await,
+        None => s.store.latest_published(unit.id).await,
+    }
+    .map_err(AttemptFailure::store(
+        "reading the a-priori compensation set",
+    ))?;
     let prior = set.map_or(BiasSet::default(), |c| BiasSet {
         gyro_rad_s: c.gyro_deg_h.map(|g| g * DEG_PER_H),
         accel_m_s2: c.accel_ug.map(|a| a * MICRO_G),
     });
-    let class = SensorClass::named(&unit.sensor_class).ok_or("unknown sensor class")?;
+    let class = SensorClass::named(&unit.sensor_class)
+        .ok_or_else(|| AttemptFailure::UnknownSensorClass(unit.sensor_class.clone()))?;
     let noise = NoiseJson {
         arw_deg_sqrt_h: class.arw_deg_sqrt_h,
         vrw_ug_sqrt_hz: class.vrw_ug_sqrt_hz,
@@ -186,7 +211,9 @@ async fn prepare(
     Ok((opts, Some(noise)))
 }
 
-async fn fail(s: &Shared, f: &Flight, reason: &str) {
+async fn fail(s: &Shared, f: &Flight, failure: &AttemptFailure) {
+    let reason = failure.to_string();
+    let reason = reason.as_str();
     tracing::warn!(reason, "attempt failed");
     match s
         .store
@@ -217,8 +244,8 @@ async fn finish_estimated(
 ) {
     let unit = match s.store.get_unit(&f.unit_serial).await {
         Ok(Some(u)) => u,
-        Ok(None) => return fail(s, f, "the flight's unit vanished").await,
-        Err(err) => return fail(s, f, &format!("reading the unit failed: {err}")).await,
+        Ok(None) => return fail(s, f, &AttemptFailure::UnitVanished).await,
+        Err(err) => return fail(s, f, &AttemptFailure::store("reading the unit")(err)).await,
     };
     for _ in 0..FLEET_WRITE_ATTEMPTS {
         let mut json = EstimateJson::new(header, e, &opts.prior, noise);
@@ -226,15 +253,8 @@ async fn finish_estimated(
             match crate::service::fleet::fusion::gate_new_estimate(s, &unit, f, &mut json).await {
                 Ok(w) => w,
                 Err(err) => {
-                    return fail(
-                        s,
-                        f,
-                        &format!(
-                            "the fleet state could not be advanced: {}",
-                            err.problem.detail
-                        ),
-                    )
-                    .await;
+                    let failure = AttemptFailure::FleetState(err.problem.detail);
+                    return fail(s, f, &failure).await;
                 }
             };
         let record = NewEstimate {
@@ -268,15 +288,12 @@ async fn finish_estimated(
                 return;
             }
             Err(StoreError::Conflict(_)) => continue,
-            Err(err) => return fail(s, f, &format!("storing the estimate failed: {err}")).await,
+            Err(err) => {
+                return fail(s, f, &AttemptFailure::store("storing the estimate")(err)).await;
+            }
         }
     }
-    fail(
-        s,
-        f,
-        "the unit's fleet state kept changing while this flight was fused",
-    )
-    .await
+    fail(s, f, &AttemptFailure::FleetKeptChanging).await
 }
 
 /// How often a flight's fleet update is recomputed when another write came first.
