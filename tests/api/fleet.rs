@@ -217,6 +217,22 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     )
     .await;
     assert_problem(
+        app.get("/v1/units/SN-7007/trend?from=2026-11-04T00:00:00Z&to=2026-11-02T00:00:00Z")
+            .await,
+        400,
+        "invalid-query",
+        "from must not be after to",
+    )
+    .await;
+    assert_problem(
+        app.get("/v1/units/SN-7007/trend?from_hours=2&to_hours=1")
+            .await,
+        400,
+        "invalid-query",
+        "from_hours must not be above to_hours",
+    )
+    .await;
+    assert_problem(
         app.get("/v1/units/SN-7007/trend?max_points=3").await,
         400,
         "invalid-query",

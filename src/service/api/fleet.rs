@@ -84,15 +84,28 @@ impl TrendQuery {
                 ));
             }
         }
-        Ok((
-            TrendRange {
-                from_ms: instant("from", &self.from)?,
-                to_ms: instant("to", &self.to)?,
-                from_hours: hours("from_hours", self.from_hours)?,
-                to_hours: hours("to_hours", self.to_hours)?,
-            },
-            self.max_points,
-        ))
+        let range = TrendRange {
+            from_ms: instant("from", &self.from)?,
+            to_ms: instant("to", &self.to)?,
+            from_hours: hours("from_hours", self.from_hours)?,
+            to_hours: hours("to_hours", self.to_hours)?,
+        };
+        // An empty range asked for is a mistake in the asking, not an empty trend.
+        let reversed = |a: Option<f64>, b: Option<f64>| a.zip(b).is_some_and(|(a, b)| a > b);
+        let ms = |v: Option<i64>| v.map(|m| m as f64);
+        if reversed(ms(range.from_ms), ms(range.to_ms)) {
+            return Err(ApiError::bad_request(
+                "invalid-query",
+                "from must not be after to",
+            ));
+        }
+        if reversed(range.from_hours, range.to_hours) {
+            return Err(ApiError::bad_request(
+                "invalid-query",
+                "from_hours must not be above to_hours",
+            ));
+        }
+        Ok((range, self.max_points))
     }
 }
 
