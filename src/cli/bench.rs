@@ -71,8 +71,8 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     writeln!(o, "machine: {}", machine())?;
     writeln!(o, "medians of {runs} runs, one thread")?;
     if a.alignment_only {
-        let flight = set10_flight();
-        bench_alignment(&mut o, runs, &flight_view(&flight))?;
+        let cfg = set10_config();
+        bench_alignment(&mut o, runs, &simulate(&cfg).estimator_view(cfg.earth))?;
         return Ok(ExitCode::SUCCESS);
     }
 
@@ -149,26 +149,18 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
 }
 
 /// The 5 h reference flight with the paper's set 10 (Table 2), noise-free.
-fn set10_flight() -> SimulatedFlight {
-    simulate(&SimConfig {
+fn set10_config() -> SimConfig {
+    SimConfig {
         sensors: crate::experiments::biases("table2:10"),
         ..SimConfig::default()
-    })
-}
-
-fn flight_view(flight: &SimulatedFlight) -> crate::nav::estimator::Flight<'_> {
-    crate::nav::estimator::Flight {
-        samples: &flight.samples,
-        initial_lat_rad: flight.start_lat_deg.to_radians(),
-        initial_lon_rad: flight.start_lon_deg.to_radians(),
-        earth: SimConfig::default().earth,
     }
 }
 
 /// The estimator on a 5 h flight with set 10: both variants, parse excluded and included.
 fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
-    let flight = set10_flight();
-    let view = flight_view(&flight);
+    let cfg = set10_config();
+    let flight = simulate(&cfg);
+    let view = flight.estimator_view(cfg.earth);
     bench_alignment(o, runs, &view)?;
     for variant in [Variant::Iterated, Variant::Paper] {
         let opts = CalibrationOptions {

@@ -6,7 +6,7 @@
 //! Prints a table with the database size and the process RSS.
 
 use crate::fleet::ledger::{NewEntry, Source};
-use crate::nav::estimator::{BiasSet, CalibrationOptions, Flight, calibrate};
+use crate::nav::estimator::{BiasSet, CalibrationOptions, calibrate};
 use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::config::{AuthMode, ServeConfig};
@@ -290,15 +290,7 @@ pub fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
         noise: Some(NAVIGATION.noise_densities()),
         ..Default::default()
     };
-    let e = calibrate(
-        &Flight {
-            samples: &f.samples,
-            initial_lat_rad: f.start_lat_deg.to_radians(),
-            initial_lon_rad: f.start_lon_deg.to_radians(),
-            earth: cfg.earth,
-        },
-        &opts,
-    )?;
+    let e = calibrate(&f.estimator_view(cfg.earth), &opts)?;
     let header = crate::log::LogHeader::new(
         "SN-BENCH",
         time::macros::datetime!(2026-01-01 06:00:00 UTC),

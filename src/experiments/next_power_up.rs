@@ -4,7 +4,7 @@
 
 use super::{Report, aligned_run, biases, csv, position_error_m, windows_of};
 use crate::nav::earth::EarthModel;
-use crate::nav::estimator::{self, CalibrationOptions, Flight, Variant, calibrate};
+use crate::nav::estimator::{self, CalibrationOptions, Variant, calibrate};
 use crate::nav::inputs::Correction;
 use crate::plot::{PALETTE, Series, line_chart};
 use crate::sim::profile::ProfileParams;
@@ -27,12 +27,7 @@ pub fn next_power_up() -> NextPowerUp {
         sensors: biases(set),
         ..SimConfig::default()
     });
-    let flight = Flight {
-        samples: &first.samples,
-        initial_lat_rad: first.start_lat_deg.to_radians(),
-        initial_lon_rad: first.start_lon_deg.to_radians(),
-        earth,
-    };
+    let flight = first.estimator_view(earth);
     let est = |variant| {
         calibrate(
             &flight,

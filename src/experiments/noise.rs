@@ -3,7 +3,7 @@
 
 use super::{Report, to_metres};
 use crate::nav::earth::EarthModel;
-use crate::nav::estimator::{CalibrationOptions, Flight, calibrate};
+use crate::nav::estimator::{CalibrationOptions, calibrate};
 use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::disturbance::RecorderFaults;
@@ -70,12 +70,7 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         faults,
     );
     let earth = EarthModel::Wgs84;
-    let flight = Flight {
-        samples: &f.samples,
-        initial_lat_rad: f.start_lat_deg.to_radians(),
-        initial_lon_rad: f.start_lon_deg.to_radians(),
-        earth,
-    };
+    let flight = f.estimator_view(earth);
     let noise = c.noise_densities();
     let e = match calibrate(
         &flight,

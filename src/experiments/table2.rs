@@ -4,7 +4,7 @@
 
 use super::{Report, biases, to_metres};
 use crate::nav::earth::EarthModel;
-use crate::nav::estimator::{CalibrationOptions, Estimate, Flight, Variant, calibrate};
+use crate::nav::estimator::{CalibrationOptions, Estimate, Variant, calibrate};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
 use std::fmt::Write;
@@ -100,12 +100,7 @@ struct Row {
 }
 
 fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant, closed_form_d: bool) -> Row {
-    let flight = Flight {
-        samples: &f.samples,
-        initial_lat_rad: f.start_lat_deg.to_radians(),
-        initial_lon_rad: f.start_lon_deg.to_radians(),
-        earth,
-    };
+    let flight = f.estimator_view(earth);
     let est = calibrate(
         &flight,
         &CalibrationOptions {

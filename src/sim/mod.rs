@@ -126,6 +126,22 @@ pub struct SimulatedFlight {
     pub start_lon_deg: f64,
 }
 
+impl SimulatedFlight {
+    /// The flight as the estimator takes it: its samples from its start position, on `earth`
+    /// (the model it was flown on).
+    pub fn estimator_view(
+        &self,
+        earth: crate::nav::earth::EarthModel,
+    ) -> crate::nav::estimator::Flight<'_> {
+        crate::nav::estimator::Flight {
+            samples: &self.samples,
+            initial_lat_rad: self.start_lat_deg.to_radians(),
+            initial_lon_rad: self.start_lon_deg.to_radians(),
+            earth,
+        }
+    }
+}
+
 /// Simulates a whole flight into memory and passes it through a recorder with `faults`
 /// (dropped samples vanish from the samples and the truth alike; see [`disturbance`]).
 pub fn simulate_recorded(config: &SimConfig, faults: &RecorderFaults) -> SimulatedFlight {

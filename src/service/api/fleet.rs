@@ -91,9 +91,7 @@ impl TrendQuery {
             to_hours: hours("to_hours", self.to_hours)?,
         };
         // An empty range asked for is a mistake in the asking, not an empty trend.
-        let reversed = |a: Option<f64>, b: Option<f64>| a.zip(b).is_some_and(|(a, b)| a > b);
-        let ms = |v: Option<i64>| v.map(|m| m as f64);
-        if reversed(ms(range.from_ms), ms(range.to_ms)) {
+        if reversed(range.from_ms, range.to_ms) {
             return Err(ApiError::bad_request(
                 "invalid-query",
                 "from must not be after to",
@@ -107,6 +105,11 @@ impl TrendQuery {
         }
         Ok((range, self.max_points))
     }
+}
+
+/// Are both ends given and the first after the second?
+fn reversed<T: PartialOrd>(from: Option<T>, to: Option<T>) -> bool {
+    from.zip(to).is_some_and(|(a, b)| a > b)
 }
 
 /// The trend as CSV: one row per flight, the five sensors side by side, every value column

@@ -213,11 +213,10 @@ async fn prepare(
 
 async fn fail(s: &Shared, f: &Flight, failure: &AttemptFailure) {
     let reason = failure.to_string();
-    let reason = reason.as_str();
     tracing::warn!(reason, "attempt failed");
     match s
         .store
-        .record_failure(&f.id, reason, s.config.max_attempts)
+        .record_failure(&f.id, &reason, s.config.max_attempts)
         .await
     {
         Ok(status) if status == "failed" => {
