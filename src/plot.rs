@@ -1,8 +1,9 @@
-//! Minimal, dependency-free SVG line charts for the experiment reports and the dashboard's
+//! Minimal SVG line charts (markup through `maud`, which escapes every text) for the experiment reports and the dashboard's
 //! pages: axes with round ticks, a legend, a title and a text alternative. A chart's element
 //! ids are its own (derived from what it shows), so that several charts inlined in one page
 //! never share an id.
 
+use maud::{Markup, html};
 use std::fmt::Write;
 
 /// An id for one chart's elements: FNV-1a of what it shows, so that it is stable from one
@@ -74,27 +75,14 @@ fn label(v: f64) -> String {
     }
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
 /// A line chart as a standalone SVG document.
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
-    chart(title, x_label, y_label, series, &[])
+    chart(title, x_label, y_label, series, &[]).into_string()
 }
 
-/// A chart with error bars and horizontal reference lines.
-pub fn chart(
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[Series],
-    hlines: &[HLine],
-) -> String {
-    let (w, h) = (820.0, 380.0);
-    let (left, right, top, bottom) = (80.0, 20.0, 40.0, 50.0);
+/// The data range a chart shows: every finite point with its error bar, and every reference
+/// line, padded by 5 % vertically; a degenerate range is widened so that scales stay finite.
+fn data_range(series: &[Series], hlines: &[HLine]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for ser in series {
         for (j, &(x, y)) in ser.points.iter().enumerate() {
@@ -128,145 +116,91 @@ pub fn chart(
         y1 += 1.0;
     }
     let pad = 0.05 * (y1 - y0);
-    let (y0, y1) = (y0 - pad, y1 + pad);
+    (x0, x1, y0 - pad, y1 + pad)
+}
+
+/// A pixel coordinate as the chart writes it (one decimal).
+fn px(v: f64) -> String {
+    format!("{v:.1}")
+}
+
+/// The SVG path of a series' finite points.
+fn path_of(points: &[(f64, f64)], sx: impl Fn(f64) -> f64, sy: impl Fn(f64) -> f64) -> String {
+    let mut d = String::new();
+    for (j, &(x, y)) in points
+        .iter()
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .enumerate()
+    {
+        let _ = write!(
+            d,
+            "{}{:.1},{:.1}",
+            if j == 0 { "M" } else { "L" },
+            sx(x),
+            sy(y)
+        );
+    }
+    d
+}
+
+/// A chart with error bars and horizontal reference lines, as SVG markup (every text
+/// escaped by the template).
+pub fn chart(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    hlines: &[HLine],
+) -> Markup {
+    let (w, h) = (820.0, 380.0);
+    let (left, right, top, bottom) = (80.0, 20.0, 40.0, 50.0);
+    let (x0, x1, y0, y1) = data_range(series, hlines);
     let sx = |x: f64| left + (x - x0) / (x1 - x0).max(1e-300) * (w - left - right);
     let sy = |y: f64| top + (y1 - y) / (y1 - y0) * (h - top - bottom);
-    let mut s = String::new();
     let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
     let id = chart_id(&[title, x_label, y_label, &names.join("\n")]);
-    let _ = write!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {w} {h}" width="{w}" height="{h}" role="img" aria-labelledby="{id}-t {id}-d" font-family="sans-serif" font-size="12">
-<title id="{id}-t">{}</title><desc id="{id}-d">{} against {}: {}</desc>
-<rect width="{w}" height="{h}" fill="white"/>
-<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>
-"#,
-        escape(title),
-        escape(y_label),
-        escape(x_label),
-        escape(&names.join(", ")),
-        w / 2.0,
-        escape(title)
-    );
-    for t in ticks(x0, x1, 8) {
-        let x = sx(t);
-        let _ = writeln!(
-            s,
-            r##"<line x1="{x:.1}" y1="{top}" x2="{x:.1}" y2="{:.1}" stroke="#e5e5e5"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
-            h - bottom,
-            h - bottom + 16.0,
-            label(t)
-        );
-    }
-    for t in ticks(y0, y1, 6) {
-        let y = sy(t);
-        let _ = writeln!(
-            s,
-            r##"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#e5e5e5"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
-            w - right,
-            left - 6.0,
-            y + 4.0,
-            label(t)
-        );
-    }
-    let _ = writeln!(
-        s,
-        r##"<rect x="{left}" y="{top}" width="{:.1}" height="{:.1}" fill="none" stroke="#888"/>"##,
-        w - left - right,
-        h - top - bottom
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
-        (left + w - right) / 2.0,
-        h - 10.0,
-        escape(x_label)
-    );
-    let _ = writeln!(
-        s,
-        r#"<text transform="translate(16 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"#,
-        (top + h - bottom) / 2.0,
-        escape(y_label)
-    );
-    for l in hlines {
-        let y = sy(l.y);
-        let _ = writeln!(
-            s,
-            r#"<line x1="{left}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{}" stroke-width="1.5" stroke-dasharray="2 3"><title>{}</title></line><text x="{:.1}" y="{:.1}" text-anchor="end" fill="{}">{}</text>"#,
-            w - right,
-            l.color,
-            escape(&l.label),
-            w - right - 4.0,
-            y - 4.0,
-            l.color,
-            escape(&l.label)
-        );
-    }
-    for (i, ser) in series.iter().enumerate() {
-        if let Some(errs) = &ser.errors {
-            for (&(x, y), e) in ser.points.iter().zip(errs) {
-                let (px, py) = (sx(x), sy(y));
-                let _ = writeln!(
-                    s,
-                    r#"<line x1="{px:.1}" y1="{:.1}" x2="{px:.1}" y2="{:.1}" stroke="{}" stroke-width="1"/><circle cx="{px:.1}" cy="{py:.1}" r="2.5" fill="{}"/>"#,
-                    sy(y + e),
-                    sy(y - e),
-                    ser.color,
-                    ser.color
-                );
+    let legend_y = |i: usize| top + 14.0 + 16.0 * i as f64;
+    html! {
+        svg xmlns="http://www.w3.org/2000/svg" viewBox=(format!("0 0 {w} {h}")) width=(w) height=(h)
+            role="img" aria-labelledby=(format!("{id}-t {id}-d")) font-family="sans-serif" font-size="12" {
+            title id=(format!("{id}-t")) { (title) }
+            desc id=(format!("{id}-d")) { (y_label) " against " (x_label) ": " (names.join(", ")) }
+            rect width=(w) height=(h) fill="white" {}
+            text x=(w / 2.0) y="22" text-anchor="middle" font-size="15" { (title) }
+            @for t in ticks(x0, x1, 8) {
+                line x1=(px(sx(t))) y1=(top) x2=(px(sx(t))) y2=(px(h - bottom)) stroke="#e5e5e5" {}
+                text x=(px(sx(t))) y=(px(h - bottom + 16.0)) text-anchor="middle" { (label(t)) }
             }
-            let ly = top + 14.0 + 16.0 * i as f64;
-            let _ = writeln!(
-                s,
-                r#"<circle cx="{:.1}" cy="{ly:.1}" r="3" fill="{}"/><text x="{:.1}" y="{:.1}">{}</text>"#,
-                left + 22.0,
-                ser.color,
-                left + 40.0,
-                ly + 4.0,
-                escape(&ser.name)
-            );
-            continue;
+            @for t in ticks(y0, y1, 6) {
+                line x1=(left) y1=(px(sy(t))) x2=(px(w - right)) y2=(px(sy(t))) stroke="#e5e5e5" {}
+                text x=(px(left - 6.0)) y=(px(sy(t) + 4.0)) text-anchor="end" { (label(t)) }
+            }
+            rect x=(left) y=(top) width=(px(w - left - right)) height=(px(h - top - bottom)) fill="none" stroke="#888" {}
+            text x=(px((left + w - right) / 2.0)) y=(px(h - 10.0)) text-anchor="middle" { (x_label) }
+            text transform=(format!("translate(16 {:.1}) rotate(-90)", (top + h - bottom) / 2.0)) text-anchor="middle" { (y_label) }
+            @for l in hlines {
+                line x1=(left) y1=(px(sy(l.y))) x2=(px(w - right)) y2=(px(sy(l.y))) stroke=(l.color)
+                    stroke-width="1.5" stroke-dasharray="2 3" { title { (l.label) } }
+                text x=(px(w - right - 4.0)) y=(px(sy(l.y) - 4.0)) text-anchor="end" fill=(l.color) { (l.label) }
+            }
+            @for (i, ser) in series.iter().enumerate() {
+                @if let Some(errs) = &ser.errors {
+                    @for (&(x, y), e) in ser.points.iter().zip(errs) {
+                        line x1=(px(sx(x))) y1=(px(sy(y + e))) x2=(px(sx(x))) y2=(px(sy(y - e))) stroke=(ser.color) stroke-width="1" {}
+                        circle cx=(px(sx(x))) cy=(px(sy(y))) r="2.5" fill=(ser.color) {}
+                    }
+                    circle cx=(px(left + 22.0)) cy=(px(legend_y(i))) r="3" fill=(ser.color) {}
+                    text x=(px(left + 40.0)) y=(px(legend_y(i) + 4.0)) { (ser.name) }
+                } @else {
+                    path d=(path_of(&ser.points, sx, sy)) fill="none" stroke=(ser.color) stroke-width="1.6"
+                        stroke-dasharray=[ser.dashed.then_some("6 4")] { title { (ser.name) } }
+                    line x1=(px(left + 10.0)) y1=(px(legend_y(i))) x2=(px(left + 34.0)) y2=(px(legend_y(i)))
+                        stroke=(ser.color) stroke-width="2" stroke-dasharray=[ser.dashed.then_some("6 4")] {}
+                    text x=(px(left + 40.0)) y=(px(legend_y(i) + 4.0)) { (ser.name) }
+                }
+            }
         }
-        let mut d = String::new();
-        for (j, &(x, y)) in ser
-            .points
-            .iter()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .enumerate()
-        {
-            let _ = write!(
-                d,
-                "{}{:.1},{:.1}",
-                if j == 0 { "M" } else { "L" },
-                sx(x),
-                sy(y)
-            );
-        }
-        let dash = if ser.dashed {
-            r#" stroke-dasharray="6 4""#
-        } else {
-            ""
-        };
-        let _ = writeln!(
-            s,
-            r#"<path d="{d}" fill="none" stroke="{}" stroke-width="1.6"{dash}><title>{}</title></path>"#,
-            ser.color,
-            escape(&ser.name)
-        );
-        let ly = top + 14.0 + 16.0 * i as f64;
-        let _ = writeln!(
-            s,
-            r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{}</text>"#,
-            left + 10.0,
-            left + 34.0,
-            ser.color,
-            left + 40.0,
-            ly + 4.0,
-            escape(&ser.name)
-        );
     }
-    s.push_str("</svg>\n");
-    s
 }
 
 #[cfg(test)]

@@ -5,18 +5,15 @@
 //! warm-up, p99 of the power-up GET and the unit trend), and one flight's fleet update.
 //! Prints a table with the database size and the process RSS.
 
+use super::fleet_template::template_estimate;
 use crate::fleet::ledger::{NewEntry, Source};
-use crate::nav::estimator::{BiasSet, CalibrationOptions, calibrate};
 use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::config::{AuthMode, ServeConfig};
 use crate::service::fleet::state as fleet_state;
-use crate::sim::profile::ProfileParams;
-use crate::sim::sensors::SensorErrors;
-use crate::sim::{SimConfig, simulate};
 use crate::store::sqlite::SqliteStore;
 use crate::store::{NewEstimate, NewFlight, NewUnit, Publication, Store};
-use crate::wire::{EstimateJson, NoiseJson};
+use crate::wire::EstimateJson;
 use anyhow::{Context, Result, bail};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -270,43 +267,6 @@ struct BuiltFleet {
     template: Option<EstimateJson>,
     /// Take-off of the next flight of the first unit (ms), for the update timing.
     next_at_ms: i64,
-}
-
-/// One estimate of a simulated 1-h hop with navigation-grade noise, and its ground track:
-/// the template of the synthetic fleet (and of the stored-ledger tests).
-pub fn template_estimate() -> Result<(EstimateJson, Vec<[f64; 2]>)> {
-    let cfg = SimConfig {
-        profile: ProfileParams::hop_1h(),
-        sensors: SensorErrors {
-            bias: crate::sim::sensors::BiasSet::named("table2:10").unwrap_or_default(),
-            arw_deg_sqrt_h: NAVIGATION.arw_deg_sqrt_h,
-            vrw_ug_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz,
-            ..Default::default()
-        },
-        ..SimConfig::default()
-    };
-    let f = simulate(&cfg);
-    let opts = CalibrationOptions {
-        noise: Some(NAVIGATION.noise_densities()),
-        ..Default::default()
-    };
-    let e = calibrate(&f.estimator_view(cfg.earth), &opts)?;
-    let header = crate::log::LogHeader::new(
-        "SN-BENCH",
-        time::macros::datetime!(2026-01-01 06:00:00 UTC),
-        f.samples.rate_hz,
-        f.start_lat_deg,
-        f.start_lon_deg,
-    );
-    let noise = NoiseJson {
-        arw_deg_sqrt_h: NAVIGATION.arw_deg_sqrt_h,
-        vrw_ug_sqrt_hz: NAVIGATION.vrw_ug_sqrt_hz,
-    };
-    let track = e.ground_track_deg.clone();
-    Ok((
-        EstimateJson::new(&header, &e, &BiasSet::default(), Some(noise)),
-        track,
-    ))
 }
 
 /// Builds the fleet through the store: aircraft of three units each, one published set per

@@ -1,18 +1,24 @@
-//! The command line: one module per subcommand; this one parses and dispatches.
+//! The command line: one module per subcommand; this one parses and dispatches. The HTTP
+//! client commands (`demo`, `bench-scale`, `bench-abuse`) are the `demo` feature's, so that a
+//! server built without it carries no HTTP client.
 //! Results go to stdout, logs and progress to stderr.
 
 mod align;
 mod args;
 mod bare;
 mod bench;
+#[cfg(feature = "demo")]
 mod bench_abuse;
 mod bench_job;
 mod bench_machine;
+#[cfg(feature = "demo")]
 mod bench_scale;
-pub use bench_scale::template_estimate;
 mod calibrate;
+#[cfg(feature = "demo")]
 mod demo;
 mod experiment;
+mod fleet_template;
+pub use fleet_template::template_estimate;
 mod keys;
 mod navigate;
 mod progress;
@@ -47,6 +53,7 @@ enum Command {
     /// Run the fleet service (HTTP API, worker pool, calibration database).
     Serve(Box<crate::service::config::ServeConfig>),
     /// The service with a simulated fleet (auth off), serving until Ctrl-C.
+    #[cfg(feature = "demo")]
     Demo(Box<demo::DemoArgs>),
     /// Create, list and revoke API keys in the calibration database (offline).
     Keys(keys::KeysArgs),
@@ -60,8 +67,10 @@ enum Command {
     /// Measure the core's speed on this machine and print the figures.
     Bench(bench::BenchArgs),
     /// Build an N units × M flights database through the store, serve it, time every read route.
+    #[cfg(feature = "demo")]
     BenchScale(bench_scale::BenchScaleArgs),
     /// The service under hundreds of slow clients: the power-up GET's p99 and health's statuses.
+    #[cfg(feature = "demo")]
     BenchAbuse(bench_abuse::BenchAbuseArgs),
 }
 
@@ -78,10 +87,13 @@ pub fn main() -> ExitCode {
         Command::Keys(a) => keys::run(a),
         Command::VerifyCompensation(a) => verify::run(a),
         Command::Openapi => serve::openapi(),
+        #[cfg(feature = "demo")]
         Command::Demo(a) => demo::run(*a),
         Command::BareServer(a) => bare::run(a),
         Command::Bench(a) => bench::run(a),
+        #[cfg(feature = "demo")]
         Command::BenchScale(a) => bench_scale::run(a),
+        #[cfg(feature = "demo")]
         Command::BenchAbuse(a) => bench_abuse::run(a),
     };
     match result {

@@ -46,6 +46,26 @@ impl AlertKind {
     pub fn parse(s: &str) -> Option<AlertKind> {
         AlertKind::ALL.into_iter().find(|k| k.as_str() == s)
     }
+
+    /// How urgent the alert is: a limit crossed or a step seen needs action, a forecast,
+    /// suspect estimate or stale set needs a look, a silent unit is a notice.
+    pub fn severity(self) -> Severity {
+        match self {
+            AlertKind::OverLimit | AlertKind::StepChange => Severity::Alarm,
+            AlertKind::ForecastWithinHorizon | AlertKind::SuspectEstimate | AlertKind::StaleSet => {
+                Severity::Warning
+            }
+            AlertKind::SilentUnit => Severity::Notice,
+        }
+    }
+}
+
+/// How urgent an alert is (its colour on the dashboard).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Severity {
+    Alarm,
+    Warning,
+    Notice,
 }
 
 /// One alert; every rule's cause was seen at the last flight (its start is "since").

@@ -25,3 +25,14 @@ pub const SENSORS: [(&str, &str, f64); 5] = [
     ("accel_x", "ug", MICRO_G),
     ("accel_z", "ug", MICRO_G),
 ];
+
+/// How a reader writes each boundary unit of [`SENSORS`].
+const UNIT_SYMBOLS: [(&str, &str); 2] = [("deg_h", "°/h"), ("ug", "µg")];
+
+/// The symbol of a boundary unit (`deg_h` → `°/h`); an unknown unit is shown as it is named.
+pub fn unit_symbol(unit: &str) -> &str {
+    UNIT_SYMBOLS
+        .iter()
+        .find(|(name, _)| *name == unit)
+        .map_or(unit, |(_, symbol)| symbol)
+}

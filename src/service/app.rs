@@ -63,11 +63,11 @@ pub fn app(state: Shared) -> Router {
         )
         .route(
             "/ui/units/{serial}/compensation/{version}/publish",
-            axum::routing::post(ui::pages::publish_form),
+            axum::routing::post(ui::forms::publish_form),
         )
         .route(
             "/ui/units/{serial}/compensation/{version}/approve",
-            axum::routing::post(ui::pages::approve_form),
+            axum::routing::post(ui::forms::approve_form),
         )
         .route(
             "/ui/sign-in",

@@ -5,6 +5,7 @@ mod access;
 mod bad_input;
 mod browser;
 mod crash;
+#[cfg(feature = "demo")]
 mod demo;
 mod extremes;
 mod fleet;

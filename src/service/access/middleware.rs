@@ -140,7 +140,11 @@ async fn authenticate(
         };
     }
     if is_ui(req.uri.path()) {
-        return session_caller(s, &req.headers).await;
+        return session_caller(
+            s,
+            &axum_extra::extract::cookie::CookieJar::from_headers(&req.headers),
+        )
+        .await;
     }
     Ok(None)
 }

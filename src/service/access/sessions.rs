@@ -6,7 +6,8 @@ use super::roles::Caller;
 use super::tokens::sha256;
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::StatusCode;
+use axum_extra::extract::cookie::CookieJar;
 use serde::Deserialize;
 use subtle::ConstantTimeEq;
 
@@ -16,24 +17,12 @@ pub const SESSION_COOKIE: &str = "recal_session";
 /// How long a dashboard session lasts [s].
 pub const SESSION_TTL_S: i64 = 12 * 3600;
 
-/// The value of cookie `name`.
-pub fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
-    headers
-        .get_all(header::COOKIE)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(';'))
-        .filter_map(|kv| kv.trim().split_once('='))
-        .find(|(k, _)| *k == name)
-        .map(|(_, v)| v)
-}
-
 /// The caller of a dashboard session cookie, if valid, unexpired and its key still active.
-pub async fn session_caller(s: &Shared, headers: &HeaderMap) -> Result<Option<Caller>, ApiError> {
-    let Some(token) = cookie(headers, SESSION_COOKIE) else {
+pub async fn session_caller(s: &Shared, jar: &CookieJar) -> Result<Option<Caller>, ApiError> {
+    let Some(token) = jar.get(SESSION_COOKIE) else {
         return Ok(None);
     };
-    let hash = hex::encode(sha256(token));
+    let hash = hex::encode(sha256(token.value()));
     let Some(session) = s.store.get_session(&hash).await? else {
         return Ok(None);
     };

@@ -13,7 +13,7 @@ use crate::service::fleet::state as fleet_state;
 use crate::service::fleet::summary;
 use crate::service::fleet::views::*;
 use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery, csv_field};
+use crate::service::http::page::{self, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::store::{AlertKey, AlertSort, FleetFilter, NewCompensation};
@@ -112,17 +112,17 @@ fn reversed<T: PartialOrd>(from: Option<T>, to: Option<T>) -> bool {
     from.zip(to).is_some_and(|(a, b)| a > b)
 }
 
-/// The trend as CSV: one row per flight, the five sensors side by side, every value column
-/// named with its unit (`gyro_x_deg_h`, `accel_x_sigma_ug`), and each sensor's limit, drift
-/// and forecast repeated on every row so that one row is self-contained. A flight a thinned
-/// sensor history left out has empty cells for that sensor.
 /// A CSV real that reads back as one: `1.0`, never `1` (a column of whole values would load
 /// as integers), `1e-5` for small ones.
 fn csv_f64(v: f64) -> String {
     format!("{v:?}")
 }
 
-fn trend_csv(t: &TrendJson) -> String {
+/// The trend as CSV: one row per flight, the five sensors side by side, every value column
+/// named with its unit (`gyro_x_deg_h`, `accel_x_sigma_ug`), and each sensor's limit, drift
+/// and forecast repeated on every row so that one row is self-contained. A flight a thinned
+/// sensor history left out has empty cells for that sensor.
+fn trend_csv(t: &TrendJson) -> Result<String, ApiError> {
     let mut columns: Vec<String> = [
         "unit_serial",
         "flight_id",
@@ -172,11 +172,9 @@ fn trend_csv(t: &TrendJson) -> String {
             .then(a.started_at.cmp(&b.started_at))
     });
     let opt = |v: Option<f64>| v.map(csv_f64).unwrap_or_default();
-    let mut out = columns.join(",");
-    out.push('\n');
-    for f in flights {
+    let rows = flights.into_iter().map(|f| {
         let mut row = vec![
-            csv_field(&t.unit_serial),
+            t.unit_serial.clone(),
             f.flight_id.clone(),
             f.started_at.clone(),
             csv_f64(f.operating_hours),
@@ -196,7 +194,7 @@ fn trend_csv(t: &TrendJson) -> String {
                 csv_f64(s.limit),
                 opt(s.drift_per_1000h.map(|d| d.value)),
                 opt(s.drift_per_1000h.map(|d| d.sigma)),
-                csv_field(&fc.status),
+                fc.status.clone(),
                 opt(fc.crossing_operating_hours),
                 opt(fc.earliest_operating_hours),
                 opt(fc.latest_operating_hours),
@@ -205,10 +203,9 @@ fn trend_csv(t: &TrendJson) -> String {
                 fc.latest_date.clone().unwrap_or_default(),
             ]);
         }
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
+        row
+    });
+    page::csv_table(&columns, rows)
 }
 
 /// Per sensor: history, filtered and smoothed values, drift per 1000 h, forecast (JSON, or CSV by `Accept: text/csv`).
@@ -231,48 +228,65 @@ pub async fn trend(
         &ledger,
         max_points,
     );
-    Ok(json_or_csv(&headers, t, trend_csv))
+    json_or_csv(&headers, t, trend_csv)
 }
 
 /// JSON, or CSV when the request's `Accept` asks for `text/csv`.
 fn json_or_csv<T: Serialize>(
     headers: &HeaderMap,
     v: T,
-    csv: impl FnOnce(&T) -> String,
-) -> Response {
+    csv: impl FnOnce(&T) -> Result<String, ApiError>,
+) -> Result<Response, ApiError> {
     if page::wants_csv(headers) {
-        return (
+        return Ok((
             StatusCode::OK,
             [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            csv(&v),
+            csv(&v)?,
         )
-            .into_response();
+            .into_response());
     }
-    Json(v).into_response()
+    Ok(Json(v).into_response())
 }
 
-fn fleet_trends_csv(groups: &[GroupTrend]) -> String {
-    let mut out = String::from(
-        "part_number,sensor_class,sensor,value_unit,unit_count,bias_abs_median,bias_abs_p90,bias_abs_max,drift_per_1000h_abs_median,drift_per_1000h_abs_p90,drift_per_1000h_abs_max,outlier_serials\n",
-    );
+/// One row of the fleet-trends CSV: a group's sensor, its spread, its outliers.
+#[derive(Serialize)]
+struct GroupTrendCsv<'a> {
+    part_number: &'a str,
+    sensor_class: &'a str,
+    sensor: &'a str,
+    value_unit: &'a str,
+    unit_count: usize,
+    bias_abs_median: String,
+    bias_abs_p90: String,
+    bias_abs_max: String,
+    drift_per_1000h_abs_median: String,
+    drift_per_1000h_abs_p90: String,
+    drift_per_1000h_abs_max: String,
+    outlier_serials: String,
+}
+
+fn fleet_trends_csv(groups: &[GroupTrend]) -> Result<String, ApiError> {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
     for g in groups {
-        out.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            csv_field(&g.part_number),
-            csv_field(&g.sensor_class),
-            g.sensor,
-            g.unit,
-            g.units,
-            csv_f64(g.bias_abs.median),
-            csv_f64(g.bias_abs.p90),
-            csv_f64(g.bias_abs.max),
-            csv_f64(g.drift_per_1000h.median),
-            csv_f64(g.drift_per_1000h.p90),
-            csv_f64(g.drift_per_1000h.max),
-            csv_field(&g.outliers.join(";"))
-        ));
+        w.serialize(GroupTrendCsv {
+            part_number: &g.part_number,
+            sensor_class: &g.sensor_class,
+            sensor: &g.sensor,
+            value_unit: &g.unit,
+            unit_count: g.units,
+            bias_abs_median: csv_f64(g.bias_abs.median),
+            bias_abs_p90: csv_f64(g.bias_abs.p90),
+            bias_abs_max: csv_f64(g.bias_abs.max),
+            drift_per_1000h_abs_median: csv_f64(g.drift_per_1000h.median),
+            drift_per_1000h_abs_p90: csv_f64(g.drift_per_1000h.p90),
+            drift_per_1000h_abs_max: csv_f64(g.drift_per_1000h.max),
+            outlier_serials: g.outliers.join(";"),
+        })
+        .map_err(page::csv_failed)?;
     }
-    out
+    page::csv_text(w)
 }
 
 /// A reset event (bench calibration, sensor replaced): re-initialises the unit's filter and
@@ -546,9 +560,7 @@ pub async fn fleet_trends(
             g
         }
     };
-    Ok(json_or_csv(&headers, groups.as_ref().clone(), |v| {
-        fleet_trends_csv(v)
-    }))
+    json_or_csv(&headers, groups.as_ref().clone(), |v| fleet_trends_csv(v))
 }
 
 /// The routes of trends, reset events, fleet alerts and distributions, with their OpenAPI operations.

@@ -208,12 +208,15 @@ pub fn respond<T: Serialize>(headers: &HeaderMap, uri: &Uri, page: Page<T>) -> R
         .map(|c| format!("<{}>; rel=\"next\"", next_link(uri, c)))
         .and_then(|l| HeaderValue::from_str(&l).ok());
     let mut r = if wants_csv(headers) {
-        (
-            StatusCode::OK,
-            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            csv_of(&page.items),
-        )
-            .into_response()
+        match csv_of(&page.items) {
+            Ok(csv) => (
+                StatusCode::OK,
+                [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+                csv,
+            )
+                .into_response(),
+            Err(e) => return e.into_response(),
+        }
     } else {
         Json(page).into_response()
     };
@@ -223,13 +226,36 @@ pub fn respond<T: Serialize>(headers: &HeaderMap, uri: &Uri, page: Page<T>) -> R
     r
 }
 
-/// One CSV field (RFC 4180): quoted when it holds a comma, quote or line break.
-pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+/// A CSV document (RFC 4180, through the `csv` crate: a field is quoted when it holds a comma,
+/// quote or line break) from its header and rows of text fields.
+pub fn csv_table<H, R>(header: H, rows: impl IntoIterator<Item = R>) -> Result<String, ApiError>
+where
+    H: IntoIterator,
+    H::Item: AsRef<[u8]>,
+    R: IntoIterator,
+    R::Item: AsRef<[u8]>,
+{
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    w.write_record(header).map_err(csv_failed)?;
+    for row in rows {
+        w.write_record(row).map_err(csv_failed)?;
     }
+    csv_text(w)
+}
+
+/// The text of a finished CSV writer.
+pub fn csv_text(w: csv::Writer<Vec<u8>>) -> Result<String, ApiError> {
+    let bytes = w
+        .into_inner()
+        .map_err(|e| ApiError::internal(format!("writing CSV: {}", e.error())))?;
+    String::from_utf8(bytes).map_err(|e| ApiError::internal(format!("CSV not UTF-8: {e}")))
+}
+
+/// A CSV writer that failed (a bug or out of memory, never the client's doing).
+pub fn csv_failed(e: csv::Error) -> ApiError {
+    ApiError::internal(format!("writing CSV: {e}"))
 }
 
 /// Rows of any serialisable items as CSV: nested objects flattened into dotted column names
@@ -237,19 +263,15 @@ pub fn csv_field(s: &str) -> String {
 /// (`estimate.gyro_drift_x_deg_h`), lists as their JSON text, `null` as empty. The
 /// columns are the fields in the order the first item that has them gives; a field that is
 /// `null` in one row and an object in another appears as the object's columns.
-pub fn csv_of<T: Serialize>(items: &[T]) -> String {
-    let rows: Vec<Vec<(String, String)>> = items
-        .iter()
-        .map(|it| {
-            let mut cells = Vec::new();
-            flatten(
-                "",
-                &serde_json::to_value(it).unwrap_or(Value::Null),
-                &mut cells,
-            );
-            cells
-        })
-        .collect();
+pub fn csv_of<T: Serialize>(items: &[T]) -> Result<String, ApiError> {
+    let mut rows: Vec<Vec<(String, String)>> = Vec::with_capacity(items.len());
+    for it in items {
+        let value = serde_json::to_value(it)
+            .map_err(|e| ApiError::internal(format!("serialising a CSV row: {e}")))?;
+        let mut cells = Vec::new();
+        flatten("", &value, &mut cells);
+        rows.push(cells);
+    }
     let mut columns: Vec<String> = Vec::new();
     for row in &rows {
         for (k, _) in row {
@@ -265,27 +287,14 @@ pub fn csv_of<T: Serialize>(items: &[T]) -> String {
         .cloned()
         .collect();
     columns.retain(|c| !parents.contains(c));
-    let mut out = columns
-        .iter()
-        .map(|c| csv_field(c))
-        .collect::<Vec<_>>()
-        .join(",");
-    out.push('\n');
-    for row in rows {
-        let line = columns
-            .iter()
-            .map(|c| {
-                row.iter()
-                    .find(|(k, _)| k == c)
-                    .map(|(_, v)| csv_field(v))
-                    .unwrap_or_default()
-            })
-            .collect::<Vec<_>>()
-            .join(",");
-        out.push_str(&line);
-        out.push('\n');
-    }
-    out
+    let lines = rows.iter().map(|row| {
+        columns.iter().map(move |c| {
+            row.iter()
+                .find(|(k, _)| k == c)
+                .map_or("", |(_, v)| v.as_str())
+        })
+    });
+    csv_table(&columns, lines)
 }
 
 /// The dotted path of member `key` inside `prefix` (`""` is the document itself): the CSV
@@ -431,7 +440,8 @@ mod tests {
                 }),
                 tags: vec![],
             },
-        ]);
+        ])
+        .unwrap();
         assert_eq!(
             csv,
             "serial,tags,installation.reg,installation.pos\n\"SN,1\",\"[1,2]\",,\nSN2,[],UR-A,1\n"
@@ -449,7 +459,7 @@ mod tests {
                 "step": {"gyro_max_deg_h": 0.1},
             }
         });
-        let header = csv_of(&[item]).lines().next().unwrap().to_string();
+        let header = csv_of(&[item]).unwrap().lines().next().unwrap().to_string();
         assert_eq!(
             header,
             "estimate.gyro_drift_x_deg_h,estimate.gyro_drift_y_deg_h,estimate.gyro_drift_z_deg_h,\

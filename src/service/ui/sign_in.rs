@@ -4,16 +4,19 @@
 use crate::service::access::key_ring::key_of_token;
 use crate::service::access::roles::Role;
 use crate::service::access::sessions::{
-    CsrfForm, SESSION_COOKIE, SESSION_TTL_S, check_csrf, cookie, session_caller,
+    CsrfForm, SESSION_COOKIE, SESSION_TTL_S, check_csrf, session_caller,
 };
 use crate::service::access::tokens::sha256;
 use crate::service::http::limits::{self, ClientAddr};
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
+use crate::service::ui::layout::page;
 use axum::Form;
 use axum::extract::{Extension, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
-use axum::response::{Html, IntoResponse, Redirect, Response};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Redirect, Response};
+use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
+use maud::{Markup, html};
 use serde::Deserialize;
 
 #[derive(Debug, Deserialize)]
@@ -21,23 +24,21 @@ pub struct SignInForm {
     pub api_key: String,
 }
 
-fn sign_in_html(message: Option<&str>) -> Html<String> {
-    let msg = message
-        .map(|m| {
-            format!(
-                "<p role=\"alert\" class=\"badge\">{}</p>",
-                crate::service::ui::pages::esc(m)
-            )
-        })
-        .unwrap_or_default();
-    crate::service::ui::pages::page(
-        "Sign in",
-        "../",
-        None,
-        &format!(
-            "{msg}<form method=\"post\" action=\"sign-in\"><p><label for=\"api_key\">API key (viewer, maintenance or admin)</label><br><input id=\"api_key\" name=\"api_key\" type=\"password\" autocomplete=\"off\" size=\"72\" required></p><p><button type=\"submit\">Sign in</button></p></form>"
-        ),
-    )
+fn sign_in_html(message: Option<&str>) -> Markup {
+    let body = html! {
+        @if let Some(m) = message {
+            p role="alert" class="badge" { (m) }
+        }
+        form method="post" action="sign-in" {
+            p {
+                label for="api_key" { "API key (viewer, maintenance or admin)" }
+                br;
+                input #api_key name="api_key" type="password" autocomplete="off" size="72" required;
+            }
+            p { button type="submit" { "Sign in" } }
+        }
+    };
+    page("Sign in", "../", None, body)
 }
 
 /// The sign-in form (public).
@@ -52,6 +53,7 @@ pub async fn sign_in_page(State(s): State<Shared>) -> Response {
 pub async fn sign_in(
     State(s): State<Shared>,
     Extension(ClientAddr(addr)): Extension<ClientAddr>,
+    jar: CookieJar,
     Form(f): Form<SignInForm>,
 ) -> Result<Response, ApiError> {
     if !s.config.auth_enabled() {
@@ -83,38 +85,33 @@ pub async fn sign_in(
     s.store
         .create_session(&hex::encode(sha256(&token)), &key.id, &csrf, &expires)
         .await?;
-    let cookie = format!(
-        "{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age={SESSION_TTL_S}{}",
-        if s.config.secure_cookies {
-            "; Secure"
-        } else {
-            ""
-        }
-    );
-    let mut r = Redirect::to("../").into_response();
-    r.headers_mut().insert(
-        header::SET_COOKIE,
-        HeaderValue::from_str(&cookie).map_err(|e| ApiError::internal(e.to_string()))?,
-    );
-    Ok(r)
+    let cookie = Cookie::build((SESSION_COOKIE, token))
+        .http_only(true)
+        .same_site(SameSite::Strict)
+        .path("/")
+        .max_age(time::Duration::seconds(SESSION_TTL_S))
+        .secure(s.config.secure_cookies);
+    Ok((jar.add(cookie), Redirect::to("../")).into_response())
 }
 
 /// Ends the session (its form carries the CSRF token) and clears the cookie.
 pub async fn sign_out(
     State(s): State<Shared>,
-    headers: HeaderMap,
+    jar: CookieJar,
     Form(f): Form<CsrfForm>,
 ) -> Result<Response, ApiError> {
-    if let Some(c) = session_caller(&s, &headers).await? {
+    if let Some(c) = session_caller(&s, &jar).await? {
         check_csrf(&s, &c, &f.csrf)?;
-        if let Some(token) = cookie(&headers, SESSION_COOKIE) {
-            s.store.delete_session(&hex::encode(sha256(token))).await?;
+        if let Some(token) = jar.get(SESSION_COOKIE) {
+            s.store
+                .delete_session(&hex::encode(sha256(token.value())))
+                .await?;
         }
     }
-    let mut r = Redirect::to("sign-in").into_response();
-    r.headers_mut().insert(
-        header::SET_COOKIE,
-        HeaderValue::from_static("recal_session=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0"),
-    );
-    Ok(r)
+    let cleared = Cookie::build((SESSION_COOKIE, ""))
+        .http_only(true)
+        .same_site(SameSite::Strict)
+        .path("/")
+        .max_age(time::Duration::ZERO);
+    Ok((jar.add(cleared), Redirect::to("sign-in")).into_response())
 }
