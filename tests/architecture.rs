@@ -679,3 +679,28 @@ fn storage_and_the_log_formats_never_reach_up_into_the_service_or_the_cli() {
     ));
     assert!(found.is_empty(), "{}", found.join("\n"));
 }
+
+/// The HTTP client is the `demo` feature's: only the client commands name `reqwest`, so the
+/// server built without the feature carries none.
+#[test]
+fn only_the_client_commands_use_an_http_client() {
+    let files = library_files();
+    let clients = [
+        Path::new("cli/demo.rs"),
+        Path::new("cli/bench_scale.rs"),
+        Path::new("cli/bench_abuse.rs"),
+    ];
+    let found: Vec<String> = reaching(&files, "", &["reqwest"])
+        .into_iter()
+        .filter(|line| {
+            !clients
+                .iter()
+                .any(|c| line.starts_with(&format!("src/{}", c.display())))
+        })
+        .collect();
+    assert!(found.is_empty(), "{}", found.join("\n"));
+    assert!(
+        !reaching(&files, "cli", &["reqwest"]).is_empty(),
+        "the check sees the client commands' own use"
+    );
+}
