@@ -41,16 +41,18 @@ pub fn layout(f: &SignedFields) -> Vec<u8> {
     let mut b = Vec::with_capacity(8 + 2 + 2 + serial.len() + 24 + 48 + 1 + key_id.len());
     b.extend_from_slice(MAGIC);
     b.extend_from_slice(&LAYOUT_VERSION.to_le_bytes());
-    b.extend_from_slice(&(serial.len().min(u16::MAX as usize) as u16).to_le_bytes());
-    b.extend_from_slice(&serial[..serial.len().min(u16::MAX as usize)]);
+    let serial_len = u16::try_from(serial.len()).unwrap_or(u16::MAX);
+    b.extend_from_slice(&serial_len.to_le_bytes());
+    b.extend_from_slice(&serial[..usize::from(serial_len)]);
     b.extend_from_slice(&f.version.to_le_bytes());
     b.extend_from_slice(&f.issued_at_unix_s.to_le_bytes());
     b.extend_from_slice(&f.expires_at_unix_s.to_le_bytes());
     for v in f.gyro_deg_h.iter().chain(&f.accel_ug) {
         b.extend_from_slice(&v.to_le_bytes());
     }
-    b.push(key_id.len().min(255) as u8);
-    b.extend_from_slice(&key_id[..key_id.len().min(255)]);
+    let key_id_len = u8::try_from(key_id.len()).unwrap_or(u8::MAX);
+    b.push(key_id_len);
+    b.extend_from_slice(&key_id[..usize::from(key_id_len)]);
     b
 }
 

@@ -7,6 +7,14 @@
 //! `pub use` re-exports of the module it ends in, so that `crate::log::LogError` reaches
 //! `src/log/error.rs`, not `src/log/mod.rs`.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 

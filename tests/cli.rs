@@ -1,5 +1,13 @@
 //! The `recal` binary end to end: simulate to every format, navigate back, refuse bad input.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use std::process::Command;
 
 fn recal(args: &[&str]) -> std::process::Output {

@@ -4,13 +4,21 @@
 //! (hop-1h, route seed 4, condition number ≈ 13) to fit CI; the 5 h version is recorded in
 //! docs/results/noise.md.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::experiments::noise_study;
 use recal::sim::profile::ProfileParams;
 
 #[test]
 fn the_covariance_whitens_the_estimation_errors_of_64_noisy_flights() {
     let profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();
-    let s = noise_study(&profile, 64, 1000);
+    let s = noise_study(&profile, 64, 1000).unwrap();
     eprintln!("{}", s.report.markdown);
     assert_eq!(s.flights, 64);
     // χ²₅ mean over 64: 5 ± 3·√(10/64) ≈ 5 ± 1.2; χ²₂: 2 ± 3·√(4/64) = 2 ± 0.75.

@@ -1,6 +1,14 @@
 //! The error model's Jacobians (method.md §5): exact against complex-step derivatives, against
 //! central differences, against the independent golden values, and the physics of A at rest.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::nav::attitude::Euler;
 use recal::nav::earth::{EARTH_RATE_RAD_S, Earth, EarthModel};
 use recal::nav::equations::{self, State, Vertical};

@@ -1,5 +1,13 @@
 //! The estimator against injected truth (method.md §7, §9, §10; acceptance of the estimator issue).
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::nav::earth::{Earth, EarthModel};
 use recal::nav::estimator::{
     CalibrationError, CalibrationOptions, Estimate, Flight, Variant, calibrate,

@@ -1,11 +1,19 @@
 //! Acceptance of the paper's experiments (method.md §10) on the reference flight.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::experiments::{adequacy_case, next_power_up};
 use recal::nav::earth::EarthModel;
 
 #[test]
 fn e1_the_error_model_follows_the_actual_error_of_set_1_within_100_m_all_flight() {
-    let c = adequacy_case("table1:1", EarthModel::Wgs84);
+    let c = adequacy_case("table1:1", EarthModel::Wgs84).unwrap();
     let d = c.max_difference_m();
     let last = c.actual.last().unwrap();
     eprintln!(
@@ -22,7 +30,7 @@ fn e1_the_error_model_follows_the_actual_error_of_set_1_within_100_m_all_flight(
 
 #[test]
 fn e3_compensation_from_one_flight_cuts_the_next_flights_error_10x_paper_100x_iterated() {
-    let e = next_power_up();
+    let e = next_power_up().unwrap();
     eprintln!(
         "next flight final error: uncompensated {:.0} m, paper {:.2} m, iterated {:.4} m",
         e.final_uncompensated_m, e.final_paper_m, e.final_iterated_m

@@ -1,5 +1,13 @@
 //! The per-unit fleet filter (fleet.md) against synthetic flight histories with known truth.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -2,6 +2,14 @@
 //! summaries and alerts (silent units among them), every filter, order and page size, pages
 //! followed to the end give exactly the sorted, filtered whole — no row skipped or repeated.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::store::sqlite::SqliteStore;

@@ -4,6 +4,14 @@
 //! read back with the states between checkpoints replayed, equals a full rebuild in time
 //! order (1e-12 relative; the computation is the same, so in practice bit for bit).
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::fleet::filter::{Matrix5, symmetric};

@@ -1,6 +1,14 @@
 //! Flight-log format v1 (service.md): round trips at full precision in every encoding, and
 //! every refusal naming its line (or record) and field.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::log::compress::CompressedWriter;
 use recal::log::truth::{TruthRow, TruthWriter, read_truth};
 use recal::log::{

@@ -4,6 +4,14 @@
 //! loops, and every error names a line (or a record and byte). Valid logs with random values
 //! read back bit for bit. 4 × 25 000 cases here; `scripts/proptest-long` runs more.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use proptest::prelude::*;
 use proptest::test_runner::{Config, FileFailurePersistence, RngSeed};
 use recal::log::{Location, LogError, LogFormat, LogHeader, LogWriter, ReadOptions, read_log};

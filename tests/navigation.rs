@@ -1,5 +1,13 @@
 //! Physical tests of the navigation engine and the simulator (method.md §2, §3, §11).
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use nalgebra::Matrix3;
 use recal::nav::attitude::{Euler, wrap_angle};
 use recal::nav::earth::{Earth, EarthModel};

@@ -4,6 +4,14 @@
 //! seeded Monte Carlo of every disturbance case (the 5 h, 64-flight version is committed in
 //! docs/results/disturbances.md, made by `recal experiment disturbances`).
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 use recal::experiments::{cases, disturbance_study, run_case};
 use recal::nav::earth::EarthModel;
 use recal::nav::estimator::{
@@ -350,7 +358,7 @@ fn a_zero_filled_block_is_refused_naming_its_samples() {
 #[test]
 fn every_disturbance_case_is_estimated_with_an_honest_sigma_or_refused() {
     let profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();
-    let (results, report) = disturbance_study(&profile, 8, 2000);
+    let (results, report) = disturbance_study(&profile, 8, 2000).unwrap();
     eprintln!("{}", report.markdown);
     assert_eq!(results.len(), cases().len());
     for c in &results {
@@ -387,6 +395,6 @@ fn clean_noisy_flights_raise_no_false_alarm() {
     let profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();
     let clean = cases().into_iter().next().unwrap();
     assert_eq!(clean.name, "clean");
-    let r = run_case(&profile, &clean, 40, 3000);
+    let r = run_case(&profile, &clean, 40, 3000).unwrap();
     assert_eq!(r.refused + r.suspect, 0, "{r:?}");
 }

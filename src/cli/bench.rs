@@ -9,7 +9,7 @@ use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::sins::{self, Start};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use std::io::Write;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -79,7 +79,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let config = SimConfig::default();
     let mut flight = None;
     let sim_t = median(runs.min(3), || flight = Some(simulate(&config)));
-    let flight = flight.expect("simulated at least once");
+    let flight = flight.context("the simulation never ran (runs = 0)")?;
     let n = flight.samples.len();
     writeln!(
         o,

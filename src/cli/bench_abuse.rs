@@ -7,6 +7,7 @@
 //! power-up GET's median and p99, health's statuses, and what the attackers got; exits 1
 //! when the p99 passes `--max-p99-ms` or health ever answers other than 200.
 
+use crate::nav::count::to_usize;
 use crate::service::config::ServeConfig;
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
@@ -129,7 +130,7 @@ async fn attack(a: &BenchAbuseArgs, dir: &std::path::Path, limits: bool) -> Resu
 
     let mut sorted = latencies.iter().map(|(d, _)| *d).collect::<Vec<_>>();
     sorted.sort();
-    let pct = |p: f64| sorted[((sorted.len() - 1) as f64 * p).round() as usize];
+    let pct = |p: f64| sorted[to_usize(((sorted.len() - 1) as f64 * p).round())];
     let (median, p99, max) = (pct(0.5), pct(0.99), pct(1.0));
     let bad_power_ups = latencies.iter().filter(|(_, s)| *s != 200).count();
     let mut power_up_statuses = BTreeMap::new();

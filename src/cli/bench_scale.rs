@@ -6,6 +6,7 @@
 //! Prints a table with the database size and the process RSS.
 
 use super::fleet_template::template_estimate;
+use crate::fleet::calendar::unix_ms;
 use crate::fleet::ledger::{NewEntry, Source};
 use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
@@ -394,7 +395,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
         let entries: Vec<NewEntry> = entries
             .into_iter()
             .map(|(e, started)| NewEntry {
-                at_ms: (started.unix_timestamp_nanos() / 1_000_000) as i64,
+                at_ms: unix_ms(started),
                 source: Source::Flight {
                     id: String::new(), // the id comes from the import
                     duration_h: duration_s / 3600.0,
@@ -437,8 +438,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
         first_unit_id,
         last_flight_id,
         template: Some(template),
-        next_at_ms: (t0 + time::Duration::hours(6 * flights as i64)).unix_timestamp_nanos() as i64
-            / 1_000_000,
+        next_at_ms: unix_ms(t0 + time::Duration::hours(6 * flights as i64)),
     })
 }
 
@@ -497,7 +497,7 @@ async fn time_fleet_update(
     for k in 0..runs.max(1) {
         let at_ms = fleet.next_at_ms + k as i64 * 6 * 3_600_000;
         let started_at =
-            time::OffsetDateTime::from_unix_timestamp_nanos(at_ms as i128 * 1_000_000)?
+            time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(at_ms) * 1_000_000)?
                 .format(&time::format_description::well_known::Rfc3339)?;
         let imported = store
             .import_estimated(&[(

@@ -5,6 +5,7 @@
 
 use super::args::{self, Noise};
 use crate::log::read_log_file;
+use crate::nav::count::to_usize;
 use crate::nav::estimator::{BiasSet, CalibrationOptions, Variant};
 use crate::nav::sensor_class::SensorClass;
 use crate::nav::transition::{NoiseDensities, Scheme};
@@ -76,7 +77,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     let noise = noise_of(&a)?;
     let rate = log.samples.rate_hz;
     let scheme = a.transition_step_s.map(|s| {
-        let n = (s * rate).round().max(1.0) as usize;
+        let n = to_usize((s * rate).round().max(1.0));
         if n <= 1 {
             Scheme::Euler
         } else {

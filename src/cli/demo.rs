@@ -62,8 +62,8 @@ fn plan_fleet(seed: u64) -> (AircraftPlan, UnitsPlan) {
         .collect();
     let mut units = Vec::new();
     for (a, (reg, _)) in aircraft.iter().enumerate() {
-        for pos in 1..=3 {
-            let n = a * 3 + pos as usize;
+        for (k, pos) in (1..=3).enumerate() {
+            let n = a * 3 + k + 1;
             let mut r = |scale: f64| rng.gen_range(-1.0..1.0) * scale;
             let bias0 = BiasSet {
                 gyro_deg_h: [r(0.012), r(0.012), r(0.012)],

@@ -52,13 +52,13 @@ fn write(out: &Path, r: &Report) -> Result<()> {
 pub fn run(a: ExperimentArgs) -> Result<ExitCode> {
     let all = a.which == Which::All;
     if all || a.which == Which::Adequacy {
-        write(&a.out, &experiments::adequacy())?;
+        write(&a.out, &experiments::adequacy()?)?;
     }
     if all || a.which == Which::Table2 {
-        write(&a.out, &experiments::table2())?;
+        write(&a.out, &experiments::table2()?)?;
     }
     if all || a.which == Which::NextPowerUp {
-        let e = experiments::next_power_up();
+        let e = experiments::next_power_up()?;
         println!(
             "next flight's final error: uncompensated {:.0} m, paper {:.1} m, iterated {:.3} m",
             e.final_uncompensated_m, e.final_paper_m, e.final_iterated_m
@@ -68,7 +68,7 @@ pub fn run(a: ExperimentArgs) -> Result<ExitCode> {
     if all || a.which == Which::Noise {
         let profile = ProfileParams::named_with_route(&a.profile, a.route_seed)
             .map_err(anyhow::Error::msg)?;
-        let s = experiments::noise_study(&profile, a.flights.max(2), a.first_seed);
+        let s = experiments::noise_study(&profile, a.flights.max(2), a.first_seed)?;
         println!(
             "mean NEES {:.2} over {} flights (position {:.2})",
             s.mean_nees, s.flights, s.mean_position_nees
@@ -79,7 +79,7 @@ pub fn run(a: ExperimentArgs) -> Result<ExitCode> {
         let profile = ProfileParams::named_with_route(&a.profile, a.route_seed)
             .map_err(anyhow::Error::msg)?;
         let (results, report) =
-            experiments::disturbance_study(&profile, a.flights.max(2), a.first_seed);
+            experiments::disturbance_study(&profile, a.flights.max(2), a.first_seed)?;
         for c in &results {
             println!(
                 "{}: refused {}, suspect {}, accepted {} — mean NEES {:.2}, max |z| {:.2}",

@@ -46,7 +46,7 @@ impl AdequacyCase {
 }
 
 /// Runs E1 for one named set on the reference flight.
-pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
+pub fn adequacy_case(set: &str, earth: EarthModel) -> anyhow::Result<AdequacyCase> {
     let ideal = simulate(&SimConfig {
         earth,
         ..SimConfig::default()
@@ -56,7 +56,7 @@ pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
         sensors: biases(set),
         ..SimConfig::default()
     });
-    let windows = windows_of(&perturbed, earth);
+    let windows = windows_of(&perturbed, earth)?;
     let every = 1000;
     let mut ideal_pos = Vec::new();
     aligned_run(
@@ -69,7 +69,7 @@ pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
                 ideal_pos.push((k, x[LAT], x[LON]));
             }
         },
-    );
+    )?;
 
     let src = InputSource::new(&perturbed.samples, &Correction::default(), 0.5);
     let means = window_means(&src, windows.initial.start, windows.initial.end);
@@ -99,7 +99,7 @@ pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
                 pert_pos.push((k, x[LAT], x[LON]));
             }
         },
-    );
+    )?;
     let eps = Epsilon::from([
         perturbed.gyro_bias_rad_s[0],
         perturbed.gyro_bias_rad_s[1],
@@ -128,11 +128,11 @@ pub fn adequacy_case(set: &str, earth: EarthModel) -> AdequacyCase {
             case.model[s].push(to_metres(earth, t.lat_rad, t.alt_m, x[0], x[1]));
         }
     }
-    case
+    Ok(case)
 }
 
 /// E1 for both Table 1 sets.
-pub fn adequacy() -> Report {
+pub fn adequacy() -> anyhow::Result<Report> {
     let earth = EarthModel::Wgs84;
     let mut r = Report {
         name: "adequacy".into(),
@@ -152,7 +152,7 @@ pub fn adequacy() -> Report {
     let _ = writeln!(md, "|---|---|---|");
     let mut images = String::new();
     for set in ["table1:1", "table1:2"] {
-        let c = adequacy_case(set, earth);
+        let c = adequacy_case(set, earth)?;
         let d = c.max_difference_m();
         let fin = c.actual.last().copied().unwrap_or((0.0, 0.0));
         let _ = writeln!(
@@ -225,5 +225,5 @@ pub fn adequacy() -> Report {
         r.markdown,
         "\nThe paper found set 1 agreeing over the whole flight, set 2 agreeing for about 3 h, and a 1 s Euler step diverging within 30 min; RK4 at 1 s is the higher-order option of method.md §9.4."
     );
-    r
+    Ok(r)
 }

@@ -142,13 +142,13 @@ pub fn disturbance_study(
     profile: &ProfileParams,
     flights: usize,
     first_seed: u64,
-) -> (Vec<CaseResult>, Report) {
-    let results: Vec<CaseResult> = cases()
+) -> anyhow::Result<(Vec<CaseResult>, Report)> {
+    let results = cases()
         .iter()
         .map(|case| run_case(profile, case, flights, first_seed))
-        .collect();
+        .collect::<anyhow::Result<Vec<CaseResult>>>()?;
     let report = report(profile, flights, first_seed, &results);
-    (results, report)
+    Ok((results, report))
 }
 
 /// One case on `flights` noisy flights (seeds from `first_seed`, also seeding the
@@ -158,7 +158,7 @@ pub fn run_case(
     case: &Case,
     flights: usize,
     first_seed: u64,
-) -> CaseResult {
+) -> anyhow::Result<CaseResult> {
     let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
     let outcomes = on_all_cores(&seeds, |seed| {
         let p = ProfileParams {
@@ -173,8 +173,10 @@ pub fn run_case(
             ..case.faults
         };
         noisy_trial(&p, &faults, seed)
-    });
-    summarise(case, &outcomes)
+    })
+    .into_iter()
+    .collect::<anyhow::Result<Vec<Outcome>>>()?;
+    Ok(summarise(case, &outcomes))
 }
 
 fn summarise(case: &Case, outcomes: &[Outcome]) -> CaseResult {

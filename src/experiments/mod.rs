@@ -1,6 +1,7 @@
 //! The paper's experiments (method.md §10), reproduced and then beaten: E1 model adequacy,
 //! E2 Table 2, E3 next power-up, and the noise Monte Carlo. Each returns a report — Markdown
-//! plus CSV and SVG files — that the CLI writes to disk; nothing here does I/O.
+//! plus CSV and SVG files — that the CLI writes to disk; nothing here does I/O. A reference
+//! flight the core refuses is an error of the experiment, reported, never a panic.
 
 mod adequacy;
 mod disturbances;
@@ -22,6 +23,7 @@ use crate::nav::rest::{RestOptions, RestWindows, find_rest_windows};
 use crate::nav::sins::{self, Start};
 use crate::sim::SimulatedFlight;
 use crate::sim::sensors::{BiasSet, SensorErrors};
+use anyhow::{Context, Result};
 
 /// A generated report: Markdown and the files it links to.
 #[derive(Clone, Debug, Default)]
@@ -41,14 +43,14 @@ pub fn biases(set: &str) -> SensorErrors {
 }
 
 /// Rest windows of a simulated flight.
-pub fn windows_of(f: &SimulatedFlight, earth: EarthModel) -> RestWindows {
+pub fn windows_of(f: &SimulatedFlight, earth: EarthModel) -> Result<RestWindows> {
     find_rest_windows(
         &f.samples,
         earth,
         f.start_lat_deg.to_radians(),
         &RestOptions::default(),
     )
-    .expect("simulated reference flights have both rest windows")
+    .context("a simulated reference flight without both rest windows")
 }
 
 /// Aligns over the initial window (with `correction` applied) and runs the SINS, calling
@@ -59,10 +61,11 @@ pub fn aligned_run(
     windows: &RestWindows,
     correction: &Correction,
     mut observe: impl FnMut(usize, &State<f64>, &Inputs),
-) -> Start {
+) -> Result<Start> {
     let src = InputSource::new(&f.samples, correction, 0.5);
     let w = windows.initial;
-    let attitude = gyrocompass(&window_means(&src, w.start, w.end)).expect("at rest");
+    let attitude = gyrocompass(&window_means(&src, w.start, w.end))
+        .context("gyrocompassing a simulated flight's initial park")?;
     let start = Start {
         index: w.end,
         lat_rad: f.start_lat_deg.to_radians(),
@@ -72,7 +75,7 @@ pub fn aligned_run(
         attitude,
     };
     sins::navigate(&earth, &src, &start, &mut observe);
-    start
+    Ok(start)
 }
 
 /// (north, east) metres of a (δφ, δλ) difference at latitude `lat`, height `alt`.

@@ -19,7 +19,7 @@ pub struct NextPowerUp {
     pub final_iterated_m: f64,
 }
 
-pub fn next_power_up() -> NextPowerUp {
+pub fn next_power_up() -> anyhow::Result<NextPowerUp> {
     let earth = EarthModel::Wgs84;
     let set = "table2:10";
     let first = simulate(&SimConfig {
@@ -36,9 +36,8 @@ pub fn next_power_up() -> NextPowerUp {
                 ..Default::default()
             },
         )
-        .expect("calibrates")
     };
-    let (paper, iterated) = (est(Variant::Paper), est(Variant::Iterated));
+    let (paper, iterated) = (est(Variant::Paper)?, est(Variant::Iterated)?);
     drop(first);
 
     let second_profile = ProfileParams {
@@ -53,7 +52,7 @@ pub fn next_power_up() -> NextPowerUp {
         seed: 2,
         ..SimConfig::default()
     });
-    let windows = windows_of(&second, earth);
+    let windows = windows_of(&second, earth)?;
     let compensations = [
         ("uncompensated", Correction::default()),
         (
@@ -74,7 +73,7 @@ pub fn next_power_up() -> NextPowerUp {
                 let (n, e) = position_error_m(&second, earth, k, x);
                 track.push((second.truth[k].t_s / 3600.0, n, e));
             }
-        });
+        })?;
         tracks.push(track);
     }
     let finals: Vec<f64> = tracks
@@ -154,10 +153,10 @@ pub fn next_power_up() -> NextPowerUp {
         ));
         let _ = writeln!(r.markdown, "\n![{title}]({name})");
     }
-    NextPowerUp {
+    Ok(NextPowerUp {
         report: r,
         final_uncompensated_m: finals[0],
         final_paper_m: finals[1],
         final_iterated_m: finals[2],
-    }
+    })
 }

@@ -10,6 +10,7 @@ use crate::sim::disturbance::RecorderFaults;
 use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, simulate_recorded};
+use anyhow::Context;
 use nalgebra::SVector;
 use std::fmt::Write;
 
@@ -42,16 +43,22 @@ pub(super) enum Outcome {
     Estimated(Trial),
 }
 
-fn trial(profile: &ProfileParams, seed: u64) -> Trial {
-    match noisy_trial(profile, &RecorderFaults::default(), seed) {
-        Outcome::Estimated(t) => t,
-        Outcome::Refused(why) => panic!("a noisy reference flight was refused: {why}"),
+fn trial(profile: &ProfileParams, seed: u64) -> anyhow::Result<Trial> {
+    match noisy_trial(profile, &RecorderFaults::default(), seed)? {
+        Outcome::Estimated(t) => Ok(t),
+        Outcome::Refused(why) => {
+            anyhow::bail!("a noisy reference flight (seed {seed}) was refused: {why}")
+        }
     }
 }
 
 /// One flight of `profile` with navigation-class noise, turn-on repeatability and Table 1
 /// set 1, recorded with `faults`, calibrated with the class's noise levels.
-pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed: u64) -> Outcome {
+pub(super) fn noisy_trial(
+    profile: &ProfileParams,
+    faults: &RecorderFaults,
+    seed: u64,
+) -> anyhow::Result<Outcome> {
     let c = NAVIGATION;
     let f = simulate_recorded(
         &SimConfig {
@@ -80,7 +87,7 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         },
     ) {
         Ok(e) => e,
-        Err(why) => return Outcome::Refused(why.to_string()),
+        Err(why) => return Ok(Outcome::Refused(why.to_string())),
     };
     let truth = [
         f.gyro_bias_rad_s[0],
@@ -90,9 +97,10 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         f.accel_bias_m_s2[2],
     ];
     let d = SVector::<f64, 5>::from_fn(|i, _| e.epsilon[i] - truth[i]);
-    let cov = e.covariance.expect("noise given");
+    let no_sigma = || anyhow::anyhow!("calibrated with noise levels, yet no covariance");
+    let cov = e.covariance.ok_or_else(no_sigma)?;
     let nees = (d.transpose() * cov.try_inverse().unwrap_or_default() * d)[0];
-    let t = f.truth.last().expect("non-empty");
+    let t = f.truth.last().context("a simulated flight without truth")?;
     let pos = to_metres(
         earth,
         t.lat_rad,
@@ -100,12 +108,12 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         e.corrected_final_lat_rad - t.lat_rad,
         e.corrected_final_lon_rad - t.lon_rad,
     );
-    let pc = e.final_position_covariance_m2.expect("noise given");
+    let pc = e.final_position_covariance_m2.ok_or_else(no_sigma)?;
     let pv = nalgebra::Vector2::new(pos.0, pos.1);
     let pos_nees = (pv.transpose() * pc.try_inverse().unwrap_or_default() * pv)[0];
     let unit = |i: usize| if i < 3 { DEG_PER_H } else { MICRO_G };
-    let s = e.sigma().expect("noise given");
-    Outcome::Estimated(Trial {
+    let s = e.sigma().ok_or_else(no_sigma)?;
+    Ok(Outcome::Estimated(Trial {
         err: std::array::from_fn(|i| d[i] / unit(i)),
         z: std::array::from_fn(|i| d[i] / s[i]),
         suspect: e.quality.verdict != crate::nav::estimator::Verdict::Accepted,
@@ -113,10 +121,10 @@ pub(super) fn noisy_trial(profile: &ProfileParams, faults: &RecorderFaults, seed
         sigma: std::array::from_fn(|i| s[i] / unit(i)),
         nees,
         pos,
-        pos_sigma: e.final_position_sigma_m().expect("noise given"),
+        pos_sigma: e.final_position_sigma_m().ok_or_else(no_sigma)?,
         pos_nees,
         final_park_s: e.rest.last.duration_s(),
-    })
+    }))
 }
 
 /// `run(seed)` for every seed, spread over all cores; results in seed order.
@@ -150,9 +158,15 @@ pub(super) fn on_all_cores<T: Send>(seeds: &[u64], run: impl Fn(u64) -> T + Sync
 }
 
 /// Runs `flights` noisy flights of `profile` (seeds `first_seed..`) on all cores.
-pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> NoiseStudy {
+pub fn noise_study(
+    profile: &ProfileParams,
+    flights: usize,
+    first_seed: u64,
+) -> anyhow::Result<NoiseStudy> {
     let seeds: Vec<u64> = (first_seed..first_seed + flights as u64).collect();
-    let trials = on_all_cores(&seeds, |seed| trial(profile, seed));
+    let trials = on_all_cores(&seeds, |seed| trial(profile, seed))
+        .into_iter()
+        .collect::<anyhow::Result<Vec<Trial>>>()?;
     let n = trials.len().max(1) as f64;
     let mean = |f: &dyn Fn(&Trial) -> f64| trials.iter().map(f).sum::<f64>() / n;
     let rms =
@@ -236,7 +250,7 @@ pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> 
     for t in alarms {
         let _ = writeln!(md, "- {}", t.reasons.join("; "));
     }
-    NoiseStudy {
+    Ok(NoiseStudy {
         report: Report {
             name: "noise".into(),
             markdown: md,
@@ -245,5 +259,5 @@ pub fn noise_study(profile: &ProfileParams, flights: usize, first_seed: u64) -> 
         mean_nees,
         mean_position_nees,
         flights: trials.len(),
-    }
+    })
 }

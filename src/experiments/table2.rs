@@ -7,6 +7,7 @@ use crate::nav::earth::EarthModel;
 use crate::nav::estimator::{CalibrationOptions, Estimate, Variant, calibrate};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::sim::{SimConfig, SimulatedFlight, simulate};
+use anyhow::Context;
 use std::fmt::Write;
 
 /// The paper's results per row: est. accel X/Z [µg], est. gyro X/Y/Z [°/h], true final error
@@ -99,7 +100,12 @@ struct Row {
     residual: (f64, f64),
 }
 
-fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant, closed_form_d: bool) -> Row {
+fn run(
+    f: &SimulatedFlight,
+    earth: EarthModel,
+    variant: Variant,
+    closed_form_d: bool,
+) -> anyhow::Result<Row> {
     let flight = f.estimator_view(earth);
     let est = calibrate(
         &flight,
@@ -109,8 +115,8 @@ fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant, closed_form_d: 
             ..Default::default()
         },
     )
-    .expect("reference flights calibrate");
-    let t = f.truth.last().expect("non-empty");
+    .context("a reference flight the estimator refused")?;
+    let t = f.truth.last().context("a simulated flight without truth")?;
     let true_err = to_metres(
         earth,
         t.lat_rad,
@@ -125,11 +131,11 @@ fn run(f: &SimulatedFlight, earth: EarthModel, variant: Variant, closed_form_d: 
         est.corrected_final_lat_rad - t.lat_rad,
         est.corrected_final_lon_rad - t.lon_rad,
     );
-    Row {
+    Ok(Row {
         est,
         true_err,
         residual,
-    }
+    })
 }
 
 fn fmt_row(r: &Row) -> String {
@@ -151,7 +157,7 @@ fn fmt_row(r: &Row) -> String {
 }
 
 /// E2: the whole table (11 flights, three estimators each).
-pub fn table2() -> Report {
+pub fn table2() -> anyhow::Result<Report> {
     let earth = EarthModel::Wgs84;
     let mut md = String::new();
     let _ = writeln!(md, "# E2 — Table 2\n");
@@ -195,7 +201,7 @@ pub fn table2() -> Report {
         .into_iter()
         .enumerate()
         {
-            let r = run(&f, earth, variant, closed);
+            let r = run(&f, earth, variant, closed)?;
             worst[k] = worst[k].max(r.residual.0.hypot(r.residual.1));
             let _ = writeln!(md, "| | | | {name} | {} |", fmt_row(&r));
         }
@@ -205,9 +211,9 @@ pub fn table2() -> Report {
         "\nLargest horizontal residual over the eleven rows: `paper` {:.0} m, with closed-form D {:.0} m, `iterated` {:.3} m (the paper's own: up to 32 km).",
         worst[0], worst[1], worst[2]
     );
-    Report {
+    Ok(Report {
         name: "table2".into(),
         markdown: md,
         files: Vec::new(),
-    }
+    })
 }

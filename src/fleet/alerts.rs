@@ -11,6 +11,9 @@ pub const FORECAST_HORIZON_H: f64 = 1000.0;
 /// Days without a flight after which a unit is reported silent.
 pub const SILENT_DAYS: f64 = 14.0;
 
+/// [`SILENT_DAYS`] in milliseconds (the summary's time key).
+pub const SILENT_MS: i64 = 14 * 86_400_000;
+
 /// What an alert is about; `as_str` is its stable wire name.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum AlertKind {
@@ -220,6 +223,11 @@ mod tests {
 
     fn kinds(a: &[Alert]) -> Vec<AlertKind> {
         a.iter().map(|a| a.kind).collect()
+    }
+
+    #[test]
+    fn the_silent_window_is_one_length_in_days_and_in_milliseconds() {
+        assert_eq!(SILENT_MS as f64, SILENT_DAYS * 86_400_000.0);
     }
 
     #[test]

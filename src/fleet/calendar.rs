@@ -4,6 +4,16 @@
 
 use time::{Date, Duration, OffsetDateTime};
 
+/// A time as Unix milliseconds (the ledger's and the summary's time key), floored.
+pub fn unix_ms(t: OffsetDateTime) -> i64 {
+    t.unix_timestamp() * 1000 + i64::from(t.millisecond())
+}
+
+/// The time of Unix milliseconds, if within the calendar's range.
+pub fn time_of_ms(ms: i64) -> Option<OffsetDateTime> {
+    OffsetDateTime::from_unix_timestamp_nanos(i128::from(ms) * 1_000_000).ok()
+}
+
 /// The trailing window of the utilisation [days].
 pub const UTILISATION_WINDOW_DAYS: i64 = 30;
 

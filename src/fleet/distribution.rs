@@ -1,6 +1,8 @@
 //! The fleet's distributions per part number and class: quantiles of |b| and of the drift,
 //! and the units whose drift is an outlier by its robust z-score (median and MAD).
 
+use crate::nav::count::to_usize;
+
 /// Median, 90th percentile and maximum.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Distribution {
@@ -19,7 +21,7 @@ const MAD_TO_SIGMA: f64 = 1.4826;
 pub fn distribution(mut v: Vec<f64>) -> Distribution {
     v.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| {
-        v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+        v.get(to_usize(((v.len() as f64 - 1.0) * p).round()))
             .copied()
             .unwrap_or(0.0)
     };

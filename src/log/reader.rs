@@ -7,6 +7,7 @@ use super::compress::{self, Capped, Compression, Source};
 use super::error::{Location, LogError, LogErrorKind, excerpt, io_error};
 use super::header::{LogHeader, read_text_header};
 use super::lines::LineReader;
+use crate::nav::count::to_u64;
 use crate::nav::samples::Samples;
 use std::io::{self, Read};
 
@@ -380,7 +381,7 @@ impl Clock {
             since_gap: 0,
             prev: f64::NAN,
             tolerance_s: (options.jitter_fraction / rate_hz).max(TIME_TOLERANCE_S),
-            max_missing: (options.max_gap_s * rate_hz + 1e-9).floor().max(0.0) as u64,
+            max_missing: to_u64((options.max_gap_s * rate_hz + 1e-9).floor().max(0.0)),
         }
     }
 
@@ -413,7 +414,7 @@ impl Clock {
                 self.tolerance_s, self.rate_hz
             )));
         }
-        let missing = m as u64 - self.k;
+        let missing = to_u64(m) - self.k;
         if missing > 0 {
             let need = crate::nav::recorder::BRIDGE_NEIGHBOURS as u64;
             if missing > self.max_missing {
@@ -431,7 +432,7 @@ impl Clock {
             self.since_gap = 0;
         }
         self.prev = t;
-        self.k = m as u64 + 1;
+        self.k = to_u64(m) + 1;
         self.since_gap += 1;
         Ok(())
     }

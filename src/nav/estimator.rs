@@ -25,6 +25,7 @@ use super::transition::{
     Covariance7, CrossCovariance, NoiseDensities, Propagator, Scheme, Transition,
 };
 use super::units::{DEG_PER_H, MICRO_G};
+use crate::nav::count::to_usize;
 use nalgebra::{SMatrix, SVector};
 
 /// ε = (Δω_X, Δω_Y, Δω_Z, Δa_X, Δa_Z), SI.
@@ -413,7 +414,7 @@ fn calibrate_prepared(
 /// The park filter's default error-model step: an even number of samples near 1 s (RK4's
 /// midpoint must fall on a sample).
 fn fine_alignment_step_samples(rate_hz: f64) -> usize {
-    (2.0 * (rate_hz / 2.0).round()).max(2.0) as usize
+    to_usize((2.0 * (rate_hz / 2.0).round()).max(2.0))
 }
 
 /// Noise densities that weight the park filter when the caller gave none (the navigation
@@ -552,7 +553,7 @@ fn filtered_pass(
     let src = InputSource::new(flight.samples, corr, opts.baro_smoothing_s);
     let (w0, w1) = (windows.initial, windows.last);
     let last = flight.samples.len() - 1;
-    let per_second = flight.samples.rate_hz.round().max(1.0) as usize;
+    let per_second = to_usize(flight.samples.rate_hz.round().max(1.0));
     let cfg = ParkFilterConfig {
         parks: [(w0.start, w0.end), (w1.start, w1.end)],
         step_samples,
@@ -950,7 +951,7 @@ pub fn time_one_pass(
         windows.initial.start,
         windows.initial.end,
     ))?;
-    let per_second = flight.samples.rate_hz.round().max(1.0) as usize;
+    let per_second = to_usize(flight.samples.rate_hz.round().max(1.0));
     match kind {
         PassKind::FineAlignment => {
             let step = fine_alignment_step_samples(flight.samples.rate_hz);

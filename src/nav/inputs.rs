@@ -11,6 +11,7 @@
 use super::equations::Vertical;
 use super::frames::{Body, Vector};
 use super::samples::{SampleKind, Samples};
+use crate::nav::count::to_usize;
 
 /// A sensor correction subtracted from the raw outputs (method.md §1: compensation
 /// subtracts the error).
@@ -245,7 +246,7 @@ fn stencil_scalar(y: &[f64], first: usize, w: [f64; 4]) -> f64 {
 /// method.md §3: a plain central difference of a quantised altitude spikes.
 pub fn smoothed_derivative(y: &[f64], rate_hz: f64, half_window_s: f64) -> Vec<f64> {
     let n = y.len();
-    let m = (half_window_s * rate_hz).round().max(1.0) as usize;
+    let m = to_usize((half_window_s * rate_hz).round().max(1.0));
     let mut out = Vec::with_capacity(n);
     for k in 0..n {
         let h = m.min(k).min(n.saturating_sub(1) - k);

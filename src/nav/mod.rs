@@ -4,6 +4,7 @@
 
 pub mod alignment;
 pub mod attitude;
+pub mod count;
 pub mod dual;
 pub mod earth;
 pub mod equations;

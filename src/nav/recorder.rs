@@ -8,6 +8,7 @@
 //! Samples are indexed from 0 (the first data row); `t_s` is relative to the log's clock.
 
 use super::samples::{SampleKind, Samples};
+use crate::nav::count::to_i64;
 use std::borrow::Cow;
 
 /// Tolerances; every value configurable.
@@ -171,8 +172,10 @@ fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, Reco
     let holes: Vec<(usize, usize)> = slots
         .windows(2)
         .enumerate()
-        .filter(|(_, w)| w[1] - w[0] > 1)
-        .map(|(k, w)| (k + 1, (w[1] - w[0] - 1) as usize))
+        .filter_map(|(k, w)| {
+            let missing = usize::try_from(w[1] - w[0] - 1).ok()?;
+            (missing > 0).then_some((k + 1, missing))
+        })
         .collect();
     if holes.is_empty() {
         return Ok(Vec::new());
@@ -285,7 +288,7 @@ fn grid_slots(s: &Samples, opts: &RecorderOptions) -> Result<Vec<i64>, RecorderE
     let mut slots = Vec::with_capacity(s.len());
     let mut prev = -1i64;
     for (index, &t_s) in s.t_s.iter().enumerate() {
-        let m = ((t_s - t0) * s.rate_hz).round() as i64;
+        let m = to_i64(((t_s - t0) * s.rate_hz).round());
         let off_s = t_s - (t0 + m as f64 * tau);
         if m <= prev {
             return Err(RecorderError::Backwards { index, t_s });
@@ -399,7 +402,12 @@ fn polyfit<const N: usize>(x: &[f64], y: &[f64]) -> [f64; N] {
     let mut a = nalgebra::DMatrix::<f64>::zeros(N, N);
     let mut b = nalgebra::DVector::<f64>::zeros(N);
     for (xi, yi) in x.iter().zip(y) {
-        let p: [f64; N] = std::array::from_fn(|i| xi.powi(i as i32));
+        let mut power = 1.0;
+        let p: [f64; N] = std::array::from_fn(|_| {
+            let p = power;
+            power *= xi;
+            p
+        });
         for i in 0..N {
             b[i] += p[i] * yi;
             for j in 0..N {

@@ -12,6 +12,7 @@
 
 use super::earth::{Earth, EarthModel};
 use super::samples::{SampleKind, Samples};
+use crate::nav::count::to_usize;
 use std::fmt;
 
 /// Tuning of the detector; every value configurable.
@@ -234,7 +235,7 @@ pub fn find_rest_windows(
     opts: &RestOptions,
 ) -> Result<RestWindows, RestError> {
     let n = samples.len();
-    let per_block = ((opts.block_s * samples.rate_hz).round() as usize).max(2);
+    let per_block = to_usize((opts.block_s * samples.rate_hz).round()).max(2);
     if n < 4 * per_block {
         return Err(RestError::TooShortLog {
             duration_s: samples.duration_s(),
@@ -248,7 +249,7 @@ pub fn find_rest_windows(
     let thresholds = thresholds(&blocks, opts);
     let t = &samples.t_s;
     let tau = 1.0 / samples.rate_hz;
-    let trim = (opts.trim_s * samples.rate_hz).round() as usize;
+    let trim = to_usize((opts.trim_s * samples.rate_hz).round());
     let forward: Vec<&Block> = blocks.iter().collect();
     let backward: Vec<&Block> = blocks.iter().rev().collect();
     let (ref_initial, ref_final) = (reference_force(&forward), reference_force(&backward));
@@ -397,7 +398,7 @@ fn thresholds(blocks: &[Block], opts: &RestOptions) -> [f64; 6] {
     for (i, o) in out.iter_mut().enumerate() {
         let mut v: Vec<f64> = blocks.iter().map(|b| b.spread[i]).collect();
         v.sort_by(|a, b| a.total_cmp(b));
-        let q = v[((v.len() as f64 * opts.quiet_quantile) as usize).min(v.len() - 1)];
+        let q = v[to_usize(v.len() as f64 * opts.quiet_quantile).min(v.len() - 1)];
         let floor = if i < 3 {
             opts.gyro_floor_rad_s
         } else {

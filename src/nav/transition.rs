@@ -12,6 +12,7 @@ use super::error_model::{
     ATTITUDE_ROWS, BiasJacobian, InputJacobian, Jacobians, StateJacobian, VELOCITY_ROWS, jacobians,
 };
 use super::inputs::Inputs;
+use crate::nav::count::to_usize;
 use nalgebra::{SMatrix, SVector};
 
 /// F (7×5).
@@ -211,7 +212,7 @@ impl<'e, E: Earth> Propagator<'e, E> {
         if let Some(p) = self.p.as_mut() {
             *p = step.phi * *p * step.phi.transpose()
                 + step.process_noise(&j0, &jm, &j1, &self.q_roots);
-            let steps = (h / self.tau).round() as usize;
+            let steps = to_usize((h / self.tau).round());
             let (w0, wm, w1) = (
                 self.window_weight(self.at),
                 self.window_weight(self.at + steps / 2),
@@ -224,7 +225,7 @@ impl<'e, E: Earth> Propagator<'e, E> {
                 * h;
             self.cross = step.phi * self.cross + cd;
         }
-        self.at += (h / self.tau).round() as usize;
+        self.at += to_usize((h / self.tau).round());
     }
 
     /// F at the last sample.

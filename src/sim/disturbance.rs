@@ -7,6 +7,7 @@
 //! lever-arm and jolt motion add to the true velocity, so the ideal outputs, the true
 //! position and the truth file all contain them. Each is confined to its park with C² edges.
 
+use crate::nav::count::to_usize;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -356,8 +357,8 @@ impl Recorder {
     pub fn new(faults: RecorderFaults, rate_hz: f64, flight_from_s: f64, flight_to_s: f64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(faults.seed ^ 0x0DE5_C0DE);
         let (a, b) = (
-            (flight_from_s * rate_hz) as usize,
-            (flight_to_s * rate_hz) as usize,
+            to_usize(flight_from_s * rate_hz),
+            to_usize(flight_to_s * rate_hz),
         );
         let mut drops: Vec<usize> = (0..faults.dropped_samples)
             .map(|_| rng.gen_range(a..b.max(a + 1)))

@@ -4,6 +4,7 @@
 
 use super::profile::FlightPlan;
 use crate::nav::attitude::Euler;
+use crate::nav::count::to_usize;
 use crate::nav::earth::{Earth, EarthModel};
 use crate::nav::frames::{Nav, Vector};
 
@@ -51,7 +52,7 @@ pub struct Trajectory {
 
 impl Trajectory {
     pub fn new(plan: FlightPlan, earth: EarthModel, rate_hz: f64) -> Self {
-        let n = (plan.end_s * rate_hz).round() as usize + 1;
+        let n = to_usize((plan.end_s * rate_hz).round()) + 1;
         let mut t = Self {
             lat: Vec::with_capacity(n),
             lon: Vec::with_capacity(n),
@@ -241,7 +242,7 @@ impl Trajectory {
                 self.lon[0] + self.lon_rate[0] * dt,
             );
         }
-        let k = (x.floor() as usize).min(self.len() - 2);
+        let k = to_usize(x.floor()).min(self.len() - 2);
         let s = (t - self.time_of(k)) / tau;
         let h = |y: &[f64], d: &[f64]| hermite(y[k], d[k] * tau, y[k + 1], d[k + 1] * tau, s);
         self.state_with(

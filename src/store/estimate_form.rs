@@ -36,17 +36,32 @@ pub enum FormError {
     Invalid(String),
 }
 
-struct Writer(Vec<u8>);
+/// The stored form being written; `overlong` remembers a length a `u32` cannot hold (no
+/// estimate comes near: its texts and lists are tens of entries).
+struct Writer {
+    out: Vec<u8>,
+    overlong: bool,
+}
 
 impl Writer {
+    /// A length or count, as the form's `u32`.
+    fn len(&mut self, n: usize) {
+        match u32::try_from(n) {
+            Ok(n) => self.u32(n),
+            Err(_) => {
+                self.overlong = true;
+                self.u32(u32::MAX);
+            }
+        }
+    }
     fn u8(&mut self, v: u8) {
-        self.0.push(v);
+        self.out.push(v);
     }
     fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
+        self.out.extend_from_slice(&v.to_le_bytes());
     }
     fn f64(&mut self, v: f64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
+        self.out.extend_from_slice(&v.to_le_bytes());
     }
     fn f64s(&mut self, v: &[f64]) {
         for x in v {
@@ -54,8 +69,8 @@ impl Writer {
         }
     }
     fn str(&mut self, s: &str) {
-        self.u32(s.len() as u32);
-        self.0.extend_from_slice(s.as_bytes());
+        self.len(s.len());
+        self.out.extend_from_slice(s.as_bytes());
     }
     /// A square matrix: its upper triangle when exactly symmetric (flag 1), else whole.
     fn square<const N: usize>(&mut self, m: &[[f64; N]; N]) {
@@ -159,8 +174,11 @@ fn same_bits(a: &[f64], b: &[f64]) -> bool {
 }
 
 /// An estimate in the current stored form.
-pub fn encode(e: &EstimateJson) -> Vec<u8> {
-    let mut w = Writer(Vec::with_capacity(900));
+pub fn encode(e: &EstimateJson) -> Result<Vec<u8>, FormError> {
+    let mut w = Writer {
+        out: Vec::with_capacity(900),
+        overlong: false,
+    };
     w.u8(FORM_VERSION);
     w.str(&e.unit_serial);
     w.str(&e.started_at);
@@ -182,9 +200,9 @@ pub fn encode(e: &EstimateJson) -> Vec<u8> {
         e.sins_final_position_deg.lon,
         e.condition_number,
     ]);
-    w.u32(e.iterations as u32);
+    w.len(e.iterations);
     w.u8(e.converged as u8);
-    w.u32(e.steps.len() as u32);
+    w.len(e.steps.len());
     for s in &e.steps {
         w.f64s(&[s.gyro_max_deg_h, s.accel_max_ug]);
     }
@@ -226,7 +244,7 @@ pub fn encode(e: &EstimateJson) -> Vec<u8> {
         w.square(c);
     }
     w.str(&e.quality.verdict);
-    w.u32(e.quality.reasons.len() as u32);
+    w.len(e.quality.reasons.len());
     for r in &e.quality.reasons {
         w.str(r);
     }
@@ -236,13 +254,13 @@ pub fn encode(e: &EstimateJson) -> Vec<u8> {
         w.f64s(&[n.arw_deg_sqrt_h, n.vrw_ug_sqrt_hz]);
     }
     let gaps = &e.recorder_gaps;
-    w.u32(gaps.gaps as u32);
+    w.len(gaps.gaps);
     w.f64(gaps.longest_s);
-    w.u32(gaps.bridged_samples as u32);
+    w.len(gaps.bridged_samples);
     if let Some(p) = &e.park_consistency {
         for r in [&p.initial, &p.last] {
             w.f64(r.chi2);
-            w.u32(r.measurements as u32);
+            w.len(r.measurements);
             w.u8(r.halves_z.is_some() as u8 | (r.halves_chi2.is_some() as u8) << 1);
             if let Some(z) = r.halves_z {
                 w.f64s(&[z[0][0], z[0][1], z[1][0], z[1][1]]);
@@ -252,7 +270,12 @@ pub fn encode(e: &EstimateJson) -> Vec<u8> {
             }
         }
     }
-    w.0
+    if w.overlong {
+        return Err(FormError::Invalid(
+            "a text or list longer than the form's u32 can count".into(),
+        ));
+    }
+    Ok(w.out)
 }
 
 /// A stored estimate, whichever form it is in.
@@ -557,7 +580,7 @@ mod tests {
         #[test]
         fn every_estimate_round_trips_bit_exactly(seed in 0u64..10_000, optional in 0u8..=255) {
             let e = estimate(seed, optional);
-            let bytes = encode(&e);
+            let bytes = encode(&e).unwrap();
             prop_assert!(is_current(&bytes));
             prop_assert_eq!(decode(&bytes).unwrap(), e.clone());
             // The served JSON is the same text either way.
@@ -587,14 +610,14 @@ mod tests {
             HAS_SIGMA | HAS_COVARIANCE | HAS_POSITION_COVARIANCE | HAS_NOISE | HAS_PARK | 32,
         );
         let json = serde_json::to_string(&e).unwrap().len();
-        let compact = encode(&e).len();
+        let compact = encode(&e).unwrap().len();
         assert!(compact * 3 < json, "{compact} B against {json} B of JSON");
     }
 
     #[test]
     fn unknown_forms_and_trailing_bytes_are_refused() {
         assert_eq!(decode(&[9, 1, 2]), Err(FormError::Version(9)));
-        let mut bytes = encode(&estimate(1, 0));
+        let mut bytes = encode(&estimate(1, 0)).unwrap();
         bytes.push(0);
         assert!(matches!(decode(&bytes), Err(FormError::Invalid(_))));
     }

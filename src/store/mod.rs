@@ -8,6 +8,7 @@ pub mod estimate_form;
 pub mod logs;
 pub mod sqlite;
 
+use crate::nav::count::to_i64;
 use async_trait::async_trait;
 
 /// Errors of the storage layer.
@@ -800,7 +801,7 @@ pub fn encode_track(points: &[[f64; 2]]) -> Vec<u8> {
     for axis in 0..2 {
         let steps = points
             .iter()
-            .map(|p| (p[axis] / TRACK_STEP_DEG).round() as i64);
+            .map(|p| to_i64((p[axis] / TRACK_STEP_DEG).round()));
         for d in differences(differences(steps)) {
             put_varint(&mut out, ((d << 1) ^ (d >> 63)) as u64);
         }
@@ -835,7 +836,7 @@ pub fn decode_track(bytes: &[u8]) -> StoreResult<Vec<[f64; 2]>> {
             }
             let mut axes = [Vec::new(), Vec::new()];
             for (a, axis) in axes.iter_mut().enumerate() {
-                let mut diffs = Vec::with_capacity(n as usize);
+                let mut diffs = Vec::with_capacity(usize::try_from(n).unwrap_or(0));
                 for _ in 0..n {
                     let z = next(if a == 0 { "latitude" } else { "longitude" })?;
                     diffs.push((z >> 1) as i64 ^ -((z & 1) as i64));
@@ -880,10 +881,10 @@ fn sums(v: impl Iterator<Item = i64>) -> impl Iterator<Item = i64> {
 
 fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
-        out.push((v as u8) | 0x80);
+        out.push(v.to_le_bytes()[0] | 0x80);
         v >>= 7;
     }
-    out.push(v as u8);
+    out.push(v.to_le_bytes()[0]);
 }
 
 fn take_varint(bytes: &[u8], at: &mut usize) -> Option<u64> {

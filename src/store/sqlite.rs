@@ -818,7 +818,7 @@ impl Store for SqliteStore {
         for r in &rows {
             match estimate_form::decode(&r.form) {
                 Ok(e) => {
-                    let form = estimate_form::encode(&e);
+                    let form = estimate_form::encode(&e).map_err(form_failed)?;
                     sqlx::query!("UPDATE estimates SET form = ? WHERE id = ?", form, r.id)
                         .execute(&mut *tx)
                         .await?;
@@ -890,7 +890,7 @@ impl Store for SqliteStore {
         if let Some(w) = fleet {
             apply_fleet(&mut tx, w).await?;
         }
-        let form = estimate_form::encode(&e.estimate);
+        let form = estimate_form::encode(&e.estimate).map_err(form_failed)?;
         let verdict = &e.estimate.quality.verdict;
         sqlx::query!(
             "INSERT INTO estimates (flight_id, verdict, form, created_at) VALUES (?, ?, ?, ?) \
@@ -982,10 +982,14 @@ impl Store for SqliteStore {
             let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
                 "INSERT INTO estimates (flight_id, verdict, form, created_at) ",
             );
-            q.push_values(&rows, |mut b, ((_, e), id)| {
+            let forms = rows
+                .iter()
+                .map(|((_, e), _)| estimate_form::encode(&e.estimate).map_err(form_failed))
+                .collect::<StoreResult<Vec<_>>>()?;
+            q.push_values(rows.iter().zip(forms), |mut b, (((_, e), id), form)| {
                 b.push_bind(id.as_str())
                     .push_bind(e.estimate.quality.verdict.as_str())
-                    .push_bind(estimate_form::encode(&e.estimate))
+                    .push_bind(form)
                     .push_bind(now.as_str());
             });
             q.build().execute(&mut *tx).await?;
@@ -2333,7 +2337,7 @@ impl SqliteStore {
             ),
         };
         out.sort_by_key(key);
-        out.truncate(limit.max(0) as usize);
+        out.truncate(usize::try_from(limit).unwrap_or(0));
         Ok(out)
     }
 
@@ -2385,4 +2389,9 @@ impl SqliteStore {
             })
             .collect()
     }
+}
+
+/// An estimate the stored form cannot hold (never one the core produces): refused whole.
+fn form_failed(e: estimate_form::FormError) -> StoreError {
+    StoreError::Corrupt(format!("estimate not storable: {e}"))
 }

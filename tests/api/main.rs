@@ -1,6 +1,14 @@
 //! The fleet service over real HTTP: a real server on a loopback port, a real SQLite file with
 //! the real migrations, fresh data dirs.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::cast_possible_truncation,
+    reason = "a test reports by failing; the crate's lints are for its own code"
+)]
+
 mod access;
 mod bad_input;
 mod browser;

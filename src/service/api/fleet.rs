@@ -54,7 +54,7 @@ impl TrendQuery {
             v.as_deref()
                 .map(|t| {
                     parse_time(t)
-                        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+                        .map(crate::fleet::calendar::unix_ms)
                         .ok_or_else(|| {
                             ApiError::bad_request(
                                 "invalid-query",

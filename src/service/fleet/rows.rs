@@ -1,6 +1,7 @@
 //! The stored form of a unit's fleet state: ledger rows to ledger entries and back, and the
 //! Unix-millisecond time key the ledger and the summaries share.
 
+use crate::fleet::calendar::unix_ms;
 use crate::fleet::filter::{FilterModel, Input, UnitState};
 use crate::fleet::ledger::{self, Entry, Outcome, Smoothed, Source};
 use crate::fleet::stored::{self, StoredError};
@@ -22,16 +23,15 @@ pub enum FleetStateError {
 /// An RFC 3339 time as Unix milliseconds (the ledger's and the summary's time key).
 pub fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
     OffsetDateTime::parse(rfc3339, &Rfc3339)
-        .map(|t| (t.unix_timestamp_nanos() / 1_000_000) as i64)
+        .map(unix_ms)
         .map_err(|e| FleetStateError::Input(format!("time `{rfc3339}` unreadable: {e}")))
 }
 
-pub fn time_of(ms: i64) -> Option<OffsetDateTime> {
-    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000).ok()
-}
-
+/// Unix milliseconds as RFC 3339, if within the calendar's range.
 pub fn rfc3339_of(ms: i64) -> Option<String> {
-    time_of(ms)?.format(&Rfc3339).ok()
+    crate::fleet::calendar::time_of_ms(ms)?
+        .format(&Rfc3339)
+        .ok()
 }
 
 /// What a stored ledger row is: a flight with its filter input, or a reset.

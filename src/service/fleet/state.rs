@@ -3,7 +3,8 @@
 //! fleet read answers from the stored rows. This file loads rows, calls `fleet::ledger` and
 //! stores the result; the numbers are the pure domain's.
 
-use super::rows::{FleetStateError, entries_of_rows, ms_of, rfc3339_of, rows_of_entries, time_of};
+use super::rows::{FleetStateError, entries_of_rows, ms_of, rfc3339_of, rows_of_entries};
+use crate::fleet::calendar::time_of_ms;
 use crate::fleet::calendar::{self, FlightTime};
 use crate::fleet::filter::{FilterModel, Matrix5, UnitState, symmetric};
 use crate::fleet::ledger::{self, Entry, NewEntry, SMOOTH_WINDOW, Source};
@@ -61,7 +62,7 @@ fn state_row(
         .copied()
         .chain(tail.iter().filter_map(|e| match &e.source {
             Source::Flight { duration_h, .. } => Some(FlightTime {
-                started_at: time_of(e.at_ms)?,
+                started_at: time_of_ms(e.at_ms)?,
                 hours: e.hours,
                 duration_h: *duration_h,
             }),
@@ -140,7 +141,7 @@ pub async fn plan(
             .into_iter()
             .filter_map(|(at_ms, hours, duration_h)| {
                 Some(FlightTime {
-                    started_at: time_of(at_ms)?,
+                    started_at: time_of_ms(at_ms)?,
                     hours,
                     duration_h,
                 })

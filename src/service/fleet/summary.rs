@@ -5,7 +5,8 @@
 //! alerts and the fleet trends read these rows, never a history; the silent-unit alert,
 //! the only rule that changes with the clock alone, is evaluated at read from stored times.
 
-use crate::fleet::alerts::{AlertKind, SILENT_DAYS};
+use crate::fleet::alerts::{AlertKind, SILENT_DAYS, SILENT_MS};
+use crate::fleet::calendar::unix_ms;
 use crate::service::fleet::views::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::store::{
     AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult,
@@ -13,7 +14,6 @@ use crate::store::{
 };
 use std::collections::HashMap;
 use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 
 /// Everything a unit's summary is computed from (all stored rows, read by [`refresh`]).
 pub struct SummaryInputs<'a> {
@@ -30,15 +30,8 @@ fn ms_of(t: &str) -> Option<i64> {
     crate::service::fleet::rows::ms_of(t).ok()
 }
 
-fn unix_ms(t: OffsetDateTime) -> i64 {
-    (t.unix_timestamp_nanos() / 1_000_000) as i64
-}
-
 fn rfc3339_of_ms(ms: i64) -> String {
-    OffsetDateTime::from_unix_timestamp_nanos(ms as i128 * 1_000_000)
-        .ok()
-        .and_then(|t| t.format(&Rfc3339).ok())
-        .unwrap_or_default()
+    crate::service::fleet::rows::rfc3339_of(ms).unwrap_or_default()
 }
 
 /// The bit of a stored alert kind in `alert_mask`.
@@ -249,7 +242,7 @@ pub fn filter_at(
     kinds: Vec<AlertKind>,
     now: OffsetDateTime,
 ) -> FleetFilter {
-    let silent_ms = (SILENT_DAYS * 86_400_000.0) as i64;
+    let silent_ms = SILENT_MS;
     let now_ms = unix_ms(now);
     FleetFilter {
         aircraft,
@@ -270,7 +263,7 @@ pub fn filter_at(
 pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
     let silent = a.kind == AlertKind::SilentUnit.as_str();
     let reason = if silent {
-        let last_ms = a.since_ms - (SILENT_DAYS * 86_400_000.0) as i64;
+        let last_ms = a.since_ms - SILENT_MS;
         let now_ms = unix_ms(now);
         let days = (now_ms - last_ms) as f64 / 86_400_000.0;
         format!("no flight for {days:.0} days (more than {SILENT_DAYS:.0})")

@@ -361,9 +361,9 @@ pub fn trend_of(
         .into(),
         utilisation_h_per_day: util,
         mean_nis: v.state.as_ref().and_then(UnitState::mean_nis),
-        flights_fused: v.state.map_or(0, |s| s.fused as usize),
+        flights_fused: v.state.map_or(0, |s| usize::try_from(s.fused).unwrap_or(0)),
         flights_suspect: suspects,
-        resets: row.map_or(0, |r| r.resets as usize),
+        resets: row.map_or(0, |r| usize::try_from(r.resets).unwrap_or(0)),
         sensors,
     }
 }

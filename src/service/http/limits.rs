@@ -15,6 +15,7 @@
 //! The keyed state lives in sharded maps (`governor` over `dashmap`): no global lock per
 //! request, memory bounded by forgetting idle clients.
 
+use crate::nav::count::to_u64;
 use crate::service::config::ServeConfig;
 use crate::service::http::problem::ApiError;
 use axum::body::Body;
@@ -289,7 +290,7 @@ impl Limits {
 }
 
 fn wait_s(d: Duration) -> u64 {
-    d.as_secs_f64().ceil().max(1.0) as u64
+    to_u64(d.as_secs_f64().ceil().max(1.0))
 }
 
 /// The `429` of a client over its rate.

@@ -112,7 +112,7 @@ impl<K: Serialize> PageRequest<K> {
         item: impl FnMut(R) -> T,
     ) -> Page<T> {
         let more = rows.len() as i64 > self.limit;
-        rows.truncate(self.limit as usize);
+        rows.truncate(usize::try_from(self.limit).unwrap_or(0));
         let next_cursor = more
             .then(|| rows.last().map(|r| self.cursor_after(key(r))))
             .flatten();
