@@ -3,7 +3,7 @@
 //! generated clients are exact. The core's types stay plain; this module maps them.
 
 use crate::log::LogHeader;
-use crate::nav::estimator::{Estimate, Variant, Verdict};
+use crate::nav::estimator::{Estimate, Termination, Variant, Verdict};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -33,6 +33,23 @@ pub fn closed_set_schema(
         .description(Some(description))
         .enum_values(Some(values.collect::<Vec<_>>()))
         .into()
+}
+
+closed_set! {
+    /// Why the estimator stopped iterating.
+    TerminationName = crate::nav::estimator::Termination::ALL.map(crate::nav::estimator::Termination::as_str);
+}
+
+/// The termination of an estimate stored before it was recorded: the paper variant's single
+/// pass, or — from its `converged` flag — converged or the iteration limit.
+pub fn legacy_termination(converged: bool, variant: &str) -> Termination {
+    if variant.parse::<Variant>() == Ok(Variant::Paper) {
+        Termination::SinglePass
+    } else if converged {
+        Termination::Converged
+    } else {
+        Termination::MaxIterations
+    }
 }
 
 closed_set! {
@@ -168,7 +185,16 @@ pub struct EstimateJson {
     pub sins_final_position_deg: LatLon,
     pub condition_number: f64,
     pub iterations: usize,
+    /// Whether the answer is final: every `termination` but `max_iterations`.
     pub converged: bool,
+    /// Why the estimator stopped: `converged` (the last step below the absolute tolerances),
+    /// `no_measurable_change` (below its own σ fraction), `max_iterations` (the limit, the
+    /// step still above both) or `single_pass` (the paper variant's one linearisation).
+    // Absent from the JSON form of estimates stored before it was recorded: the store reads
+    // it from `converged` then (`legacy_termination`).
+    #[serde(default)]
+    #[schema(value_type = TerminationName, required = true)]
+    pub termination: String,
     pub steps: Vec<StepJson>,
     pub rest_windows_s: RestWindowsS,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -253,7 +279,8 @@ impl EstimateJson {
             },
             condition_number: e.condition_number,
             iterations: e.iterations,
-            converged: e.converged,
+            converged: e.termination.converged(),
+            termination: e.termination.as_str().to_string(),
             steps: e
                 .steps
                 .iter()

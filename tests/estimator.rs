@@ -104,7 +104,7 @@ fn table2_row(row: usize) {
         g <= 1e-5 && a <= 0.01 && r <= 0.1,
         "{set} iterated: {g:e} °/h {a:e} µg {r:e} m"
     );
-    assert!(it.iterations <= 6 && it.converged);
+    assert!(it.iterations <= 6 && it.termination.converged());
     assert_eq!(it.quality.verdict, recal::nav::estimator::Verdict::Accepted);
 }
 

@@ -131,12 +131,12 @@ fn print_table(o: &mut impl Write, e: &EstimateJson) -> std::io::Result<()> {
     };
     writeln!(
         o,
-        "unit {} flight {} — {} estimator, {} iterations{}",
+        "unit {} flight {} — {} estimator, {} iterations, stopped: {}",
         e.unit_serial,
         e.started_at,
         e.variant,
         e.iterations,
-        if e.converged { "" } else { " (not converged)" }
+        e.termination.replace('_', " ")
     )?;
     writeln!(o)?;
     writeln!(o, "sensor error (measured − true)          estimate")?;

@@ -14,6 +14,6 @@ pub fn run(config: ServeConfig) -> Result<ExitCode> {
 }
 
 pub fn openapi() -> Result<ExitCode> {
-    print!("{}", crate::service::app::openapi_document());
+    print!("{}", crate::service::app::openapi_document()?);
     Ok(ExitCode::SUCCESS)
 }

@@ -186,6 +186,48 @@ pub struct Quality {
     pub reasons: Vec<String>,
 }
 
+/// Why the estimator stopped (method.md §7): its iteration's own account of the answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Termination {
+    /// The last step was below the absolute tolerances (biases and attitude).
+    Converged,
+    /// The last step was below its own σ fraction: the round-off floor of a noisy flight,
+    /// far below what the data can tell.
+    NoMeasurableChange,
+    /// The iteration limit came with the step still above both tolerances.
+    MaxIterations,
+    /// The paper's variant: one linearisation, by definition.
+    SinglePass,
+}
+
+impl Termination {
+    pub const ALL: [Termination; 4] = [
+        Termination::Converged,
+        Termination::NoMeasurableChange,
+        Termination::MaxIterations,
+        Termination::SinglePass,
+    ];
+
+    /// Its stable wire name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Termination::Converged => "converged",
+            Termination::NoMeasurableChange => "no_measurable_change",
+            Termination::MaxIterations => "max_iterations",
+            Termination::SinglePass => "single_pass",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Termination> {
+        Termination::ALL.into_iter().find(|t| t.as_str() == s)
+    }
+
+    /// Whether the answer is final: every termination but the iteration limit.
+    pub fn converged(self) -> bool {
+        self != Termination::MaxIterations
+    }
+}
+
 /// The size of one Gauss–Newton step, in boundary units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
@@ -210,7 +252,7 @@ pub struct Estimate {
     pub final_position_error_m: [f64; 2],
     pub condition_number: f64,
     pub iterations: usize,
-    pub converged: bool,
+    pub termination: Termination,
     pub steps: Vec<Step>,
     pub rest: RestWindows,
     /// Σ_ε (SI), when noise levels were given.
@@ -378,7 +420,6 @@ fn calibrate_prepared(
         gyro_max_deg_h: delta.fixed_rows::<3>(0).amax() / DEG_PER_H,
         accel_max_ug: delta.fixed_rows::<2>(3).amax() / MICRO_G,
     }];
-    let converged = true; // one linearisation by definition
     let f1 = pass.f.fixed_rows::<2>(0);
     let dr = f1 * delta;
     let corrected = (pass.final_state[LAT] - dr[0], pass.final_state[LON] - dr[1]);
@@ -398,7 +439,7 @@ fn calibrate_prepared(
             sins_final: sins_prior_final,
             corrected,
             condition,
-            converged,
+            termination: Termination::SinglePass,
             steps,
             rest: windows,
             gaps: gaps.to_vec(),
@@ -458,8 +499,7 @@ fn calibrate_filtered(
     ))?;
     let mut steps = Vec::new();
     let mut sins_prior_final = None;
-    let mut converged = false;
-    let (pass, condition) = loop {
+    let (pass, condition, termination) = loop {
         let pass = filtered_pass(
             flight,
             &windows,
@@ -492,10 +532,15 @@ fn calibrate_filtered(
         let within_sigma = (0..8).all(|i| {
             u[i].abs() < opts.tolerance_sigma_fraction * pass.solution.cov_u[(i, i)].sqrt()
         });
-        let small = absolute || within_sigma;
-        converged |= small;
-        if small || steps.len() >= opts.max_iterations.max(1) {
-            break (pass, condition);
+        let termination = if absolute {
+            Termination::Converged
+        } else if within_sigma {
+            Termination::NoMeasurableChange
+        } else {
+            Termination::MaxIterations
+        };
+        if termination.converged() || steps.len() >= opts.max_iterations.max(1) {
+            break (pass, condition, termination);
         }
     };
     let x = pass.solution.x_final;
@@ -524,7 +569,7 @@ fn calibrate_filtered(
             sins_final: sins_prior_final.unwrap_or(corrected),
             corrected,
             condition,
-            converged,
+            termination,
             steps,
             rest: windows,
             gaps: gaps.to_vec(),
@@ -631,7 +676,7 @@ struct Solved {
     sins_final: (f64, f64),
     corrected: (f64, f64),
     condition: f64,
-    converged: bool,
+    termination: Termination,
     steps: Vec<Step>,
     rest: RestWindows,
     gaps: Vec<Gap>,
@@ -654,7 +699,7 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
     ];
     let j = SMatrix::<f64, 2, 2>::from_diagonal(&nalgebra::Vector2::new(to_m[0], to_m[1]));
     let mut reasons = Vec::new();
-    if !s.converged {
+    if !s.termination.converged() {
         reasons.push(format!(
             "not converged after {} iterations (last step {:.2e} °/h, {:.2e} µg)",
             s.steps.len(),
@@ -715,7 +760,7 @@ fn finish(flight: &Flight<'_>, opts: &CalibrationOptions, s: Solved) -> Estimate
         final_position_error_m: [err_rad[0] * to_m[0], err_rad[1] * to_m[1]],
         condition_number: s.condition,
         iterations: s.steps.len(),
-        converged: s.converged,
+        termination: s.termination,
         steps: s.steps,
         rest: s.rest,
         covariance: s.covariance,

@@ -36,13 +36,13 @@ pub fn api() -> (Router<Shared>, utoipa::openapi::OpenApi) {
 }
 
 /// The generated OpenAPI document, pretty JSON (what `openapi/openapi.json` must equal).
-pub fn openapi_document() -> String {
+pub fn openapi_document() -> Result<String, serde_json::Error> {
     let (_, api) = api();
-    let mut doc = serde_json::to_value(&api).unwrap_or_default();
+    let mut doc = serde_json::to_value(&api)?;
     openapi::cross_field_rules(&mut doc);
-    let mut s = serde_json::to_string_pretty(&doc).unwrap_or_default();
+    let mut s = serde_json::to_string_pretty(&doc)?;
     s.push('\n');
-    s
+    Ok(s)
 }
 
 /// The whole application: routes, docs, and the middleware stack.
@@ -226,7 +226,8 @@ mod tests {
     /// this holds them to the constants the handlers check against.
     #[test]
     fn declared_bounds_are_the_handlers_own() {
-        let doc: Value = serde_json::from_str(&crate::service::app::openapi_document()).unwrap();
+        let doc: Value =
+            serde_json::from_str(&crate::service::app::openapi_document().unwrap()).unwrap();
         let schema = |name: &str, field: &str| {
             doc["components"]["schemas"][name]["properties"][field].clone()
         };
@@ -285,7 +286,8 @@ mod tests {
     /// constrains nothing), and the unit branch is keyed on the role the handler binds.
     #[test]
     fn cross_field_rules_name_real_fields() {
-        let doc: Value = serde_json::from_str(&crate::service::app::openapi_document()).unwrap();
+        let doc: Value =
+            serde_json::from_str(&crate::service::app::openapi_document().unwrap()).unwrap();
         for name in ["NewKeyJson", "ProposeRequest"] {
             let schema = &doc["components"]["schemas"][name];
             let fields = schema["properties"].as_object().unwrap();

@@ -139,7 +139,10 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         config.compensation_validity_days,
     );
     for set in store.all_latest_published().await? {
-        cache.put(&set);
+        if let Err(e) = cache.put(&set) {
+            // Its power-up read asks the store again and answers 500 until it is republished.
+            tracing::error!(error = %e, "power-up cache at start-up");
+        }
     }
     let admin_token = if config.auth_enabled() {
         access::key_ring::bootstrap_admin(&store, config.admin_token.as_deref()).await?

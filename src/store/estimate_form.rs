@@ -8,10 +8,11 @@
 //! it; the API's derived fields (°/h from rad/s, µg from m/s²) are recomputed on reading
 //! exactly as the estimator's mapping computes them, so a round trip is bit-exact.
 
+use crate::nav::estimator::Termination;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::wire::{
     BiasSetJson, EstimateJson, LatLon, NoiseJson, NorthEast, ParkConsistencyJson, ParkResidualJson,
-    QualityJson, RecorderGapsJson, RestWindowsS, Sigma, StepJson, Xyz, Xz,
+    QualityJson, RecorderGapsJson, RestWindowsS, Sigma, StepJson, Xyz, Xz, legacy_termination,
 };
 
 /// The form new rows are written in.
@@ -38,6 +39,38 @@ pub enum FormError {
 
 /// The stored form being written; `overlong` remembers a length a `u32` cannot hold (no
 /// estimate comes near: its texts and lists are tens of entries).
+/// The termination byte: 0 the iteration limit and 1 converged (the flag forms before the
+/// termination was recorded wrote the same two), 2 no measurable change, 3 a single pass.
+const TERMINATIONS: [(u8, Termination); 4] = [
+    (0, Termination::MaxIterations),
+    (1, Termination::Converged),
+    (2, Termination::NoMeasurableChange),
+    (3, Termination::SinglePass),
+];
+
+fn termination_byte(termination: &str, converged: bool, variant: &str) -> u8 {
+    let t =
+        Termination::parse(termination).unwrap_or_else(|| legacy_termination(converged, variant));
+    TERMINATIONS
+        .iter()
+        .find(|(_, u)| *u == t)
+        .map_or(0, |(b, _)| *b)
+}
+
+/// A stored termination byte; a `1` of the paper variant (a form before the termination
+/// was recorded, whose flag said "converged") is its single pass.
+fn termination_of_byte(b: u8, variant: &str) -> Result<Termination, FormError> {
+    let t = TERMINATIONS
+        .iter()
+        .find(|(v, _)| *v == b)
+        .map(|(_, t)| *t)
+        .ok_or_else(|| FormError::Invalid(format!("termination: byte {b}")))?;
+    Ok(match t {
+        Termination::Converged => legacy_termination(true, variant),
+        t => t,
+    })
+}
+
 struct Writer {
     out: Vec<u8>,
     overlong: bool,
@@ -201,7 +234,7 @@ pub fn encode(e: &EstimateJson) -> Result<Vec<u8>, FormError> {
         e.condition_number,
     ]);
     w.len(e.iterations);
-    w.u8(e.converged as u8);
+    w.u8(termination_byte(&e.termination, e.converged, &e.variant));
     w.len(e.steps.len());
     for s in &e.steps {
         w.f64s(&[s.gyro_max_deg_h, s.accel_max_ug]);
@@ -282,8 +315,16 @@ pub fn encode(e: &EstimateJson) -> Result<Vec<u8>, FormError> {
 pub fn decode(bytes: &[u8]) -> Result<EstimateJson, FormError> {
     match bytes.first() {
         None => Err(FormError::Empty),
-        Some(&FORM_JSON) => serde_json::from_slice(&bytes[1..])
-            .map_err(|e| FormError::Invalid(format!("form 0 (JSON): {e}"))),
+        Some(&FORM_JSON) => {
+            let mut e: EstimateJson = serde_json::from_slice(&bytes[1..])
+                .map_err(|e| FormError::Invalid(format!("form 0 (JSON): {e}")))?;
+            if Termination::parse(&e.termination).is_none() {
+                e.termination = legacy_termination(e.converged, &e.variant)
+                    .as_str()
+                    .to_string();
+            }
+            Ok(e)
+        }
         Some(&FORM_VERSION) => decode_v1(bytes),
         Some(&v) => Err(FormError::Version(v)),
     }
@@ -303,7 +344,7 @@ fn decode_v1(bytes: &[u8]) -> Result<EstimateJson, FormError> {
     let [pn, pe, plat, plon, clat, clon, slat, slon, condition_number] =
         r.f64s::<9>("final position")?;
     let iterations = r.u32("iterations")? as usize;
-    let converged = r.flag("converged")?;
+    let termination = termination_of_byte(r.u8("termination")?, &variant)?;
     let n_steps = r.u32("steps")? as usize;
     if n_steps > bytes.len() / 16 {
         return Err(FormError::Invalid(format!(
@@ -442,7 +483,8 @@ fn decode_v1(bytes: &[u8]) -> Result<EstimateJson, FormError> {
         },
         condition_number,
         iterations,
-        converged,
+        converged: termination.converged(),
+        termination: termination.as_str().to_string(),
         steps,
         rest_windows_s: RestWindowsS {
             initial: [i0, i1],
@@ -474,6 +516,50 @@ pub fn legacy(json: &str) -> Vec<u8> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_termination_is_stored_and_the_old_forms_flag_read_as_one() {
+        for t in Termination::ALL {
+            let variant = if t == Termination::SinglePass {
+                "paper"
+            } else {
+                "iterated"
+            };
+            let b = termination_byte(t.as_str(), t.converged(), variant);
+            assert_eq!(termination_of_byte(b, variant).unwrap(), t);
+        }
+        // Before the termination was recorded the byte was the `converged` flag, which the
+        // paper variant always set.
+        assert_eq!(
+            termination_of_byte(1, "paper").unwrap(),
+            Termination::SinglePass
+        );
+        assert_eq!(
+            termination_of_byte(1, "iterated").unwrap(),
+            Termination::Converged
+        );
+        assert_eq!(
+            termination_of_byte(0, "iterated").unwrap(),
+            Termination::MaxIterations
+        );
+        assert!(termination_of_byte(4, "iterated").is_err());
+    }
+
+    #[test]
+    fn a_json_estimate_from_before_the_termination_reads_it_from_its_flag() {
+        for (converged, variant, expected) in [
+            (false, "iterated", "max_iterations"),
+            (true, "iterated", "converged"),
+            (true, "paper", "single_pass"),
+        ] {
+            let mut v = serde_json::to_value(estimate(2, 0)).unwrap();
+            v.as_object_mut().unwrap().remove("termination");
+            v["converged"] = converged.into();
+            v["variant"] = variant.into();
+            let e = decode(&legacy(&v.to_string())).unwrap();
+            assert_eq!(e.termination, expected);
+        }
+    }
 
     #[allow(clippy::needless_range_loop)]
     fn estimate(seed: u64, optional: u8) -> EstimateJson {
@@ -519,6 +605,12 @@ mod tests {
             condition_number: f().abs() * 1e5,
             iterations: (seed % 7) as usize,
             converged: seed % 2 == 0,
+            termination: if seed % 2 == 0 {
+                "no_measurable_change"
+            } else {
+                "max_iterations"
+            }
+            .into(),
             steps: (0..seed % 4)
                 .map(|_| StepJson {
                     gyro_max_deg_h: f(),

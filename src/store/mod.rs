@@ -24,6 +24,8 @@ pub enum StoreError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("stored data is inconsistent: {0}")]
     Corrupt(String),
+    #[error("a value could not be encoded for the database: {0}")]
+    Encode(#[from] serde_json::Error),
 }
 
 pub type StoreResult<T> = Result<T, StoreError>;
@@ -304,12 +306,15 @@ pub struct SummarySources {
     pub prior: Vec<AlertRow>,
 }
 
+/// A unit's summary row and the alerts it raises.
+pub type Summary = (UnitSummaryRow, Vec<AlertRow>);
+
 /// How a unit's summary is made from its rows: the store reads them inside its write
 /// transaction and calls `summarize` (the service's) on them.
 #[derive(Clone, Copy)]
 pub struct SummaryJob<'a> {
     pub unit: &'a Unit,
-    pub summarize: fn(&Unit, &SummarySources) -> (UnitSummaryRow, Vec<AlertRow>),
+    pub summarize: fn(&Unit, &SummarySources) -> StoreResult<Summary>,
 }
 
 /// A unit's latest fleet state and the facts every fleet page needs of it.

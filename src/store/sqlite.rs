@@ -45,11 +45,10 @@ impl SqliteStore {
         Ok(row.try_get::<String, _>(0)?)
     }
 
-    /// Hashes of every log a flight refers to (the crash test's check).
     /// Which of `hashes` a flight refers to (one scan of the flights: run only for the few
     /// logs whose upload did not settle).
     pub async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>> {
-        let list = serde_json::to_string(hashes).unwrap_or_else(|_| "[]".into());
+        let list = serde_json::to_string(hashes)?;
         Ok(sqlx::query_scalar(
             "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 IN (SELECT value FROM json_each(?))",
         )
@@ -1015,7 +1014,7 @@ impl Store for SqliteStore {
     }
 
     async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>> {
-        let ids = serde_json::to_string(serials).unwrap_or_else(|_| "[]".into());
+        let ids = serde_json::to_string(serials)?;
         let rows = sqlx::query(concat!(
             "SELECT ",
             alert_columns!(),
@@ -2140,7 +2139,7 @@ async fn apply_summary(tx: &mut sqlx::SqliteConnection, job: &SummaryJob<'_>) ->
             .map_or(0, |p| p.1),
         prior: unit_alerts_on(tx, Some(&job.unit.serial)).await?,
     };
-    let (row, alerts) = (job.summarize)(job.unit, &sources);
+    let (row, alerts) = (job.summarize)(job.unit, &sources)?;
     write_one_summary(tx, &row, &alerts).await?;
     bump_summary_generation(tx).await
 }

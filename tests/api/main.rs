@@ -904,7 +904,7 @@ async fn the_served_openapi_document_is_the_committed_one_and_matches_the_code()
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
             .unwrap();
     assert!(
-        recal::service::app::openapi_document() == committed,
+        recal::service::app::openapi_document().unwrap() == committed,
         "openapi/openapi.json is stale: regenerate with `cargo run --release -- openapi > openapi/openapi.json`"
     );
     let app = spawn_app().await;

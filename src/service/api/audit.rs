@@ -30,7 +30,7 @@ pub async fn unit_audit(
         .store
         .audit_events(Some(&u.serial), req.after, req.fetch())
         .await?;
-    let page = req.page(rows, |e| e.id, AuditJson::from);
+    let page = req.page(rows, |e| e.id, AuditJson::from)?;
     Ok(page::respond(&headers, &uri, page))
 }
 
@@ -47,7 +47,7 @@ pub async fn audit(
 ) -> Result<Response, ApiError> {
     let req = q.request::<i64>("audit")?;
     let rows = s.store.audit_events(None, req.after, req.fetch()).await?;
-    let page = req.page(rows, |e| e.id, AuditJson::from);
+    let page = req.page(rows, |e| e.id, AuditJson::from)?;
     Ok(page::respond(&headers, &uri, page))
 }
 

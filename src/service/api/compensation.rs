@@ -185,8 +185,9 @@ pub async fn revoke(
         .store
         .revoke_compensation(u.id, version, &c.name, work_order, r.reason.trim())
         .await?;
-    s.cache.put(&set);
+    let cached = s.cache.put(&set);
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;
+    cached?;
     Ok(Json((&set).into()))
 }
 
@@ -208,7 +209,7 @@ pub async fn history(
         .store
         .compensation_history(u.id, req.after, req.fetch())
         .await?;
-    let page = req.page(rows, |c| c.version, |c| CompensationJson::from(&c));
+    let page = req.page(rows, |c| c.version, |c| CompensationJson::from(&c))?;
     Ok(page::respond(&headers, &uri, page))
 }
 
@@ -227,12 +228,7 @@ pub async fn power_up(
         None => {
             let u = unit_or_404(&s, &serial).await?;
             match s.store.latest_published(u.id).await? {
-                Some(set) => {
-                    s.cache.put(&set);
-                    s.cache
-                        .get(&serial)
-                        .ok_or_else(|| ApiError::internal("cache refused a set"))?
-                }
+                Some(set) => s.cache.put(&set)?,
                 None => {
                     return Err(ApiError::new(
                         StatusCode::NOT_FOUND,

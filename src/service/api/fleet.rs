@@ -529,7 +529,7 @@ pub async fn fleet_alerts(
             )
         },
         |a| summary::alert_json(a, now),
-    );
+    )?;
     Ok(page::respond(&headers, &uri, page))
 }
 
@@ -545,18 +545,21 @@ pub async fn fleet_trends(
     // The generation is read before the figures: a summary written in between makes the
     // cached entry look older than it is (one extra recompute), never newer.
     let generation = s.store.summary_generation().await?;
-    let cached = s.fleet_trends.lock().ok().and_then(|c| {
-        c.as_ref()
-            .filter(|c| c.0 == generation)
-            .map(|c| c.1.clone())
-    });
+    // A poisoned lock still holds a whole entry (each change is one assignment): recovered.
+    let trends = || {
+        s.fleet_trends
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    };
+    let cached = trends()
+        .as_ref()
+        .filter(|c| c.0 == generation)
+        .map(|c| c.1.clone());
     let groups = match cached {
         Some(g) => g,
         None => {
             let g = std::sync::Arc::new(group_trends(&s.store.summary_figures().await?));
-            if let Ok(mut c) = s.fleet_trends.lock() {
-                *c = Some((generation, g.clone()));
-            }
+            *trends() = Some((generation, g.clone()));
             g
         }
     };

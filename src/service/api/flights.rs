@@ -70,7 +70,7 @@ pub async fn list_flights(
         .store
         .list_flights(u.id, req.fetch(), req.after.clone())
         .await?;
-    let page = req.page(rows, |f| (f.started_at.clone(), f.id.clone()), |f| f);
+    let page = req.page(rows, |f| (f.started_at.clone(), f.id.clone()), |f| f)?;
     let mut items = Vec::with_capacity(page.items.len());
     for f in page.items {
         items.push(flight_json(&s, f).await?);

@@ -139,7 +139,7 @@ pub async fn list_keys(
         rows,
         |k| (k.created_at.clone(), k.id.clone()),
         KeyJson::from,
-    );
+    )?;
     Ok(page::respond(&headers, &uri, page))
 }
 

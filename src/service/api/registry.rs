@@ -87,7 +87,7 @@ pub async fn list_aircraft(
         .store
         .list_aircraft(req.after.as_deref(), req.fetch())
         .await?;
-    let page = req.page(rows, |a| a.registration.clone(), AircraftJson::from);
+    let page = req.page(rows, |a| a.registration.clone(), AircraftJson::from)?;
     Ok(page::respond(&headers, &uri, page))
 }
 
@@ -173,7 +173,7 @@ pub async fn list_units(
         rows,
         |l| l.unit.serial.clone(),
         |l| UnitJson::new(l.unit, l.installation, l.published),
-    );
+    )?;
     Ok(page::respond(&headers, &uri, page))
 }
 

@@ -3,11 +3,12 @@
 //! publish and revoke.
 
 use crate::service::compensation::signing_keys::SigningKeys;
+use crate::service::http::problem::ApiError;
 use crate::service::wire::{CompensationJson, SignatureJson};
 use crate::signing::SignedFields;
 use crate::store::CompensationSet;
 use std::collections::HashMap;
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use time::OffsetDateTime;
 use time::format_description::well_known::Rfc3339;
 
@@ -18,6 +19,25 @@ pub struct CachedSet {
     /// Strong ETag, quoted.
     pub etag: String,
     pub body: bytes::Bytes,
+}
+
+/// A published set that could not be made ready to send (serialising it failed). Its unit
+/// has no entry then, so that its power-up read asks the store again and reports the failure
+/// instead of serving an older set.
+#[derive(Debug, thiserror::Error)]
+#[error("compensation set {serial} version {version} could not be serialised: {source}")]
+pub struct CacheError {
+    serial: String,
+    version: i64,
+    #[source]
+    source: serde_json::Error,
+}
+
+impl From<CacheError> for ApiError {
+    fn from(e: CacheError) -> Self {
+        tracing::error!(error = %e, "power-up cache");
+        ApiError::internal(e.to_string())
+    }
 }
 
 pub struct CompensationCache {
@@ -35,8 +55,23 @@ impl CompensationCache {
         }
     }
 
+    /// The map, also after a panic elsewhere while it was held: every change to it is one
+    /// `insert` or `remove`, so a poisoned lock still guards a whole map — and refusing it
+    /// would serve no unit its set.
+    fn map(&self) -> RwLockReadGuard<'_, HashMap<String, Arc<CachedSet>>> {
+        self.by_serial
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+    }
+
+    fn map_mut(&self) -> RwLockWriteGuard<'_, HashMap<String, Arc<CachedSet>>> {
+        self.by_serial
+            .write()
+            .unwrap_or_else(PoisonError::into_inner)
+    }
+
     pub fn get(&self, serial: &str) -> Option<Arc<CachedSet>> {
-        self.by_serial.read().ok()?.get(serial).cloned()
+        self.map().get(serial).cloned()
     }
 
     /// The signature of a published set: issued when it was published, expiring `validity`
@@ -66,11 +101,22 @@ impl CompensationCache {
         })
     }
 
-    /// Puts the unit's latest published set (never replaces a newer version by an older one).
-    pub fn put(&self, set: &CompensationSet) {
+    /// Puts the unit's latest published set (never replaces a newer version by an older one)
+    /// and returns what the unit is now served.
+    pub fn put(&self, set: &CompensationSet) -> Result<Arc<CachedSet>, CacheError> {
         let mut json = CompensationJson::from(set);
         json.signature = self.signature(&json, set);
-        let body = bytes::Bytes::from(serde_json::to_vec(&json).unwrap_or_default());
+        let body = match serde_json::to_vec(&json) {
+            Ok(b) => bytes::Bytes::from(b),
+            Err(source) => {
+                self.map_mut().remove(&set.unit_serial);
+                return Err(CacheError {
+                    serial: set.unit_serial.clone(),
+                    version: set.version,
+                    source,
+                });
+            }
+        };
         let cached = Arc::new(CachedSet {
             version: set.version,
             etag: format!(
@@ -80,12 +126,12 @@ impl CompensationCache {
             ),
             body,
         });
-        if let Ok(mut m) = self.by_serial.write() {
-            match m.get(&set.unit_serial) {
-                Some(old) if old.version > set.version => {}
-                _ => {
-                    m.insert(set.unit_serial.clone(), cached);
-                }
+        let mut m = self.map_mut();
+        match m.get(&set.unit_serial) {
+            Some(old) if old.version > set.version => Ok(old.clone()),
+            _ => {
+                m.insert(set.unit_serial.clone(), cached.clone());
+                Ok(cached)
             }
         }
     }

@@ -57,8 +57,9 @@ pub async fn publish(
     p: &Publication<'_>,
 ) -> Result<CompensationSet, ApiError> {
     let set = s.store.publish_compensation(u.id, version, p).await?;
-    s.cache.put(&set);
+    let cached = s.cache.put(&set);
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
+    cached?;
     Ok(set)
 }
 

@@ -41,7 +41,10 @@ pub fn kind_bit(k: AlertKind) -> i64 {
 
 /// A unit's summary row and its active stored alerts (pure; `now` only decides which alerts
 /// are time-based and left to read time).
-pub fn summarize(i: &SummaryInputs, now: OffsetDateTime) -> (UnitSummaryRow, Vec<AlertRow>) {
+pub fn summarize(
+    i: &SummaryInputs,
+    now: OffsetDateTime,
+) -> Result<(UnitSummaryRow, Vec<AlertRow>), serde_json::Error> {
     let u = i.unit;
     let row = i.view.row.as_ref();
     let last_flight_at = row.and_then(|r| r.last_flight_at.clone());
@@ -124,10 +127,10 @@ pub fn summarize(i: &SummaryInputs, now: OffsetDateTime) -> (UnitSummaryRow, Vec
         pending_approvals: i.pending_approvals,
         abs_bias,
         drift,
-        sensors_json: serde_json::to_string(&sensors).unwrap_or_else(|_| "[]".into()),
+        sensors_json: serde_json::to_string(&sensors)?,
         fleet_revision: row.map_or(0, |r| r.revision),
     };
-    (summary, alerts)
+    Ok((summary, alerts))
 }
 
 /// When a newly raised alert began: a stale set when the newer version was published, any
@@ -145,7 +148,7 @@ fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) 
 }
 
 /// A unit's summary from its stored rows, now.
-fn of_sources(u: &Unit, src: &SummarySources) -> (UnitSummaryRow, Vec<AlertRow>) {
+fn of_sources(u: &Unit, src: &SummarySources) -> StoreResult<(UnitSummaryRow, Vec<AlertRow>)> {
     let view = UnitView::of(src.fleet.clone());
     let inputs = SummaryInputs {
         unit: u,
@@ -155,7 +158,7 @@ fn of_sources(u: &Unit, src: &SummarySources) -> (UnitSummaryRow, Vec<AlertRow>)
         pending_approvals: src.pending_approvals,
         prior: &src.prior,
     };
-    summarize(&inputs, OffsetDateTime::now_utc())
+    Ok(summarize(&inputs, OffsetDateTime::now_utc())?)
 }
 
 /// How the store rewrites `u`'s summary inside a write transaction, from rows read there.
@@ -228,7 +231,7 @@ pub async fn refresh_all(store: &dyn Store) -> StoreResult<usize> {
                     now,
                 )
             })
-            .collect();
+            .collect::<Result<_, _>>()?;
         store.write_summaries(&rows).await?;
     }
     Ok(units.len())

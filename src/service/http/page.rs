@@ -110,24 +110,27 @@ impl<K: Serialize> PageRequest<K> {
         mut rows: Vec<R>,
         key: impl Fn(&R) -> K,
         item: impl FnMut(R) -> T,
-    ) -> Page<T> {
+    ) -> Result<Page<T>, ApiError> {
         let more = rows.len() as i64 > self.limit;
         rows.truncate(usize::try_from(self.limit).unwrap_or(0));
-        let next_cursor = more
-            .then(|| rows.last().map(|r| self.cursor_after(key(r))))
-            .flatten();
-        Page {
+        let next_cursor = match rows.last() {
+            Some(r) if more => Some(self.cursor_after(key(r))?),
+            _ => None,
+        };
+        Ok(Page {
             items: rows.into_iter().map(item).collect(),
             next_cursor,
-        }
+        })
     }
 
-    fn cursor_after(&self, k: K) -> String {
+    fn cursor_after(&self, k: K) -> Result<String, ApiError> {
         let c = Cursor {
             r: self.route.to_string(),
             k,
         };
-        hex::encode(serde_json::to_vec(&c).unwrap_or_default())
+        serde_json::to_vec(&c)
+            .map(hex::encode)
+            .map_err(|e| ApiError::internal(format!("writing a page cursor: {e}")))
     }
 }
 
@@ -366,15 +369,17 @@ mod tests {
         let r = req(Some(2), None)
             .request::<(String, i64)>("flights")
             .unwrap();
-        let p = r.page(
-            vec![
-                ("a".to_string(), 1),
-                ("b".to_string(), 2),
-                ("c".to_string(), 3),
-            ],
-            |x| x.clone(),
-            |x| x.0,
-        );
+        let p = r
+            .page(
+                vec![
+                    ("a".to_string(), 1),
+                    ("b".to_string(), 2),
+                    ("c".to_string(), 3),
+                ],
+                |x| x.clone(),
+                |x| x.0,
+            )
+            .unwrap();
         assert_eq!(p.items, vec!["a", "b"]);
         let c = p.next_cursor.unwrap();
         let back = req(None, Some(c.clone()))
@@ -396,7 +401,7 @@ mod tests {
     #[test]
     fn last_page_has_no_cursor() {
         let r = req(Some(3), None).request::<i64>("audit").unwrap();
-        let p = r.page(vec![1, 2, 3], |x| *x, |x| x);
+        let p = r.page(vec![1, 2, 3], |x| *x, |x| x).unwrap();
         assert!(p.next_cursor.is_none());
     }
 

@@ -127,10 +127,16 @@ impl ApiError {
     }
 }
 
+/// The body sent when a problem document itself cannot be serialised (its `type` stable).
+const UNSERIALISABLE_PROBLEM: &[u8] = br#"{"type":"urn:recal:problem:internal","title":"Internal Server Error","status":500,"detail":"the server failed to describe its error"}"#;
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let status = self.status();
-        let body = serde_json::to_vec(&self.problem).unwrap_or_default();
+        let body = serde_json::to_vec(&self.problem).unwrap_or_else(|e| {
+            tracing::error!(error = %e, "problem document not serialisable");
+            UNSERIALISABLE_PROBLEM.to_vec()
+        });
         let mut r = (status, body).into_response();
         r.headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
@@ -217,5 +223,21 @@ pub fn calibration_problem_slug(e: &crate::nav::estimator::CalibrationError) -> 
         C::GapInRest { .. } => "gap-in-rest-window",
         C::Singular { .. } => "singular-closing-system",
         C::IllConditioned { .. } => "ill-conditioned",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The body sent when a problem cannot be serialised is itself the problem an internal
+    /// error is, so that a client reading `type` sees the same stable kind either way.
+    #[test]
+    fn the_fallback_body_is_the_internal_problem() {
+        let fallback: Problem = serde_json::from_slice(UNSERIALISABLE_PROBLEM).unwrap();
+        let internal = ApiError::internal("x").problem;
+        assert_eq!(fallback.problem_type, internal.problem_type);
+        assert_eq!(fallback.title, internal.title);
+        assert_eq!(fallback.status, internal.status);
     }
 }

@@ -203,7 +203,7 @@ pub async fn fleet_page(
         .store
         .summaries_page(&filter, sort, req.after.clone(), req.fetch())
         .await?;
-    let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r);
+    let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r)?;
     let serials: Vec<&str> = units.items.iter().map(|r| r.serial.as_str()).collect();
     let mut badges: HashMap<i64, Vec<AlertJson>> = HashMap::new();
     for a in s.store.alerts_of_units(&serials).await? {
@@ -567,7 +567,8 @@ fn estimate_table(e: &EstimateJson) -> Markup {
             }
         }
         p {
-            (format!("Condition number {:.2}; {} iteration(s), ", e.condition_number, e.iterations))
+            (format!("Condition number {:.2}; {} iteration(s), stopped: ", e.condition_number, e.iterations))
+            (spoken(&e.termination)) ", "
             (e.variant)
             (format!("; rest windows {:.0}–{:.0} s and {:.0}–{:.0} s; verdict ", w.initial[0], w.initial[1], w.last[0], w.last[1]))
             (e.quality.verdict)

@@ -1,0 +1,152 @@
+//! The closed sets the store keeps, each a CHECK of the migrations: a flight's status, a
+//! compensation set's status and source, an audit entry's action. Each is an enum that reads
+//! and writes itself as the TEXT its CHECK allows (`sqlx::Type`), so that past the store no
+//! code compares these as strings, and a value outside the set cannot be built.
+
+/// An enum of TEXT values: `ALL`, `as_str`, `parse` and `Display`, with its `sqlx::Type`.
+macro_rules! text_set {
+    ($(#[$meta:meta])* $name:ident, $rename:literal { $($(#[$vmeta:meta])* $variant:ident = $text:literal),+ $(,)? }) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, sqlx::Type)]
+        #[sqlx(rename_all = $rename)]
+        pub enum $name {
+            $($(#[$vmeta])* $variant),+
+        }
+
+        impl $name {
+            pub const ALL: [$name; [$($text),+].len()] = [$($name::$variant),+];
+
+            /// Its stable wire and database name.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($name::$variant => $text),+
+                }
+            }
+
+            pub fn parse(s: &str) -> Option<$name> {
+                $name::ALL.into_iter().find(|v| v.as_str() == s)
+            }
+        }
+
+        impl std::fmt::Display for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+    };
+}
+
+text_set! {
+    /// Where a flight is in its processing: `queued → processing → done | rejected | failed`.
+    FlightStatus, "snake_case" {
+        Queued = "queued",
+        Processing = "processing",
+        Done = "done",
+        Rejected = "rejected",
+        Failed = "failed",
+    }
+}
+
+text_set! {
+    /// A compensation set's state; only `published` sets reach the units.
+    SetStatus, "snake_case" {
+        Proposed = "proposed",
+        Published = "published",
+        Superseded = "superseded",
+        Revoked = "revoked",
+    }
+}
+
+text_set! {
+    /// What a compensation set came from.
+    SetSource, "snake_case" {
+        /// One flight's estimate.
+        Flight = "flight",
+        /// Values given by a maintenance engineer.
+        Explicit = "explicit",
+        /// The set before a revoked one, republished.
+        Revoke = "revoke",
+        /// A reset event's bench values.
+        Reset = "reset",
+        /// The fleet filter's fused state.
+        Fused = "fused",
+    }
+}
+
+text_set! {
+    /// What an audit entry records.
+    AuditAction, "kebab-case" {
+        Propose = "propose",
+        RequestApproval = "request-approval",
+        Approve = "approve",
+        Publish = "publish",
+        Revoke = "revoke",
+        Reset = "reset",
+        KeyCreate = "key-create",
+        KeyRevoke = "key-revoke",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_name_parses_back_to_its_value() {
+        for s in FlightStatus::ALL {
+            assert_eq!(FlightStatus::parse(s.as_str()), Some(s));
+        }
+        for s in SetStatus::ALL {
+            assert_eq!(SetStatus::parse(s.as_str()), Some(s));
+        }
+        for s in SetSource::ALL {
+            assert_eq!(SetSource::parse(s.as_str()), Some(s));
+        }
+        for a in AuditAction::ALL {
+            assert_eq!(AuditAction::parse(a.as_str()), Some(a));
+        }
+        assert_eq!(FlightStatus::parse("Done"), None);
+    }
+
+    /// What `sqlx` writes for each value is its `as_str`, and that text reads back as the
+    /// value: the derive's renaming and the names cannot drift apart.
+    #[tokio::test]
+    async fn each_value_is_its_name_in_the_database() {
+        let pool = sqlx::SqlitePool::connect("sqlite::memory:").await.unwrap();
+        async fn check<T>(pool: &sqlx::SqlitePool, v: T, name: &str)
+        where
+            T: for<'q> sqlx::Encode<'q, sqlx::Sqlite>
+                + for<'r> sqlx::Decode<'r, sqlx::Sqlite>
+                + sqlx::Type<sqlx::Sqlite>
+                + PartialEq
+                + std::fmt::Debug
+                + Send
+                + Copy,
+        {
+            let written: String = sqlx::query_scalar("SELECT ?")
+                .bind(v)
+                .fetch_one(pool)
+                .await
+                .unwrap();
+            assert_eq!(written, name);
+            let read: T = sqlx::query_scalar("SELECT ?")
+                .bind(name)
+                .fetch_one(pool)
+                .await
+                .unwrap();
+            assert_eq!(read, v);
+        }
+        for s in FlightStatus::ALL {
+            check(&pool, s, s.as_str()).await;
+        }
+        for s in SetStatus::ALL {
+            check(&pool, s, s.as_str()).await;
+        }
+        for s in SetSource::ALL {
+            check(&pool, s, s.as_str()).await;
+        }
+        for a in AuditAction::ALL {
+            check(&pool, a, a.as_str()).await;
+        }
+    }
+}
