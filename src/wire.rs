@@ -55,7 +55,7 @@ pub fn legacy_termination(converged: bool, variant: &str) -> Termination {
 closed_set! {
     /// The estimator's verdict: `suspect` estimates carry their reasons and are never
     /// published automatically.
-    VerdictName = ["accepted", "suspect"];
+    VerdictName = Verdict::ALL.map(Verdict::as_str);
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -119,6 +119,18 @@ pub struct QualityJson {
     #[schema(value_type = VerdictName)]
     pub verdict: String,
     pub reasons: Vec<String>,
+}
+
+impl QualityJson {
+    /// The estimator's verdict; one it does not know reads as suspect.
+    pub fn verdict(&self) -> Verdict {
+        Verdict::parse(&self.verdict).unwrap_or(Verdict::Suspect)
+    }
+
+    /// Whether the estimator accepted the estimate.
+    pub fn accepted(&self) -> bool {
+        self.verdict() == Verdict::Accepted
+    }
 }
 
 /// A full bias set (the a-priori compensation).
@@ -301,11 +313,7 @@ impl EstimateJson {
                 .final_position_covariance_m2
                 .map(|c| std::array::from_fn(|i| std::array::from_fn(|j| c[(i, j)]))),
             quality: QualityJson {
-                verdict: match e.quality.verdict {
-                    Verdict::Accepted => "accepted",
-                    Verdict::Suspect => "suspect",
-                }
-                .into(),
+                verdict: e.quality.verdict.as_str().into(),
                 reasons: e.quality.reasons.clone(),
             },
             prior: BiasSetJson {

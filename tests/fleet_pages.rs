@@ -139,7 +139,10 @@ fn filter(aircraft: Option<&str>, part: Option<&str>, kinds: &[&str]) -> FleetFi
         aircraft: aircraft.map(String::from),
         part_number: part.map(String::from),
         sensor_class: None,
-        kinds: kinds.iter().map(|k| k.to_string()).collect(),
+        kinds: kinds
+            .iter()
+            .map(|k| recal::fleet::alerts::AlertKind::parse(k).unwrap())
+            .collect(),
         kind_mask: KINDS
             .iter()
             .enumerate()
@@ -163,7 +166,9 @@ fn silent(f: &FleetFilter, s: &UnitSummaryRow) -> bool {
 }
 
 fn wants_silent(f: &FleetFilter) -> bool {
-    f.kinds.is_empty() || f.kinds.iter().any(|k| k == "silent_unit")
+    f.kinds.is_empty()
+        || f.kinds
+            .contains(&recal::fleet::alerts::AlertKind::SilentUnit)
 }
 
 /// The alerts a filter keeps, sorted as `sort` orders them (what the pages must add up to).
@@ -176,7 +181,7 @@ fn expected_alerts(
         .alerts
         .iter()
         .filter(|a| narrows(f, &a.aircraft_registration, &a.part_number))
-        .filter(|a| f.kinds.is_empty() || f.kinds.contains(&a.kind))
+        .filter(|a| f.kinds.is_empty() || f.kinds.iter().any(|k| k.as_str() == a.kind))
         .map(|a| {
             (
                 a.since_ms,

@@ -207,7 +207,7 @@ async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
             unit_id: unit.id,
             gyro_deg_h: [0.0; 3],
             accel_ug: [80.0, 0.0, 0.0],
-            source: "manual".into(),
+            source: recal::store::SetSource::Explicit,
             method: "manual".into(),
             source_flight_id: None,
             proposed_by: "ann".into(),
@@ -253,6 +253,6 @@ async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
         id: "key:k2",
     };
     let published = publish(other_key_same_name).await.unwrap();
-    assert_eq!(published.status, "published");
+    assert_eq!(published.status, recal::store::SetStatus::Published);
     assert_eq!(published.approved_by_id.as_deref(), Some("key:k2"));
 }

@@ -320,7 +320,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                 unit_id: unit.id,
                 gyro_deg_h: [0.0; 3],
                 accel_ug: [0.0; 3],
-                source: "explicit".into(),
+                source: crate::store::SetSource::Explicit,
                 method: "bench".into(),
                 source_flight_id: None,
                 proposed_by: "bench-scale".into(),

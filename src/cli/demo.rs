@@ -11,6 +11,7 @@ use crate::service::config::ServeConfig;
 use crate::sim::profile::ProfileParams;
 use crate::sim::sensors::{BiasSet, SensorErrors};
 use crate::sim::{SimConfig, simulate};
+use crate::store::{SetSource, SetStatus};
 use anyhow::{Context, Result, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -343,11 +344,13 @@ async fn seed_fleet(
     for (n, (u, _, _, _)) in units.iter().enumerate() {
         // The newest fused version (history is newest first): publish it if it waits.
         let path = format!("/v1/units/{}/compensation/history", u.serial);
-        let history = list(client, base, &path, |c| c["source"] == "fused").await?;
-        if let Some(v) = history
-            .last()
-            .filter(|c| c["source"] == "fused" && c["status"] == "proposed")
-        {
+        let history = list(client, base, &path, |c| {
+            c["source"] == SetSource::Fused.as_str()
+        })
+        .await?;
+        if let Some(v) = history.last().filter(|c| {
+            c["source"] == SetSource::Fused.as_str() && c["status"] == SetStatus::Proposed.as_str()
+        }) {
             let version = v["version"].as_i64().unwrap_or(0);
             let set = post(
                 client,

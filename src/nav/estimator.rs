@@ -174,10 +174,26 @@ pub enum CalibrationError {
 }
 
 /// Accepted or suspect, with reasons.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Verdict {
     Accepted,
     Suspect,
+}
+
+impl Verdict {
+    pub const ALL: [Verdict; 2] = [Verdict::Accepted, Verdict::Suspect];
+
+    /// Its stable wire name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Accepted => "accepted",
+            Verdict::Suspect => "suspect",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Verdict> {
+        Verdict::ALL.into_iter().find(|v| v.as_str() == s)
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]

@@ -17,16 +17,16 @@ pub const RESET_KINDS: [&str; 2] = ["bench_calibration", "sensor_replaced"];
 
 closed_set! {
     /// Where a flight is in its processing (migration 0001's CHECK).
-    FlightStatus = crate::store::STATUSES;
+    FlightStatus = crate::store::FlightStatus::ALL.map(crate::store::FlightStatus::as_str);
 }
 closed_set! {
     /// A compensation set's state; only `published` sets reach the units.
-    CompensationStatus = crate::store::COMPENSATION_STATUSES;
+    CompensationStatus = crate::store::SetStatus::ALL.map(crate::store::SetStatus::as_str);
 }
 closed_set! {
     /// What a compensation set came from: a flight's estimate, explicit values, a revoke
     /// (the set before the revoked one), a reset event, or the fleet filter's fused state.
-    CompensationSource = crate::store::COMPENSATION_SOURCES;
+    CompensationSource = crate::store::SetSource::ALL.map(crate::store::SetSource::as_str);
 }
 closed_set! {
     /// An API key's role (migration 0002's CHECK); `unit` keys are bound to one serial.
@@ -46,7 +46,7 @@ closed_set! {
 }
 closed_set! {
     /// What an audit entry records.
-    AuditAction = crate::store::AUDIT_ACTIONS;
+    AuditAction = crate::store::AuditAction::ALL.map(crate::store::AuditAction::as_str);
 }
 closed_set! {
     /// How the alert list is sorted: by unit serial (default) or by when each alert began.

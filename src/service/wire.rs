@@ -178,7 +178,7 @@ impl FlightJson {
             started_at: f.started_at,
             unit_hour_meter_h: f.unit_hour_meter_h,
             compensation_version: f.compensation_version,
-            status: f.status,
+            status: f.status.as_str().to_string(),
             problem_type: f.problem_type,
             reason: f.reason,
             attempts: f.attempts,
@@ -321,10 +321,10 @@ impl From<&CompensationSet> for CompensationJson {
         Self {
             unit_serial: c.unit_serial.clone(),
             version: c.version,
-            status: c.status.clone(),
+            status: c.status.as_str().to_string(),
             gyro_drift_deg_h: Xyz::from(c.gyro_deg_h),
             accel_bias_ug: Xyz::from(c.accel_ug),
-            source: c.source.clone(),
+            source: c.source.as_str().to_string(),
             method: c.method.clone(),
             source_flight_id: c.source_flight_id.clone(),
             content_sha256: c.content_sha256.clone(),
@@ -339,11 +339,13 @@ impl From<&CompensationSet> for CompensationJson {
                 &c.approval_requested_at,
                 &c.approval_work_order,
             ) {
-                (Some(by), Some(at), Some(wo)) if c.status == "proposed" => Some(ApprovalJson {
-                    requested_by: by.clone(),
-                    requested_at: at.clone(),
-                    work_order: wo.clone(),
-                }),
+                (Some(by), Some(at), Some(wo)) if c.status == crate::store::SetStatus::Proposed => {
+                    Some(ApprovalJson {
+                        requested_by: by.clone(),
+                        requested_at: at.clone(),
+                        work_order: wo.clone(),
+                    })
+                }
                 _ => None,
             },
             approved_by: c.approved_by.clone(),
@@ -381,7 +383,7 @@ impl From<crate::store::AuditEvent> for AuditJson {
             id: e.id,
             at: e.at,
             actor: e.actor,
-            action: e.action,
+            action: e.action.as_str().to_string(),
             unit_serial: e.unit_serial,
             version: e.version,
             work_order: e.work_order,
@@ -433,7 +435,7 @@ impl From<crate::store::ApiKey> for KeyJson {
         Self {
             id: k.id,
             token_prefix: k.token_prefix,
-            role: k.role,
+            role: k.role.as_str().to_string(),
             unit_serial: k.unit_serial,
             name: k.name,
             created_by: k.created_by,

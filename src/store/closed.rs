@@ -1,5 +1,5 @@
 //! The closed sets the store keeps, each a CHECK of the migrations: a flight's status, a
-//! compensation set's status and source, an audit entry's action. Each is an enum that reads
+//! compensation set's status and source, an audit entry's action, an API key's role. Each is an enum that reads
 //! and writes itself as the TEXT its CHECK allows (`sqlx::Type`), so that past the store no
 //! code compares these as strings, and a value outside the set cannot be built.
 
@@ -74,6 +74,18 @@ text_set! {
 }
 
 text_set! {
+    /// An API key's role (service.md route table): admin ⊃ maintenance ⊃ viewer; `unit`
+    /// apart, bound to one serial (the nesting is the access layer's, `Role::includes`).
+    Role, "snake_case" {
+        Admin = "admin",
+        Maintenance = "maintenance",
+        Viewer = "viewer",
+        /// Bound to one serial: reads its own compensation, uploads its own logs.
+        Unit = "unit",
+    }
+}
+
+text_set! {
     /// What an audit entry records.
     AuditAction, "kebab-case" {
         Propose = "propose",
@@ -105,6 +117,9 @@ mod tests {
         for a in AuditAction::ALL {
             assert_eq!(AuditAction::parse(a.as_str()), Some(a));
         }
+        for r in Role::ALL {
+            assert_eq!(Role::parse(r.as_str()), Some(r));
+        }
         assert_eq!(FlightStatus::parse("Done"), None);
     }
 
@@ -113,40 +128,28 @@ mod tests {
     #[tokio::test]
     async fn each_value_is_its_name_in_the_database() {
         let pool = sqlx::SqlitePool::connect("sqlite::memory:").await.unwrap();
-        async fn check<T>(pool: &sqlx::SqlitePool, v: T, name: &str)
-        where
-            T: for<'q> sqlx::Encode<'q, sqlx::Sqlite>
-                + for<'r> sqlx::Decode<'r, sqlx::Sqlite>
-                + sqlx::Type<sqlx::Sqlite>
-                + PartialEq
-                + std::fmt::Debug
-                + Send
-                + Copy,
-        {
-            let written: String = sqlx::query_scalar("SELECT ?")
-                .bind(v)
-                .fetch_one(pool)
-                .await
-                .unwrap();
-            assert_eq!(written, name);
-            let read: T = sqlx::query_scalar("SELECT ?")
-                .bind(name)
-                .fetch_one(pool)
-                .await
-                .unwrap();
-            assert_eq!(read, v);
+        macro_rules! check {
+            ($set:ty) => {
+                for v in <$set>::ALL {
+                    let written: String = sqlx::query_scalar("SELECT ?")
+                        .bind(v)
+                        .fetch_one(&pool)
+                        .await
+                        .unwrap();
+                    assert_eq!(written, v.as_str());
+                    let read: $set = sqlx::query_scalar("SELECT ?")
+                        .bind(v.as_str())
+                        .fetch_one(&pool)
+                        .await
+                        .unwrap();
+                    assert_eq!(read, v);
+                }
+            };
         }
-        for s in FlightStatus::ALL {
-            check(&pool, s, s.as_str()).await;
-        }
-        for s in SetStatus::ALL {
-            check(&pool, s, s.as_str()).await;
-        }
-        for s in SetSource::ALL {
-            check(&pool, s, s.as_str()).await;
-        }
-        for a in AuditAction::ALL {
-            check(&pool, a, a.as_str()).await;
-        }
+        check!(FlightStatus);
+        check!(SetStatus);
+        check!(SetSource);
+        check!(AuditAction);
+        check!(Role);
     }
 }

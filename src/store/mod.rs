@@ -4,6 +4,7 @@
 //! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
 //! in the service.
 
+pub mod closed;
 pub mod estimate_form;
 pub mod logs;
 pub mod sqlite;
@@ -68,26 +69,7 @@ pub struct Installation {
     pub removed_at: Option<String>,
 }
 
-/// Flight status: `queued → processing → done | rejected | failed`.
-pub const STATUSES: [&str; 5] = ["queued", "processing", "done", "rejected", "failed"];
-
-/// Compensation set status (migration 0001's CHECK).
-pub const COMPENSATION_STATUSES: [&str; 4] = ["proposed", "published", "superseded", "revoked"];
-
-/// What a compensation set came from (`NewCompensation::source`).
-pub const COMPENSATION_SOURCES: [&str; 5] = ["flight", "explicit", "revoke", "reset", "fused"];
-
-/// What an audit entry records (`AuditEvent::action`).
-pub const AUDIT_ACTIONS: [&str; 8] = [
-    "propose",
-    "request-approval",
-    "approve",
-    "publish",
-    "revoke",
-    "reset",
-    "key-create",
-    "key-revoke",
-];
+pub use closed::{AuditAction, FlightStatus, Role, SetSource, SetStatus};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Flight {
@@ -104,7 +86,7 @@ pub struct Flight {
     pub duration_s: f64,
     pub sample_kind: String,
     pub earth_model: String,
-    pub status: String,
+    pub status: FlightStatus,
     pub problem_type: Option<String>,
     pub reason: Option<String>,
     pub attempts: i64,
@@ -153,10 +135,10 @@ pub struct CompensationSet {
     pub id: i64,
     pub unit_serial: String,
     pub version: i64,
-    pub status: String,
+    pub status: SetStatus,
     pub gyro_deg_h: [f64; 3],
     pub accel_ug: [f64; 3],
-    pub source: String,
+    pub source: SetSource,
     pub method: String,
     pub source_flight_id: Option<String>,
     pub content_sha256: String,
@@ -183,7 +165,7 @@ pub struct NewCompensation {
     pub unit_id: i64,
     pub gyro_deg_h: [f64; 3],
     pub accel_ug: [f64; 3],
-    pub source: String,
+    pub source: SetSource,
     pub method: String,
     pub source_flight_id: Option<String>,
     pub proposed_by: String,
@@ -209,7 +191,7 @@ pub struct ApiKey {
     pub token_sha256: String,
     pub token_prefix: String,
     /// `admin`, `maintenance`, `viewer` or `unit`.
-    pub role: String,
+    pub role: Role,
     /// Set for (and only for) `unit` keys.
     pub unit_serial: Option<String>,
     /// Whose key it is: the "who" of the audit trail.
@@ -242,9 +224,7 @@ pub struct AuditEvent {
     pub id: i64,
     pub at: String,
     pub actor: String,
-    /// `propose`, `request-approval`, `approve`, `publish`, `revoke`, `reset`, `key-create`,
-    /// `key-revoke`.
-    pub action: String,
+    pub action: AuditAction,
     pub unit_serial: Option<String>,
     pub version: Option<i64>,
     pub work_order: Option<String>,
@@ -399,8 +379,8 @@ pub struct FleetFilter {
     pub aircraft: Option<String>,
     pub part_number: Option<String>,
     pub sensor_class: Option<String>,
-    /// Alert kinds (wire names); empty: any unit or alert.
-    pub kinds: Vec<String>,
+    /// Alert kinds; empty: any unit or alert.
+    pub kinds: Vec<crate::fleet::alerts::AlertKind>,
     /// The stored kinds of `kinds` as `alert_mask` bits.
     pub kind_mask: i64,
     /// Units whose last flight is before this instant are silent...
@@ -654,7 +634,7 @@ pub trait Store: Send + Sync + 'static {
         flight_id: &str,
         reason: &str,
         max_attempts: i64,
-    ) -> StoreResult<String>;
+    ) -> StoreResult<FlightStatus>;
 
     /// Done flights of a unit with their stored estimate JSON, oldest first.
     async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>>;

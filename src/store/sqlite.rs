@@ -3,6 +3,7 @@
 //! (offline data in `.sqlx/`).
 
 use super::*;
+use crate::fleet::alerts::AlertKind;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
 use std::collections::HashMap;
@@ -245,25 +246,27 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
 
 /// Appends one entry to the audit trail inside the caller's transaction, so that the change
 /// and its record commit together or not at all.
-async fn audit(
-    tx: &mut sqlx::SqliteConnection,
-    actor: &str,
-    action: &str,
-    unit_serial: Option<&str>,
+/// One entry for the append-only audit trail, as a change writes it inside its transaction.
+struct Audit<'a> {
+    actor: &'a str,
+    action: AuditAction,
+    unit_serial: Option<&'a str>,
     version: Option<i64>,
-    work_order: Option<&str>,
-    reason: Option<&str>,
-) -> StoreResult<()> {
+    work_order: Option<&'a str>,
+    reason: Option<&'a str>,
+}
+
+async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()> {
     let now = now_rfc3339();
     sqlx::query!(
         "INSERT INTO audit_events (at, actor, action, unit_serial, version, work_order, reason) VALUES (?, ?, ?, ?, ?, ?, ?)",
         now,
-        actor,
-        action,
-        unit_serial,
-        version,
-        work_order,
-        reason
+        a.actor,
+        a.action,
+        a.unit_serial,
+        a.version,
+        a.work_order,
+        a.reason
     )
     .execute(tx)
     .await?;
@@ -286,7 +289,7 @@ struct FlightRow {
     duration_s: f64,
     sample_kind: String,
     earth_model: String,
-    status: String,
+    status: FlightStatus,
     problem_type: Option<String>,
     reason: Option<String>,
     attempts: i64,
@@ -327,14 +330,14 @@ struct CompRow {
     id: i64,
     unit_serial: String,
     version: i64,
-    status: String,
+    status: SetStatus,
     gyro_x_deg_h: f64,
     gyro_y_deg_h: f64,
     gyro_z_deg_h: f64,
     accel_x_ug: f64,
     accel_y_ug: f64,
     accel_z_ug: f64,
-    source: String,
+    source: SetSource,
     method: String,
     source_flight_id: Option<String>,
     content_sha256: String,
@@ -385,7 +388,7 @@ impl From<CompRow> for CompensationSet {
 
 impl SqliteStore {
     async fn flight_by_id(&self, id: &str) -> StoreResult<Option<Flight>> {
-        let row = sqlx::query_as!(FlightRow, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
+        let row = sqlx::query_as!(FlightRow, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(Flight::from))
@@ -538,7 +541,7 @@ impl Store for SqliteStore {
         .collect();
         let mut published: HashMap<String, CompensationSet> = sqlx::query_as!(
             CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json \
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json \
              FROM units u JOIN compensation_sets c ON c.unit_id = u.id \
              WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
              AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')",
@@ -765,7 +768,7 @@ impl Store for SqliteStore {
             None => {
                 sqlx::query_as!(
                     FlightRow,
-                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     limit
                 )
@@ -775,7 +778,7 @@ impl Store for SqliteStore {
             Some((started_at, id)) => {
                 sqlx::query_as!(
                     FlightRow,
-                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     started_at,
                     started_at,
@@ -965,7 +968,7 @@ impl Store for SqliteStore {
                     .push_bind(f.duration_s)
                     .push_bind(f.sample_kind.as_str())
                     .push_bind(f.earth_model.as_str())
-                    .push_bind("done")
+                    .push_bind(FlightStatus::Done)
                     .push_bind(0_i64)
                     .push_bind(now.as_str())
                     .push_bind(now.as_str());
@@ -1257,12 +1260,12 @@ impl Store for SqliteStore {
         flight_id: &str,
         reason: &str,
         max_attempts: i64,
-    ) -> StoreResult<String> {
+    ) -> StoreResult<FlightStatus> {
         let now = now_rfc3339();
         let r = sqlx::query!(
             "UPDATE flights SET attempts = attempts + 1, reason = ?, updated_at = ?, \
              status = CASE WHEN attempts + 1 >= ? THEN 'failed' ELSE 'queued' END \
-             WHERE id = ? RETURNING status",
+             WHERE id = ? RETURNING status AS \"status: FlightStatus\"",
             reason,
             now,
             max_attempts,
@@ -1275,7 +1278,7 @@ impl Store for SqliteStore {
 
     async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>> {
         let rows = sqlx::query!(
-            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status, f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.form \
+            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: FlightStatus\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.form \
              FROM flights f JOIN units u ON u.id = f.unit_id JOIN estimates e ON e.flight_id = f.id \
              WHERE f.unit_id = ? AND f.status = 'done' ORDER BY f.started_at, f.id",
             unit_id
@@ -1341,12 +1344,14 @@ impl Store for SqliteStore {
         };
         audit(
             &mut tx,
-            by,
-            "reset",
-            Some(&serial),
-            None,
-            Some(work_order),
-            Some(&reason),
+            &Audit {
+                actor: by,
+                action: AuditAction::Reset,
+                unit_serial: Some(&serial),
+                version: None,
+                work_order: Some(work_order),
+                reason: Some(&reason),
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1417,12 +1422,14 @@ impl Store for SqliteStore {
         );
         audit(
             &mut tx,
-            &c.proposed_by,
-            "propose",
-            Some(&serial),
-            Some(next),
-            None,
-            Some(&reason),
+            &Audit {
+                actor: &c.proposed_by,
+                action: AuditAction::Propose,
+                unit_serial: Some(&serial),
+                version: Some(next),
+                work_order: None,
+                reason: Some(&reason),
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1441,14 +1448,14 @@ impl Store for SqliteStore {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let current = sqlx::query!(
-            "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
+            "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
             unit_id,
             version
         )
         .fetch_optional(&mut *tx)
         .await?
         .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
-        if current.status != "proposed" {
+        if current.status != SetStatus::Proposed {
             return Err(StoreError::Conflict(format!(
                 "version {version} is {}, only a proposed set can be published",
                 current.status
@@ -1500,23 +1507,27 @@ impl Store for SqliteStore {
             let reason = format!("second person for the publish requested by {}", p.by);
             audit(
                 &mut tx,
-                approver,
-                "approve",
-                Some(&serial),
-                Some(version),
-                Some(p.work_order),
-                Some(&reason),
+                &Audit {
+                    actor: approver,
+                    action: AuditAction::Approve,
+                    unit_serial: Some(&serial),
+                    version: Some(version),
+                    work_order: Some(p.work_order),
+                    reason: Some(&reason),
+                },
             )
             .await?;
         }
         audit(
             &mut tx,
-            p.by,
-            "publish",
-            Some(&serial),
-            Some(version),
-            Some(p.work_order),
-            None,
+            &Audit {
+                actor: p.by,
+                action: AuditAction::Publish,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(p.work_order),
+                reason: None,
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1556,12 +1567,14 @@ impl Store for SqliteStore {
         }
         audit(
             &mut tx,
-            by.name,
-            "request-approval",
-            Some(&serial),
-            Some(version),
-            Some(work_order),
-            Some(reason),
+            &Audit {
+                actor: by.name,
+                action: AuditAction::RequestApproval,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(work_order),
+                reason: Some(reason),
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1594,14 +1607,14 @@ impl Store for SqliteStore {
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let target = sqlx::query!(
-            "SELECT status FROM compensation_sets WHERE unit_id = ? AND version = ?",
+            "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
             unit_id,
             version
         )
         .fetch_optional(&mut *tx)
         .await?
         .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
-        if target.status != "published" {
+        if target.status != SetStatus::Published {
             return Err(StoreError::Conflict(format!(
                 "version {version} is {}, only the published set can be revoked",
                 target.status
@@ -1673,23 +1686,27 @@ impl Store for SqliteStore {
         .await?;
         audit(
             &mut tx,
-            by,
-            "revoke",
-            Some(&serial),
-            Some(version),
-            Some(work_order),
-            Some(reason),
+            &Audit {
+                actor: by,
+                action: AuditAction::Revoke,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(work_order),
+                reason: Some(reason),
+            },
         )
         .await?;
         let why = format!("previous good values after revoking version {version}");
         audit(
             &mut tx,
-            by,
-            "publish",
-            Some(&serial),
-            Some(next),
-            Some(work_order),
-            Some(&why),
+            &Audit {
+                actor: by,
+                action: AuditAction::Publish,
+                unit_serial: Some(&serial),
+                version: Some(next),
+                work_order: Some(work_order),
+                reason: Some(&why),
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1704,7 +1721,7 @@ impl Store for SqliteStore {
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1715,7 +1732,7 @@ impl Store for SqliteStore {
         unit_id: i64,
         version: i64,
     ) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(CompensationSet::from))
@@ -1728,7 +1745,7 @@ impl Store for SqliteStore {
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
         let row = sqlx::query_as!(
             CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+            "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
             unit_id
         )
         .fetch_optional(&mut *self.pool.acquire().await?)
@@ -1737,7 +1754,7 @@ impl Store for SqliteStore {
     }
 
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
+        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1751,7 +1768,7 @@ impl Store for SqliteStore {
     ) -> StoreResult<Vec<AuditEvent>> {
         Ok(sqlx::query_as!(
             AuditEvent,
-            "SELECT id, at, actor, action, unit_serial, version, work_order, reason FROM audit_events \
+            "SELECT id, at, actor, action AS \"action: _\", unit_serial, version, work_order, reason FROM audit_events \
              WHERE (?1 IS NULL OR unit_serial = ?1) AND (?2 IS NULL OR id < ?2) ORDER BY id DESC LIMIT ?3",
             unit_serial,
             before,
@@ -1790,12 +1807,14 @@ impl Store for SqliteStore {
         );
         audit(
             &mut tx,
-            &k.created_by,
-            "key-create",
-            k.unit_serial.as_deref(),
-            None,
-            None,
-            Some(&reason),
+            &Audit {
+                actor: &k.created_by,
+                action: AuditAction::KeyCreate,
+                unit_serial: k.unit_serial.as_deref(),
+                version: None,
+                work_order: None,
+                reason: Some(&reason),
+            },
         )
         .await?;
         tx.commit().await?;
@@ -1805,7 +1824,7 @@ impl Store for SqliteStore {
     async fn list_keys(&self) -> StoreResult<Vec<ApiKey>> {
         Ok(sqlx::query_as!(
             ApiKey,
-            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys ORDER BY created_at, id"
         )
         .fetch_all(&self.pool)
@@ -1820,7 +1839,7 @@ impl Store for SqliteStore {
         let (at, id) = after.unzip();
         Ok(sqlx::query_as!(
             ApiKey,
-            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys WHERE ?1 IS NULL OR (created_at, id) > (?1, ?2) ORDER BY created_at, id LIMIT ?3",
             at,
             id,
@@ -1833,7 +1852,7 @@ impl Store for SqliteStore {
     async fn get_key(&self, id: &str) -> StoreResult<Option<ApiKey>> {
         Ok(sqlx::query_as!(
             ApiKey,
-            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys WHERE id = ?",
             id
         )
@@ -1844,7 +1863,7 @@ impl Store for SqliteStore {
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>> {
         Ok(sqlx::query_as!(
             ApiKey,
-            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys WHERE token_sha256 = ?",
             token_sha256
         )
@@ -1858,13 +1877,13 @@ impl Store for SqliteStore {
         // other at once are serialised and the second sees the first's revoke.
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let target = sqlx::query!(
-            "SELECT role, revoked_at IS NULL AS \"active!: bool\" FROM api_keys WHERE id = ?",
+            "SELECT role AS \"role: Role\", revoked_at IS NULL AS \"active!: bool\" FROM api_keys WHERE id = ?",
             id
         )
         .fetch_optional(&mut *tx)
         .await?
         .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
-        if target.role == "admin" && target.active {
+        if target.role == Role::Admin && target.active {
             let admins = sqlx::query_scalar!(
                 "SELECT COUNT(*) AS \"n!: i64\" FROM api_keys WHERE role = 'admin' AND revoked_at IS NULL"
             )
@@ -1887,7 +1906,7 @@ impl Store for SqliteStore {
         .rows_affected();
         let k = sqlx::query_as!(
             ApiKey,
-            "SELECT id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at, revoked_at, revoked_by \
+            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
              FROM api_keys WHERE id = ?",
             id
         )
@@ -1901,12 +1920,14 @@ impl Store for SqliteStore {
             let reason = format!("key {} ({}) of {}", k.id, k.role, k.name);
             audit(
                 &mut tx,
-                by,
-                "key-revoke",
-                k.unit_serial.as_deref(),
-                None,
-                None,
-                Some(&reason),
+                &Audit {
+                    actor: by,
+                    action: AuditAction::KeyRevoke,
+                    unit_serial: k.unit_serial.as_deref(),
+                    version: None,
+                    work_order: None,
+                    reason: Some(&reason),
+                },
             )
             .await?;
         }
@@ -1970,11 +1991,14 @@ const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 I
 const SILENT_SQL: &str = "(?6 AND t.last_flight_at_ms BETWEEN 1 AND ?7)";
 
 fn kinds_csv(f: &FleetFilter) -> Option<String> {
-    (!f.kinds.is_empty()).then(|| format!(",{},", f.kinds.join(",")))
+    (!f.kinds.is_empty()).then(|| {
+        let names: Vec<&str> = f.kinds.iter().map(|k| k.as_str()).collect();
+        format!(",{},", names.join(","))
+    })
 }
 
 fn wants_silent(f: &FleetFilter) -> bool {
-    f.kinds.is_empty() || f.kinds.iter().any(|k| k == "silent_unit")
+    f.kinds.is_empty() || f.kinds.contains(&AlertKind::SilentUnit)
 }
 
 /// Binds ?1–?7 of a fleet filter, in order.
@@ -2062,7 +2086,7 @@ async fn latest_published_on(
 ) -> StoreResult<Option<CompensationSet>> {
     let row = sqlx::query_as!(
         CompRow,
-        "SELECT c.id, u.serial AS unit_serial, c.version, c.status, c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source, c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+        "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
         unit_id
     )
     .fetch_optional(&mut *c)

@@ -38,7 +38,7 @@ impl KeyInfo {
         Some(KeyInfo {
             id: k.id.clone(),
             hash,
-            role: Role::parse(&k.role)?,
+            role: k.role,
             unit_serial: k.unit_serial.clone(),
             name: k.name.clone(),
         })
@@ -132,7 +132,7 @@ pub fn new_key(
         id: format!("key_{}", hex::encode(crate::secret::random_bytes::<6>())),
         token_sha256: hex::encode(sha256(token)),
         token_prefix: token.chars().take(TOKEN_PREFIX.len() + 6).collect(),
-        role: role.as_str().into(),
+        role,
         unit_serial,
         name: name.into(),
         created_by: by.into(),

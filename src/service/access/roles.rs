@@ -5,38 +5,10 @@
 use crate::service::http::problem::ApiError;
 use axum::http::{HeaderMap, StatusCode};
 
-/// A role (service.md route table).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Role {
-    Admin,
-    Maintenance,
-    Viewer,
-    /// Bound to one serial: reads its own compensation, uploads its own logs.
-    Unit,
-}
+/// A role (service.md route table), as the store keeps it with each key.
+pub use crate::store::Role;
 
 impl Role {
-    pub const ALL: [Role; 4] = [Role::Admin, Role::Maintenance, Role::Viewer, Role::Unit];
-
-    pub fn parse(s: &str) -> Option<Role> {
-        match s {
-            "admin" => Some(Role::Admin),
-            "maintenance" => Some(Role::Maintenance),
-            "viewer" => Some(Role::Viewer),
-            "unit" => Some(Role::Unit),
-            _ => None,
-        }
-    }
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Role::Admin => "admin",
-            Role::Maintenance => "maintenance",
-            Role::Viewer => "viewer",
-            Role::Unit => "unit",
-        }
-    }
-
     /// Roles nest: admin ⊃ maintenance ⊃ viewer; `unit` includes only itself.
     pub fn includes(self, need: Role) -> bool {
         let rank = |r: Role| match r {

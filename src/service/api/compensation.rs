@@ -12,6 +12,7 @@ use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
 use crate::store::NewCompensation;
+use crate::store::{FlightStatus, SetSource};
 use axum::Json;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
@@ -39,7 +40,7 @@ pub async fn propose(
                 .ok_or_else(|| {
                     ApiError::not_found(format!("no flight `{id}` of unit `{serial}`"))
                 })?;
-            if f.status != "done" {
+            if f.status != FlightStatus::Done {
                 return Err(ApiError::conflict(format!(
                     "flight `{id}` is {}, not done: it has no estimate",
                     f.status
@@ -53,7 +54,7 @@ pub async fn propose(
             (
                 [g.x, g.y, g.z],
                 [e.accel_bias_ug.x, 0.0, e.accel_bias_ug.z],
-                "flight",
+                SetSource::Flight,
                 e.variant,
                 Some(id),
             )
@@ -64,8 +65,8 @@ pub async fn propose(
             (
                 [g.x, g.y, g.z],
                 [a.x, a.y, a.z],
-                "explicit",
-                "explicit".to_string(),
+                SetSource::Explicit,
+                SetSource::Explicit.as_str().to_string(),
                 None,
             )
         }
@@ -83,7 +84,7 @@ pub async fn propose(
             unit_id: u.id,
             gyro_deg_h: g,
             accel_ug: a,
-            source: source.into(),
+            source,
             method,
             source_flight_id: flight,
             proposed_by: c.name,

@@ -357,7 +357,7 @@ pub async fn reset_event(
             unit_id: u.id,
             gyro_deg_h: g,
             accel_ug: a,
-            source: "reset".into(),
+            source: crate::store::SetSource::Reset,
             method: r.kind.clone(),
             source_flight_id: None,
             proposed_by: c.name.clone(),

@@ -57,24 +57,35 @@ struct Parsed {
     temp: TempLog,
 }
 
+/// The request body and how much of it has been read: shared between the parser's [`Tee`]
+/// and [`drain`], which reads what a refusal left unread.
+struct Source<R> {
+    reader: R,
+    seen: u64,
+}
+
 /// Copies everything the parser reads into the temp file, enforcing the compressed-size cap.
 struct Tee<R> {
-    inner: R,
+    source: Arc<Mutex<Source<R>>>,
     temp: Arc<Mutex<Option<TempLog>>>,
     limit: u64,
-    seen: u64,
 }
 
 impl<R: Read> Read for Tee<R> {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        self.seen += n as u64;
-        if self.seen > self.limit {
+        let mut source = self
+            .source
+            .lock()
+            .map_err(|_| io::Error::other("upload source lock"))?;
+        let n = source.reader.read(buf)?;
+        source.seen += n as u64;
+        if source.seen > self.limit {
             return Err(io::Error::other(crate::log::compress::TooLarge {
                 limit: self.limit,
                 as_sent: true,
             }));
         }
+        drop(source);
         let mut guard = self
             .temp
             .lock()
@@ -84,6 +95,18 @@ impl<R: Read> Read for Tee<R> {
         }
         Ok(n)
     }
+}
+
+/// After a refusal in mid-body: reads (and drops) the rest of the body, up to the upload cap,
+/// so that the client — still sending — reads the refusal instead of a connection reset (a
+/// socket closed with unread data is reset, and the reset can destroy the response in
+/// flight). It costs no more than the upload the cap allows; the body timeout bounds its time.
+fn drain<R: Read>(source: &Mutex<Source<R>>, limit: u64) {
+    let Ok(mut source) = source.lock() else {
+        return;
+    };
+    let left = limit.saturating_sub(source.seen);
+    let _ = io::copy(&mut (&mut source.reader).take(left), &mut io::sink());
 }
 
 fn check_before_read(headers: &HeaderMap, max_bytes: u64) -> Result<(), ApiError> {
@@ -142,13 +165,26 @@ fn parse_stream(
     max_upload: u64,
     read: ReadOptions,
 ) -> Result<Parsed, ApiError> {
-    let shared = Arc::new(Mutex::new(Some(temp)));
+    let source = Arc::new(Mutex::new(Source { reader, seen: 0 }));
     let tee = Tee {
-        inner: reader,
-        temp: shared.clone(),
+        source: source.clone(),
+        temp: Arc::new(Mutex::new(Some(temp))),
         limit: max_upload,
-        seen: 0,
     };
+    let parsed = parse_teed(tee, serial, read);
+    if parsed.is_err() {
+        drain(&source, max_upload);
+    }
+    parsed
+}
+
+/// [`parse_stream`]'s reading, through the tee.
+fn parse_teed<R: Read + Send>(
+    tee: Tee<R>,
+    serial: &str,
+    read: ReadOptions,
+) -> Result<Parsed, ApiError> {
+    let shared = tee.temp.clone();
     let mut log = LogReader::new(tee, read)?;
     let header = log.header().clone();
     if header.unit_serial != serial {

@@ -6,11 +6,13 @@
 //! steps each under the bound cannot walk past it. A revoke goes back to an earlier set and
 //! is never held.
 
+use crate::nav::estimator::Verdict;
 use crate::service::access::roles::Caller;
 use crate::service::config::PolicyConfig;
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
 use crate::service::wire::GateJson;
+use crate::store::SetStatus;
 use crate::store::{CompensationSet, Person, Publication, Unit};
 use axum::http::StatusCode;
 
@@ -95,7 +97,7 @@ pub async fn request_publish(
     let baseline = s.store.last_approved(u.id).await?;
     let (change, sensor) = largest_change(u, &set, baseline.as_ref());
     let bound = s.config.policy.approval_bound;
-    if set.status == "proposed" && change > bound {
+    if set.status == SetStatus::Proposed && change > bound {
         let from = baseline
             .as_ref()
             .map_or("zero (no set was approved yet)".to_string(), |b| {
@@ -147,7 +149,7 @@ pub async fn approve(
             "version {version} has no publish request waiting for approval"
         )));
     };
-    if set.status != "proposed" {
+    if set.status != SetStatus::Proposed {
         return Err(ApiError::conflict(format!(
             "version {version} is {}, not waiting for approval",
             set.status
@@ -187,8 +189,8 @@ pub async fn approve(
 
 /// What the gates look at for a fused proposal.
 pub struct GateInputs {
-    /// The source flight's verdict (`accepted` or `suspect`) and condition number.
-    pub verdict: String,
+    /// The source flight's verdict and condition number.
+    pub verdict: Verdict,
     pub condition_number: f64,
     /// σ of each fused bias as a fraction of its limit (gyro x, y, z, accel x, z).
     pub sigma_fraction: [f64; 5],
@@ -212,8 +214,8 @@ pub fn gates(p: &PolicyConfig, g: &GateInputs) -> Vec<GateJson> {
     vec![
         GateJson {
             gate: "estimate_accepted".into(),
-            passed: g.verdict == "accepted",
-            detail: format!("the flight's estimate is {}", g.verdict),
+            passed: g.verdict == Verdict::Accepted,
+            detail: format!("the flight's estimate is {}", g.verdict.as_str()),
         },
         GateJson {
             gate: "condition_number".into(),
@@ -248,7 +250,7 @@ pub async fn after_fused_proposal(
     s: &Shared,
     u: &Unit,
     set: &CompensationSet,
-    verdict: &str,
+    verdict: Verdict,
     condition_number: f64,
     sigma_fraction: [f64; 5],
     flight_id: &str,
@@ -257,7 +259,7 @@ pub async fn after_fused_proposal(
     let g = gates(
         &s.config.policy,
         &GateInputs {
-            verdict: verdict.into(),
+            verdict,
             condition_number,
             sigma_fraction,
             change: largest_change(u, set, baseline.as_ref()),
@@ -313,7 +315,7 @@ mod tests {
 
     fn inputs() -> GateInputs {
         GateInputs {
-            verdict: "accepted".into(),
+            verdict: Verdict::Accepted,
             condition_number: 20.0,
             sigma_fraction: [0.1; 5],
             change: (0.1, "gyro_x"),
@@ -325,7 +327,7 @@ mod tests {
         let p = PolicyConfig::default();
         assert!(gates(&p, &inputs()).iter().all(|g| g.passed));
         let mut bad = [inputs(), inputs(), inputs(), inputs()];
-        bad[0].verdict = "suspect".into();
+        bad[0].verdict = Verdict::Suspect;
         bad[1].condition_number = 80.0;
         bad[2].sigma_fraction[4] = 0.3;
         bad[3].change = (0.7, "accel_x");

@@ -22,7 +22,7 @@ pub async fn gate_new_estimate(
     flight: &crate::store::Flight,
     e: &mut EstimateJson,
 ) -> Result<Option<(crate::store::FleetWrite, Entry)>, ApiError> {
-    let core_suspect = e.quality.verdict == "suspect";
+    let core_suspect = !e.quality.accepted();
     let entry = fleet_state::flight_entry(flight, e, core_suspect).map_err(fleet_error)?;
     let Some(entry) = entry else {
         return Ok(None);
@@ -78,7 +78,7 @@ pub async fn propose_from_fusion(
             unit_id: u.id,
             gyro_deg_h: g,
             accel_ug: a,
-            source: "fused".into(),
+            source: crate::store::SetSource::Fused,
             method: "fleet-filter".into(),
             source_flight_id: Some(flight_id.to_string()),
             proposed_by: "recal (fleet filter)".into(),
@@ -89,7 +89,7 @@ pub async fn propose_from_fusion(
         s,
         u,
         &set,
-        &estimate.quality.verdict,
+        estimate.quality.verdict(),
         estimate.condition_number,
         sigma_fraction,
         flight_id,

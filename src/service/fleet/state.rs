@@ -261,8 +261,8 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
                 continue;
             }
         };
-        let core_suspect = e.quality.verdict == "suspect"
-            && !e.quality.reasons.iter().any(|r| r.starts_with(GATE_REASON));
+        let core_suspect =
+            !e.quality.accepted() && !e.quality.reasons.iter().any(|r| r.starts_with(GATE_REASON));
         if let Some(n) = flight_entry(f, &e, core_suspect)? {
             news.push((n, f.compensation_version));
         }

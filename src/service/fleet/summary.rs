@@ -256,7 +256,7 @@ pub fn filter_at(
             .filter(|k| **k != AlertKind::SilentUnit)
             .map(|k| kind_bit(*k))
             .fold(0, |a, b| a | b),
-        kinds: kinds.iter().map(|k| k.as_str().to_string()).collect(),
+        kinds,
         silent_before_ms: now_ms - silent_ms,
         silent_after_ms: silent_ms,
     }

@@ -219,7 +219,7 @@ async fn fail(s: &Shared, f: &Flight, failure: &AttemptFailure) {
         .record_failure(&f.id, &reason, s.config.max_attempts)
         .await
     {
-        Ok(status) if status == "failed" => {
+        Ok(crate::store::FlightStatus::Failed) => {
             metrics::counter!("recal_flights_total", "status" => "failed").increment(1);
         }
         Ok(_) => s.work.notify_one(),

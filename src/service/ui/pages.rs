@@ -19,7 +19,7 @@ use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
 use crate::service::wire::CompensationJson;
 use crate::store::{
-    AlertSort, AuditEvent, CompensationSet, Flight, UnitKey, UnitSort, UnitSummaryRow,
+    AlertSort, AuditEvent, CompensationSet, Flight, SetStatus, UnitKey, UnitSort, UnitSummaryRow,
 };
 use crate::wire::EstimateJson;
 use axum::extract::State;
@@ -355,10 +355,10 @@ fn older_rows(cut: bool, api: &str) -> Markup {
 
 /// The form a maintenance caller gets beside a proposal: publish (with a work order), or, when
 /// a publish waits for a second person, approve.
-fn compensation_action(c: &Caller, serial: &str, j: &CompensationJson) -> Markup {
-    let action = format!("{serial}/compensation/{}", j.version);
+fn compensation_action(c: &Caller, set: &CompensationSet, j: &CompensationJson) -> Markup {
+    let action = format!("{}/compensation/{}", set.unit_serial, set.version);
     html! {
-        @if j.status == "proposed" && c.may(Role::Maintenance) {
+        @if set.status == SetStatus::Proposed && c.may(Role::Maintenance) {
             @if let Some(a) = &j.approval {
                 form method="post" action={ (action) "/approve" } {
                     "Requested by " (a.requested_by) " (" (a.work_order) ") "
@@ -377,7 +377,7 @@ fn compensation_action(c: &Caller, serial: &str, j: &CompensationJson) -> Markup
 }
 
 /// One version's row of the compensation history, with its gates and the action it allows.
-fn compensation_row(c: &Caller, serial: &str, set: &CompensationSet) -> Markup {
+fn compensation_row(c: &Caller, set: &CompensationSet) -> Markup {
     let j = CompensationJson::from(set);
     let g = set.gyro_deg_h;
     let a = set.accel_ug;
@@ -404,7 +404,7 @@ fn compensation_row(c: &Caller, serial: &str, set: &CompensationSet) -> Markup {
                 }
                 (set.note.as_deref().unwrap_or(""))
             }
-            td { (compensation_action(c, serial, &j)) }
+            td { (compensation_action(c, set, &j)) }
         }
     }
 }
@@ -480,7 +480,7 @@ pub async fn unit_page(
         table {
             (header_row(&["Version", "Status", "Gyro X/Y/Z [°/h]", "Accel X/Y/Z [µg]", "Source",
                 "Proposed by, at", "Published by, at", "Work order", "Gates, note", "Action"]))
-            tbody { @for set in &sets { (compensation_row(&c, &u.serial, set)) } }
+            tbody { @for set in &sets { (compensation_row(&c, set)) } }
         }
         (older_rows(cut(sets.len()), &format!("{api}/compensation/history")))
         h2 { "Audit trail" }
