@@ -16,7 +16,7 @@ use recal::experiments::noise_study;
 use recal::sim::profile::ProfileParams;
 
 #[test]
-fn the_covariance_whitens_the_estimation_errors_of_64_noisy_flights() {
+fn on_a_well_conditioned_route_the_covariance_whitens_the_errors_of_64_noisy_flights() {
     let profile = ProfileParams::named_with_route("hop-1h", 4).unwrap();
     let s = noise_study(&profile, 64, 1000).unwrap();
     eprintln!("{}", s.report.markdown);

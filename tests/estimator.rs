@@ -83,6 +83,11 @@ fn table2_row(row: usize) {
         "{set} paper: gyro {g:.2e} °/h, accel {a:.3} µg, residual {r:.1} m, condition {:.2}",
         paper.condition_number
     );
+    // The bounds are issue 3's acceptance (item 9), not tuned to our figures: rows 1–8
+    // ≤ 2e-4 °/h, ≤ 1 µg, ≤ 150 m; rows 9–11 ≤ 0.02 °/h, ≤ 20 µg, ≤ 5 km, row 10 ≤ 1.5 km (the
+    // paper itself: 17 m–2.3 km on rows 1–8, 1.6 km on row 10, up to 32 km on 9–11). Measured
+    // on this tree (docs/results/table2.md, `recal experiment table2`): largest residual
+    // 4527 m, on row 11; each row's figures are printed above.
     let (gyro_max, accel_max, residual_max) = match row {
         1..=8 => (2e-4, 1.0, 150.0),
         10 => (0.02, 20.0, 1500.0),
@@ -100,6 +105,8 @@ fn table2_row(row: usize) {
         "{set} iterated: gyro {g:.2e} °/h, accel {a:.2e} µg, residual {r:.2e} m in {} iterations",
         it.iterations
     );
+    // Issue 3's acceptance for the iterated variant: ≤ 1e-5 °/h, ≤ 0.01 µg, ≤ 0.1 m in ≤ 6
+    // iterations (measured: largest residual 0.009 m, docs/results/table2.md).
     assert!(
         g <= 1e-5 && a <= 0.01 && r <= 0.1,
         "{set} iterated: {g:e} °/h {a:e} µg {r:e} m"

@@ -273,58 +273,6 @@ async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()
     Ok(())
 }
 
-/// Row shape of the flight queries (flights joined with their unit's serial).
-#[derive(sqlx::FromRow)]
-struct FlightRow {
-    id: String,
-    unit_serial: String,
-    aircraft_registration: Option<String>,
-    started_at: String,
-    unit_hour_meter_h: Option<f64>,
-    compensation_version: Option<i64>,
-    samples_sha256: String,
-    log_sha256: String,
-    log_size_bytes: i64,
-    sample_count: i64,
-    duration_s: f64,
-    sample_kind: String,
-    earth_model: String,
-    status: FlightStatus,
-    problem_type: Option<String>,
-    reason: Option<String>,
-    attempts: i64,
-    overlaps_flight_id: Option<String>,
-    received_at: String,
-    updated_at: String,
-}
-
-impl From<FlightRow> for Flight {
-    fn from(r: FlightRow) -> Self {
-        Flight {
-            id: r.id,
-            unit_serial: r.unit_serial,
-            aircraft_registration: r.aircraft_registration,
-            started_at: r.started_at,
-            unit_hour_meter_h: r.unit_hour_meter_h,
-            compensation_version: r.compensation_version,
-            samples_sha256: r.samples_sha256,
-            log_sha256: r.log_sha256,
-            log_size_bytes: r.log_size_bytes,
-            sample_count: r.sample_count,
-            duration_s: r.duration_s,
-            sample_kind: r.sample_kind,
-            earth_model: r.earth_model,
-            status: r.status,
-            problem_type: r.problem_type,
-            reason: r.reason,
-            attempts: r.attempts,
-            overlaps_flight_id: r.overlaps_flight_id,
-            received_at: r.received_at,
-            updated_at: r.updated_at,
-        }
-    }
-}
-
 #[derive(sqlx::FromRow)]
 struct CompRow {
     id: i64,
@@ -388,10 +336,9 @@ impl From<CompRow> for CompensationSet {
 
 impl SqliteStore {
     async fn flight_by_id(&self, id: &str) -> StoreResult<Option<Flight>> {
-        let row = sqlx::query_as!(FlightRow, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
+        Ok(sqlx::query_as!(Flight, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
             .fetch_optional(&self.pool)
-            .await?;
-        Ok(row.map(Flight::from))
+            .await?)
     }
 
     async fn serial_of(&self, unit_id: i64) -> StoreResult<String> {
@@ -767,7 +714,7 @@ impl Store for SqliteStore {
         let rows = match before {
             None => {
                 sqlx::query_as!(
-                    FlightRow,
+                    Flight,
                     "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     limit
@@ -777,7 +724,7 @@ impl Store for SqliteStore {
             }
             Some((started_at, id)) => {
                 sqlx::query_as!(
-                    FlightRow,
+                    Flight,
                     "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     started_at,
@@ -789,7 +736,7 @@ impl Store for SqliteStore {
                 .await?
             }
         };
-        Ok(rows.into_iter().map(Flight::from).collect())
+        Ok(rows)
     }
 
     async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>> {
