@@ -246,6 +246,31 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
 
 /// Appends one entry to the audit trail inside the caller's transaction, so that the change
 /// and its record commit together or not at all.
+/// Inside a change's transaction: version `version` of the unit's sets exists and is in
+/// status `wanted`, or the change is refused (`only …` says which sets it applies to).
+async fn require_status(
+    tx: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+    version: i64,
+    wanted: SetStatus,
+    only: &str,
+) -> StoreResult<()> {
+    let status = sqlx::query_scalar!(
+        "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
+        unit_id,
+        version
+    )
+    .fetch_optional(&mut *tx)
+    .await?
+    .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
+    if status != wanted {
+        return Err(StoreError::Conflict(format!(
+            "version {version} is {status}, {only}"
+        )));
+    }
+    Ok(())
+}
+
 /// One entry for the append-only audit trail, as a change writes it inside its transaction.
 struct Audit<'a> {
     actor: &'a str,
@@ -1394,20 +1419,14 @@ impl Store for SqliteStore {
         let serial = self.serial_of(unit_id).await?;
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let current = sqlx::query!(
-            "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
+        require_status(
+            &mut tx,
             unit_id,
-            version
+            version,
+            SetStatus::Proposed,
+            "only a proposed set can be published",
         )
-        .fetch_optional(&mut *tx)
-        .await?
-        .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
-        if current.status != SetStatus::Proposed {
-            return Err(StoreError::Conflict(format!(
-                "version {version} is {}, only a proposed set can be published",
-                current.status
-            )));
-        }
+        .await?;
         let newest = sqlx::query!(
             "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND status IN ('published', 'superseded', 'revoked')",
             unit_id
@@ -1553,20 +1572,14 @@ impl Store for SqliteStore {
         let serial = self.serial_of(unit_id).await?;
         let now = now_rfc3339();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let target = sqlx::query!(
-            "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
+        require_status(
+            &mut tx,
             unit_id,
-            version
+            version,
+            SetStatus::Published,
+            "only the published set can be revoked",
         )
-        .fetch_optional(&mut *tx)
-        .await?
-        .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
-        if target.status != SetStatus::Published {
-            return Err(StoreError::Conflict(format!(
-                "version {version} is {}, only the published set can be revoked",
-                target.status
-            )));
-        }
+        .await?;
         // The previous good values: the newest set published before this one, else zeros.
         let prev = sqlx::query!(
             "SELECT gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, accel_x_ug, accel_y_ug, accel_z_ug, version FROM compensation_sets \
