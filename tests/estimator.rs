@@ -10,7 +10,8 @@
 
 use recal::nav::earth::{Earth, EarthModel};
 use recal::nav::estimator::{
-    CalibrationError, CalibrationOptions, Estimate, Flight, Variant, calibrate,
+    CalibrationError, CalibrationOptions, Estimate, Flight, Termination, Variant, Verdict,
+    calibrate,
 };
 use recal::nav::samples::SampleKind;
 use recal::nav::units::{DEG_PER_H, MICRO_G};
@@ -98,6 +99,7 @@ fn table2_row(row: usize) {
         "{set} paper: {g:e} °/h {a} µg {r} m"
     );
     assert_eq!(paper.iterations, 1);
+    assert_eq!(paper.termination, Termination::SinglePass);
 
     let it = run(&f, earth, Variant::Iterated);
     let (g, a, r) = errors(&f, &it, earth);
@@ -112,7 +114,46 @@ fn table2_row(row: usize) {
         "{set} iterated: {g:e} °/h {a:e} µg {r:e} m"
     );
     assert!(it.iterations <= 6 && it.termination.converged());
-    assert_eq!(it.quality.verdict, recal::nav::estimator::Verdict::Accepted);
+    // Either stop is convergence: the step fell below the absolute tolerances, or below its
+    // own σ fraction (the exact solve's σ, given even without noise levels).
+    assert!(
+        matches!(
+            it.termination,
+            Termination::Converged | Termination::NoMeasurableChange
+        ),
+        "{set}: {:?}",
+        it.termination
+    );
+    assert_eq!(it.quality.verdict, Verdict::Accepted);
+}
+
+/// Stopped by the iteration limit with the step still large, the estimate says so: its
+/// termination is `max_iterations`, it is not converged, and it is suspect with the reason.
+#[test]
+fn an_estimate_stopped_by_the_iteration_limit_says_so_and_is_suspect() {
+    let earth = EarthModel::Wgs84;
+    let f = flight_with("table2:10", earth, SampleKind::Rate);
+    let e = calibrate(
+        &flight_of(&f, earth),
+        &CalibrationOptions {
+            variant: Variant::Iterated,
+            max_iterations: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(e.iterations, 1);
+    assert_eq!(e.termination, Termination::MaxIterations);
+    assert!(!e.termination.converged());
+    assert_eq!(e.quality.verdict, Verdict::Suspect);
+    assert!(
+        e.quality
+            .reasons
+            .iter()
+            .any(|r| r.starts_with("not converged after 1 iterations")),
+        "{:?}",
+        e.quality.reasons
+    );
 }
 
 macro_rules! rows {

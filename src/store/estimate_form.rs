@@ -37,8 +37,6 @@ pub enum FormError {
     Invalid(String),
 }
 
-/// The stored form being written; `overlong` remembers a length a `u32` cannot hold (no
-/// estimate comes near: its texts and lists are tens of entries).
 /// The termination byte: 0 the iteration limit and 1 converged (the flag forms before the
 /// termination was recorded wrote the same two), 2 no measurable change, 3 a single pass.
 const TERMINATIONS: [(u8, Termination); 4] = [
@@ -71,6 +69,8 @@ fn termination_of_byte(b: u8, variant: &str) -> Result<Termination, FormError> {
     })
 }
 
+/// The stored form being written; `overlong` remembers a length a `u32` cannot hold (no
+/// estimate comes near: its texts and lists are tens of entries).
 struct Writer {
     out: Vec<u8>,
     overlong: bool,
