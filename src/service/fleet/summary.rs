@@ -71,7 +71,7 @@ pub fn summarize(
     let published_version = i.published.as_ref().map(|p| p.version);
     let stored: Vec<AlertJson> = alerts_of(u, i.view, published_version, now)
         .into_iter()
-        .filter(|a| a.kind != AlertKind::SilentUnit.as_str())
+        .filter(|a| AlertKind::parse(&a.kind) != Some(AlertKind::SilentUnit))
         .collect();
     let mut mask = 0;
     let alerts = stored
@@ -136,7 +136,7 @@ pub fn summarize(
 /// When a newly raised alert began: a stale set when the newer version was published, any
 /// other at the flight that raised it.
 fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) -> (String, i64) {
-    let at = if kind == AlertKind::StaleSet.as_str() {
+    let at = if AlertKind::parse(kind) == Some(AlertKind::StaleSet) {
         published
             .and_then(|p| p.published_at.clone())
             .unwrap_or_else(|| flight_at.to_string())
@@ -245,7 +245,6 @@ pub fn filter_at(
     kinds: Vec<AlertKind>,
     now: OffsetDateTime,
 ) -> FleetFilter {
-    let silent_ms = SILENT_MS;
     let now_ms = unix_ms(now);
     FleetFilter {
         aircraft,
@@ -257,14 +256,14 @@ pub fn filter_at(
             .map(|k| kind_bit(*k))
             .fold(0, |a, b| a | b),
         kinds,
-        silent_before_ms: now_ms - silent_ms,
-        silent_after_ms: silent_ms,
+        silent_before_ms: now_ms - SILENT_MS,
+        silent_after_ms: SILENT_MS,
     }
 }
 
 /// An alert row as served; a silent unit's reason worded at `now`.
 pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
-    let silent = a.kind == AlertKind::SilentUnit.as_str();
+    let silent = AlertKind::parse(&a.kind) == Some(AlertKind::SilentUnit);
     let reason = if silent {
         let last_ms = a.since_ms - SILENT_MS;
         let now_ms = unix_ms(now);

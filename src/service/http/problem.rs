@@ -132,11 +132,16 @@ const UNSERIALISABLE_PROBLEM: &[u8] = br#"{"type":"urn:recal:problem:internal","
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let status = self.status();
-        let body = serde_json::to_vec(&self.problem).unwrap_or_else(|e| {
-            tracing::error!(error = %e, "problem document not serialisable");
-            UNSERIALISABLE_PROBLEM.to_vec()
-        });
+        let (status, body) = match serde_json::to_vec(&self.problem) {
+            Ok(body) => (self.status(), body),
+            Err(e) => {
+                tracing::error!(error = %e, "problem document not serialisable");
+                (
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    UNSERIALISABLE_PROBLEM.to_vec(),
+                )
+            }
+        };
         let mut r = (status, body).into_response();
         r.headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
