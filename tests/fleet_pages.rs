@@ -14,8 +14,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::store::sqlite::SqliteStore;
 use recal::store::{
-    AlertKey, AlertRow, AlertSort, FleetFilter, NO_FORECAST_H, NewUnit, Store, UnitKey, UnitSort,
-    UnitSummaryRow,
+    AlertKey, AlertRow, AlertSort, FleetFilter, NO_FORECAST_H, NewUnit, Store, Timestamp, UnitKey,
+    UnitSort, UnitSummaryRow,
 };
 
 const KINDS: [&str; 5] = [
@@ -86,8 +86,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
                         sensor_class: class.clone(),
                         aircraft_registration: aircraft.clone(),
                         reason: format!("{kind} of {serial}"),
-                        since: format!("t{since_ms}"),
-                        since_ms,
+                        since: Timestamp::from_unix_ms(since_ms),
                     });
                 }
             }
@@ -100,7 +99,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             aircraft_registration: aircraft,
             position: None,
             last_flight_id: None,
-            last_flight_at: (last_ms > 0).then(|| format!("t{last_ms}")),
+            last_flight_at: (last_ms > 0).then(|| Timestamp::from_unix_ms(last_ms)),
             last_flight_at_ms: last_ms,
             alert_mask: mask,
             sort_worst: worst,
@@ -184,7 +183,7 @@ fn expected_alerts(
         .filter(|a| f.kinds.is_empty() || f.kinds.iter().any(|k| k.as_str() == a.kind))
         .map(|a| {
             (
-                a.since_ms,
+                a.since.unix_ms(),
                 a.serial.clone(),
                 a.kind.clone(),
                 a.sensor.clone(),
@@ -281,14 +280,14 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
                     assert!(page.len() as i64 <= limit);
                     let Some(last) = page.last() else { break };
                     after = Some((
-                        last.since_ms,
+                        last.since.unix_ms(),
                         last.serial.clone(),
                         last.kind.clone(),
                         last.sensor.clone(),
                     ));
                     got.extend(page.iter().map(|a| {
                         (
-                            a.since_ms,
+                            a.since.unix_ms(),
                             a.serial.clone(),
                             a.kind.clone(),
                             a.sensor.clone(),

@@ -67,12 +67,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
     let mut news = Vec::new();
     let (mut flights, mut resets) = (0, 0);
     for (at_ms, flight) in arrivals {
-        let started_at = time::OffsetDateTime::from_unix_timestamp_nanos(
-            (1_800_000_000_000 + at_ms) as i128 * 1_000_000,
-        )
-        .unwrap()
-        .format(&time::format_description::well_known::Rfc3339)
-        .unwrap();
+        let started_at = recal::store::Timestamp::from_unix_ms(1_800_000_000_000 + at_ms);
         let at_ms = 1_800_000_000_000 + at_ms;
         let source = match flight {
             Some(k) => {
@@ -117,14 +112,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
             }
             None => {
                 let ev = store
-                    .add_reset_event(
-                        unit.id,
-                        "sensor_replaced",
-                        &started_at,
-                        None,
-                        "test",
-                        "WO-1",
-                    )
+                    .add_reset_event(unit.id, "sensor_replaced", started_at, None, "test", "WO-1")
                     .await
                     .unwrap();
                 resets += 1;

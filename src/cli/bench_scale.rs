@@ -311,7 +311,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                 .install(
                     unit.id,
                     Some((a.id, (u % 3) as i64 + 1)),
-                    &crate::store::now_rfc3339(),
+                    crate::store::Timestamp::now(),
                 )
                 .await?;
         }
@@ -374,7 +374,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             let flight = NewFlight {
                 unit_id: unit.id,
                 aircraft_registration: Some(reg.clone()),
-                started_at: e.started_at.clone(),
+                started_at: crate::store::Timestamp::at(started),
                 unit_hour_meter_h: None,
                 compensation_version: Some(set.version),
                 samples_sha256: format!("{:064x}", (u * flights + k) as u128),
@@ -496,9 +496,7 @@ async fn time_fleet_update(
     let mut times = Vec::new();
     for k in 0..runs.max(1) {
         let at_ms = fleet.next_at_ms + k as i64 * 6 * 3_600_000;
-        let started_at =
-            time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(at_ms) * 1_000_000)?
-                .format(&time::format_description::well_known::Rfc3339)?;
+        let started_at = crate::store::Timestamp::from_unix_ms(at_ms);
         let imported = store
             .import_estimated(&[(
                 NewFlight {

@@ -101,7 +101,8 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
                     k.unit_serial.as_deref().unwrap_or("-"),
                     k.name,
                     k.created_at,
-                    k.revoked_at.as_deref().unwrap_or("-")
+                    k.revoked_at
+                        .map_or_else(|| "-".to_string(), |t| t.to_string())
                 );
             }
         }

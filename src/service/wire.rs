@@ -2,7 +2,7 @@
 //! of every field name; vectors are `{x, y, z}` objects.
 
 use crate::service::closed_sets::*;
-use crate::store::{Aircraft, CompensationSet, Flight, Installation, Unit};
+use crate::store::{Aircraft, CompensationSet, Flight, Installation, Timestamp, Unit};
 use crate::wire::{EstimateJson, Xyz};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -21,8 +21,8 @@ pub struct NewAircraftJson {
 pub struct AircraftJson {
     pub registration: String,
     pub aircraft_type: String,
-    #[schema(format = DateTime)]
-    pub created_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub created_at: Timestamp,
 }
 
 impl From<Aircraft> for AircraftJson {
@@ -59,10 +59,10 @@ pub struct InstallationJson {
     pub aircraft_registration: String,
     /// 1, 2 or 3.
     pub position: i64,
-    #[schema(format = DateTime)]
-    pub installed_at: String,
-    #[schema(format = DateTime)]
-    pub removed_at: Option<String>,
+    #[schema(value_type = String, format = DateTime)]
+    pub installed_at: Timestamp,
+    #[schema(value_type = Option<String>, format = DateTime)]
+    pub removed_at: Option<Timestamp>,
 }
 
 impl From<Installation> for InstallationJson {
@@ -85,8 +85,8 @@ pub struct UnitJson {
     pub sensor_class: String,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
-    #[schema(format = DateTime)]
-    pub created_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub created_at: Timestamp,
     pub installation: Option<InstallationJson>,
     pub compensation: Option<CompensationJson>,
 }
@@ -139,8 +139,8 @@ pub struct FlightJson {
     pub id: String,
     pub unit_serial: String,
     pub aircraft_registration: Option<String>,
-    #[schema(format = DateTime)]
-    pub started_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub started_at: Timestamp,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,
     #[schema(value_type = FlightStatus)]
@@ -162,10 +162,10 @@ pub struct FlightJson {
     /// Another flight of this unit whose time span overlaps this one.
     #[schema(format = Uuid)]
     pub overlaps_flight_id: Option<String>,
-    #[schema(format = DateTime)]
-    pub received_at: String,
-    #[schema(format = DateTime)]
-    pub updated_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub received_at: Timestamp,
+    #[schema(value_type = String, format = DateTime)]
+    pub updated_at: Timestamp,
     pub estimate: Option<EstimateJson>,
 }
 
@@ -216,11 +216,11 @@ pub struct CompensationJson {
     #[schema(pattern = "^[0-9a-f]{64}$")]
     pub content_sha256: String,
     pub proposed_by: String,
-    #[schema(format = DateTime)]
-    pub proposed_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub proposed_at: Timestamp,
     pub published_by: Option<String>,
-    #[schema(format = DateTime)]
-    pub published_at: Option<String>,
+    #[schema(value_type = Option<String>, format = DateTime)]
+    pub published_at: Option<Timestamp>,
     pub work_order: Option<String>,
     pub note: Option<String>,
     /// A publish above the approval bound waiting for a second person.
@@ -244,12 +244,12 @@ pub struct SignatureJson {
     pub layout: String,
     /// Which service key signed (`GET /v1/signing-key`).
     pub key_id: String,
-    #[schema(format = DateTime)]
-    pub issued_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub issued_at: Timestamp,
     pub issued_at_unix_s: i64,
     /// After this a unit may still use the set but flags it expired.
-    #[schema(format = DateTime)]
-    pub expires_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub expires_at: Timestamp,
     pub expires_at_unix_s: i64,
     /// 64 bytes, hex.
     #[schema(pattern = "^[0-9a-f]{128}$")]
@@ -302,8 +302,8 @@ pub struct PublicKeyJson {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ApprovalJson {
     pub requested_by: String,
-    #[schema(format = DateTime)]
-    pub requested_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub requested_at: Timestamp,
     pub work_order: String,
 }
 
@@ -329,9 +329,9 @@ impl From<&CompensationSet> for CompensationJson {
             source_flight_id: c.source_flight_id.clone(),
             content_sha256: c.content_sha256.clone(),
             proposed_by: c.proposed_by.clone(),
-            proposed_at: c.proposed_at.clone(),
+            proposed_at: c.proposed_at,
             published_by: c.published_by.clone(),
-            published_at: c.published_at.clone(),
+            published_at: c.published_at,
             work_order: c.work_order.clone(),
             note: c.note.clone(),
             approval: match (
@@ -342,7 +342,7 @@ impl From<&CompensationSet> for CompensationJson {
                 (Some(by), Some(at), Some(wo)) if c.status == crate::store::SetStatus::Proposed => {
                     Some(ApprovalJson {
                         requested_by: by.clone(),
-                        requested_at: at.clone(),
+                        requested_at: *at,
                         work_order: wo.clone(),
                     })
                 }
@@ -363,8 +363,8 @@ impl From<&CompensationSet> for CompensationJson {
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct AuditJson {
     pub id: i64,
-    #[schema(format = DateTime)]
-    pub at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub at: Timestamp,
     /// Who: the name of the key (or, with auth off, the operator header).
     pub actor: String,
     /// `propose`, `request-approval`, `approve`, `publish`, `revoke`, `reset`, `key-create`, `key-revoke`.
@@ -423,10 +423,10 @@ pub struct KeyJson {
     pub unit_serial: Option<String>,
     pub name: String,
     pub created_by: String,
-    #[schema(format = DateTime)]
-    pub created_at: String,
-    #[schema(format = DateTime)]
-    pub revoked_at: Option<String>,
+    #[schema(value_type = String, format = DateTime)]
+    pub created_at: Timestamp,
+    #[schema(value_type = Option<String>, format = DateTime)]
+    pub revoked_at: Option<Timestamp>,
     pub revoked_by: Option<String>,
 }
 

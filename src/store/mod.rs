@@ -8,6 +8,9 @@ pub mod closed;
 pub mod estimate_form;
 pub mod logs;
 pub mod sqlite;
+pub mod timestamp;
+
+pub use timestamp::Timestamp;
 
 use crate::nav::count::to_i64;
 use async_trait::async_trait;
@@ -36,7 +39,7 @@ pub struct Aircraft {
     pub id: i64,
     pub registration: String,
     pub aircraft_type: String,
-    pub created_at: String,
+    pub created_at: Timestamp,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -47,7 +50,7 @@ pub struct Unit {
     pub sensor_class: String,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
-    pub created_at: String,
+    pub created_at: Timestamp,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -65,8 +68,8 @@ pub struct Installation {
     pub unit_serial: String,
     pub aircraft_registration: String,
     pub position: i64,
-    pub installed_at: String,
-    pub removed_at: Option<String>,
+    pub installed_at: Timestamp,
+    pub removed_at: Option<Timestamp>,
 }
 
 pub use closed::{AuditAction, FlightStatus, Role, SetSource, SetStatus};
@@ -76,7 +79,7 @@ pub struct Flight {
     pub id: String,
     pub unit_serial: String,
     pub aircraft_registration: Option<String>,
-    pub started_at: String,
+    pub started_at: Timestamp,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,
     pub samples_sha256: String,
@@ -91,8 +94,8 @@ pub struct Flight {
     pub reason: Option<String>,
     pub attempts: i64,
     pub overlaps_flight_id: Option<String>,
-    pub received_at: String,
-    pub updated_at: String,
+    pub received_at: Timestamp,
+    pub updated_at: Timestamp,
 }
 
 /// What an upload adds (identity: unit, started_at, samples_sha256).
@@ -100,7 +103,7 @@ pub struct Flight {
 pub struct NewFlight {
     pub unit_id: i64,
     pub aircraft_registration: Option<String>,
-    pub started_at: String,
+    pub started_at: Timestamp,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,
     pub samples_sha256: String,
@@ -143,16 +146,16 @@ pub struct CompensationSet {
     pub source_flight_id: Option<String>,
     pub content_sha256: String,
     pub proposed_by: String,
-    pub proposed_at: String,
+    pub proposed_at: Timestamp,
     pub published_by: Option<String>,
-    pub published_at: Option<String>,
+    pub published_at: Option<Timestamp>,
     pub work_order: Option<String>,
     pub note: Option<String>,
     /// A publish above the approval bound waits here for a second person.
     pub approval_requested_by: Option<String>,
     /// The requester's identity ([`Person::id`]); `None` for a request recorded before ids.
     pub approval_requested_by_id: Option<String>,
-    pub approval_requested_at: Option<String>,
+    pub approval_requested_at: Option<Timestamp>,
     pub approval_work_order: Option<String>,
     pub approved_by: Option<String>,
     pub approved_by_id: Option<String>,
@@ -178,10 +181,10 @@ pub struct ResetEvent {
     pub id: i64,
     pub unit_serial: String,
     pub kind: String,
-    pub occurred_at: String,
+    pub occurred_at: Timestamp,
     pub note: Option<String>,
     pub created_by: String,
-    pub created_at: String,
+    pub created_at: Timestamp,
 }
 
 /// A stored API key (the token itself is never stored, only its SHA-256).
@@ -197,8 +200,8 @@ pub struct ApiKey {
     /// Whose key it is: the "who" of the audit trail.
     pub name: String,
     pub created_by: String,
-    pub created_at: String,
-    pub revoked_at: Option<String>,
+    pub created_at: Timestamp,
+    pub revoked_at: Option<Timestamp>,
     pub revoked_by: Option<String>,
 }
 
@@ -207,7 +210,7 @@ pub struct ApiKey {
 pub struct Session {
     pub key_id: String,
     pub csrf_token: String,
-    pub expires_at: String,
+    pub expires_at: Timestamp,
 }
 
 /// A unit as `/v1/units` lists it.
@@ -222,7 +225,7 @@ pub struct UnitListing {
 #[derive(Clone, Debug, PartialEq)]
 pub struct AuditEvent {
     pub id: i64,
-    pub at: String,
+    pub at: Timestamp,
     pub actor: String,
     pub action: AuditAction,
     pub unit_serial: Option<String>,
@@ -271,9 +274,6 @@ pub struct LedgerRow {
     /// which all have their state).
     pub filtered: Option<Vec<u8>>,
     pub smoothed: Vec<u8>,
-    /// Take-off time of the flight (RFC 3339) when a read joins it (the entry's `at_ms` is
-    /// the same instant).
-    pub started_at: Option<String>,
 }
 
 /// The stored rows a unit's summary is computed from.
@@ -314,7 +314,7 @@ pub struct UnitFleetRow {
     pub last_step_change: bool,
     pub last_nis: Option<f64>,
     pub last_flight_id: Option<String>,
-    pub last_flight_at: Option<String>,
+    pub last_flight_at: Option<Timestamp>,
     pub last_flight_hours: Option<f64>,
     pub last_flight_version: Option<i64>,
     pub last_flight_has_meter: bool,
@@ -332,7 +332,7 @@ pub struct UnitSummaryRow {
     pub aircraft_registration: Option<String>,
     pub position: Option<i64>,
     pub last_flight_id: Option<String>,
-    pub last_flight_at: Option<String>,
+    pub last_flight_at: Option<Timestamp>,
     /// 0 before the first flight.
     pub last_flight_at_ms: i64,
     /// Bit i: `fleet::alerts::AlertKind::ALL[i]` holds (the silent-unit rule is read-time).
@@ -343,7 +343,7 @@ pub struct UnitSummaryRow {
     pub sort_forecast_h: f64,
     pub forecast_date: Option<String>,
     pub published_version: Option<i64>,
-    pub published_at: Option<String>,
+    pub published_at: Option<Timestamp>,
     pub pending_approvals: i64,
     /// |b| and ḃ per 1000 h of each of the five sensors, in boundary units.
     pub abs_bias: [Option<f64>; 5],
@@ -369,8 +369,8 @@ pub struct AlertRow {
     pub sensor_class: String,
     pub aircraft_registration: Option<String>,
     pub reason: String,
-    pub since: String,
-    pub since_ms: i64,
+    /// Since when it holds (a silent unit: since its last flight plus the silent span).
+    pub since: Timestamp,
 }
 
 /// What a fleet list is narrowed to; `None` fields do not narrow.
@@ -415,7 +415,7 @@ pub enum AlertSort {
 
 /// Where a page of units continues: the sort value of the last row and its serial.
 pub type UnitKey = (f64, String);
-/// Where a page of alerts continues: (since_ms, serial, kind, sensor) — `since_ms` unused
+/// Where a page of alerts continues: (since in Unix ms, serial, kind, sensor) — the first unused
 /// when sorting by unit.
 pub type AlertKey = (i64, String, String, String);
 
@@ -491,9 +491,13 @@ pub trait Store: Send + Sync + 'static {
     /// Every active installation (one read, for fleet pages).
     async fn current_installations(&self) -> StoreResult<Vec<Installation>>;
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>>;
-    /// The installation that covered instant `at` (RFC 3339), if any.
-    async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>>;
-    /// Ends the active installation (if any) at `at` (stored form, [`rfc3339`]) and, with
+    /// The installation that covered instant `at`, if any.
+    async fn installation_at(
+        &self,
+        unit_id: i64,
+        at: Timestamp,
+    ) -> StoreResult<Option<Installation>>;
+    /// Ends the active installation (if any) at `at` and, with
     /// `Some((aircraft, position))`, starts a new one then. `Conflict` when the position is
     /// or was held by another unit since `at`, or when `at` is before the active
     /// installation began (history does not overlap).
@@ -501,7 +505,7 @@ pub trait Store: Send + Sync + 'static {
         &self,
         unit_id: i64,
         target: Option<(i64, i64)>,
-        at: &str,
+        at: Timestamp,
     ) -> StoreResult<Option<Installation>>;
 
     async fn insert_flight(&self, flight: &NewFlight) -> StoreResult<Inserted>;
@@ -511,7 +515,7 @@ pub trait Store: Send + Sync + 'static {
         &self,
         unit_id: i64,
         limit: i64,
-        before: Option<(String, String)>,
+        before: Option<(Timestamp, String)>,
     ) -> StoreResult<Vec<Flight>>;
     /// The flight's estimate; `Corrupt` when its stored form cannot be read.
     async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>>;
@@ -642,7 +646,7 @@ pub trait Store: Send + Sync + 'static {
         &self,
         unit_id: i64,
         kind: &str,
-        occurred_at: &str,
+        occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,
         work_order: &str,
@@ -712,7 +716,7 @@ pub trait Store: Send + Sync + 'static {
     /// A page of keys by `(created_at, id)`, after `after`.
     async fn list_keys_page(
         &self,
-        after: Option<(String, String)>,
+        after: Option<(Timestamp, String)>,
         limit: i64,
     ) -> StoreResult<Vec<ApiKey>>;
     /// The key (active or revoked) with this id.
@@ -728,26 +732,10 @@ pub trait Store: Send + Sync + 'static {
         token_sha256: &str,
         key_id: &str,
         csrf_token: &str,
-        expires_at: &str,
+        expires_at: Timestamp,
     ) -> StoreResult<()>;
     async fn get_session(&self, token_sha256: &str) -> StoreResult<Option<Session>>;
     async fn delete_session(&self, token_sha256: &str) -> StoreResult<()>;
-}
-
-/// RFC 3339 UTC now, at millisecond resolution.
-pub fn now_rfc3339() -> String {
-    rfc3339(time::OffsetDateTime::now_utc())
-}
-
-/// The stored form of an instant: RFC 3339 in UTC at millisecond resolution (so that stored
-/// times also sort as text).
-pub fn rfc3339(t: time::OffsetDateTime) -> String {
-    let t = t.to_offset(time::UtcOffset::UTC);
-    let t = t
-        .replace_nanosecond(t.millisecond() as u32 * 1_000_000)
-        .unwrap_or(t);
-    t.format(&time::format_description::well_known::Rfc3339)
-        .unwrap_or_default()
 }
 
 /// The content hash of a compensation set's values (hex SHA-256 over their f64 bits, LE).

@@ -79,6 +79,52 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
     }
 }
 
+// ---- One column list per record: each `select_*!` is `query_as!` of its record with the
+// rest of the statement (`WHERE …`, `ORDER BY …`) and its arguments. Times and closed sets
+// are read as their types (`AS "col: _"`: the record's field type). ----
+
+/// Every [`Flight`] column.
+macro_rules! select_flights {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(Flight, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at AS \"started_at: _\", f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at AS \"received_at: _\", f.updated_at AS \"updated_at: _\" FROM flights f JOIN units u ON u.id = f.unit_id " + $rest $(, $arg)*)
+    };
+}
+
+/// Every [`CompensationSet`] column (as a [`CompRow`]).
+macro_rules! select_sets {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at AS \"proposed_at: _\", c.published_by, c.published_at AS \"published_at: _\", c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at AS \"approval_requested_at: _\", c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id " + $rest $(, $arg)*)
+    };
+}
+
+/// Every [`Installation`] column.
+macro_rules! select_installations {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(Installation, "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at AS \"installed_at: _\", i.removed_at AS \"removed_at: _\" FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id " + $rest $(, $arg)*)
+    };
+}
+
+/// Every [`Unit`] column.
+macro_rules! select_units {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(Unit, "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at AS \"created_at: _\" FROM units " + $rest $(, $arg)*)
+    };
+}
+
+/// Every [`Aircraft`] column.
+macro_rules! select_aircraft {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(Aircraft, "SELECT id, registration, aircraft_type, created_at AS \"created_at: _\" FROM aircraft " + $rest $(, $arg)*)
+    };
+}
+
+/// Every [`ApiKey`] column.
+macro_rules! select_keys {
+    ($rest:literal $(, $arg:expr)* $(,)?) => {
+        sqlx::query_as!(ApiKey, "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at AS \"created_at: _\", revoked_at AS \"revoked_at: _\", revoked_by FROM api_keys " + $rest $(, $arg)*)
+    };
+}
+
 macro_rules! summary_columns {
     () => {
         "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision"
@@ -123,7 +169,6 @@ fn ledger_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<LedgerRow> {
         state: r.try_get("state")?,
         filtered: r.try_get("filtered")?,
         smoothed: r.try_get("smoothed")?,
-        started_at: r.try_get("started_at")?,
     })
 }
 
@@ -233,12 +278,12 @@ async fn apply_fleet(tx: &mut sqlx::SqliteConnection, w: &FleetWrite) -> StoreRe
     .bind(st.last_step_change)
     .bind(st.last_nis)
     .bind(&st.last_flight_id)
-    .bind(&st.last_flight_at)
+    .bind(st.last_flight_at)
     .bind(st.last_flight_hours)
     .bind(st.last_flight_version)
     .bind(st.last_flight_has_meter)
     .bind(st.utilisation_h_per_day)
-    .bind(now_rfc3339())
+    .bind(Timestamp::now())
     .execute(&mut *tx)
     .await?;
     Ok(())
@@ -282,7 +327,7 @@ struct Audit<'a> {
 }
 
 async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()> {
-    let now = now_rfc3339();
+    let now = Timestamp::now();
     sqlx::query!(
         "INSERT INTO audit_events (at, actor, action, unit_serial, version, work_order, reason) VALUES (?, ?, ?, ?, ?, ?, ?)",
         now,
@@ -315,14 +360,14 @@ struct CompRow {
     source_flight_id: Option<String>,
     content_sha256: String,
     proposed_by: String,
-    proposed_at: String,
+    proposed_at: Timestamp,
     published_by: Option<String>,
-    published_at: Option<String>,
+    published_at: Option<Timestamp>,
     work_order: Option<String>,
     note: Option<String>,
     approval_requested_by: Option<String>,
     approval_requested_by_id: Option<String>,
-    approval_requested_at: Option<String>,
+    approval_requested_at: Option<Timestamp>,
     approval_work_order: Option<String>,
     approved_by: Option<String>,
     approved_by_id: Option<String>,
@@ -361,7 +406,7 @@ impl From<CompRow> for CompensationSet {
 
 impl SqliteStore {
     async fn flight_by_id(&self, id: &str) -> StoreResult<Option<Flight>> {
-        Ok(sqlx::query_as!(Flight, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.id = ?", id)
+        Ok(select_flights!("WHERE f.id = ?", id)
             .fetch_optional(&self.pool)
             .await?)
     }
@@ -387,7 +432,7 @@ impl Store for SqliteStore {
         registration: &str,
         aircraft_type: &str,
     ) -> StoreResult<Aircraft> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         // One statement: the case-insensitive check and the insert cannot be interleaved.
         let r = sqlx::query!(
             "INSERT INTO aircraft (registration, aircraft_type, created_at) \
@@ -415,10 +460,8 @@ impl Store for SqliteStore {
     }
 
     async fn list_aircraft(&self, after: Option<&str>, limit: i64) -> StoreResult<Vec<Aircraft>> {
-        Ok(sqlx::query_as!(
-            Aircraft,
-            "SELECT id, registration, aircraft_type, created_at FROM aircraft \
-             WHERE ?1 IS NULL OR registration > ?1 ORDER BY registration LIMIT ?2",
+        Ok(select_aircraft!(
+            "WHERE ?1 IS NULL OR registration > ?1 ORDER BY registration LIMIT ?2",
             after,
             limit
         )
@@ -427,17 +470,15 @@ impl Store for SqliteStore {
     }
 
     async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>> {
-        Ok(sqlx::query_as!(
-            Aircraft,
-            "SELECT id, registration, aircraft_type, created_at FROM aircraft WHERE registration = ? COLLATE NOCASE",
-            registration
+        Ok(
+            select_aircraft!("WHERE registration = ? COLLATE NOCASE", registration)
+                .fetch_optional(&self.pool)
+                .await?,
         )
-        .fetch_optional(&self.pool)
-        .await?)
     }
 
     async fn create_unit(&self, u: &NewUnit) -> StoreResult<Unit> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         // One statement: the case-insensitive check and the insert cannot be interleaved.
         let r = sqlx::query!(
             "INSERT INTO units (serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at) \
@@ -472,12 +513,9 @@ impl Store for SqliteStore {
     }
 
     async fn list_units(&self) -> StoreResult<Vec<Unit>> {
-        Ok(sqlx::query_as!(
-            Unit,
-            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units ORDER BY serial"
-        )
-        .fetch_all(&self.pool)
-        .await?)
+        Ok(select_units!("ORDER BY serial")
+            .fetch_all(&self.pool)
+            .await?)
     }
 
     async fn unit_listings(
@@ -485,10 +523,8 @@ impl Store for SqliteStore {
         after: Option<&str>,
         limit: i64,
     ) -> StoreResult<Vec<UnitListing>> {
-        let units = sqlx::query_as!(
-            Unit,
-            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units \
-             WHERE ?1 IS NULL OR serial > ?1 ORDER BY serial LIMIT ?2",
+        let units = select_units!(
+            "WHERE ?1 IS NULL OR serial > ?1 ORDER BY serial LIMIT ?2",
             after,
             limit
         )
@@ -498,11 +534,8 @@ impl Store for SqliteStore {
             return Ok(Vec::new());
         };
         // The page is a serial range: its installations and sets are two range reads.
-        let mut installed: HashMap<String, Installation> = sqlx::query_as!(
-            Installation,
-            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-             FROM units u JOIN installations i ON i.unit_id = u.id JOIN aircraft a ON a.id = i.aircraft_id \
-             WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND i.removed_at IS NULL",
+        let mut installed: HashMap<String, Installation> = select_installations!(
+            "WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND i.removed_at IS NULL",
             after,
             last
         )
@@ -511,11 +544,8 @@ impl Store for SqliteStore {
         .into_iter()
         .map(|i| (i.unit_serial.clone(), i))
         .collect();
-        let mut published: HashMap<String, CompensationSet> = sqlx::query_as!(
-            CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json \
-             FROM units u JOIN compensation_sets c ON c.unit_id = u.id \
-             WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
+        let mut published: HashMap<String, CompensationSet> = select_sets!(
+            "WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
              AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')",
             after,
             last
@@ -539,13 +569,9 @@ impl Store for SqliteStore {
     }
 
     async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>> {
-        Ok(sqlx::query_as!(
-            Unit,
-            "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at FROM units WHERE serial = ?",
-            serial
-        )
-        .fetch_optional(&self.pool)
-        .await?)
+        Ok(select_units!("WHERE serial = ?", serial)
+            .fetch_optional(&self.pool)
+            .await?)
     }
 
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>> {
@@ -553,34 +579,27 @@ impl Store for SqliteStore {
     }
 
     async fn current_installations(&self) -> StoreResult<Vec<Installation>> {
-        Ok(sqlx::query_as!(
-            Installation,
-            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
-             WHERE i.removed_at IS NULL"
-        )
-        .fetch_all(&self.pool)
-        .await?)
+        Ok(select_installations!("WHERE i.removed_at IS NULL")
+            .fetch_all(&self.pool)
+            .await?)
     }
 
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>> {
-        Ok(sqlx::query_as!(
-            Installation,
-            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
-             WHERE i.unit_id = ? ORDER BY i.installed_at DESC, i.id DESC",
+        Ok(select_installations!(
+            "WHERE i.unit_id = ? ORDER BY i.installed_at DESC, i.id DESC",
             unit_id
         )
         .fetch_all(&self.pool)
         .await?)
     }
 
-    async fn installation_at(&self, unit_id: i64, at: &str) -> StoreResult<Option<Installation>> {
-        Ok(sqlx::query_as!(
-            Installation,
-            "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-             FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
-             WHERE i.unit_id = ? AND julianday(i.installed_at) <= julianday(?) \
+    async fn installation_at(
+        &self,
+        unit_id: i64,
+        at: Timestamp,
+    ) -> StoreResult<Option<Installation>> {
+        Ok(select_installations!(
+            "WHERE i.unit_id = ? AND julianday(i.installed_at) <= julianday(?) \
              AND (i.removed_at IS NULL OR julianday(?) < julianday(i.removed_at)) \
              ORDER BY i.installed_at DESC LIMIT 1",
             unit_id,
@@ -595,11 +614,11 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         target: Option<(i64, i64)>,
-        at: &str,
+        at: Timestamp,
     ) -> StoreResult<Option<Installation>> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let began = sqlx::query!(
-            "SELECT installed_at FROM installations WHERE unit_id = ? AND removed_at IS NULL \
+            "SELECT installed_at AS \"installed_at: Timestamp\" FROM installations WHERE unit_id = ? AND removed_at IS NULL \
              AND julianday(?) < julianday(installed_at)",
             unit_id,
             at
@@ -622,7 +641,7 @@ impl Store for SqliteStore {
         if let Some((aircraft_id, position)) = target {
             // Another unit in that position at or after `at` (now, or removed since).
             let held = sqlx::query!(
-                "SELECT u.serial, i.removed_at FROM installations i JOIN units u ON u.id = i.unit_id \
+                "SELECT u.serial, i.removed_at AS \"removed_at: Timestamp\" FROM installations i JOIN units u ON u.id = i.unit_id \
                  WHERE i.aircraft_id = ? AND i.position = ? AND i.unit_id != ? \
                  AND (i.removed_at IS NULL OR julianday(?) < julianday(i.removed_at)) LIMIT 1",
                 aircraft_id,
@@ -661,7 +680,7 @@ impl Store for SqliteStore {
 
     async fn insert_flight(&self, f: &NewFlight) -> StoreResult<Inserted> {
         let id = uuid::Uuid::now_v7().to_string();
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let end_s = f.duration_s;
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         // A different log of the same unit whose time span overlaps this one is flagged.
@@ -734,13 +753,12 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         limit: i64,
-        before: Option<(String, String)>,
+        before: Option<(Timestamp, String)>,
     ) -> StoreResult<Vec<Flight>> {
         let rows = match before {
             None => {
-                sqlx::query_as!(
-                    Flight,
-                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                select_flights!(
+                    "WHERE f.unit_id = ? ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     limit
                 )
@@ -748,9 +766,8 @@ impl Store for SqliteStore {
                 .await?
             }
             Some((started_at, id)) => {
-                sqlx::query_as!(
-                    Flight,
-                    "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at FROM flights f JOIN units u ON u.id = f.unit_id WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
+                select_flights!(
+                    "WHERE f.unit_id = ? AND (f.started_at < ? OR (f.started_at = ? AND f.id < ?)) ORDER BY f.started_at DESC, f.id DESC LIMIT ?",
                     unit_id,
                     started_at,
                     started_at,
@@ -826,7 +843,7 @@ impl Store for SqliteStore {
     }
 
     async fn requeue_processing(&self) -> StoreResult<u64> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let r = sqlx::query!(
             "UPDATE flights SET status = 'queued', updated_at = ? WHERE status = 'processing'",
             now
@@ -837,7 +854,7 @@ impl Store for SqliteStore {
     }
 
     async fn claim_next(&self) -> StoreResult<Option<Flight>> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let claimed = sqlx::query!(
             "UPDATE flights SET status = 'processing', updated_at = ? \
              WHERE id = (SELECT id FROM flights WHERE status = 'queued' ORDER BY received_at, id LIMIT 1) \
@@ -859,7 +876,7 @@ impl Store for SqliteStore {
         fleet: Option<&FleetWrite>,
         summary: Option<&SummaryJob<'_>>,
     ) -> StoreResult<()> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         if let Some(w) = fleet {
             apply_fleet(&mut tx, w).await?;
@@ -908,7 +925,7 @@ impl Store for SqliteStore {
         &self,
         flights: &[(NewFlight, NewEstimate)],
     ) -> StoreResult<Vec<String>> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let ids: Vec<String> = flights
             .iter()
@@ -930,7 +947,7 @@ impl Store for SqliteStore {
                 b.push_bind(id.as_str())
                     .push_bind(f.unit_id)
                     .push_bind(f.aircraft_registration.as_deref())
-                    .push_bind(f.started_at.as_str())
+                    .push_bind(f.started_at)
                     .push_bind(f.unit_hour_meter_h)
                     .push_bind(f.compensation_version)
                     .push_bind(f.samples_sha256.as_str())
@@ -942,14 +959,16 @@ impl Store for SqliteStore {
                     .push_bind(f.earth_model.as_str())
                     .push_bind(FlightStatus::Done)
                     .push_bind(0_i64)
-                    .push_bind(now.as_str())
-                    .push_bind(now.as_str());
+                    .push_bind(now)
+                    .push_bind(now);
             });
             q.build().execute(&mut *tx).await.map_err(|err| {
                 conflict_if_unique(err, || {
                     format!(
                         "a flight among those from {} exists",
-                        chunk.first().map_or("", |(f, _)| f.started_at.as_str())
+                        chunk
+                            .first()
+                            .map_or(String::new(), |(f, _)| f.started_at.to_string())
                     )
                 })
             })?;
@@ -964,7 +983,7 @@ impl Store for SqliteStore {
                 b.push_bind(id.as_str())
                     .push_bind(e.estimate.quality.verdict.as_str())
                     .push_bind(form)
-                    .push_bind(now.as_str());
+                    .push_bind(now);
             });
             q.build().execute(&mut *tx).await?;
             let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
@@ -1083,7 +1102,7 @@ impl Store for SqliteStore {
         (at_ms, source): (i64, &str),
         n: i64,
     ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)> {
-        let mut before = sqlx::query(concat!("SELECT ", ledger_columns!(), ", NULL AS started_at FROM fleet_ledger \
+        let mut before = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
              WHERE unit_id = ? AND (at_ms, source) < (?, ?) ORDER BY at_ms DESC, source DESC LIMIT ?"))
         .bind(unit_id)
         .bind(at_ms)
@@ -1097,7 +1116,7 @@ impl Store for SqliteStore {
         before.reverse();
         if let Some(first) = before.first().filter(|r| r.state.is_none()) {
             // The states between checkpoints are replayed: read back to the one before.
-            let mut gap = sqlx::query(concat!("SELECT ", ledger_columns!(), ", NULL AS started_at FROM fleet_ledger \
+            let mut gap = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
                  WHERE unit_id = ? AND (at_ms, source) < (?, ?) AND (at_ms, source) >= \
                  (SELECT at_ms, source FROM fleet_ledger WHERE unit_id = ? AND (at_ms, source) < (?, ?) \
                   AND state IS NOT NULL ORDER BY at_ms DESC, source DESC LIMIT 1) \
@@ -1119,7 +1138,7 @@ impl Store for SqliteStore {
         let after = sqlx::query(concat!(
             "SELECT ",
             ledger_columns!(),
-            ", NULL AS started_at FROM fleet_ledger \
+            " FROM fleet_ledger \
              WHERE unit_id = ? AND (at_ms, source) >= (?, ?) ORDER BY at_ms, source"
         ))
         .bind(unit_id)
@@ -1143,7 +1162,7 @@ impl Store for SqliteStore {
         sqlx::query(concat!(
             "SELECT ",
             ledger_columns!(),
-            ", NULL AS started_at FROM fleet_ledger \
+            " FROM fleet_ledger \
              WHERE unit_id = ? AND at_ms >= ? AND at_ms < ? ORDER BY at_ms, source"
         ))
         .bind(unit_id)
@@ -1214,7 +1233,7 @@ impl Store for SqliteStore {
         problem_type: &str,
         reason: &str,
     ) -> StoreResult<()> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         sqlx::query!(
             "UPDATE flights SET status = 'rejected', problem_type = ?, reason = ?, updated_at = ? WHERE id = ?",
             problem_type,
@@ -1233,7 +1252,7 @@ impl Store for SqliteStore {
         reason: &str,
         max_attempts: i64,
     ) -> StoreResult<FlightStatus> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let r = sqlx::query!(
             "UPDATE flights SET attempts = attempts + 1, reason = ?, updated_at = ?, \
              status = CASE WHEN attempts + 1 >= ? THEN 'failed' ELSE 'queued' END \
@@ -1249,41 +1268,30 @@ impl Store for SqliteStore {
     }
 
     async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>> {
-        let rows = sqlx::query!(
-            "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at, f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: FlightStatus\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at, f.updated_at, e.form \
-             FROM flights f JOIN units u ON u.id = f.unit_id JOIN estimates e ON e.flight_id = f.id \
-             WHERE f.unit_id = ? AND f.status = 'done' ORDER BY f.started_at, f.id",
+        // One snapshot: the flights and their forms as of the same instant.
+        let mut tx = self.pool.begin().await?;
+        let flights = select_flights!(
+            "WHERE f.unit_id = ? AND f.status = 'done' ORDER BY f.started_at, f.id",
             unit_id
         )
-        .fetch_all(&self.pool)
+        .fetch_all(&mut *tx)
         .await?;
-        Ok(rows
+        let mut forms: HashMap<String, Vec<u8>> = sqlx::query!(
+            "SELECT e.flight_id, e.form FROM estimates e JOIN flights f ON f.id = e.flight_id \
+             WHERE f.unit_id = ? AND f.status = 'done'",
+            unit_id
+        )
+        .fetch_all(&mut *tx)
+        .await?
+        .into_iter()
+        .map(|r| (r.flight_id, r.form))
+        .collect();
+        tx.commit().await?;
+        // A done flight always has its estimate (one transaction writes both); one without
+        // is skipped, as the inner join of one statement would.
+        Ok(flights
             .into_iter()
-            .map(|r| {
-                let f = Flight {
-                    id: r.id,
-                    unit_serial: r.unit_serial,
-                    aircraft_registration: r.aircraft_registration,
-                    started_at: r.started_at,
-                    unit_hour_meter_h: r.unit_hour_meter_h,
-                    compensation_version: r.compensation_version,
-                    samples_sha256: r.samples_sha256,
-                    log_sha256: r.log_sha256,
-                    log_size_bytes: r.log_size_bytes,
-                    sample_count: r.sample_count,
-                    duration_s: r.duration_s,
-                    sample_kind: r.sample_kind,
-                    earth_model: r.earth_model,
-                    status: r.status,
-                    problem_type: r.problem_type,
-                    reason: r.reason,
-                    attempts: r.attempts,
-                    overlaps_flight_id: r.overlaps_flight_id,
-                    received_at: r.received_at,
-                    updated_at: r.updated_at,
-                };
-                (f, r.form)
-            })
+            .filter_map(|f| forms.remove(&f.id).map(|form| (f, form)))
             .collect())
     }
 
@@ -1291,13 +1299,13 @@ impl Store for SqliteStore {
         &self,
         unit_id: i64,
         kind: &str,
-        occurred_at: &str,
+        occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,
         work_order: &str,
     ) -> StoreResult<ResetEvent> {
         let serial = self.serial_of(unit_id).await?;
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let r = sqlx::query!(
             "INSERT INTO reset_events (unit_id, kind, occurred_at, note, created_by, created_at) VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
@@ -1331,7 +1339,7 @@ impl Store for SqliteStore {
             id: r.id,
             unit_serial: serial,
             kind: kind.into(),
-            occurred_at: occurred_at.into(),
+            occurred_at,
             note: note.map(Into::into),
             created_by: by.into(),
             created_at: now,
@@ -1341,7 +1349,7 @@ impl Store for SqliteStore {
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
         Ok(sqlx::query_as!(
             ResetEvent,
-            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at, r.note, r.created_by, r.created_at \
+            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
              FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = ? ORDER BY r.occurred_at, r.id",
             unit_id
         )
@@ -1351,7 +1359,7 @@ impl Store for SqliteStore {
 
     async fn propose_compensation(&self, c: &NewCompensation) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(c.unit_id).await?;
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let next = sqlx::query!(
             "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
@@ -1417,7 +1425,7 @@ impl Store for SqliteStore {
         p: &Publication<'_>,
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         require_status(
             &mut tx,
@@ -1511,7 +1519,7 @@ impl Store for SqliteStore {
         reason: &str,
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let done = sqlx::query!(
             "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_by_id = ?, approval_requested_at = ?, approval_work_order = ? \
@@ -1570,7 +1578,7 @@ impl Store for SqliteStore {
         reason: &str,
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         require_status(
             &mut tx,
@@ -1681,7 +1689,7 @@ impl Store for SqliteStore {
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+        let rows = select_sets!("WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1692,7 +1700,7 @@ impl Store for SqliteStore {
         unit_id: i64,
         version: i64,
     ) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+        let row = select_sets!("WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
             .fetch_optional(&self.pool)
             .await?;
         Ok(row.map(CompensationSet::from))
@@ -1703,9 +1711,8 @@ impl Store for SqliteStore {
     }
 
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
-        let row = sqlx::query_as!(
-            CompRow,
-            "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+        let row = select_sets!(
+            "WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
             unit_id
         )
         .fetch_optional(&mut *self.pool.acquire().await?)
@@ -1714,7 +1721,7 @@ impl Store for SqliteStore {
     }
 
     async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
-        let rows = sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.status = 'published' ORDER BY c.unit_id")
+        let rows = select_sets!("WHERE c.status = 'published' ORDER BY c.unit_id")
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.into_iter().map(CompensationSet::from).collect())
@@ -1728,7 +1735,7 @@ impl Store for SqliteStore {
     ) -> StoreResult<Vec<AuditEvent>> {
         Ok(sqlx::query_as!(
             AuditEvent,
-            "SELECT id, at, actor, action AS \"action: _\", unit_serial, version, work_order, reason FROM audit_events \
+            "SELECT id, at AS \"at: _\", actor, action AS \"action: _\", unit_serial, version, work_order, reason FROM audit_events \
              WHERE (?1 IS NULL OR unit_serial = ?1) AND (?2 IS NULL OR id < ?2) ORDER BY id DESC LIMIT ?3",
             unit_serial,
             before,
@@ -1782,25 +1789,19 @@ impl Store for SqliteStore {
     }
 
     async fn list_keys(&self) -> StoreResult<Vec<ApiKey>> {
-        Ok(sqlx::query_as!(
-            ApiKey,
-            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
-             FROM api_keys ORDER BY created_at, id"
-        )
-        .fetch_all(&self.pool)
-        .await?)
+        Ok(select_keys!("ORDER BY created_at, id")
+            .fetch_all(&self.pool)
+            .await?)
     }
 
     async fn list_keys_page(
         &self,
-        after: Option<(String, String)>,
+        after: Option<(Timestamp, String)>,
         limit: i64,
     ) -> StoreResult<Vec<ApiKey>> {
         let (at, id) = after.unzip();
-        Ok(sqlx::query_as!(
-            ApiKey,
-            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
-             FROM api_keys WHERE ?1 IS NULL OR (created_at, id) > (?1, ?2) ORDER BY created_at, id LIMIT ?3",
+        Ok(select_keys!(
+            "WHERE ?1 IS NULL OR (created_at, id) > (?1, ?2) ORDER BY created_at, id LIMIT ?3",
             at,
             id,
             limit
@@ -1810,29 +1811,19 @@ impl Store for SqliteStore {
     }
 
     async fn get_key(&self, id: &str) -> StoreResult<Option<ApiKey>> {
-        Ok(sqlx::query_as!(
-            ApiKey,
-            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
-             FROM api_keys WHERE id = ?",
-            id
-        )
-        .fetch_optional(&self.pool)
-        .await?)
+        Ok(select_keys!("WHERE id = ?", id)
+            .fetch_optional(&self.pool)
+            .await?)
     }
 
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>> {
-        Ok(sqlx::query_as!(
-            ApiKey,
-            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
-             FROM api_keys WHERE token_sha256 = ?",
-            token_sha256
-        )
-        .fetch_optional(&self.pool)
-        .await?)
+        Ok(select_keys!("WHERE token_sha256 = ?", token_sha256)
+            .fetch_optional(&self.pool)
+            .await?)
     }
 
     async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         // IMMEDIATE: the write lock from the first read, so that two admins revoking each
         // other at once are serialised and the second sees the first's revoke.
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
@@ -1864,15 +1855,10 @@ impl Store for SqliteStore {
         .execute(&mut *tx)
         .await?
         .rows_affected();
-        let k = sqlx::query_as!(
-            ApiKey,
-            "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at, revoked_at, revoked_by \
-             FROM api_keys WHERE id = ?",
-            id
-        )
-        .fetch_optional(&mut *tx)
-        .await?
-        .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
+        let k = select_keys!("WHERE id = ?", id)
+            .fetch_optional(&mut *tx)
+            .await?
+            .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
         if n == 1 {
             sqlx::query!("DELETE FROM sessions WHERE key_id = ?", id)
                 .execute(&mut *tx)
@@ -1900,9 +1886,9 @@ impl Store for SqliteStore {
         token_sha256: &str,
         key_id: &str,
         csrf_token: &str,
-        expires_at: &str,
+        expires_at: Timestamp,
     ) -> StoreResult<()> {
-        let now = now_rfc3339();
+        let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         // Expired sessions are swept whenever a new one starts.
         sqlx::query!("DELETE FROM sessions WHERE expires_at < ?", now)
@@ -1925,7 +1911,7 @@ impl Store for SqliteStore {
     async fn get_session(&self, token_sha256: &str) -> StoreResult<Option<Session>> {
         Ok(sqlx::query_as!(
             Session,
-            "SELECT key_id, csrf_token, expires_at FROM sessions WHERE token_sha256 = ?",
+            "SELECT key_id, csrf_token, expires_at AS \"expires_at: _\" FROM sessions WHERE token_sha256 = ?",
             token_sha256
         )
         .fetch_optional(&self.pool)
@@ -2017,8 +2003,9 @@ fn alert_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<AlertRow> {
         sensor_class: r.try_get("sensor_class")?,
         aircraft_registration: r.try_get("aircraft_registration")?,
         reason: r.try_get("reason")?,
-        since: r.try_get("since")?,
-        since_ms: r.try_get("since_ms")?,
+        // The instant from its millisecond column (the text one is for people reading the
+        // database): a silent unit's row carries its last flight's time there.
+        since: Timestamp::from_unix_ms(r.try_get("since_ms")?),
     })
 }
 
@@ -2029,24 +2016,19 @@ async fn installation_on(
     c: &mut sqlx::SqliteConnection,
     unit_id: i64,
 ) -> StoreResult<Option<Installation>> {
-    Ok(sqlx::query_as!(
-        Installation,
-        "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at, i.removed_at \
-         FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id \
-         WHERE i.unit_id = ? AND i.removed_at IS NULL",
-        unit_id
+    Ok(
+        select_installations!("WHERE i.unit_id = ? AND i.removed_at IS NULL", unit_id)
+            .fetch_optional(&mut *c)
+            .await?,
     )
-    .fetch_optional(&mut *c)
-    .await?)
 }
 
 async fn latest_published_on(
     c: &mut sqlx::SqliteConnection,
     unit_id: i64,
 ) -> StoreResult<Option<CompensationSet>> {
-    let row = sqlx::query_as!(
-        CompRow,
-        "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at, c.published_by, c.published_at, c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at, c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+    let row = select_sets!(
+        "WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
         unit_id
     )
     .fetch_optional(&mut *c)
@@ -2154,21 +2136,21 @@ async fn write_one_summary(
         .bind(&row.aircraft_registration)
         .bind(row.position)
         .bind(&row.last_flight_id)
-        .bind(&row.last_flight_at)
+        .bind(row.last_flight_at)
         .bind(row.last_flight_at_ms)
         .bind(row.alert_mask)
         .bind(row.sort_worst)
         .bind(row.sort_forecast_h)
         .bind(&row.forecast_date)
         .bind(row.published_version)
-        .bind(&row.published_at)
+        .bind(row.published_at)
         .bind(row.pending_approvals);
     for v in row.abs_bias.iter().chain(row.drift.iter()) {
         q = q.bind(*v);
     }
     q.bind(&row.sensors_json)
         .bind(row.fleet_revision)
-        .bind(now_rfc3339())
+        .bind(Timestamp::now())
         .execute(&mut *tx)
         .await?;
     sqlx::query("DELETE FROM unit_alerts WHERE serial = ?")
@@ -2189,8 +2171,8 @@ async fn write_one_summary(
         .bind(&a.sensor_class)
         .bind(&a.aircraft_registration)
         .bind(&a.reason)
-        .bind(&a.since)
-        .bind(a.since_ms)
+        .bind(a.since)
+        .bind(a.since.unix_ms())
         .execute(&mut *tx)
         .await?;
     }
@@ -2313,7 +2295,7 @@ impl SqliteStore {
         let key = |a: &AlertRow| match sort {
             AlertSort::Unit => (0, a.serial.clone(), a.kind.clone(), a.sensor.clone()),
             AlertSort::Since => (
-                a.since_ms,
+                a.since.unix_ms(),
                 a.serial.clone(),
                 a.kind.clone(),
                 a.sensor.clone(),

@@ -4,7 +4,7 @@
 
 use super::roles::{Caller, Role};
 use super::tokens::{TOKEN_PREFIX, bearer, is_token, new_token, sha256};
-use crate::store::{ApiKey, Store, StoreResult, now_rfc3339};
+use crate::store::{ApiKey, Store, StoreResult, Timestamp};
 use axum::http::HeaderMap;
 use std::collections::HashMap;
 use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
@@ -136,7 +136,7 @@ pub fn new_key(
         unit_serial,
         name: name.into(),
         created_by: by.into(),
-        created_at: now_rfc3339(),
+        created_at: Timestamp::now(),
         revoked_at: None,
         revoked_by: None,
     }

@@ -26,10 +26,7 @@ pub async fn session_caller(s: &Shared, jar: &CookieJar) -> Result<Option<Caller
     let Some(session) = s.store.get_session(&hash).await? else {
         return Ok(None);
     };
-    let rfc3339 = &time::format_description::well_known::Rfc3339;
-    let expired = time::OffsetDateTime::parse(&session.expires_at, rfc3339)
-        .map_or(true, |t| t <= time::OffsetDateTime::now_utc());
-    if expired {
+    if session.expires_at <= crate::store::Timestamp::now() {
         return Ok(None);
     }
     Ok(s.keys

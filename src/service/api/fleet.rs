@@ -53,9 +53,9 @@ impl TrendQuery {
         let instant = |name: &str, v: &Option<String>| -> Result<Option<i64>, ApiError> {
             v.as_deref()
                 .map(|t| {
-                    parse_time(t)
-                        .map(crate::fleet::calendar::unix_ms)
-                        .ok_or_else(|| {
+                    crate::store::Timestamp::parse(t)
+                        .map(crate::store::Timestamp::unix_ms)
+                        .map_err(|_| {
                             ApiError::bad_request(
                                 "invalid-query",
                                 format!(
@@ -176,7 +176,7 @@ fn trend_csv(t: &TrendJson) -> Result<String, ApiError> {
         let mut row = vec![
             t.unit_serial.clone(),
             f.flight_id.clone(),
-            f.started_at.clone(),
+            f.started_at.to_string(),
             csv_f64(f.operating_hours),
             f.suspect.to_string(),
         ];
@@ -315,15 +315,8 @@ pub async fn reset_event(
         &r.work_order,
         "a reset publishes a compensation version: it",
     )?;
-    let latest = time::OffsetDateTime::now_utc() + crate::service::http::extract::CLOCK_SKEW;
-    let occurred_at = match &r.occurred_at {
-        Some(t) => crate::store::rfc3339(crate::service::http::extract::time_field(
-            "occurred_at",
-            t,
-            latest,
-        )?),
-        None => crate::store::now_rfc3339(),
-    };
+    let occurred_at =
+        crate::service::http::extract::past_time_or_now("occurred_at", r.occurred_at.as_deref())?;
     let (g, a) = match &r.values {
         Some(v) => (
             [
@@ -341,7 +334,7 @@ pub async fn reset_event(
         .add_reset_event(
             u.id,
             &r.kind,
-            &occurred_at,
+            occurred_at,
             r.note.as_deref(),
             &c.name,
             r.work_order.trim(),
@@ -522,7 +515,7 @@ pub async fn fleet_alerts(
         rows,
         |a| {
             (
-                a.since_ms,
+                a.since.unix_ms(),
                 a.serial.clone(),
                 a.kind.clone(),
                 a.sensor.clone(),

@@ -65,12 +65,12 @@ pub async fn list_flights(
     ApiQuery(q): ApiQuery<PageQuery>,
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let req = q.request::<(String, String)>("flights")?;
+    let req = q.request::<(crate::store::Timestamp, String)>("flights")?;
     let rows = s
         .store
         .list_flights(u.id, req.fetch(), req.after.clone())
         .await?;
-    let page = req.page(rows, |f| (f.started_at.clone(), f.id.clone()), |f| f)?;
+    let page = req.page(rows, |f| (f.started_at, f.id.clone()), |f| f)?;
     let mut items = Vec::with_capacity(page.items.len());
     for f in page.items {
         items.push(flight_json(&s, f).await?);

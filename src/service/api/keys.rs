@@ -130,16 +130,12 @@ pub async fn list_keys(
     uri: Uri,
     ApiQuery(q): ApiQuery<PageQuery>,
 ) -> Result<Response, ApiError> {
-    let req = q.request::<(String, String)>("keys")?;
+    let req = q.request::<(crate::store::Timestamp, String)>("keys")?;
     let rows = s
         .store
         .list_keys_page(req.after.clone(), req.fetch())
         .await?;
-    let page = req.page(
-        rows,
-        |k| (k.created_at.clone(), k.id.clone()),
-        KeyJson::from,
-    )?;
+    let page = req.page(rows, |k| (k.created_at, k.id.clone()), KeyJson::from)?;
     Ok(page::respond(&headers, &uri, page))
 }
 

@@ -224,16 +224,9 @@ pub async fn put_installation(
             ));
         }
     };
-    let latest = time::OffsetDateTime::now_utc() + crate::service::http::extract::CLOCK_SKEW;
-    let at = match &r.installed_at {
-        Some(t) => crate::store::rfc3339(crate::service::http::extract::time_field(
-            "installed_at",
-            t,
-            latest,
-        )?),
-        None => crate::store::now_rfc3339(),
-    };
-    let current = s.store.install(u.id, target, &at).await?;
+    let at =
+        crate::service::http::extract::past_time_or_now("installed_at", r.installed_at.as_deref())?;
+    let current = s.store.install(u.id, target, at).await?;
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;
     let history = s.store.installation_history(u.id).await?;
     Ok(Json(InstallationStateJson {

@@ -11,7 +11,7 @@ use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::FlightJson;
 use crate::store::logs::TempLog;
-use crate::store::{Inserted, NewFlight, Unit};
+use crate::store::{Inserted, NewFlight, Timestamp, Unit};
 use axum::body::Body;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -305,7 +305,7 @@ pub async fn upload(
             .insert_flight(&NewFlight {
                 unit_id: unit.id,
                 aircraft_registration: header.aircraft.clone(),
-                started_at: header.started_at_rfc3339(),
+                started_at: Timestamp::at(header.started_at),
                 unit_hour_meter_h: header.unit_hour_meter_h,
                 compensation_version: header.compensation_version.map(|v| v as i64),
                 samples_sha256,
@@ -375,8 +375,8 @@ async fn check_aircraft(s: &Shared, unit: &Unit, header: &LogHeader) -> Result<(
     let Some(logged) = &header.aircraft else {
         return Ok(());
     };
-    let at = header.started_at_rfc3339();
-    let Some(inst) = s.store.installation_at(unit.id, &at).await? else {
+    let at = Timestamp::at(header.started_at);
+    let Some(inst) = s.store.installation_at(unit.id, at).await? else {
         if s.store.get_aircraft(logged).await?.is_some() {
             return Ok(());
         }

@@ -9,8 +9,6 @@ use crate::signing::SignedFields;
 use crate::store::CompensationSet;
 use std::collections::HashMap;
 use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
-use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 
 /// A ready-to-send compensation set.
 #[derive(Clone, Debug)]
@@ -77,13 +75,13 @@ impl CompensationCache {
     /// The signature of a published set: issued when it was published, expiring `validity`
     /// later (deterministic, so the same set always carries the same signature).
     fn signature(&self, json: &CompensationJson, set: &CompensationSet) -> Option<SignatureJson> {
-        let issued = OffsetDateTime::parse(set.published_at.as_deref()?, &Rfc3339).ok()?;
+        let issued = set.published_at?;
         let expires = issued + time::Duration::seconds(self.validity_s);
         let mut f = SignedFields {
             unit_serial: json.unit_serial.clone(),
             version: u64::try_from(json.version).ok()?,
-            issued_at_unix_s: issued.unix_timestamp(),
-            expires_at_unix_s: expires.unix_timestamp(),
+            issued_at_unix_s: issued.unix_s(),
+            expires_at_unix_s: expires.unix_s(),
             gyro_deg_h: set.gyro_deg_h,
             accel_ug: set.accel_ug,
             key_id: String::new(),
@@ -93,9 +91,9 @@ impl CompensationCache {
             algorithm: crate::signing::ALGORITHM.into(),
             layout: "recal-compensation-v1".into(),
             key_id: f.key_id,
-            issued_at: issued.format(&Rfc3339).ok()?,
+            issued_at: issued,
             issued_at_unix_s: f.issued_at_unix_s,
-            expires_at: expires.format(&Rfc3339).ok()?,
+            expires_at: expires,
             expires_at_unix_s: f.expires_at_unix_s,
             signature_hex: hex::encode(sig),
         })

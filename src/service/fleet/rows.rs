@@ -1,13 +1,10 @@
 //! The stored form of a unit's fleet state: ledger rows to ledger entries and back, and the
 //! Unix-millisecond time key the ledger and the summaries share.
 
-use crate::fleet::calendar::unix_ms;
 use crate::fleet::filter::{FilterModel, Input, UnitState};
 use crate::fleet::ledger::{self, Entry, Outcome, Smoothed, Source};
 use crate::fleet::stored::{self, StoredError};
 use crate::store::{LedgerRow, StoreError};
-use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 
 /// Why the stored fleet state could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -18,20 +15,6 @@ pub enum FleetStateError {
     Stored(#[from] StoredError),
     #[error("{0}")]
     Input(String),
-}
-
-/// An RFC 3339 time as Unix milliseconds (the ledger's and the summary's time key).
-pub fn ms_of(rfc3339: &str) -> Result<i64, FleetStateError> {
-    OffsetDateTime::parse(rfc3339, &Rfc3339)
-        .map(unix_ms)
-        .map_err(|e| FleetStateError::Input(format!("time `{rfc3339}` unreadable: {e}")))
-}
-
-/// Unix milliseconds as RFC 3339, if within the calendar's range.
-pub fn rfc3339_of(ms: i64) -> Option<String> {
-    crate::fleet::calendar::time_of_ms(ms)?
-        .format(&Rfc3339)
-        .ok()
 }
 
 /// What a stored ledger row is: a flight with its filter input, or a reset.
@@ -152,7 +135,6 @@ pub fn row_of_entry(e: &Entry, checkpoint: bool) -> LedgerRow {
         state: checkpoint.then(|| stored::encode_state(&e.state)),
         filtered: Some(stored::encode_biases(&ledger::filtered_biases(&e.state))),
         smoothed: stored::encode_biases(&e.smoothed),
-        started_at: None,
     }
 }
 

@@ -3,13 +3,15 @@
 //! fleet read answers from the stored rows. This file loads rows, calls `fleet::ledger` and
 //! stores the result; the numbers are the pure domain's.
 
-use super::rows::{FleetStateError, entries_of_rows, ms_of, rfc3339_of, rows_of_entries};
+use super::rows::{FleetStateError, entries_of_rows, rows_of_entries};
 use crate::fleet::calendar::time_of_ms;
 use crate::fleet::calendar::{self, FlightTime};
 use crate::fleet::filter::{FilterModel, Matrix5, UnitState, symmetric};
 use crate::fleet::ledger::{self, Entry, NewEntry, SMOOTH_WINDOW, Source};
 use crate::fleet::stored::{self};
-use crate::store::{FleetWrite, ResetEvent, SmoothedUpdate, Store, StoreError, Unit, UnitFleetRow};
+use crate::store::{
+    FleetWrite, ResetEvent, SmoothedUpdate, Store, StoreError, Timestamp, Unit, UnitFleetRow,
+};
 use crate::wire::EstimateJson;
 
 /// Milliseconds of the utilisation's trailing window, and a day's margin.
@@ -32,7 +34,7 @@ pub fn flight_entry(
         return Ok(None);
     };
     Ok(Some(NewEntry {
-        at_ms: ms_of(&f.started_at)?,
+        at_ms: f.started_at.unix_ms(),
         source: Source::Flight {
             id: f.id.clone(),
             duration_h: f.duration_s / 3600.0,
@@ -96,7 +98,7 @@ fn state_row(
             Source::Flight { id, .. } => Some(id.clone()),
             Source::Reset { .. } => None,
         }),
-        last_flight_at: last_flight.and_then(|e| rfc3339_of(e.at_ms)),
+        last_flight_at: last_flight.map(|e| Timestamp::from_unix_ms(e.at_ms)),
         last_flight_hours: last_flight.map(|e| e.hours),
         last_flight_version,
         last_flight_has_meter: last_flight.is_some_and(|e| {
@@ -229,7 +231,7 @@ pub async fn record_reset(
 ) -> Result<(), FleetStateError> {
     for _ in 0..WRITE_ATTEMPTS {
         let entry = NewEntry {
-            at_ms: ms_of(&ev.occurred_at)?,
+            at_ms: ev.occurred_at.unix_ms(),
             source: Source::Reset { id: ev.id },
         };
         let (write, _) = plan(store, unit, entry, (0, 1), None).await?;
@@ -270,7 +272,7 @@ pub async fn rebuild_unit(store: &dyn Store, unit: &Unit) -> Result<usize, Fleet
     for ev in &events {
         news.push((
             NewEntry {
-                at_ms: ms_of(&ev.occurred_at)?,
+                at_ms: ev.occurred_at.unix_ms(),
                 source: Source::Reset { id: ev.id },
             },
             None,

@@ -10,7 +10,7 @@ use crate::fleet::calendar::unix_ms;
 use crate::service::fleet::views::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::store::{
     AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult,
-    SummaryJob, SummarySources, Unit, UnitSummaryRow,
+    SummaryJob, SummarySources, Timestamp, Unit, UnitSummaryRow,
 };
 use std::collections::HashMap;
 use time::OffsetDateTime;
@@ -26,14 +26,6 @@ pub struct SummaryInputs<'a> {
     pub prior: &'a [AlertRow],
 }
 
-fn ms_of(t: &str) -> Option<i64> {
-    crate::service::fleet::rows::ms_of(t).ok()
-}
-
-fn rfc3339_of_ms(ms: i64) -> String {
-    crate::service::fleet::rows::rfc3339_of(ms).unwrap_or_default()
-}
-
 /// The bit of a stored alert kind in `alert_mask`.
 pub fn kind_bit(k: AlertKind) -> i64 {
     1 << AlertKind::ALL.iter().position(|x| *x == k).unwrap_or(0)
@@ -47,8 +39,8 @@ pub fn summarize(
 ) -> Result<(UnitSummaryRow, Vec<AlertRow>), serde_json::Error> {
     let u = i.unit;
     let row = i.view.row.as_ref();
-    let last_flight_at = row.and_then(|r| r.last_flight_at.clone());
-    let last_ms = last_flight_at.as_deref().and_then(ms_of).unwrap_or(0);
+    let last_flight_at = row.and_then(|r| r.last_flight_at);
+    let last_ms = last_flight_at.map_or(0, Timestamp::unix_ms);
     let trend = trend_of(u, i.view, &[], None);
     let now_h = row.and_then(|r| r.last_flight_hours).unwrap_or(0.0);
     let mut abs_bias = [None; 5];
@@ -81,12 +73,14 @@ pub fn summarize(
                 mask |= kind_bit(k);
             }
             let sensor = a.sensor.unwrap_or_default();
-            let (since, since_ms) = i
+            let since = i
                 .prior
                 .iter()
                 .find(|p| p.kind == a.kind && p.sensor == sensor)
-                .map(|p| (p.since.clone(), p.since_ms))
-                .unwrap_or_else(|| first_seen(&a.kind, &a.since, i.published.as_ref()));
+                .map_or_else(
+                    || first_seen(&a.kind, a.since, i.published.as_ref()),
+                    |p| p.since,
+                );
             AlertRow {
                 serial: u.serial.clone(),
                 kind: a.kind,
@@ -100,7 +94,6 @@ pub fn summarize(
                     .map(|x| x.aircraft_registration.clone()),
                 reason: a.reason,
                 since,
-                since_ms,
             }
         })
         .collect();
@@ -123,7 +116,7 @@ pub fn summarize(
         sort_forecast_h: forecast.as_ref().map_or(NO_FORECAST_H, |f| f.0),
         forecast_date: forecast.and_then(|f| f.1),
         published_version,
-        published_at: i.published.as_ref().and_then(|p| p.published_at.clone()),
+        published_at: i.published.as_ref().and_then(|p| p.published_at),
         pending_approvals: i.pending_approvals,
         abs_bias,
         drift,
@@ -135,16 +128,12 @@ pub fn summarize(
 
 /// When a newly raised alert began: a stale set when the newer version was published, any
 /// other at the flight that raised it.
-fn first_seen(kind: &str, flight_at: &str, published: Option<&CompensationSet>) -> (String, i64) {
-    let at = if AlertKind::parse(kind) == Some(AlertKind::StaleSet) {
-        published
-            .and_then(|p| p.published_at.clone())
-            .unwrap_or_else(|| flight_at.to_string())
+fn first_seen(kind: &str, flight_at: Timestamp, published: Option<&CompensationSet>) -> Timestamp {
+    if AlertKind::parse(kind) == Some(AlertKind::StaleSet) {
+        published.and_then(|p| p.published_at).unwrap_or(flight_at)
     } else {
-        flight_at.to_string()
-    };
-    let ms = ms_of(&at).unwrap_or(0);
-    (at, ms)
+        flight_at
+    }
 }
 
 /// A unit's summary from its stored rows, now.
@@ -265,7 +254,7 @@ pub fn filter_at(
 pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
     let silent = AlertKind::parse(&a.kind) == Some(AlertKind::SilentUnit);
     let reason = if silent {
-        let last_ms = a.since_ms - SILENT_MS;
+        let last_ms = a.since.unix_ms() - SILENT_MS;
         let now_ms = unix_ms(now);
         let days = (now_ms - last_ms) as f64 / 86_400_000.0;
         format!("no flight for {days:.0} days (more than {SILENT_DAYS:.0})")
@@ -277,11 +266,7 @@ pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
         sensor: (!a.sensor.is_empty()).then_some(a.sensor),
         kind: a.kind,
         reason,
-        since: if silent {
-            rfc3339_of_ms(a.since_ms)
-        } else {
-            a.since
-        },
+        since: a.since,
     }
 }
 
@@ -304,8 +289,7 @@ pub fn silent_alert(row: &UnitSummaryRow, f: &FleetFilter) -> AlertRow {
         sensor_class: row.sensor_class.clone(),
         aircraft_registration: row.aircraft_registration.clone(),
         reason: String::new(),
-        since: row.last_flight_at.clone().unwrap_or_default(),
-        since_ms: row.last_flight_at_ms + f.silent_after_ms,
+        since: Timestamp::from_unix_ms(row.last_flight_at_ms + f.silent_after_ms),
     }
 }
 

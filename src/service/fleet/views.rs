@@ -13,10 +13,9 @@ use crate::nav::sensor_class::SensorClass;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::closed_sets::*;
 use crate::service::http::problem::ApiError;
-use crate::store::{LedgerRow, Store, SummaryFigures, Unit, UnitFleetRow};
+use crate::store::{LedgerRow, Store, SummaryFigures, Timestamp, Unit, UnitFleetRow};
 use serde::{Deserialize, Serialize};
 use time::OffsetDateTime;
-use time::format_description::well_known::Rfc3339;
 use utoipa::ToSchema;
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
@@ -39,12 +38,12 @@ pub struct ResetJson {
     pub unit_serial: String,
     #[schema(value_type = ResetKind)]
     pub kind: String,
-    #[schema(format = DateTime)]
-    pub occurred_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub occurred_at: Timestamp,
     pub note: Option<String>,
     pub created_by: String,
-    #[schema(format = DateTime)]
-    pub created_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub created_at: Timestamp,
     /// The compensation version the reset published (`201`), or the one waiting for a
     /// second person's approval (`202`, status `proposed`).
     pub published: crate::service::wire::CompensationJson,
@@ -60,8 +59,8 @@ pub struct ValueSigma {
 pub struct TrendPoint {
     #[schema(format = Uuid)]
     pub flight_id: String,
-    #[schema(format = DateTime)]
-    pub started_at: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub started_at: Timestamp,
     pub operating_hours: f64,
     /// The flight's own estimate and σ.
     pub estimate: ValueSigma,
@@ -137,10 +136,6 @@ pub fn limit_si(u: &Unit, i: usize) -> f64 {
     } else {
         u.limit_accel_ug * MICRO_G
     }
-}
-
-pub fn parse_time(s: &str) -> Option<OffsetDateTime> {
-    OffsetDateTime::parse(s, &Rfc3339).ok()
 }
 
 /// What the fleet pages know of a unit without reading its history: its stored fleet state.
@@ -222,8 +217,13 @@ impl TrendRange {
     }
 }
 
-pub fn date_after(last: Option<&str>, now_h: f64, at_h: f64, util: Option<f64>) -> Option<String> {
-    calendar::date_at(parse_time(last?)?, now_h, at_h, util).map(|d| d.to_string())
+pub fn date_after(
+    last: Option<Timestamp>,
+    now_h: f64,
+    at_h: f64,
+    util: Option<f64>,
+) -> Option<String> {
+    calendar::date_at(last?.time(), now_h, at_h, util).map(|d| d.to_string())
 }
 
 /// Each sensor's current value (boundary units) and forecast from the unit's latest state.
@@ -259,7 +259,7 @@ pub fn drift_of(v: &UnitView, i: usize) -> Option<ValueSigma> {
 
 pub fn forecast_json(
     fc: Forecast,
-    last_start: Option<&str>,
+    last_start: Option<Timestamp>,
     now_h: f64,
     util: Option<f64>,
 ) -> ForecastJson {
@@ -303,7 +303,7 @@ pub fn trend_of(
 ) -> TrendJson {
     let now_h = v.now_h();
     let row = v.row.as_ref();
-    let last_start = row.and_then(|r| r.last_flight_at.as_deref());
+    let last_start = row.and_then(|r| r.last_flight_at);
     let util = row.and_then(|r| r.utilisation_h_per_day);
     let statuses = sensor_statuses(u, v);
     let mut sensors = Vec::new();
@@ -316,7 +316,7 @@ pub fn trend_of(
                 };
                 Some(TrendPoint {
                     flight_id: id.clone(),
-                    started_at: e.started_at.clone().unwrap_or_default(),
+                    started_at: e.started_at,
                     operating_hours: e.hours,
                     estimate: ValueSigma {
                         value: z[i] / scale,
@@ -377,7 +377,7 @@ pub struct LedgerEntry {
     pub filtered: Smoothed,
     pub smoothed: Smoothed,
     /// The flight's take-off time (RFC 3339).
-    pub started_at: Option<String>,
+    pub started_at: Timestamp,
 }
 
 impl LedgerEntry {
@@ -392,10 +392,7 @@ impl LedgerEntry {
             },
             filtered: crate::service::fleet::rows::filtered_of_row(r)?,
             smoothed: stored::decode_biases(&r.smoothed)?,
-            started_at: r
-                .started_at
-                .clone()
-                .or_else(|| crate::service::fleet::rows::rfc3339_of(r.at_ms)),
+            started_at: Timestamp::from_unix_ms(r.at_ms),
         })
     }
 
@@ -434,8 +431,8 @@ pub struct AlertJson {
     pub kind: String,
     pub reason: String,
     /// Since when (RFC 3339).
-    #[schema(format = DateTime)]
-    pub since: String,
+    #[schema(value_type = String, format = DateTime)]
+    pub since: Timestamp,
 }
 
 /// The alerts of one unit (fleet.md "one list", the rules in `fleet::alerts`) from its stored
@@ -449,10 +446,7 @@ pub fn alerts_of(
     let Some(row) = v.row.as_ref() else {
         return Vec::new();
     };
-    let Some(since) = row.last_flight_at.as_deref() else {
-        return Vec::new();
-    };
-    let Some(last_flight_at) = parse_time(since) else {
+    let Some(since) = row.last_flight_at else {
         return Vec::new();
     };
     // A reset after the last flight closes that flight's suspect and step-change alerts; a
@@ -465,7 +459,7 @@ pub fn alerts_of(
         )
     });
     let facts = UnitFacts {
-        last_flight_at,
+        last_flight_at: since.time(),
         now_h: v.now_h(),
         utilisation_h_per_day: row.utilisation_h_per_day,
         last_step,
@@ -479,7 +473,7 @@ pub fn alerts_of(
             sensor: a.sensor.map(str::to_string),
             kind: a.kind.as_str().to_string(),
             reason: a.reason,
-            since: since.to_string(),
+            since,
         })
         .collect()
 }

@@ -1,6 +1,7 @@
 //! axum extractors whose rejections are problem documents (JSON body, path, query).
 
 use crate::service::http::problem::ApiError;
+use crate::store::Timestamp;
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::StatusCode;
@@ -260,24 +261,27 @@ pub const EARLIEST_TIME: time::OffsetDateTime = time::macros::datetime!(2000-01-
 /// a little; a change in the future would be in force already).
 pub const CLOCK_SKEW: time::Duration = time::Duration::minutes(5);
 
+/// When something happened, as a request gives it in `field`: an RFC 3339 time within
+/// [2000-01-01, now + [`CLOCK_SKEW`]], else 422 `invalid-field` naming `field` and why; now
+/// when the request gives none.
+pub fn past_time_or_now(field: &str, text: Option<&str>) -> Result<Timestamp, ApiError> {
+    let now = Timestamp::now();
+    match text {
+        Some(text) => time_field(field, text, now + CLOCK_SKEW),
+        None => Ok(now),
+    }
+}
+
 /// An RFC 3339 time from a request within [2000-01-01, `latest`], else 422 `invalid-field`
 /// naming `field` and why.
-pub fn time_field(
-    field: &str,
-    text: &str,
-    latest: time::OffsetDateTime,
-) -> Result<time::OffsetDateTime, ApiError> {
-    use time::format_description::well_known::Rfc3339;
-    let why = match time::OffsetDateTime::parse(text, &Rfc3339) {
+pub fn time_field(field: &str, text: &str, latest: Timestamp) -> Result<Timestamp, ApiError> {
+    let why = match Timestamp::parse(text) {
         Err(_) => format!(
             "`{field}` must be an RFC 3339 time, found `{}`",
             crate::log::error::excerpt(text)
         ),
-        Ok(t) if t < EARLIEST_TIME => format!("`{field}` {text} is before 2000-01-01"),
-        Ok(t) if t > latest => format!(
-            "`{field}` {text} is after {}",
-            crate::store::rfc3339(latest)
-        ),
+        Ok(t) if t.time() < EARLIEST_TIME => format!("`{field}` {text} is before 2000-01-01"),
+        Ok(t) if t > latest => format!("`{field}` {text} is after {latest}"),
         Ok(t) => return Ok(t),
     };
     Err(ApiError::unprocessable("invalid-field", why).with_field(field))

@@ -141,7 +141,7 @@ mod tests {
             sensor: Some(hostile.into()),
             kind: "over_limit".into(),
             reason: hostile.into(),
-            since: "2026-01-01T00:00:00Z".into(),
+            since: crate::store::Timestamp::parse("2026-01-01T00:00:00Z").unwrap(),
         };
         let caller = Caller {
             name: hostile.into(),
@@ -164,7 +164,7 @@ mod tests {
             sensor: None,
             kind: kind.into(),
             reason: "r".into(),
-            since: "2026-01-01T00:00:00Z".into(),
+            since: crate::store::Timestamp::parse("2026-01-01T00:00:00Z").unwrap(),
         };
         assert!(
             badge(&a("over_limit"))

@@ -391,7 +391,7 @@ fn compensation_row(c: &Caller, set: &CompensationSet) -> Markup {
             td { (set.proposed_by) ", " (set.proposed_at) }
             td {
                 @if let Some(p) = &set.published_by {
-                    (p) ", " (set.published_at.as_deref().unwrap_or(""))
+                    (p) ", " (set.published_at.map(|t| t.to_string()).unwrap_or_default())
                     @if let Some(a) = &set.approved_by { "; approved by " (a) }
                 } @else { "—" }
             }

@@ -78,12 +78,9 @@ pub async fn sign_in(
     };
     let token = crate::secret::random_hex32();
     let csrf = crate::secret::random_hex32();
-    let expires = time::OffsetDateTime::now_utc() + time::Duration::seconds(SESSION_TTL_S);
-    let expires = expires
-        .format(&time::format_description::well_known::Rfc3339)
-        .map_err(|e| ApiError::internal(e.to_string()))?;
+    let expires = crate::store::Timestamp::now() + time::Duration::seconds(SESSION_TTL_S);
     s.store
-        .create_session(&hex::encode(sha256(&token)), &key.id, &csrf, &expires)
+        .create_session(&hex::encode(sha256(&token)), &key.id, &csrf, expires)
         .await?;
     let cookie = Cookie::build((SESSION_COOKIE, token))
         .http_only(true)
