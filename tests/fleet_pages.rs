@@ -14,8 +14,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::store::sqlite::SqliteStore;
 use recal::store::{
-    AlertKey, AlertRow, AlertSort, FleetFilter, NO_FORECAST_H, NewUnit, Store, Timestamp, UnitKey,
-    UnitSort, UnitSummaryRow,
+    AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, NO_FORECAST_H, NewUnit, RegistryStore,
+    Timestamp, UnitKey, UnitSort, UnitSummaryRow,
 };
 
 const KINDS: [&str; 5] = [

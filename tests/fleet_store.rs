@@ -20,7 +20,9 @@ use recal::service::fleet::rows::entries_of_rows;
 use recal::service::fleet::state::{plan, rebuilt};
 use recal::service::fleet::views::model_of;
 use recal::store::sqlite::SqliteStore;
-use recal::store::{NewEstimate, NewFlight, NewUnit, Store};
+use recal::store::{
+    CompensationStore, FleetStore, FlightStore, NewEstimate, NewFlight, NewUnit, RegistryStore,
+};
 
 const HOUR_MS: i64 = 3_600_000;
 

@@ -13,7 +13,10 @@ use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::config::{AuthMode, ServeConfig};
 use crate::service::fleet::state as fleet_state;
 use crate::store::sqlite::SqliteStore;
-use crate::store::{NewEstimate, NewFlight, NewUnit, Publication, Store};
+use crate::store::{
+    CompensationStore, FleetStore, FlightStore, NewEstimate, NewFlight, NewUnit, Publication,
+    RegistryStore,
+};
 use crate::wire::EstimateJson;
 use anyhow::{Context, Result, bail};
 use rand::SeedableRng;

@@ -4,7 +4,7 @@
 //! `DELETE /v1/keys/{id}` for an immediate one).
 
 use crate::service::config::ServeConfig;
-use crate::store::Store;
+use crate::store::AccessStore;
 use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result};
 use std::path::PathBuf;

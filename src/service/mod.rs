@@ -21,9 +21,9 @@ pub mod state;
 pub mod ui;
 pub mod wire;
 
-use crate::store::Store;
 use crate::store::logs::LogStore;
 use crate::store::sqlite::SqliteStore;
+use crate::store::{AccessStore, CompensationStore, FlightStore};
 use anyhow::{Context, Result};
 use config::ServeConfig;
 use state::{AppState, Shared};

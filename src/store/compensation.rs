@@ -1,0 +1,145 @@
+//! Compensation sets: proposals, publishing (with the four-eyes approval), revocation, and what each unit is to apply.
+
+use super::closed::{SetSource, SetStatus};
+use super::{StoreResult, Timestamp};
+use async_trait::async_trait;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompensationSet {
+    pub id: i64,
+    pub unit_serial: String,
+    pub version: i64,
+    pub status: SetStatus,
+    pub gyro_deg_h: [f64; 3],
+    pub accel_ug: [f64; 3],
+    pub source: SetSource,
+    pub method: String,
+    pub source_flight_id: Option<String>,
+    pub content_sha256: String,
+    pub proposed_by: String,
+    pub proposed_at: Timestamp,
+    pub published_by: Option<String>,
+    pub published_at: Option<Timestamp>,
+    pub work_order: Option<String>,
+    pub note: Option<String>,
+    /// A publish above the approval bound waits here for a second person.
+    pub approval_requested_by: Option<String>,
+    /// The requester's identity ([`Person::id`]); `None` for a request recorded before ids.
+    pub approval_requested_by_id: Option<String>,
+    pub approval_requested_at: Option<Timestamp>,
+    pub approval_work_order: Option<String>,
+    pub approved_by: Option<String>,
+    pub approved_by_id: Option<String>,
+    /// The automatic-publishing gates evaluated on a fused proposal (JSON list).
+    pub gates_json: Option<String>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewCompensation {
+    pub unit_id: i64,
+    pub gyro_deg_h: [f64; 3],
+    pub accel_ug: [f64; 3],
+    pub source: SetSource,
+    pub method: String,
+    pub source_flight_id: Option<String>,
+    pub proposed_by: String,
+    pub note: Option<String>,
+}
+
+/// Who publishes a set, under which work order, approved by whom (second person).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Publication<'a> {
+    pub by: &'a str,
+    pub work_order: &'a str,
+    /// The second person, for a publish that waited for approval.
+    pub approved_by: Option<Person<'a>>,
+}
+
+/// A person as the audit trail names them (`name`) and as the four-eyes rule tells them apart
+/// (`id`: `key:<key id>`, or `operator:<name>` with access control off).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Person<'a> {
+    pub name: &'a str,
+    pub id: &'a str,
+}
+
+/// Compensation sets through their life: proposed → published → superseded | revoked.
+#[async_trait]
+pub trait CompensationStore: Send + Sync {
+    async fn propose_compensation(&self, set: &NewCompensation) -> StoreResult<CompensationSet>;
+
+    /// proposed → published; the previous published set becomes superseded.
+    async fn publish_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        publication: &Publication<'_>,
+    ) -> StoreResult<CompensationSet>;
+
+    /// The latest set a second person approved that is still in force or was superseded (not
+    /// revoked): what the four-eyes bound measures every change against (fleet.md).
+    async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
+
+    /// Records a publish request that waits for a second person (the set stays proposed).
+    async fn request_approval(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: Person<'_>,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet>;
+
+    /// Stores the automatic-publishing gate report of a proposal.
+    async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()>;
+
+    /// Publishes a new, higher version with the previous good values (or zeros) and marks
+    /// `version` revoked.
+    async fn revoke_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet>;
+
+    /// A page of the unit's versions, newest first, below version `before`.
+    async fn compensation_history(
+        &self,
+        unit_id: i64,
+        before: Option<i64>,
+        limit: i64,
+    ) -> StoreResult<Vec<CompensationSet>>;
+
+    async fn compensation_version(
+        &self,
+        unit_id: i64,
+        version: i64,
+    ) -> StoreResult<Option<CompensationSet>>;
+
+    async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
+
+    async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>>;
+
+    /// Versions proposed and waiting for a second person's approval: `(unit_id, count)` of
+    /// one unit, or of every unit that has some with `None`.
+    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>>;
+}
+
+/// The content hash of a compensation set's values (hex SHA-256 over their f64 bits, LE).
+pub fn compensation_sha256(
+    serial: &str,
+    version: i64,
+    gyro_deg_h: &[f64; 3],
+    accel_ug: &[f64; 3],
+) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(serial.as_bytes());
+    h.update(version.to_le_bytes());
+    for v in gyro_deg_h.iter().chain(accel_ug) {
+        h.update(v.to_le_bytes());
+    }
+    hex::encode(h.finalize())
+}

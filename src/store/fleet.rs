@@ -1,0 +1,330 @@
+//! Fleet state: each unit's ledger of fused flights and resets, its latest filter state, and the summaries and alerts the fleet pages read.
+
+use super::compensation::CompensationSet;
+use super::registry::{Installation, Unit};
+use super::{StoreResult, Timestamp};
+use async_trait::async_trait;
+
+/// A reset event (fleet.md): bench calibration or sensor replaced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResetEvent {
+    pub id: i64,
+    pub unit_serial: String,
+    pub kind: String,
+    pub occurred_at: Timestamp,
+    pub note: Option<String>,
+    pub created_by: String,
+    pub created_at: Timestamp,
+}
+
+/// One entry of a unit's fleet ledger as stored (the blobs in `fleet::stored`'s form).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LedgerRow {
+    pub at_ms: i64,
+    /// `f:<flight id>` or `r:<reset id>`: orders entries of the same instant.
+    pub source: String,
+    pub flight_id: Option<String>,
+    pub reset_id: Option<i64>,
+    pub hours: f64,
+    pub duration_h: f64,
+    pub meter_h: Option<f64>,
+    pub core_suspect: bool,
+    pub input: Vec<u8>,
+    pub nis: Option<f64>,
+    pub suspect: bool,
+    pub step_change: bool,
+    /// The whole filter state after the entry: on checkpoints only (every
+    /// [`crate::fleet::ledger::CHECKPOINT_EVERY`] entries), the others are replayed from one.
+    pub state: Option<Vec<u8>>,
+    /// Filtered biases and σ after the entry (`None` on rows written before migration 0008,
+    /// which all have their state).
+    pub filtered: Option<Vec<u8>>,
+    pub smoothed: Vec<u8>,
+}
+
+/// The stored rows a unit's summary is computed from.
+pub struct SummarySources {
+    pub fleet: Option<UnitFleetRow>,
+    pub installation: Option<Installation>,
+    pub published: Option<CompensationSet>,
+    pub pending_approvals: i64,
+    /// The alerts stored before, whose since-when carries over while they hold.
+    pub prior: Vec<AlertRow>,
+}
+
+/// A unit's summary row and the alerts it raises.
+pub type Summary = (UnitSummaryRow, Vec<AlertRow>);
+
+/// How a unit's summary is made from its rows: the store reads them inside its write
+/// transaction and calls `summarize` (the service's) on them.
+#[derive(Clone, Copy)]
+pub struct SummaryJob<'a> {
+    pub unit: &'a Unit,
+    pub summarize: fn(&Unit, &SummarySources) -> StoreResult<Summary>,
+}
+
+/// A unit's latest fleet state and the facts every fleet page needs of it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnitFleetRow {
+    pub unit_id: i64,
+    /// Bumped by every write: a write names the revision it read (compare-and-swap).
+    pub revision: i64,
+    /// Watermark: done flights and reset events taken in.
+    pub flights_done: i64,
+    pub resets: i64,
+    pub entries: i64,
+    pub state: Vec<u8>,
+    pub last_entry_is_reset: bool,
+    pub last_suspect: bool,
+    pub last_core_suspect: bool,
+    pub last_step_change: bool,
+    pub last_nis: Option<f64>,
+    pub last_flight_id: Option<String>,
+    pub last_flight_at: Option<Timestamp>,
+    pub last_flight_hours: Option<f64>,
+    pub last_flight_version: Option<i64>,
+    pub last_flight_has_meter: bool,
+    pub utilisation_h_per_day: Option<f64>,
+}
+
+/// A unit as the fleet views show it (table `unit_summary`): derived from its fleet state,
+/// installation and compensation sets, rewritten whenever one of them changes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnitSummaryRow {
+    pub unit_id: i64,
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub aircraft_registration: Option<String>,
+    pub position: Option<i64>,
+    pub last_flight_id: Option<String>,
+    pub last_flight_at: Option<Timestamp>,
+    /// 0 before the first flight.
+    pub last_flight_at_ms: i64,
+    /// Bit i: `fleet::alerts::AlertKind::ALL[i]` holds (the silent-unit rule is read-time).
+    pub alert_mask: i64,
+    /// max |b|/limit (−1 before the first fused flight).
+    pub sort_worst: f64,
+    /// Operating hours to the earliest forecast crossing ([`NO_FORECAST_H`] when none).
+    pub sort_forecast_h: f64,
+    pub forecast_date: Option<String>,
+    pub published_version: Option<i64>,
+    pub published_at: Option<Timestamp>,
+    pub pending_approvals: i64,
+    /// |b| and ḃ per 1000 h of each of the five sensors, in boundary units.
+    pub abs_bias: [Option<f64>; 5],
+    pub drift: [Option<f64>; 5],
+    /// The sensors' current values and forecasts as served (derived; rewritten at start-up).
+    pub sensors_json: String,
+    pub fleet_revision: i64,
+}
+
+/// The sort key of a unit without a forecast crossing.
+pub const NO_FORECAST_H: f64 = 1e300;
+
+/// One active alert (table `unit_alerts`); the silent-unit alerts are made at read from
+/// `unit_summary` and carry an empty `reason`, which the caller words.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AlertRow {
+    pub serial: String,
+    pub kind: String,
+    /// "" for a unit-wide alert.
+    pub sensor: String,
+    pub unit_id: i64,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub aircraft_registration: Option<String>,
+    pub reason: String,
+    /// Since when it holds (a silent unit: since its last flight plus the silent span).
+    pub since: Timestamp,
+}
+
+/// What a fleet list is narrowed to; `None` fields do not narrow.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FleetFilter {
+    pub aircraft: Option<String>,
+    pub part_number: Option<String>,
+    pub sensor_class: Option<String>,
+    /// Alert kinds; empty: any unit or alert.
+    pub kinds: Vec<crate::fleet::alerts::AlertKind>,
+    /// The stored kinds of `kinds` as `alert_mask` bits.
+    pub kind_mask: i64,
+    /// Units whose last flight is before this instant are silent...
+    pub silent_before_ms: i64,
+    /// ...since that flight plus this.
+    pub silent_after_ms: i64,
+}
+
+/// The order of the fleet page's units; every order ends with the serial, so keys are unique.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnitSort {
+    /// By serial.
+    Serial,
+    /// Nearest its limit first (max |b|/limit, descending).
+    Worst,
+    /// Soonest forecast crossing first.
+    Forecast,
+    /// Longest without a flight first.
+    LastFlight,
+}
+
+/// The order of the fleet alert list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertSort {
+    /// By unit serial, kind, sensor.
+    Unit,
+    /// Longest-standing first.
+    Since,
+}
+
+/// Where a page of units continues: the sort value of the last row and its serial.
+pub type UnitKey = (f64, String);
+
+/// Where a page of alerts continues: (since in Unix ms, serial, kind, sensor) — the first unused
+/// when sorting by unit.
+pub type AlertKey = (i64, String, String, String);
+
+/// The inputs of the fleet distributions: each unit's part number, class, serial and its
+/// sensors' |b| and ḃ (one aggregate read of `unit_summary`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SummaryFigures {
+    pub serial: String,
+    pub part_number: String,
+    pub sensor_class: String,
+    pub abs_bias: [Option<f64>; 5],
+    pub drift: [Option<f64>; 5],
+}
+
+/// A change of a unit's fleet state: ledger rows to upsert and the new latest state, applied
+/// only if the stored revision is still the one it was computed from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FleetWrite {
+    /// `None`: computed from no stored state (the unit's first entry, or a rebuild).
+    pub expected_revision: Option<i64>,
+    /// A rebuild: the unit's ledger is replaced, not amended.
+    pub replace_ledger: bool,
+    pub rows: Vec<LedgerRow>,
+    /// Entries whose smoothed values alone changed.
+    pub smoothed: Vec<SmoothedUpdate>,
+    pub state: UnitFleetRow,
+}
+
+/// A ledger entry's new smoothed values (the rest of the row unchanged).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SmoothedUpdate {
+    pub at_ms: i64,
+    pub source: String,
+    pub smoothed: Vec<u8>,
+}
+
+/// What the start-up check compares: a unit's stored done flights and resets against the
+/// watermark of its fleet state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FleetWatermark {
+    pub unit_id: i64,
+    pub flights_done: i64,
+    pub resets: i64,
+    /// `(flights_done, resets)` of the stored fleet state, if any.
+    pub stored: Option<(i64, i64)>,
+}
+
+/// The fleet ledger, unit states, resets and the derived summaries and alerts.
+#[async_trait]
+pub trait FleetStore: Send + Sync {
+    /// Replaces units' summaries and their active alerts, in one transaction.
+    async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
+
+    /// Rewrites one unit's summary from its rows, read and written in one transaction (so
+    /// that two rewrites never interleave one's reads with the other's write).
+    async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()>;
+
+    /// A unit's stored active alerts (to keep each one's since-when); every unit's with `None`.
+    async fn unit_alerts(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>>;
+
+    /// The stored alerts of these units (a fleet page's badges; key lookups).
+    async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>>;
+
+    /// A page of unit summaries in `sort` order after `after`, narrowed by `filter`.
+    async fn summaries_page(
+        &self,
+        filter: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>>;
+
+    /// A page of active alerts (stored ones and silent units) in `sort` order after `after`.
+    async fn alerts_page(
+        &self,
+        filter: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>>;
+
+    /// Active alerts per kind under `filter` (silent units included).
+    async fn alert_counts(&self, filter: &FleetFilter) -> StoreResult<Vec<(String, i64)>>;
+
+    /// Every unit's summary figures (the fleet distributions' one read).
+    async fn summary_figures(&self) -> StoreResult<Vec<SummaryFigures>>;
+
+    /// A number that changes with every summary write (what a derived read is valid for).
+    async fn summary_generation(&self) -> StoreResult<i64>;
+
+    /// Applies a fleet write on its own (a reset, a rebuild); `Conflict` as above; with
+    /// `summary` as [`Store::finish_done`].
+    async fn write_fleet(
+        &self,
+        fleet: &FleetWrite,
+        summary: Option<&SummaryJob<'_>>,
+    ) -> StoreResult<()>;
+
+    async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>>;
+
+    /// Every unit's fleet state (one read).
+    async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>>;
+
+    /// The `n` ledger entries before `key` and, when the first of them is not a checkpoint,
+    /// the entries back to the checkpoint before it (ascending); and every entry from `key` on.
+    async fn ledger_around(
+        &self,
+        unit_id: i64,
+        key: (i64, &str),
+        n: i64,
+    ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)>;
+
+    /// `(at_ms, hours, duration_h)` of a unit's flight entries at or after `from_ms` and
+    /// before `before` (the utilisation's window without the entries' states).
+    async fn ledger_flight_times(
+        &self,
+        unit_id: i64,
+        from_ms: i64,
+        before: (i64, &str),
+    ) -> StoreResult<Vec<(i64, f64, f64)>>;
+
+    /// A unit's ledger in order, with each flight's take-off time; only entries at or after
+    /// `from_ms` and before `to_ms` when given (one range scan of the unit's rows).
+    async fn ledger(
+        &self,
+        unit_id: i64,
+        from_ms: Option<i64>,
+        to_ms: Option<i64>,
+    ) -> StoreResult<Vec<LedgerRow>>;
+
+    /// Every unit's counts against its fleet state's watermark.
+    async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>>;
+
+    async fn add_reset_event(
+        &self,
+        unit_id: i64,
+        kind: &str,
+        occurred_at: Timestamp,
+        note: Option<&str>,
+        by: &str,
+        work_order: &str,
+    ) -> StoreResult<ResetEvent>;
+
+    async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>>;
+}

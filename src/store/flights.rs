@@ -1,0 +1,147 @@
+//! Flights and the work queue: uploaded flights, their processing states, estimates and ground tracks.
+
+use super::closed::FlightStatus;
+use super::fleet::{FleetWrite, SummaryJob};
+use super::{StoreResult, Timestamp};
+use async_trait::async_trait;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flight {
+    pub id: String,
+    pub unit_serial: String,
+    pub aircraft_registration: Option<String>,
+    pub started_at: Timestamp,
+    pub unit_hour_meter_h: Option<f64>,
+    pub compensation_version: Option<i64>,
+    pub samples_sha256: String,
+    pub log_sha256: String,
+    pub log_size_bytes: i64,
+    pub sample_count: i64,
+    pub duration_s: f64,
+    pub sample_kind: String,
+    pub earth_model: String,
+    pub status: FlightStatus,
+    pub problem_type: Option<String>,
+    pub reason: Option<String>,
+    pub attempts: i64,
+    pub overlaps_flight_id: Option<String>,
+    pub received_at: Timestamp,
+    pub updated_at: Timestamp,
+}
+
+/// What an upload adds (identity: unit, started_at, samples_sha256).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewFlight {
+    pub unit_id: i64,
+    pub aircraft_registration: Option<String>,
+    pub started_at: Timestamp,
+    pub unit_hour_meter_h: Option<f64>,
+    pub compensation_version: Option<i64>,
+    pub samples_sha256: String,
+    pub log_sha256: String,
+    pub log_size_bytes: i64,
+    pub sample_count: i64,
+    pub duration_s: f64,
+    pub sample_kind: String,
+    pub earth_model: String,
+}
+
+/// An insert either created the flight or found the same one already there.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Inserted {
+    New(Flight),
+    Existing(Flight),
+}
+
+/// The stored estimate of a flight: key columns plus the whole estimate, which the store
+/// keeps in its own versioned form ([`estimate_form`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewEstimate {
+    /// The estimate as served; stored in its own form (`estimate_form`), its verdict also
+    /// as a column.
+    pub estimate: crate::wire::EstimateJson,
+    /// The decimated ground track, (lat, lon) [deg].
+    pub ground_track_deg: Vec<[f64; 2]>,
+}
+
+/// Flights, their estimates and the queue the workers claim from.
+#[async_trait]
+pub trait FlightStore: Send + Sync {
+    async fn insert_flight(&self, flight: &NewFlight) -> StoreResult<Inserted>;
+
+    async fn get_flight(&self, id: &str) -> StoreResult<Option<Flight>>;
+
+    /// Newest first; `before` is the `(started_at, id)` cursor of the last row of the previous page.
+    async fn list_flights(
+        &self,
+        unit_id: i64,
+        limit: i64,
+        before: Option<(Timestamp, String)>,
+    ) -> StoreResult<Vec<Flight>>;
+
+    /// The flight's estimate; `Corrupt` when its stored form cannot be read.
+    async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>>;
+
+    /// Rewrites up to `batch` estimates still in the legacy form (after id `after`) to the
+    /// current one, in one transaction: `(rewritten, unreadable, last id seen)`, `None` as
+    /// the last id when none was left.
+    async fn upgrade_estimate_forms(
+        &self,
+        after: i64,
+        batch: i64,
+    ) -> StoreResult<(usize, usize, Option<i64>)>;
+
+    /// Flights queued or processing.
+    async fn queue_depth(&self) -> StoreResult<i64>;
+
+    /// Count per status.
+    async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>>;
+
+    /// At start: flights left `processing` by a crash go back to `queued` (not an attempt).
+    async fn requeue_processing(&self) -> StoreResult<u64>;
+
+    /// Claims the oldest queued flight (status → processing).
+    async fn claim_next(&self) -> StoreResult<Option<Flight>>;
+
+    /// Stores the estimate, marks the flight done and, with `fleet`, applies the unit's fleet
+    /// write — all in one transaction; `Conflict` (nothing written) when the fleet state
+    /// changed since it was read.
+    /// With `summary`, the unit's summary is rewritten in the same transaction, from rows
+    /// read there (the new fleet state included).
+    async fn finish_done(
+        &self,
+        flight_id: &str,
+        estimate: &NewEstimate,
+        fleet: Option<&FleetWrite>,
+        summary: Option<&SummaryJob<'_>>,
+    ) -> StoreResult<()>;
+
+    /// The flight's stored ground track, (lat, lon) [deg].
+    async fn ground_track(&self, flight_id: &str) -> StoreResult<Option<Vec<[f64; 2]>>>;
+
+    /// Bulk load of flights that were estimated elsewhere (a benchmark's synthetic fleet, a
+    /// migration): each stored `done` with its estimate and track, in one transaction; the
+    /// new flight ids in order. The caller writes the units' fleet state.
+    async fn import_estimated(
+        &self,
+        flights: &[(NewFlight, NewEstimate)],
+    ) -> StoreResult<Vec<String>>;
+
+    async fn finish_rejected(
+        &self,
+        flight_id: &str,
+        problem_type: &str,
+        reason: &str,
+    ) -> StoreResult<()>;
+
+    /// An error of the core or of storage: counts an attempt; `failed` after `max_attempts`.
+    async fn record_failure(
+        &self,
+        flight_id: &str,
+        reason: &str,
+        max_attempts: i64,
+    ) -> StoreResult<FlightStatus>;
+
+    /// Done flights of a unit with their stored estimate JSON, oldest first.
+    async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>>;
+}

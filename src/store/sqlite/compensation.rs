@@ -1,0 +1,438 @@
+//! Compensation sets in SQLite; every change audited in its own transaction.
+
+use super::*;
+
+#[async_trait]
+impl CompensationStore for SqliteStore {
+    async fn propose_compensation(&self, c: &NewCompensation) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(c.unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let next = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
+            c.unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        let hash = compensation_sha256(&serial, next, &c.gyro_deg_h, &c.accel_ug);
+        sqlx::query!(
+            "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
+             accel_x_ug, accel_y_ug, accel_z_ug, source, method, source_flight_id, content_sha256, proposed_by, proposed_at, note) \
+             VALUES (?, ?, 'proposed', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            c.unit_id,
+            next,
+            c.gyro_deg_h[0],
+            c.gyro_deg_h[1],
+            c.gyro_deg_h[2],
+            c.accel_ug[0],
+            c.accel_ug[1],
+            c.accel_ug[2],
+            c.source,
+            c.method,
+            c.source_flight_id,
+            hash,
+            c.proposed_by,
+            now,
+            c.note
+        )
+        .execute(&mut *tx)
+        .await?;
+        let reason = format!(
+            "{} ({}){}",
+            c.source,
+            c.method,
+            c.note
+                .as_deref()
+                .map(|n| format!(": {n}"))
+                .unwrap_or_default()
+        );
+        audit(
+            &mut tx,
+            &Audit {
+                actor: &c.proposed_by,
+                action: AuditAction::Propose,
+                unit_serial: Some(&serial),
+                version: Some(next),
+                work_order: None,
+                reason: Some(&reason),
+            },
+        )
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(c.unit_id, next)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+    }
+
+    async fn publish_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        p: &Publication<'_>,
+    ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        require_status(
+            &mut tx,
+            unit_id,
+            version,
+            SetStatus::Proposed,
+            "only a proposed set can be published",
+        )
+        .await?;
+        let newest = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND status IN ('published', 'superseded', 'revoked')",
+            unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        if newest > version {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is older than the already published version {newest}; versions only grow"
+            )));
+        }
+        sqlx::query!(
+            "UPDATE compensation_sets SET status = 'superseded' WHERE unit_id = ? AND status = 'published'",
+            unit_id
+        )
+        .execute(&mut *tx)
+        .await?;
+        let (approver_name, approver_id) = p.approved_by.map(|a| (a.name, a.id)).unzip();
+        // The four-eyes rule once more inside the transaction: an approver is never the
+        // person who asked (compared by identity; by name for a request older than ids).
+        let done = sqlx::query!(
+            "UPDATE compensation_sets SET status = 'published', published_by = ?1, published_at = ?2, work_order = ?3, approved_by = ?4, approved_by_id = ?5 \
+             WHERE unit_id = ?6 AND version = ?7 \
+               AND (?5 IS NULL OR (approval_requested_by_id IS NOT NULL AND approval_requested_by_id <> ?5) \
+                    OR (approval_requested_by_id IS NULL AND approval_requested_by IS NOT ?4))",
+            p.by,
+            now,
+            p.work_order,
+            approver_name,
+            approver_id,
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if done == 0 {
+            return Err(StoreError::Conflict(format!(
+                "version {version} was requested by its approver: a second person must approve it"
+            )));
+        }
+        if let Some(approver) = approver_name {
+            let reason = format!("second person for the publish requested by {}", p.by);
+            audit(
+                &mut tx,
+                &Audit {
+                    actor: approver,
+                    action: AuditAction::Approve,
+                    unit_serial: Some(&serial),
+                    version: Some(version),
+                    work_order: Some(p.work_order),
+                    reason: Some(&reason),
+                },
+            )
+            .await?;
+        }
+        audit(
+            &mut tx,
+            &Audit {
+                actor: p.by,
+                action: AuditAction::Publish,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(p.work_order),
+                reason: None,
+            },
+        )
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, version)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("published set vanished".into()))
+    }
+
+    async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
+        let row = select_sets!(
+            "WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+            unit_id
+        )
+        .fetch_optional(&mut *self.pool.acquire().await?)
+        .await?;
+        Ok(row.map(CompensationSet::from))
+    }
+
+    async fn request_approval(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: Person<'_>,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let done = sqlx::query!(
+            "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_by_id = ?, approval_requested_at = ?, approval_work_order = ? \
+             WHERE unit_id = ? AND version = ? AND status = 'proposed'",
+            by.name,
+            by.id,
+            now,
+            work_order,
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if done == 0 {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is not a proposal that can be published"
+            )));
+        }
+        audit(
+            &mut tx,
+            &Audit {
+                actor: by.name,
+                action: AuditAction::RequestApproval,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(work_order),
+                reason: Some(reason),
+            },
+        )
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, version)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+    }
+
+    async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()> {
+        sqlx::query!(
+            "UPDATE compensation_sets SET gates_json = ? WHERE unit_id = ? AND version = ?",
+            gates_json,
+            unit_id,
+            version
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    async fn revoke_compensation(
+        &self,
+        unit_id: i64,
+        version: i64,
+        by: &str,
+        work_order: &str,
+        reason: &str,
+    ) -> StoreResult<CompensationSet> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        require_status(
+            &mut tx,
+            unit_id,
+            version,
+            SetStatus::Published,
+            "only the published set can be revoked",
+        )
+        .await?;
+        // The previous good values: the newest set published before this one, else zeros.
+        let prev = sqlx::query!(
+            "SELECT gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, accel_x_ug, accel_y_ug, accel_z_ug, version FROM compensation_sets \
+             WHERE unit_id = ? AND version < ? AND status = 'superseded' ORDER BY version DESC LIMIT 1",
+            unit_id,
+            version
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        let (g, a, from) = match prev {
+            Some(p) => (
+                [p.gyro_x_deg_h, p.gyro_y_deg_h, p.gyro_z_deg_h],
+                [p.accel_x_ug, p.accel_y_ug, p.accel_z_ug],
+                format!("values of version {}", p.version),
+            ),
+            None => (
+                [0.0; 3],
+                [0.0; 3],
+                "zero (no earlier published set)".to_string(),
+            ),
+        };
+        let next = sqlx::query!(
+            "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
+            unit_id
+        )
+        .fetch_one(&mut *tx)
+        .await?
+        .v;
+        sqlx::query!(
+            "UPDATE compensation_sets SET status = 'revoked' WHERE unit_id = ? AND version = ?",
+            unit_id,
+            version
+        )
+        .execute(&mut *tx)
+        .await?;
+        let hash = compensation_sha256(&serial, next, &g, &a);
+        let note = format!("revokes version {version}: {reason}; {from}");
+        let source = "revoke".to_string();
+        let method = "previous-good".to_string();
+        sqlx::query!(
+            "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
+             accel_x_ug, accel_y_ug, accel_z_ug, source, method, content_sha256, proposed_by, proposed_at, \
+             published_by, published_at, work_order, note) \
+             VALUES (?, ?, 'published', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            unit_id,
+            next,
+            g[0],
+            g[1],
+            g[2],
+            a[0],
+            a[1],
+            a[2],
+            source,
+            method,
+            hash,
+            by,
+            now,
+            by,
+            now,
+            work_order,
+            note
+        )
+        .execute(&mut *tx)
+        .await?;
+        audit(
+            &mut tx,
+            &Audit {
+                actor: by,
+                action: AuditAction::Revoke,
+                unit_serial: Some(&serial),
+                version: Some(version),
+                work_order: Some(work_order),
+                reason: Some(reason),
+            },
+        )
+        .await?;
+        let why = format!("previous good values after revoking version {version}");
+        audit(
+            &mut tx,
+            &Audit {
+                actor: by,
+                action: AuditAction::Publish,
+                unit_serial: Some(&serial),
+                version: Some(next),
+                work_order: Some(work_order),
+                reason: Some(&why),
+            },
+        )
+        .await?;
+        tx.commit().await?;
+        self.compensation_version(unit_id, next)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt("revocation vanished".into()))
+    }
+
+    async fn compensation_history(
+        &self,
+        unit_id: i64,
+        before: Option<i64>,
+        limit: i64,
+    ) -> StoreResult<Vec<CompensationSet>> {
+        let rows = select_sets!("WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(CompensationSet::from).collect())
+    }
+
+    async fn compensation_version(
+        &self,
+        unit_id: i64,
+        version: i64,
+    ) -> StoreResult<Option<CompensationSet>> {
+        let row = select_sets!("WHERE c.unit_id = ? AND c.version = ?", unit_id, version)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(CompensationSet::from))
+    }
+
+    async fn latest_published(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
+        latest_published_on(&mut *self.pool.acquire().await?, unit_id).await
+    }
+
+    async fn all_latest_published(&self) -> StoreResult<Vec<CompensationSet>> {
+        let rows = select_sets!("WHERE c.status = 'published' ORDER BY c.unit_id")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.into_iter().map(CompensationSet::from).collect())
+    }
+
+    async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
+        pending_approvals_on(&mut *self.pool.acquire().await?, unit_id).await
+    }
+}
+
+/// Inside a change's transaction: version `version` of the unit's sets exists and is in
+/// status `wanted`, or the change is refused (`only …` says which sets it applies to).
+async fn require_status(
+    tx: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+    version: i64,
+    wanted: SetStatus,
+    only: &str,
+) -> StoreResult<()> {
+    let status = sqlx::query_scalar!(
+        "SELECT status AS \"status: SetStatus\" FROM compensation_sets WHERE unit_id = ? AND version = ?",
+        unit_id,
+        version
+    )
+    .fetch_optional(&mut *tx)
+    .await?
+    .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
+    if status != wanted {
+        return Err(StoreError::Conflict(format!(
+            "version {version} is {status}, {only}"
+        )));
+    }
+    Ok(())
+}
+
+pub(super) async fn latest_published_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+) -> StoreResult<Option<CompensationSet>> {
+    let row = select_sets!(
+        "WHERE c.unit_id = ? AND c.status = 'published' ORDER BY c.version DESC LIMIT 1",
+        unit_id
+    )
+    .fetch_optional(&mut *c)
+    .await?;
+    Ok(row.map(CompensationSet::from))
+}
+
+pub(super) async fn pending_approvals_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: Option<i64>,
+) -> StoreResult<Vec<(i64, i64)>> {
+    // Two statements, not `?1 IS NULL OR …`: one unit's count must use the (unit, version)
+    // index, not scan every set.
+    let q = match unit_id {
+        Some(id) => sqlx::query_as(
+            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE unit_id = ? AND status = 'proposed' \
+             AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+        )
+        .bind(id),
+        None => sqlx::query_as(
+            "SELECT unit_id, COUNT(*) FROM compensation_sets WHERE status = 'proposed' \
+             AND approval_requested_at IS NOT NULL AND approved_by IS NULL GROUP BY unit_id",
+        ),
+    };
+    Ok(q.fetch_all(&mut *c).await?)
+}

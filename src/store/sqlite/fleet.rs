@@ -1,0 +1,844 @@
+//! The fleet ledger, unit states, resets, summaries and alerts in SQLite.
+
+use super::compensation::{latest_published_on, pending_approvals_on};
+use super::registry::installation_on;
+use super::*;
+use crate::fleet::alerts::AlertKind;
+
+// The column lists of the fleet tables (runtime queries: their rows are read by name).
+
+macro_rules! summary_columns {
+    () => {
+        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision"
+    };
+}
+
+macro_rules! alert_columns {
+    () => {
+        "serial, kind, sensor, unit_id, part_number, sensor_class, aircraft_registration, reason, since, since_ms"
+    };
+}
+
+macro_rules! ledger_columns {
+    () => {
+        "at_ms, source, flight_id, reset_id, hours, duration_h, meter_h, core_suspect, input, nis, suspect, step_change, state, filtered, smoothed"
+    };
+}
+
+macro_rules! unit_fleet_columns {
+    () => {
+        "unit_id, revision, flights_done, resets, entries, state, last_entry_is_reset, last_suspect, last_core_suspect, last_step_change, last_nis, last_flight_id, last_flight_at, last_flight_hours, last_flight_version, last_flight_has_meter, utilisation_h_per_day"
+    };
+}
+
+#[async_trait]
+impl FleetStore for SqliteStore {
+    async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()> {
+        self.write_summary_rows(rows).await
+    }
+
+    async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        apply_summary(&mut tx, job).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn unit_alerts(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>> {
+        self.unit_alert_rows(serial).await
+    }
+
+    async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>> {
+        let ids = serde_json::to_string(serials)?;
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts WHERE serial IN (SELECT value FROM json_each(?)) ORDER BY serial, kind, sensor"
+        ))
+        .bind(ids)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(alert_row).collect()
+    }
+
+    async fn summaries_page(
+        &self,
+        filter: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>> {
+        self.summary_rows_page(filter, sort, after, limit).await
+    }
+
+    async fn alerts_page(
+        &self,
+        filter: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>> {
+        self.alert_rows_page(filter, sort, after, limit).await
+    }
+
+    async fn alert_counts(&self, filter: &FleetFilter) -> StoreResult<Vec<(String, i64)>> {
+        self.alert_count_rows(filter).await
+    }
+
+    async fn summary_figures(&self) -> StoreResult<Vec<SummaryFigures>> {
+        self.summary_figure_rows().await
+    }
+
+    async fn summary_generation(&self) -> StoreResult<i64> {
+        Ok(
+            sqlx::query_scalar("SELECT n FROM summary_generation WHERE id = 1")
+                .fetch_one(&self.pool)
+                .await?,
+        )
+    }
+
+    async fn write_fleet(
+        &self,
+        fleet: &FleetWrite,
+        summary: Option<&SummaryJob<'_>>,
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        apply_fleet(&mut tx, fleet).await?;
+        if let Some(job) = summary {
+            apply_summary(&mut tx, job).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn fleet_state(&self, unit_id: i64) -> StoreResult<Option<UnitFleetRow>> {
+        fleet_state_on(&mut *self.pool.acquire().await?, unit_id).await
+    }
+
+    async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            unit_fleet_columns!(),
+            " FROM unit_fleet ORDER BY unit_id"
+        ))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(unit_fleet_row).collect()
+    }
+
+    async fn ledger_around(
+        &self,
+        unit_id: i64,
+        (at_ms, source): (i64, &str),
+        n: i64,
+    ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)> {
+        let mut before = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
+             WHERE unit_id = ? AND (at_ms, source) < (?, ?) ORDER BY at_ms DESC, source DESC LIMIT ?"))
+        .bind(unit_id)
+        .bind(at_ms)
+        .bind(source)
+        .bind(n)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect::<StoreResult<Vec<_>>>()?;
+        before.reverse();
+        if let Some(first) = before.first().filter(|r| r.state.is_none()) {
+            // The states between checkpoints are replayed: read back to the one before.
+            let mut gap = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
+                 WHERE unit_id = ? AND (at_ms, source) < (?, ?) AND (at_ms, source) >= \
+                 (SELECT at_ms, source FROM fleet_ledger WHERE unit_id = ? AND (at_ms, source) < (?, ?) \
+                  AND state IS NOT NULL ORDER BY at_ms DESC, source DESC LIMIT 1) \
+                 ORDER BY at_ms, source"))
+            .bind(unit_id)
+            .bind(first.at_ms)
+            .bind(&first.source)
+            .bind(unit_id)
+            .bind(first.at_ms)
+            .bind(&first.source)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(ledger_row)
+            .collect::<StoreResult<Vec<_>>>()?;
+            gap.append(&mut before);
+            before = gap;
+        }
+        let after = sqlx::query(concat!(
+            "SELECT ",
+            ledger_columns!(),
+            " FROM fleet_ledger \
+             WHERE unit_id = ? AND (at_ms, source) >= (?, ?) ORDER BY at_ms, source"
+        ))
+        .bind(unit_id)
+        .bind(at_ms)
+        .bind(source)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect::<StoreResult<Vec<_>>>()?;
+        Ok((before, after))
+    }
+
+    async fn ledger_flight_times(
+        &self,
+        unit_id: i64,
+        from_ms: i64,
+        (at_ms, source): (i64, &str),
+    ) -> StoreResult<Vec<(i64, f64, f64)>> {
+        let rows = sqlx::query(
+            "SELECT at_ms, hours, duration_h FROM fleet_ledger \
+             WHERE unit_id = ? AND at_ms >= ? AND (at_ms, source) < (?, ?) AND flight_id IS NOT NULL \
+             ORDER BY at_ms, source",
+        )
+        .bind(unit_id)
+        .bind(from_ms)
+        .bind(at_ms)
+        .bind(source)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok((
+                    r.try_get("at_ms")?,
+                    r.try_get("hours")?,
+                    r.try_get("duration_h")?,
+                ))
+            })
+            .collect()
+    }
+
+    async fn ledger(
+        &self,
+        unit_id: i64,
+        from_ms: Option<i64>,
+        to_ms: Option<i64>,
+    ) -> StoreResult<Vec<LedgerRow>> {
+        // The take-off time is the entry's own `at_ms`: no join, one range scan.
+        sqlx::query(concat!(
+            "SELECT ",
+            ledger_columns!(),
+            " FROM fleet_ledger \
+             WHERE unit_id = ? AND at_ms >= ? AND at_ms < ? ORDER BY at_ms, source"
+        ))
+        .bind(unit_id)
+        .bind(from_ms.unwrap_or(i64::MIN))
+        .bind(to_ms.unwrap_or(i64::MAX))
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(ledger_row)
+        .collect()
+    }
+
+    async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>> {
+        let rows = sqlx::query(
+            "SELECT u.id AS unit_id, \
+             COALESCE((SELECT c.n FROM flight_counts c WHERE c.status = 'done' AND c.unit_id = u.id), 0) AS done, \
+             (SELECT COUNT(*) FROM reset_events r WHERE r.unit_id = u.id) AS resets, \
+             s.flights_done AS stored_done, s.resets AS stored_resets \
+             FROM units u LEFT JOIN unit_fleet s ON s.unit_id = u.id ORDER BY u.id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let stored_done: Option<i64> = r.try_get("stored_done")?;
+                let stored_resets: Option<i64> = r.try_get("stored_resets")?;
+                Ok(FleetWatermark {
+                    unit_id: r.try_get("unit_id")?,
+                    flights_done: r.try_get("done")?,
+                    resets: r.try_get("resets")?,
+                    stored: stored_done.zip(stored_resets),
+                })
+            })
+            .collect()
+    }
+
+    async fn add_reset_event(
+        &self,
+        unit_id: i64,
+        kind: &str,
+        occurred_at: Timestamp,
+        note: Option<&str>,
+        by: &str,
+        work_order: &str,
+    ) -> StoreResult<ResetEvent> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let r = sqlx::query!(
+            "INSERT INTO reset_events (unit_id, kind, occurred_at, note, created_by, created_at) VALUES (?, ?, ?, ?, ?, ?) RETURNING id AS \"id!\"",
+            unit_id,
+            kind,
+            occurred_at,
+            note,
+            by,
+            now
+        )
+        .fetch_one(&mut *tx)
+        .await?;
+        let reason = match note {
+            Some(n) => format!("{kind} at {occurred_at}: {n}"),
+            None => format!("{kind} at {occurred_at}"),
+        };
+        audit(
+            &mut tx,
+            &Audit {
+                actor: by,
+                action: AuditAction::Reset,
+                unit_serial: Some(&serial),
+                version: None,
+                work_order: Some(work_order),
+                reason: Some(&reason),
+            },
+        )
+        .await?;
+        tx.commit().await?;
+        Ok(ResetEvent {
+            id: r.id,
+            unit_serial: serial,
+            kind: kind.into(),
+            occurred_at,
+            note: note.map(Into::into),
+            created_by: by.into(),
+            created_at: now,
+        })
+    }
+
+    async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
+        Ok(sqlx::query_as!(
+            ResetEvent,
+            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
+             FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = ? ORDER BY r.occurred_at, r.id",
+            unit_id
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+}
+
+fn ledger_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<LedgerRow> {
+    Ok(LedgerRow {
+        at_ms: r.try_get("at_ms")?,
+        source: r.try_get("source")?,
+        flight_id: r.try_get("flight_id")?,
+        reset_id: r.try_get("reset_id")?,
+        hours: r.try_get("hours")?,
+        duration_h: r.try_get("duration_h")?,
+        meter_h: r.try_get("meter_h")?,
+        core_suspect: r.try_get("core_suspect")?,
+        input: r.try_get("input")?,
+        nis: r.try_get("nis")?,
+        suspect: r.try_get("suspect")?,
+        step_change: r.try_get("step_change")?,
+        state: r.try_get("state")?,
+        filtered: r.try_get("filtered")?,
+        smoothed: r.try_get("smoothed")?,
+    })
+}
+
+fn unit_fleet_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitFleetRow> {
+    Ok(UnitFleetRow {
+        unit_id: r.try_get("unit_id")?,
+        revision: r.try_get("revision")?,
+        flights_done: r.try_get("flights_done")?,
+        resets: r.try_get("resets")?,
+        entries: r.try_get("entries")?,
+        state: r.try_get("state")?,
+        last_entry_is_reset: r.try_get("last_entry_is_reset")?,
+        last_suspect: r.try_get("last_suspect")?,
+        last_core_suspect: r.try_get("last_core_suspect")?,
+        last_step_change: r.try_get("last_step_change")?,
+        last_nis: r.try_get("last_nis")?,
+        last_flight_id: r.try_get("last_flight_id")?,
+        last_flight_at: r.try_get("last_flight_at")?,
+        last_flight_hours: r.try_get("last_flight_hours")?,
+        last_flight_version: r.try_get("last_flight_version")?,
+        last_flight_has_meter: r.try_get("last_flight_has_meter")?,
+        utilisation_h_per_day: r.try_get("utilisation_h_per_day")?,
+    })
+}
+
+/// A fleet write inside the caller's transaction: the revision check first (compare-and-swap:
+/// a write computed from a state that another writer has since replaced is refused whole),
+/// then the ledger rows and the new state.
+pub(super) async fn apply_fleet(
+    tx: &mut sqlx::SqliteConnection,
+    w: &FleetWrite,
+) -> StoreResult<()> {
+    let st = &w.state;
+    let current: Option<i64> =
+        sqlx::query_scalar("SELECT revision FROM unit_fleet WHERE unit_id = ?")
+            .bind(st.unit_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+    if !w.replace_ledger && current != w.expected_revision {
+        return Err(StoreError::Conflict(format!(
+            "the fleet state of unit {} changed while this flight was fused",
+            st.unit_id
+        )));
+    }
+    if w.replace_ledger {
+        sqlx::query("DELETE FROM fleet_ledger WHERE unit_id = ?")
+            .bind(st.unit_id)
+            .execute(&mut *tx)
+            .await?;
+    }
+    for chunk in w.rows.chunks(ROWS_PER_STATEMENT) {
+        let mut q = sqlx::QueryBuilder::<sqlx::Sqlite>::new(concat!(
+            "INSERT OR REPLACE INTO fleet_ledger (unit_id, ",
+            ledger_columns!(),
+            ") "
+        ));
+        q.push_values(chunk, |mut b, r| {
+            b.push_bind(st.unit_id)
+                .push_bind(r.at_ms)
+                .push_bind(r.source.as_str())
+                .push_bind(r.flight_id.as_deref())
+                .push_bind(r.reset_id)
+                .push_bind(r.hours)
+                .push_bind(r.duration_h)
+                .push_bind(r.meter_h)
+                .push_bind(r.core_suspect)
+                .push_bind(r.input.as_slice())
+                .push_bind(r.nis)
+                .push_bind(r.suspect)
+                .push_bind(r.step_change)
+                .push_bind(r.state.as_deref())
+                .push_bind(r.filtered.as_deref())
+                .push_bind(r.smoothed.as_slice());
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    // The entries before a new one only change their smoothing: one statement per chunk.
+    for chunk in w.smoothed.chunks(ROWS_PER_STATEMENT) {
+        let mut q =
+            sqlx::QueryBuilder::<sqlx::Sqlite>::new("WITH v (at_ms, source, smoothed) AS (");
+        q.push_values(chunk, |mut b, u| {
+            b.push_bind(u.at_ms)
+                .push_bind(u.source.as_str())
+                .push_bind(u.smoothed.as_slice());
+        });
+        q.push(
+            ") UPDATE fleet_ledger SET smoothed = v.smoothed FROM v \
+             WHERE fleet_ledger.unit_id = ",
+        );
+        q.push_bind(st.unit_id);
+        q.push(" AND fleet_ledger.at_ms = v.at_ms AND fleet_ledger.source = v.source");
+        q.build().execute(&mut *tx).await?;
+    }
+    let revision = current.unwrap_or(0) + 1;
+    sqlx::query(concat!(
+        "INSERT OR REPLACE INTO unit_fleet (",
+        unit_fleet_columns!(),
+        ", updated_at) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+    ))
+    .bind(st.unit_id)
+    .bind(revision)
+    .bind(st.flights_done)
+    .bind(st.resets)
+    .bind(st.entries)
+    .bind(&st.state)
+    .bind(st.last_entry_is_reset)
+    .bind(st.last_suspect)
+    .bind(st.last_core_suspect)
+    .bind(st.last_step_change)
+    .bind(st.last_nis)
+    .bind(&st.last_flight_id)
+    .bind(st.last_flight_at)
+    .bind(st.last_flight_hours)
+    .bind(st.last_flight_version)
+    .bind(st.last_flight_has_meter)
+    .bind(st.utilisation_h_per_day)
+    .bind(Timestamp::now())
+    .execute(&mut *tx)
+    .await?;
+    Ok(())
+}
+
+// ---- The fleet summary (migration 0005): runtime queries over the summary tables. ----
+
+/// The filter's narrowing of table alias `t` (parameters ?1–?3). Every dynamic query below
+/// is assembled from these constants and literal `match` arms only, every value is bound,
+/// never formatted in — hence `AssertSqlSafe`.
+const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 IS NULL OR t.part_number = ?2) AND (?3 IS NULL OR t.sensor_class = ?3)";
+
+/// A unit is silent (parameters ?6 = wanted, ?7 = before).
+const SILENT_SQL: &str = "(?6 AND t.last_flight_at_ms BETWEEN 1 AND ?7)";
+
+fn kinds_csv(f: &FleetFilter) -> Option<String> {
+    (!f.kinds.is_empty()).then(|| {
+        let names: Vec<&str> = f.kinds.iter().map(|k| k.as_str()).collect();
+        format!(",{},", names.join(","))
+    })
+}
+
+fn wants_silent(f: &FleetFilter) -> bool {
+    f.kinds.is_empty() || f.kinds.contains(&AlertKind::SilentUnit)
+}
+
+/// Binds ?1–?7 of a fleet filter, in order.
+fn bind_filter<'q>(
+    q: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>,
+    f: &'q FleetFilter,
+) -> sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments> {
+    q.bind(f.aircraft.as_deref())
+        .bind(f.part_number.as_deref())
+        .bind(f.sensor_class.as_deref())
+        .bind(kinds_csv(f))
+        .bind(f.kind_mask)
+        .bind(wants_silent(f))
+        .bind(f.silent_before_ms)
+}
+
+fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
+    let five = |prefix: &str| -> StoreResult<[Option<f64>; 5]> {
+        let mut out = [None; 5];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = r.try_get(format!("{prefix}_{i}").as_str())?;
+        }
+        Ok(out)
+    };
+    Ok(UnitSummaryRow {
+        unit_id: r.try_get("unit_id")?,
+        serial: r.try_get("serial")?,
+        part_number: r.try_get("part_number")?,
+        sensor_class: r.try_get("sensor_class")?,
+        aircraft_registration: r.try_get("aircraft_registration")?,
+        position: r.try_get("position")?,
+        last_flight_id: r.try_get("last_flight_id")?,
+        last_flight_at: r.try_get("last_flight_at")?,
+        last_flight_at_ms: r.try_get("last_flight_at_ms")?,
+        alert_mask: r.try_get("alert_mask")?,
+        sort_worst: r.try_get("sort_worst")?,
+        sort_forecast_h: r.try_get("sort_forecast_h")?,
+        forecast_date: r.try_get("forecast_date")?,
+        published_version: r.try_get("published_version")?,
+        published_at: r.try_get("published_at")?,
+        pending_approvals: r.try_get("pending_approvals")?,
+        abs_bias: five("abs_bias")?,
+        drift: five("drift")?,
+        sensors_json: r.try_get("sensors_json")?,
+        fleet_revision: r.try_get("fleet_revision")?,
+    })
+}
+
+fn alert_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<AlertRow> {
+    Ok(AlertRow {
+        serial: r.try_get("serial")?,
+        kind: r.try_get("kind")?,
+        sensor: r.try_get("sensor")?,
+        unit_id: r.try_get("unit_id")?,
+        part_number: r.try_get("part_number")?,
+        sensor_class: r.try_get("sensor_class")?,
+        aircraft_registration: r.try_get("aircraft_registration")?,
+        reason: r.try_get("reason")?,
+        // The instant from its millisecond column (the text one is for people reading the
+        // database): a silent unit's row carries its last flight's time there.
+        since: Timestamp::from_unix_ms(r.try_get("since_ms")?),
+    })
+}
+
+async fn fleet_state_on(
+    c: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+) -> StoreResult<Option<UnitFleetRow>> {
+    let row = sqlx::query(concat!(
+        "SELECT ",
+        unit_fleet_columns!(),
+        " FROM unit_fleet WHERE unit_id = ?"
+    ))
+    .bind(unit_id)
+    .fetch_optional(&mut *c)
+    .await?;
+    row.as_ref().map(unit_fleet_row).transpose()
+}
+
+async fn unit_alerts_on(
+    c: &mut sqlx::SqliteConnection,
+    serial: Option<&str>,
+) -> StoreResult<Vec<AlertRow>> {
+    let q = match serial {
+        Some(serial) => sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts WHERE serial = ? ORDER BY serial, kind, sensor"
+        ))
+        .bind(serial),
+        None => sqlx::query(concat!(
+            "SELECT ",
+            alert_columns!(),
+            " FROM unit_alerts ORDER BY serial, kind, sensor"
+        )),
+    };
+    let rows = q.fetch_all(&mut *c).await?;
+    rows.iter().map(alert_row).collect()
+}
+
+/// A unit's summary rewritten inside the caller's write transaction from rows read there.
+pub(super) async fn apply_summary(
+    tx: &mut sqlx::SqliteConnection,
+    job: &SummaryJob<'_>,
+) -> StoreResult<()> {
+    let id = job.unit.id;
+    let sources = SummarySources {
+        fleet: fleet_state_on(tx, id).await?,
+        installation: installation_on(tx, id).await?,
+        published: latest_published_on(tx, id).await?,
+        pending_approvals: pending_approvals_on(tx, Some(id))
+            .await?
+            .first()
+            .map_or(0, |p| p.1),
+        prior: unit_alerts_on(tx, Some(&job.unit.serial)).await?,
+    };
+    let (row, alerts) = (job.summarize)(job.unit, &sources)?;
+    write_one_summary(tx, &row, &alerts).await?;
+    bump_summary_generation(tx).await
+}
+
+/// Every summary write moves the generation the cached fleet trends are keyed by.
+async fn bump_summary_generation(tx: &mut sqlx::SqliteConnection) -> StoreResult<()> {
+    sqlx::query("UPDATE summary_generation SET n = n + 1 WHERE id = 1")
+        .execute(&mut *tx)
+        .await?;
+    Ok(())
+}
+
+/// One unit's summary and alerts, inside the caller's transaction.
+async fn write_one_summary(
+    tx: &mut sqlx::SqliteConnection,
+    row: &UnitSummaryRow,
+    alerts: &[AlertRow],
+) -> StoreResult<()> {
+    let mut q = sqlx::query(concat!(
+            "INSERT OR REPLACE INTO unit_summary (",
+            summary_columns!(),
+            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(row.unit_id)
+        .bind(&row.serial)
+        .bind(&row.part_number)
+        .bind(&row.sensor_class)
+        .bind(&row.aircraft_registration)
+        .bind(row.position)
+        .bind(&row.last_flight_id)
+        .bind(row.last_flight_at)
+        .bind(row.last_flight_at_ms)
+        .bind(row.alert_mask)
+        .bind(row.sort_worst)
+        .bind(row.sort_forecast_h)
+        .bind(&row.forecast_date)
+        .bind(row.published_version)
+        .bind(row.published_at)
+        .bind(row.pending_approvals);
+    for v in row.abs_bias.iter().chain(row.drift.iter()) {
+        q = q.bind(*v);
+    }
+    q.bind(&row.sensors_json)
+        .bind(row.fleet_revision)
+        .bind(Timestamp::now())
+        .execute(&mut *tx)
+        .await?;
+    sqlx::query("DELETE FROM unit_alerts WHERE serial = ?")
+        .bind(&row.serial)
+        .execute(&mut *tx)
+        .await?;
+    for a in alerts {
+        sqlx::query(concat!(
+            "INSERT INTO unit_alerts (",
+            alert_columns!(),
+            ") VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        ))
+        .bind(&a.serial)
+        .bind(&a.kind)
+        .bind(&a.sensor)
+        .bind(a.unit_id)
+        .bind(&a.part_number)
+        .bind(&a.sensor_class)
+        .bind(&a.aircraft_registration)
+        .bind(&a.reason)
+        .bind(a.since)
+        .bind(a.since.unix_ms())
+        .execute(&mut *tx)
+        .await?;
+    }
+    Ok(())
+}
+
+impl SqliteStore {
+    async fn write_summary_rows(
+        &self,
+        rows: &[(UnitSummaryRow, Vec<AlertRow>)],
+    ) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        for (row, alerts) in rows {
+            write_one_summary(&mut tx, row, alerts).await?;
+        }
+        bump_summary_generation(&mut tx).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn unit_alert_rows(&self, serial: Option<&str>) -> StoreResult<Vec<AlertRow>> {
+        unit_alerts_on(&mut *self.pool.acquire().await?, serial).await
+    }
+
+    async fn summary_rows_page(
+        &self,
+        f: &FleetFilter,
+        sort: UnitSort,
+        after: Option<UnitKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<UnitSummaryRow>> {
+        // ?4 (kinds) is bound for the shared binder but only ?5–?7 narrow units.
+        let (keyset, order) = match sort {
+            UnitSort::Serial => ("t.serial > ?9", "t.serial"),
+            UnitSort::Worst => (
+                "(t.sort_worst < ?8 OR (t.sort_worst = ?8 AND t.serial > ?9))",
+                "t.sort_worst DESC, t.serial",
+            ),
+            UnitSort::Forecast => (
+                "(t.sort_forecast_h, t.serial) > (?8, ?9)",
+                "t.sort_forecast_h, t.serial",
+            ),
+            UnitSort::LastFlight => (
+                "(t.last_flight_at_ms, t.serial) > (?8, ?9)",
+                "t.last_flight_at_ms, t.serial",
+            ),
+        };
+        let sql = format!(
+            "SELECT {} FROM unit_summary t WHERE {FILTER_SQL} \
+             AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
+             AND (?9 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?10",
+            summary_columns!()
+        );
+        let (v, serial) = after.unzip();
+        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            .bind(v)
+            .bind(serial)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(summary_row).collect()
+    }
+
+    async fn alert_rows_page(
+        &self,
+        f: &FleetFilter,
+        sort: AlertSort,
+        after: Option<AlertKey>,
+        limit: i64,
+    ) -> StoreResult<Vec<AlertRow>> {
+        // Two keyset reads, each in its own index order and each at most a page, merged here:
+        // a union sorted by SQLite would sort every matching alert of the fleet for one page.
+        let (stored_keyset, stored_order, silent_keyset, silent_order) = match sort {
+            AlertSort::Unit => (
+                "(t.serial, t.kind, t.sensor) > (?9, ?10, ?11)",
+                "t.serial, t.kind, t.sensor",
+                "(t.serial, 'silent_unit', '') > (?9, ?10, ?11)",
+                "t.serial",
+            ),
+            AlertSort::Since => (
+                "(t.since_ms, t.serial, t.kind, t.sensor) > (?8, ?9, ?10, ?11)",
+                "t.since_ms, t.serial, t.kind, t.sensor",
+                "(t.last_flight_at_ms + ?12, t.serial, 'silent_unit', '') > (?8, ?9, ?10, ?11)",
+                "t.last_flight_at_ms, t.serial",
+            ),
+        };
+        let stored = format!(
+            "SELECT {} FROM unit_alerts t WHERE {FILTER_SQL} AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) \
+             AND (?9 IS NULL OR {stored_keyset}) ORDER BY {stored_order} LIMIT ?13",
+            alert_columns!()
+        );
+        let silent = format!(
+            "SELECT t.serial, 'silent_unit' AS kind, '' AS sensor, t.unit_id, t.part_number, t.sensor_class, \
+                    t.aircraft_registration, '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?12 AS since_ms \
+             FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} AND (?9 IS NULL OR {silent_keyset}) \
+             ORDER BY {silent_order} LIMIT ?13"
+        );
+        let (since_ms, serial, kind, sensor) = match after {
+            Some((a, b, c, d)) => (Some(a), Some(b), Some(c), Some(d)),
+            None => (None, None, None, None),
+        };
+        let mut out = Vec::new();
+        for (sql, wanted) in [(stored, true), (silent, wants_silent(f))] {
+            if !wanted {
+                continue;
+            }
+            let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+                .bind(since_ms)
+                .bind(serial.as_deref())
+                .bind(kind.as_deref())
+                .bind(sensor.as_deref())
+                .bind(f.silent_after_ms)
+                .bind(limit)
+                .fetch_all(&self.pool)
+                .await?;
+            for r in &rows {
+                out.push(alert_row(r)?);
+            }
+        }
+        let key = |a: &AlertRow| match sort {
+            AlertSort::Unit => (0, a.serial.clone(), a.kind.clone(), a.sensor.clone()),
+            AlertSort::Since => (
+                a.since.unix_ms(),
+                a.serial.clone(),
+                a.kind.clone(),
+                a.sensor.clone(),
+            ),
+        };
+        out.sort_by_key(key);
+        out.truncate(usize::try_from(limit).unwrap_or(0));
+        Ok(out)
+    }
+
+    async fn alert_count_rows(&self, f: &FleetFilter) -> StoreResult<Vec<(String, i64)>> {
+        let sql = format!(
+            "SELECT t.kind AS kind, COUNT(*) AS n FROM unit_alerts t WHERE {FILTER_SQL} \
+               AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) GROUP BY t.kind \
+             UNION ALL \
+             SELECT 'silent_unit', COUNT(*) FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL}"
+        );
+        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            .fetch_all(&self.pool)
+            .await?;
+        let mut out = Vec::new();
+        for r in &rows {
+            let n: i64 = r.try_get("n")?;
+            if n > 0 {
+                out.push((r.try_get("kind")?, n));
+            }
+        }
+        Ok(out)
+    }
+
+    async fn summary_figure_rows(&self) -> StoreResult<Vec<SummaryFigures>> {
+        let rows = sqlx::query(
+            "SELECT serial, part_number, sensor_class, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, \
+             drift_0, drift_1, drift_2, drift_3, drift_4 FROM unit_summary ORDER BY part_number, sensor_class, serial",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let mut abs_bias = [None; 5];
+                let mut drift = [None; 5];
+                for i in 0..5 {
+                    abs_bias[i] = r.try_get(format!("abs_bias_{i}").as_str())?;
+                    drift[i] = r.try_get(format!("drift_{i}").as_str())?;
+                }
+                Ok(SummaryFigures {
+                    serial: r.try_get("serial")?,
+                    part_number: r.try_get("part_number")?,
+                    sensor_class: r.try_get("sensor_class")?,
+                    abs_bias,
+                    drift,
+                })
+            })
+            .collect()
+    }
+}
