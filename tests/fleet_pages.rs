@@ -43,7 +43,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
         let class = ["navigation", "intermediate"][rng.gen_range(0..2)].to_string();
         let u = store
             .create_unit(&NewUnit {
-                serial: serial.clone(),
+                serial: recal::store::Serial::parse(&serial).unwrap(),
                 part_number: part.clone(),
                 sensor_class: class.clone(),
                 limit_gyro_deg_h: 0.05,

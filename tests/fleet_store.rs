@@ -26,6 +26,10 @@ use recal::store::{
 
 const HOUR_MS: i64 = 3_600_000;
 
+fn wo() -> recal::store::WorkOrder {
+    recal::store::WorkOrder::parse("WO-1").unwrap()
+}
+
 /// A fresh store (a real SQLite file, the real migrations) holding one navigation-class unit.
 async fn store_with_unit(serial: &str) -> (tempfile::TempDir, SqliteStore, recal::store::Unit) {
     let dir = tempfile::tempdir().unwrap();
@@ -33,7 +37,7 @@ async fn store_with_unit(serial: &str) -> (tempfile::TempDir, SqliteStore, recal
     let store = SqliteStore::open(&url).await.unwrap();
     let unit = store
         .create_unit(&NewUnit {
-            serial: serial.into(),
+            serial: recal::store::Serial::parse(serial).unwrap(),
             part_number: "HG-9900".into(),
             sensor_class: "navigation".into(),
             limit_gyro_deg_h: 0.05,
@@ -114,7 +118,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
             }
             None => {
                 let ev = store
-                    .add_reset_event(unit.id, "sensor_replaced", started_at, None, "test", "WO-1")
+                    .add_reset_event(unit.id, "sensor_replaced", started_at, None, "test", &wo())
                     .await
                     .unwrap();
                 resets += 1;
@@ -210,7 +214,7 @@ async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
         id: "key:k1",
     };
     let waiting = store
-        .request_approval(unit.id, set.version, ann, "WO-1", "above the bound")
+        .request_approval(unit.id, set.version, ann, &wo(), "above the bound")
         .await
         .unwrap();
     assert_eq!(waiting.approval_requested_by_id.as_deref(), Some("key:k1"));
@@ -223,7 +227,7 @@ async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
                     set.version,
                     &Publication {
                         by: "ann",
-                        work_order: "WO-1",
+                        work_order: &wo(),
                         approved_by: Some(approver),
                     },
                 )

@@ -295,8 +295,8 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
     let mut pending: Vec<(NewFlight, NewEstimate)> = Vec::with_capacity(BATCH);
     let mut pending_units: Vec<(crate::store::Unit, Vec<NewEntry>)> = Vec::new();
     for u in 0..units {
-        let serial = format!("SN-S{u:05}");
-        let reg = format!("UR-S{:04}", u / 3);
+        let serial = crate::store::Serial::parse(&format!("SN-S{u:05}"))?;
+        let reg = crate::store::Registration::parse(&format!("UR-S{:04}", u / 3))?;
         if u % 3 == 0 {
             store.create_aircraft(&reg, "A320").await?;
         }
@@ -336,7 +336,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                 set.version,
                 &Publication {
                     by: "bench-scale",
-                    work_order: "WO-BENCH",
+                    work_order: &crate::store::WorkOrder::parse("WO-BENCH")?,
                     approved_by: None,
                 },
             )
@@ -362,7 +362,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             // the core marks suspect, and a rebuild from the stored verdicts must agree.
             e.quality.verdict = "accepted".into();
             e.quality.reasons.clear();
-            e.unit_serial = serial.clone();
+            e.unit_serial = serial.to_string();
             e.started_at = started.format(&time::format_description::well_known::Rfc3339)?;
             e.gyro_drift_rad_s.x = z[0];
             e.gyro_drift_rad_s.y = z[1];
@@ -410,7 +410,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             })
             .collect();
         if first.is_none() {
-            first = Some((serial.clone(), unit.id));
+            first = Some((serial.to_string(), unit.id));
         }
         pending_units.push((unit, entries));
         if pending.len() >= BATCH || u + 1 == units {

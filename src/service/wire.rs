@@ -28,7 +28,7 @@ pub struct AircraftJson {
 impl From<Aircraft> for AircraftJson {
     fn from(a: Aircraft) -> Self {
         Self {
-            registration: a.registration,
+            registration: a.registration.into(),
             aircraft_type: a.aircraft_type,
             created_at: a.created_at,
         }
@@ -68,8 +68,8 @@ pub struct InstallationJson {
 impl From<Installation> for InstallationJson {
     fn from(i: Installation) -> Self {
         Self {
-            unit_serial: i.unit_serial,
-            aircraft_registration: i.aircraft_registration,
+            unit_serial: i.unit_serial.into(),
+            aircraft_registration: i.aircraft_registration.into(),
             position: i.position,
             installed_at: i.installed_at,
             removed_at: i.removed_at,
@@ -98,7 +98,7 @@ impl UnitJson {
         compensation: Option<CompensationSet>,
     ) -> Self {
         Self {
-            serial: u.serial,
+            serial: u.serial.into(),
             part_number: u.part_number,
             sensor_class: u.sensor_class,
             limit_gyro_deg_h: u.limit_gyro_deg_h,
@@ -173,8 +173,8 @@ impl FlightJson {
     pub fn new(f: Flight, estimate: Option<EstimateJson>) -> Self {
         Self {
             id: f.id,
-            unit_serial: f.unit_serial,
-            aircraft_registration: f.aircraft_registration,
+            unit_serial: f.unit_serial.into(),
+            aircraft_registration: f.aircraft_registration.map(String::from),
             started_at: f.started_at,
             unit_hour_meter_h: f.unit_hour_meter_h,
             compensation_version: f.compensation_version,
@@ -319,7 +319,7 @@ pub struct GateJson {
 impl From<&CompensationSet> for CompensationJson {
     fn from(c: &CompensationSet) -> Self {
         Self {
-            unit_serial: c.unit_serial.clone(),
+            unit_serial: c.unit_serial.to_string(),
             version: c.version,
             status: c.status.as_str().to_string(),
             gyro_drift_deg_h: Xyz::from(c.gyro_deg_h),
@@ -332,7 +332,7 @@ impl From<&CompensationSet> for CompensationJson {
             proposed_at: c.proposed_at,
             published_by: c.published_by.clone(),
             published_at: c.published_at,
-            work_order: c.work_order.clone(),
+            work_order: c.work_order.as_ref().map(ToString::to_string),
             note: c.note.clone(),
             approval: match (
                 &c.approval_requested_by,
@@ -343,7 +343,7 @@ impl From<&CompensationSet> for CompensationJson {
                     Some(ApprovalJson {
                         requested_by: by.clone(),
                         requested_at: *at,
-                        work_order: wo.clone(),
+                        work_order: wo.to_string(),
                     })
                 }
                 _ => None,
@@ -436,7 +436,7 @@ impl From<crate::store::ApiKey> for KeyJson {
             id: k.id,
             token_prefix: k.token_prefix,
             role: k.role.as_str().to_string(),
-            unit_serial: k.unit_serial,
+            unit_serial: k.unit_serial.map(String::from),
             name: k.name,
             created_by: k.created_by,
             created_at: k.created_at,

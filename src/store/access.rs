@@ -1,6 +1,7 @@
 //! Access: API keys, dashboard sessions and the append-only audit trail of who changed what.
 
 use super::closed::{AuditAction, Role};
+use super::ids::Serial;
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
@@ -13,7 +14,7 @@ pub struct ApiKey {
     /// `admin`, `maintenance`, `viewer` or `unit`.
     pub role: Role,
     /// Set for (and only for) `unit` keys.
-    pub unit_serial: Option<String>,
+    pub unit_serial: Option<Serial>,
     /// Whose key it is: the "who" of the audit trail.
     pub name: String,
     pub created_by: String,

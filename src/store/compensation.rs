@@ -1,13 +1,14 @@
 //! Compensation sets: proposals, publishing (with the four-eyes approval), revocation, and what each unit is to apply.
 
 use super::closed::{SetSource, SetStatus};
+use super::ids::{Serial, WorkOrder};
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompensationSet {
     pub id: i64,
-    pub unit_serial: String,
+    pub unit_serial: Serial,
     pub version: i64,
     pub status: SetStatus,
     pub gyro_deg_h: [f64; 3],
@@ -20,14 +21,14 @@ pub struct CompensationSet {
     pub proposed_at: Timestamp,
     pub published_by: Option<String>,
     pub published_at: Option<Timestamp>,
-    pub work_order: Option<String>,
+    pub work_order: Option<WorkOrder>,
     pub note: Option<String>,
     /// A publish above the approval bound waits here for a second person.
     pub approval_requested_by: Option<String>,
     /// The requester's identity ([`Person::id`]); `None` for a request recorded before ids.
     pub approval_requested_by_id: Option<String>,
     pub approval_requested_at: Option<Timestamp>,
-    pub approval_work_order: Option<String>,
+    pub approval_work_order: Option<WorkOrder>,
     pub approved_by: Option<String>,
     pub approved_by_id: Option<String>,
     /// The automatic-publishing gates evaluated on a fused proposal (JSON list).
@@ -50,7 +51,7 @@ pub struct NewCompensation {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Publication<'a> {
     pub by: &'a str,
-    pub work_order: &'a str,
+    pub work_order: &'a WorkOrder,
     /// The second person, for a publish that waited for approval.
     pub approved_by: Option<Person<'a>>,
 }
@@ -86,7 +87,7 @@ pub trait CompensationStore: Send + Sync {
         unit_id: i64,
         version: i64,
         by: Person<'_>,
-        work_order: &str,
+        work_order: &WorkOrder,
         reason: &str,
     ) -> StoreResult<CompensationSet>;
 
@@ -100,7 +101,7 @@ pub trait CompensationStore: Send + Sync {
         unit_id: i64,
         version: i64,
         by: &str,
-        work_order: &str,
+        work_order: &WorkOrder,
         reason: &str,
     ) -> StoreResult<CompensationSet>;
 

@@ -1,6 +1,7 @@
 //! Fleet state: each unit's ledger of fused flights and resets, its latest filter state, and the summaries and alerts the fleet pages read.
 
 use super::compensation::CompensationSet;
+use super::ids::{Serial, WorkOrder};
 use super::registry::{Installation, Unit};
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
@@ -9,7 +10,7 @@ use async_trait::async_trait;
 #[derive(Clone, Debug, PartialEq)]
 pub struct ResetEvent {
     pub id: i64,
-    pub unit_serial: String,
+    pub unit_serial: Serial,
     pub kind: String,
     pub occurred_at: Timestamp,
     pub note: Option<String>,
@@ -323,7 +324,7 @@ pub trait FleetStore: Send + Sync {
         occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,
-        work_order: &str,
+        work_order: &WorkOrder,
     ) -> StoreResult<ResetEvent>;
 
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>>;

@@ -2,14 +2,15 @@
 
 use super::closed::FlightStatus;
 use super::fleet::{FleetWrite, SummaryJob};
+use super::ids::{Registration, Serial};
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Flight {
     pub id: String,
-    pub unit_serial: String,
-    pub aircraft_registration: Option<String>,
+    pub unit_serial: Serial,
+    pub aircraft_registration: Option<Registration>,
     pub started_at: Timestamp,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,
@@ -33,7 +34,7 @@ pub struct Flight {
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewFlight {
     pub unit_id: i64,
-    pub aircraft_registration: Option<String>,
+    pub aircraft_registration: Option<Registration>,
     pub started_at: Timestamp,
     pub unit_hour_meter_h: Option<f64>,
     pub compensation_version: Option<i64>,

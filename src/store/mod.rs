@@ -13,6 +13,7 @@ pub mod compensation;
 pub mod estimate_form;
 pub mod fleet;
 pub mod flights;
+pub mod ids;
 pub mod logs;
 pub mod registry;
 pub mod sqlite;
@@ -30,6 +31,7 @@ pub use fleet::{
     UnitFleetRow, UnitKey, UnitSort, UnitSummaryRow,
 };
 pub use flights::{Flight, FlightStore, Inserted, NewEstimate, NewFlight};
+pub use ids::{IdError, Registration, Serial, WorkOrder};
 pub use registry::{Aircraft, Installation, NewUnit, RegistryStore, Unit, UnitListing};
 pub use timestamp::Timestamp;
 pub use tracks::{decode_track, encode_track};

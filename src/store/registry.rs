@@ -1,13 +1,14 @@
 //! The registry: aircraft, units and each unit's installation history.
 
 use super::compensation::CompensationSet;
+use super::ids::{Registration, Serial};
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Aircraft {
     pub id: i64,
-    pub registration: String,
+    pub registration: Registration,
     pub aircraft_type: String,
     pub created_at: Timestamp,
 }
@@ -15,7 +16,7 @@ pub struct Aircraft {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Unit {
     pub id: i64,
-    pub serial: String,
+    pub serial: Serial,
     pub part_number: String,
     pub sensor_class: String,
     pub limit_gyro_deg_h: f64,
@@ -25,7 +26,7 @@ pub struct Unit {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewUnit {
-    pub serial: String,
+    pub serial: Serial,
     pub part_number: String,
     pub sensor_class: String,
     pub limit_gyro_deg_h: f64,
@@ -35,8 +36,8 @@ pub struct NewUnit {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Installation {
     pub id: i64,
-    pub unit_serial: String,
-    pub aircraft_registration: String,
+    pub unit_serial: Serial,
+    pub aircraft_registration: Registration,
     pub position: i64,
     pub installed_at: Timestamp,
     pub removed_at: Option<Timestamp>,
@@ -55,7 +56,7 @@ pub struct UnitListing {
 pub trait RegistryStore: Send + Sync {
     async fn create_aircraft(
         &self,
-        registration: &str,
+        registration: &Registration,
         aircraft_type: &str,
     ) -> StoreResult<Aircraft>;
 

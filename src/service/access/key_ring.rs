@@ -39,7 +39,7 @@ impl KeyInfo {
             id: k.id.clone(),
             hash,
             role: k.role,
-            unit_serial: k.unit_serial.clone(),
+            unit_serial: k.unit_serial.as_ref().map(ToString::to_string),
             name: k.name.clone(),
         })
     }
@@ -124,7 +124,7 @@ pub async fn key_of_token(
 pub fn new_key(
     token: &str,
     role: Role,
-    unit_serial: Option<String>,
+    unit_serial: Option<crate::store::Serial>,
     name: &str,
     by: &str,
 ) -> ApiKey {

@@ -17,7 +17,7 @@ pub async fn unit_or_404(s: &Shared, serial: &str) -> Result<Unit, ApiError> {
 /// A `201 Created` with the new resource's `Location`.
 pub type Created<T> = (StatusCode, [(header::HeaderName, HeaderValue); 1], Json<T>);
 
-/// [`Created`] at `path`: made of validated identifiers (`check_identifier`), numbers and key
+/// [`Created`] at `path`: made of validated identifiers (`extract::identifier`), numbers and key
 /// ids, so always a valid header value.
 pub fn created<T>(path: &str, body: T) -> Created<T> {
     let v = HeaderValue::from_str(path).unwrap_or_else(|_| HeaderValue::from_static("/"));

@@ -36,7 +36,7 @@ pub async fn propose(
                 .store
                 .get_flight(&id)
                 .await?
-                .filter(|f| f.unit_serial == serial)
+                .filter(|f| f.unit_serial == *serial)
                 .ok_or_else(|| {
                     ApiError::not_found(format!("no flight `{id}` of unit `{serial}`"))
                 })?;
@@ -138,7 +138,7 @@ pub async fn publish(
     let u = unit_or_404(&s, &serial).await?;
     let work_order = crate::service::http::extract::work_order(&r.work_order, "publishing")?;
     Ok(
-        match policy::request_publish(&s, &u, version, &c, work_order).await? {
+        match policy::request_publish(&s, &u, version, &c, &work_order).await? {
             policy::Outcome::Published(set) => (StatusCode::OK, Json((&set).into())),
             policy::Outcome::AwaitingApproval(set) => (StatusCode::ACCEPTED, Json((&set).into())),
         },
@@ -184,7 +184,7 @@ pub async fn revoke(
     }
     let set = s
         .store
-        .revoke_compensation(u.id, version, &c.name, work_order, r.reason.trim())
+        .revoke_compensation(u.id, version, &c.name, &work_order, r.reason.trim())
         .await?;
     let cached = s.cache.put(&set);
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;

@@ -311,7 +311,7 @@ pub async fn reset_event(
             ),
         ));
     }
-    crate::service::http::extract::work_order(
+    let work_order = crate::service::http::extract::work_order(
         &r.work_order,
         "a reset publishes a compensation version: it",
     )?;
@@ -337,7 +337,7 @@ pub async fn reset_event(
             occurred_at,
             r.note.as_deref(),
             &c.name,
-            r.work_order.trim(),
+            &work_order,
         )
         .await?;
     if let Err(e) = fleet_state::record_reset(s.store.as_ref(), &u, &ev).await {
@@ -363,7 +363,7 @@ pub async fn reset_event(
         &u,
         proposed.version,
         &c,
-        r.work_order.trim(),
+        &work_order,
     )
     .await?
     {
@@ -376,7 +376,7 @@ pub async fn reset_event(
     let mut answer = crate::service::api::common::created(
         &crate::service::api::compensation::compensation_path(&published),
         ResetJson {
-            unit_serial: ev.unit_serial,
+            unit_serial: ev.unit_serial.into(),
             kind: ev.kind,
             occurred_at: ev.occurred_at,
             note: ev.note,

@@ -41,16 +41,17 @@ pub async fn make_key(
             "name (whose key it is) must be 1–128 characters",
         ));
     }
-    match (role, &unit_serial) {
+    let bound = match (role, &unit_serial) {
         (Role::Unit, Some(serial)) => {
-            if store.get_unit(serial).await?.is_none() {
+            let Some(unit) = store.get_unit(serial).await? else {
                 let e = ApiError::unprocessable(
                     "unknown-unit",
                     format!("no unit with serial `{serial}` to bind the key to"),
                 )
                 .with_field("unit_serial");
                 return Err(e);
-            }
+            };
+            Some(unit.serial)
         }
         (Role::Unit, None) => {
             return Err(ApiError::unprocessable(
@@ -64,10 +65,10 @@ pub async fn make_key(
                 "only a unit key is bound to a unit_serial",
             ));
         }
-        (_, None) => {}
-    }
+        (_, None) => None,
+    };
     let token = new_token();
-    let key = new_key(&token, role, unit_serial, name, by);
+    let key = new_key(&token, role, bound, name, by);
     Ok((token, key))
 }
 

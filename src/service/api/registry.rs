@@ -1,33 +1,19 @@
 //! Registry routes (service.md): aircraft, units and the installation of a unit on an aircraft.
 
-use crate::log::header::is_identifier;
 use crate::nav::sensor_class::SensorClass;
 use crate::service::access::roles::Caller;
 use crate::service::api::common::{Created, created, unit_or_404};
+use crate::service::http::extract::identifier;
 use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
 use crate::service::http::page::{self, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
-use crate::store::{NewUnit, Unit};
+use crate::store::{NewUnit, Registration, Serial, Unit};
 use axum::Json;
 use axum::extract::State;
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
-
-pub fn check_identifier(what: &str, v: &str) -> Result<(), ApiError> {
-    if is_identifier(v) {
-        Ok(())
-    } else {
-        Err(ApiError::unprocessable(
-            "invalid-identifier",
-            format!(
-                "{what} must be 1–64 of A–Z a–z 0–9 - _ ., starting with a letter or digit, found `{}`",
-                crate::log::error::excerpt(v)
-            ),
-        ))
-    }
-}
 
 /// The range a unit's maintenance limits may take: from far below a navigation-grade sensor's
 /// to far above a consumer-grade one's. Every forecast and alert divides by a limit.
@@ -56,7 +42,7 @@ pub async fn create_aircraft(
     _c: Caller,
     ApiJson(a): ApiJson<NewAircraftJson>,
 ) -> Result<Created<AircraftJson>, ApiError> {
-    check_identifier("registration", &a.registration)?;
+    let registration: Registration = identifier("registration", &a.registration)?;
     if a.aircraft_type.trim().is_empty() || a.aircraft_type.chars().count() > 64 {
         return Err(ApiError::unprocessable(
             "invalid-field",
@@ -65,7 +51,7 @@ pub async fn create_aircraft(
     }
     let aircraft = s
         .store
-        .create_aircraft(&a.registration, a.aircraft_type.trim())
+        .create_aircraft(&registration, a.aircraft_type.trim())
         .await?;
     let at = format!("/v1/aircraft/{}", aircraft.registration);
     Ok(created(&at, aircraft.into()))
@@ -87,7 +73,7 @@ pub async fn list_aircraft(
         .store
         .list_aircraft(req.after.as_deref(), req.fetch())
         .await?;
-    let page = req.page(rows, |a| a.registration.clone(), AircraftJson::from)?;
+    let page = req.page(rows, |a| a.registration.to_string(), AircraftJson::from)?;
     Ok(page::respond(&headers, &uri, page))
 }
 
@@ -122,7 +108,7 @@ pub async fn create_unit(
     _c: Caller,
     ApiJson(u): ApiJson<NewUnitJson>,
 ) -> Result<Created<UnitJson>, ApiError> {
-    check_identifier("serial", &u.serial)?;
+    let serial: Serial = identifier("serial", &u.serial)?;
     crate::service::http::extract::check_name("part_number", &u.part_number)?;
     let Some(class) = SensorClass::named(&u.sensor_class) else {
         return Err(ApiError::unprocessable(
@@ -140,7 +126,7 @@ pub async fn create_unit(
     let unit = s
         .store
         .create_unit(&NewUnit {
-            serial: u.serial,
+            serial,
             part_number: u.part_number,
             sensor_class: class.name.to_string(),
             limit_gyro_deg_h: lg,
@@ -171,7 +157,7 @@ pub async fn list_units(
         .await?;
     let page = req.page(
         rows,
-        |l| l.unit.serial.clone(),
+        |l| l.unit.serial.to_string(),
         |l| UnitJson::new(l.unit, l.installation, l.published),
     )?;
     Ok(page::respond(&headers, &uri, page))

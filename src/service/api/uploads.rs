@@ -296,6 +296,11 @@ pub async fn upload(
     check_started_at(&header, time::OffsetDateTime::now_utc())?;
     check_aircraft(&s, &unit, &header).await?;
     check_compensation_version(&s, &unit, &header).await?;
+    let aircraft_registration = header
+        .aircraft
+        .as_deref()
+        .map(|a| crate::service::http::extract::identifier("aircraft", a))
+        .transpose()?;
     let (log_sha, size) = tokio::task::spawn_blocking(move || temp.commit(&logs))
         .await
         .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))?
@@ -304,7 +309,7 @@ pub async fn upload(
         s.store
             .insert_flight(&NewFlight {
                 unit_id: unit.id,
-                aircraft_registration: header.aircraft.clone(),
+                aircraft_registration,
                 started_at: Timestamp::at(header.started_at),
                 unit_hour_meter_h: header.unit_hour_meter_h,
                 compensation_version: header.compensation_version.map(|v| v as i64),

@@ -107,9 +107,9 @@ impl CompensationCache {
         let body = match serde_json::to_vec(&json) {
             Ok(b) => bytes::Bytes::from(b),
             Err(source) => {
-                self.map_mut().remove(&set.unit_serial);
+                self.map_mut().remove(set.unit_serial.as_str());
                 return Err(CacheError {
-                    serial: set.unit_serial.clone(),
+                    serial: set.unit_serial.to_string(),
                     version: set.version,
                     source,
                 });
@@ -125,10 +125,10 @@ impl CompensationCache {
             body,
         });
         let mut m = self.map_mut();
-        match m.get(&set.unit_serial) {
+        match m.get(set.unit_serial.as_str()) {
             Some(old) if old.version > set.version => Ok(old.clone()),
             _ => {
-                m.insert(set.unit_serial.clone(), cached.clone());
+                m.insert(set.unit_serial.to_string(), cached.clone());
                 Ok(cached)
             }
         }

@@ -13,7 +13,7 @@ use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
 use crate::service::wire::GateJson;
 use crate::store::SetStatus;
-use crate::store::{CompensationSet, Person, Publication, Unit};
+use crate::store::{CompensationSet, Person, Publication, Unit, WorkOrder};
 use axum::http::StatusCode;
 
 /// Who publishes automatically (the "who" of the audit trail).
@@ -91,7 +91,7 @@ pub async fn request_publish(
     u: &Unit,
     version: i64,
     c: &Caller,
-    work_order: &str,
+    work_order: &WorkOrder,
 ) -> Result<Outcome, ApiError> {
     let set = proposal(s, u, version).await?;
     let baseline = s.store.last_approved(u.id).await?;
@@ -143,7 +143,7 @@ pub async fn approve(
     let set = proposal(s, u, version).await?;
     let (Some(requester), Some(work_order)) = (
         set.approval_requested_by.as_deref(),
-        set.approval_work_order.as_deref(),
+        set.approval_work_order.as_ref(),
     ) else {
         return Err(ApiError::conflict(format!(
             "version {version} has no publish request waiting for approval"
@@ -266,7 +266,8 @@ pub async fn after_fused_proposal(
         },
     );
     if s.config.policy.auto_publish && g.iter().all(|g| g.passed) {
-        let work_order = format!("auto: fused after flight {flight_id}");
+        let work_order = WorkOrder::parse(&format!("auto: fused after flight {flight_id}"))
+            .map_err(|e| ApiError::internal(format!("the automatic work order {e}")))?;
         publish(
             s,
             u,

@@ -9,8 +9,8 @@ use crate::fleet::alerts::{AlertKind, SILENT_DAYS, SILENT_MS};
 use crate::fleet::calendar::unix_ms;
 use crate::service::fleet::views::{AlertJson, SensorTrend, UnitView, alerts_of, trend_of};
 use crate::store::{
-    AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Store, StoreResult,
-    SummaryJob, SummarySources, Timestamp, Unit, UnitSummaryRow,
+    AlertRow, CompensationSet, FleetFilter, Installation, NO_FORECAST_H, Serial, Store,
+    StoreResult, SummaryJob, SummarySources, Timestamp, Unit, UnitSummaryRow,
 };
 use std::collections::HashMap;
 use time::OffsetDateTime;
@@ -82,7 +82,7 @@ pub fn summarize(
                     |p| p.since,
                 );
             AlertRow {
-                serial: u.serial.clone(),
+                serial: u.serial.to_string(),
                 kind: a.kind,
                 sensor,
                 unit_id: u.id,
@@ -91,7 +91,7 @@ pub fn summarize(
                 aircraft_registration: i
                     .installation
                     .as_ref()
-                    .map(|x| x.aircraft_registration.clone()),
+                    .map(|x| x.aircraft_registration.to_string()),
                 reason: a.reason,
                 since,
             }
@@ -100,13 +100,13 @@ pub fn summarize(
     let sensors: Vec<SensorTrend> = trend.sensors;
     let summary = UnitSummaryRow {
         unit_id: u.id,
-        serial: u.serial.clone(),
+        serial: u.serial.to_string(),
         part_number: u.part_number.clone(),
         sensor_class: u.sensor_class.clone(),
         aircraft_registration: i
             .installation
             .as_ref()
-            .map(|x| x.aircraft_registration.clone()),
+            .map(|x| x.aircraft_registration.to_string()),
         position: i.installation.as_ref().map(|x| x.position),
         last_flight_id: row.and_then(|r| r.last_flight_id.clone()),
         last_flight_at,
@@ -185,13 +185,13 @@ pub async fn refresh_all(store: &dyn Store) -> StoreResult<usize> {
         .into_iter()
         .map(|r| (r.unit_id, r))
         .collect();
-    let mut installed: HashMap<String, Installation> = store
+    let mut installed: HashMap<Serial, Installation> = store
         .current_installations()
         .await?
         .into_iter()
         .map(|i| (i.unit_serial.clone(), i))
         .collect();
-    let mut published: HashMap<String, CompensationSet> = store
+    let mut published: HashMap<Serial, CompensationSet> = store
         .all_latest_published()
         .await?
         .into_iter()

@@ -352,7 +352,7 @@ pub fn trend_of(
         .filter(|e| e.is_flight() && e.outcome.suspect)
         .count();
     TrendJson {
-        unit_serial: u.serial.clone(),
+        unit_serial: u.serial.to_string(),
         time_base: if row.is_some_and(|r| r.last_flight_has_meter) {
             "unit_hour_meter_h"
         } else {
@@ -469,7 +469,7 @@ pub fn alerts_of(
     alerts::alerts(&sensor_statuses(u, v), &facts, now)
         .into_iter()
         .map(|a| AlertJson {
-            unit_serial: u.serial.clone(),
+            unit_serial: u.serial.to_string(),
             sensor: a.sensor.map(str::to_string),
             kind: a.kind.as_str().to_string(),
             reason: a.reason,

@@ -1,7 +1,7 @@
 //! axum extractors whose rejections are problem documents (JSON body, path, query).
 
 use crate::service::http::problem::ApiError;
-use crate::store::Timestamp;
+use crate::store::{IdError, Timestamp, WorkOrder};
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::StatusCode;
@@ -16,7 +16,7 @@ use serde_json::Value;
 pub const MAX_TEXT_BYTES: usize = 2048;
 
 /// The longest name (a key's, an operator's, a part number, an aircraft type) [characters].
-pub const MAX_NAME_CHARS: usize = 200;
+pub const MAX_NAME_CHARS: usize = crate::store::ids::MAX_WORK_ORDER_CHARS;
 
 /// A JSON object body, refused as a problem when it is not JSON (415 `unsupported-media-type`,
 /// 400 `malformed-json`), not an object (422 `invalid-json-body`), names one key twice in an object (422 `duplicate-json-key`: which of
@@ -236,11 +236,11 @@ impl From<QueryRejection> for ApiError {
     }
 }
 
-/// A work-order reference: trimmed, present, at most [`MAX_NAME_CHARS`] characters (422
-/// `work-order-required` when empty, saying what it is needed for).
-pub fn work_order<'a>(raw: &'a str, needed_for: &str) -> Result<&'a str, ApiError> {
-    let w = raw.trim();
-    if w.is_empty() {
+/// A work-order reference ([`WorkOrder`]: trimmed, present, at most
+/// [`MAX_NAME_CHARS`] characters): 422 `work-order-required` when empty, saying what it is
+/// needed for; `invalid-field` when too long.
+pub fn work_order(raw: &str, needed_for: &str) -> Result<WorkOrder, ApiError> {
+    if raw.trim().is_empty() {
         let e = ApiError::unprocessable(
             "work-order-required",
             format!("{needed_for} needs a work-order reference"),
@@ -248,8 +248,20 @@ pub fn work_order<'a>(raw: &'a str, needed_for: &str) -> Result<&'a str, ApiErro
         .with_field("work_order");
         return Err(e);
     }
-    check_name("work_order", w)?;
-    Ok(w)
+    WorkOrder::parse(raw).map_err(|e| {
+        ApiError::unprocessable("invalid-field", format!("`work_order` {e}"))
+            .with_field("work_order")
+    })
+}
+
+/// An identifier from a request (a [`crate::store::Serial`], a [`crate::store::Registration`]),
+/// else 422 `invalid-identifier` naming `what` and why.
+pub fn identifier<T: std::str::FromStr<Err = IdError>>(
+    what: &str,
+    text: &str,
+) -> Result<T, ApiError> {
+    text.parse()
+        .map_err(|e| ApiError::unprocessable("invalid-identifier", format!("{what} {e}")))
 }
 
 /// The earliest instant any date at the boundary may name: nothing this product handles

@@ -36,7 +36,7 @@ pub async fn publish_form(
     check_csrf(&s, &c, &f.csrf)?;
     let u = unit_or_404(&s, &serial).await?;
     let work_order = work_order(&f.work_order, "publishing")?;
-    policy::request_publish(&s, &u, version, &c, work_order).await?;
+    policy::request_publish(&s, &u, version, &c, &work_order).await?;
     Ok(back_to_unit(&serial))
 }
 

@@ -52,7 +52,7 @@ impl CompensationStore for SqliteStore {
             &Audit {
                 actor: &c.proposed_by,
                 action: AuditAction::Propose,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: Some(next),
                 work_order: None,
                 reason: Some(&reason),
@@ -131,9 +131,9 @@ impl CompensationStore for SqliteStore {
                 &Audit {
                     actor: approver,
                     action: AuditAction::Approve,
-                    unit_serial: Some(&serial),
+                    unit_serial: Some(serial.as_str()),
                     version: Some(version),
-                    work_order: Some(p.work_order),
+                    work_order: Some(p.work_order.as_str()),
                     reason: Some(&reason),
                 },
             )
@@ -144,9 +144,9 @@ impl CompensationStore for SqliteStore {
             &Audit {
                 actor: p.by,
                 action: AuditAction::Publish,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: Some(version),
-                work_order: Some(p.work_order),
+                work_order: Some(p.work_order.as_str()),
                 reason: None,
             },
         )
@@ -172,7 +172,7 @@ impl CompensationStore for SqliteStore {
         unit_id: i64,
         version: i64,
         by: Person<'_>,
-        work_order: &str,
+        work_order: &WorkOrder,
         reason: &str,
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
@@ -201,9 +201,9 @@ impl CompensationStore for SqliteStore {
             &Audit {
                 actor: by.name,
                 action: AuditAction::RequestApproval,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: Some(version),
-                work_order: Some(work_order),
+                work_order: Some(work_order.as_str()),
                 reason: Some(reason),
             },
         )
@@ -231,7 +231,7 @@ impl CompensationStore for SqliteStore {
         unit_id: i64,
         version: i64,
         by: &str,
-        work_order: &str,
+        work_order: &WorkOrder,
         reason: &str,
     ) -> StoreResult<CompensationSet> {
         let serial = self.serial_of(unit_id).await?;
@@ -314,9 +314,9 @@ impl CompensationStore for SqliteStore {
             &Audit {
                 actor: by,
                 action: AuditAction::Revoke,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: Some(version),
-                work_order: Some(work_order),
+                work_order: Some(work_order.as_str()),
                 reason: Some(reason),
             },
         )
@@ -327,9 +327,9 @@ impl CompensationStore for SqliteStore {
             &Audit {
                 actor: by,
                 action: AuditAction::Publish,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: Some(next),
-                work_order: Some(work_order),
+                work_order: Some(work_order.as_str()),
                 reason: Some(&why),
             },
         )

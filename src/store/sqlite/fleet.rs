@@ -264,7 +264,7 @@ impl FleetStore for SqliteStore {
         occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,
-        work_order: &str,
+        work_order: &WorkOrder,
     ) -> StoreResult<ResetEvent> {
         let serial = self.serial_of(unit_id).await?;
         let now = Timestamp::now();
@@ -289,9 +289,9 @@ impl FleetStore for SqliteStore {
             &Audit {
                 actor: by,
                 action: AuditAction::Reset,
-                unit_serial: Some(&serial),
+                unit_serial: Some(serial.as_str()),
                 version: None,
-                work_order: Some(work_order),
+                work_order: Some(work_order.as_str()),
                 reason: Some(&reason),
             },
         )
@@ -311,7 +311,7 @@ impl FleetStore for SqliteStore {
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
         Ok(sqlx::query_as!(
             ResetEvent,
-            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
+            "SELECT r.id, u.serial AS \"unit_serial: _\", r.kind, r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
              FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = ? ORDER BY r.occurred_at, r.id",
             unit_id
         )

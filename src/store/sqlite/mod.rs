@@ -86,42 +86,42 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
 /// Every [`Flight`] column.
 macro_rules! select_flights {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(Flight, "SELECT f.id, u.serial AS unit_serial, f.aircraft_registration, f.started_at AS \"started_at: _\", f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at AS \"received_at: _\", f.updated_at AS \"updated_at: _\" FROM flights f JOIN units u ON u.id = f.unit_id " + $rest $(, $arg)*)
+        sqlx::query_as!(Flight, "SELECT f.id, u.serial AS \"unit_serial: _\", f.aircraft_registration AS \"aircraft_registration: _\", f.started_at AS \"started_at: _\", f.unit_hour_meter_h, f.compensation_version, f.samples_sha256, f.log_sha256, f.log_size_bytes, f.sample_count, f.duration_s, f.sample_kind, f.earth_model, f.status AS \"status: _\", f.problem_type, f.reason, f.attempts, f.overlaps_flight_id, f.received_at AS \"received_at: _\", f.updated_at AS \"updated_at: _\" FROM flights f JOIN units u ON u.id = f.unit_id " + $rest $(, $arg)*)
     };
 }
 
 /// Every [`CompensationSet`] column (as a [`CompRow`]).
 macro_rules! select_sets {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS unit_serial, c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at AS \"proposed_at: _\", c.published_by, c.published_at AS \"published_at: _\", c.work_order, c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at AS \"approval_requested_at: _\", c.approval_work_order, c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id " + $rest $(, $arg)*)
+        sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS \"unit_serial: _\", c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at AS \"proposed_at: _\", c.published_by, c.published_at AS \"published_at: _\", c.work_order AS \"work_order: _\", c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at AS \"approval_requested_at: _\", c.approval_work_order AS \"approval_work_order: _\", c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id " + $rest $(, $arg)*)
     };
 }
 
 /// Every [`Installation`] column.
 macro_rules! select_installations {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(Installation, "SELECT i.id, u.serial AS unit_serial, a.registration AS aircraft_registration, i.position, i.installed_at AS \"installed_at: _\", i.removed_at AS \"removed_at: _\" FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id " + $rest $(, $arg)*)
+        sqlx::query_as!(Installation, "SELECT i.id, u.serial AS \"unit_serial: _\", a.registration AS \"aircraft_registration: _\", i.position, i.installed_at AS \"installed_at: _\", i.removed_at AS \"removed_at: _\" FROM installations i JOIN units u ON u.id = i.unit_id JOIN aircraft a ON a.id = i.aircraft_id " + $rest $(, $arg)*)
     };
 }
 
 /// Every [`Unit`] column.
 macro_rules! select_units {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(Unit, "SELECT id, serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at AS \"created_at: _\" FROM units " + $rest $(, $arg)*)
+        sqlx::query_as!(Unit, "SELECT id, serial AS \"serial: _\", part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at AS \"created_at: _\" FROM units " + $rest $(, $arg)*)
     };
 }
 
 /// Every [`Aircraft`] column.
 macro_rules! select_aircraft {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(Aircraft, "SELECT id, registration, aircraft_type, created_at AS \"created_at: _\" FROM aircraft " + $rest $(, $arg)*)
+        sqlx::query_as!(Aircraft, "SELECT id, registration AS \"registration: _\", aircraft_type, created_at AS \"created_at: _\" FROM aircraft " + $rest $(, $arg)*)
     };
 }
 
 /// Every [`ApiKey`] column.
 macro_rules! select_keys {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(ApiKey, "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial, name, created_by, created_at AS \"created_at: _\", revoked_at AS \"revoked_at: _\", revoked_by FROM api_keys " + $rest $(, $arg)*)
+        sqlx::query_as!(ApiKey, "SELECT id, token_sha256, token_prefix, role AS \"role: _\", unit_serial AS \"unit_serial: _\", name, created_by, created_at AS \"created_at: _\", revoked_at AS \"revoked_at: _\", revoked_by FROM api_keys " + $rest $(, $arg)*)
     };
 }
 
@@ -160,7 +160,7 @@ async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()
 #[derive(sqlx::FromRow)]
 struct CompRow {
     id: i64,
-    unit_serial: String,
+    unit_serial: Serial,
     version: i64,
     status: SetStatus,
     gyro_x_deg_h: f64,
@@ -177,12 +177,12 @@ struct CompRow {
     proposed_at: Timestamp,
     published_by: Option<String>,
     published_at: Option<Timestamp>,
-    work_order: Option<String>,
+    work_order: Option<WorkOrder>,
     note: Option<String>,
     approval_requested_by: Option<String>,
     approval_requested_by_id: Option<String>,
     approval_requested_at: Option<Timestamp>,
-    approval_work_order: Option<String>,
+    approval_work_order: Option<WorkOrder>,
     approved_by: Option<String>,
     approved_by_id: Option<String>,
     gates_json: Option<String>,
@@ -225,10 +225,13 @@ impl SqliteStore {
             .await?)
     }
 
-    async fn serial_of(&self, unit_id: i64) -> StoreResult<String> {
-        let r = sqlx::query!("SELECT serial FROM units WHERE id = ?", unit_id)
-            .fetch_optional(&self.pool)
-            .await?;
+    async fn serial_of(&self, unit_id: i64) -> StoreResult<Serial> {
+        let r = sqlx::query!(
+            "SELECT serial AS \"serial: Serial\" FROM units WHERE id = ?",
+            unit_id
+        )
+        .fetch_optional(&self.pool)
+        .await?;
         r.map(|r| r.serial)
             .ok_or_else(|| StoreError::NotFound(format!("unit {unit_id}")))
     }

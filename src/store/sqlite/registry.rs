@@ -7,7 +7,7 @@ use std::collections::HashMap;
 impl RegistryStore for SqliteStore {
     async fn create_aircraft(
         &self,
-        registration: &str,
+        registration: &Registration,
         aircraft_type: &str,
     ) -> StoreResult<Aircraft> {
         let now = Timestamp::now();
@@ -31,7 +31,7 @@ impl RegistryStore for SqliteStore {
         })?;
         Ok(Aircraft {
             id: r.id,
-            registration: registration.into(),
+            registration: registration.clone(),
             aircraft_type: aircraft_type.into(),
             created_at: now,
         })
@@ -112,7 +112,7 @@ impl RegistryStore for SqliteStore {
             return Ok(Vec::new());
         };
         // The page is a serial range: its installations and sets are two range reads.
-        let mut installed: HashMap<String, Installation> = select_installations!(
+        let mut installed: HashMap<Serial, Installation> = select_installations!(
             "WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND i.removed_at IS NULL",
             after,
             last
@@ -122,7 +122,7 @@ impl RegistryStore for SqliteStore {
         .into_iter()
         .map(|i| (i.unit_serial.clone(), i))
         .collect();
-        let mut published: HashMap<String, CompensationSet> = select_sets!(
+        let mut published: HashMap<Serial, CompensationSet> = select_sets!(
             "WHERE (?1 IS NULL OR u.serial > ?1) AND u.serial <= ?2 AND c.status = 'published' \
              AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')",
             after,
