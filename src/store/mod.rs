@@ -17,6 +17,7 @@ pub mod ids;
 pub mod logs;
 pub mod registry;
 pub mod sqlite;
+mod text_column;
 pub mod timestamp;
 pub mod tracks;
 

@@ -2,13 +2,12 @@
 
 use crate::service::access::roles::Caller;
 use crate::service::api::common::unit_or_404;
-use crate::service::http::extract::{ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::extract::ApiPath;
+use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
 use axum::extract::State;
-use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 
 /// The unit's audit trail, newest first: every proposal, publish request, approval, publish,
@@ -20,18 +19,15 @@ pub async fn unit_audit(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let req = q.request::<i64>("unit-audit")?;
+    let req = list.request::<i64>("unit-audit")?;
     let rows = s
         .store
         .audit_events(Some(&u.serial), req.after, req.fetch())
         .await?;
-    let page = req.page(rows, |e| e.id, AuditJson::from)?;
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(req.page(rows, |e| e.id, AuditJson::from)?))
 }
 
 /// The whole audit trail, newest first (also key creation and revocation; paginated).
@@ -41,14 +37,11 @@ pub async fn unit_audit(
 pub async fn audit(
     State(s): State<Shared>,
     _c: Caller,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
-    let req = q.request::<i64>("audit")?;
+    let req = list.request::<i64>("audit")?;
     let rows = s.store.audit_events(None, req.after, req.fetch()).await?;
-    let page = req.page(rows, |e| e.id, AuditJson::from)?;
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(req.page(rows, |e| e.id, AuditJson::from)?))
 }
 
 /// The routes of the audit trail, with their OpenAPI operations.

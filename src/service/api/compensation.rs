@@ -6,8 +6,8 @@ use crate::service::api::common::{Created, created, unit_or_404};
 use crate::service::api::flights::flight_json;
 use crate::service::compensation::policy;
 use crate::service::compensation::policy::check_bounds;
-use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::extract::{ApiJson, ApiPath};
+use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
@@ -15,7 +15,7 @@ use crate::store::NewCompensation;
 use crate::store::{FlightStatus, SetSource};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
 /// Propose a compensation set from a flight's estimate or explicit values.
@@ -200,18 +200,15 @@ pub async fn history(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let req = q.request::<i64>("history")?;
+    let req = list.request::<i64>("history")?;
     let rows = s
         .store
         .compensation_history(u.id, req.after, req.fetch())
         .await?;
-    let page = req.page(rows, |c| c.version, |c| CompensationJson::from(&c))?;
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(req.page(rows, |c| c.version, |c| CompensationJson::from(&c))?))
 }
 
 /// The power-up read: the latest published set, with a strong ETag (`If-None-Match` → 304).

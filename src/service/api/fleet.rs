@@ -13,13 +13,13 @@ use crate::service::fleet::state as fleet_state;
 use crate::service::fleet::summary;
 use crate::service::fleet::views::*;
 use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::page::{self, Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::store::{AlertKey, AlertSort, FleetFilter, NewCompensation};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 use time::OffsetDateTime;
@@ -495,15 +495,13 @@ impl FleetQuery {
 pub async fn fleet_alerts(
     State(s): State<Shared>,
     _c: Caller,
-    headers: HeaderMap,
-    uri: Uri,
     ApiQuery(f): ApiQuery<FleetQuery>,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
     let now = OffsetDateTime::now_utc();
     let filter = f.filter(now)?;
     let sort: AlertSort = f.sort(&ALERT_SORTS)?;
-    let req = q.request::<AlertKey>(match sort {
+    let req = list.request::<AlertKey>(match sort {
         AlertSort::Unit => "alerts-by-unit",
         AlertSort::Since => "alerts-by-since",
     })?;
@@ -511,7 +509,7 @@ pub async fn fleet_alerts(
         .store
         .alerts_page(&filter, sort, req.after.clone(), req.fetch())
         .await?;
-    let page = req.page(
+    Ok(list.respond(req.page(
         rows,
         |a| {
             (
@@ -522,8 +520,7 @@ pub async fn fleet_alerts(
             )
         },
         |a| summary::alert_json(a, now),
-    )?;
-    Ok(page::respond(&headers, &uri, page))
+    )?))
 }
 
 /// Distributions by part number and class, with outliers (robust z of the drift > 3), from

@@ -3,15 +3,14 @@
 
 use crate::service::access::roles::Caller;
 use crate::service::api::common::unit_or_404;
-use crate::service::http::extract::{ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::extract::ApiPath;
+use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
 use crate::wire::EstimateJson;
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 
 /// A flight's stored estimate; one whose stored form cannot be read is reported in the log
@@ -60,12 +59,10 @@ pub async fn list_flights(
     State(s): State<Shared>,
     _c: Caller,
     ApiPath(serial): ApiPath<String>,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let req = q.request::<(crate::store::Timestamp, String)>("flights")?;
+    let req = list.request::<(crate::store::Timestamp, String)>("flights")?;
     let rows = s
         .store
         .list_flights(u.id, req.fetch(), req.after.clone())
@@ -79,7 +76,7 @@ pub async fn list_flights(
         items,
         next_cursor: page.next_cursor,
     };
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(page))
 }
 
 /// The routes of the flights themselves, with their OpenAPI operations.

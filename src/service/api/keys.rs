@@ -3,15 +3,15 @@
 use crate::service::access::key_ring::new_key;
 use crate::service::access::roles::{Caller, Role};
 use crate::service::access::tokens::new_token;
-use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::extract::{ApiJson, ApiPath};
+use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::{CreatedKeyJson, KeyJson, NewKeyJson};
 use crate::store::{ApiKey, Store, StoreError};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::http::StatusCode;
 use axum::response::Response;
 
 /// The longest name a key may carry [characters] (the person or unit it is for).
@@ -127,17 +127,14 @@ pub async fn get_key(
 pub async fn list_keys(
     State(s): State<Shared>,
     _c: Caller,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
-    let req = q.request::<(crate::store::Timestamp, String)>("keys")?;
+    let req = list.request::<(crate::store::Timestamp, String)>("keys")?;
     let rows = s
         .store
         .list_keys_page(req.after.clone(), req.fetch())
         .await?;
-    let page = req.page(rows, |k| (k.created_at, k.id.clone()), KeyJson::from)?;
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(req.page(rows, |k| (k.created_at, k.id.clone()), KeyJson::from)?))
 }
 
 /// Revoke an API key: it stops working at once, its dashboard sessions end. The last active

@@ -4,15 +4,14 @@ use crate::nav::sensor_class::SensorClass;
 use crate::service::access::roles::Caller;
 use crate::service::api::common::{Created, created, unit_or_404};
 use crate::service::http::extract::identifier;
-use crate::service::http::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::service::http::page::{self, Page, PageQuery};
+use crate::service::http::extract::{ApiJson, ApiPath};
+use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
 use crate::store::{NewUnit, Registration, Serial, Unit};
 use axum::Json;
 use axum::extract::State;
-use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 
 /// The range a unit's maintenance limits may take: from far below a navigation-grade sensor's
@@ -64,17 +63,14 @@ pub async fn create_aircraft(
 pub async fn list_aircraft(
     State(s): State<Shared>,
     _c: Caller,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
-    let req = q.request::<String>("aircraft")?;
+    let req = list.request::<String>("aircraft")?;
     let rows = s
         .store
         .list_aircraft(req.after.as_deref(), req.fetch())
         .await?;
-    let page = req.page(rows, |a| a.registration.to_string(), AircraftJson::from)?;
-    Ok(page::respond(&headers, &uri, page))
+    Ok(list.respond(req.page(rows, |a| a.registration.to_string(), AircraftJson::from)?))
 }
 
 /// One aircraft.
@@ -146,21 +142,18 @@ pub async fn create_unit(
 pub async fn list_units(
     State(s): State<Shared>,
     _c: Caller,
-    headers: HeaderMap,
-    uri: Uri,
-    ApiQuery(q): ApiQuery<PageQuery>,
+    list: Listing,
 ) -> Result<Response, ApiError> {
-    let req = q.request::<String>("units")?;
+    let req = list.request::<String>("units")?;
     let rows = s
         .store
         .unit_listings(req.after.as_deref(), req.fetch())
         .await?;
-    let page = req.page(
+    Ok(list.respond(req.page(
         rows,
         |l| l.unit.serial.to_string(),
         |l| UnitJson::new(l.unit, l.installation, l.published),
-    )?;
-    Ok(page::respond(&headers, &uri, page))
+    )?))
 }
 
 /// One unit.

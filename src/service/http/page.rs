@@ -6,6 +6,8 @@
 
 use crate::service::http::problem::ApiError;
 use axum::Json;
+use axum::extract::{FromRequestParts, Query};
+use axum::http::request::Parts;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
 use serde::de::DeserializeOwned;
@@ -27,6 +29,42 @@ pub struct PageQuery {
     /// what this service issued.
     #[param(min_length = 1)]
     pub cursor: Option<String>,
+}
+
+/// What a list route reads of its request: the page parameters, and the `Accept` header and
+/// URI its page answers by (JSON or CSV; the next page's `Link`).
+pub struct Listing {
+    query: PageQuery,
+    headers: HeaderMap,
+    uri: Uri,
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for Listing {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        let Query(query) = Query::<PageQuery>::from_request_parts(parts, state).await?;
+        Ok(Listing {
+            query,
+            headers: parts.headers.clone(),
+            uri: parts.uri.clone(),
+        })
+    }
+}
+
+impl Listing {
+    /// The validated page request of route `route` ([`PageQuery::request`]).
+    pub fn request<K: DeserializeOwned>(
+        &self,
+        route: &'static str,
+    ) -> Result<PageRequest<K>, ApiError> {
+        self.query.request(route)
+    }
+
+    /// The page as the client asked for it ([`respond`]).
+    pub fn respond<T: Serialize>(&self, page: Page<T>) -> Response {
+        respond(&self.headers, &self.uri, page)
+    }
 }
 
 /// One page of a list.

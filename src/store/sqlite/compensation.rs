@@ -71,17 +71,14 @@ impl CompensationStore for SqliteStore {
         version: i64,
         p: &Publication<'_>,
     ) -> StoreResult<CompensationSet> {
-        let serial = self.serial_of(unit_id).await?;
-        let now = Timestamp::now();
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        require_status(
-            &mut tx,
-            unit_id,
-            version,
-            SetStatus::Proposed,
-            "only a proposed set can be published",
-        )
-        .await?;
+        let (serial, now, mut tx) = self
+            .begin_change(
+                unit_id,
+                version,
+                SetStatus::Proposed,
+                "only a proposed set can be published",
+            )
+            .await?;
         let newest = sqlx::query!(
             "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND status IN ('published', 'superseded', 'revoked')",
             unit_id
@@ -234,17 +231,14 @@ impl CompensationStore for SqliteStore {
         work_order: &WorkOrder,
         reason: &str,
     ) -> StoreResult<CompensationSet> {
-        let serial = self.serial_of(unit_id).await?;
-        let now = Timestamp::now();
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        require_status(
-            &mut tx,
-            unit_id,
-            version,
-            SetStatus::Published,
-            "only the published set can be revoked",
-        )
-        .await?;
+        let (serial, now, mut tx) = self
+            .begin_change(
+                unit_id,
+                version,
+                SetStatus::Published,
+                "only the published set can be revoked",
+            )
+            .await?;
         // The previous good values: the newest set published before this one, else zeros.
         let prev = sqlx::query!(
             "SELECT gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, accel_x_ug, accel_y_ug, accel_z_ug, version FROM compensation_sets \
@@ -376,6 +370,25 @@ impl CompensationStore for SqliteStore {
 
     async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>> {
         pending_approvals_on(&mut *self.pool.acquire().await?, unit_id).await
+    }
+}
+
+impl SqliteStore {
+    /// The start of a change to version `version` of a unit's sets: the unit's serial, the
+    /// change's time, and its write transaction, in which the version was found in status
+    /// `wanted` (else the change is refused, `only …` saying which sets it applies to).
+    async fn begin_change(
+        &self,
+        unit_id: i64,
+        version: i64,
+        wanted: SetStatus,
+        only: &str,
+    ) -> StoreResult<(Serial, Timestamp, sqlx::Transaction<'_, sqlx::Sqlite>)> {
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        require_status(&mut tx, unit_id, version, wanted, only).await?;
+        Ok((serial, now, tx))
     }
 }
 

@@ -1,0 +1,47 @@
+//! The one way a value type of the store is a TEXT column: [`stored_as_text!`].
+
+/// `sqlx::Type`, `Encode` and `Decode` (for any database whose TEXT is a `String`) for a type
+/// stored as text: written as `$write(&value) -> String`, read through
+/// `$read(&str) -> Result<Self, E>` (a text it refuses is a decode error, never a value).
+macro_rules! stored_as_text {
+    ($name:ty, $write:expr, $read:expr) => {
+        impl<DB: sqlx::Database> sqlx::Type<DB> for $name
+        where
+            String: sqlx::Type<DB>,
+        {
+            fn type_info() -> DB::TypeInfo {
+                <String as sqlx::Type<DB>>::type_info()
+            }
+            fn compatible(ty: &DB::TypeInfo) -> bool {
+                <String as sqlx::Type<DB>>::compatible(ty)
+            }
+        }
+
+        impl<'q, DB: sqlx::Database> sqlx::Encode<'q, DB> for $name
+        where
+            String: sqlx::Encode<'q, DB>,
+        {
+            fn encode_by_ref(
+                &self,
+                buf: &mut <DB as sqlx::Database>::ArgumentBuffer,
+            ) -> Result<sqlx::encode::IsNull, sqlx::error::BoxDynError> {
+                let text: String = $write(self);
+                <String as sqlx::Encode<'q, DB>>::encode(text, buf)
+            }
+        }
+
+        impl<'r, DB: sqlx::Database> sqlx::Decode<'r, DB> for $name
+        where
+            &'r str: sqlx::Decode<'r, DB>,
+        {
+            fn decode(
+                value: <DB as sqlx::Database>::ValueRef<'r>,
+            ) -> Result<Self, sqlx::error::BoxDynError> {
+                let text = <&'r str as sqlx::Decode<'r, DB>>::decode(value)?;
+                Ok($read(text)?)
+            }
+        }
+    };
+}
+
+pub(crate) use stored_as_text;
