@@ -45,7 +45,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             .create_unit(&NewUnit {
                 serial: recal::store::Serial::parse(&serial).unwrap(),
                 part_number: part.clone(),
-                sensor_class: class.clone(),
+                sensor_class: recal::nav::sensor_class::SensorClass::named(&class).unwrap(),
                 limit_gyro_deg_h: 0.05,
                 limit_accel_ug: 100.0,
             })
@@ -79,7 +79,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
                     let since_ms = last_ms - rng.gen_range(0..3) * DAY_MS;
                     alerts.push(AlertRow {
                         serial: serial.clone(),
-                        kind: kind.to_string(),
+                        kind: recal::fleet::alerts::AlertKind::parse(kind).unwrap(),
                         sensor: sensor.to_string(),
                         unit_id: u.id,
                         part_number: part.clone(),
@@ -180,12 +180,12 @@ fn expected_alerts(
         .alerts
         .iter()
         .filter(|a| narrows(f, &a.aircraft_registration, &a.part_number))
-        .filter(|a| f.kinds.is_empty() || f.kinds.iter().any(|k| k.as_str() == a.kind))
+        .filter(|a| f.kinds.is_empty() || f.kinds.contains(&a.kind))
         .map(|a| {
             (
                 a.since.unix_ms(),
                 a.serial.clone(),
-                a.kind.clone(),
+                a.kind.as_str().to_string(),
                 a.sensor.clone(),
             )
         })
@@ -282,14 +282,14 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
                     after = Some((
                         last.since.unix_ms(),
                         last.serial.clone(),
-                        last.kind.clone(),
+                        last.kind.as_str().to_string(),
                         last.sensor.clone(),
                     ));
                     got.extend(page.iter().map(|a| {
                         (
                             a.since.unix_ms(),
                             a.serial.clone(),
-                            a.kind.clone(),
+                            a.kind.as_str().to_string(),
                             a.sensor.clone(),
                         )
                     }));

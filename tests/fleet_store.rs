@@ -39,7 +39,7 @@ async fn store_with_unit(serial: &str) -> (tempfile::TempDir, SqliteStore, recal
         .create_unit(&NewUnit {
             serial: recal::store::Serial::parse(serial).unwrap(),
             part_number: "HG-9900".into(),
-            sensor_class: "navigation".into(),
+            sensor_class: recal::nav::sensor_class::NAVIGATION,
             limit_gyro_deg_h: 0.05,
             limit_accel_ug: 100.0,
         })
@@ -118,7 +118,14 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
             }
             None => {
                 let ev = store
-                    .add_reset_event(unit.id, "sensor_replaced", started_at, None, "test", &wo())
+                    .add_reset_event(
+                        unit.id,
+                        recal::store::ResetKind::SensorReplaced,
+                        started_at,
+                        None,
+                        "test",
+                        &wo(),
+                    )
                     .await
                     .unwrap();
                 resets += 1;

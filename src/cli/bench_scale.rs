@@ -304,7 +304,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
             .create_unit(&NewUnit {
                 serial: serial.clone(),
                 part_number: ["HG-9900", "LN-100G"][u % 2].into(),
-                sensor_class: "navigation".into(),
+                sensor_class: NAVIGATION,
                 limit_gyro_deg_h: NAVIGATION.limit_gyro_deg_h,
                 limit_accel_ug: NAVIGATION.limit_accel_ug,
             })

@@ -12,9 +12,6 @@ pub const TIME_BASES: [&str; 2] = ["unit_hour_meter_h", "sum of logged durations
 /// How the alert list may be sorted (`FleetQuery::sort`).
 pub const ALERT_SORTS: [&str; 2] = ["unit", "since"];
 
-/// What a reset event may be.
-pub const RESET_KINDS: [&str; 2] = ["bench_calibration", "sensor_replaced"];
-
 closed_set! {
     /// Where a flight is in its processing (migration 0001's CHECK).
     FlightStatus = crate::store::FlightStatus::ALL.map(crate::store::FlightStatus::as_str);
@@ -42,7 +39,7 @@ closed_set! {
 }
 closed_set! {
     /// A reset event's kind.
-    ResetKind = RESET_KINDS;
+    ResetKind = crate::store::ResetKind::ALL.map(crate::store::ResetKind::as_str);
 }
 closed_set! {
     /// What an audit entry records.

@@ -100,7 +100,7 @@ impl UnitJson {
         Self {
             serial: u.serial.into(),
             part_number: u.part_number,
-            sensor_class: u.sensor_class,
+            sensor_class: u.sensor_class.name.into(),
             limit_gyro_deg_h: u.limit_gyro_deg_h,
             limit_accel_ug: u.limit_accel_ug,
             created_at: u.created_at,

@@ -99,6 +99,30 @@ text_set! {
     }
 }
 
+text_set! {
+    /// What a reset event (fleet.md) was: the unit recalibrated on a bench, or a sensor
+    /// replaced.
+    ResetKind, "snake_case" {
+        BenchCalibration = "bench_calibration",
+        SensorReplaced = "sensor_replaced",
+    }
+}
+
+// Two closed sets of the core are stored too: an alert's kind and a unit's sensor class, each
+// as its name (their types know nothing of the database).
+super::text_column::stored_as_text!(
+    crate::fleet::alerts::AlertKind,
+    |k: &crate::fleet::alerts::AlertKind| k.as_str().to_string(),
+    |s: &str| crate::fleet::alerts::AlertKind::parse(s)
+        .ok_or_else(|| super::text_column::UnknownName(s.to_string()))
+);
+super::text_column::stored_as_text!(
+    crate::nav::sensor_class::SensorClass,
+    |c: &crate::nav::sensor_class::SensorClass| c.name.to_string(),
+    |s: &str| crate::nav::sensor_class::SensorClass::named(s)
+        .ok_or_else(|| super::text_column::UnknownName(s.to_string()))
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,6 +143,9 @@ mod tests {
         }
         for r in Role::ALL {
             assert_eq!(Role::parse(r.as_str()), Some(r));
+        }
+        for k in ResetKind::ALL {
+            assert_eq!(ResetKind::parse(k.as_str()), Some(k));
         }
         assert_eq!(FlightStatus::parse("Done"), None);
     }
@@ -151,5 +178,18 @@ mod tests {
         check!(SetSource);
         check!(AuditAction);
         check!(Role);
+        check!(ResetKind);
+        check!(crate::fleet::alerts::AlertKind);
+        let class: crate::nav::sensor_class::SensorClass =
+            sqlx::query_scalar("SELECT 'intermediate'")
+                .fetch_one(&pool)
+                .await
+                .unwrap();
+        assert_eq!(class, crate::nav::sensor_class::INTERMEDIATE);
+        let unknown =
+            sqlx::query_scalar::<_, crate::nav::sensor_class::SensorClass>("SELECT 'tactical'")
+                .fetch_one(&pool)
+                .await;
+        assert!(unknown.is_err());
     }
 }

@@ -1,9 +1,11 @@
 //! Fleet state: each unit's ledger of fused flights and resets, its latest filter state, and the summaries and alerts the fleet pages read.
 
+use super::closed::ResetKind;
 use super::compensation::CompensationSet;
 use super::ids::{Serial, WorkOrder};
 use super::registry::{Installation, Unit};
 use super::{StoreResult, Timestamp};
+use crate::fleet::alerts::AlertKind;
 use async_trait::async_trait;
 
 /// A reset event (fleet.md): bench calibration or sensor replaced.
@@ -11,7 +13,7 @@ use async_trait::async_trait;
 pub struct ResetEvent {
     pub id: i64,
     pub unit_serial: Serial,
-    pub kind: String,
+    pub kind: ResetKind,
     pub occurred_at: Timestamp,
     pub note: Option<String>,
     pub created_by: String,
@@ -128,7 +130,7 @@ pub const NO_FORECAST_H: f64 = 1e300;
 #[derive(Clone, Debug, PartialEq)]
 pub struct AlertRow {
     pub serial: String,
-    pub kind: String,
+    pub kind: AlertKind,
     /// "" for a unit-wide alert.
     pub sensor: String,
     pub unit_id: i64,
@@ -320,7 +322,7 @@ pub trait FleetStore: Send + Sync {
     async fn add_reset_event(
         &self,
         unit_id: i64,
-        kind: &str,
+        kind: ResetKind,
         occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,

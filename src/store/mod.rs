@@ -22,7 +22,7 @@ pub mod timestamp;
 pub mod tracks;
 
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
-pub use closed::{AuditAction, FlightStatus, Role, SetSource, SetStatus};
+pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
 pub use compensation::{
     CompensationSet, CompensationStore, NewCompensation, Person, Publication, compensation_sha256,
 };

@@ -3,6 +3,7 @@
 use super::compensation::CompensationSet;
 use super::ids::{Registration, Serial};
 use super::{StoreResult, Timestamp};
+use crate::nav::sensor_class::SensorClass;
 use async_trait::async_trait;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -18,7 +19,7 @@ pub struct Unit {
     pub id: i64,
     pub serial: Serial,
     pub part_number: String,
-    pub sensor_class: String,
+    pub sensor_class: SensorClass,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
     pub created_at: Timestamp,
@@ -28,7 +29,7 @@ pub struct Unit {
 pub struct NewUnit {
     pub serial: Serial,
     pub part_number: String,
-    pub sensor_class: String,
+    pub sensor_class: SensorClass,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
 }

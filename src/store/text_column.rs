@@ -45,3 +45,8 @@ macro_rules! stored_as_text {
 }
 
 pub(crate) use stored_as_text;
+
+/// A stored name outside the closed set its column holds.
+#[derive(Debug, thiserror::Error)]
+#[error("`{0}` is not one of the names this column holds")]
+pub struct UnknownName(pub String);

@@ -302,7 +302,7 @@ pub async fn reset_event(
     ApiJson(r): ApiJson<ResetRequest>,
 ) -> Result<crate::service::api::common::Created<ResetJson>, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    if !RESET_KINDS.contains(&r.kind.as_str()) {
+    let Some(kind) = crate::store::ResetKind::parse(&r.kind) else {
         return Err(ApiError::unprocessable(
             "invalid-field",
             format!(
@@ -310,7 +310,7 @@ pub async fn reset_event(
                 crate::log::error::excerpt(&r.kind)
             ),
         ));
-    }
+    };
     let work_order = crate::service::http::extract::work_order(
         &r.work_order,
         "a reset publishes a compensation version: it",
@@ -333,7 +333,7 @@ pub async fn reset_event(
         .store
         .add_reset_event(
             u.id,
-            &r.kind,
+            kind,
             occurred_at,
             r.note.as_deref(),
             &c.name,
@@ -351,10 +351,10 @@ pub async fn reset_event(
             gyro_deg_h: g,
             accel_ug: a,
             source: crate::store::SetSource::Reset,
-            method: r.kind.clone(),
+            method: kind.as_str().into(),
             source_flight_id: None,
             proposed_by: c.name.clone(),
-            note: Some(format!("reset: {}", r.kind)),
+            note: Some(format!("reset: {kind}")),
         })
         .await?;
     // The reset's set goes through the same four-eyes rule as any publish.
@@ -377,7 +377,7 @@ pub async fn reset_event(
         &crate::service::api::compensation::compensation_path(&published),
         ResetJson {
             unit_serial: ev.unit_serial.into(),
-            kind: ev.kind,
+            kind: ev.kind.as_str().into(),
             occurred_at: ev.occurred_at,
             note: ev.note,
             created_by: ev.created_by,
@@ -515,7 +515,7 @@ pub async fn fleet_alerts(
             (
                 a.since.unix_ms(),
                 a.serial.clone(),
-                a.kind.clone(),
+                a.kind.as_str().to_string(),
                 a.sensor.clone(),
             )
         },

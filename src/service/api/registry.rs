@@ -124,7 +124,7 @@ pub async fn create_unit(
         .create_unit(&NewUnit {
             serial,
             part_number: u.part_number,
-            sensor_class: class.name.to_string(),
+            sensor_class: class,
             limit_gyro_deg_h: lg,
             limit_accel_ug: la,
         })

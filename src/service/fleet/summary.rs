@@ -61,33 +61,32 @@ pub fn summarize(
         }
     }
     let published_version = i.published.as_ref().map(|p| p.version);
-    let stored: Vec<AlertJson> = alerts_of(u, i.view, published_version, now)
+    let stored: Vec<(AlertKind, AlertJson)> = alerts_of(u, i.view, published_version, now)
         .into_iter()
-        .filter(|a| AlertKind::parse(&a.kind) != Some(AlertKind::SilentUnit))
+        .filter_map(|a| AlertKind::parse(&a.kind).map(|k| (k, a)))
+        .filter(|(k, _)| *k != AlertKind::SilentUnit)
         .collect();
     let mut mask = 0;
     let alerts = stored
         .into_iter()
-        .map(|a| {
-            if let Some(k) = AlertKind::parse(&a.kind) {
-                mask |= kind_bit(k);
-            }
+        .map(|(kind, a)| {
+            mask |= kind_bit(kind);
             let sensor = a.sensor.unwrap_or_default();
             let since = i
                 .prior
                 .iter()
-                .find(|p| p.kind == a.kind && p.sensor == sensor)
+                .find(|p| p.kind == kind && p.sensor == sensor)
                 .map_or_else(
-                    || first_seen(&a.kind, a.since, i.published.as_ref()),
+                    || first_seen(kind, a.since, i.published.as_ref()),
                     |p| p.since,
                 );
             AlertRow {
                 serial: u.serial.to_string(),
-                kind: a.kind,
+                kind,
                 sensor,
                 unit_id: u.id,
                 part_number: u.part_number.clone(),
-                sensor_class: u.sensor_class.clone(),
+                sensor_class: u.sensor_class.name.to_string(),
                 aircraft_registration: i
                     .installation
                     .as_ref()
@@ -102,7 +101,7 @@ pub fn summarize(
         unit_id: u.id,
         serial: u.serial.to_string(),
         part_number: u.part_number.clone(),
-        sensor_class: u.sensor_class.clone(),
+        sensor_class: u.sensor_class.name.to_string(),
         aircraft_registration: i
             .installation
             .as_ref()
@@ -128,8 +127,12 @@ pub fn summarize(
 
 /// When a newly raised alert began: a stale set when the newer version was published, any
 /// other at the flight that raised it.
-fn first_seen(kind: &str, flight_at: Timestamp, published: Option<&CompensationSet>) -> Timestamp {
-    if AlertKind::parse(kind) == Some(AlertKind::StaleSet) {
+fn first_seen(
+    kind: AlertKind,
+    flight_at: Timestamp,
+    published: Option<&CompensationSet>,
+) -> Timestamp {
+    if kind == AlertKind::StaleSet {
         published.and_then(|p| p.published_at).unwrap_or(flight_at)
     } else {
         flight_at
@@ -252,7 +255,7 @@ pub fn filter_at(
 
 /// An alert row as served; a silent unit's reason worded at `now`.
 pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
-    let silent = AlertKind::parse(&a.kind) == Some(AlertKind::SilentUnit);
+    let silent = a.kind == AlertKind::SilentUnit;
     let reason = if silent {
         let last_ms = a.since.unix_ms() - SILENT_MS;
         let now_ms = unix_ms(now);
@@ -264,7 +267,7 @@ pub fn alert_json(a: AlertRow, now: OffsetDateTime) -> AlertJson {
     AlertJson {
         unit_serial: a.serial,
         sensor: (!a.sensor.is_empty()).then_some(a.sensor),
-        kind: a.kind,
+        kind: a.kind.as_str().to_string(),
         reason,
         since: a.since,
     }
@@ -282,7 +285,7 @@ pub fn sensors_of(row: &UnitSummaryRow) -> Vec<SensorTrend> {
 pub fn silent_alert(row: &UnitSummaryRow, f: &FleetFilter) -> AlertRow {
     AlertRow {
         serial: row.serial.clone(),
-        kind: AlertKind::SilentUnit.as_str().into(),
+        kind: AlertKind::SilentUnit,
         sensor: String::new(),
         unit_id: row.unit_id,
         part_number: row.part_number.clone(),

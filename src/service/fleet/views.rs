@@ -116,7 +116,7 @@ pub struct TrendJson {
 }
 
 pub fn class_of(u: &Unit) -> SensorClass {
-    SensorClass::named(&u.sensor_class).unwrap_or(crate::nav::sensor_class::NAVIGATION)
+    u.sensor_class
 }
 
 /// The filter model of a unit: its class's repeatability, its own limits.

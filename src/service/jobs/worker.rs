@@ -5,7 +5,6 @@
 
 use crate::log::read_log_threaded;
 use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
-use crate::nav::sensor_class::SensorClass;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::http::problem::{calibration_problem_slug, type_uri};
 use crate::service::state::Shared;
@@ -78,8 +77,6 @@ enum AttemptFailure {
     },
     #[error("the flight's unit vanished")]
     UnitVanished,
-    #[error("the unit's sensor class `{0}` is unknown")]
-    UnknownSensorClass(String),
     #[error("cannot open the stored log {path}: {source}")]
     OpenLog {
         path: std::path::PathBuf,
@@ -197,8 +194,7 @@ async fn prepare(
         gyro_rad_s: c.gyro_deg_h.map(|g| g * DEG_PER_H),
         accel_m_s2: c.accel_ug.map(|a| a * MICRO_G),
     });
-    let class = SensorClass::named(&unit.sensor_class)
-        .ok_or_else(|| AttemptFailure::UnknownSensorClass(unit.sensor_class.clone()))?;
+    let class = unit.sensor_class;
     let noise = NoiseJson {
         arw_deg_sqrt_h: class.arw_deg_sqrt_h,
         vrw_ug_sqrt_hz: class.vrw_ug_sqrt_hz,

@@ -469,7 +469,7 @@ pub async fn unit_page(
     let api = format!("../../v1/units/{}", u.serial);
     let body = html! {
         p {
-            (u.sensor_class) " unit, part number " (u.part_number) ", limits "
+            (u.sensor_class.name) " unit, part number " (u.part_number) ", limits "
             (u.limit_gyro_deg_h) " °/h and " (u.limit_accel_ug) " µg. Time base: " (t.time_base)
             "; mean normalised innovation "
             @if let Some(v) = t.mean_nis { (format!("{v:.2}")) " (5 when the noise model holds)" } @else { "—" }

@@ -60,9 +60,7 @@ impl CompensationStore for SqliteStore {
         )
         .await?;
         tx.commit().await?;
-        self.compensation_version(c.unit_id, next)
-            .await?
-            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+        self.written(c.unit_id, next, "proposal").await
     }
 
     async fn publish_compensation(
@@ -149,9 +147,7 @@ impl CompensationStore for SqliteStore {
         )
         .await?;
         tx.commit().await?;
-        self.compensation_version(unit_id, version)
-            .await?
-            .ok_or_else(|| StoreError::Corrupt("published set vanished".into()))
+        self.written(unit_id, version, "published set").await
     }
 
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
@@ -206,9 +202,7 @@ impl CompensationStore for SqliteStore {
         )
         .await?;
         tx.commit().await?;
-        self.compensation_version(unit_id, version)
-            .await?
-            .ok_or_else(|| StoreError::Corrupt("proposal vanished".into()))
+        self.written(unit_id, version, "proposal").await
     }
 
     async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()> {
@@ -329,9 +323,7 @@ impl CompensationStore for SqliteStore {
         )
         .await?;
         tx.commit().await?;
-        self.compensation_version(unit_id, next)
-            .await?
-            .ok_or_else(|| StoreError::Corrupt("revocation vanished".into()))
+        self.written(unit_id, next, "revocation").await
     }
 
     async fn compensation_history(
@@ -389,6 +381,18 @@ impl SqliteStore {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         require_status(&mut tx, unit_id, version, wanted, only).await?;
         Ok((serial, now, tx))
+    }
+
+    /// Version `version` as a change just wrote it (read back after its commit).
+    async fn written(
+        &self,
+        unit_id: i64,
+        version: i64,
+        what: &str,
+    ) -> StoreResult<CompensationSet> {
+        self.compensation_version(unit_id, version)
+            .await?
+            .ok_or_else(|| StoreError::Corrupt(format!("{what} vanished")))
     }
 }
 

@@ -260,7 +260,7 @@ impl FleetStore for SqliteStore {
     async fn add_reset_event(
         &self,
         unit_id: i64,
-        kind: &str,
+        kind: ResetKind,
         occurred_at: Timestamp,
         note: Option<&str>,
         by: &str,
@@ -300,7 +300,7 @@ impl FleetStore for SqliteStore {
         Ok(ResetEvent {
             id: r.id,
             unit_serial: serial,
-            kind: kind.into(),
+            kind,
             occurred_at,
             note: note.map(Into::into),
             created_by: by.into(),
@@ -311,7 +311,7 @@ impl FleetStore for SqliteStore {
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
         Ok(sqlx::query_as!(
             ResetEvent,
-            "SELECT r.id, u.serial AS \"unit_serial: _\", r.kind, r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
+            "SELECT r.id, u.serial AS \"unit_serial: _\", r.kind AS \"kind: _\", r.occurred_at AS \"occurred_at: _\", r.note, r.created_by, r.created_at AS \"created_at: _\" \
              FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = ? ORDER BY r.occurred_at, r.id",
             unit_id
         )
@@ -654,7 +654,7 @@ async fn write_one_summary(
             ") VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
         ))
         .bind(&a.serial)
-        .bind(&a.kind)
+        .bind(a.kind)
         .bind(&a.sensor)
         .bind(a.unit_id)
         .bind(&a.part_number)
@@ -782,12 +782,14 @@ impl SqliteStore {
                 out.push(alert_row(r)?);
             }
         }
+        // The kind orders by its stored name, as SQLite ordered each read (not by the enum's
+        // declaration order): the merged page and its cursor agree with the keyset.
         let key = |a: &AlertRow| match sort {
-            AlertSort::Unit => (0, a.serial.clone(), a.kind.clone(), a.sensor.clone()),
+            AlertSort::Unit => (0, a.serial.clone(), a.kind.as_str(), a.sensor.clone()),
             AlertSort::Since => (
                 a.since.unix_ms(),
                 a.serial.clone(),
-                a.kind.clone(),
+                a.kind.as_str(),
                 a.sensor.clone(),
             ),
         };

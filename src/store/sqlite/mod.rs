@@ -107,7 +107,7 @@ macro_rules! select_installations {
 /// Every [`Unit`] column.
 macro_rules! select_units {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(Unit, "SELECT id, serial AS \"serial: _\", part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at AS \"created_at: _\" FROM units " + $rest $(, $arg)*)
+        sqlx::query_as!(Unit, "SELECT id, serial AS \"serial: _\", part_number, sensor_class AS \"sensor_class: _\", limit_gyro_deg_h, limit_accel_ug, created_at AS \"created_at: _\" FROM units " + $rest $(, $arg)*)
     };
 }
 

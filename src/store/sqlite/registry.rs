@@ -83,7 +83,7 @@ impl RegistryStore for SqliteStore {
             id: r.id,
             serial: u.serial.clone(),
             part_number: u.part_number.clone(),
-            sensor_class: u.sensor_class.clone(),
+            sensor_class: u.sensor_class,
             limit_gyro_deg_h: u.limit_gyro_deg_h,
             limit_accel_ug: u.limit_accel_ug,
             created_at: now,
