@@ -79,7 +79,7 @@ fn ideal_run_on(profile: ProfileParams, earth: EarthModel, kind: SampleKind) -> 
 fn assert_reproduces(earth: EarthModel, kind: SampleKind) {
     let e = ideal_run(earth, kind);
     eprintln!("{earth} {kind}: {e:?}");
-    assert!(e.position_m < 0.05, "{earth} {kind}: {e:?}");
+    assert!(e.position_m < 2e-4, "{earth} {kind}: {e:?}");
     assert!(e.velocity_m_s < 1e-5, "{earth} {kind}: {e:?}");
     assert!(e.attitude_rad < 1e-9, "{earth} {kind}: {e:?}");
 }
@@ -383,24 +383,6 @@ fn the_dcm_and_f_agree_with_the_independent_golden_values() {
     assert!(worst_f < 1e-11);
 }
 
-/// RK4 over method.md §3 as the textbook writes it: every stage takes its own `sin_cos`.
-fn textbook_rk4_step(
-    earth: &EarthModel,
-    x: &[f64; 7],
-    tau: f64,
-    [start, mid, end]: [&recal::nav::inputs::Inputs; 3],
-) -> [f64; 7] {
-    let f = |x: &[f64; 7], i: &recal::nav::inputs::Inputs| {
-        equations::rates(earth, x, &i.vertical, &i.gyro_rad_s, &i.accel_m_s2)
-    };
-    let stage = |c: f64, k: &[f64; 7]| std::array::from_fn(|i| x[i] + c * k[i]);
-    let k1 = f(x, start);
-    let k2 = f(&stage(0.5 * tau, &k1), mid);
-    let k3 = f(&stage(0.5 * tau, &k2), mid);
-    let k4 = f(&stage(tau, &k3), end);
-    std::array::from_fn(|i| x[i] + tau / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]))
-}
-
 /// A 1 h hop on WGS84 with turns, climbs and both parks, navigation-class white noise.
 fn noisy_hop() -> (EarthModel, recal::sim::SimulatedFlight) {
     let earth = EarthModel::Wgs84;
@@ -428,34 +410,95 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
     let tau = src.period_s();
     let mut worst = [0.0f64; 7];
     let mut reference = start.state();
+    let mut previous = reference;
     for k in 0..src.len() - 1 {
         let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
-        let fast = sins::rk4_step(&earth, &reference, tau, &here, &mid, &next);
-        let plain = textbook_rk4_step(&earth, &reference, tau, [&here, &mid, &next]);
+        let mut carried = sins::Carried::of(&earth, &reference, here.vertical.alt_m, tau);
+        if k > 0 {
+            carried.lat_step_rad = reference[LAT] - previous[LAT];
+        }
+        let fast = sins::rk4_step_carried(&earth, &reference, &carried, tau, &here, &mid, &next).0;
+        let plain = sins::textbook_rk4_step(&earth, &reference, tau, [&here, &mid, &next]);
         for i in 0..7 {
             // In units in the last place of the state (at least 1e-16 of unity).
             let ulp = plain[i].abs().max(1.0) * f64::EPSILON;
             worst[i] = worst[i].max((fast[i] - plain[i]).abs() / ulp);
         }
+        previous = reference;
         reference = plain;
     }
     eprintln!("worst difference in ulps of the state: {worst:?}");
     assert!(worst.iter().all(|w| *w <= 4.0), "{worst:?}");
-    let fast_end = sins::navigate(&earth, &src, &start, |_, _, _| {});
-    let t = &flight.truth[src.len() - 1];
-    let radii = earth.radii(t.lat_rad.sin(), t.alt_m);
-    let dn = (fast_end[LAT] - reference[LAT]) * radii.north_m;
-    let de = (fast_end[LON] - reference[LON]) * radii.east_m * t.lat_rad.cos();
-    assert!(
-        dn.hypot(de) < 1e-6,
-        "end positions differ by {} m",
-        dn.hypot(de)
-    );
-    let dv = (fast_end[V_NORTH] - reference[V_NORTH]).hypot(fast_end[V_EAST] - reference[V_EAST]);
-    assert!(dv < 1e-9, "end velocities differ by {dv} m/s");
-    for i in [HEADING, PITCH, ROLL] {
-        assert!((fast_end[i] - reference[i]).abs() < 1e-12, "angle {i}");
+    // The same chain of carried single steps, as navigate runs them below 90 Hz.
+    let mut x = start.state();
+    let mut carried = sins::Carried::of(&earth, &x, src.at(0).vertical.alt_m, tau);
+    for k in 0..src.len() - 1 {
+        let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
+        (x, carried) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
+        if (k + 1) % sins::TRIG_ANCHOR_STEPS == 0 {
+            carried.trig = equations::Trig::of(&x);
+        }
     }
+    let (dp, dv, da) = differences(&earth, &flight.truth[src.len() - 1], &x, &reference);
+    assert!(dp < 1e-6, "end positions differ by {dp} m");
+    assert!(dv < 1e-9, "end velocities differ by {dv} m/s");
+    assert!(da < 1e-12, "end angles differ by {da} rad");
+}
+
+/// Position [m], velocity [m/s] and largest angle [rad] between two states near `t`.
+fn differences(earth: &EarthModel, t: &TruthState, a: &[f64; 7], b: &[f64; 7]) -> (f64, f64, f64) {
+    let radii = earth.radii(t.lat_rad.sin(), t.alt_m);
+    let dn = (a[LAT] - b[LAT]) * radii.north_m;
+    let de = (a[LON] - b[LON]) * radii.east_m * t.lat_rad.cos();
+    let dv = (a[V_NORTH] - b[V_NORTH]).hypot(a[V_EAST] - b[V_EAST]);
+    let da = [HEADING, PITCH, ROLL]
+        .map(|i| (a[i] - b[i]).abs())
+        .into_iter()
+        .fold(0.0, f64::max);
+    (dn.hypot(de), dv, da)
+}
+
+/// At 100 Hz [`sins::navigate`] steps over two sample periods (the middle a sample, the state
+/// there from the dense output): at every sample of a noisy hop it stays within a tenth of a
+/// millimetre of the textbook chain of single steps. What differs is RK4's own error at
+/// 20 ms and, at the middle samples, where within the step the noise is taken: less than half
+/// of one sample's noise increment (navigation class at 100 Hz: 6e-8 rad, 1e-5 m/s).
+#[test]
+fn double_steps_navigate_as_the_textbook_single_steps_do() {
+    let (earth, flight) = noisy_hop();
+    let src = InputSource::new(&flight.samples, &Correction::default(), 0.5);
+    assert!(src.rate_hz() >= sins::DOUBLE_STEP_MIN_RATE_HZ);
+    let start = start_from_truth(&flight.truth[0], 0);
+    let tau = src.period_s();
+    let mut textbook = vec![start.state()];
+    for k in 0..src.len() - 1 {
+        let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
+        let x = textbook[k];
+        textbook.push(sins::textbook_rk4_step(
+            &earth,
+            &x,
+            tau,
+            [&here, &mid, &next],
+        ));
+    }
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let end = sins::navigate(&earth, &src, &start, |k, x, _| {
+        let (dp, dv, da) = differences(&earth, &flight.truth[k], x, &textbook[k]);
+        worst = (worst.0.max(dp), worst.1.max(dv), worst.2.max(da));
+    });
+    let last = src.len() - 1;
+    let at_end = differences(&earth, &flight.truth[last], &end, &textbook[last]);
+    eprintln!(
+        "double vs single steps (m, m/s, rad): worst over the hop {worst:?}, at the end {at_end:?}"
+    );
+    let (dp, dv, da) = worst;
+    assert!(dp < 1e-4, "positions differ by {dp} m");
+    assert!(dv < 5e-6, "velocities differ by {dv} m/s");
+    assert!(da < 3e-8, "angles differ by {da} rad");
+    assert!(
+        at_end.0 < 1e-4 && at_end.1 < 1e-6 && at_end.2 < 1e-9,
+        "{at_end:?}"
+    );
 }
 
 /// The sines and cosines [`sins::navigate`] carries from step to step (each step's end turned
@@ -469,12 +512,12 @@ fn carried_sines_and_cosines_stay_on_the_integrated_angles() {
     let tau = src.period_s();
     let worst_with = |anchor_every: usize| {
         let mut x = start_from_truth(&flight.truth[0], 0).state();
-        let mut trig = equations::Trig::of(&x);
+        let mut carried = sins::Carried::of(&earth, &x, src.at(0).vertical.alt_m, tau);
         let mut worst = 0.0f64;
         for k in 0..src.len() - 1 {
             let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
-            (x, trig) = sins::rk4_step_with_trig(&earth, &x, &trig, tau, &here, &mid, &next);
-            let exact = equations::Trig::of(&x);
+            (x, carried) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
+            let (trig, exact) = (carried.trig, equations::Trig::of(&x));
             for (a, b) in [
                 (trig.lat, exact.lat),
                 (trig.heading, exact.heading),
@@ -484,7 +527,7 @@ fn carried_sines_and_cosines_stay_on_the_integrated_angles() {
                 worst = worst.max((a.0 - b.0).abs()).max((a.1 - b.1).abs());
             }
             if (k + 1) % anchor_every == 0 {
-                trig = exact;
+                carried.trig = exact;
             }
         }
         worst

@@ -4,6 +4,8 @@
 
 use super::bench_machine::{bench_header, machine};
 use crate::log::{LogFormat, LogWriter, ReadOptions, read_log, read_log_threaded};
+use crate::nav::earth::EarthModel;
+use crate::nav::equations::State;
 use crate::nav::estimator::{CalibrationOptions, PassKind, Variant, calibrate, time_one_pass};
 use crate::nav::inputs::{Correction, InputSource};
 use crate::nav::sensor_class::NAVIGATION;
@@ -106,6 +108,15 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         sins_t.as_secs_f64(),
         n as f64 / sins_t.as_secs_f64() / 1e6
     )?;
+    let plain_t = median(runs, || {
+        std::hint::black_box(plain_sins_loop(&config.earth, &src, &start));
+    });
+    writeln!(
+        o,
+        "  baseline, a plain loop (textbook RK4 at τ: sin_cos and radii every stage): {:.3} s  (recal {:.2}× its time)",
+        plain_t.as_secs_f64(),
+        sins_t.as_secs_f64() / plain_t.as_secs_f64()
+    )?;
 
     let csv: Arc<[u8]> = encode(&flight, LogFormat::Csv)?.into();
     let bin: Arc<[u8]> = encode(&flight, LogFormat::Binary)?.into();
@@ -144,8 +155,73 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         "zstd-3 size of the CSV: {:.1} MB",
         zst.len() as f64 / 1e6
     )?;
+    for (name, bytes, decoded) in [
+        ("CSV.zst", &zst, csv.len()),
+        (".rlog.zst", &bin_zst, bin.len()),
+    ] {
+        match zstd_cli_decode_s(runs.min(3), bytes) {
+            Ok(t) => writeln!(
+                o,
+                "  baseline, `zstd -d | wc -c` of the {name}: {:.0} MB/s of decoded log",
+                decoded as f64 / 1e6 / t.as_secs_f64()
+            )?,
+            Err(e) => writeln!(
+                o,
+                "  baseline, `zstd -d | wc -c` of the {name}: not run ({e:#})"
+            )?,
+        }
+    }
     bench_calibrate(&mut o, runs)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The baseline of the SINS figure: the same flight through [`sins::textbook_rk4_step`] at every
+/// sample period, with nothing carried between steps and no observer.
+fn plain_sins_loop(earth: &EarthModel, src: &InputSource<'_>, start: &Start) -> State<f64> {
+    let tau = src.period_s();
+    let mut x = start.state();
+    let mut here = src.at(start.index);
+    for k in start.index..src.len().saturating_sub(1) {
+        let (mid, next) = (src.midpoint(k), src.at(k + 1));
+        x = sins::textbook_rk4_step(earth, &x, tau, [&here, &mid, &next]);
+        here = next;
+    }
+    x
+}
+
+/// Median wall time of `zstd -d -c | wc -c` with `bytes` on its standard input: the
+/// decompression baseline, the zstd command line decoding to a pipe.
+fn zstd_cli_decode_s(runs: usize, bytes: &[u8]) -> Result<Duration> {
+    let mut failure = None;
+    let t = median(runs, || {
+        if let Err(e) = zstd_cli_decode(bytes) {
+            failure = Some(e);
+        }
+    });
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(t),
+    }
+}
+
+fn zstd_cli_decode(bytes: &[u8]) -> Result<()> {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new("sh")
+        .arg("-c")
+        .arg("command -v zstd > /dev/null || exit 127; zstd -d -q -c | wc -c > /dev/null")
+        .stdin(Stdio::piped())
+        .spawn()?;
+    let mut stdin = child.stdin.take().context("no stdin for zstd")?;
+    let written = std::thread::scope(|s| {
+        let feeder = s.spawn(move || stdin.write_all(bytes));
+        feeder.join()
+    });
+    let status = child.wait()?;
+    anyhow::ensure!(status.success(), "{status}; is the zstd command installed?");
+    match written {
+        Ok(r) => Ok(r?),
+        Err(_) => anyhow::bail!("the thread feeding zstd panicked"),
+    }
 }
 
 /// The 5 h reference flight with the paper's set 10 (Table 2), noise-free.

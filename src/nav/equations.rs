@@ -45,10 +45,61 @@ pub struct FrameRates<S> {
     /// `λ' = v_E / ((N + H) cos φ)`, method.md §3 (3): the transport rate about north over
     /// cos φ, which also gives the transport part of `ω_H` (`λ' sin φ`).
     pub lon_rate_rad_s: S,
-    pub radii: Radii<S>,
 }
 
-/// `Ω_n`, `ω_n` and the radii at latitude (sin, cos), height and horizontal velocity.
+/// What §3 takes from the position alone — φ's sine and cosine, the Earth rate's two nav
+/// components, the reciprocal radii (plus height) and sec φ — at one latitude and height.
+///
+/// Separate from the velocity-dependent rest so that the SINS can take it once per step
+/// ([`super::sins::rk4_step`]): it changes by parts in 10⁹ over a step.
+#[derive(Clone, Copy, Debug)]
+pub struct Geometry<S> {
+    pub lat_sin_cos: (S, S),
+    /// `(Ω cos φ, Ω sin φ)`: the north and up Earth rate [rad/s].
+    pub earth_rad_s: [S; 2],
+    /// `1 / (M + H)` [1/m].
+    pub inv_north_m: S,
+    /// `1 / (N + H)` [1/m].
+    pub inv_east_m: S,
+    /// `1 / cos φ`.
+    pub sec_lat: S,
+}
+
+impl<S: Scalar> Geometry<S> {
+    /// The geometry at latitude (sin, cos) and height `alt_m`.
+    #[inline(always)]
+    pub fn at<E: Earth>(earth: &E, lat_sin_cos: (S, S), alt_m: S) -> Self {
+        let (s_lat, c_lat) = lat_sin_cos;
+        let radii: Radii<S> = earth.radii(s_lat, alt_m);
+        let omega = earth.rate_rad_s();
+        Self {
+            lat_sin_cos,
+            earth_rad_s: [c_lat * omega, s_lat * omega],
+            inv_north_m: S::constant(1.0) / radii.north_m,
+            inv_east_m: S::constant(1.0) / radii.east_m,
+            sec_lat: S::constant(1.0) / c_lat,
+        }
+    }
+
+    /// `Ω_n`, `ω_n` and `λ'` at this geometry and horizontal velocity.
+    #[inline(always)]
+    pub fn frame_rates(&self, v_north_m_s: S, v_east_m_s: S) -> FrameRates<S> {
+        let [earth_n, earth_h] = self.earth_rad_s;
+        let transport_n = v_east_m_s * self.inv_east_m;
+        let lon_rate = transport_n * self.sec_lat;
+        FrameRates {
+            earth_rad_s: [earth_n, earth_h, S::constant(0.0)],
+            nav_rad_s: [
+                earth_n + transport_n,
+                earth_h + lon_rate * self.lat_sin_cos.0,
+                -(v_north_m_s * self.inv_north_m),
+            ],
+            lon_rate_rad_s: lon_rate,
+        }
+    }
+}
+
+/// `Ω_n`, `ω_n` and `λ'` at latitude (sin, cos), height and horizontal velocity.
 #[inline(always)]
 pub fn frame_rates<S: Scalar, E: Earth>(
     earth: &E,
@@ -57,23 +108,7 @@ pub fn frame_rates<S: Scalar, E: Earth>(
     v_north_m_s: S,
     v_east_m_s: S,
 ) -> FrameRates<S> {
-    let (s_lat, c_lat) = lat_sin_cos;
-    let radii = earth.radii(s_lat, alt_m);
-    let omega = earth.rate_rad_s();
-    let earth_n = c_lat * omega;
-    let earth_h = s_lat * omega;
-    let transport_n = v_east_m_s / radii.east_m;
-    let lon_rate = transport_n * (S::constant(1.0) / c_lat);
-    FrameRates {
-        earth_rad_s: [earth_n, earth_h, S::constant(0.0)],
-        nav_rad_s: [
-            earth_n + transport_n,
-            earth_h + lon_rate * s_lat,
-            -(v_north_m_s / radii.north_m),
-        ],
-        lon_rate_rad_s: lon_rate,
-        radii,
-    }
+    Geometry::at(earth, lat_sin_cos, alt_m).frame_rates(v_north_m_s, v_east_m_s)
 }
 
 /// (sin, cos) of the four angles the equations read — φ, ψ, θ, γ — and nothing else of them:
@@ -97,6 +132,12 @@ impl<S: Scalar> Trig<S> {
             roll: x[ROLL].sin_cos(),
         }
     }
+
+    /// Heading's, pitch's and roll's, in that order.
+    #[inline(always)]
+    pub fn attitude(&self) -> [(S, S); 3] {
+        [self.heading, self.pitch, self.roll]
+    }
 }
 
 /// `f(X, ω, a)`: time derivatives of the seven states, method.md §3 (1)–(3).
@@ -111,27 +152,36 @@ pub fn rates<S: Scalar, E: Earth>(
     gyro_rad_s: &[S; 3],
     accel_m_s2: &[S; 3],
 ) -> State<S> {
-    rates_with_trig(earth, x, &Trig::of(x), vertical, gyro_rad_s, accel_m_s2)
+    let trig = Trig::of(x);
+    let geometry = Geometry::at(earth, trig.lat, vertical.alt_m);
+    rates_at(
+        &geometry,
+        x,
+        &trig.attitude(),
+        vertical.v_up_m_s,
+        gyro_rad_s,
+        accel_m_s2,
+    )
 }
 
-/// [`rates`] with the angles' sines and cosines given (`trig` must be [`Trig::of`] `x`, to
-/// rounding): the SINS carries them through an RK4 step instead of calling `sin_cos` sixteen
-/// times ([`super::sins::rk4_step`]).
+/// `f(X, ω, a)` with the position's [`Geometry`] and the attitude's sines and cosines
+/// (heading, pitch, roll) given: the definition the others call. The latitude enters only
+/// through `geometry`; the SINS passes the geometry of its step's middle
+/// ([`super::sins::rk4_step`]), the error model that of the state itself.
 #[inline(always)]
-pub fn rates_with_trig<S: Scalar, E: Earth>(
-    earth: &E,
+pub fn rates_at<S: Scalar>(
+    geometry: &Geometry<S>,
     x: &State<S>,
-    trig: &Trig<S>,
-    vertical: &Vertical<S>,
+    attitude: &[(S, S); 3],
+    v_up_m_s: S,
     gyro_rad_s: &[S; 3],
     accel_m_s2: &[S; 3],
 ) -> State<S> {
-    let lat = trig.lat;
-    let (v_n, v_e, v_h) = (x[V_NORTH], x[V_EAST], vertical.v_up_m_s);
-    let fr = frame_rates(earth, lat, vertical.alt_m, v_n, v_e);
+    let (v_n, v_e, v_h) = (x[V_NORTH], x[V_EAST], v_up_m_s);
+    let fr = geometry.frame_rates(v_n, v_e);
     let [w_n, w_h, w_e] = fr.nav_rad_s;
 
-    let (psi, theta, gamma) = (trig.heading, trig.pitch, trig.roll);
+    let [psi, theta, gamma] = *attitude;
     let (sp, cp) = psi;
     let (st, ct) = theta;
     let (sg, cg) = gamma;

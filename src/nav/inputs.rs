@@ -85,6 +85,38 @@ impl<'a> InputSource<'a> {
         self.samples
     }
 
+    /// The sample rate [Hz].
+    pub fn rate_hz(&self) -> f64 {
+        self.inv_tau
+    }
+
+    /// The inputs `at_k` of sample `k` as the middle of an RK4 step over `k − 1 … k + 1`
+    /// ([`super::sins::navigate`]).
+    ///
+    /// RK4 weighs its ends 1/6 and its middle 4/6 of the step, so over a run of double steps
+    /// the samples would alternate in weight, τ·2/3 and τ·4/3 — and white noise would
+    /// integrate 5 % larger than at single steps, where every sample weighs τ. Taking 1/32 of
+    /// the fourth difference off each middle makes every weight τ again and changes a smooth
+    /// signal by `τ⁴ y⁗/32` only. Increments need nothing: their rates at the samples
+    /// (a stencil whose alternating sum is zero) already weigh every increment alike. The
+    /// baro is left as it is.
+    pub fn double_step_middle(&self, k: usize, at_k: &Inputs) -> Inputs {
+        let s = self.samples;
+        if s.kind == SampleKind::Increment || k < 2 || k + 2 >= s.len() {
+            return *at_k;
+        }
+        let fourth = |y: &[[f64; 3]]| -> [f64; 3] {
+            let y = &y[k - 2..k + 3];
+            std::array::from_fn(|a| (y[0][a] + y[4][a]) - 4.0 * (y[1][a] + y[3][a]) + 6.0 * y[2][a])
+        };
+        const WEIGHT: f64 = 1.0 / 32.0;
+        Inputs {
+            gyro_rad_s: sub(at_k.gyro_rad_s, scale(&fourth(&s.gyro), WEIGHT)),
+            accel_m_s2: sub(at_k.accel_m_s2, scale(&fourth(&s.accel), WEIGHT)),
+            vertical: at_k.vertical,
+        }
+    }
+
     /// Inputs at sample `k`.
     pub fn at(&self, k: usize) -> Inputs {
         let s = self.samples;
@@ -355,6 +387,67 @@ mod tests {
             let i = src.at(4);
             assert!((i.gyro_rad_s[1] + 2e-6).abs() < 1e-18);
             assert!((i.accel_m_s2[2] - 1e-3).abs() < 1e-15);
+        }
+    }
+
+    /// The weight of each sample's gyro X in the integral RK4 takes of it over a run of steps
+    /// of `samples_per_step` (1: interpolated middles, 2: [`InputSource::double_step_middle`])
+    /// — by linearity, from unit impulses.
+    fn integral_weights(kind: SampleKind, n: usize, samples_per_step: usize) -> Vec<f64> {
+        (0..n)
+            .map(|j| {
+                let mut s = samples_from(kind, |_| 0.0, 100.0, n);
+                s.gyro[j][0] = 1.0;
+                let src = InputSource::new(&s, &Correction::default(), 0.5);
+                let tau = src.period_s();
+                let mut sum = 0.0;
+                let mut k = 0;
+                while k + samples_per_step < n {
+                    let middle = match samples_per_step {
+                        1 => src.midpoint(k),
+                        _ => src.double_step_middle(k + 1, &src.at(k + 1)),
+                    };
+                    let (a, m, b) = (src.at(k), middle, src.at(k + samples_per_step));
+                    let h = tau * samples_per_step as f64;
+                    sum += h / 6.0 * (a.gyro_rad_s[0] + 4.0 * m.gyro_rad_s[0] + b.gyro_rad_s[0]);
+                    k += samples_per_step;
+                }
+                sum
+            })
+            .collect()
+    }
+
+    /// Double steps integrate every sample with the weight single steps give it — τ for a rate,
+    /// 1 for an increment — so white noise integrates alike (without the fourth-difference
+    /// term rates would alternate between 2τ/3 and 4τ/3).
+    #[test]
+    fn double_steps_weigh_every_sample_as_single_steps_do() {
+        let n = 41;
+        for (kind, unit) in [(SampleKind::Rate, 0.01), (SampleKind::Increment, 1.0)] {
+            let single = integral_weights(kind, n, 1);
+            let double = integral_weights(kind, n, 2);
+            for j in 4..n - 4 {
+                assert!(
+                    (single[j] - unit).abs() < 1e-15 * unit,
+                    "{kind} single {j}: {single:?}"
+                );
+                assert!(
+                    (double[j] - unit).abs() < 1e-15 * unit,
+                    "{kind} double {j}: {double:?}"
+                );
+            }
+        }
+    }
+
+    /// The middle of a double step is the sample itself to `τ⁴ y⁗ / 32`: exact for cubics.
+    #[test]
+    fn the_double_step_middle_of_a_cubic_is_the_sample() {
+        let f = |t: f64| 0.3 - 0.2 * t + 0.05 * t * t - 0.01 * t * t * t;
+        let s = samples_from(SampleKind::Rate, f, 100.0, 20);
+        let src = InputSource::new(&s, &Correction::default(), 0.5);
+        for k in 2..18 {
+            let m = src.double_step_middle(k, &src.at(k));
+            assert!((m.gyro_rad_s[0] - s.gyro[k][0]).abs() < 1e-15, "{k}");
         }
     }
 
