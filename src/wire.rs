@@ -200,8 +200,10 @@ pub struct EstimateJson {
     /// Whether the answer is final: every `termination` but `max_iterations`.
     pub converged: bool,
     /// Why the estimator stopped: `converged` (the last step below the absolute tolerances),
-    /// `no_measurable_change` (below its own σ fraction), `max_iterations` (the limit, the
-    /// step still above both) or `single_pass` (the paper variant's one linearisation).
+    /// `no_measurable_change` (below its own σ fraction), `next_step_negligible` (the steps
+    /// contract so fast that every further pass together would change less than that
+    /// fraction: the confirming pass was not run), `max_iterations` (the limit, the step
+    /// still above all three) or `single_pass` (the paper variant's one linearisation).
     // Absent from the JSON form of estimates stored before it was recorded: the store reads
     // it from `converged` then (`legacy_termination`).
     #[serde(default)]

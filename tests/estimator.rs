@@ -119,7 +119,9 @@ fn table2_row(row: usize) {
     assert!(
         matches!(
             it.termination,
-            Termination::Converged | Termination::NoMeasurableChange
+            Termination::Converged
+                | Termination::NoMeasurableChange
+                | Termination::NextStepNegligible
         ),
         "{set}: {:?}",
         it.termination
@@ -385,4 +387,45 @@ fn the_estimates_ground_track_follows_the_true_route() {
     );
     let span = near(track[0], last);
     assert!(span > 50_000.0, "the route is a real flight: {span} m");
+}
+
+/// A calibrate that stops with `next_step_negligible` has not run its confirming pass: that
+/// pass, run from the answer (one more iteration with the answer as the a-priori set), moves
+/// no bias by as much as the σ fraction the stop promised — and reports the same σ.
+#[test]
+fn stopping_before_the_confirming_pass_loses_nothing_measurable() {
+    let earth = EarthModel::Wgs84;
+    let f = flight_with("table2:10", earth, SampleKind::Rate);
+    let opts = CalibrationOptions {
+        noise: Some(recal::nav::sensor_class::NAVIGATION.noise_densities()),
+        ..CalibrationOptions::default()
+    };
+    let e = calibrate(&flight_of(&f, earth), &opts).unwrap();
+    assert_eq!(
+        e.termination,
+        Termination::NextStepNegligible,
+        "{:?}",
+        e.steps
+    );
+    assert_eq!(e.iterations, 2);
+    let prior = recal::nav::estimator::BiasSet {
+        gyro_rad_s: [e.epsilon[0], e.epsilon[1], e.epsilon[2]],
+        accel_m_s2: [e.epsilon[3], opts.prior.accel_m_s2[1], e.epsilon[4]],
+    };
+    let confirming = CalibrationOptions {
+        prior,
+        max_iterations: 1,
+        ..opts
+    };
+    let again = calibrate(&flight_of(&f, earth), &confirming).unwrap();
+    let (sigma, sigma_again) = (e.sigma().unwrap(), again.sigma().unwrap());
+    for i in 0..5 {
+        let moved = (again.epsilon[i] - e.epsilon[i]).abs() / sigma[i];
+        eprintln!("component {i}: the confirming pass moves it by {moved:.2e} σ");
+        assert!(
+            moved < opts.tolerance_sigma_fraction,
+            "component {i}: {moved:e} σ"
+        );
+        assert!((sigma_again[i] / sigma[i] - 1.0).abs() < 1e-3, "σ {i}");
+    }
 }

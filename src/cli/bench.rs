@@ -248,7 +248,7 @@ fn bench_calibrate(o: &mut impl Write, runs: usize) -> Result<()> {
             iterations = calibrate(&view, &opts).map(|e| e.iterations).unwrap_or(0);
         });
         let goal = if variant == Variant::Iterated {
-            " (goal ≤ 1 s)"
+            " (goal ≤ 0.6 s)"
         } else {
             ""
         };

@@ -210,6 +210,10 @@ pub enum Termination {
     /// The last step was below its own σ fraction: the round-off floor of a noisy flight,
     /// far below what the data can tell.
     NoMeasurableChange,
+    /// The steps contract so fast that all further passes together would move the answer by
+    /// less than the σ fraction: the last pass's step was applied and the confirming pass
+    /// that would change nothing measurable was not run.
+    NextStepNegligible,
     /// The iteration limit came with the step still above both tolerances.
     MaxIterations,
     /// The paper's variant: one linearisation, by definition.
@@ -217,9 +221,10 @@ pub enum Termination {
 }
 
 impl Termination {
-    pub const ALL: [Termination; 4] = [
+    pub const ALL: [Termination; 5] = [
         Termination::Converged,
         Termination::NoMeasurableChange,
+        Termination::NextStepNegligible,
         Termination::MaxIterations,
         Termination::SinglePass,
     ];
@@ -229,6 +234,7 @@ impl Termination {
         match self {
             Termination::Converged => "converged",
             Termination::NoMeasurableChange => "no_measurable_change",
+            Termination::NextStepNegligible => "next_step_negligible",
             Termination::MaxIterations => "max_iterations",
             Termination::SinglePass => "single_pass",
         }
@@ -515,6 +521,7 @@ fn calibrate_filtered(
     ))?;
     let mut steps = Vec::new();
     let mut sins_prior_final = None;
+    let mut previous_scaled = None;
     let (pass, condition, termination) = loop {
         let pass = filtered_pass(
             flight,
@@ -545,16 +552,18 @@ fn calibrate_filtered(
         let absolute = delta.fixed_rows::<3>(0).amax() < opts.tolerance_gyro_rad_s
             && delta.fixed_rows::<2>(3).amax() < opts.tolerance_accel_m_s2
             && attitude_step < ATTITUDE_TOLERANCE_RAD;
-        let within_sigma = (0..8).all(|i| {
-            u[i].abs() < opts.tolerance_sigma_fraction * pass.solution.cov_u[(i, i)].sqrt()
-        });
+        let scaled = scaled_step(&u, &pass.solution.cov_u);
+        let within_sigma = scaled < opts.tolerance_sigma_fraction;
         let termination = if absolute {
             Termination::Converged
         } else if within_sigma {
             Termination::NoMeasurableChange
+        } else if remainder_negligible(previous_scaled, scaled, opts.tolerance_sigma_fraction) {
+            Termination::NextStepNegligible
         } else {
             Termination::MaxIterations
         };
+        previous_scaled = Some(scaled);
         if termination.converged() || steps.len() >= opts.max_iterations.max(1) {
             break (pass, condition, termination);
         }
@@ -598,6 +607,33 @@ fn calibrate_filtered(
             transition: pass.f,
         },
     ))
+}
+
+/// The largest component of a Gauss–Newton step (ε and the start attitude) in its own σ; not
+/// finite where a σ is not.
+fn scaled_step(u: &SVector<f64, 8>, cov_u: &SMatrix<f64, 8, 8>) -> f64 {
+    (0..8)
+        .map(|i| u[i].abs() / cov_u[(i, i)].sqrt())
+        .fold(0.0, |m, v| {
+            if v.is_nan() || m.is_nan() {
+                f64::NAN
+            } else {
+                m.max(v)
+            }
+        })
+}
+
+/// Whether the passes not yet run could together change the answer by less than `fraction`
+/// of its σ, from the last two steps (in σ): at a contraction `r = last / before` below ½ the
+/// steps still to come sum to at most `last · r / (1 − r)` (Gauss–Newton near its fixed point
+/// contracts faster than that — quadratically — so the bound is conservative). Never after
+/// the first pass, which has no rate to go by.
+fn remainder_negligible(before: Option<f64>, last: f64, fraction: f64) -> bool {
+    let Some(before) = before.filter(|b| b.is_finite() && *b > 0.0) else {
+        return false;
+    };
+    let r = last / before;
+    r.is_finite() && r < 0.5 && last * r / (1.0 - r) < fraction
 }
 
 /// One linearisation of the iterated variant: the SINS from the initial park's first sample

@@ -473,7 +473,7 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderEr
             }
         }
     }
-    check_stuck(s, opts, &value)
+    check_stuck(s, opts, value)
 }
 
 /// A channel that repeats itself exactly for `stuck_samples` while another channel changes
@@ -482,7 +482,7 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderEr
 fn check_stuck(
     s: &Samples,
     opts: &RecorderOptions,
-    value: &dyn Fn(usize, usize) -> f64,
+    value: impl Fn(usize, usize) -> f64,
 ) -> Result<(), RecorderError> {
     let n = opts.stuck_samples.max(2);
     let noisy = |c: usize, first: usize, last: usize| {

@@ -38,12 +38,14 @@ pub enum FormError {
 }
 
 /// The termination byte: 0 the iteration limit and 1 converged (the flag forms before the
-/// termination was recorded wrote the same two), 2 no measurable change, 3 a single pass.
-const TERMINATIONS: [(u8, Termination); 4] = [
+/// termination was recorded wrote the same two), 2 no measurable change, 3 a single pass,
+/// 4 the next step negligible.
+const TERMINATIONS: [(u8, Termination); 5] = [
     (0, Termination::MaxIterations),
     (1, Termination::Converged),
     (2, Termination::NoMeasurableChange),
     (3, Termination::SinglePass),
+    (4, Termination::NextStepNegligible),
 ];
 
 fn termination_byte(termination: &str, converged: bool, variant: &str) -> u8 {
@@ -542,7 +544,7 @@ mod tests {
             termination_of_byte(0, "iterated").unwrap(),
             Termination::MaxIterations
         );
-        assert!(termination_of_byte(4, "iterated").is_err());
+        assert!(termination_of_byte(5, "iterated").is_err());
     }
 
     #[test]
