@@ -164,7 +164,8 @@ fn rk4_stages<E: Earth>(
 
 /// The state half-way through an RK4 step of length `h` from `x` with stage rates `k`: the
 /// method's Hermite dense output at θ = ½, `x + h (5 k1 + 4 k2 + 4 k3 − k4) / 24`, third order
-/// (~1e-12 rad of attitude in a 2 °/s roll-in at h = 20 ms).
+/// (the ideal 5 h flight holds within 0.1 mm and 1e-10 rad of the truth at every sample,
+/// these middles included: tests/navigation.rs).
 #[inline(always)]
 fn halfway(x: &State<f64>, h: f64, [k1, k2, k3, k4]: &[State<f64>; 4]) -> State<f64> {
     let w = h / 24.0;
