@@ -276,33 +276,77 @@ fn stencil_scalar(y: &[f64], first: usize, w: [f64; 4]) -> f64 {
 
 /// Least-squares slope of `y` over a centred window of ±`half_window_s` (shrunk at the edges),
 /// method.md §3: a plain central difference of a quantised altitude spikes.
+///
+/// Inside, where the window is whole, the slope's numerator `Σ j (y[k+j] − y[k−j])` and the
+/// two half-window sums it needs are carried from sample to sample (a few additions each
+/// instead of a sum over the window: ±50 samples at 100 Hz made this 0.25 s a 5 h log and
+/// an `InputSource`), and summed afresh every [`SLOPE_REANCHOR_SAMPLES`] so that their
+/// rounding cannot wander.
 pub fn smoothed_derivative(y: &[f64], rate_hz: f64, half_window_s: f64) -> Vec<f64> {
     let n = y.len();
     let m = to_usize((half_window_s * rate_hz).round().max(1.0));
+    let mf = m as f64;
     let mut out = Vec::with_capacity(n);
+    // (numerator, Σ y[k+1 ..= k+m], Σ y[k−m+1 ..= k]) at the current sample, when carried.
+    let mut carried: Option<(f64, f64, f64)> = None;
     for k in 0..n {
         let h = m.min(k).min(n.saturating_sub(1) - k);
-        if h == 0 {
-            // The very first / last sample: one-sided difference.
-            let v = if n < 2 {
-                0.0
-            } else if k == 0 {
-                (y[1] - y[0]) * rate_hz
-            } else {
-                (y[k] - y[k - 1]) * rate_hz
-            };
-            out.push(v);
+        if h < m {
+            out.push(slope_at_edge(y, k, h, rate_hz));
             continue;
         }
-        let mut num = 0.0;
-        for j in 1..=h {
-            num += j as f64 * (y[k + j] - y[k - j]);
-        }
-        let hf = h as f64;
-        let den = hf * (hf + 1.0) * (2.0 * hf + 1.0) / 3.0; // Σ j² over −h..h
-        out.push(num / den * rate_hz);
+        let (num, right, left) = match carried {
+            Some(c) if (k - m) % SLOPE_REANCHOR_SAMPLES != 0 => c,
+            _ => slope_sums(y, k, m),
+        };
+        out.push(num / slope_denominator(m) * rate_hz);
+        carried = (k + m + 1 < n).then(|| {
+            let (entering, leaving) = (y[k + m + 1], y[k - m]);
+            (
+                num + mf * (entering + leaving) - right - left,
+                right - y[k + 1] + entering,
+                left + y[k + 1] - y[k + 1 - m],
+            )
+        });
     }
     out
+}
+
+/// Samples between fresh sums in [`smoothed_derivative`].
+pub const SLOPE_REANCHOR_SAMPLES: usize = 1024;
+
+/// `Σ j²` over `−h..=h`.
+fn slope_denominator(h: usize) -> f64 {
+    let hf = h as f64;
+    hf * (hf + 1.0) * (2.0 * hf + 1.0) / 3.0
+}
+
+/// The slope's numerator at `k` over ±`m`, and the two half-window sums, summed afresh.
+fn slope_sums(y: &[f64], k: usize, m: usize) -> (f64, f64, f64) {
+    let (mut num, mut right, mut left) = (0.0, 0.0, 0.0);
+    for j in 1..=m {
+        num += j as f64 * (y[k + j] - y[k - j]);
+        right += y[k + j];
+        left += y[k + 1 - j];
+    }
+    (num, right, left)
+}
+
+/// The slope at `k` over the ±`h` samples the log has there (`h` below the half window);
+/// at the very first and last sample a one-sided difference.
+fn slope_at_edge(y: &[f64], k: usize, h: usize, rate_hz: f64) -> f64 {
+    let n = y.len();
+    if h == 0 {
+        return if n < 2 {
+            0.0
+        } else if k == 0 {
+            (y[1] - y[0]) * rate_hz
+        } else {
+            (y[k] - y[k - 1]) * rate_hz
+        };
+    }
+    let num: f64 = (1..=h).map(|j| j as f64 * (y[k + j] - y[k - j])).sum();
+    num / slope_denominator(h) * rate_hz
 }
 
 #[cfg(test)]
@@ -448,6 +492,36 @@ mod tests {
         for k in 2..18 {
             let m = src.double_step_middle(k, &src.at(k));
             assert!((m.gyro_rad_s[0] - s.gyro[k][0]).abs() < 1e-15, "{k}");
+        }
+    }
+
+    #[test]
+    fn the_carried_slope_is_the_windowed_sum_to_rounding() {
+        // A baro altitude's size and wiggle over several re-anchor periods.
+        let y: Vec<f64> = (0..5000)
+            .map(|k| {
+                let t = k as f64 / 100.0;
+                11_000.0
+                    + 8.0 * t
+                    + 30.0 * (0.3 * t).sin()
+                    + ((k * 7919 % 101) as f64 - 50.0) * 0.01
+            })
+            .collect();
+        let fast = smoothed_derivative(&y, 100.0, 0.5);
+        let m = 50;
+        for k in 0..y.len() {
+            let h = m.min(k).min(y.len() - 1 - k);
+            let direct = if h == 0 {
+                fast[k]
+            } else {
+                let num: f64 = (1..=h).map(|j| j as f64 * (y[k + j] - y[k - j])).sum();
+                num / slope_denominator(h) * 100.0
+            };
+            assert!(
+                (fast[k] - direct).abs() < 1e-9,
+                "{k}: {} vs {direct}",
+                fast[k]
+            );
         }
     }
 
