@@ -434,7 +434,7 @@ fn the_rk4_step_with_carried_trig_is_the_textbook_step_to_rounding() {
     let mut carried = sins::Carried::of(&earth, &x, src.at(0).vertical.alt_m, tau);
     for k in 0..src.len() - 1 {
         let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
-        (x, carried) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
+        (x, carried, _) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
         if (k + 1) % sins::TRIG_ANCHOR_STEPS == 0 {
             carried.trig = equations::Trig::of(&x);
         }
@@ -516,7 +516,7 @@ fn carried_sines_and_cosines_stay_on_the_integrated_angles() {
         let mut worst = 0.0f64;
         for k in 0..src.len() - 1 {
             let (here, mid, next) = (src.at(k), src.midpoint(k), src.at(k + 1));
-            (x, carried) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
+            (x, carried, _) = sins::rk4_step_carried(&earth, &x, &carried, tau, &here, &mid, &next);
             let (trig, exact) = (carried.trig, equations::Trig::of(&x));
             for (a, b) in [
                 (trig.lat, exact.lat),

@@ -82,7 +82,7 @@ impl Carried {
 }
 
 /// [`rk4_step`] from the start's carried values (`Carried::of(x)` to rounding), also returning
-/// those of the step's end.
+/// those of the step's end and the four stage rates `k1 … k4` (for [`halfway`]).
 ///
 /// Two things make it cheap, both exact to rounding (tests/navigation.rs bounds each against
 /// the textbook step, where every stage takes its own `sin_cos` and radii):
@@ -97,21 +97,6 @@ impl Carried {
 ///   height. What is left is second order in the half step's latitude change (~2e-7 rad).
 #[inline(always)]
 pub fn rk4_step_carried<E: Earth>(
-    earth: &E,
-    x: &State<f64>,
-    c0: &Carried,
-    tau: f64,
-    start: &Inputs,
-    mid: &Inputs,
-    end: &Inputs,
-) -> (State<f64>, Carried) {
-    let (end_state, carried, _) = rk4_stages(earth, x, c0, tau, start, mid, end);
-    (end_state, carried)
-}
-
-/// [`rk4_step_carried`] with its four stage rates `k1 … k4` too (for [`halfway`]).
-#[inline(always)]
-fn rk4_stages<E: Earth>(
     earth: &E,
     x: &State<f64>,
     c0: &Carried,
@@ -280,7 +265,7 @@ pub fn navigate<E: Earth>(
         if double && k + 2 < n {
             let middle = src.at(k + 1);
             let next = src.at(k + 2);
-            let (end, c, stages) = rk4_stages(
+            let (end, c, stages) = rk4_step_carried(
                 earth,
                 &x,
                 &carried,
@@ -300,7 +285,7 @@ pub fn navigate<E: Earth>(
             }
             let mid = src.midpoint(k);
             let next = src.at(k + 1);
-            (x, carried) = rk4_step_carried(earth, &x, &carried, tau, &here, &mid, &next);
+            (x, carried, _) = rk4_step_carried(earth, &x, &carried, tau, &here, &mid, &next);
             observe(k + 1, &x, &next);
             (here, k) = (next, k + 1);
         }
