@@ -653,3 +653,116 @@ fn jitter_within_one_percent_of_the_period_and_a_short_gap_are_read_for_the_core
     assert_eq!(gaps.len(), 1);
     assert_eq!((gaps[0].first, gaps[0].missing), (20, 5));
 }
+
+/// An endless valid CSV log that signals when it is dropped.
+struct EndlessLog {
+    head: std::io::Cursor<Vec<u8>>,
+    k: u64,
+    line: Vec<u8>,
+    at: usize,
+    dropped: std::sync::mpsc::Sender<()>,
+}
+
+impl std::io::Read for EndlessLog {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.head.read(buf)?;
+        if n > 0 {
+            return Ok(n);
+        }
+        if self.at == self.line.len() {
+            self.line = format!(
+                "{},4.6e-05,5.6e-05,1.2e-07,0.011,9.806,-0.004,130.0\n",
+                self.k as f64 / 100.0
+            )
+            .into_bytes();
+            self.k += 1;
+            self.at = 0;
+        }
+        let n = buf.len().min(self.line.len() - self.at);
+        buf[..n].copy_from_slice(&self.line[self.at..self.at + n]);
+        self.at += n;
+        Ok(n)
+    }
+}
+
+impl Drop for EndlessLog {
+    fn drop(&mut self) {
+        let _ = self.dropped.send(());
+    }
+}
+
+#[test]
+fn dropping_a_reader_on_threads_stops_its_threads_and_lets_go_of_the_source() {
+    let (dropped, signal) = std::sync::mpsc::channel();
+    let source = EndlessLog {
+        head: std::io::Cursor::new(format!("{HEADER}{COLUMNS}\n").into_bytes()),
+        k: 0,
+        line: Vec::new(),
+        at: 0,
+        dropped,
+    };
+    let mut reader = recal::log::LogReader::new_threaded(source, ReadOptions::default()).unwrap();
+    // Well past the first blocks, so that every thread has worked.
+    for k in 0..100_000 {
+        let row = reader.next_row().unwrap().unwrap();
+        assert_eq!(row.t_s, k as f64 / 100.0);
+    }
+    drop(reader);
+    signal
+        .recv_timeout(std::time::Duration::from_secs(10))
+        .expect("the reading thread ends, and drops the source, once its reader is gone");
+}
+
+#[test]
+fn a_refusal_deep_in_a_long_log_is_the_same_on_threads_and_names_its_line() {
+    let rows = good_rows(20_000);
+    let lines: Vec<&str> = rows.lines().collect();
+    let first_row_line = HEADER.lines().count() + 2;
+    let with = |edits: &[(usize, &str)]| {
+        let mut l: Vec<String> = lines.iter().map(|s| (*s).to_string()).collect();
+        for &(k, text) in edits {
+            l[k] = text.to_string();
+        }
+        csv(HEADER, COLUMNS, &(l.join("\r\n") + "\r\n"))
+    };
+    let long = "1".repeat(70_000);
+    let cases: Vec<(&str, Vec<u8>, LogErrorKind, usize)> = vec![
+        (
+            "a bad value",
+            with(&[(15_000, "150,x,0,0,0,9.8,0,130")]),
+            LogErrorKind::Value,
+            15_000,
+        ),
+        (
+            "a time error before a bad value",
+            with(&[
+                (12_000, "999,0,0,0,0,9.8,0,130"),
+                (15_000, "150,x,0,0,0,9.8,0,130"),
+            ]),
+            LogErrorKind::Time,
+            12_000,
+        ),
+        (
+            "a line over the cap",
+            with(&[(14_000, &long)]),
+            LogErrorKind::LineTooLong,
+            14_000,
+        ),
+    ];
+    for (name, bytes, kind, row) in cases {
+        let zst = zstd::encode_all(bytes.as_slice(), 1).unwrap();
+        let outcomes = [
+            read_log(bytes.as_slice(), ReadOptions::default()),
+            read_log_threaded(std::io::Cursor::new(bytes.clone()), ReadOptions::default()),
+            read_log_threaded(std::io::Cursor::new(zst), ReadOptions::default()),
+        ];
+        for e in outcomes {
+            let e = e.expect_err(name);
+            assert_eq!(e.kind, kind, "{name}: {e}");
+            assert_eq!(e.line(), Some((first_row_line + row) as u64), "{name}: {e}");
+        }
+    }
+    // And the same log without the edits reads whole, CRLF and all.
+    let log = read_log_threaded(std::io::Cursor::new(with(&[])), ReadOptions::default()).unwrap();
+    assert_eq!(log.samples.len(), 20_000);
+}

@@ -2,7 +2,9 @@
 //! `tests/proptest-regressions/`): on any input — random bytes, and valid CSV and binary logs,
 //! plain or compressed, with bytes flipped, inserted, deleted or cut — it never panics, never
 //! loops, and every error names a line (or a record and byte). Valid logs with random values
-//! read back bit for bit. 4 × 25 000 cases here; `scripts/proptest-long` runs more.
+//! read back bit for bit; logs of many blocks read the same on the pipeline of threads as on
+//! one; the CSV number fast path agrees with `str::parse`. 6 × 25 000 cases (and 250 of
+//! the many-block logs) here; `scripts/proptest-long` runs more.
 
 #![allow(
     clippy::unwrap_used,
@@ -14,7 +16,10 @@
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, FileFailurePersistence, RngSeed};
-use recal::log::{Location, LogError, LogFormat, LogHeader, LogWriter, ReadOptions, read_log};
+use recal::log::body::{parse_number, parse_number_fast};
+use recal::log::{
+    Location, LogError, LogFormat, LogHeader, LogWriter, ReadOptions, read_log, read_log_threaded,
+};
 use recal::nav::samples::Samples;
 use std::time::Duration;
 
@@ -223,5 +228,84 @@ proptest! {
         let format = if binary { LogFormat::Binary } else { LogFormat::Csv };
         let log = parse(log_bytes(format, compress, n, seed)).unwrap();
         prop_assert_eq!(log.samples, samples(n, seed));
+    }
+}
+
+/// A reading's outcome in a form that compares: the samples, or the refusal's kind, place and
+/// column.
+type Outcome = Result<Samples, (String, Location, Option<String>)>;
+
+/// The outcome of reading `bytes` on the caller's thread and on the pipeline of threads.
+fn both_ways(bytes: &[u8]) -> [Outcome; 2] {
+    let outcome = |r: Result<recal::log::FlightLog, LogError>| {
+        r.map(|log| log.samples)
+            .map_err(|e| (e.kind.slug().to_string(), e.location, e.column))
+    };
+    let options = ReadOptions {
+        max_decoded_bytes: 16 << 20,
+        ..Default::default()
+    };
+    [
+        outcome(read_log(bytes, options)),
+        outcome(read_log_threaded(
+            std::io::Cursor::new(bytes.to_vec()),
+            options,
+        )),
+    ]
+}
+
+fn few_cases() -> Config {
+    Config {
+        cases: (cases() / 100).max(20),
+        ..config()
+    }
+}
+
+proptest! {
+    #![proptest_config(few_cases())]
+
+    /// Logs of many blocks, edited anywhere: the pipeline of threads reads exactly what one
+    /// thread reads, or refuses at the same place for the same reason.
+    #[test]
+    fn threads_read_every_edited_log_as_one_thread_does(
+        binary in any::<bool>(),
+        compress in 0u8..3,
+        n in 1usize..12_000,
+        seed in any::<u64>(),
+        edits in prop::collection::vec(edit(), 0..4),
+    ) {
+        let format = if binary { LogFormat::Binary } else { LogFormat::Csv };
+        let input = apply(log_bytes(format, compress, n, seed), &edits);
+        let [one, threads] = both_ways(&input);
+        prop_assert_eq!(&one, &threads);
+        if edits.is_empty() {
+            prop_assert_eq!(one.unwrap(), samples(n, seed));
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// The CSV fast path reads a field only as `str::parse` does: whatever it accepts has the
+    /// same value bit for bit (what it declines goes the slow way).
+    #[test]
+    fn the_fast_number_path_agrees_with_str_parse(
+        field in "[-+]?[0-9]{0,22}(\\.[0-9]{0,22})?([eE][-+]?[0-9]{0,4})?|[-+0-9.eEinfatyINFAN ,_x]{0,12}",
+    ) {
+        if let Some(v) = parse_number_fast(field.as_bytes()) {
+            prop_assert_eq!(Some(v.to_bits()), parse_number(&field).map(f64::to_bits), "{:?}", field);
+        }
+    }
+
+    /// And it accepts every finite value in the forms a writer gives.
+    #[test]
+    fn the_fast_number_path_reads_every_finite_value_written(bits in any::<u64>()) {
+        let v = f64::from_bits(bits);
+        prop_assume!(v.is_finite());
+        for text in [ryu::Buffer::new().format(v).to_string(), format!("{v}"), format!("{v:e}"), format!("{v:.17e}")] {
+            let exact = text.parse::<f64>().unwrap();
+            prop_assert_eq!(parse_number_fast(text.as_bytes()).map(f64::to_bits), Some(exact.to_bits()), "{}", text);
+        }
     }
 }

@@ -35,6 +35,9 @@ pub struct BenchArgs {
     /// under `valgrind --tool=callgrind` for instruction counts.
     #[arg(long)]
     alignment_only: bool,
+    /// Instead: only the parsing figures (issue 17 item 2), e.g. under `perf record`.
+    #[arg(long)]
+    parse_only: bool,
     /// The child's side of `--job-memory`: one job on this log, then its peak RSS.
     #[arg(long, hide = true)]
     job_memory_of: Option<std::path::PathBuf>,
@@ -89,6 +92,10 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         sim_t.as_secs_f64()
     )?;
 
+    if a.parse_only {
+        bench_parse(&mut o, runs, &flight)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let t0 = &flight.truth[0];
     let start = Start {
         index: 0,
@@ -118,8 +125,16 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
         sins_t.as_secs_f64() / plain_t.as_secs_f64()
     )?;
 
-    let csv: Arc<[u8]> = encode(&flight, LogFormat::Csv)?.into();
-    let bin: Arc<[u8]> = encode(&flight, LogFormat::Binary)?.into();
+    bench_parse(&mut o, runs, &flight)?;
+    bench_calibrate(&mut o, runs)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Parsing the flight as CSV, zstd-compressed CSV, binary and zstd-compressed binary, each
+/// beside its goal and (for the compressed ones) the zstd command line's decoding.
+fn bench_parse(o: &mut impl Write, runs: usize, flight: &SimulatedFlight) -> Result<()> {
+    let csv: Arc<[u8]> = encode(flight, LogFormat::Csv)?.into();
+    let bin: Arc<[u8]> = encode(flight, LogFormat::Binary)?.into();
     let zst: Arc<[u8]> = zstd::encode_all(&csv[..], 3)?.into();
     let bin_zst: Arc<[u8]> = zstd::encode_all(&bin[..], 3)?.into();
     // Goals of issue 17 item 2, in MB/s of decoded log.
@@ -171,8 +186,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
             )?,
         }
     }
-    bench_calibrate(&mut o, runs)?;
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 /// The baseline of the SINS figure: the same flight through [`sins::textbook_rk4_step`] at every

@@ -11,23 +11,24 @@
 //! time on the grid). Errors in records name the record (0-based) and its byte offset in the
 //! decoded stream.
 
-use super::columns::{ColumnMap, SLOTS};
+use super::columns::ColumnMap;
 use super::compress::{Compression, read_full};
 use super::error::{Location, LogError, LogErrorKind, io_error};
 use super::header::{LogHeader, read_text_header};
 use super::lines::LineReader;
-use std::io::{self, Read};
+use std::io::Read;
 
 /// The first eight bytes of every binary log.
 pub const RLOG_MAGIC: [u8; 8] = [0x89, b'R', b'L', b'O', b'G', 0x0D, 0x0A, 0x1A];
 /// Largest header block accepted.
 pub const MAX_HEADER_BYTES: u32 = 1 << 20;
 
-/// Reads magic, header block and column row.
+/// Reads magic, header block and column row; gives back the stream at the first record and
+/// that record's byte offset. The records are cut and parsed by [`super::body`].
 pub(super) fn open<'a>(
     mut r: Box<dyn Read + Send + 'a>,
     compression: Compression,
-) -> Result<(LogHeader, ColumnMap, RecordReader<'a>), LogError> {
+) -> Result<(LogHeader, ColumnMap, Box<dyn Read + Send + 'a>, u64), LogError> {
     let mut fixed = [0u8; 12];
     read_full(&mut r, &mut fixed)
         .map_err(|e| io_error(e, Location::Line(1), compression))
@@ -69,73 +70,5 @@ pub(super) fn open<'a>(
             "binary header block continues after its column row",
         ));
     }
-    let records = RecordReader {
-        r: io::BufReader::with_capacity(1 << 18, r),
-        record: vec![0u8; 8 * columns.len()],
-        index: 0,
-        byte: 12 + u64::from(len),
-        compression,
-    };
-    Ok((header, columns, records))
-}
-
-/// Reads fixed-size records.
-pub(super) struct RecordReader<'a> {
-    r: io::BufReader<Box<dyn Read + Send + 'a>>,
-    record: Vec<u8>,
-    index: u64,
-    byte: u64,
-    compression: Compression,
-}
-
-impl RecordReader<'_> {
-    /// Where the next record would start.
-    pub(super) fn location(&self) -> Location {
-        Location::Record {
-            index: self.index,
-            byte: self.byte,
-        }
-    }
-
-    /// Decodes the next record into canonical slots; `None` at a clean end.
-    pub(super) fn next(
-        &mut self,
-        columns: &ColumnMap,
-        slots: &mut [f64; SLOTS],
-    ) -> Result<Option<Location>, LogError> {
-        let at = self.location();
-        let n = read_full(&mut self.r, &mut self.record)
-            .map_err(|e| io_error(e, at.clone(), self.compression))?;
-        if n == 0 {
-            return Ok(None);
-        }
-        if n < self.record.len() {
-            return Err(LogError {
-                kind: LogErrorKind::Truncated,
-                location: at,
-                column: None,
-                message: format!(
-                    "the log ends inside a record ({n} of {} bytes)",
-                    self.record.len()
-                ),
-            });
-        }
-        for (i, chunk) in self.record.chunks_exact(8).enumerate() {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(chunk);
-            let v = f64::from_le_bytes(b);
-            if !v.is_finite() {
-                return Err(LogError {
-                    kind: LogErrorKind::Value,
-                    location: at,
-                    column: Some(columns.names[i].clone()),
-                    message: format!("expected a finite number, found {v}"),
-                });
-            }
-            slots[columns.slots[i]] = v;
-        }
-        self.index += 1;
-        self.byte += self.record.len() as u64;
-        Ok(Some(at))
-    }
+    Ok((header, columns, r, 12 + u64::from(len)))
 }

@@ -3,11 +3,13 @@
 //! refusal names the line (or record and byte), the column and what was expected.
 
 pub mod binary;
+pub mod body;
 pub mod columns;
 pub mod compress;
 pub mod error;
 pub mod header;
 pub mod lines;
+pub mod memory;
 pub mod reader;
 pub mod truth;
 pub mod writer;
