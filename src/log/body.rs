@@ -598,7 +598,11 @@ impl Pipeline {
 
 /// The reader thread: cuts blocks and deals them to the parsers in turn, up to the end or the
 /// first refusal; stops early when a parser is gone (the reading end was dropped).
-fn cut_on(cutter: &mut Cutter<Box<dyn Read + Send>>, parsers: &[SyncSender<Cut>], spent: &Receiver<Vec<u8>>) {
+fn cut_on(
+    cutter: &mut Cutter<Box<dyn Read + Send>>,
+    parsers: &[SyncSender<Cut>],
+    spent: &Receiver<Vec<u8>>,
+) {
     for seq in 0.. {
         let cut = cutter.next(spent.try_recv().unwrap_or_default());
         let last = !matches!(cut, Cut::Block(_));

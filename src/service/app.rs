@@ -14,7 +14,9 @@ use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use std::time::{Duration, Instant};
-use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::request_id::{
+    MakeRequestId, PropagateRequestIdLayer, RequestId, SetRequestIdLayer,
+};
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 
@@ -83,29 +85,67 @@ pub fn app(state: Shared) -> Router {
             access::middleware::authorize,
         ))
         .fallback(|| async { ApiError::for_status(StatusCode::NOT_FOUND) });
-    let state_for_admission = state.clone();
+    let state_for_edge = state.clone();
     router
         .with_state(state)
-        .layer(middleware::from_fn(move |req: Request, next: Next| timeout_except_uploads(req, next, timeout)))
-        .layer(middleware::from_fn(problem_for_every_error))
-        .layer(middleware::from_fn_with_state(state_for_admission, admit))
-        .layer(middleware::from_fn(track_metrics))
+        .layer(middleware::from_fn(move |req: Request, next: Next| {
+            edge(state_for_edge.clone(), req, next, timeout)
+        }))
         .layer(tower_http::catch_panic::CatchPanicLayer::new())
         .layer(PropagateRequestIdLayer::x_request_id())
         .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(|req: &Request| {
             let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
             tracing::info_span!("request", method = %req.method(), uri = %req.uri(), request_id = %id)
         }))
-        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+        .layer(SetRequestIdLayer::x_request_id(RequestIds::new()))
+}
+
+/// Request ids: a random prefix per process and a counter — unique across restarts for all
+/// practical purposes, without the random read per request a UUID costs (a `getrandom` call
+/// each, measurable on the power-up path).
+#[derive(Clone)]
+struct RequestIds {
+    prefix: std::sync::Arc<str>,
+    next: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl RequestIds {
+    fn new() -> Self {
+        Self {
+            prefix: hex::encode(crate::secret::random_bytes::<6>()).into(),
+            next: std::sync::Arc::default(),
+        }
+    }
+}
+
+impl MakeRequestId for RequestIds {
+    fn make_request_id<B>(&mut self, _: &axum::http::Request<B>) -> Option<RequestId> {
+        let n = self.next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        HeaderValue::from_str(&format!("{}-{n:010x}", self.prefix))
+            .ok()
+            .map(RequestId::new)
+    }
+}
+
+/// The edge every request passes, outermost first: metrics, admission, the problem for every
+/// error, the timeout. One middleware calling each in turn, because each `from_fn` layer
+/// boxes a clone of the service inside it per request (measured on the power-up path).
+async fn edge(s: Shared, req: Request, next: Next, timeout: Duration) -> Response {
+    track_metrics(req, |req| {
+        admit(s, req, |req| {
+            problem_for_every_error(req, |req| timeout_except_uploads(req, next, timeout))
+        })
+    })
+    .await
 }
 
 /// Admission (`http::limits`): the client's address and identity, a place in its lane, and the
 /// body-rate floor; a body cut for coming too slowly is answered 408 whatever the handler
 /// made of the broken body.
-async fn admit(
-    axum::extract::State(s): axum::extract::State<Shared>,
+async fn admit<F: Future<Output = Response>>(
+    s: Shared,
     mut req: Request,
-    next: Next,
+    next: impl FnOnce(Request) -> F,
 ) -> Response {
     let peer = req
         .extensions()
@@ -114,24 +154,27 @@ async fn admit(
     let addr = s.limits.proxies.client_addr(peer, req.headers());
     req.extensions_mut().insert(limits::ClientAddr(addr));
     let lane = limits::Lane::of(req.method(), req.uri().path());
-    let client = access::key_ring::known_key_id(&s.keys, req.headers())
+    let token = access::key_ring::TokenHash::of_headers(req.headers());
+    let client = token
+        .and_then(|hash| access::key_ring::known_key_id(&s.keys, &hash))
         .map_or(limits::Client::Address(addr), limits::Client::Key);
+    if let Some(hash) = token {
+        req.extensions_mut().insert(hash);
+    }
     let _admitted = match s.limits.admit(lane, client) {
         Ok(a) => a,
         Err(e) => return e.into_response(),
     };
     let Some(floor) = s.limits.body_floor else {
-        return next.run(req).await;
+        return next(req).await;
     };
     let (parts, body) = req.into_parts();
     if http_body::Body::is_end_stream(&body) {
-        return next.run(Request::from_parts(parts, body)).await;
+        return next(Request::from_parts(parts, body)).await;
     }
     let floored = limits::FlooredBody::new(body, floor);
     let cut = floored.cut.clone();
-    let response = next
-        .run(Request::from_parts(parts, axum::body::Body::new(floored)))
-        .await;
+    let response = next(Request::from_parts(parts, axum::body::Body::new(floored))).await;
     if cut.load(std::sync::atomic::Ordering::Relaxed) {
         let mut r = limits::body_too_slow(floor).into_response();
         // The rest of the body is not wanted: the connection closes after the answer.
@@ -161,8 +204,11 @@ async fn timeout_except_uploads(req: Request, next: Next, timeout: Duration) -> 
 
 /// Turns any error response that is not already a problem (axum's, tower's) into one. The
 /// dashboard's own HTML answers (a failed sign-in re-shows its form) are left as they are.
-async fn problem_for_every_error(req: Request, next: Next) -> Response {
-    let r = next.run(req).await;
+async fn problem_for_every_error<F: Future<Output = Response>>(
+    req: Request,
+    next: impl FnOnce(Request) -> F,
+) -> Response {
+    let r = next(req).await;
     let status = r.status();
     let is_problem_or_page = r.headers().get(header::CONTENT_TYPE).is_some_and(|v| {
         v.as_bytes().starts_with(PROBLEM_JSON.as_bytes()) || v.as_bytes().starts_with(b"text/html")
@@ -202,20 +248,73 @@ async fn page_security_headers(req: Request, next: Next) -> Response {
     r
 }
 
-/// Requests by route and status, and their latency.
-async fn track_metrics(req: Request, next: Next) -> Response {
+/// Requests by route and status, and their latency. The labels are borrowed, never built:
+/// route templates from the route table, methods and statuses from fixed names.
+async fn track_metrics<F: Future<Output = Response>>(
+    req: Request,
+    next: impl FnOnce(Request) -> F,
+) -> Response {
     let route = req
         .extensions()
         .get::<MatchedPath>()
-        .map(|m| m.as_str().to_string())
-        .unwrap_or_else(|| "unmatched".into());
-    let method = req.method().to_string();
+        .map_or(metrics::SharedString::const_str("unmatched"), |m| {
+            route_label(m.as_str())
+        });
+    let method = method_label(req.method());
     let started = Instant::now();
-    let r = next.run(req).await;
-    let status = r.status().as_u16().to_string();
+    let r = next(req).await;
+    let status = status_label(r.status());
     metrics::counter!("recal_http_requests_total", "route" => route.clone(), "method" => method.clone(), "status" => status).increment(1);
     metrics::histogram!("recal_http_request_duration_seconds", "route" => route, "method" => method).record(started.elapsed().as_secs_f64());
     r
+}
+
+/// A matched route's label: its template from the route table when it is there (no copy).
+fn route_label(route: &str) -> metrics::SharedString {
+    match access::route_table::rule_of(route) {
+        Some(rule) => metrics::SharedString::const_str(rule.route),
+        None => metrics::SharedString::from(route.to_string()),
+    }
+}
+
+fn method_label(m: &Method) -> metrics::SharedString {
+    let name = match *m {
+        Method::GET => "GET",
+        Method::HEAD => "HEAD",
+        Method::POST => "POST",
+        Method::PUT => "PUT",
+        Method::DELETE => "DELETE",
+        Method::OPTIONS => "OPTIONS",
+        Method::PATCH => "PATCH",
+        _ => return metrics::SharedString::from(m.as_str().to_string()),
+    };
+    metrics::SharedString::const_str(name)
+}
+
+fn status_label(s: StatusCode) -> metrics::SharedString {
+    let name = match s.as_u16() {
+        200 => "200",
+        201 => "201",
+        202 => "202",
+        204 => "204",
+        303 => "303",
+        304 => "304",
+        400 => "400",
+        401 => "401",
+        403 => "403",
+        404 => "404",
+        405 => "405",
+        408 => "408",
+        409 => "409",
+        413 => "413",
+        415 => "415",
+        422 => "422",
+        429 => "429",
+        500 => "500",
+        503 => "503",
+        _ => return metrics::SharedString::from(s.as_str().to_string()),
+    };
+    metrics::SharedString::const_str(name)
 }
 
 #[cfg(test)]

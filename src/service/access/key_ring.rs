@@ -7,10 +7,10 @@ use super::tokens::{TOKEN_PREFIX, bearer, is_token, new_token, sha256};
 use crate::store::{ApiKey, Store, StoreResult, Timestamp};
 use axum::http::HeaderMap;
 use std::collections::HashMap;
-use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use subtle::ConstantTimeEq;
 
-/// A key as the ring holds it.
+/// A key as the ring holds it (shared: a lookup per request copies a pointer, not strings).
 #[derive(Clone, Debug)]
 pub struct KeyInfo {
     pub id: String,
@@ -49,7 +49,7 @@ impl KeyInfo {
 /// service runs are found in the database on first use and then kept here.
 #[derive(Default)]
 pub struct KeyRing {
-    by_hash: RwLock<HashMap<[u8; 32], KeyInfo>>,
+    by_hash: RwLock<HashMap<[u8; 32], Arc<KeyInfo>>>,
 }
 
 impl KeyRing {
@@ -57,11 +57,11 @@ impl KeyRing {
     /// it half-changed (an insert, a retain, a read), and a key ring that stopped taking
     /// revocations on a poisoned lock would keep a revoked key working — the one failure
     /// it must never have.
-    fn read(&self) -> RwLockReadGuard<'_, HashMap<[u8; 32], KeyInfo>> {
+    fn read(&self) -> RwLockReadGuard<'_, HashMap<[u8; 32], Arc<KeyInfo>>> {
         self.by_hash.read().unwrap_or_else(PoisonError::into_inner)
     }
 
-    fn write(&self) -> RwLockWriteGuard<'_, HashMap<[u8; 32], KeyInfo>> {
+    fn write(&self) -> RwLockWriteGuard<'_, HashMap<[u8; 32], Arc<KeyInfo>>> {
         self.by_hash.write().unwrap_or_else(PoisonError::into_inner)
     }
 
@@ -75,7 +75,7 @@ impl KeyRing {
 
     pub fn insert(&self, k: &ApiKey) {
         if let Some(info) = KeyInfo::of(k) {
-            self.write().insert(info.hash, info);
+            self.write().insert(info.hash, Arc::new(info));
         }
     }
 
@@ -83,17 +83,33 @@ impl KeyRing {
         self.write().retain(|_, k| k.id != id);
     }
 
-    pub fn by_id(&self, id: &str) -> Option<KeyInfo> {
+    pub fn by_id(&self, id: &str) -> Option<Arc<KeyInfo>> {
         self.read().values().find(|k| k.id == id).cloned()
     }
 
     /// The key of `token`, if active. The map is keyed by the token's SHA-256 (which leaks
     /// nothing usable about a token through timing); the stored hash is then compared in
     /// constant time all the same.
-    fn lookup(&self, hash: &[u8; 32]) -> Option<KeyInfo> {
+    fn lookup(&self, hash: &[u8; 32]) -> Option<Arc<KeyInfo>> {
         let m = self.read();
         let k = m.get(hash)?;
         bool::from(k.hash.ct_eq(hash)).then(|| k.clone())
+    }
+}
+
+/// A well-formed bearer token's SHA-256, taken once per request at admission (the extension
+/// `authorize` then finds) rather than once per layer that asks who is calling.
+#[derive(Clone, Copy, Debug)]
+pub struct TokenHash(pub [u8; 32]);
+
+impl TokenHash {
+    /// The hash of the request's bearer token, if it has a well-formed one.
+    pub fn of_headers(headers: &HeaderMap) -> Option<TokenHash> {
+        Self::of_token(bearer(headers)?)
+    }
+
+    pub fn of_token(token: &str) -> Option<TokenHash> {
+        is_token(token).then(|| TokenHash(sha256(token)))
     }
 }
 
@@ -102,11 +118,19 @@ pub async fn key_of_token(
     ring: &KeyRing,
     store: &dyn Store,
     token: &str,
-) -> StoreResult<Option<KeyInfo>> {
-    if !is_token(token) {
-        return Ok(None);
+) -> StoreResult<Option<Arc<KeyInfo>>> {
+    match TokenHash::of_token(token) {
+        Some(hash) => key_of_hash(ring, store, hash).await,
+        None => Ok(None),
     }
-    let hash = sha256(token);
+}
+
+/// [`key_of_token`] from the token's hash.
+pub async fn key_of_hash(
+    ring: &KeyRing,
+    store: &dyn Store,
+    TokenHash(hash): TokenHash,
+) -> StoreResult<Option<Arc<KeyInfo>>> {
     if let Some(k) = ring.lookup(&hash) {
         return Ok(Some(k));
     }
@@ -145,12 +169,8 @@ pub fn new_key(
 /// The id of the active key a request's bearer token names, from the ring alone (admission
 /// counts a request against its key before authentication; unknown tokens count against
 /// the address).
-pub fn known_key_id(ring: &KeyRing, headers: &HeaderMap) -> Option<String> {
-    let token = bearer(headers)?;
-    if !is_token(token) {
-        return None;
-    }
-    ring.lookup(&sha256(token)).map(|k| k.id)
+pub fn known_key_id(ring: &KeyRing, hash: &TokenHash) -> Option<String> {
+    ring.lookup(&hash.0).map(|k| k.id.clone())
 }
 
 /// First start with auth on and no keys at all: creates the admin key of `RECAL_ADMIN_TOKEN`,
@@ -200,6 +220,9 @@ mod tests {
         ring.remove("k1");
         assert!(ring.by_id("k1").is_none());
         assert!(ring.lookup(&sha256(&t1)).is_none());
-        assert_eq!(ring.lookup(&sha256(&t2)).map(|k| k.id), Some("k2".into()));
+        assert_eq!(
+            ring.lookup(&sha256(&t2)).map(|k| k.id.clone()),
+            Some("k2".into())
+        );
     }
 }

@@ -2,9 +2,9 @@
 //! session cookie) and enforces the route table; handlers receive the [`Caller`] it inserts.
 //! It is a `route_layer`, so it sees the matched route.
 
-use super::key_ring::key_of_token;
+use super::key_ring::{TokenHash, key_of_hash, key_of_token};
 use super::roles::{Caller, Need, check};
-use super::route_table::{POLICY, allowed_methods, is_always_open, is_ui, need_of};
+use super::route_table::{is_always_open, is_ui, need_of, rule_of};
 use super::sessions::session_caller;
 use super::tokens::bearer;
 use crate::service::http::limits::{self, Client, ClientAddr};
@@ -24,16 +24,14 @@ fn unauthenticated(detail: &str) -> Response {
     r
 }
 
-/// Authenticates the request and enforces [`POLICY`]; inserts the [`Caller`].
+/// Authenticates the request and enforces [`super::route_table::POLICY`]; inserts the
+/// [`Caller`].
 pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Response {
     use axum::extract::FromRequestParts;
     let (mut parts, body) = req.into_parts();
-    let route = parts
-        .extensions
-        .get::<MatchedPath>()
-        .map(|m| m.as_str().to_string())
-        .unwrap_or_default();
-    let need = need_of(&parts.method, &route);
+    let matched = parts.extensions.get::<MatchedPath>().cloned();
+    let route = matched.as_ref().map_or("", MatchedPath::as_str);
+    let need = need_of(&parts.method, route);
     let power_up = parts.method == Method::GET && route == "/v1/units/{serial}/compensation";
     let rate_limited = !power_up || s.config.rate_limit_power_up;
     // Admission, the outer layer, decided the client's address; without it no limit below
@@ -43,30 +41,24 @@ pub async fn authorize(State(s): State<Shared>, req: Request, next: Next) -> Res
     };
     // A known route's methods are answered before any key is asked for: OPTIONS lists them,
     // another method is 405 with the same list.
-    if POLICY.iter().any(|(_, r, _)| *r == route) {
-        let allow = HeaderValue::from_str(&allowed_methods(&route))
-            .unwrap_or(HeaderValue::from_static("OPTIONS"));
-        let m = if parts.method == Method::HEAD {
-            Method::GET
-        } else {
-            parts.method.clone()
-        };
+    if let Some(rule) = rule_of(route) {
         if parts.method == Method::OPTIONS {
-            return (StatusCode::NO_CONTENT, [(header::ALLOW, allow)]).into_response();
+            return (
+                StatusCode::NO_CONTENT,
+                [(header::ALLOW, rule.allow.clone())],
+            )
+                .into_response();
         }
-        if !POLICY
-            .iter()
-            .any(|(pm, r, _)| *r == route && *pm == m.as_str())
-        {
+        if rule.need(&parts.method).is_none() {
             let mut e = ApiError::for_status(StatusCode::METHOD_NOT_ALLOWED).into_response();
-            e.headers_mut().insert(header::ALLOW, allow);
+            e.headers_mut().insert(header::ALLOW, rule.allow.clone());
             return e;
         }
     }
     if need == Need::Public {
         // Health and sign-in are never rate-limited: a load balancer or a person behind the
         // same address as an abuser still gets them (sign-in's key check has its own limit).
-        if rate_limited && !is_always_open(&route) {
+        if rate_limited && !is_always_open(route) {
             if let Err(wait) = s.limits.take(&Client::Address(addr)) {
                 return limits::rate_limited(wait).into_response();
             }
@@ -129,7 +121,11 @@ async fn authenticate(
     req: &axum::http::request::Parts,
 ) -> Result<Option<Caller>, ApiError> {
     if let Some(token) = bearer(&req.headers) {
-        let key = key_of_token(&s.keys, s.store.as_ref(), token).await?;
+        // Admission hashed the token already; a request that came another way hashes it here.
+        let key = match req.extensions.get::<TokenHash>() {
+            Some(&hash) => key_of_hash(&s.keys, s.store.as_ref(), hash).await?,
+            None => key_of_token(&s.keys, s.store.as_ref(), token).await?,
+        };
         return match key {
             Some(k) => Ok(Some(k.caller(None))),
             None => Err(ApiError::new(

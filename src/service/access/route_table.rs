@@ -2,7 +2,8 @@
 //! in it needs admin (fail closed); a test checks that every documented operation is in it.
 
 use super::roles::{Need, Role};
-use axum::http::Method;
+use axum::http::{HeaderValue, Method};
+use std::collections::HashMap;
 
 /// The route table: (method, route template, need). Anything not listed needs admin (fail
 /// closed); a test checks that every route of the OpenAPI document and the dashboard is listed.
@@ -83,22 +84,65 @@ pub const POLICY: &[(&str, &str, Need)] = {
     ]
 };
 
+/// One route template of [`POLICY`]: its methods with their needs, and its `Allow` header.
+pub struct RouteRule {
+    pub route: &'static str,
+    methods: Vec<(&'static str, Need)>,
+    pub allow: HeaderValue,
+}
+
+impl RouteRule {
+    /// The need of `method` here (HEAD is a GET without its body: the same rule); `None`
+    /// when the route does not have the method.
+    pub fn need(&self, method: &Method) -> Option<Need> {
+        let m = if method == Method::HEAD {
+            "GET"
+        } else {
+            method.as_str()
+        };
+        self.methods
+            .iter()
+            .find(|(pm, _)| *pm == m)
+            .map(|(_, n)| *n)
+    }
+}
+
+/// [`POLICY`] by route template, built once: every request looks its route up here (a hash
+/// lookup, where a scan of the table per question cost a microsecond on the power-up path).
+pub fn rule_of(route: &str) -> Option<&'static RouteRule> {
+    static RULES: std::sync::LazyLock<HashMap<&'static str, RouteRule>> =
+        std::sync::LazyLock::new(|| {
+            let mut rules: HashMap<&'static str, RouteRule> = HashMap::new();
+            for &(method, route, need) in POLICY {
+                rules
+                    .entry(route)
+                    .or_insert_with(|| RouteRule {
+                        route,
+                        methods: Vec::new(),
+                        allow: HeaderValue::from_static("OPTIONS"),
+                    })
+                    .methods
+                    .push((method, need));
+            }
+            for (route, rule) in &mut rules {
+                rule.allow = HeaderValue::from_str(&allowed_methods(route))
+                    .unwrap_or(HeaderValue::from_static("OPTIONS"));
+            }
+            rules
+        });
+    RULES.get(route)
+}
+
 /// The need of a route; `/docs` and everything under it is public.
 pub fn need_of(method: &Method, route: &str) -> Need {
     if route == "/docs" || route.starts_with("/docs/") {
         return Need::Public;
     }
-    // HEAD is a GET without its body: the same rule.
-    let m = if method == Method::HEAD {
-        "GET"
-    } else {
-        method.as_str()
-    };
-    match POLICY.iter().find(|(pm, r, _)| *pm == m && *r == route) {
-        Some((_, _, n)) => *n,
+    match rule_of(route).map(|r| r.need(method)) {
+        Some(Some(n)) => n,
         // A known route asked with a method it does not have: `authorize` answers it (204 to
         // OPTIONS, else 405) with `Allow` — never an auth error.
-        None if POLICY.iter().any(|(_, r, _)| *r == route) => Need::Public,
+        Some(None) => Need::Public,
         None => Need::Role(Role::Admin),
     }
 }

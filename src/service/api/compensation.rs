@@ -237,10 +237,12 @@ pub async fn power_up(
             }
         }
     };
-    let etag = HeaderValue::from_str(&cached.etag).map_err(|_| ApiError::internal("bad etag"))?;
+    let etag = cached.etag_header.clone();
     // RFC 9110 §13.1.2: If-None-Match compares weakly (a `W/` prefix on either side is
     // ignored), and `*` matches any current representation.
-    let opaque = |t: &str| t.trim().trim_start_matches("W/").to_string();
+    fn opaque(t: &str) -> &str {
+        t.trim().trim_start_matches("W/")
+    }
     let ours = opaque(&cached.etag);
     let matches = headers
         .get_all(header::IF_NONE_MATCH)

@@ -7,6 +7,7 @@ use crate::service::http::problem::ApiError;
 use crate::service::wire::{CompensationJson, SignatureJson};
 use crate::signing::SignedFields;
 use crate::store::CompensationSet;
+use axum::http::HeaderValue;
 use std::collections::HashMap;
 use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
@@ -14,8 +15,9 @@ use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 #[derive(Clone, Debug)]
 pub struct CachedSet {
     pub version: i64,
-    /// Strong ETag, quoted.
+    /// Strong ETag, quoted, and as the header it is sent in (made once, not per read).
     pub etag: String,
+    pub etag_header: HeaderValue,
     pub body: bytes::Bytes,
 }
 
@@ -115,13 +117,19 @@ impl CompensationCache {
                 });
             }
         };
+        // Hex digits only, whatever the stored hash holds: the ETag is always a valid header.
+        let content: String = set
+            .content_sha256
+            .chars()
+            .filter(char::is_ascii_alphanumeric)
+            .take(16)
+            .collect();
+        let etag = format!("\"{}-{content}\"", set.version);
         let cached = Arc::new(CachedSet {
             version: set.version,
-            etag: format!(
-                "\"{}-{}\"",
-                set.version,
-                &set.content_sha256[..16.min(set.content_sha256.len())]
-            ),
+            etag_header: HeaderValue::from_str(&etag)
+                .unwrap_or_else(|_| HeaderValue::from_static("\"\"")),
+            etag,
             body,
         });
         let mut m = self.map_mut();

@@ -59,10 +59,19 @@ impl Lane {
         if method != Method::GET && method != Method::HEAD {
             return Lane::General;
         }
-        let segments: Vec<&str> = path.trim_end_matches('/').split('/').collect();
-        match segments.as_slice() {
-            ["", "healthz"] | ["", "readyz"] => Lane::Reserved,
-            ["", "v1", "units", serial, "compensation"] if !serial.is_empty() => Lane::Reserved,
+        // The first six segments, without collecting them (this runs on every request).
+        let mut parts = path.trim_end_matches('/').split('/');
+        let segments: [Option<&str>; 6] = std::array::from_fn(|_| parts.next());
+        match segments {
+            [Some(""), Some("healthz" | "readyz"), None, ..] => Lane::Reserved,
+            [
+                Some(""),
+                Some("v1"),
+                Some("units"),
+                Some(serial),
+                Some("compensation"),
+                None,
+            ] if !serial.is_empty() => Lane::Reserved,
             _ => Lane::General,
         }
     }
