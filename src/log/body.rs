@@ -48,13 +48,9 @@ pub(super) enum Start {
 impl Start {
     /// The place of the block's `i`-th row.
     pub(super) fn nth(self, i: usize) -> Location {
-        let i = i as u64;
-        match self {
-            Start::Line(l) => Location::Line(l + i),
-            Start::Record { index, byte, len } => Location::Record {
-                index: index + i,
-                byte: byte + i * len,
-            },
+        match self.advanced(i) {
+            Start::Line(l) => Location::Line(l),
+            Start::Record { index, byte, .. } => Location::Record { index, byte },
         }
     }
 
