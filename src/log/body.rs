@@ -285,12 +285,9 @@ fn parse_row_fast(line: &[u8], columns: &ColumnMap, slots: &mut Slots) -> bool {
     let mut rest = line;
     let last = columns.slots.len().saturating_sub(1);
     for (i, &slot) in columns.slots.iter().enumerate() {
-        let Ok((v, n)) = fast_float2::parse_partial::<f64, _>(rest) else {
+        let Some((v, n)) = leading_number(rest) else {
             return false;
         };
-        if !v.is_finite() {
-            return false;
-        }
         slots[slot] = v;
         rest = &rest[n..];
         if i < last {
@@ -370,13 +367,19 @@ pub fn parse_number(field: &str) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-/// The fast path's reading of one field: a number that fills it, finite, or `None` (what
-/// [`parse_row_fast`] does per field; for the property test against [`parse_number`]).
-pub fn parse_number_fast(field: &[u8]) -> Option<f64> {
-    match fast_float2::parse_partial::<f64, _>(field) {
-        Ok((v, n)) if n == field.len() && v.is_finite() => Some(v),
+/// The finite number `bytes` start with, and its length: the fast path's reading of a field.
+#[inline]
+fn leading_number(bytes: &[u8]) -> Option<(f64, usize)> {
+    match fast_float2::parse_partial::<f64, _>(bytes) {
+        Ok((v, n)) if v.is_finite() => Some((v, n)),
         _ => None,
     }
+}
+
+/// The fast path's reading of one whole field, or `None` (for the property test that holds
+/// [`leading_number`], which [`parse_row_fast`] uses, to [`parse_number`]).
+pub fn parse_number_fast(field: &[u8]) -> Option<f64> {
+    leading_number(field).and_then(|(v, n)| (n == field.len()).then_some(v))
 }
 
 fn parse_records(

@@ -174,9 +174,10 @@ impl<'a> LogReader<'a> {
         })
     }
 
-    /// [`Self::new`] with the body read and decoded on a thread of its own and parsed on two
-    /// more when a second core is there ([`Blocks::on_threads`]): decompression and parsing
-    /// share the cores instead of taking turns on one. Same rows, same errors.
+    /// [`Self::new`] with the body read and decoded on a thread of its own and parsed on one
+    /// more (compressed) or two (plain) when a second core is there ([`Blocks::on_threads`]):
+    /// decompression and parsing share the cores instead of taking turns on one. Same rows,
+    /// same errors.
     pub fn new_threaded<R: Read + Send + 'static>(
         raw: R,
         options: ReadOptions,
@@ -374,17 +375,6 @@ impl Fault {
             column: Some("t_s"),
             message,
         }
-    }
-}
-
-/// Appends a row to decoded samples.
-pub fn push_row(s: &mut Samples, row: &Row) {
-    s.t_s.push(row.t_s);
-    s.gyro.push(row.gyro);
-    s.accel.push(row.accel);
-    s.baro_alt_m.push(row.baro_alt_m);
-    if let (Some(vs), Some(v)) = (s.baro_vs_m_s.as_mut(), row.baro_vs_m_s) {
-        vs.push(v);
     }
 }
 

@@ -92,6 +92,16 @@ pub struct RouteRule {
 }
 
 impl RouteRule {
+    /// The methods the route answers, for `Allow` (HEAD wherever GET, OPTIONS everywhere).
+    fn allowed_methods(&self) -> String {
+        let mut methods: Vec<&str> = self.methods.iter().map(|(m, _)| *m).collect();
+        if methods.contains(&"GET") {
+            methods.push("HEAD");
+        }
+        methods.push("OPTIONS");
+        methods.join(", ")
+    }
+
     /// The need of `method` here (HEAD is a GET without its body: the same rule); `None`
     /// when the route does not have the method.
     pub fn need(&self, method: &Method) -> Option<Need> {
@@ -124,8 +134,8 @@ pub fn rule_of(route: &str) -> Option<&'static RouteRule> {
                     .methods
                     .push((method, need));
             }
-            for (route, rule) in &mut rules {
-                rule.allow = HeaderValue::from_str(&allowed_methods(route))
+            for rule in rules.values_mut() {
+                rule.allow = HeaderValue::from_str(&rule.allowed_methods())
                     .unwrap_or(HeaderValue::from_static("OPTIONS"));
             }
             rules
@@ -145,20 +155,6 @@ pub fn need_of(method: &Method, route: &str) -> Need {
         Some(None) => Need::Public,
         None => Need::Role(Role::Admin),
     }
-}
-
-/// The methods `route` answers, for `Allow` (HEAD wherever GET, OPTIONS everywhere).
-pub fn allowed_methods(route: &str) -> String {
-    let mut methods: Vec<&str> = POLICY
-        .iter()
-        .filter(|(_, r, _)| *r == route)
-        .map(|(m, _, _)| *m)
-        .collect();
-    if methods.contains(&"GET") {
-        methods.push("HEAD");
-    }
-    methods.push("OPTIONS");
-    methods.join(", ")
 }
 
 /// Is this a dashboard page (where a session cookie is accepted)?
