@@ -1,7 +1,7 @@
 //! Room for a log's decoded columns: grown by doubling like any `Vec`, but asking the kernel
 //! to back each grown buffer with transparent huge pages. A 5 h log decodes to ~130 MB; in
 //! 4 KiB pages that is 32 000 first-touch faults, which on a virtual machine cost more than
-//! parsing the binary log (measured: 200 ms → 80 ms for the consumer of the parsed blocks).
+//! parsing the binary log (`recal bench --parse-only` shows the binary rows).
 
 /// The first room made: a 5.8 h log at 100 Hz, so that most logs never move. Only address
 /// space until written (the kernel maps pages as they are touched), so a short log costs no
