@@ -236,6 +236,7 @@ async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
                         by: "ann",
                         work_order: &wo(),
                         approved_by: Some(approver),
+                        as_found_json: None,
                     },
                 )
                 .await

@@ -338,6 +338,7 @@ async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<Buil
                     by: "bench-scale",
                     work_order: &crate::store::WorkOrder::parse("WO-BENCH")?,
                     approved_by: None,
+                    as_found_json: None,
                 },
             )
             .await?;

@@ -64,6 +64,10 @@ pub fn app(state: Shared) -> Router {
             axum::routing::get(ui::pages::flight_page),
         )
         .route(
+            "/ui/units/{serial}/compensation/{version}/certificate",
+            axum::routing::get(ui::calibration::certificate_page),
+        )
+        .route(
             "/ui/units/{serial}/compensation/{version}/publish",
             axum::routing::post(ui::forms::publish_form),
         )

@@ -229,6 +229,13 @@ pub struct CompensationJson {
     pub approved_by: Option<String>,
     /// The automatic-publishing gates evaluated on a fused proposal (fleet.md policy).
     pub gates: Vec<GateJson>,
+    /// For a `superseded` proposal: the version that replaced it (a newer publish, or a newer
+    /// fused proposal).
+    pub superseded_by: Option<i64>,
+    /// For a published set: the unit as found just before the publish (not on the power-up
+    /// read).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub as_found: Option<crate::service::compensation::as_found::AsFoundJson>,
     /// On the power-up read: the service's Ed25519 signature over the set
     /// (`docs/compensation-signing.md`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -354,6 +361,8 @@ impl From<&CompensationSet> for CompensationJson {
                 .as_deref()
                 .and_then(|j| serde_json::from_str(j).ok())
                 .unwrap_or_default(),
+            superseded_by: c.superseded_by,
+            as_found: crate::service::compensation::as_found::stored_as_found(c),
             signature: None,
         }
     }

@@ -48,10 +48,16 @@ text_set! {
 }
 
 text_set! {
-    /// A compensation set's state; only `published` sets reach the units.
+    /// A compensation set's state; only `published` sets reach the units. A proposal is
+    /// published or superseded (never published, replaced by a newer version); a published
+    /// set is retired by the next publish or revoked.
     SetStatus, "snake_case" {
         Proposed = "proposed",
         Published = "published",
+        /// Formerly published, replaced by a newer published version.
+        Retired = "retired",
+        /// Never published, and no longer publishable: a newer version was published, or a
+        /// newer fused proposal replaced it (`superseded_by` names which).
         Superseded = "superseded",
         Revoked = "revoked",
     }

@@ -33,6 +33,11 @@ pub struct CompensationSet {
     pub approved_by_id: Option<String>,
     /// The automatic-publishing gates evaluated on a fused proposal (JSON list).
     pub gates_json: Option<String>,
+    /// For a superseded proposal, the version that replaced it.
+    pub superseded_by: Option<i64>,
+    /// For a published set: the unit as found when it was published (JSON, the service's
+    /// `AsFoundJson`).
+    pub as_found_json: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -54,6 +59,8 @@ pub struct Publication<'a> {
     pub work_order: &'a WorkOrder,
     /// The second person, for a publish that waited for approval.
     pub approved_by: Option<Person<'a>>,
+    /// The unit as found just before (JSON), recorded with the publish.
+    pub as_found_json: Option<&'a str>,
 }
 
 /// A person as the audit trail names them (`name`) and as the four-eyes rule tells them apart
@@ -64,12 +71,27 @@ pub struct Person<'a> {
     pub id: &'a str,
 }
 
-/// Compensation sets through their life: proposed → published → superseded | revoked.
+/// Which versions a history page lists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HistoryScope {
+    /// Every version: the record.
+    Every,
+    /// Without superseded proposals (never published, no longer publishable): what a person
+    /// acts on, and what was in force. The fleet filter supersedes one proposal per flight.
+    WithoutSuperseded,
+}
+
+/// Compensation sets through their life: proposed → published → retired | revoked, or
+/// proposed → superseded. A publish supersedes every older proposal (versions only grow); a
+/// fused proposal supersedes the older fused proposals nobody asked to publish — never a
+/// person's proposal, nor one waiting for approval.
 #[async_trait]
 pub trait CompensationStore: Send + Sync {
     async fn propose_compensation(&self, set: &NewCompensation) -> StoreResult<CompensationSet>;
 
-    /// proposed → published; the previous published set becomes superseded.
+    /// proposed → published; the previous published set becomes retired, older proposals
+    /// superseded. Refused (conflict, naming the newer version) for a set that is not a
+    /// proposal or is older than the newest published version.
     async fn publish_compensation(
         &self,
         unit_id: i64,
@@ -77,11 +99,12 @@ pub trait CompensationStore: Send + Sync {
         publication: &Publication<'_>,
     ) -> StoreResult<CompensationSet>;
 
-    /// The latest set a second person approved that is still in force or was superseded (not
+    /// The latest set a second person approved that is still in force or was retired (not
     /// revoked): what the four-eyes bound measures every change against (fleet.md).
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>>;
 
-    /// Records a publish request that waits for a second person (the set stays proposed).
+    /// Records a publish request that waits for a second person (the set stays proposed);
+    /// refused like a publish for a set that could not be published.
     async fn request_approval(
         &self,
         unit_id: i64,
@@ -94,8 +117,10 @@ pub trait CompensationStore: Send + Sync {
     /// Stores the automatic-publishing gate report of a proposal.
     async fn set_gates(&self, unit_id: i64, version: i64, gates_json: &str) -> StoreResult<()>;
 
-    /// Publishes a new, higher version with the previous good values (or zeros) and marks
-    /// `version` revoked.
+    /// Publishes a new, higher version with the previous good values — the newest set
+    /// published before `version` and retired since, never a proposal nor a revoked set — or
+    /// zeros (recording `as_found_json` with it, as a publish does), and marks `version`
+    /// revoked.
     async fn revoke_compensation(
         &self,
         unit_id: i64,
@@ -103,12 +128,24 @@ pub trait CompensationStore: Send + Sync {
         by: &str,
         work_order: &WorkOrder,
         reason: &str,
+        as_found_json: Option<&str>,
     ) -> StoreResult<CompensationSet>;
+
+    /// The first done flight flown with `version` of a unit, published at `published_at`:
+    /// its log names the version, or names none; it started after the publish and before
+    /// the next one.
+    async fn first_flight_with(
+        &self,
+        unit_id: i64,
+        version: i64,
+        published_at: Timestamp,
+    ) -> StoreResult<Option<String>>;
 
     /// A page of the unit's versions, newest first, below version `before`.
     async fn compensation_history(
         &self,
         unit_id: i64,
+        scope: HistoryScope,
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<CompensationSet>>;
@@ -126,6 +163,12 @@ pub trait CompensationStore: Send + Sync {
     /// Versions proposed and waiting for a second person's approval: `(unit_id, count)` of
     /// one unit, or of every unit that has some with `None`.
     async fn pending_approvals(&self, unit_id: Option<i64>) -> StoreResult<Vec<(i64, i64)>>;
+}
+
+/// Why a superseded proposal cannot be published (the one wording of the store's check and of
+/// an approval's).
+pub fn superseded_refusal(version: i64, newer: i64) -> String {
+    format!("version {version} was superseded by version {newer}: it can no longer be published")
 }
 
 /// The content hash of a compensation set's values (hex SHA-256 over their f64 bits, LE).

@@ -24,7 +24,8 @@ pub mod tracks;
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
 pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
 pub use compensation::{
-    CompensationSet, CompensationStore, NewCompensation, Person, Publication, compensation_sha256,
+    CompensationSet, CompensationStore, HistoryScope, NewCompensation, Person, Publication,
+    compensation_sha256, superseded_refusal,
 };
 pub use fleet::{
     AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, FleetWatermark, FleetWrite, LedgerRow,

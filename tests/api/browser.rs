@@ -1,6 +1,7 @@
 //! The dashboard in a real browser: headless Chromium (Debian `chromium`) loads the fleet page
 //! of a seeded service, the rendered DOM must carry the inline SVG bias bars and an alert, and
-//! a screenshot is saved to `target/browser/fleet.png`. Under CI a missing browser fails.
+//! a screenshot is saved to `target/browser/fleet.png`; a calibration certificate renders
+//! (`target/browser/certificate.png`). Under CI a missing browser fails.
 
 use super::support::*;
 use recal::log::LogFormat;
@@ -121,6 +122,82 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
         .unwrap();
     let dom = String::from_utf8_lossy(&dom.stdout).to_string();
     assert_eq!(dom.matches("<figure>").count(), 5, "one plot per sensor");
+
+    // A published set and a flight flown with it: the unit page shows the adjustment, and
+    // its calibration certificate renders with as found, as left (k = 2) and the verification.
+    let v = app
+        .propose("SN-8008", [0.001, 0.0, 0.0], [2.0, 0.0, 1.0])
+        .await;
+    let r = app.publish("SN-8008", v, "WO-CERT-1").await;
+    assert_eq!(r.status(), 200, "within the approval bound");
+    let after = time::OffsetDateTime::now_utc() + time::Duration::minutes(1);
+    let log = flight_log_of(&Flight {
+        compensation_version: Some(v as u64),
+        ..Flight::new(
+            "SN-8008",
+            &after
+                .format(&time::format_description::well_known::Rfc3339)
+                .unwrap(),
+            recal::sim::sensors::BiasSet::named("table1:1").unwrap(),
+        )
+    });
+    let r = app.upload("SN-8008", zstd(&log), "application/zstd").await;
+    let verifying = app
+        .wait_done(r.headers()["location"].to_str().unwrap())
+        .await;
+    let unit_html = reqwest::get(app.url("/ui/units/SN-8008"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(unit_html.contains("As found (fused)"), "{unit_html:.600}");
+    let link = format!("SN-8008/compensation/{v}/certificate");
+    assert!(
+        unit_html.contains(&format!("href=\"{link}\"")),
+        "linked as Certificate"
+    );
+    let cert_url = app.url(&format!("/ui/units/{link}"));
+    let (b, p, u) = (
+        chromium().unwrap(),
+        profile.path().join("cert"),
+        cert_url.clone(),
+    );
+    let dom = tokio::task::spawn_blocking(move || headless(&b, &p, &["--dump-dom"], &u))
+        .await
+        .unwrap();
+    let dom = String::from_utf8_lossy(&dom.stdout).to_string();
+    for needle in [
+        &format!("Calibration certificate — SN-8008 version {v}"),
+        "UR-PSH",
+        "WO-CERT-1",
+        "k = 2",
+        "fingerprint",
+        "recal verify-compensation",
+        verifying["id"].as_str().unwrap(),
+    ] {
+        assert!(
+            dom.contains(needle),
+            "certificate lacks {needle}: {dom:.3000}"
+        );
+    }
+    let png = shot.join("certificate.png");
+    let arg = format!("--screenshot={}", png.display());
+    let (b, p) = (chromium().unwrap(), profile.path().join("cert-shot"));
+    let out = tokio::task::spawn_blocking(move || {
+        headless(&b, &p, &[&arg, "--window-size=1400,1200"], &cert_url)
+    })
+    .await
+    .unwrap();
+    assert!(out.status.success());
+    // A version never published has no certificate.
+    let proposal = app.propose("SN-8008", [0.0; 3], [0.0; 3]).await;
+    let r = reqwest::get(app.url(&format!(
+        "/ui/units/SN-8008/compensation/{proposal}/certificate"
+    )))
+    .await
+    .unwrap();
+    assert_eq!(r.status(), 404);
 
     // No page needs a raw log (issue 11): with the log store emptied, every page and the
     // trend still answer, and the flight page still draws the ground track the worker stored.

@@ -100,6 +100,33 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     assert_eq!(approved["status"], "published");
     assert_eq!(approved["published_by"], "admin");
     assert_eq!(approved["approved_by"], "bob");
+    // The publish recorded the unit as found: the fused state and the last flight's own
+    // estimate, each with σ, per observable sensor.
+    let found = &approved["as_found"];
+    assert_eq!(found["last_flight_id"], flight["id"]);
+    let sensors: Vec<&str> = found["last_flight"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["sensor"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        sensors,
+        ["gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_z"]
+    );
+    let gx = &found["last_flight"][0];
+    assert_eq!(gx["value"], flight["estimate"]["gyro_drift_deg_h"]["x"]);
+    assert_eq!(
+        gx["sigma"],
+        flight["estimate"]["sigma"]["gyro_drift_deg_h"]["x"]
+    );
+    let fused_gx = &found["fused"][0];
+    assert!(
+        (fused_gx["value"].as_f64().unwrap() - gx["value"].as_f64().unwrap()).abs()
+            < 3.0 * gx["sigma"].as_f64().unwrap(),
+        "one fused flight: the fused state is near its estimate: {found}"
+    );
+    assert!(fused_gx["sigma"].as_f64().unwrap() > 0.0);
     let r = app.get("/v1/units/SN-1001/compensation").await;
     assert_eq!(r.status(), 200);
     let etag = r.headers()["etag"].to_str().unwrap().to_string();
@@ -110,6 +137,10 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
     let set: Value = r.json().await.unwrap();
     assert_eq!(set["version"], v1);
     assert_eq!(set["work_order"], "WO-1");
+    assert!(
+        set.get("as_found").is_none(),
+        "a unit gets the values, not the record"
+    );
     assert!((set["accel_bias_ug"]["x"].as_f64().unwrap() - 400.0).abs() < 0.01);
     let r = app
         .client
@@ -179,8 +210,10 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
         .iter()
         .map(|h| h["status"].as_str().unwrap().to_string())
         .collect();
-    // Oldest last: the fleet filter's own proposal after the fused flight, still waiting.
-    assert_eq!(statuses, ["published", "revoked", "superseded", "proposed"]);
+    // Oldest last: the fleet filter's own proposal after the fused flight, superseded by the
+    // first publish (versions only grow); the first publish retired by the second.
+    assert_eq!(statuses, ["published", "revoked", "retired", "superseded"]);
+    assert_eq!(history[3]["superseded_by"], v1);
     assert_eq!(history[3]["source"], "fused");
     assert_eq!(history[3]["source_flight_id"], flight["id"]);
     // The fused proposal carries its automatic-publishing gates (auto-publish is off).
@@ -199,6 +232,16 @@ async fn the_whole_flow_from_upload_to_power_up_and_revoke() {
             "change_bound"
         ]
     );
+    // A superseded proposal is refused at once — not taken as an approval request — and the
+    // refusal names the version that replaced it.
+    let fused = history[3]["version"].as_i64().unwrap();
+    assert_problem(
+        app.publish("SN-1001", fused, "WO-4").await,
+        409,
+        "conflict",
+        &format!("superseded by version {v1}"),
+    )
+    .await;
     // Every step is in the append-only audit trail, oldest first here.
     let audit = app.all_items("/v1/units/SN-1001/audit", 2).await;
     let trail: Vec<(String, String, Option<i64>)> = audit

@@ -208,3 +208,74 @@ async fn a_served_set_verifies_offline_and_tampering_rollback_expiry_and_rotatio
     assert_eq!(code, 0, "the old set, by the old key's id: {out}");
     app.stop().await;
 }
+
+/// The expiry is the feed's freshness, not a due date: a set published 40 days ago (validity
+/// 30 days) is served with a signature renewed at the start of its current half-validity
+/// period — valid offline, with more than half its validity left — and a new ETag, so that
+/// a unit holding the old signature fetches the new one instead of hearing 304.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_set_published_long_ago_is_served_with_a_renewed_signature() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-SIG", "UR-SIG").await;
+    let v = publish(&app, "SN-SIG", 0.002).await;
+    let old = app.get("/v1/units/SN-SIG/compensation").await;
+    let old_etag = old.headers()["etag"].to_str().unwrap().to_string();
+    let dir = app.stop_keeping_data().await;
+    // Forty days back, as if published then.
+    let db = dir.path().join("data/recal.db");
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    let back = recal::store::Timestamp::from_unix_ms(
+        recal::store::Timestamp::now().unix_ms() - 40 * 86_400_000,
+    );
+    sqlx::query("UPDATE compensation_sets SET published_at = ? WHERE version = ?")
+        .bind(back.to_string())
+        .bind(v)
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+
+    let app = spawn_app_in(dir, |_| {}).await;
+    let r = app
+        .client
+        .get(app.url("/v1/units/SN-SIG/compensation"))
+        .header("if-none-match", &old_etag)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        r.status(),
+        200,
+        "a renewed signature is a new representation"
+    );
+    assert_ne!(r.headers()["etag"].to_str().unwrap(), old_etag);
+    let text = r.text().await.unwrap();
+    let set: Value = serde_json::from_str(&text).unwrap();
+    let now_s = recal::store::Timestamp::now().unix_s();
+    let issued = set["signature"]["issued_at_unix_s"].as_i64().unwrap();
+    let expires = set["signature"]["expires_at_unix_s"].as_i64().unwrap();
+    assert_eq!(
+        issued,
+        back.unix_s() + 30 * 86_400,
+        "renewed at the start of the third half-validity period"
+    );
+    assert!(expires - now_s > 15 * 86_400 - 60, "{set}");
+    let keys = app.dir.path().join("keys.json");
+    std::fs::write(
+        &keys,
+        reqwest::get(app.url("/v1/signing-key"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+    )
+    .unwrap();
+    let path = app.dir.path().join("renewed.json");
+    std::fs::write(&path, &text).unwrap();
+    let (code, out) = verify(&path, &keys, &[]);
+    assert_eq!(code, 0, "valid, not expired: {out}");
+    app.stop().await;
+}

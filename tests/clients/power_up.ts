@@ -26,7 +26,7 @@ export async function powerUp(
   }
   const set: PowerUp["responses"][200]["content"]["application/json"] = await r.json();
   const gyro: number = set.gyro_drift_deg_h.x + set.gyro_drift_deg_h.y + set.gyro_drift_deg_h.z;
-  const status: "proposed" | "published" | "superseded" | "revoked" = set.status;
+  const status: "proposed" | "published" | "retired" | "superseded" | "revoked" = set.status;
   void gyro;
   void status;
   return { etag: r.headers.get("etag") ?? "", set };

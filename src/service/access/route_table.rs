@@ -69,6 +69,11 @@ pub const POLICY: &[(&str, &str, Need)] = {
         ("GET", "/ui/units/{serial}", VIEWER),
         ("GET", "/ui/flights/{id}", VIEWER),
         (
+            "GET",
+            "/ui/units/{serial}/compensation/{version}/certificate",
+            VIEWER,
+        ),
+        (
             "POST",
             "/ui/units/{serial}/compensation/{version}/publish",
             MAINTENANCE,

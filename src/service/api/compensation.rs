@@ -11,8 +11,8 @@ use crate::service::http::page::{Listing, Page, PageQuery};
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::*;
-use crate::store::NewCompensation;
 use crate::store::{FlightStatus, SetSource};
+use crate::store::{HistoryScope, NewCompensation};
 use axum::Json;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -182,9 +182,17 @@ pub async fn revoke(
             "revoking needs a work-order reference and a reason",
         ));
     }
+    let found = policy::as_found_text(&s, &u).await?;
     let set = s
         .store
-        .revoke_compensation(u.id, version, &c.name, &work_order, r.reason.trim())
+        .revoke_compensation(
+            u.id,
+            version,
+            &c.name,
+            &work_order,
+            r.reason.trim(),
+            Some(&found),
+        )
         .await?;
     let cached = s.cache.put(&set);
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;
@@ -206,7 +214,7 @@ pub async fn history(
     let req = list.request::<i64>("history")?;
     let rows = s
         .store
-        .compensation_history(u.id, req.after, req.fetch())
+        .compensation_history(u.id, HistoryScope::Every, req.after, req.fetch())
         .await?;
     Ok(list.respond(req.page(rows, |c| c.version, |c| CompensationJson::from(&c))?))
 }

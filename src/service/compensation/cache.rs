@@ -6,7 +6,7 @@ use crate::service::compensation::signing_keys::SigningKeys;
 use crate::service::http::problem::ApiError;
 use crate::service::wire::{CompensationJson, SignatureJson};
 use crate::signing::SignedFields;
-use crate::store::CompensationSet;
+use crate::store::{CompensationSet, Timestamp};
 use axum::http::HeaderValue;
 use std::collections::HashMap;
 use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
@@ -15,6 +15,10 @@ use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 #[derive(Clone, Debug)]
 pub struct CachedSet {
     pub version: i64,
+    /// When its signature is renewed (Unix s): half its validity after it was issued.
+    pub renew_at_unix_s: i64,
+    /// The set it was made from, to sign it again.
+    set: CompensationSet,
     /// Strong ETag, quoted, and as the header it is sent in (made once, not per read).
     pub etag: String,
     pub etag_header: HeaderValue,
@@ -70,14 +74,23 @@ impl CompensationCache {
             .unwrap_or_else(PoisonError::into_inner)
     }
 
+    /// What unit `serial` is served now; a signature past half its validity is renewed
+    /// first, so that a set served is never within half a validity of its expiry.
     pub fn get(&self, serial: &str) -> Option<Arc<CachedSet>> {
-        self.map().get(serial).cloned()
+        let cached = self.map().get(serial).cloned()?;
+        if Timestamp::now().unix_s() < cached.renew_at_unix_s {
+            return Some(cached);
+        }
+        // Only a serialisation failure can refuse it, and that set was serialised before.
+        Some(self.put(&cached.set).unwrap_or(cached))
     }
 
-    /// The signature of a published set: issued when it was published, expiring `validity`
-    /// later (deterministic, so the same set always carries the same signature).
+    /// The signature of a published set: issued at the publish, or at the start of the
+    /// current renewal period after it, expiring `validity` later (deterministic for a given
+    /// period, so that every replica and every read in it carries the same signature).
     fn signature(&self, json: &CompensationJson, set: &CompensationSet) -> Option<SignatureJson> {
-        let issued = set.published_at?;
+        let published = set.published_at?;
+        let issued = issued_at(published, Timestamp::now(), self.validity_s);
         let expires = issued + time::Duration::seconds(self.validity_s);
         let mut f = SignedFields {
             unit_serial: json.unit_serial.clone(),
@@ -105,6 +118,8 @@ impl CompensationCache {
     /// and returns what the unit is now served.
     pub fn put(&self, set: &CompensationSet) -> Result<Arc<CachedSet>, CacheError> {
         let mut json = CompensationJson::from(set);
+        // A unit applies the values; the as-found record is for people (the set's own read).
+        json.as_found = None;
         json.signature = self.signature(&json, set);
         let body = match serde_json::to_vec(&json) {
             Ok(b) => bytes::Bytes::from(b),
@@ -124,9 +139,17 @@ impl CompensationCache {
             .filter(char::is_ascii_alphanumeric)
             .take(16)
             .collect();
-        let etag = format!("\"{}-{content}\"", set.version);
+        // The issue time is in the tag: a renewed signature is a new representation, which a
+        // unit holding the old one fetches instead of hearing 304.
+        let issued = json.signature.as_ref().map_or(0, |g| g.issued_at_unix_s);
+        let etag = format!("\"{}-{content}-{issued:x}\"", set.version);
         let cached = Arc::new(CachedSet {
             version: set.version,
+            renew_at_unix_s: json
+                .signature
+                .as_ref()
+                .map_or(i64::MAX, |g| g.issued_at_unix_s + self.validity_s / 2),
+            set: set.clone(),
             etag_header: HeaderValue::from_str(&etag)
                 .unwrap_or_else(|_| HeaderValue::from_static("\"\"")),
             etag,
@@ -140,5 +163,45 @@ impl CompensationCache {
                 Ok(cached)
             }
         }
+    }
+}
+
+/// When a set published at `published` is signed as of `now`: at the publish, then anew every
+/// half validity (a validity of `validity_s` seconds).
+pub fn issued_at(published: Timestamp, now: Timestamp, validity_s: i64) -> Timestamp {
+    let period = (validity_s / 2).max(1);
+    let periods = (now.unix_s() - published.unix_s()).max(0) / period;
+    published + time::Duration::seconds(periods * period)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_signature_is_renewed_every_half_validity_and_never_served_near_expiry() {
+        let published = Timestamp::from_unix_ms(1_800_000_000_000);
+        let validity = 30 * 86_400;
+        let at = |s: i64| Timestamp::from_unix_ms(1_800_000_000_000 + s * 1000);
+        assert_eq!(issued_at(published, published, validity), published);
+        assert_eq!(
+            issued_at(published, at(15 * 86_400 - 1), validity),
+            published
+        );
+        assert_eq!(
+            issued_at(published, at(15 * 86_400), validity),
+            at(15 * 86_400)
+        );
+        for days in [0, 1, 14, 15, 29, 31, 100, 365] {
+            let now = at(days * 86_400 + 3_600);
+            let issued = issued_at(published, now, validity);
+            let left = issued.unix_s() + validity - now.unix_s();
+            assert!(
+                left > validity / 2 && issued <= now,
+                "{days} days after the publish: {left} s of validity left"
+            );
+        }
+        // A clock behind the publish signs as of the publish.
+        assert_eq!(issued_at(published, at(-60), validity), published);
     }
 }

@@ -51,14 +51,39 @@ pub fn largest_change(
         .fold((0.0, NAMES[0]), |a, b| if b.0 > a.0 { b } else { a })
 }
 
-/// Publishes a set and puts it in the power-up cache at once (every publish goes here).
+/// Who publishes, under which work order, approved by whom (the second person, when one
+/// was needed).
+pub struct Publisher<'a> {
+    pub by: &'a str,
+    pub work_order: &'a WorkOrder,
+    pub approved_by: Option<Person<'a>>,
+}
+
+/// The unit as found now, as the text a publish or revoke records.
+pub async fn as_found_text(s: &Shared, u: &Unit) -> Result<String, ApiError> {
+    let found = super::as_found::as_found(s, u).await?;
+    serde_json::to_string(&found).map_err(|e| ApiError::internal(format!("as-found record: {e}")))
+}
+
+/// Publishes a set with the unit's as-found record and puts it in the power-up cache at once
+/// (every publish goes here).
 pub async fn publish(
     s: &Shared,
     u: &Unit,
     version: i64,
-    p: &Publication<'_>,
+    p: &Publisher<'_>,
 ) -> Result<CompensationSet, ApiError> {
-    let set = s.store.publish_compensation(u.id, version, p).await?;
+    let found = as_found_text(s, u).await?;
+    let publication = Publication {
+        by: p.by,
+        work_order: p.work_order,
+        approved_by: p.approved_by,
+        as_found_json: Some(&found),
+    };
+    let set = s
+        .store
+        .publish_compensation(u.id, version, &publication)
+        .await?;
     let cached = s.cache.put(&set);
     crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
     cached?;
@@ -123,7 +148,7 @@ pub async fn request_publish(
         s,
         u,
         version,
-        &Publication {
+        &Publisher {
             by: &c.name,
             work_order,
             approved_by: None,
@@ -141,6 +166,17 @@ pub async fn approve(
     c: &Caller,
 ) -> Result<CompensationSet, ApiError> {
     let set = proposal(s, u, version).await?;
+    if let Some(newer) = set.superseded_by {
+        return Err(ApiError::conflict(crate::store::superseded_refusal(
+            version, newer,
+        )));
+    }
+    if set.status != SetStatus::Proposed {
+        return Err(ApiError::conflict(format!(
+            "version {version} is {}, not waiting for approval",
+            set.status
+        )));
+    }
     let (Some(requester), Some(work_order)) = (
         set.approval_requested_by.as_deref(),
         set.approval_work_order.as_ref(),
@@ -149,12 +185,6 @@ pub async fn approve(
             "version {version} has no publish request waiting for approval"
         )));
     };
-    if set.status != SetStatus::Proposed {
-        return Err(ApiError::conflict(format!(
-            "version {version} is {}, not waiting for approval",
-            set.status
-        )));
-    }
     let me = c.identity();
     // Identities, not names (issue 13): a request older than identities compares names.
     let same_person = match set.approval_requested_by_id.as_deref() {
@@ -174,7 +204,7 @@ pub async fn approve(
         s,
         u,
         version,
-        &Publication {
+        &Publisher {
             by: requester,
             work_order,
             approved_by: Some(Person {
@@ -272,7 +302,7 @@ pub async fn after_fused_proposal(
             s,
             u,
             set.version,
-            &Publication {
+            &Publisher {
                 by: AUTO_PUBLISHER,
                 work_order: &work_order,
                 approved_by: None,

@@ -7,7 +7,7 @@ use crate::service::access::roles::Caller;
 use crate::service::fleet::views::AlertJson;
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 
-const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}";
+const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}.scroll{overflow-x:auto;max-width:100%}";
 
 /// A whole page. `root` is the relative path back to `/` ("" on the fleet page, "../../" on a
 /// unit or flight page); with a signed-in session the bar names the caller and offers sign-out.

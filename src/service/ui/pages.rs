@@ -3,6 +3,7 @@
 //! page at `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`. Each
 //! page reads stored rows only (a page never replays a history, navigates or reads a log).
 
+use super::calibration;
 use super::layout::{badge, bias_bar, csrf_field, page, spoken};
 use crate::fleet::alerts::AlertKind;
 use crate::fleet::unit_symbol;
@@ -19,7 +20,8 @@ use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
 use crate::service::wire::CompensationJson;
 use crate::store::{
-    AlertSort, AuditEvent, CompensationSet, Flight, SetStatus, UnitKey, UnitSort, UnitSummaryRow,
+    AlertSort, AuditEvent, CompensationSet, Flight, HistoryScope, SetStatus, UnitKey, UnitSort,
+    UnitSummaryRow,
 };
 use crate::wire::EstimateJson;
 use axum::extract::State;
@@ -266,7 +268,7 @@ const UNIT_PAGE_ROWS: i64 = 100;
 
 /// One sensor's plot on the unit page: per-flight estimates with σ, the smoothed state, the
 /// fit carried forward to the limit crossing (or 200 h, at most 5000 h), the ± limits.
-fn sensor_figure(st: &SensorTrend, serial: &str) -> Markup {
+fn sensor_figure(st: &SensorTrend, serial: &str, as_left: &[(f64, f64)]) -> Markup {
     let unit = unit_symbol(&st.unit);
     let mut series = vec![
         Series {
@@ -292,6 +294,14 @@ fn sensor_figure(st: &SensorTrend, serial: &str) -> Markup {
         },
     ];
     let now = st.history.last().map(|p| p.operating_hours);
+    if let Some(now) = now.filter(|_| !as_left.is_empty()) {
+        series.push(Series {
+            name: "as left (published)".into(),
+            points: steps_until(as_left, now),
+            color: PALETTE[4],
+            ..Default::default()
+        });
+    }
     if let (Some(c), Some(d), Some(now)) = (&st.current, &st.drift_per_1000h, now) {
         let end = st
             .forecast
@@ -341,6 +351,37 @@ fn sensor_figure(st: &SensorTrend, serial: &str) -> Markup {
             }
         }
     }
+}
+
+/// Sensor `i`'s published values at the operating hours of their publishes, oldest first
+/// (adjustments come newest first; one published before any flight sits at 0 h).
+fn as_left_steps(adjustments: &[calibration::Adjustment], i: usize) -> Vec<(f64, f64)> {
+    adjustments
+        .iter()
+        .rev()
+        .map(|a| {
+            let h = a
+                .found
+                .as_ref()
+                .and_then(|f| f.operating_hours)
+                .unwrap_or(0.0);
+            (
+                h,
+                crate::service::compensation::as_found::as_left(&a.set, i),
+            )
+        })
+        .collect()
+}
+
+/// A step line through `(hours, value)` changes, held to `now`.
+fn steps_until(changes: &[(f64, f64)], now: f64) -> Vec<(f64, f64)> {
+    let mut points = Vec::with_capacity(2 * changes.len());
+    for (k, &(h, v)) in changes.iter().enumerate() {
+        let end = changes.get(k + 1).map_or(now.max(h), |n| n.0);
+        points.push((h, v));
+        points.push((end, v));
+    }
+    points
 }
 
 /// Under a table cut at [`UNIT_PAGE_ROWS`]: where the older rows are (the paginated API list).
@@ -404,7 +445,12 @@ fn compensation_row(c: &Caller, set: &CompensationSet) -> Markup {
                 }
                 (set.note.as_deref().unwrap_or(""))
             }
-            td { (compensation_action(c, set, &j)) }
+            td {
+                (compensation_action(c, set, &j))
+                @if set.published_at.is_some() {
+                    a href={ (set.unit_serial) "/compensation/" (set.version) "/certificate" } { "Certificate" }
+                }
+            }
         }
     }
 }
@@ -458,16 +504,24 @@ pub async fn unit_page(
     );
     let sets = s
         .store
-        .compensation_history(u.id, None, UNIT_PAGE_ROWS)
+        .compensation_history(u.id, HistoryScope::WithoutSuperseded, None, UNIT_PAGE_ROWS)
         .await?;
     let events = s
         .store
         .audit_events(Some(&u.serial), None, UNIT_PAGE_ROWS)
         .await?;
     let flights = s.store.list_flights(u.id, UNIT_PAGE_ROWS, None).await?;
+    let adjustments = calibration::adjustments(&s, &u, &sets).await?;
+    let installed = s.store.current_installation(u.id).await?;
     let cut = |n: usize| n as i64 == UNIT_PAGE_ROWS;
     let api = format!("../../v1/units/{}", u.serial);
     let body = html! {
+        p.installed {
+            @match &installed {
+                Some(i) => { "On aircraft " strong { (i.aircraft_registration) } ", position " strong { (i.position) } " since " (i.installed_at) "." }
+                None => "Not installed on an aircraft.",
+            }
+        }
         p {
             (u.sensor_class.name) " unit, part number " (u.part_number) ", limits "
             (u.limit_gyro_deg_h) " °/h and " (u.limit_accel_ug) " µg. Time base: " (t.time_base)
@@ -475,7 +529,8 @@ pub async fn unit_page(
             @if let Some(v) = t.mean_nis { (format!("{v:.2}")) " (5 when the noise model holds)" } @else { "—" }
             "."
         }
-        @for st in &t.sensors { (sensor_figure(st, &u.serial)) }
+        @for (i, st) in t.sensors.iter().enumerate() { (sensor_figure(st, &u.serial, &as_left_steps(&adjustments, i))) }
+        (calibration::adjustments_table(&adjustments))
         h2 { "Compensation history" }
         table {
             (header_row(&["Version", "Status", "Gyro X/Y/Z [°/h]", "Accel X/Y/Z [µg]", "Source",
@@ -483,6 +538,8 @@ pub async fn unit_page(
             tbody { @for set in &sets { (compensation_row(&c, set)) } }
         }
         (older_rows(cut(sets.len()), &format!("{api}/compensation/history")))
+        p class="note" { "Proposals superseded before they were published (by a newer publish, or the fleet filter's next proposal) are left out here; "
+            a href={ (api) "/compensation/history" } { "the full history" } " lists them." }
         h2 { "Audit trail" }
         table {
             (header_row(&["When", "Who", "What", "Version", "Work order", "Why"]))

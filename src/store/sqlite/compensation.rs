@@ -38,6 +38,18 @@ impl CompensationStore for SqliteStore {
         )
         .execute(&mut *tx)
         .await?;
+        if c.source == SetSource::Fused {
+            // The filter's newest state replaces its older ones — but never a person's
+            // proposal, nor one somebody asked to publish (it waits for its approver).
+            sqlx::query!(
+                "UPDATE compensation_sets SET status = 'superseded', superseded_by = ?1 \
+                 WHERE unit_id = ?2 AND status = 'proposed' AND source = 'fused' AND approval_requested_at IS NULL AND version < ?1",
+                next,
+                c.unit_id
+            )
+            .execute(&mut *tx)
+            .await?;
+        }
         let reason = format!(
             "{} ({}){}",
             c.source,
@@ -69,37 +81,22 @@ impl CompensationStore for SqliteStore {
         version: i64,
         p: &Publication<'_>,
     ) -> StoreResult<CompensationSet> {
-        let (serial, now, mut tx) = self
-            .begin_change(
-                unit_id,
-                version,
-                SetStatus::Proposed,
-                "only a proposed set can be published",
-            )
-            .await?;
-        let newest = sqlx::query!(
-            "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND status IN ('published', 'superseded', 'revoked')",
-            unit_id
-        )
-        .fetch_one(&mut *tx)
-        .await?
-        .v;
-        if newest > version {
-            return Err(StoreError::Conflict(format!(
-                "version {version} is older than the already published version {newest}; versions only grow"
-            )));
-        }
+        let serial = self.serial_of(unit_id).await?;
+        let now = Timestamp::now();
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        require_publishable(&mut tx, unit_id, version).await?;
         sqlx::query!(
-            "UPDATE compensation_sets SET status = 'superseded' WHERE unit_id = ? AND status = 'published'",
+            "UPDATE compensation_sets SET status = 'retired' WHERE unit_id = ? AND status = 'published'",
             unit_id
         )
         .execute(&mut *tx)
         .await?;
+        supersede_older_proposals(&mut tx, unit_id, version).await?;
         let (approver_name, approver_id) = p.approved_by.map(|a| (a.name, a.id)).unzip();
         // The four-eyes rule once more inside the transaction: an approver is never the
         // person who asked (compared by identity; by name for a request older than ids).
         let done = sqlx::query!(
-            "UPDATE compensation_sets SET status = 'published', published_by = ?1, published_at = ?2, work_order = ?3, approved_by = ?4, approved_by_id = ?5 \
+            "UPDATE compensation_sets SET status = 'published', published_by = ?1, published_at = ?2, work_order = ?3, approved_by = ?4, approved_by_id = ?5, as_found_json = ?8 \
              WHERE unit_id = ?6 AND version = ?7 \
                AND (?5 IS NULL OR (approval_requested_by_id IS NOT NULL AND approval_requested_by_id <> ?5) \
                     OR (approval_requested_by_id IS NULL AND approval_requested_by IS NOT ?4))",
@@ -109,7 +106,8 @@ impl CompensationStore for SqliteStore {
             approver_name,
             approver_id,
             unit_id,
-            version
+            version,
+            p.as_found_json
         )
         .execute(&mut *tx)
         .await?
@@ -152,7 +150,7 @@ impl CompensationStore for SqliteStore {
 
     async fn last_approved(&self, unit_id: i64) -> StoreResult<Option<CompensationSet>> {
         let row = select_sets!(
-            "WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'superseded') ORDER BY c.version DESC LIMIT 1",
+            "WHERE c.unit_id = ? AND c.approved_by IS NOT NULL AND c.status IN ('published', 'retired') ORDER BY c.version DESC LIMIT 1",
             unit_id
         )
         .fetch_optional(&mut *self.pool.acquire().await?)
@@ -171,6 +169,7 @@ impl CompensationStore for SqliteStore {
         let serial = self.serial_of(unit_id).await?;
         let now = Timestamp::now();
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        require_publishable(&mut tx, unit_id, version).await?;
         let done = sqlx::query!(
             "UPDATE compensation_sets SET approval_requested_by = ?, approval_requested_by_id = ?, approval_requested_at = ?, approval_work_order = ? \
              WHERE unit_id = ? AND version = ? AND status = 'proposed'",
@@ -224,6 +223,7 @@ impl CompensationStore for SqliteStore {
         by: &str,
         work_order: &WorkOrder,
         reason: &str,
+        as_found_json: Option<&str>,
     ) -> StoreResult<CompensationSet> {
         let (serial, now, mut tx) = self
             .begin_change(
@@ -233,10 +233,11 @@ impl CompensationStore for SqliteStore {
                 "only the published set can be revoked",
             )
             .await?;
-        // The previous good values: the newest set published before this one, else zeros.
+        // The previous good values: the newest set that was published before this one and
+        // retired by a later publish (not revoked, and never a proposal), else zeros.
         let prev = sqlx::query!(
             "SELECT gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, accel_x_ug, accel_y_ug, accel_z_ug, version FROM compensation_sets \
-             WHERE unit_id = ? AND version < ? AND status = 'superseded' ORDER BY version DESC LIMIT 1",
+             WHERE unit_id = ? AND version < ? AND status = 'retired' AND published_at IS NOT NULL ORDER BY version DESC LIMIT 1",
             unit_id,
             version
         )
@@ -275,8 +276,8 @@ impl CompensationStore for SqliteStore {
         sqlx::query!(
             "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
              accel_x_ug, accel_y_ug, accel_z_ug, source, method, content_sha256, proposed_by, proposed_at, \
-             published_by, published_at, work_order, note) \
-             VALUES (?, ?, 'published', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             published_by, published_at, work_order, note, as_found_json) \
+             VALUES (?, ?, 'published', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             unit_id,
             next,
             g[0],
@@ -293,10 +294,12 @@ impl CompensationStore for SqliteStore {
             by,
             now,
             work_order,
-            note
+            note,
+            as_found_json
         )
         .execute(&mut *tx)
         .await?;
+        supersede_older_proposals(&mut tx, unit_id, next).await?;
         audit(
             &mut tx,
             &Audit {
@@ -326,15 +329,45 @@ impl CompensationStore for SqliteStore {
         self.written(unit_id, next, "revocation").await
     }
 
+    async fn first_flight_with(
+        &self,
+        unit_id: i64,
+        version: i64,
+        published_at: Timestamp,
+    ) -> StoreResult<Option<String>> {
+        // Walks the unit's flights from the publish on (the (unit, started_at) index), and
+        // no further than the next publish: a set never flown costs the unit's flights
+        // between two publishes, not its history.
+        Ok(sqlx::query_scalar!(
+            "SELECT id FROM flights WHERE unit_id = ?1 AND started_at > ?2 \
+             AND started_at < COALESCE((SELECT MIN(published_at) FROM compensation_sets \
+                                        WHERE unit_id = ?1 AND version > ?3 AND published_at IS NOT NULL), '9999') \
+             AND status = 'done' AND (compensation_version IS NULL OR compensation_version = ?3) \
+             ORDER BY started_at LIMIT 1",
+            unit_id,
+            published_at,
+            version
+        )
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
     async fn compensation_history(
         &self,
         unit_id: i64,
+        scope: HistoryScope,
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<CompensationSet>> {
-        let rows = select_sets!("WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
-            .fetch_all(&self.pool)
-            .await?;
+        let rows = match scope {
+            HistoryScope::Every => select_sets!("WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+                .fetch_all(&self.pool)
+                .await?,
+            // The literal status lets SQLite use the partial index of migration 0012.
+            HistoryScope::WithoutSuperseded => select_sets!("WHERE c.unit_id = ?1 AND (?2 IS NULL OR c.version < ?2) AND c.status <> 'superseded' ORDER BY c.version DESC LIMIT ?3", unit_id, before, limit)
+                .fetch_all(&self.pool)
+                .await?,
+        };
         Ok(rows.into_iter().map(CompensationSet::from).collect())
     }
 
@@ -418,6 +451,67 @@ async fn require_status(
             "version {version} is {status}, {only}"
         )));
     }
+    Ok(())
+}
+
+/// Inside a publish's (or a publish request's) transaction: version `version` is a proposal
+/// that can still be published — not superseded, not already published, retired or revoked,
+/// and not older than the newest version ever published — or the change is refused with a
+/// conflict naming the newer version.
+async fn require_publishable(
+    tx: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+    version: i64,
+) -> StoreResult<()> {
+    let set = sqlx::query!(
+        "SELECT status AS \"status: SetStatus\", superseded_by FROM compensation_sets WHERE unit_id = ? AND version = ?",
+        unit_id,
+        version
+    )
+    .fetch_optional(&mut *tx)
+    .await?
+    .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
+    match (set.status, set.superseded_by) {
+        (SetStatus::Proposed, _) => {}
+        (SetStatus::Superseded, Some(newer)) => {
+            return Err(StoreError::Conflict(superseded_refusal(version, newer)));
+        }
+        (status, _) => {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is {status}: only a proposed set can be published"
+            )));
+        }
+    }
+    let newest = sqlx::query!(
+        "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND published_at IS NOT NULL",
+        unit_id
+    )
+    .fetch_one(&mut *tx)
+    .await?
+    .v;
+    if newest > version {
+        return Err(StoreError::Conflict(format!(
+            "version {version} is older than version {newest}, already published: versions only grow"
+        )));
+    }
+    Ok(())
+}
+
+/// Inside a publish's transaction: every proposal older than the version now published can
+/// never be published (versions only grow), so it is superseded by it — waiting approvals too.
+async fn supersede_older_proposals(
+    tx: &mut sqlx::SqliteConnection,
+    unit_id: i64,
+    published: i64,
+) -> StoreResult<()> {
+    sqlx::query!(
+        "UPDATE compensation_sets SET status = 'superseded', superseded_by = ?1 \
+         WHERE unit_id = ?2 AND status = 'proposed' AND version < ?1",
+        published,
+        unit_id
+    )
+    .execute(&mut *tx)
+    .await?;
     Ok(())
 }
 

@@ -93,7 +93,7 @@ macro_rules! select_flights {
 /// Every [`CompensationSet`] column (as a [`CompRow`]).
 macro_rules! select_sets {
     ($rest:literal $(, $arg:expr)* $(,)?) => {
-        sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS \"unit_serial: _\", c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at AS \"proposed_at: _\", c.published_by, c.published_at AS \"published_at: _\", c.work_order AS \"work_order: _\", c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at AS \"approval_requested_at: _\", c.approval_work_order AS \"approval_work_order: _\", c.approved_by, c.approved_by_id, c.gates_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id " + $rest $(, $arg)*)
+        sqlx::query_as!(CompRow, "SELECT c.id, u.serial AS \"unit_serial: _\", c.version, c.status AS \"status: _\", c.gyro_x_deg_h, c.gyro_y_deg_h, c.gyro_z_deg_h, c.accel_x_ug, c.accel_y_ug, c.accel_z_ug, c.source AS \"source: _\", c.method, c.source_flight_id, c.content_sha256, c.proposed_by, c.proposed_at AS \"proposed_at: _\", c.published_by, c.published_at AS \"published_at: _\", c.work_order AS \"work_order: _\", c.note, c.approval_requested_by, c.approval_requested_by_id, c.approval_requested_at AS \"approval_requested_at: _\", c.approval_work_order AS \"approval_work_order: _\", c.approved_by, c.approved_by_id, c.gates_json, c.superseded_by, c.as_found_json FROM compensation_sets c JOIN units u ON u.id = c.unit_id " + $rest $(, $arg)*)
     };
 }
 
@@ -186,6 +186,8 @@ struct CompRow {
     approved_by: Option<String>,
     approved_by_id: Option<String>,
     gates_json: Option<String>,
+    superseded_by: Option<i64>,
+    as_found_json: Option<String>,
 }
 
 impl From<CompRow> for CompensationSet {
@@ -214,6 +216,8 @@ impl From<CompRow> for CompensationSet {
             approved_by: r.approved_by,
             approved_by_id: r.approved_by_id,
             gates_json: r.gates_json,
+            superseded_by: r.superseded_by,
+            as_found_json: r.as_found_json,
         }
     }
 }
