@@ -152,9 +152,74 @@ pub fn chart(
     series: &[Series],
     hlines: &[HLine],
 ) -> Markup {
-    let (w, h) = (820.0, 380.0);
-    let (left, right, top, bottom) = (80.0, 20.0, 40.0, 50.0);
-    let (x0, x1, y0, y1) = data_range(series, hlines);
+    chart_over(
+        title,
+        x_label,
+        y_label,
+        series,
+        hlines,
+        data_range(series, hlines),
+    )
+}
+
+/// The chart's size and margins (pixels): width, height, left, right, top, bottom.
+const FRAME: (f64, f64, f64, f64, f64, f64) = (820.0, 380.0, 80.0, 20.0, 40.0, 50.0);
+
+/// A map-like chart: the data range padded by 5 % on both axes and widened on one so that
+/// both axes have the same scale, a unit of y being `x_per_y` units of x long (for a ground
+/// track in degrees, 1° of latitude is 1/cos(latitude) ° of longitude). The whole track is in
+/// view and its shape is not distorted.
+pub fn equal_scale_chart(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    x_per_y: f64,
+) -> Markup {
+    chart_over(
+        title,
+        x_label,
+        y_label,
+        series,
+        &[],
+        equal_scale_range(data_range(series, &[]), x_per_y),
+    )
+}
+
+/// `range` padded by 5 % in x (y is already) and widened about its centre on one axis until
+/// a pixel stands for the same length on both.
+fn equal_scale_range((x0, x1, y0, y1): (f64, f64, f64, f64), x_per_y: f64) -> (f64, f64, f64, f64) {
+    let (w, h, left, right, top, bottom) = FRAME;
+    let pad = 0.05 * (x1 - x0);
+    let (x0, x1) = (x0 - pad, x1 + pad);
+    let x_per_y = if x_per_y.is_finite() && x_per_y > 0.0 {
+        x_per_y
+    } else {
+        1.0
+    };
+    // Length per pixel, in y units, along each axis.
+    let along_x = (x1 - x0) / x_per_y / (w - left - right);
+    let along_y = (y1 - y0) / (h - top - bottom);
+    if along_x > along_y {
+        let half = along_x * (h - top - bottom) / 2.0;
+        let mid = (y0 + y1) / 2.0;
+        (x0, x1, mid - half, mid + half)
+    } else {
+        let half = along_y * x_per_y * (w - left - right) / 2.0;
+        let mid = (x0 + x1) / 2.0;
+        (mid - half, mid + half, y0, y1)
+    }
+}
+
+fn chart_over(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    hlines: &[HLine],
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+) -> Markup {
+    let (w, h, left, right, top, bottom) = FRAME;
     let sx = |x: f64| left + (x - x0) / (x1 - x0).max(1e-300) * (w - left - right);
     let sy = |y: f64| top + (y1 - y) / (y1 - y0) * (h - top - bottom);
     let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
@@ -206,6 +271,22 @@ pub fn chart(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_equal_scale_range_gives_both_axes_one_scale_and_keeps_every_point() {
+        let (w, h, left, right, top, bottom) = FRAME;
+        for (range, x_per_y) in [
+            ((10.0, 11.0, 50.0, 50.2), 1.5),
+            ((10.0, 10.1, 50.0, 52.0), 1.5),
+            ((0.0, 1.0, 0.0, 1.0), 1.0),
+        ] {
+            let (x0, x1, y0, y1) = equal_scale_range(range, x_per_y);
+            let along_x = (x1 - x0) / x_per_y / (w - left - right);
+            let along_y = (y1 - y0) / (h - top - bottom);
+            assert!((along_x / along_y - 1.0).abs() < 1e-12, "{range:?}");
+            assert!(x0 < range.0 && x1 > range.1 && y0 <= range.2 && y1 >= range.3);
+        }
+    }
 
     #[test]
     fn ticks_are_round_and_cover_the_range() {

@@ -1,6 +1,7 @@
 //! The stored fleet summary's keyset pages against a sort done here: over a seeded fleet of
-//! summaries and alerts (silent units among them), every filter, order and page size, pages
-//! followed to the end give exactly the sorted, filtered whole — no row skipped or repeated.
+//! summaries and alerts (silent units among them), every search, filter, order and page size,
+//! pages followed to the end give exactly the sorted, filtered whole — no row skipped or
+//! repeated.
 
 #![allow(
     clippy::unwrap_used,
@@ -14,8 +15,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::store::sqlite::SqliteStore;
 use recal::store::{
-    AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, NO_FORECAST_H, NewUnit, RegistryStore,
-    Timestamp, UnitKey, UnitSort, UnitSummaryRow,
+    AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, NO_DUE, NO_FORECAST_H, NewUnit,
+    RegistryStore, Timestamp, UnitKey, UnitSort, UnitSummaryRow,
 };
 
 const KINDS: [&str; 5] = [
@@ -116,6 +117,18 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             drift: [None; 5],
             sensors_json: "[]".into(),
             fleet_revision: 0,
+            due_state: "current".into(),
+            // Overdue (negative), due soon, current, no set; a few ties.
+            sort_due: match rng.gen_range(0..4) {
+                0 => NO_DUE,
+                1 => -0.25,
+                _ => rng.gen_range(-1.0..1.0),
+            },
+            due_at: None,
+            published_hours: None,
+            last_flight_hours: None,
+            last_verdict: None,
+            flights_suspect: 0,
         });
     }
     let rows: Vec<_> = summaries
@@ -135,6 +148,7 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
 
 fn filter(aircraft: Option<&str>, part: Option<&str>, kinds: &[&str]) -> FleetFilter {
     FleetFilter {
+        search: None,
         aircraft: aircraft.map(String::from),
         part_number: part.map(String::from),
         sensor_class: None,
@@ -151,6 +165,21 @@ fn filter(aircraft: Option<&str>, part: Option<&str>, kinds: &[&str]) -> FleetFi
         silent_before_ms: NOW_MS - 14 * DAY_MS,
         silent_after_ms: 14 * DAY_MS,
     }
+}
+
+/// A search: a case-insensitive prefix of the serial or the registration.
+fn searched(q: &str, aircraft: Option<&str>, part: Option<&str>, kinds: &[&str]) -> FleetFilter {
+    FleetFilter {
+        search: Some(q.into()),
+        ..filter(aircraft, part, kinds)
+    }
+}
+
+fn matches_search(f: &FleetFilter, serial: &str, aircraft: &Option<String>) -> bool {
+    let starts = |v: &str, q: &str| v.to_lowercase().starts_with(&q.to_lowercase());
+    f.search
+        .as_deref()
+        .is_none_or(|q| starts(serial, q) || aircraft.as_deref().is_some_and(|a| starts(a, q)))
 }
 
 fn narrows(f: &FleetFilter, aircraft: &Option<String>, part: &str) -> bool {
@@ -180,6 +209,7 @@ fn expected_alerts(
         .alerts
         .iter()
         .filter(|a| narrows(f, &a.aircraft_registration, &a.part_number))
+        .filter(|a| matches_search(f, &a.serial, &a.aircraft_registration))
         .filter(|a| f.kinds.is_empty() || f.kinds.contains(&a.kind))
         .map(|a| {
             (
@@ -192,7 +222,10 @@ fn expected_alerts(
         .collect();
     if wants_silent(f) {
         for s in &fleet.summaries {
-            if narrows(f, &s.aircraft_registration, &s.part_number) && silent(f, s) {
+            if narrows(f, &s.aircraft_registration, &s.part_number)
+                && matches_search(f, &s.serial, &s.aircraft_registration)
+                && silent(f, s)
+            {
                 out.push((
                     s.last_flight_at_ms + f.silent_after_ms,
                     s.serial.clone(),
@@ -214,6 +247,7 @@ fn expected_units(fleet: &Fleet, f: &FleetFilter, sort: UnitSort) -> Vec<String>
         .summaries
         .iter()
         .filter(|s| narrows(f, &s.aircraft_registration, &s.part_number))
+        .filter(|s| matches_search(f, &s.serial, &s.aircraft_registration))
         .filter(|s| {
             f.kinds.is_empty()
                 || s.alert_mask & f.kind_mask != 0
@@ -226,6 +260,7 @@ fn expected_units(fleet: &Fleet, f: &FleetFilter, sort: UnitSort) -> Vec<String>
             UnitSort::Worst => b.sort_worst.total_cmp(&a.sort_worst),
             UnitSort::Forecast => a.sort_forecast_h.total_cmp(&b.sort_forecast_h),
             UnitSort::LastFlight => a.last_flight_at_ms.cmp(&b.last_flight_at_ms),
+            UnitSort::Due => a.sort_due.total_cmp(&b.sort_due),
         };
         by.then_with(|| a.serial.cmp(&b.serial))
     });
@@ -238,6 +273,7 @@ fn unit_key(s: &UnitSummaryRow, sort: UnitSort) -> UnitKey {
         UnitSort::Worst => s.sort_worst,
         UnitSort::Forecast => s.sort_forecast_h,
         UnitSort::LastFlight => s.last_flight_at_ms as f64,
+        UnitSort::Due => s.sort_due,
     };
     (v, s.serial.clone())
 }
@@ -265,7 +301,18 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
             Some("HG-9900"),
             &["step_change", "forecast_within_horizon"],
         ),
+        searched("sn-1", None, None, &[]),
+        searched("ur-b", None, None, &["silent_unit", "over_limit"]),
+        searched("SN-5", Some("UR-A"), None, &[]),
+        // LIKE's own wildcards are plain characters in a search.
+        searched("SN-%", None, None, &[]),
+        searched("SN_", None, None, &[]),
     ];
+    assert!(
+        !expected_units(&fleet, &filters[5], UnitSort::Serial).is_empty()
+            && !expected_units(&fleet, &filters[6], UnitSort::Serial).is_empty(),
+        "the searches find units (case-insensitively), so that their pages are tested"
+    );
     for f in &filters {
         for sort in [AlertSort::Unit, AlertSort::Since] {
             let want = expected_alerts(&fleet, f, sort);
@@ -302,6 +349,7 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
             UnitSort::Worst,
             UnitSort::Forecast,
             UnitSort::LastFlight,
+            UnitSort::Due,
         ] {
             let want = expected_units(&fleet, f, sort);
             for limit in [1, 7, 1000] {

@@ -541,7 +541,13 @@ async fn time_fleet_update(
         let planned = t.elapsed();
         // With the unit's summary, in the same transaction, as the worker writes it.
         store
-            .write_fleet(&write, Some(&crate::service::fleet::summary::job(&unit)))
+            .write_fleet(
+                &write,
+                Some(&crate::service::fleet::summary::job(
+                    &unit,
+                    crate::fleet::due::DuePolicy::default(),
+                )),
+            )
             .await?;
         times.push((t.elapsed(), planned));
     }

@@ -105,7 +105,7 @@ fn flight_bytes(p: &UnitPlan, k: usize, per_unit: usize, reg: &str, seed: u64) -
     let mut profile =
         ProfileParams::named_with_route("hop-1h", ROUTES[(k + p.serial.len()) % ROUTES.len()])
             .map_err(anyhow::Error::msg)?;
-    if p.serial == "SN-D03" && k == 5 {
+    if p.serial == "SN-D03" && k == per_unit.min(6) - 1 {
         profile.park_end_s = 47.0; // too short a final stop: this flight ends rejected
     }
     let c = NAVIGATION;
@@ -137,6 +137,78 @@ fn flight_bytes(p: &UnitPlan, k: usize, per_unit: usize, reg: &str, seed: u64) -
     let mut w = LogWriter::new(enc, &h, LogFormat::Binary, true)?;
     w.write_samples(&f.samples)?;
     Ok(w.finish()?.finish()?)
+}
+
+/// The demo's units that show each due state and a pending approval (by index).
+const OVERDUE_UNIT: usize = 0;
+const DUE_SOON_UNIT: usize = 1;
+const PENDING_UNIT: usize = 3;
+
+/// The demo's due interval [operating hours]: a little over one flight's.
+pub const DEMO_DUE_AFTER_HOURS: f64 = 1.05 * HOURS_PER_FLIGHT;
+
+/// GETs JSON (whatever the status: the caller reads what it needs).
+async fn get_json(client: &reqwest::Client, base: &str, path: &str) -> Result<Value> {
+    Ok(client
+        .get(format!("{base}{path}"))
+        .send()
+        .await?
+        .json()
+        .await?)
+}
+
+/// Waits until the workers have estimated every uploaded flight.
+async fn settle(client: &reqwest::Client, base: &str) -> Result<()> {
+    loop {
+        let ready = get_json(client, base, "/readyz").await?;
+        if ready["queue_depth"].as_i64() == Some(0) {
+            return Ok(());
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    }
+}
+
+/// Publishes a unit's newest fused proposal if it is still live; a change above the bound is
+/// approved by a second operator (auth is off, so the operator header names them).
+async fn publish_latest_fused(
+    client: &reqwest::Client,
+    base: &str,
+    serial: &str,
+    n: usize,
+) -> Result<()> {
+    // History is newest first: the first fused version is the newest.
+    let path = format!("/v1/units/{serial}/compensation/history");
+    let history = list(client, base, &path, |c| {
+        c["source"] == SetSource::Fused.as_str()
+    })
+    .await?;
+    let Some(v) = history.last().filter(|c| {
+        c["source"] == SetSource::Fused.as_str() && c["status"] == SetStatus::Proposed.as_str()
+    }) else {
+        return Ok(());
+    };
+    let version = v["version"].as_i64().unwrap_or(0);
+    let set = post(
+        client,
+        base,
+        &format!("/v1/units/{serial}/compensation/{version}/publish"),
+        json!({"work_order": format!("WO-DEMO-{:03}", n + 1)}),
+    )
+    .await?;
+    if set["approval"].is_object() {
+        let r = client
+            .post(format!(
+                "{base}/v1/units/{serial}/compensation/{version}/approve"
+            ))
+            .header("x-recal-operator", "second operator (demo)")
+            .json(&json!({"note": "checked in the demo"}))
+            .send()
+            .await?;
+        if !r.status().is_success() {
+            bail!("approving {serial} version {version}: {}", r.status());
+        }
+    }
+    Ok(())
 }
 
 /// POSTs JSON and returns the answer's JSON; an error status is an error naming the path.
@@ -208,6 +280,8 @@ async fn demo(a: DemoArgs) -> Result<ExitCode> {
     let mut cfg = ServeConfig::with_data(a.data.clone());
     cfg.bind = a.bind;
     cfg.auth = crate::service::config::AuthMode::Off;
+    // Due by operating hours, so that the seeded fleet shows units due soon and overdue.
+    cfg.policy.due_after_hours = Some(DEMO_DUE_AFTER_HOURS);
     let running = crate::service::start(cfg).await?;
     let base = format!("http://{}", running.addr);
     let client = reqwest::Client::new();
@@ -326,57 +400,49 @@ async fn seed_fleet(
         while let Some(r) = tasks.join_next().await {
             r.context("upload task")??;
         }
-    }
-    pb.finish_and_clear();
-    // Wait for the workers, then publish each unit's latest fused proposal.
-    loop {
-        let ready: Value = client
-            .get(format!("{base}/readyz"))
-            .send()
-            .await?
-            .json()
-            .await?;
-        if ready["queue_depth"].as_i64() == Some(0) {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    }
-    for (n, (u, _, _, _)) in units.iter().enumerate() {
-        // The newest fused version (history is newest first): publish it if it waits.
-        let path = format!("/v1/units/{}/compensation/history", u.serial);
-        let history = list(client, base, &path, |c| {
-            c["source"] == SetSource::Fused.as_str()
-        })
-        .await?;
-        if let Some(v) = history.last().filter(|c| {
-            c["source"] == SetSource::Fused.as_str() && c["status"] == SetStatus::Proposed.as_str()
-        }) {
-            let version = v["version"].as_i64().unwrap_or(0);
-            let set = post(
-                client,
-                base,
-                &format!("/v1/units/{}/compensation/{version}/publish", u.serial),
-                json!({"work_order": format!("WO-DEMO-{:03}", n + 1)}),
-            )
-            .await?;
-            if set["approval"].is_object() {
-                // A change above the approval bound: a second person approves (auth is off,
-                // so the operator header names them).
-                let r = client
-                    .post(format!(
-                        "{base}/v1/units/{}/compensation/{version}/approve",
-                        u.serial
-                    ))
-                    .header("x-recal-operator", "second operator (demo)")
-                    .json(&json!({"note": "checked in the demo"}))
-                    .send()
-                    .await?;
-                if !r.status().is_success() {
-                    bail!("approving {} version {version}: {}", u.serial, r.status());
-                }
+        // Two units get their set before their last flights, so that those flights' hours
+        // make one overdue (two flights, 120 h, past DEMO_DUE_AFTER_HOURS) and one due soon
+        // (one flight, 60 h: within the interval's last tenth).
+        for (n, flights_after) in [(OVERDUE_UNIT, 2), (DUE_SOON_UNIT, 1)] {
+            if per_unit >= 3 && k + 1 + flights_after == per_unit {
+                settle(client, base).await?;
+                publish_latest_fused(client, base, &units[n].0.serial, n).await?;
             }
         }
     }
+    pb.finish_and_clear();
+    settle(client, base).await?;
+    for (n, (u, _, _, _)) in units.iter().enumerate() {
+        match n {
+            // Published earlier (see above): due soon and overdue by operating hours.
+            OVERDUE_UNIT | DUE_SOON_UNIT if per_unit >= 3 => {}
+            _ => publish_latest_fused(client, base, &u.serial, n).await?,
+        }
+    }
+    // A change far above the approval bound (0.8 of the limit on accel X from the set in
+    // force), left for a second person.
+    let waiting = &units[PENDING_UNIT].0.serial;
+    let unit = get_json(client, base, &format!("/v1/units/{waiting}")).await?;
+    let served = get_json(client, base, &format!("/v1/units/{waiting}/compensation")).await?;
+    let accel_x = served["accel_bias_ug"]["x"].as_f64().unwrap_or(0.0)
+        + 0.8 * unit["limit_accel_ug"].as_f64().unwrap_or(100.0);
+    let set = post(
+        client,
+        base,
+        &format!("/v1/units/{waiting}/compensation"),
+        json!({"values": {"gyro_drift_deg_h": served["gyro_drift_deg_h"],
+                          "accel_bias_ug": {"x": accel_x, "y": 0.0, "z": served["accel_bias_ug"]["z"]}},
+               "note": "bench report: accel X recalibrated (demo)"}),
+    )
+    .await?;
+    let version = set["version"].as_i64().unwrap_or(0);
+    post(
+        client,
+        base,
+        &format!("/v1/units/{waiting}/compensation/{version}/publish"),
+        json!({"work_order": "WO-DEMO-BENCH"}),
+    )
+    .await?;
     eprintln!("seeded {} units with {total} flights", units.len());
     Ok(())
 }

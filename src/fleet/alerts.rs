@@ -23,16 +23,23 @@ pub enum AlertKind {
     StepChange,
     StaleSet,
     SilentUnit,
+    /// The calibration due date (policy, `fleet::due`) is within its last tenth.
+    CalibrationDueSoon,
+    /// The calibration due date has passed.
+    CalibrationOverdue,
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 6] = [
+    /// In the order of their `alert_mask` bits (new kinds are added at the end).
+    pub const ALL: [AlertKind; 8] = [
         AlertKind::OverLimit,
         AlertKind::ForecastWithinHorizon,
         AlertKind::SuspectEstimate,
         AlertKind::StepChange,
         AlertKind::StaleSet,
         AlertKind::SilentUnit,
+        AlertKind::CalibrationDueSoon,
+        AlertKind::CalibrationOverdue,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -43,6 +50,8 @@ impl AlertKind {
             AlertKind::StepChange => "step_change",
             AlertKind::StaleSet => "stale_set",
             AlertKind::SilentUnit => "silent_unit",
+            AlertKind::CalibrationDueSoon => "calibration_due_soon",
+            AlertKind::CalibrationOverdue => "calibration_overdue",
         }
     }
 
@@ -51,14 +60,16 @@ impl AlertKind {
     }
 
     /// How urgent the alert is: a limit crossed or a step seen needs action, a forecast,
-    /// suspect estimate or stale set needs a look, a silent unit is a notice.
+    /// suspect estimate, stale set or overdue calibration needs a look, a silent unit or a
+    /// calibration due soon is a notice.
     pub fn severity(self) -> Severity {
         match self {
             AlertKind::OverLimit | AlertKind::StepChange => Severity::Alarm,
-            AlertKind::ForecastWithinHorizon | AlertKind::SuspectEstimate | AlertKind::StaleSet => {
-                Severity::Warning
-            }
-            AlertKind::SilentUnit => Severity::Notice,
+            AlertKind::ForecastWithinHorizon
+            | AlertKind::SuspectEstimate
+            | AlertKind::StaleSet
+            | AlertKind::CalibrationOverdue => Severity::Warning,
+            AlertKind::SilentUnit | AlertKind::CalibrationDueSoon => Severity::Notice,
         }
     }
 }

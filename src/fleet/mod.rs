@@ -1,7 +1,8 @@
 //! The fleet domain (fleet.md), pure — no SQL, no HTTP, no clock: the per-unit joint filter
 //! over flights as an incremental state, its RTS smoother, drift rates and limit-crossing
 //! forecasts (`filter`), operating hours against the calendar (`calendar`), the alert rules
-//! (`alerts`), the fleet's distributions and robust z-scores (`distribution`), thinning a
+//! (`alerts`), when a calibration is due by policy (`due`), the fleet's distributions and
+//! robust z-scores (`distribution`), thinning a
 //! trend for plots (`downsample`), and the
 //! versioned stored form of states and inputs (`stored`), a unit's ledger of entries with the
 //! state after each (`ledger`). Time is
@@ -11,6 +12,7 @@ pub mod alerts;
 pub mod calendar;
 pub mod distribution;
 pub mod downsample;
+pub mod due;
 pub mod filter;
 pub mod ledger;
 pub mod stored;

@@ -54,7 +54,7 @@ pub fn app(state: Shared) -> Router {
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
         .config(utoipa_swagger_ui::Config::from("/openapi.json"));
     let ui: Router<Shared> = Router::new()
-        .route("/", axum::routing::get(ui::pages::fleet_page))
+        .route("/", axum::routing::get(ui::worklist::fleet_page))
         .route(
             "/ui/units/{serial}",
             axum::routing::get(ui::pages::unit_page),

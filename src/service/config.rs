@@ -132,6 +132,40 @@ pub struct PolicyConfig {
     /// Automatic publishing needs the flight's condition number below this.
     #[arg(long, env = "RECAL_AUTO_PUBLISH_MAX_CONDITION", default_value_t = 50.0)]
     pub auto_publish_max_condition: f64,
+    /// A unit's calibration is due this many operating hours after its last publish (none
+    /// by default). With both intervals, the first reached counts.
+    #[arg(long, env = "RECAL_DUE_AFTER_HOURS", value_parser = positive)]
+    pub due_after_hours: Option<f64>,
+    /// A unit's calibration is due this many days after its last publish; 0 turns the
+    /// calendar interval off.
+    #[arg(long, env = "RECAL_DUE_AFTER_DAYS", default_value_t = crate::fleet::due::DEFAULT_DUE_AFTER_DAYS, value_parser = non_negative)]
+    pub due_after_days: f64,
+}
+
+/// A finite number above zero (an interval).
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number above zero")),
+    }
+}
+
+/// A finite number, zero or above.
+fn non_negative(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number of zero or more")),
+    }
+}
+
+impl PolicyConfig {
+    /// The due-date policy these flags give (`fleet::due`).
+    pub fn due(&self) -> crate::fleet::due::DuePolicy {
+        crate::fleet::due::DuePolicy {
+            after_hours: self.due_after_hours,
+            after_days: (self.due_after_days > 0.0).then_some(self.due_after_days),
+        }
+    }
 }
 
 impl Default for PolicyConfig {
@@ -141,6 +175,8 @@ impl Default for PolicyConfig {
             approval_bound: 0.5,
             auto_publish_max_sigma: 0.25,
             auto_publish_max_condition: 50.0,
+            due_after_hours: None,
+            due_after_days: crate::fleet::due::DEFAULT_DUE_AFTER_DAYS,
         }
     }
 }

@@ -120,7 +120,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     // that none missed by a crash (after its change committed) or made by an older version
     // survives a start.
     let t0 = std::time::Instant::now();
-    let summarised = fleet::summary::refresh_all(&store)
+    let summarised = fleet::summary::refresh_all(&store, &config.policy.due())
         .await
         .context("rewriting the fleet summaries")?;
     tracing::info!(
@@ -171,7 +171,8 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         fleet_trends: std::sync::Mutex::new(None),
     });
     let (tx, rx) = watch::channel(false);
-    let workers = jobs::worker::spawn(&state, workers_n, rx.clone());
+    let mut workers = jobs::worker::spawn(&state, workers_n, rx.clone());
+    workers.push(fleet::summary::spawn_due_sweep(&state, rx.clone()));
     while state
         .workers_running
         .load(std::sync::atomic::Ordering::SeqCst)

@@ -235,11 +235,48 @@ pub struct CompensationJson {
     /// For a published set: the unit as found just before the publish (not on the power-up
     /// read).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub as_found: Option<crate::service::compensation::as_found::AsFoundJson>,
+    pub as_found: Option<AsFoundJson>,
     /// On the power-up read: the service's Ed25519 signature over the set
     /// (`docs/compensation-signing.md`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub signature: Option<SignatureJson>,
+}
+
+/// One sensor's value with its 1σ, in the sensor's boundary unit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SensorValueJson {
+    #[schema(value_type = crate::service::closed_sets::SensorName)]
+    pub sensor: String,
+    #[schema(value_type = crate::service::closed_sets::SensorUnit)]
+    pub unit: String,
+    pub value: f64,
+    pub sigma: f64,
+}
+
+/// What a publish found: recorded in the publish's own transaction, never recomputed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AsFoundJson {
+    /// The fleet filter's fused state just before the publish (none before its first fused
+    /// flight), per observable sensor.
+    pub fused: Option<Vec<SensorValueJson>>,
+    /// The unit's newest flight on its ledger at the publish.
+    #[schema(format = Uuid)]
+    pub last_flight_id: Option<String>,
+    /// That flight's own estimate (total errors of the raw outputs), per sensor.
+    pub last_flight: Option<Vec<SensorValueJson>>,
+    /// The unit's operating hours at that flight: where the publish sits on the trend plots.
+    pub operating_hours: Option<f64>,
+}
+
+/// A stored as-found record; an unreadable one is reported and read as none (no stored value
+/// may make a page answer 500).
+pub fn stored_as_found(set: &CompensationSet) -> Option<AsFoundJson> {
+    let text = set.as_found_json.as_deref()?;
+    serde_json::from_str(text)
+        .inspect_err(|e| {
+            tracing::error!(unit = %set.unit_serial, version = set.version, error = %e, "stored as-found record unreadable");
+        })
+        .ok()
 }
 
 /// A detached signature over the fixed little-endian layout of a set (`src/signing.rs`).
@@ -362,7 +399,7 @@ impl From<&CompensationSet> for CompensationJson {
                 .and_then(|j| serde_json::from_str(j).ok())
                 .unwrap_or_default(),
             superseded_by: c.superseded_by,
-            as_found: crate::service::compensation::as_found::stored_as_found(c),
+            as_found: stored_as_found(c),
             signature: None,
         }
     }

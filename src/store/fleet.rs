@@ -63,7 +63,32 @@ pub type Summary = (UnitSummaryRow, Vec<AlertRow>);
 #[derive(Clone, Copy)]
 pub struct SummaryJob<'a> {
     pub unit: &'a Unit,
-    pub summarize: fn(&Unit, &SummarySources) -> StoreResult<Summary>,
+    /// The calibration due-date policy the summary's due state is judged by.
+    pub due: crate::fleet::due::DuePolicy,
+    pub summarize:
+        fn(&Unit, &SummarySources, &crate::fleet::due::DuePolicy) -> StoreResult<Summary>,
+}
+
+/// What the due-state sweep reads of every unit: the facts its due state is judged from, and
+/// the state its summary holds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DueRow {
+    pub serial: String,
+    pub due_state: String,
+    pub published_at: Option<Timestamp>,
+    pub published_hours: Option<f64>,
+    pub last_flight_hours: Option<f64>,
+}
+
+impl DueRow {
+    /// The facts the due state is judged from.
+    pub fn facts(&self) -> crate::fleet::due::DueFacts {
+        crate::fleet::due::DueFacts {
+            published_at_ms: self.published_at.map(Timestamp::unix_ms),
+            hours_at_publish: self.published_hours,
+            hours_now: self.last_flight_hours,
+        }
+    }
 }
 
 /// A unit's latest fleet state and the facts every fleet page needs of it.
@@ -120,7 +145,25 @@ pub struct UnitSummaryRow {
     /// The sensors' current values and forecasts as served (derived; rewritten at start-up).
     pub sensors_json: String,
     pub fleet_revision: i64,
+    /// The calibration due state (`fleet::due::DueState` name) when the summary was written;
+    /// the sweep rewrites a summary whose state the clock has moved.
+    pub due_state: String,
+    /// The smallest fraction of a due interval left (negative: overdue; [`NO_DUE`] without
+    /// a published set).
+    pub sort_due: f64,
+    /// When the calendar interval ends, under a days policy.
+    pub due_at: Option<Timestamp>,
+    /// Operating hours at the published set's publish and at the last flight.
+    pub published_hours: Option<f64>,
+    pub last_flight_hours: Option<f64>,
+    /// The last flight's verdict (`accepted` / `suspect`).
+    pub last_verdict: Option<String>,
+    /// Flights kept on the trend but not fused (beyond the gate, or marked by the core).
+    pub flights_suspect: i64,
 }
+
+/// The due sort key of a unit without a published set (last in "what is due" order).
+pub const NO_DUE: f64 = 1e300;
 
 /// The sort key of a unit without a forecast crossing.
 pub const NO_FORECAST_H: f64 = 1e300;
@@ -145,6 +188,8 @@ pub struct AlertRow {
 /// What a fleet list is narrowed to; `None` fields do not narrow.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FleetFilter {
+    /// Units whose serial or aircraft registration starts with this (case-insensitive).
+    pub search: Option<String>,
     pub aircraft: Option<String>,
     pub part_number: Option<String>,
     pub sensor_class: Option<String>,
@@ -170,6 +215,8 @@ pub enum UnitSort {
     Forecast,
     /// Longest without a flight first.
     LastFlight,
+    /// What is due first: the smallest fraction of a due interval left (overdue first).
+    Due,
 }
 
 /// The order of the fleet alert list.
@@ -236,6 +283,9 @@ pub struct FleetWatermark {
 /// The fleet ledger, unit states, resets and the derived summaries and alerts.
 #[async_trait]
 pub trait FleetStore: Send + Sync {
+    /// Every unit's due facts and stored due state (one narrow read for the due sweep).
+    async fn due_rows(&self) -> StoreResult<Vec<DueRow>>;
+
     /// Replaces units' summaries and their active alerts, in one transaction.
     async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
 

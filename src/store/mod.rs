@@ -28,9 +28,9 @@ pub use compensation::{
     compensation_sha256, superseded_refusal,
 };
 pub use fleet::{
-    AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, FleetWatermark, FleetWrite, LedgerRow,
-    NO_FORECAST_H, ResetEvent, SmoothedUpdate, Summary, SummaryFigures, SummaryJob, SummarySources,
-    UnitFleetRow, UnitKey, UnitSort, UnitSummaryRow,
+    AlertKey, AlertRow, AlertSort, DueRow, FleetFilter, FleetStore, FleetWatermark, FleetWrite,
+    LedgerRow, NO_DUE, NO_FORECAST_H, ResetEvent, SmoothedUpdate, Summary, SummaryFigures,
+    SummaryJob, SummarySources, UnitFleetRow, UnitKey, UnitSort, UnitSummaryRow,
 };
 pub use flights::{Flight, FlightStore, Inserted, NewEstimate, NewFlight};
 pub use ids::{IdError, Registration, Serial, WorkOrder};

@@ -521,7 +521,13 @@ async fn a_second_person_approves_from_the_dashboard() {
         .text()
         .await
         .unwrap();
-    assert!(html.contains("approved by ben") && html.contains("Audit trail"));
+    // The approval is on the timeline, and the publish links its certificate.
+    assert!(
+        html.contains("approved by ben")
+            && html.contains("<td>approve</td><td>ben</td>")
+            && html.contains("href=\"SN-UJ/compensation/1/certificate\""),
+        "{html}"
+    );
     app.stop().await;
 }
 

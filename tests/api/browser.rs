@@ -1,7 +1,8 @@
 //! The dashboard in a real browser: headless Chromium (Debian `chromium`) loads the fleet page
 //! of a seeded service, the rendered DOM must carry the inline SVG bias bars and an alert, and
 //! a screenshot is saved to `target/browser/fleet.png`; a calibration certificate renders
-//! (`target/browser/certificate.png`). Under CI a missing browser fails.
+//! (`target/browser/certificate.png`); every page is shot at 1400 and 400 px and, on the
+//! phone, must not scroll sideways. Under CI a missing browser fails.
 
 use super::support::*;
 use recal::log::LogFormat;
@@ -39,6 +40,117 @@ fn headless(
         .arg(url)
         .output()
         .unwrap()
+}
+
+/// Page `html` in a frame `width` px wide (headless Chromium's windows are at least 500 px
+/// wide, a phone is 400): the page's own markup and inline CSS as the frame's document, with
+/// one measuring script appended that writes the frame's document scroll width and inner
+/// width into the outer title. The served pages' CSP allows no script; a file has no CSP.
+fn framed(html: &str, width: u32) -> String {
+    let probe = "<script>parent.document.title='W '+document.documentElement.scrollWidth+' '+window.innerWidth;</script>";
+    let inner = html
+        .replace("</body>", &format!("{probe}</body>"))
+        .replace('&', "&amp;")
+        .replace('"', "&quot;");
+    format!(
+        "<!DOCTYPE html><html><head><title>-</title><style>body{{margin:0}}iframe{{border:0}}</style></head><body><iframe width=\"{width}\" height=\"1200\" srcdoc=\"{inner}\"></iframe></body></html>"
+    )
+}
+
+/// How wide page `html` lays out `width` px wide, as the browser measures it: `(document
+/// scroll width, frame inner width)`; and a screenshot of it to `png`.
+fn layout_width(
+    browser: &str,
+    profile: &std::path::Path,
+    html: &str,
+    width: u32,
+    png: &std::path::Path,
+) -> (i64, i64) {
+    std::fs::create_dir_all(profile).unwrap();
+    let file = profile.join(format!("framed-{width}.html"));
+    std::fs::write(&file, framed(html, width)).unwrap();
+    let url = format!("file://{}", file.display());
+    let window = format!("--window-size={},1200", width.max(500));
+    let out = headless(
+        browser,
+        &profile.join(format!("layout-{width}")),
+        &["--dump-dom", &window],
+        &url,
+    );
+    let dom = String::from_utf8_lossy(&out.stdout).to_string();
+    let title = dom
+        .split("<title>W ")
+        .nth(1)
+        .and_then(|t| t.split("</title>").next())
+        .unwrap_or_else(|| panic!("no measure in {dom:.400}"));
+    let mut n = title.split(' ').map(|v| v.parse::<i64>().unwrap());
+    let shot = format!("--screenshot={}", png.display());
+    let out = headless(
+        browser,
+        &profile.join(format!("shot-{width}")),
+        &[&shot, &window],
+        &url,
+    );
+    assert!(out.status.success(), "screenshot {}", png.display());
+    (n.next().unwrap(), n.next().unwrap())
+}
+
+/// Every dashboard page at 1400 px and on a phone (400 px): a screenshot of each, and at
+/// 400 px the page does not scroll sideways — wide tables scroll in their own box, plots
+/// scale.
+async fn fits_a_phone(
+    app: &TestApp,
+    browser: &str,
+    profile: &std::path::Path,
+    pages: &[(&str, String)],
+) {
+    let shots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/browser");
+    std::fs::create_dir_all(&shots).unwrap();
+    // The probe can fail: 900 px of content in the phone's frame is measured as such.
+    let (b, p, png) = (
+        browser.to_string(),
+        profile.join("too-wide"),
+        shots.join("too-wide-400.png"),
+    );
+    let (scroll, _) = tokio::task::spawn_blocking(move || {
+        layout_width(
+            &b,
+            &p,
+            "<html><body><div style=\"width:900px\">wide</div></body></html>",
+            400,
+            &png,
+        )
+    })
+    .await
+    .unwrap();
+    assert!(scroll >= 900, "the probe sees a too-wide page: {scroll}");
+    for (name, path) in pages {
+        let html = reqwest::get(app.url(path))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        for width in [1400, 400] {
+            let png = shots.join(format!("{name}-{width}.png"));
+            let (b, p, h) = (browser.to_string(), profile.join(name), html.clone());
+            let (scroll, inner) =
+                tokio::task::spawn_blocking(move || layout_width(&b, &p, &h, width, &png))
+                    .await
+                    .unwrap();
+            assert_eq!(
+                inner,
+                i64::from(width),
+                "{name}: the frame is {width} px wide"
+            );
+            if width == 400 {
+                assert!(
+                    scroll <= inner,
+                    "{name} at 400 px scrolls sideways: {scroll} px of content"
+                );
+            }
+        }
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -190,6 +302,20 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
     .await
     .unwrap();
     assert!(out.status.success());
+    // Every page at 1400 px and 400 px.
+    let flight_path = format!("/ui/flights/{}", verifying["id"].as_str().unwrap());
+    fits_a_phone(
+        &app,
+        &chromium().unwrap(),
+        &profile.path().join("phone"),
+        &[
+            ("fleet", "/".to_string()),
+            ("unit", "/ui/units/SN-8008".to_string()),
+            ("flight", flight_path),
+            ("certificate", format!("/ui/units/{link}")),
+        ],
+    )
+    .await;
     // A version never published has no certificate.
     let proposal = app.propose("SN-8008", [0.0; 3], [0.0; 3]).await;
     let r = reqwest::get(app.url(&format!(

@@ -1,6 +1,8 @@
 //! `recal demo` as an operator runs it: the real binary seeds its fleet over HTTP, following
-//! every list's cursors, and ends with each unit's latest fused proposal published or
-//! waiting for approval.
+//! every list's cursors, and ends with what a maintenance engineer's day needs to be shown:
+//! every unit with a published set and its certificate, one overdue, one due soon, one
+//! waiting for a second person, superseded proposals and a rejected flight — as the worklist
+//! and its CSV export show them.
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -27,10 +29,10 @@ async fn all_items(client: &reqwest::Client, base: &str, path: &str, limit: usiz
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_demo_seeds_its_fleet_and_publishes_each_units_latest_fused_proposal() {
+async fn the_demo_seeds_a_fleet_showing_every_state_of_the_worklist() {
     let dir = tempfile::tempdir().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_recal"))
-        .args(["demo", "--bind", "127.0.0.1:0", "--flights-per-unit", "2"])
+        .args(["demo", "--bind", "127.0.0.1:0", "--flights-per-unit", "3"])
         .arg("--data")
         .arg(dir.path())
         .env_remove("RECAL_BIND")
@@ -79,6 +81,7 @@ async fn the_demo_seeds_its_fleet_and_publishes_each_units_latest_fused_proposal
         .map(|a| a["registration"].as_str().unwrap())
         .collect();
     assert_eq!(regs, ["UR-DMA", "UR-DMB", "UR-DMC", "UR-DMD"]);
+    let mut superseded = 0;
     for u in &serials {
         let history = all_items(
             &client,
@@ -87,19 +90,87 @@ async fn the_demo_seeds_its_fleet_and_publishes_each_units_latest_fused_proposal
             1,
         )
         .await;
-        let latest = history
+        superseded += history
             .iter()
-            .find(|c| c["source"] == "fused")
-            .unwrap_or_else(|| panic!("{u}: no fused proposal in {history:?}"));
-        let published = latest["status"] == "published";
-        let pending = latest["status"] == "proposed" && latest["approval"].is_object();
-        assert!(published || pending, "{u}: latest fused version {latest}");
+            .filter(|c| c["status"] == "superseded")
+            .count();
+        let published = history
+            .iter()
+            .find(|c| c["status"] == "published")
+            .unwrap_or_else(|| panic!("{u}: nothing published in {history:?}"));
+        assert_eq!(published["source"], "fused", "{u}");
+        let v = published["version"].as_i64().unwrap();
+        let cert = client
+            .get(format!("{base}/ui/units/{u}/compensation/{v}/certificate"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(cert.status(), 200, "{u} version {v}");
+        assert!(
+            cert.text()
+                .await
+                .unwrap()
+                .contains("Calibration certificate")
+        );
     }
-    // The alert list pages like every list.
+    assert!(
+        superseded > 0,
+        "the fleet filter's older proposals are superseded"
+    );
+    // The worklist as CSV, in due order: exactly the rows the page shows.
+    let csv = client
+        .get(format!("{base}/?sort=due&format=csv"))
+        .send()
+        .await
+        .unwrap();
+    assert!(
+        csv.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/csv")
+    );
+    let text = csv.text().await.unwrap();
+    let mut rows = csv::Reader::from_reader(text.as_bytes());
+    let head = rows.headers().unwrap().clone();
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = rows.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 12, "{text}");
+    let of = |serial: &str| {
+        rows.iter()
+            .find(|r| &r[col("unit_serial")] == serial)
+            .unwrap_or_else(|| panic!("{serial} in {text}"))
+    };
+    assert_eq!(&of("SN-D01")[col("due_state")], "overdue", "{text}");
+    assert_eq!(&of("SN-D02")[col("due_state")], "due_soon", "{text}");
+    assert_eq!(&of("SN-D05")[col("due_state")], "current", "{text}");
+    assert_eq!(&of("SN-D04")[col("pending_approvals")], "1", "{text}");
+    assert!(&of("SN-D03")[col("flights_rejected")] != "0", "{text}");
+    assert_eq!(&rows[0][col("unit_serial")], "SN-D01", "most overdue first");
+    assert_eq!(&rows[1][col("unit_serial")], "SN-D02");
+    // A search by serial prefix, case-insensitive, as the page's plain form sends it.
+    let page = client
+        .get(format!(
+            "{base}/?q=sn-d1&aircraft=&part_number=&sensor_class=&kind=&sort=serial"
+        ))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(page.status(), 200);
+    let page = page.text().await.unwrap();
+    assert!(
+        page.contains("href=\"ui/units/SN-D10\"") && !page.contains("href=\"ui/units/SN-D01\"")
+    );
+    // The alert list pages like every list, and names the due states.
     let alerts = all_items(&client, &base, "/v1/fleet/alerts", 2).await;
     for a in &alerts {
         assert!(serials.contains(&a["unit_serial"].as_str().unwrap()), "{a}");
     }
+    let has = |serial: &str, kind: &str| {
+        alerts
+            .iter()
+            .any(|a| a["unit_serial"] == serial && a["kind"] == kind)
+    };
+    assert!(has("SN-D01", "calibration_overdue") && has("SN-D02", "calibration_due_soon"));
     let stop = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()

@@ -1,9 +1,9 @@
-//! What every resource's handlers share: the unit a path names (or the 404 a stranger gets) and
-//! the `201 Created` answer with its `Location`.
+//! What every resource's handlers share: the unit a path names (or the 404 a stranger gets),
+//! one of its compensation versions, and the `201 Created` answer with its `Location`.
 
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
-use crate::store::Unit;
+use crate::store::{CompensationSet, Unit};
 use axum::Json;
 use axum::http::{HeaderValue, StatusCode, header};
 
@@ -12,6 +12,23 @@ pub async fn unit_or_404(s: &Shared, serial: &str) -> Result<Unit, ApiError> {
         .get_unit(serial)
         .await?
         .ok_or_else(|| crate::service::access::roles::no_such_unit(serial))
+}
+
+/// Version `version` of unit `u`'s compensation sets, or a 404 saying which is missing.
+pub async fn version_or_404(
+    s: &Shared,
+    u: &Unit,
+    version: i64,
+) -> Result<CompensationSet, ApiError> {
+    s.store
+        .compensation_version(u.id, version)
+        .await?
+        .ok_or_else(|| {
+            ApiError::not_found(format!(
+                "unit `{}` has no compensation version {version}",
+                u.serial
+            ))
+        })
 }
 
 /// A `201 Created` with the new resource's `Location`.

@@ -2,7 +2,7 @@
 //! history, and the power-up read every unit makes at start-up.
 
 use crate::service::access::roles::Caller;
-use crate::service::api::common::{Created, created, unit_or_404};
+use crate::service::api::common::{Created, created, unit_or_404, version_or_404};
 use crate::service::api::flights::flight_json;
 use crate::service::compensation::policy;
 use crate::service::compensation::policy::check_bounds;
@@ -109,15 +109,7 @@ pub async fn get_compensation(
     ApiPath((serial, version)): ApiPath<(String, i64)>,
 ) -> Result<Json<CompensationJson>, ApiError> {
     let u = unit_or_404(&s, &serial).await?;
-    let set = s
-        .store
-        .compensation_version(u.id, version)
-        .await?
-        .ok_or_else(|| {
-            ApiError::not_found(format!(
-                "unit `{serial}` has no compensation version {version}"
-            ))
-        })?;
+    let set = version_or_404(&s, &u, version).await?;
     Ok(Json((&set).into()))
 }
 
@@ -195,7 +187,7 @@ pub async fn revoke(
         )
         .await?;
     let cached = s.cache.put(&set);
-    crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;
+    crate::service::fleet::summary::refresh_after_change(&s, &u).await;
     cached?;
     Ok(Json((&set).into()))
 }

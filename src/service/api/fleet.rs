@@ -340,7 +340,9 @@ pub async fn reset_event(
             &work_order,
         )
         .await?;
-    if let Err(e) = fleet_state::record_reset(s.store.as_ref(), &u, &ev).await {
+    if let Err(e) =
+        fleet_state::record_reset(s.store.as_ref(), &u, &ev, s.config.policy.due()).await
+    {
         // The event is stored: the start-up check takes it in if this write did not.
         tracing::error!(unit = %u.serial, error = %e, "the reset could not be taken into the fleet state");
     }
@@ -393,6 +395,9 @@ pub async fn reset_event(
 #[derive(Debug, Default, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct FleetQuery {
+    /// Only units whose serial or aircraft registration starts with this (case-insensitive).
+    #[param(min_length = 1, max_length = 200)]
+    pub q: Option<String>,
     /// Only units installed on this aircraft (registration).
     #[param(min_length = 1, max_length = 200)]
     pub aircraft: Option<String>,
@@ -405,16 +410,31 @@ pub struct FleetQuery {
     #[param(value_type = Option<Vec<AlertKindName>>, style = Form, explode = false)]
     pub kind: Option<String>,
     /// Alerts: `unit` (default) or `since`; the fleet page: `serial` (default), `worst`,
-    /// `forecast` or `last_flight`.
+    /// `forecast`, `last_flight` or `due`.
     #[param(value_type = Option<AlertSortName>)]
     pub sort: Option<String>,
 }
 
 impl FleetQuery {
+    /// The query a plain GET form sends, its blank fields read as absent (a form submits
+    /// every field; the API refuses a blank one).
+    pub fn without_blanks(self) -> Self {
+        let keep = |v: Option<String>| v.filter(|v| !v.trim().is_empty());
+        Self {
+            q: keep(self.q),
+            aircraft: keep(self.aircraft),
+            part_number: keep(self.part_number),
+            sensor_class: keep(self.sensor_class),
+            kind: keep(self.kind),
+            sort: keep(self.sort),
+        }
+    }
+
     /// The store's filter at `now`; an unknown kind or sensor class, or an over-long value, is
     /// refused.
     pub fn filter(&self, now: OffsetDateTime) -> Result<FleetFilter, ApiError> {
         for (name, v) in [
+            ("q", &self.q),
             ("aircraft", &self.aircraft),
             ("part_number", &self.part_number),
             ("sensor_class", &self.sensor_class),
@@ -460,6 +480,11 @@ impl FleetQuery {
             }
         }
         Ok(summary::filter_at(
+            self.q
+                .as_deref()
+                .map(str::trim)
+                .filter(|q| !q.is_empty())
+                .map(String::from),
             self.aircraft.clone(),
             self.part_number.clone(),
             self.sensor_class.clone(),

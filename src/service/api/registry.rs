@@ -129,7 +129,7 @@ pub async fn create_unit(
             limit_accel_ug: la,
         })
         .await?;
-    crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &unit).await;
+    crate::service::fleet::summary::refresh_after_change(&s, &unit).await;
     let at = format!("/v1/units/{}", unit.serial);
     Ok(created(&at, unit_json(&s, unit).await?))
 }
@@ -206,7 +206,7 @@ pub async fn put_installation(
     let at =
         crate::service::http::extract::past_time_or_now("installed_at", r.installed_at.as_deref())?;
     let current = s.store.install(u.id, target, at).await?;
-    crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), &u).await;
+    crate::service::fleet::summary::refresh_after_change(&s, &u).await;
     let history = s.store.installation_history(u.id).await?;
     Ok(Json(InstallationStateJson {
         unit_serial: serial,

@@ -8,36 +8,9 @@ use crate::fleet::SENSORS;
 use crate::service::fleet::views::{sensor_statuses, unit_view};
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
+use crate::service::wire::{AsFoundJson, SensorValueJson};
 use crate::store::{CompensationSet, Unit};
 use crate::wire::EstimateJson;
-use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
-
-/// One sensor's value with its 1σ, in the sensor's boundary unit.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct SensorValueJson {
-    #[schema(value_type = crate::service::closed_sets::SensorName)]
-    pub sensor: String,
-    #[schema(value_type = crate::service::closed_sets::SensorUnit)]
-    pub unit: String,
-    pub value: f64,
-    pub sigma: f64,
-}
-
-/// What a publish found: recorded in the publish's own transaction, never recomputed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct AsFoundJson {
-    /// The fleet filter's fused state just before the publish (none before its first fused
-    /// flight), per observable sensor.
-    pub fused: Option<Vec<SensorValueJson>>,
-    /// The unit's newest flight on its ledger at the publish.
-    #[schema(format = Uuid)]
-    pub last_flight_id: Option<String>,
-    /// That flight's own estimate (total errors of the raw outputs), per sensor.
-    pub last_flight: Option<Vec<SensorValueJson>>,
-    /// The unit's operating hours at that flight: where the publish sits on the trend plots.
-    pub operating_hours: Option<f64>,
-}
 
 /// The published value of observable sensor `i` ([`SENSORS`] order) in a set.
 pub fn as_left(set: &CompensationSet, i: usize) -> f64 {
@@ -104,17 +77,6 @@ pub async fn as_found(s: &Shared, u: &Unit) -> Result<AsFoundJson, ApiError> {
         last_flight,
         operating_hours: row.and_then(|r| r.last_flight_hours),
     })
-}
-
-/// A stored as-found record; an unreadable one is reported and read as none (no stored value
-/// may make a page answer 500).
-pub fn stored_as_found(set: &CompensationSet) -> Option<AsFoundJson> {
-    let text = set.as_found_json.as_deref()?;
-    serde_json::from_str(text)
-        .inspect_err(|e| {
-            tracing::error!(unit = %set.unit_serial, version = set.version, error = %e, "stored as-found record unreadable");
-        })
-        .ok()
 }
 
 /// `found − left` per sensor, with the σ of what was found: the error left after the set is

@@ -8,6 +8,7 @@
 
 use crate::nav::estimator::Verdict;
 use crate::service::access::roles::Caller;
+use crate::service::api::common::version_or_404;
 use crate::service::config::PolicyConfig;
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
@@ -85,7 +86,7 @@ pub async fn publish(
         .publish_compensation(u.id, version, &publication)
         .await?;
     let cached = s.cache.put(&set);
-    crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
+    crate::service::fleet::summary::refresh_after_change(s, u).await;
     cached?;
     Ok(set)
 }
@@ -97,18 +98,6 @@ pub enum Outcome {
     AwaitingApproval(CompensationSet),
 }
 
-async fn proposal(s: &Shared, u: &Unit, version: i64) -> Result<CompensationSet, ApiError> {
-    s.store
-        .compensation_version(u.id, version)
-        .await?
-        .ok_or_else(|| {
-            ApiError::not_found(format!(
-                "unit `{}` has no compensation version {version}",
-                u.serial
-            ))
-        })
-}
-
 /// A person asks to publish `version`: published at once when the change is within the
 /// bound, else recorded as a request that a second person must approve.
 pub async fn request_publish(
@@ -118,7 +107,7 @@ pub async fn request_publish(
     c: &Caller,
     work_order: &WorkOrder,
 ) -> Result<Outcome, ApiError> {
-    let set = proposal(s, u, version).await?;
+    let set = version_or_404(s, u, version).await?;
     let baseline = s.store.last_approved(u.id).await?;
     let (change, sensor) = largest_change(u, &set, baseline.as_ref());
     let bound = s.config.policy.approval_bound;
@@ -141,7 +130,7 @@ pub async fn request_publish(
             .store
             .request_approval(u.id, version, by, work_order, &reason)
             .await?;
-        crate::service::fleet::summary::refresh_after_change(s.store.as_ref(), u).await;
+        crate::service::fleet::summary::refresh_after_change(s, u).await;
         return Ok(Outcome::AwaitingApproval(set));
     }
     let set = publish(
@@ -165,7 +154,7 @@ pub async fn approve(
     version: i64,
     c: &Caller,
 ) -> Result<CompensationSet, ApiError> {
-    let set = proposal(s, u, version).await?;
+    let set = version_or_404(s, u, version).await?;
     if let Some(newer) = set.superseded_by {
         return Err(ApiError::conflict(crate::store::superseded_refusal(
             version, newer,

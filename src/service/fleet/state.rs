@@ -228,6 +228,7 @@ pub async fn record_reset(
     store: &dyn Store,
     unit: &Unit,
     ev: &ResetEvent,
+    due: crate::fleet::due::DuePolicy,
 ) -> Result<(), FleetStateError> {
     for _ in 0..WRITE_ATTEMPTS {
         let entry = NewEntry {
@@ -236,7 +237,10 @@ pub async fn record_reset(
         };
         let (write, _) = plan(store, unit, entry, (0, 1), None).await?;
         match store
-            .write_fleet(&write, Some(&crate::service::fleet::summary::job(unit)))
+            .write_fleet(
+                &write,
+                Some(&crate::service::fleet::summary::job(unit, due)),
+            )
             .await
         {
             Err(StoreError::Conflict(_)) => continue,

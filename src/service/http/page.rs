@@ -29,6 +29,10 @@ pub struct PageQuery {
     /// what this service issued.
     #[param(min_length = 1)]
     pub cursor: Option<String>,
+    /// `csv`: the page as CSV, as `Accept: text/csv` asks (for a link, which cannot send a
+    /// header); `json` (default).
+    #[param(pattern = "^(json|csv)$")]
+    pub format: Option<String>,
 }
 
 /// What a list route reads of its request: the page parameters, and the `Accept` header and
@@ -61,9 +65,11 @@ impl Listing {
         self.query.request(route)
     }
 
-    /// The page as the client asked for it ([`respond`]).
+    /// The page as the client asked for it ([`respond_as`]), `format=csv` counting as
+    /// `Accept: text/csv`.
     pub fn respond<T: Serialize>(&self, page: Page<T>) -> Response {
-        respond(&self.headers, &self.uri, page)
+        let csv = self.query.csv_format().unwrap_or(false) || wants_csv(&self.headers);
+        respond_as(csv, &self.uri, page)
     }
 }
 
@@ -100,6 +106,7 @@ impl PageQuery {
         &self,
         route: &'static str,
     ) -> Result<PageRequest<K>, ApiError> {
+        self.csv_format()?;
         let limit = self.limit.unwrap_or(DEFAULT_LIMIT);
         if !(1..=MAX_LIMIT).contains(&limit) {
             return Err(invalid(format!(
@@ -115,6 +122,20 @@ impl PageQuery {
             after,
             route,
         })
+    }
+}
+
+impl PageQuery {
+    /// Whether `format` asks for CSV (`json`, absent or empty: no; anything else refused).
+    pub fn csv_format(&self) -> Result<bool, ApiError> {
+        match self.format.as_deref() {
+            None | Some("" | "json") => Ok(false),
+            Some("csv") => Ok(true),
+            Some(other) => Err(invalid(format!(
+                "format must be json or csv, found `{}`",
+                crate::log::error::excerpt(other)
+            ))),
+        }
     }
 }
 
@@ -240,15 +261,15 @@ pub fn encode_component(s: &str) -> String {
     out
 }
 
-/// A page as the client asked for it: JSON, or CSV with the next page in a `Link` header
-/// (given with JSON too, for clients that follow links).
-pub fn respond<T: Serialize>(headers: &HeaderMap, uri: &Uri, page: Page<T>) -> Response {
+/// A page as JSON, or as CSV when `csv`, with the next page in a `Link` header (given with
+/// JSON too, for clients that follow links).
+fn respond_as<T: Serialize>(csv: bool, uri: &Uri, page: Page<T>) -> Response {
     let link = page
         .next_cursor
         .as_deref()
         .map(|c| format!("<{}>; rel=\"next\"", next_link(uri, c)))
         .and_then(|l| HeaderValue::from_str(&l).ok());
-    let mut r = if wants_csv(headers) {
+    let mut r = if csv {
         match csv_of(&page.items) {
             Ok(csv) => (
                 StatusCode::OK,
@@ -389,7 +410,11 @@ mod tests {
     use super::*;
 
     fn req(limit: Option<i64>, cursor: Option<String>) -> PageQuery {
-        PageQuery { limit, cursor }
+        PageQuery {
+            limit,
+            cursor,
+            format: None,
+        }
     }
 
     #[test]

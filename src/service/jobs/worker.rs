@@ -262,7 +262,10 @@ async fn finish_estimated(
                 &f.id,
                 &record,
                 fleet.as_ref().map(|(w, _)| w),
-                Some(&crate::service::fleet::summary::job(&unit)),
+                Some(&crate::service::fleet::summary::job(
+                    &unit,
+                    s.config.policy.due(),
+                )),
             )
             .await
         {

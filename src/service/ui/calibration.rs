@@ -5,13 +5,13 @@
 use super::layout::{page, spoken};
 use crate::fleet::{SENSORS, unit_symbol};
 use crate::service::access::roles::Caller;
-use crate::service::compensation::as_found::{
-    self, AsFoundJson, SensorValueJson, Verification, as_left, stored_as_found,
-};
+use crate::service::compensation::as_found::{self, Verification, as_left};
 use crate::service::http::extract::ApiPath;
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
-use crate::service::wire::{CompensationJson, SignatureJson};
+use crate::service::wire::{
+    AsFoundJson, CompensationJson, SensorValueJson, SignatureJson, stored_as_found,
+};
 use crate::store::{CompensationSet, Unit};
 use axum::extract::State;
 use maud::{Markup, html};
@@ -178,15 +178,7 @@ pub async fn certificate_page(
     ApiPath((serial, version)): ApiPath<(String, i64)>,
 ) -> Result<Markup, ApiError> {
     let u = crate::service::api::common::unit_or_404(&s, &serial).await?;
-    let set = s
-        .store
-        .compensation_version(u.id, version)
-        .await?
-        .ok_or_else(|| {
-            ApiError::not_found(format!(
-                "unit `{serial}` has no compensation version {version}"
-            ))
-        })?;
+    let set = crate::service::api::common::version_or_404(&s, &u, version).await?;
     let Some(published_at) = set.published_at else {
         return Err(ApiError::not_found(format!(
             "version {version} of unit `{serial}` was never published: it has no certificate"
@@ -212,36 +204,38 @@ pub async fn certificate_page(
     let root = "../../../../../";
     let body = html! {
         style { (maud::PreEscaped(PRINT_STYLE)) }
-        table {
-            tbody {
-                tr { th scope="row" { "Unit" } td { (set.unit_serial) ", part number " (u.part_number) ", " (u.sensor_class.name) " class" } }
-                tr { th scope="row" { "Aircraft, position" } td {
-                    @match &installed {
-                        Some(i) => { (i.aircraft_registration) ", position " (i.position) }
-                        None => "not installed when published",
-                    }
-                } }
-                tr { th scope="row" { "Version" } td { (set.version) " — now " (set.status) } }
-                tr { th scope="row" { "Work order" } td { (set.work_order.as_deref().unwrap_or("—")) } }
-                tr { th scope="row" { "Published by" } td { (set.published_by.as_deref().unwrap_or("—")) ", " (published_at) } }
-                tr { th scope="row" { "Approved by" } td {
-                    @match &set.approved_by {
-                        Some(p) => { (p) " (second person)" }
-                        None => "no second person needed (within the approval bound, or a revoke)",
-                    }
-                } }
-                tr { th scope="row" { "Method" } td {
-                    (set.source) " (" (set.method) "): post-flight gyrocompass estimation of the five observable sensor errors (recal method, method.md §5–§7), fused across flights by the fleet filter (fleet.md); recal " (env!("CARGO_PKG_VERSION"))
-                } }
-                tr { th scope="row" { "Flights used" } td {
-                    @if flights.is_empty() { "—" }
-                    @for (i, id) in flights.iter().enumerate() {
-                        @if i > 0 { ", " }
-                        a href={ (root) "ui/flights/" (id) } { (id) }
-                    }
-                    @if let Some(n) = &set.note { br; (n) }
-                } }
-                tr { th scope="row" { "Content SHA-256" } td { code { (set.content_sha256) } } }
+        div.scroll {
+            table {
+                tbody {
+                    tr { th scope="row" { "Unit" } td { (set.unit_serial) ", part number " (u.part_number) ", " (u.sensor_class.name) " class" } }
+                    tr { th scope="row" { "Aircraft, position" } td {
+                        @match &installed {
+                            Some(i) => { (i.aircraft_registration) ", position " (i.position) }
+                            None => "not installed when published",
+                        }
+                    } }
+                    tr { th scope="row" { "Version" } td { (set.version) " — now " (set.status) } }
+                    tr { th scope="row" { "Work order" } td { (set.work_order.as_deref().unwrap_or("—")) } }
+                    tr { th scope="row" { "Published by" } td { (set.published_by.as_deref().unwrap_or("—")) ", " (published_at) } }
+                    tr { th scope="row" { "Approved by" } td {
+                        @match &set.approved_by {
+                            Some(p) => { (p) " (second person)" }
+                            None => "no second person needed (within the approval bound, or a revoke)",
+                        }
+                    } }
+                    tr { th scope="row" { "Method" } td {
+                        (set.source) " (" (set.method) "): post-flight gyrocompass estimation of the five observable sensor errors (recal method, method.md §5–§7), fused across flights by the fleet filter (fleet.md); recal " (env!("CARGO_PKG_VERSION"))
+                    } }
+                    tr { th scope="row" { "Flights used" } td {
+                        @if flights.is_empty() { "—" }
+                        @for (i, id) in flights.iter().enumerate() {
+                            @if i > 0 { ", " }
+                            a href={ (root) "ui/flights/" (id) } { (id) }
+                        }
+                        @if let Some(n) = &set.note { br; (n) }
+                    } }
+                    tr { th scope="row" { "Content SHA-256" } td { code { (set.content_sha256) } } }
+                }
             }
         }
         h2 { "As found and as left" }

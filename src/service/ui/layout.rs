@@ -7,7 +7,7 @@ use crate::service::access::roles::Caller;
 use crate::service::fleet::views::AlertJson;
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 
-const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}.scroll{overflow-x:auto;max-width:100%}";
+const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;margin:0.5rem 0 1.5rem}th,td{border-bottom:1px solid #ddd;padding:0.3rem 0.6rem;text-align:left;vertical-align:middle}th{background:#f3f3f3}.badge{display:inline-block;border-radius:0.6rem;padding:0.05rem 0.5rem;margin:0.1rem;font-size:0.85em;color:#fff;background:#b03a2e}.badge.warn{background:#b9770e}.badge.info{background:#566573}.ok{color:#1e8449}nav a{margin-right:1rem}figure{margin:0 0 1.5rem}figcaption{font-size:0.9em;color:#555}.scroll{overflow-x:auto;max-width:100%}figure svg{max-width:100%;height:auto}pre,code{white-space:pre-wrap;overflow-wrap:anywhere}label{display:inline-block;margin:0.15rem 0}@media (max-width:600px){body{margin:0.5rem}}";
 
 /// A whole page. `root` is the relative path back to `/` ("" on the fleet page, "../../" on a
 /// unit or flight page); with a signed-in session the bar names the caller and offers sign-out.
@@ -102,16 +102,7 @@ pub fn bias_bar(
     } else {
         "#1e8449"
     };
-    let arrow = match drift {
-        Some((d, s)) if d.abs() > 2.0 * s => {
-            if d * v.signum() > 0.0 {
-                "↗"
-            } else {
-                "↘"
-            }
-        }
-        _ => "→",
-    };
+    let (arrow, trend) = drift_arrow(v, drift);
     let percent = format!("{:.0}", frac * 100.0);
     let value = format!("{v:.4}");
     html! {
@@ -122,7 +113,21 @@ pub fn bias_bar(
             rect x="0" y="3" width=((frac / 1.5 * 100.0).round()) height="10" fill=(color) {}
             line x1="66.7" y1="0" x2="66.7" y2="16" stroke="#222" {}
         }
-        " " (value) " " (arrow)
+        " " (value) " " span title=(trend) aria-label=(trend) { (arrow) }
+    }
+}
+
+/// The drift's arrow on the bias itself — ↑ rising, ↓ falling, → no significant drift (2σ)
+/// — and its words: towards or away from which limit.
+pub fn drift_arrow(value: f64, drift: Option<(f64, f64)>) -> (&'static str, &'static str) {
+    match drift {
+        Some((d, s)) if d.abs() > 2.0 * s => match (d > 0.0, value >= 0.0) {
+            (true, true) => ("↑", "rising, towards its + limit"),
+            (true, false) => ("↑", "rising, away from its − limit"),
+            (false, false) => ("↓", "falling, towards its − limit"),
+            (false, true) => ("↓", "falling, away from its + limit"),
+        },
+        _ => ("→", "no significant drift"),
     }
 }
 
@@ -155,6 +160,27 @@ mod tests {
         // The title twice (head, h1), the caller's name, the CSRF value, the alert's reason
         // and its sensor.
         assert_eq!(html.matches("&lt;script&gt;").count(), 6, "{html}");
+    }
+
+    #[test]
+    fn the_arrow_follows_the_bias_not_its_magnitude() {
+        // A positive bias drifting up goes towards its + limit: ↑ (|b| would say the same,
+        // but a negative bias drifting up goes away from its − limit, and is ↑ too).
+        assert_eq!(drift_arrow(0.02, Some((0.01, 0.001))).0, "↑");
+        assert_eq!(
+            drift_arrow(-0.02, Some((0.01, 0.001))),
+            ("↑", "rising, away from its − limit")
+        );
+        assert_eq!(
+            drift_arrow(-0.02, Some((-0.01, 0.001))),
+            ("↓", "falling, towards its − limit")
+        );
+        assert_eq!(
+            drift_arrow(0.02, Some((-0.01, 0.001))).1,
+            "falling, away from its + limit"
+        );
+        assert_eq!(drift_arrow(0.02, Some((0.001, 0.001))).0, "→", "within 2σ");
+        assert_eq!(drift_arrow(0.02, None).0, "→");
     }
 
     #[test]

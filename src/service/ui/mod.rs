@@ -6,3 +6,4 @@ pub mod forms;
 pub mod layout;
 pub mod pages;
 pub mod sign_in;
+pub mod worklist;

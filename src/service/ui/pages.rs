@@ -1,264 +1,24 @@
-//! The maintenance dashboard's pages: server-rendered HTML with inline SVG and inline CSS, no
-//! external assets (it must work on an offline maintenance laptop), relative links only. Fleet
-//! page at `/`, unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}`. Each
-//! page reads stored rows only (a page never replays a history, navigates or reads a log).
+//! The maintenance dashboard's unit and flight pages: server-rendered HTML with inline SVG and
+//! inline CSS, no external assets (it must work on an offline maintenance laptop), relative
+//! links only. Unit pages at `/ui/units/{serial}`, flight pages at `/ui/flights/{id}` (the
+//! fleet page is `worklist`'s). Each page reads stored rows only (a page never replays a
+//! history, navigates or reads a log).
 
 use super::calibration;
-use super::layout::{badge, bias_bar, csrf_field, page, spoken};
-use crate::fleet::alerts::AlertKind;
+use super::layout::{csrf_field, page, spoken};
+use crate::fleet::due::DueState;
 use crate::fleet::unit_symbol;
-use crate::plot::{HLine, PALETTE, Series, chart};
+use crate::plot::{HLine, PALETTE, Series, chart, equal_scale_chart};
 use crate::service::access::roles::{Caller, Role};
-use crate::service::api::fleet::FleetQuery;
-use crate::service::fleet::summary;
-use crate::service::fleet::views::{
-    AlertJson, SENSORS, SensorTrend, trend_of, unit_ledger, unit_view,
-};
-use crate::service::http::extract::{ApiPath, ApiQuery};
-use crate::service::http::page::{PageQuery, encode_component};
+use crate::service::fleet::views::{SensorTrend, trend_of, unit_ledger, unit_view};
+use crate::service::http::extract::ApiPath;
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
 use crate::service::wire::CompensationJson;
-use crate::store::{
-    AlertSort, AuditEvent, CompensationSet, Flight, HistoryScope, SetStatus, UnitKey, UnitSort,
-    UnitSummaryRow,
-};
+use crate::store::{AuditAction, AuditEvent, CompensationSet, Flight, HistoryScope, SetStatus};
 use crate::wire::EstimateJson;
 use axum::extract::State;
 use maud::{Markup, html};
-use std::collections::HashMap;
-
-/// Alerts listed on the fleet page (longest-standing first; the rest through the API).
-const PAGE_ALERTS: i64 = 100;
-
-/// The fleet page's orders, as its `sort` parameter names them.
-const UNIT_SORTS: [&str; 4] = ["serial", "worst", "forecast", "last_flight"];
-
-fn sort_value(r: &UnitSummaryRow, sort: UnitSort) -> f64 {
-    match sort {
-        UnitSort::Serial => 0.0,
-        UnitSort::Worst => r.sort_worst,
-        UnitSort::Forecast => r.sort_forecast_h,
-        UnitSort::LastFlight => r.last_flight_at_ms as f64,
-    }
-}
-
-/// The query string of the fleet page's own filters (for its next-page links).
-fn filter_query(f: &FleetQuery) -> String {
-    [
-        ("aircraft", &f.aircraft),
-        ("part_number", &f.part_number),
-        ("sensor_class", &f.sensor_class),
-        ("kind", &f.kind),
-        ("sort", &f.sort),
-    ]
-    .into_iter()
-    .filter_map(|(k, v)| v.as_ref().filter(|v| !v.is_empty()).map(|v| (k, v)))
-    .map(|(k, v)| format!("{k}={}&", encode_component(v)))
-    .collect()
-}
-
-/// A labelled text field of the filter form.
-fn text_field(name: &str, label: &str, value: &Option<String>) -> Markup {
-    html! {
-        label { (label) " " input name=(name) size="10" value=(value.as_deref().unwrap_or("")); } " "
-    }
-}
-
-/// A labelled choice of the filter form; the empty option reads "any".
-fn choice(name: &str, label: &str, options: &[&str], value: &Option<String>) -> Markup {
-    let chosen = value.as_deref().unwrap_or("");
-    html! {
-        label {
-            (label) " "
-            select name=(name) {
-                @for o in options {
-                    option value=(o) selected[chosen == *o] {
-                        @if o.is_empty() { "any" } @else { (spoken(o)) }
-                    }
-                }
-            }
-        } " "
-    }
-}
-
-/// The filter form: aircraft, part number, class, alert kind, order.
-fn filter_form(f: &FleetQuery) -> Markup {
-    let kinds: Vec<&str> = std::iter::once("")
-        .chain(AlertKind::ALL.map(AlertKind::as_str))
-        .collect();
-    html! {
-        form method="get" action="./" aria-label="filter units" {
-            (text_field("aircraft", "Aircraft", &f.aircraft))
-            (text_field("part_number", "Part number", &f.part_number))
-            (text_field("sensor_class", "Class", &f.sensor_class))
-            (choice("kind", "Alert", &kinds, &f.kind))
-            (choice("sort", "Order", &UNIT_SORTS, &f.sort))
-            button type="submit" { "Show" }
-        }
-    }
-}
-
-/// One unit's row of the fleet table: where it is, its last flight, a bar per sensor, alerts.
-fn unit_row(r: &UnitSummaryRow, alerts: &[AlertJson]) -> Markup {
-    let sensors = summary::sensors_of(r);
-    html! {
-        tr {
-            td { (r.aircraft_registration.as_deref().unwrap_or("—")) }
-            td { @if let Some(p) = r.position { (p) } @else { "—" } }
-            td { a href={ "ui/units/" (r.serial) } { (r.serial) } }
-            td { (r.sensor_class) }
-            td {
-                @if let (Some(id), Some(at)) = (&r.last_flight_id, &r.last_flight_at) {
-                    a href={ "ui/flights/" (id) } { (at) }
-                } @else { "—" }
-            }
-            @for (name, unit, _) in SENSORS {
-                td {
-                    @if let Some(st) = sensors.iter().find(|t| t.sensor == name) {
-                        (bias_bar(
-                            &st.sensor,
-                            st.current.as_ref().map(|c| c.value),
-                            st.limit,
-                            &st.unit,
-                            st.drift_per_1000h.as_ref().map(|d| (d.value, d.sigma)),
-                        ))
-                    } @else {
-                        (name) " [" (unit) "]: —"
-                    }
-                }
-            }
-            td {
-                @if alerts.is_empty() {
-                    span.ok { "none" }
-                } @else {
-                    @for (i, a) in alerts.iter().enumerate() {
-                        @if i > 0 { " " }
-                        (badge(a))
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// The fleet page's alert section: counts by kind and the longest-standing alerts.
-fn alert_section(f: &FleetQuery, counts: &[(String, i64)], listed: &[AlertJson]) -> Markup {
-    let total: i64 = counts.iter().map(|c| c.1).sum();
-    let by_kind: Vec<String> = counts
-        .iter()
-        .map(|(k, n)| format!("{} {n}", spoken(k)))
-        .collect();
-    html! {
-        section aria-labelledby="alerts" {
-            h2 #alerts { "Alerts (" (total) ")" }
-            @if total == 0 {
-                p.ok { "No alerts." }
-            } @else {
-                p {
-                    (by_kind.join(", ")) ". Longest-standing first"
-                    @if total > PAGE_ALERTS {
-                        "; the first " (PAGE_ALERTS) " shown, all of them page by page in "
-                        a href={ "v1/fleet/alerts?" (filter_query(f)) "limit=1000" } { "the alert list" }
-                    }
-                    "."
-                }
-                table {
-                    thead { tr {
-                        th scope="col" { "Unit" } th scope="col" { "Alert" }
-                        th scope="col" { "Reason" } th scope="col" { "Since" }
-                    } }
-                    tbody {
-                        @for a in listed {
-                            tr {
-                                td { a href={ "ui/units/" (a.unit_serial) } { (a.unit_serial) } }
-                                td { (badge(a)) }
-                                td { (a.reason) }
-                                td { (a.since) }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// The fleet page: one page of stored unit summaries (filterable, sortable, keyset-paged)
-/// and the longest-standing alerts, with their counts — never a unit's history.
-pub async fn fleet_page(
-    State(s): State<Shared>,
-    c: Caller,
-    ApiQuery(f): ApiQuery<FleetQuery>,
-    ApiQuery(q): ApiQuery<PageQuery>,
-) -> Result<Markup, ApiError> {
-    let now = time::OffsetDateTime::now_utc();
-    let filter = f.filter(now)?;
-    let sort: UnitSort = f.sort(&UNIT_SORTS)?;
-    let req = q.request::<UnitKey>(match sort {
-        UnitSort::Serial => "fleet-page-serial",
-        UnitSort::Worst => "fleet-page-worst",
-        UnitSort::Forecast => "fleet-page-forecast",
-        UnitSort::LastFlight => "fleet-page-last-flight",
-    })?;
-    let rows = s
-        .store
-        .summaries_page(&filter, sort, req.after.clone(), req.fetch())
-        .await?;
-    let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r)?;
-    let serials: Vec<&str> = units.items.iter().map(|r| r.serial.as_str()).collect();
-    let mut badges: HashMap<i64, Vec<AlertJson>> = HashMap::new();
-    for a in s.store.alerts_of_units(&serials).await? {
-        badges
-            .entry(a.unit_id)
-            .or_default()
-            .push(summary::alert_json(a, now));
-    }
-    let counts = s.store.alert_counts(&filter).await?;
-    let listed: Vec<AlertJson> = s
-        .store
-        .alerts_page(&filter, AlertSort::Since, None, PAGE_ALERTS)
-        .await?
-        .into_iter()
-        .map(|a| summary::alert_json(a, now))
-        .collect();
-    let rows: Vec<Markup> = units
-        .items
-        .iter()
-        .map(|r| {
-            let mut alerts = badges.remove(&r.unit_id).unwrap_or_default();
-            if summary::is_silent(r, &filter) {
-                alerts.push(summary::alert_json(summary::silent_alert(r, &filter), now));
-            }
-            unit_row(r, &alerts)
-        })
-        .collect();
-    let body = html! {
-        (filter_form(&f))
-        (alert_section(&f, &counts, &listed))
-        section aria-labelledby="units" {
-            h2 #units { "Units" }
-            p { "Each bar is the fused bias against the unit's maintenance limit (full box = 150 %, mark = 100 %); the arrow is the drift when it is significant (2σ)." }
-            table {
-                thead { tr {
-                    th scope="col" { "Aircraft" } th scope="col" { "Position" } th scope="col" { "Unit" }
-                    th scope="col" { "Class" } th scope="col" { "Last flight" }
-                    @for (name, unit, _) in SENSORS {
-                        th scope="col" { (spoken(name)) " [" (unit_symbol(unit)) "]" }
-                    }
-                    th scope="col" { "Alerts" }
-                } }
-                tbody {
-                    @for row in rows { (row) }
-                }
-            }
-            @if let Some(next) = &units.next_cursor {
-                p { a rel="next" href={ "./?" (filter_query(&f)) "limit=" (req.limit) "&cursor=" (next) } { "Next units" } }
-            }
-        }
-    };
-    Ok(page("Fleet", "", Some(&c), body))
-}
 
 /// Points per sensor on the unit page's plots (each suspect flight and extreme kept).
 const PLOT_POINTS: usize = 400;
@@ -455,27 +215,74 @@ fn compensation_row(c: &Caller, set: &CompensationSet) -> Markup {
     }
 }
 
-/// One entry of the unit's audit trail.
-fn audit_row(e: &AuditEvent) -> Markup {
-    html! {
-        tr {
-            td { (e.at) }
-            td { (e.actor) }
-            td { (e.action) }
-            td { @if let Some(v) = e.version { (v) } @else { "—" } }
-            td { (e.work_order.as_deref().unwrap_or("—")) }
-            td { (e.reason.as_deref().unwrap_or("")) }
+/// One moment of a unit's timeline: a flight (at its start) or an audited change (proposal,
+/// approval request, approval, publish, revoke, reset).
+enum Moment<'a> {
+    Flight(&'a Flight),
+    Change(&'a AuditEvent),
+}
+
+impl Moment<'_> {
+    fn at(&self) -> crate::store::Timestamp {
+        match self {
+            Moment::Flight(f) => f.started_at,
+            Moment::Change(e) => e.at,
         }
     }
 }
 
-/// One of the unit's flights, linking to its page.
-fn flight_row(fl: &Flight) -> Markup {
+/// The newest flights and changes as one timeline, newest first. When a list was cut at the
+/// page's rows, the timeline stops at its oldest entry shown, so that nothing older from the
+/// other list stands where the cut one's entries are missing.
+fn timeline<'a>(flights: &'a [Flight], changes: &'a [AuditEvent]) -> Vec<Moment<'a>> {
+    let cut = |n: usize| n as i64 == UNIT_PAGE_ROWS;
+    let floor = [
+        cut(flights.len()).then(|| flights.last().map(|f| f.started_at)),
+        cut(changes.len()).then(|| changes.last().map(|e| e.at)),
+    ]
+    .into_iter()
+    .flatten()
+    .flatten()
+    .max();
+    let mut all: Vec<Moment> = flights
+        .iter()
+        .map(Moment::Flight)
+        .chain(changes.iter().map(Moment::Change))
+        .filter(|m| floor.is_none_or(|f| m.at() >= f))
+        .collect();
+    all.sort_by_key(|m| std::cmp::Reverse(m.at()));
+    all
+}
+
+/// One row of the timeline, linking to the flight or to the version's certificate.
+fn moment_row(m: &Moment, serial: &str) -> Markup {
     html! {
         tr {
-            td { a href={ "../flights/" (fl.id) } { (fl.started_at) } }
-            td { (fl.status) }
-            td { (fl.reason.as_deref().unwrap_or("")) }
+            td { (m.at()) }
+            @match m {
+                Moment::Flight(f) => {
+                    td { a href={ "../flights/" (f.id) } { "flight" } }
+                    td { (f.status) }
+                    td { "—" }
+                    td { "—" }
+                    td { (f.reason.as_deref().unwrap_or("")) }
+                }
+                Moment::Change(e) => {
+                    td { (e.action) }
+                    td { (e.actor) }
+                    td {
+                        @match e.version {
+                            Some(v) if e.action == AuditAction::Publish => {
+                                a href={ (serial) "/compensation/" (v) "/certificate" } { (v) }
+                            }
+                            Some(v) => { (v) }
+                            None => "—",
+                        }
+                    }
+                    td { (e.work_order.as_deref().unwrap_or("—")) }
+                    td { (e.reason.as_deref().unwrap_or("")) }
+                }
+            }
         }
     }
 }
@@ -496,11 +303,13 @@ pub async fn unit_page(
     let u = crate::service::api::common::unit_or_404(&s, &serial).await?;
     // The plots: the whole history, thinned to what a plot can show.
     let ledger = unit_ledger(s.store.as_ref(), &u, &Default::default()).await?;
-    let t = trend_of(
-        &u,
-        &unit_view(s.store.as_ref(), &u).await?,
-        &ledger,
-        Some(PLOT_POINTS),
+    let view = unit_view(s.store.as_ref(), &u).await?;
+    let t = trend_of(&u, &view, &ledger, Some(PLOT_POINTS));
+    let published = s.store.latest_published(u.id).await?;
+    let due = crate::fleet::due::due(
+        &s.config.policy.due(),
+        &crate::service::fleet::summary::due_facts(published.as_ref(), &view),
+        crate::store::Timestamp::now().unix_ms(),
     );
     let sets = s
         .store
@@ -512,7 +321,8 @@ pub async fn unit_page(
         .await?;
     let flights = s.store.list_flights(u.id, UNIT_PAGE_ROWS, None).await?;
     let adjustments = calibration::adjustments(&s, &u, &sets).await?;
-    let installed = s.store.current_installation(u.id).await?;
+    let installations = s.store.installation_history(u.id).await?;
+    let installed = installations.iter().find(|i| i.removed_at.is_none());
     let cut = |n: usize| n as i64 == UNIT_PAGE_ROWS;
     let api = format!("../../v1/units/{}", u.serial);
     let body = html! {
@@ -521,6 +331,17 @@ pub async fn unit_page(
                 Some(i) => { "On aircraft " strong { (i.aircraft_registration) } ", position " strong { (i.position) } " since " (i.installed_at) "." }
                 None => "Not installed on an aircraft.",
             }
+            " Calibration: "
+            @match due.state {
+                DueState::Overdue => span.badge { "overdue" },
+                DueState::DueSoon => span.badge.warn { "due soon" },
+                DueState::Current => span.ok { "current" },
+                DueState::NoSet => span.badge.info { "no set published" },
+            }
+            @if let Some(at) = due.due_at_ms.filter(|_| due.state != DueState::NoSet) {
+                " — due " (crate::store::Timestamp::from_unix_ms(at).time().date())
+            }
+            " (" (due.reason) ")."
         }
         p {
             (u.sensor_class.name) " unit, part number " (u.part_number) ", limits "
@@ -529,28 +350,44 @@ pub async fn unit_page(
             @if let Some(v) = t.mean_nis { (format!("{v:.2}")) " (5 when the noise model holds)" } @else { "—" }
             "."
         }
+        @if installations.len() > 1 {
+            details {
+                summary { "Installation history (" (installations.len()) ")" }
+                div.scroll { table {
+                    (header_row(&["Aircraft", "Position", "Installed", "Removed"]))
+                    tbody { @for i in &installations { tr {
+                        td { (i.aircraft_registration) } td { (i.position) } td { (i.installed_at) }
+                        td { @if let Some(r) = i.removed_at { (r) } @else { "—" } }
+                    } } }
+                } }
+            }
+        }
         @for (i, st) in t.sensors.iter().enumerate() { (sensor_figure(st, &u.serial, &as_left_steps(&adjustments, i))) }
         (calibration::adjustments_table(&adjustments))
         h2 { "Compensation history" }
-        table {
-            (header_row(&["Version", "Status", "Gyro X/Y/Z [°/h]", "Accel X/Y/Z [µg]", "Source",
-                "Proposed by, at", "Published by, at", "Work order", "Gates, note", "Action"]))
-            tbody { @for set in &sets { (compensation_row(&c, set)) } }
+        div.scroll {
+            table {
+                (header_row(&["Version", "Status", "Gyro X/Y/Z [°/h]", "Accel X/Y/Z [µg]", "Source",
+                    "Proposed by, at", "Published by, at", "Work order", "Gates, note", "Action"]))
+                tbody { @for set in &sets { (compensation_row(&c, set)) } }
+            }
         }
         (older_rows(cut(sets.len()), &format!("{api}/compensation/history")))
         p class="note" { "Proposals superseded before they were published (by a newer publish, or the fleet filter's next proposal) are left out here; "
             a href={ (api) "/compensation/history" } { "the full history" } " lists them." }
-        h2 { "Audit trail" }
-        table {
-            (header_row(&["When", "Who", "What", "Version", "Work order", "Why"]))
-            tbody { @for e in &events { (audit_row(e)) } }
+        h2 { "Timeline" }
+        p {
+            "Flights, proposals, publish requests, approvals, publishes, revocations and resets, newest first. "
+            a href={ (api) "/audit?format=csv&limit=1000" } { "Export the audit trail (CSV)" } ", "
+            a href={ (api) "/flights?format=csv&limit=1000" } { "the flights (CSV)" } "."
+        }
+        div.scroll {
+            table {
+                (header_row(&["When", "What", "Who / status", "Version", "Work order", "Why"]))
+                tbody { @for m in &timeline(&flights, &events) { (moment_row(m, &u.serial)) } }
+            }
         }
         (older_rows(cut(events.len()), &format!("{api}/audit")))
-        h2 { "Flights" }
-        table {
-            (header_row(&["Started", "Status", "Reason"]))
-            tbody { @for fl in &flights { (flight_row(fl)) } }
-        }
         (older_rows(cut(flights.len()), &format!("{api}/flights")))
     };
     Ok(page(
@@ -559,6 +396,40 @@ pub async fn unit_page(
         Some(&c),
         body,
     ))
+}
+
+/// The ground track (longitude, latitude in degrees) on equal-scale axes, its two rest
+/// windows marked: the parks at the start and at the end.
+fn ground_track(points: Vec<(f64, f64)>) -> Markup {
+    let mid_lat = points.iter().map(|p| p.1).sum::<f64>() / points.len() as f64;
+    let park = |name: &str, p: Option<&(f64, f64)>, color| Series {
+        name: name.into(),
+        points: p.copied().into_iter().collect(),
+        color,
+        errors: Some(vec![0.0]),
+        ..Default::default()
+    };
+    let series = [
+        park(
+            "rest window at the start (park)",
+            points.first(),
+            PALETTE[2],
+        ),
+        park("rest window at the end (park)", points.last(), PALETTE[1]),
+        Series {
+            name: "track".into(),
+            points: points.clone(),
+            color: PALETTE[0],
+            ..Default::default()
+        },
+    ];
+    equal_scale_chart(
+        "Ground track (SINS, compensated by this estimate)",
+        "longitude [°]",
+        "latitude [°]",
+        &series,
+        1.0 / mid_lat.to_radians().cos().max(0.01),
+    )
 }
 
 /// The estimate's table: each sensor error and the final position error with its 1σ.
@@ -659,6 +530,18 @@ pub async fn flight_page(
         },
     };
     let body = html! {
+        @if let Some(e) = &estimate {
+            p.verdict {
+                @if e.quality.accepted() {
+                    span.ok { "accepted" }
+                } @else {
+                    span.badge.warn { "suspect" }
+                }
+                @if !e.quality.reasons.is_empty() { " " (e.quality.reasons.join("; ")) }
+            }
+        } @else if f.status == crate::store::FlightStatus::Rejected {
+            p.verdict { span.badge { "rejected" } " " (f.reason.as_deref().unwrap_or("")) }
+        }
         p {
             "Unit " a href={ "../units/" (f.unit_serial) } { (f.unit_serial) }
             ", aircraft " (f.aircraft_registration.as_deref().unwrap_or("—"))
@@ -669,16 +552,10 @@ pub async fn flight_page(
             "."
         }
         @if let Some(e) = &estimate { (estimate_table(e)) }
-        @if let Some(points) = track {
+        @if let Some(points) = track.filter(|p| !p.is_empty()) {
             figure {
-                (chart(
-                    "Ground track (SINS, compensated by this estimate)",
-                    "longitude [°]",
-                    "latitude [°]",
-                    &[Series { name: "track".into(), points, color: PALETTE[0], ..Default::default() }],
-                    &[],
-                ))
-                figcaption { "The SINS solution of the estimator's last pass over this flight (compensated by the set it converged at), decimated by the worker when it estimated the flight." }
+                (ground_track(points))
+                figcaption { "The SINS solution of the estimator's last pass over this flight (compensated by the set it converged at), decimated by the worker when it estimated the flight; equal scale on both axes. The unit was parked at the start and at the end: the two rest windows." }
             }
         }
     };

@@ -9,7 +9,7 @@ use crate::fleet::alerts::AlertKind;
 
 macro_rules! summary_columns {
     () => {
-        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision"
+        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision, due_state, sort_due, due_at, published_hours, last_flight_hours, last_verdict, flights_suspect"
     };
 }
 
@@ -33,6 +33,25 @@ macro_rules! unit_fleet_columns {
 
 #[async_trait]
 impl FleetStore for SqliteStore {
+    async fn due_rows(&self) -> StoreResult<Vec<DueRow>> {
+        let rows = sqlx::query(
+            "SELECT serial, due_state, published_at, published_hours, last_flight_hours FROM unit_summary ORDER BY serial",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(DueRow {
+                    serial: r.try_get("serial")?,
+                    due_state: r.try_get("due_state")?,
+                    published_at: r.try_get("published_at")?,
+                    published_hours: r.try_get("published_hours")?,
+                    last_flight_hours: r.try_get("last_flight_hours")?,
+                })
+            })
+            .collect()
+    }
+
     async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()> {
         self.write_summary_rows(rows).await
     }
@@ -462,10 +481,11 @@ pub(super) async fn apply_fleet(
 
 // ---- The fleet summary (migration 0005): runtime queries over the summary tables. ----
 
-/// The filter's narrowing of table alias `t` (parameters ?1–?3). Every dynamic query below
+/// The filter's narrowing of table alias `t` (parameters ?1–?3 and ?8, the search prefix). Every dynamic query below
 /// is assembled from these constants and literal `match` arms only, every value is bound,
 /// never formatted in — hence `AssertSqlSafe`.
-const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 IS NULL OR t.part_number = ?2) AND (?3 IS NULL OR t.sensor_class = ?3)";
+const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 IS NULL OR t.part_number = ?2) AND (?3 IS NULL OR t.sensor_class = ?3) \
+     AND (?8 IS NULL OR t.serial LIKE ?8 ESCAPE '\\' OR t.aircraft_registration LIKE ?8 ESCAPE '\\')";
 
 /// A unit is silent (parameters ?6 = wanted, ?7 = before).
 const SILENT_SQL: &str = "(?6 AND t.last_flight_at_ms BETWEEN 1 AND ?7)";
@@ -481,7 +501,22 @@ fn wants_silent(f: &FleetFilter) -> bool {
     f.kinds.is_empty() || f.kinds.contains(&AlertKind::SilentUnit)
 }
 
-/// Binds ?1–?7 of a fleet filter, in order.
+/// A search as a LIKE prefix pattern (`\` escapes the pattern's own `%`, `_` and `\`).
+fn search_pattern(f: &FleetFilter) -> Option<String> {
+    f.search.as_deref().map(|q| {
+        let mut p: String = q
+            .chars()
+            .flat_map(|c| match c {
+                '%' | '_' | '\\' => vec!['\\', c],
+                c => vec![c],
+            })
+            .collect();
+        p.push('%');
+        p
+    })
+}
+
+/// Binds ?1–?8 of a fleet filter, in order.
 fn bind_filter<'q>(
     q: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>,
     f: &'q FleetFilter,
@@ -493,6 +528,7 @@ fn bind_filter<'q>(
         .bind(f.kind_mask)
         .bind(wants_silent(f))
         .bind(f.silent_before_ms)
+        .bind(search_pattern(f))
 }
 
 fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
@@ -524,6 +560,13 @@ fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
         drift: five("drift")?,
         sensors_json: r.try_get("sensors_json")?,
         fleet_revision: r.try_get("fleet_revision")?,
+        due_state: r.try_get("due_state")?,
+        sort_due: r.try_get("sort_due")?,
+        due_at: r.try_get("due_at")?,
+        published_hours: r.try_get("published_hours")?,
+        last_flight_hours: r.try_get("last_flight_hours")?,
+        last_verdict: r.try_get("last_verdict")?,
+        flights_suspect: r.try_get("flights_suspect")?,
     })
 }
 
@@ -595,7 +638,7 @@ pub(super) async fn apply_summary(
             .map_or(0, |p| p.1),
         prior: unit_alerts_on(tx, Some(&job.unit.serial)).await?,
     };
-    let (row, alerts) = (job.summarize)(job.unit, &sources)?;
+    let (row, alerts) = (job.summarize)(job.unit, &sources, &job.due)?;
     write_one_summary(tx, &row, &alerts).await?;
     bump_summary_generation(tx).await
 }
@@ -617,7 +660,7 @@ async fn write_one_summary(
     let mut q = sqlx::query(concat!(
             "INSERT OR REPLACE INTO unit_summary (",
             summary_columns!(),
-            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
         ))
         .bind(row.unit_id)
         .bind(&row.serial)
@@ -640,6 +683,13 @@ async fn write_one_summary(
     }
     q.bind(&row.sensors_json)
         .bind(row.fleet_revision)
+        .bind(&row.due_state)
+        .bind(row.sort_due)
+        .bind(row.due_at)
+        .bind(row.published_hours)
+        .bind(row.last_flight_hours)
+        .bind(&row.last_verdict)
+        .bind(row.flights_suspect)
         .bind(Timestamp::now())
         .execute(&mut *tx)
         .await?;
@@ -694,26 +744,27 @@ impl SqliteStore {
         after: Option<UnitKey>,
         limit: i64,
     ) -> StoreResult<Vec<UnitSummaryRow>> {
-        // ?4 (kinds) is bound for the shared binder but only ?5–?7 narrow units.
+        // ?4 (kinds) is bound for the shared binder but only ?5–?8 narrow units.
         let (keyset, order) = match sort {
-            UnitSort::Serial => ("t.serial > ?9", "t.serial"),
+            UnitSort::Serial => ("t.serial > ?10", "t.serial"),
             UnitSort::Worst => (
-                "(t.sort_worst < ?8 OR (t.sort_worst = ?8 AND t.serial > ?9))",
+                "(t.sort_worst < ?9 OR (t.sort_worst = ?9 AND t.serial > ?10))",
                 "t.sort_worst DESC, t.serial",
             ),
             UnitSort::Forecast => (
-                "(t.sort_forecast_h, t.serial) > (?8, ?9)",
+                "(t.sort_forecast_h, t.serial) > (?9, ?10)",
                 "t.sort_forecast_h, t.serial",
             ),
             UnitSort::LastFlight => (
-                "(t.last_flight_at_ms, t.serial) > (?8, ?9)",
+                "(t.last_flight_at_ms, t.serial) > (?9, ?10)",
                 "t.last_flight_at_ms, t.serial",
             ),
+            UnitSort::Due => ("(t.sort_due, t.serial) > (?9, ?10)", "t.sort_due, t.serial"),
         };
         let sql = format!(
             "SELECT {} FROM unit_summary t WHERE {FILTER_SQL} \
              AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
-             AND (?9 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?10",
+             AND (?10 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?11",
             summary_columns!()
         );
         let (v, serial) = after.unzip();
@@ -737,28 +788,28 @@ impl SqliteStore {
         // a union sorted by SQLite would sort every matching alert of the fleet for one page.
         let (stored_keyset, stored_order, silent_keyset, silent_order) = match sort {
             AlertSort::Unit => (
-                "(t.serial, t.kind, t.sensor) > (?9, ?10, ?11)",
+                "(t.serial, t.kind, t.sensor) > (?10, ?11, ?12)",
                 "t.serial, t.kind, t.sensor",
-                "(t.serial, 'silent_unit', '') > (?9, ?10, ?11)",
+                "(t.serial, 'silent_unit', '') > (?10, ?11, ?12)",
                 "t.serial",
             ),
             AlertSort::Since => (
-                "(t.since_ms, t.serial, t.kind, t.sensor) > (?8, ?9, ?10, ?11)",
+                "(t.since_ms, t.serial, t.kind, t.sensor) > (?9, ?10, ?11, ?12)",
                 "t.since_ms, t.serial, t.kind, t.sensor",
-                "(t.last_flight_at_ms + ?12, t.serial, 'silent_unit', '') > (?8, ?9, ?10, ?11)",
+                "(t.last_flight_at_ms + ?13, t.serial, 'silent_unit', '') > (?9, ?10, ?11, ?12)",
                 "t.last_flight_at_ms, t.serial",
             ),
         };
         let stored = format!(
             "SELECT {} FROM unit_alerts t WHERE {FILTER_SQL} AND (?4 IS NULL OR instr(?4, ',' || t.kind || ',') > 0) \
-             AND (?9 IS NULL OR {stored_keyset}) ORDER BY {stored_order} LIMIT ?13",
+             AND (?10 IS NULL OR {stored_keyset}) ORDER BY {stored_order} LIMIT ?14",
             alert_columns!()
         );
         let silent = format!(
             "SELECT t.serial, 'silent_unit' AS kind, '' AS sensor, t.unit_id, t.part_number, t.sensor_class, \
-                    t.aircraft_registration, '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?12 AS since_ms \
-             FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} AND (?9 IS NULL OR {silent_keyset}) \
-             ORDER BY {silent_order} LIMIT ?13"
+                    t.aircraft_registration, '' AS reason, t.last_flight_at AS since, t.last_flight_at_ms + ?13 AS since_ms \
+             FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL} AND (?10 IS NULL OR {silent_keyset}) \
+             ORDER BY {silent_order} LIMIT ?14"
         );
         let (since_ms, serial, kind, sensor) = match after {
             Some((a, b, c, d)) => (Some(a), Some(b), Some(c), Some(d)),
