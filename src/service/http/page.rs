@@ -126,10 +126,11 @@ impl PageQuery {
 }
 
 impl PageQuery {
-    /// Whether `format` asks for CSV (`json`, absent or empty: no; anything else refused).
+    /// Whether `format` asks for CSV (`json` or absent: no; anything else, empty included,
+    /// refused as the document's pattern says).
     pub fn csv_format(&self) -> Result<bool, ApiError> {
         match self.format.as_deref() {
-            None | Some("" | "json") => Ok(false),
+            None | Some("json") => Ok(false),
             Some("csv") => Ok(true),
             Some(other) => Err(invalid(format!(
                 "format must be json or csv, found `{}`",
@@ -414,6 +415,23 @@ mod tests {
             limit,
             cursor,
             format: None,
+        }
+    }
+
+    #[test]
+    fn format_is_json_or_csv_and_nothing_else() {
+        let with = |f: Option<&str>| PageQuery {
+            format: f.map(String::from),
+            ..req(None, None)
+        };
+        assert_eq!(with(None).csv_format().ok(), Some(false));
+        assert_eq!(with(Some("json")).csv_format().ok(), Some(false));
+        assert_eq!(with(Some("csv")).csv_format().ok(), Some(true));
+        for bad in ["", "CSV", "xml"] {
+            assert!(
+                with(Some(bad)).request::<String>("units").is_err(),
+                "{bad:?}"
+            );
         }
     }
 
