@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use recal::store::sqlite::SqliteStore;
 use recal::store::{
     AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, NO_DUE, NO_FORECAST_H, NewUnit,
-    RegistryStore, Timestamp, UnitKey, UnitSort, UnitSummaryRow,
+    RegistryStore, Timestamp, UnitKey, UnitOrder, UnitSort, UnitSummaryRow,
 };
 
 const KINDS: [&str; 5] = [
@@ -27,6 +27,10 @@ const KINDS: [&str; 5] = [
     "stale_set",
 ];
 const DAY_MS: i64 = 86_400_000;
+const BY_SERIAL: UnitOrder = UnitOrder {
+    sort: UnitSort::Serial,
+    reverse: false,
+};
 const NOW_MS: i64 = 1_800_000_000_000;
 
 struct Fleet {
@@ -97,8 +101,11 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             serial,
             part_number: part,
             sensor_class: class,
+            position: aircraft
+                .is_some()
+                .then(|| rng.gen_range(1..4))
+                .filter(|_| rng.gen_bool(0.9)),
             aircraft_registration: aircraft,
-            position: None,
             last_flight_id: None,
             last_flight_at: (last_ms > 0).then(|| Timestamp::from_unix_ms(last_ms)),
             last_flight_at_ms: last_ms,
@@ -111,9 +118,13 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             },
             forecast_date: None,
             published_version: None,
-            published_at: None,
-            pending_approvals: 0,
-            abs_bias: [Some(worst.abs()); 5],
+            published_at: rng
+                .gen_bool(0.6)
+                .then(|| Timestamp::from_unix_ms(NOW_MS - rng.gen_range(0..4) * DAY_MS)),
+            pending_approvals: rng.gen_range(0..3),
+            abs_bias: std::array::from_fn(|i| {
+                (i > 0 || rng.gen_bool(0.8)).then(|| worst.abs() + rng.gen_range(0..3) as f64)
+            }),
             drift: [None; 5],
             sensors_json: "[]".into(),
             fleet_revision: 0,
@@ -128,7 +139,8 @@ async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
             published_hours: None,
             last_flight_hours: None,
             last_verdict: None,
-            flights_suspect: 0,
+            flights_suspect: rng.gen_range(0..3),
+            flights_rejected: 0,
         });
     }
     let rows: Vec<_> = summaries
@@ -242,7 +254,8 @@ fn expected_alerts(
     out
 }
 
-fn expected_units(fleet: &Fleet, f: &FleetFilter, sort: UnitSort) -> Vec<String> {
+fn expected_units(fleet: &Fleet, f: &FleetFilter, order: UnitOrder) -> Vec<String> {
+    use std::cmp::Ordering;
     let mut out: Vec<&UnitSummaryRow> = fleet
         .summaries
         .iter()
@@ -254,28 +267,48 @@ fn expected_units(fleet: &Fleet, f: &FleetFilter, sort: UnitSort) -> Vec<String>
                 || (wants_silent(f) && silent(f, s))
         })
         .collect();
+    let reg = |s: &UnitSummaryRow| s.aircraft_registration.clone().unwrap_or_default();
+    let flagged = |s: &UnitSummaryRow| s.flights_suspect + s.flights_rejected;
     out.sort_by(|a, b| {
-        let by = match sort {
-            UnitSort::Serial => std::cmp::Ordering::Equal,
-            UnitSort::Worst => b.sort_worst.total_cmp(&a.sort_worst),
-            UnitSort::Forecast => a.sort_forecast_h.total_cmp(&b.sort_forecast_h),
-            UnitSort::LastFlight => a.last_flight_at_ms.cmp(&b.last_flight_at_ms),
-            UnitSort::Due => a.sort_due.total_cmp(&b.sort_due),
-        };
+        let by: Ordering =
+            match order.sort {
+                UnitSort::Serial => Ordering::Equal,
+                UnitSort::Aircraft => (
+                    a.aircraft_registration.is_none(),
+                    reg(a),
+                    a.position.unwrap_or(0),
+                )
+                    .cmp(&(
+                        b.aircraft_registration.is_none(),
+                        reg(b),
+                        b.position.unwrap_or(0),
+                    )),
+                UnitSort::Position => (a.position.is_none(), a.position.unwrap_or(0), reg(a))
+                    .cmp(&(b.position.is_none(), b.position.unwrap_or(0), reg(b))),
+                UnitSort::Class => {
+                    (&a.sensor_class, &a.part_number).cmp(&(&b.sensor_class, &b.part_number))
+                }
+                UnitSort::Published => a
+                    .published_at
+                    .map(|t| t.unix_ms())
+                    .cmp(&b.published_at.map(|t| t.unix_ms())),
+                UnitSort::Due => a.sort_due.total_cmp(&b.sort_due),
+                UnitSort::Approvals => b.pending_approvals.cmp(&a.pending_approvals),
+                UnitSort::LastFlight => a.last_flight_at_ms.cmp(&b.last_flight_at_ms),
+                UnitSort::FlaggedFlights => flagged(b).cmp(&flagged(a)),
+                UnitSort::Worst => b.sort_worst.total_cmp(&a.sort_worst),
+                UnitSort::Forecast => a.sort_forecast_h.total_cmp(&b.sort_forecast_h),
+                UnitSort::Bias(i) => b.abs_bias[i]
+                    .unwrap_or(-1.0)
+                    .total_cmp(&a.abs_bias[i].unwrap_or(-1.0)),
+                UnitSort::Alerts => b.alert_mask.count_ones().cmp(&a.alert_mask.count_ones()),
+            };
         by.then_with(|| a.serial.cmp(&b.serial))
     });
+    if order.reverse {
+        out.reverse();
+    }
     out.into_iter().map(|s| s.serial.clone()).collect()
-}
-
-fn unit_key(s: &UnitSummaryRow, sort: UnitSort) -> UnitKey {
-    let v = match sort {
-        UnitSort::Serial => 0.0,
-        UnitSort::Worst => s.sort_worst,
-        UnitSort::Forecast => s.sort_forecast_h,
-        UnitSort::LastFlight => s.last_flight_at_ms as f64,
-        UnitSort::Due => s.sort_due,
-    };
-    (v, s.serial.clone())
 }
 
 #[tokio::test]
@@ -309,8 +342,8 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
         searched("SN_", None, None, &[]),
     ];
     assert!(
-        !expected_units(&fleet, &filters[5], UnitSort::Serial).is_empty()
-            && !expected_units(&fleet, &filters[6], UnitSort::Serial).is_empty(),
+        !expected_units(&fleet, &filters[5], BY_SERIAL).is_empty()
+            && !expected_units(&fleet, &filters[6], BY_SERIAL).is_empty(),
         "the searches find units (case-insensitively), so that their pages are tested"
     );
     for f in &filters {
@@ -344,27 +377,24 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
                 assert_eq!(got, want, "{f:?} {sort:?} limit {limit}");
             }
         }
-        for sort in [
-            UnitSort::Serial,
-            UnitSort::Worst,
-            UnitSort::Forecast,
-            UnitSort::LastFlight,
-            UnitSort::Due,
-        ] {
-            let want = expected_units(&fleet, f, sort);
+        for order in UnitSort::ALL
+            .into_iter()
+            .flat_map(|sort| [false, true].map(|reverse| UnitOrder { sort, reverse }))
+        {
+            let want = expected_units(&fleet, f, order);
             for limit in [1, 7, 1000] {
                 let mut got = Vec::new();
                 let mut after: Option<UnitKey> = None;
                 loop {
                     let page = store
-                        .summaries_page(f, sort, after.clone(), limit)
+                        .summaries_page(f, order, after.clone(), limit)
                         .await
                         .unwrap();
-                    let Some(last) = page.last() else { break };
-                    after = Some(unit_key(last, sort));
-                    got.extend(page.iter().map(|s| s.serial.clone()));
+                    let Some((_, last)) = page.last() else { break };
+                    after = Some(last.clone());
+                    got.extend(page.iter().map(|(s, _)| s.serial.clone()));
                 }
-                assert_eq!(got, want, "{f:?} {sort:?} limit {limit}");
+                assert_eq!(got, want, "{f:?} {order:?} limit {limit}");
             }
         }
         // The counts agree with the list.

@@ -38,6 +38,9 @@ pub struct BenchArgs {
     /// Instead: only the parsing figures (issue 17 item 2), e.g. under `perf record`.
     #[arg(long)]
     parse_only: bool,
+    /// Instead: only the calibrate figures (issue 17 item 1), e.g. under `perf record`.
+    #[arg(long)]
+    calibrate_only: bool,
     /// The child's side of `--job-memory`: one job on this log, then its peak RSS.
     #[arg(long, hide = true)]
     job_memory_of: Option<std::path::PathBuf>,
@@ -75,6 +78,10 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     }
     writeln!(o, "machine: {}", machine())?;
     writeln!(o, "medians of {runs} runs, one thread")?;
+    if a.calibrate_only {
+        bench_calibrate(&mut o, runs)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if a.alignment_only {
         let cfg = set10_config();
         bench_alignment(&mut o, runs, &simulate(&cfg).estimator_view(cfg.earth))?;

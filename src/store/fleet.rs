@@ -160,6 +160,9 @@ pub struct UnitSummaryRow {
     pub last_verdict: Option<String>,
     /// Flights kept on the trend but not fused (beyond the gate, or marked by the core).
     pub flights_suspect: i64,
+    /// Flights the core refused: kept by the database from the flights' statuses (a summary
+    /// write leaves it as the flights say, whatever this holds).
+    pub flights_rejected: i64,
 }
 
 /// The due sort key of a unit without a published set (last in "what is due" order).
@@ -203,20 +206,101 @@ pub struct FleetFilter {
     pub silent_after_ms: i64,
 }
 
-/// The order of the fleet page's units; every order ends with the serial, so keys are unique.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// What the fleet page's units are ordered by — any of its columns. Every key ends with the
+/// serial, so keys are unique; an absent value sorts last, counts and biases largest first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum UnitSort {
     /// By serial.
     Serial,
+    /// Installed units by registration, then position; spares last.
+    Aircraft,
+    /// By position, then registration; spares last.
+    Position,
+    /// By sensor class, then part number.
+    Class,
+    /// No published set first, then the oldest publish.
+    Published,
+    /// What is due first: the smallest fraction of a due interval left (overdue first).
+    Due,
+    /// Most proposals waiting for approval first.
+    Approvals,
+    /// Longest without a flight first.
+    LastFlight,
+    /// Most suspect and rejected flights first.
+    FlaggedFlights,
     /// Nearest its limit first (max |b|/limit, descending).
     Worst,
     /// Soonest forecast crossing first.
     Forecast,
-    /// Longest without a flight first.
-    LastFlight,
-    /// What is due first: the smallest fraction of a due interval left (overdue first).
-    Due,
+    /// Largest |b| of sensor `i` of [`crate::fleet::SENSORS`] first.
+    Bias(usize),
+    /// Most alert kinds held first.
+    Alerts,
+}
+
+impl UnitSort {
+    /// Every order, as the page offers them.
+    pub const ALL: [UnitSort; 17] = [
+        UnitSort::Serial,
+        UnitSort::Aircraft,
+        UnitSort::Position,
+        UnitSort::Class,
+        UnitSort::Published,
+        UnitSort::Due,
+        UnitSort::Approvals,
+        UnitSort::LastFlight,
+        UnitSort::FlaggedFlights,
+        UnitSort::Worst,
+        UnitSort::Forecast,
+        UnitSort::Bias(0),
+        UnitSort::Bias(1),
+        UnitSort::Bias(2),
+        UnitSort::Bias(3),
+        UnitSort::Bias(4),
+        UnitSort::Alerts,
+    ];
+
+    /// The order's name in a query (`sort=`); a sensor's is its name (`gyro_x`).
+    pub fn name(self) -> &'static str {
+        match self {
+            UnitSort::Serial => "serial",
+            UnitSort::Aircraft => "aircraft",
+            UnitSort::Position => "position",
+            UnitSort::Class => "class",
+            UnitSort::Published => "published",
+            UnitSort::Due => "due",
+            UnitSort::Approvals => "approvals",
+            UnitSort::LastFlight => "last_flight",
+            UnitSort::FlaggedFlights => "flagged_flights",
+            UnitSort::Worst => "worst",
+            UnitSort::Forecast => "forecast",
+            UnitSort::Bias(i) => crate::fleet::SENSORS.get(i).map_or("bias", |s| s.0),
+            UnitSort::Alerts => "alerts",
+        }
+    }
+
+    /// The order named `name`, if any.
+    pub fn named(name: &str) -> Option<UnitSort> {
+        UnitSort::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// How many values its key has, the serial included (a cursor of another shape is not
+    /// one this order issued).
+    pub fn key_len(self) -> usize {
+        match self {
+            UnitSort::Serial => 1,
+            UnitSort::Aircraft | UnitSort::Position => 4,
+            UnitSort::Class => 3,
+            _ => 2,
+        }
+    }
+}
+
+/// A unit order and its direction: `reverse` reads it backwards (the serials too).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnitOrder {
+    pub sort: UnitSort,
+    pub reverse: bool,
 }
 
 /// The order of the fleet alert list.
@@ -229,8 +313,18 @@ pub enum AlertSort {
     Since,
 }
 
-/// Where a page of units continues: the sort value of the last row and its serial.
-pub type UnitKey = (f64, String);
+/// One value of a sort key, as the database compares it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum KeyValue {
+    Int(i64),
+    Real(f64),
+    Text(String),
+}
+
+/// Where a page of units continues: the key of the last row served, as the store gave it
+/// ([`UnitSort::key_len`] values, the serial last).
+pub type UnitKey = Vec<KeyValue>;
 
 /// Where a page of alerts continues: (since in Unix ms, serial, kind, sensor) — the first unused
 /// when sorting by unit.
@@ -299,14 +393,15 @@ pub trait FleetStore: Send + Sync {
     /// The stored alerts of these units (a fleet page's badges; key lookups).
     async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>>;
 
-    /// A page of unit summaries in `sort` order after `after`, narrowed by `filter`.
+    /// A page of unit summaries in `order` after `after`, narrowed by `filter`, each with
+    /// its key (for the next page's `after`).
     async fn summaries_page(
         &self,
         filter: &FleetFilter,
-        sort: UnitSort,
+        order: UnitOrder,
         after: Option<UnitKey>,
         limit: i64,
-    ) -> StoreResult<Vec<UnitSummaryRow>>;
+    ) -> StoreResult<Vec<(UnitSummaryRow, UnitKey)>>;
 
     /// A page of active alerts (stored ones and silent units) in `sort` order after `after`.
     async fn alerts_page(

@@ -98,13 +98,6 @@ pub trait FlightStore: Send + Sync {
     /// Count per status.
     async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>>;
 
-    /// `(unit_id, count)` of these units' flights in `status` (units with none left out).
-    async fn status_counts_of(
-        &self,
-        unit_ids: &[i64],
-        status: FlightStatus,
-    ) -> StoreResult<Vec<(i64, i64)>>;
-
     /// At start: flights left `processing` by a crash go back to `queued` (not an attempt).
     async fn requeue_processing(&self) -> StoreResult<u64>;
 

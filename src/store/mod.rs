@@ -29,8 +29,9 @@ pub use compensation::{
 };
 pub use fleet::{
     AlertKey, AlertRow, AlertSort, DueRow, FleetFilter, FleetStore, FleetWatermark, FleetWrite,
-    LedgerRow, NO_DUE, NO_FORECAST_H, ResetEvent, SmoothedUpdate, Summary, SummaryFigures,
-    SummaryJob, SummarySources, UnitFleetRow, UnitKey, UnitSort, UnitSummaryRow,
+    KeyValue, LedgerRow, NO_DUE, NO_FORECAST_H, ResetEvent, SmoothedUpdate, Summary,
+    SummaryFigures, SummaryJob, SummarySources, UnitFleetRow, UnitKey, UnitOrder, UnitSort,
+    UnitSummaryRow,
 };
 pub use flights::{Flight, FlightStore, Inserted, NewEstimate, NewFlight};
 pub use ids::{IdError, Registration, Serial, WorkOrder};

@@ -385,11 +385,15 @@ async fn extreme_accepted_values_never_make_a_read_route_or_page_fail() {
         "?sort=last_flight",
         "?sort=since&kind=over_limit,forecast_crossing,step_change,suspect,stale_set,overdue",
     ];
-    let mut pages = vec![
-        "/".to_string(),
-        "/?sort=worst".into(),
-        "/?sort=forecast".into(),
-    ];
+    // The fleet page in every order, both ways.
+    let mut pages: Vec<String> = std::iter::once("/".to_string())
+        .chain(recal::store::UnitSort::ALL.into_iter().flat_map(|o| {
+            [
+                format!("/?sort={}", o.name()),
+                format!("/?sort=-{}", o.name()),
+            ]
+        }))
+        .collect();
     // The fleet's filters by each stored value (a 200-character hostile part number too).
     let units: Value = app.all_items("/v1/units", 100).await;
     for u in units.as_array().unwrap() {

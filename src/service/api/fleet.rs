@@ -409,8 +409,8 @@ pub struct FleetQuery {
     /// Alert kinds, comma-separated (`over_limit,step_change`); default any.
     #[param(value_type = Option<Vec<AlertKindName>>, style = Form, explode = false)]
     pub kind: Option<String>,
-    /// Alerts: `unit` (default) or `since`; the fleet page: `serial` (default), `worst`,
-    /// `forecast`, `last_flight` or `due`.
+    /// Alerts: `unit` (default) or `since`; the fleet page: any of its columns (`serial`,
+    /// the default, `aircraft`, `due`, `worst`, `gyro_x`, …), a leading `-` reversing it.
     #[param(value_type = Option<AlertSortName>)]
     pub sort: Option<String>,
 }

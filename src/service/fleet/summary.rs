@@ -196,6 +196,8 @@ pub fn summarize(
             .state
             .as_ref()
             .map_or(0, |st| i64::try_from(st.suspects).unwrap_or(i64::MAX)),
+        // Kept by the database from the flights' statuses; not written from here.
+        flights_rejected: 0,
     };
     Ok((summary, alerts))
 }

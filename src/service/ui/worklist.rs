@@ -18,7 +18,7 @@ use crate::service::http::extract::ApiQuery;
 use crate::service::http::page::{PageQuery, csv_table, encode_component};
 use crate::service::http::problem::ApiError;
 use crate::service::state::Shared;
-use crate::store::{AlertSort, FlightStatus, Timestamp, UnitKey, UnitSort, UnitSummaryRow};
+use crate::store::{AlertSort, Timestamp, UnitKey, UnitOrder, UnitSort, UnitSummaryRow};
 use axum::extract::State;
 use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
@@ -28,26 +28,66 @@ use std::collections::HashMap;
 /// Alerts listed on the fleet page (longest-standing first; the rest through the API).
 const PAGE_ALERTS: i64 = 100;
 
-/// The fleet page's orders, as its `sort` parameter names them.
-const UNIT_SORTS: [&str; 5] = ["serial", "due", "worst", "forecast", "last_flight"];
+/// The order the page was asked for: `sort=<name>` of any column ([`UnitSort::name`]), or
+/// `sort=-<name>` for it reversed; by serial when absent.
+fn unit_order(f: &FleetQuery) -> Result<UnitOrder, ApiError> {
+    let asked = f.sort.as_deref().unwrap_or("serial");
+    let (name, reverse) = match asked.strip_prefix('-') {
+        Some(name) => (name, true),
+        None => (asked, false),
+    };
+    let sort = UnitSort::named(name).ok_or_else(|| {
+        let names: Vec<&str> = UnitSort::ALL.map(UnitSort::name).to_vec();
+        ApiError::bad_request(
+            "invalid-query",
+            format!(
+                "sort must be one of {} (a leading - reverses it), found `{}`",
+                names.join(", "),
+                crate::log::error::excerpt(asked)
+            ),
+        )
+    })?;
+    Ok(UnitOrder { sort, reverse })
+}
 
-fn sort_value(r: &UnitSummaryRow, sort: UnitSort) -> f64 {
-    match sort {
-        UnitSort::Serial => 0.0,
-        UnitSort::Worst => r.sort_worst,
-        UnitSort::Forecast => r.sort_forecast_h,
-        UnitSort::LastFlight => r.last_flight_at_ms as f64,
-        UnitSort::Due => r.sort_due,
+/// An order as the `sort` parameter writes it.
+fn order_param(o: UnitOrder) -> String {
+    if o.reverse {
+        format!("-{}", o.sort.name())
+    } else {
+        o.sort.name().to_string()
     }
 }
 
-fn cursor_name(sort: UnitSort) -> &'static str {
-    match sort {
-        UnitSort::Serial => "fleet-page-serial",
-        UnitSort::Worst => "fleet-page-worst",
-        UnitSort::Forecast => "fleet-page-forecast",
-        UnitSort::LastFlight => "fleet-page-last-flight",
-        UnitSort::Due => "fleet-page-due",
+/// Whether an order, unreversed, puts the largest values first (counts, biases, the worst).
+fn largest_first(sort: UnitSort) -> bool {
+    matches!(
+        sort,
+        UnitSort::Approvals
+            | UnitSort::FlaggedFlights
+            | UnitSort::Worst
+            | UnitSort::Bias(_)
+            | UnitSort::Alerts
+    )
+}
+
+/// A page cursor's key: the order it was issued in and the last row's key in it.
+type PageKey = (String, UnitKey);
+
+/// The key to continue after, checked against the order asked for (a cursor of another order
+/// or shape is refused, not misread).
+fn continue_after(after: Option<PageKey>, order: UnitOrder) -> Result<Option<UnitKey>, ApiError> {
+    match after {
+        None => Ok(None),
+        Some((issued, key))
+            if issued == order_param(order) && key.len() == order.sort.key_len() =>
+        {
+            Ok(Some(key))
+        }
+        Some(_) => Err(ApiError::bad_request(
+            "invalid-query",
+            "cursor was issued for another order of the fleet page",
+        )),
     }
 }
 
@@ -98,6 +138,12 @@ fn filter_form(f: &FleetQuery) -> Markup {
     let kinds: Vec<&str> = std::iter::once("")
         .chain(AlertKind::ALL.map(AlertKind::as_str))
         .collect();
+    // Every order by name; a reversed one (from a column's link) is offered as it stands.
+    let mut orders: Vec<String> = UnitSort::ALL.map(|o| o.name().to_string()).to_vec();
+    if let Some(current) = f.sort.as_deref().filter(|s| s.starts_with('-')) {
+        orders.push(current.to_string());
+    }
+    let orders: Vec<&str> = orders.iter().map(String::as_str).collect();
     html! {
         form method="get" action="./" role="search" aria-label="search and filter units" {
             (text_field("q", "Serial or registration", &f.q))
@@ -105,7 +151,7 @@ fn filter_form(f: &FleetQuery) -> Markup {
             (text_field("part_number", "Part number", &f.part_number))
             (text_field("sensor_class", "Class", &f.sensor_class))
             (choice("kind", "Alert or due", &kinds, &f.kind))
-            (choice("sort", "Order", &UNIT_SORTS, &f.sort))
+            (choice("sort", "Order", &orders, &f.sort))
             button type="submit" { "Show" }
         }
     }
@@ -137,10 +183,9 @@ fn due_badge(r: &UnitSummaryRow) -> Markup {
     }
 }
 
-/// Everything a worklist row shows beside the summary: its alerts and rejected flights.
+/// Everything a worklist row shows beside the summary: its alerts and signature expiry.
 struct RowExtras {
     alerts: Vec<AlertJson>,
-    rejected: i64,
     expires: Option<Timestamp>,
 }
 
@@ -171,7 +216,7 @@ fn unit_row(r: &UnitSummaryRow, x: &RowExtras) -> Markup {
                     }
                 } @else { "—" }
             }
-            td { (r.flights_suspect) " / " (x.rejected) }
+            td { (r.flights_suspect) " / " (r.flights_rejected) }
             @for (name, unit, _) in SENSORS {
                 td {
                     @if let Some(st) = sensors.iter().find(|t| t.sensor == name) {
@@ -245,33 +290,34 @@ fn alert_section(f: &FleetQuery, counts: &[(String, i64)], listed: &[AlertJson])
     }
 }
 
-/// A column header; a sortable one links to the page in its order (`aria-sort` on the one in
-/// force).
-fn column(f: &FleetQuery, label: &str, sort: Option<&str>, current: &str) -> Markup {
+/// A column header, linking to the page in its order — or, when that order is in force,
+/// reversed (`aria-sort` and an arrow say which way the values run).
+fn column(f: &FleetQuery, label: &str, sort: UnitSort, current: UnitOrder) -> Markup {
+    let here = current.sort == sort;
+    let next = UnitOrder {
+        sort,
+        reverse: here && !current.reverse,
+    };
+    let descending = largest_first(sort) != (here && current.reverse);
     html! {
-        @match sort {
-            Some(name) => {
-                th scope="col" aria-sort=[(name == current).then_some("ascending")] {
-                    a href={ "./?" (filter_query(f, Some(name))) } { (label) }
-                    @if name == current { " ▲" }
-                }
-            }
-            None => { th scope="col" { (label) } }
+        th scope="col" aria-sort=[here.then_some(if descending { "descending" } else { "ascending" })] {
+            a href={ "./?" (filter_query(f, Some(&order_param(next)))) } { (label) }
+            @if here { @if descending { " ▼" } @else { " ▲" } }
         }
     }
 }
 
-/// The worklist's columns: label and, for the sortable ones, the order that sorts by them.
-const COLUMNS: [(&str, Option<&str>); 9] = [
-    ("Aircraft", None),
-    ("Position", None),
-    ("Unit", Some("serial")),
-    ("Class", None),
-    ("Published", None),
-    ("Calibration due", Some("due")),
-    ("Approval", None),
-    ("Last flight", Some("last_flight")),
-    ("Suspect / rejected", None),
+/// The worklist's columns before the sensors': label and the order that sorts by it.
+const COLUMNS: [(&str, UnitSort); 9] = [
+    ("Aircraft", UnitSort::Aircraft),
+    ("Position", UnitSort::Position),
+    ("Unit", UnitSort::Serial),
+    ("Class", UnitSort::Class),
+    ("Published", UnitSort::Published),
+    ("Calibration due", UnitSort::Due),
+    ("Approval", UnitSort::Approvals),
+    ("Last flight", UnitSort::LastFlight),
+    ("Suspect / rejected", UnitSort::FlaggedFlights),
 ];
 
 /// The rows shown as CSV: the same units, columns and values (biases in their boundary
@@ -314,7 +360,7 @@ fn csv_of(rows: &[(UnitSummaryRow, RowExtras)]) -> Result<String, ApiError> {
             opt(r.last_flight_at.map(|t| t.to_string())),
             opt(r.last_verdict.clone()),
             r.flights_suspect.to_string(),
-            x.rejected.to_string(),
+            r.flights_rejected.to_string(),
         ];
         for (name, _, _) in SENSORS {
             rec.push(opt(sensors
@@ -343,13 +389,14 @@ pub async fn fleet_page(
     let csv = q.csv_format()?;
     let now = time::OffsetDateTime::now_utc();
     let filter = f.filter(now)?;
-    let sort: UnitSort = f.sort(&UNIT_SORTS)?;
-    let req = q.request::<UnitKey>(cursor_name(sort))?;
+    let order = unit_order(&f)?;
+    let req = q.request::<PageKey>("fleet-page")?;
+    let after = continue_after(req.after.clone(), order)?;
     let rows = s
         .store
-        .summaries_page(&filter, sort, req.after.clone(), req.fetch())
+        .summaries_page(&filter, order, after, req.fetch())
         .await?;
-    let units = req.page(rows, |r| (sort_value(r, sort), r.serial.clone()), |r| r)?;
+    let units = req.page(rows, |(_, k)| (order_param(order), k.clone()), |(r, _)| r)?;
     let serials: Vec<&str> = units.items.iter().map(|r| r.serial.as_str()).collect();
     let mut badges: HashMap<i64, Vec<AlertJson>> = HashMap::new();
     for a in s.store.alerts_of_units(&serials).await? {
@@ -358,13 +405,6 @@ pub async fn fleet_page(
             .or_default()
             .push(summary::alert_json(a, now));
     }
-    let ids: Vec<i64> = units.items.iter().map(|r| r.unit_id).collect();
-    let rejected: HashMap<i64, i64> = s
-        .store
-        .status_counts_of(&ids, FlightStatus::Rejected)
-        .await?
-        .into_iter()
-        .collect();
     let today = Timestamp::from_unix_ms(crate::fleet::calendar::unix_ms(now));
     let shown: Vec<(UnitSummaryRow, RowExtras)> = units
         .items
@@ -376,7 +416,6 @@ pub async fn fleet_page(
             }
             let extras = RowExtras {
                 alerts,
-                rejected: rejected.get(&r.unit_id).copied().unwrap_or(0),
                 expires: signature_expiry(r, s.config.compensation_validity_days, today),
             };
             (r.clone(), extras)
@@ -406,7 +445,7 @@ pub async fn fleet_page(
         .into_iter()
         .map(|a| summary::alert_json(a, now))
         .collect();
-    let current_sort = f.sort.as_deref().unwrap_or(UNIT_SORTS[0]);
+
     let here = match &q.cursor {
         Some(cur) => format!("limit={}&cursor={}&", req.limit, encode_component(cur)),
         None => format!("limit={}&", req.limit),
@@ -423,11 +462,11 @@ pub async fn fleet_page(
             div.scroll {
                 table {
                     thead { tr {
-                        @for (label, order) in COLUMNS { (column(&f, label, order, current_sort)) }
-                        @for (name, unit, _) in SENSORS {
-                            (column(&f, &format!("{} [{}]", spoken(name), unit_symbol(unit)), None, current_sort))
+                        @for (label, sort) in COLUMNS { (column(&f, label, sort, order)) }
+                        @for (i, (name, unit, _)) in SENSORS.iter().enumerate() {
+                            (column(&f, &format!("{} [{}]", spoken(name), unit_symbol(unit)), UnitSort::Bias(i), order))
                         }
-                        (column(&f, "Alerts", None, current_sort))
+                        (column(&f, "Alerts", UnitSort::Alerts, order))
                     } }
                     tbody {
                         @for (r, x) in &shown { (unit_row(r, x)) }

@@ -9,7 +9,7 @@ use crate::fleet::alerts::AlertKind;
 
 macro_rules! summary_columns {
     () => {
-        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision, due_state, sort_due, due_at, published_hours, last_flight_hours, last_verdict, flights_suspect"
+        "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision, due_state, sort_due, due_at, published_hours, last_flight_hours, last_verdict, flights_suspect, flights_rejected"
     };
 }
 
@@ -83,11 +83,11 @@ impl FleetStore for SqliteStore {
     async fn summaries_page(
         &self,
         filter: &FleetFilter,
-        sort: UnitSort,
+        order: UnitOrder,
         after: Option<UnitKey>,
         limit: i64,
-    ) -> StoreResult<Vec<UnitSummaryRow>> {
-        self.summary_rows_page(filter, sort, after, limit).await
+    ) -> StoreResult<Vec<(UnitSummaryRow, UnitKey)>> {
+        self.summary_rows_page(filter, order, after, limit).await
     }
 
     async fn alerts_page(
@@ -481,6 +481,104 @@ pub(super) async fn apply_fleet(
 
 // ---- The fleet summary (migration 0005): runtime queries over the summary tables. ----
 
+/// The key expressions of a unit order, ascending, the serial last: written exactly as the
+/// indexes of migrations 0005, 0013 and 0014 are, so that each order is an index scan.
+fn sort_keys(sort: UnitSort) -> &'static [&'static str] {
+    const BIAS: [&[&str]; 5] = [
+        &["-ifnull(t.abs_bias_0, -1)", "t.serial"],
+        &["-ifnull(t.abs_bias_1, -1)", "t.serial"],
+        &["-ifnull(t.abs_bias_2, -1)", "t.serial"],
+        &["-ifnull(t.abs_bias_3, -1)", "t.serial"],
+        &["-ifnull(t.abs_bias_4, -1)", "t.serial"],
+    ];
+    match sort {
+        UnitSort::Serial => &["t.serial"],
+        UnitSort::Aircraft => &[
+            "(t.aircraft_registration IS NULL)",
+            "ifnull(t.aircraft_registration, '')",
+            "ifnull(t.position, 0)",
+            "t.serial",
+        ],
+        UnitSort::Position => &[
+            "(t.position IS NULL)",
+            "ifnull(t.position, 0)",
+            "ifnull(t.aircraft_registration, '')",
+            "t.serial",
+        ],
+        UnitSort::Class => &["t.sensor_class", "t.part_number", "t.serial"],
+        UnitSort::Published => &["ifnull(t.published_at, '')", "t.serial"],
+        UnitSort::Due => &["t.sort_due", "t.serial"],
+        UnitSort::Approvals => &["-t.pending_approvals", "t.serial"],
+        UnitSort::LastFlight => &["t.last_flight_at_ms", "t.serial"],
+        UnitSort::FlaggedFlights => &["-(t.flights_suspect + t.flights_rejected)", "t.serial"],
+        UnitSort::Worst => &["-t.sort_worst", "t.serial"],
+        UnitSort::Forecast => &["t.sort_forecast_h", "t.serial"],
+        UnitSort::Bias(i) => BIAS.get(i).copied().unwrap_or(&["t.serial"]),
+        UnitSort::Alerts => &[
+            "-((t.alert_mask & 1) + ((t.alert_mask >> 1) & 1) + ((t.alert_mask >> 2) & 1) + ((t.alert_mask >> 3) & 1) \
+              + ((t.alert_mask >> 4) & 1) + ((t.alert_mask >> 5) & 1) + ((t.alert_mask >> 6) & 1) + ((t.alert_mask >> 7) & 1))",
+            "t.serial",
+        ],
+    }
+}
+
+/// The read of a page of summaries in `order` (?1–?8 the filter, ?9 the limit, ?10… the key
+/// to continue after, when `after`).
+fn summary_page_sql(order: UnitOrder, after: bool) -> String {
+    let keys = sort_keys(order.sort);
+    let (after_op, direction) = if order.reverse {
+        ("<", " DESC")
+    } else {
+        (">", "")
+    };
+    let keyset = if after {
+        let places: Vec<String> = (0..keys.len()).map(|i| format!("?{}", 10 + i)).collect();
+        format!(
+            "AND ({}) {after_op} ({})",
+            keys.join(", "),
+            places.join(", ")
+        )
+    } else {
+        String::new()
+    };
+    let order_by: Vec<String> = keys.iter().map(|k| format!("{k}{direction}")).collect();
+    let selected: Vec<String> = keys
+        .iter()
+        .enumerate()
+        .map(|(i, k)| format!("{k} AS sort_key_{i}"))
+        .collect();
+    // ?4 (kinds) is bound for the shared binder but only ?5–?8 narrow units.
+    format!(
+        "SELECT {}, {} FROM unit_summary t WHERE {FILTER_SQL} \
+         AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
+         {keyset} ORDER BY {} LIMIT ?9",
+        summary_columns!(),
+        selected.join(", "),
+        order_by.join(", ")
+    )
+}
+
+/// A row's sort key, read back from its `sort_key_{i}` columns as the database typed them.
+fn sort_key_of(r: &sqlx::sqlite::SqliteRow, n: usize) -> StoreResult<UnitKey> {
+    use sqlx::{TypeInfo, ValueRef};
+    (0..n)
+        .map(|i| {
+            let name = format!("sort_key_{i}");
+            let kind = r.try_get_raw(name.as_str())?.type_info().name().to_string();
+            Ok(match kind.as_str() {
+                "INTEGER" => KeyValue::Int(r.try_get(name.as_str())?),
+                "REAL" => KeyValue::Real(r.try_get(name.as_str())?),
+                "TEXT" => KeyValue::Text(r.try_get(name.as_str())?),
+                other => {
+                    return Err(StoreError::Corrupt(format!(
+                        "sort key {name} is {other}, not a value"
+                    )));
+                }
+            })
+        })
+        .collect()
+}
+
 /// The filter's narrowing of table alias `t` (parameters ?1–?3 and ?8, the search prefix). Every dynamic query below
 /// is assembled from these constants and literal `match` arms only, every value is bound,
 /// never formatted in — hence `AssertSqlSafe`.
@@ -567,6 +665,7 @@ fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
         last_flight_hours: r.try_get("last_flight_hours")?,
         last_verdict: r.try_get("last_verdict")?,
         flights_suspect: r.try_get("flights_suspect")?,
+        flights_rejected: r.try_get("flights_rejected")?,
     })
 }
 
@@ -660,7 +759,9 @@ async fn write_one_summary(
     let mut q = sqlx::query(concat!(
             "INSERT OR REPLACE INTO unit_summary (",
             summary_columns!(),
-            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+            // flights_rejected as the flights say (the unit's id bound again; migration 0014).
+            ", updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, \
+             ifnull((SELECT n FROM flight_counts WHERE status = 'rejected' AND unit_id = ?), 0), ?)"
         ))
         .bind(row.unit_id)
         .bind(&row.serial)
@@ -690,6 +791,7 @@ async fn write_one_summary(
         .bind(row.last_flight_hours)
         .bind(&row.last_verdict)
         .bind(row.flights_suspect)
+        .bind(row.unit_id)
         .bind(Timestamp::now())
         .execute(&mut *tx)
         .await?;
@@ -740,41 +842,31 @@ impl SqliteStore {
     async fn summary_rows_page(
         &self,
         f: &FleetFilter,
-        sort: UnitSort,
+        order: UnitOrder,
         after: Option<UnitKey>,
         limit: i64,
-    ) -> StoreResult<Vec<UnitSummaryRow>> {
-        // ?4 (kinds) is bound for the shared binder but only ?5–?8 narrow units.
-        let (keyset, order) = match sort {
-            UnitSort::Serial => ("t.serial > ?10", "t.serial"),
-            UnitSort::Worst => (
-                "(t.sort_worst < ?9 OR (t.sort_worst = ?9 AND t.serial > ?10))",
-                "t.sort_worst DESC, t.serial",
-            ),
-            UnitSort::Forecast => (
-                "(t.sort_forecast_h, t.serial) > (?9, ?10)",
-                "t.sort_forecast_h, t.serial",
-            ),
-            UnitSort::LastFlight => (
-                "(t.last_flight_at_ms, t.serial) > (?9, ?10)",
-                "t.last_flight_at_ms, t.serial",
-            ),
-            UnitSort::Due => ("(t.sort_due, t.serial) > (?9, ?10)", "t.sort_due, t.serial"),
-        };
-        let sql = format!(
-            "SELECT {} FROM unit_summary t WHERE {FILTER_SQL} \
-             AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
-             AND (?10 IS NULL OR {keyset}) ORDER BY {order} LIMIT ?11",
-            summary_columns!()
-        );
-        let (v, serial) = after.unzip();
-        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
-            .bind(v)
-            .bind(serial)
-            .bind(limit)
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter().map(summary_row).collect()
+    ) -> StoreResult<Vec<(UnitSummaryRow, UnitKey)>> {
+        let keys = sort_keys(order.sort);
+        if let Some(k) = after.as_ref().filter(|k| k.len() != keys.len()) {
+            return Err(StoreError::Conflict(format!(
+                "a key of {} values continues no page sorted by {}",
+                k.len(),
+                order.sort.name()
+            )));
+        }
+        let sql = summary_page_sql(order, after.is_some());
+        let mut q = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f).bind(limit);
+        for v in after.into_iter().flatten() {
+            q = match v {
+                KeyValue::Int(i) => q.bind(i),
+                KeyValue::Real(x) => q.bind(x),
+                KeyValue::Text(t) => q.bind(t),
+            };
+        }
+        let rows = q.fetch_all(&self.pool).await?;
+        rows.iter()
+            .map(|r| Ok((summary_row(r)?, sort_key_of(r, keys.len())?)))
+            .collect()
     }
 
     async fn alert_rows_page(
@@ -893,5 +985,49 @@ impl SqliteStore {
                 })
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every order of the fleet page, both ways, with and without a key to continue after, is
+    /// one scan of an index in its order: no sort of the fleet per page (which a key written
+    /// otherwise than its index would cost, silently).
+    #[tokio::test]
+    async fn every_unit_order_is_an_index_scan() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("plan.sqlite").display());
+        let store = SqliteStore::open(&url).await.unwrap();
+        let unfiltered = FleetFilter::default();
+        for sort in UnitSort::ALL {
+            assert_eq!(sort_keys(sort).len(), sort.key_len(), "{sort:?}");
+            for reverse in [false, true] {
+                for after in [false, true] {
+                    let sql = format!(
+                        "EXPLAIN QUERY PLAN {}",
+                        summary_page_sql(UnitOrder { sort, reverse }, after)
+                    );
+                    let mut q =
+                        bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), &unfiltered).bind(10);
+                    for _ in 0..sort.key_len() {
+                        q = q.bind(0);
+                    }
+                    let plan: Vec<String> = q
+                        .fetch_all(&store.pool)
+                        .await
+                        .unwrap()
+                        .iter()
+                        .map(|r| r.get::<String, _>("detail"))
+                        .collect();
+                    let plan = plan.join("; ");
+                    assert!(
+                        plan.contains("USING INDEX") && !plan.contains("TEMP B-TREE"),
+                        "{sort:?} reverse {reverse} after {after}: {plan}"
+                    );
+                }
+            }
+        }
     }
 }

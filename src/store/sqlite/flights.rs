@@ -170,24 +170,6 @@ impl FlightStore for SqliteStore {
         Ok(rows.into_iter().map(|r| (r.status, r.n)).collect())
     }
 
-    async fn status_counts_of(
-        &self,
-        unit_ids: &[i64],
-        status: FlightStatus,
-    ) -> StoreResult<Vec<(i64, i64)>> {
-        // The per-unit counters the triggers keep (migration 0008): one key lookup per unit.
-        let ids = serde_json::to_string(unit_ids)?;
-        let rows = sqlx::query!(
-            "SELECT unit_id, n FROM flight_counts WHERE status = ?1 AND n > 0 \
-             AND unit_id IN (SELECT value FROM json_each(?2))",
-            status,
-            ids
-        )
-        .fetch_all(&self.pool)
-        .await?;
-        Ok(rows.into_iter().map(|r| (r.unit_id, r.n)).collect())
-    }
-
     async fn requeue_processing(&self) -> StoreResult<u64> {
         let now = Timestamp::now();
         let r = sqlx::query!(
