@@ -6,6 +6,7 @@
 use super::http::limits;
 use super::http::listener;
 use super::http::problem::{ApiError, PROBLEM_JSON};
+use super::http::request_id::RequestIds;
 use super::state::Shared;
 use super::{access, api, openapi, ui};
 use axum::Router;
@@ -14,9 +15,7 @@ use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use std::time::{Duration, Instant};
-use tower_http::request_id::{
-    MakeRequestId, PropagateRequestIdLayer, RequestId, SetRequestIdLayer,
-};
+use tower_http::request_id::{PropagateRequestIdLayer, SetRequestIdLayer};
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 
@@ -102,47 +101,6 @@ pub fn app(state: Shared) -> Router {
             tracing::info_span!("request", method = %req.method(), uri = %req.uri(), request_id = %id)
         }))
         .layer(SetRequestIdLayer::x_request_id(RequestIds::new()))
-}
-
-/// Request ids: UUIDs (RFC 9562 version 8, the vendor-specific layout) made of a random
-/// 64-bit prefix per process and a counter — unique across restarts for all practical
-/// purposes, and without the random read per request a version 4 UUID costs (a `getrandom`
-/// call each, measurable on the power-up path).
-#[derive(Clone)]
-struct RequestIds {
-    prefix: u64,
-    next: std::sync::Arc<std::sync::atomic::AtomicU64>,
-}
-
-impl RequestIds {
-    fn new() -> Self {
-        Self {
-            prefix: u64::from_le_bytes(crate::secret::random_bytes::<8>()),
-            next: std::sync::Arc::default(),
-        }
-    }
-
-    /// The `n`-th id: the prefix with the version nibble 8, the counter with the variant
-    /// bits `10` (so the counter has 62 bits).
-    fn id(&self, n: u64) -> String {
-        let hi = (self.prefix & !0xf000) | 0x8000;
-        let lo = (n & !(0b11 << 62)) | (0b10 << 62);
-        format!(
-            "{:08x}-{:04x}-{:04x}-{:04x}-{:012x}",
-            hi >> 32,
-            (hi >> 16) & 0xffff,
-            hi & 0xffff,
-            lo >> 48,
-            lo & 0xffff_ffff_ffff
-        )
-    }
-}
-
-impl MakeRequestId for RequestIds {
-    fn make_request_id<B>(&mut self, _: &axum::http::Request<B>) -> Option<RequestId> {
-        let n = self.next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        HeaderValue::from_str(&self.id(n)).ok().map(RequestId::new)
-    }
 }
 
 /// The edge every request passes, outermost first: metrics, admission, the problem for every
@@ -338,19 +296,6 @@ fn status_label(s: StatusCode) -> metrics::SharedString {
 #[cfg(test)]
 mod tests {
     use serde_json::Value;
-
-    #[test]
-    fn request_ids_are_version_8_uuids_that_differ_in_the_counter() {
-        let ids = super::RequestIds {
-            prefix: u64::MAX,
-            next: std::sync::Arc::default(),
-        };
-        let (a, b) = (ids.id(0), ids.id(1));
-        assert_eq!(a, "ffffffff-ffff-8fff-8000-000000000000");
-        assert_eq!(b, "ffffffff-ffff-8fff-8000-000000000001");
-        let last = ids.id(u64::MAX);
-        assert_eq!(last, "ffffffff-ffff-8fff-bfff-ffffffffffff");
-    }
 
     /// The bounds the document declares are written as literals in the schema attributes;
     /// this holds them to the constants the handlers check against.

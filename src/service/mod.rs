@@ -74,6 +74,8 @@ pub struct Running {
     pub state: Shared,
     /// The one-time admin token of a first start (printed once by `serve`).
     pub admin_token: Option<String>,
+    /// The power-up read's own path (what it answered, for tests and benchmarks).
+    pub power_up: std::sync::Arc<api::power_up::PowerUpPath>,
     shutdown: watch::Sender<bool>,
     server: tokio::task::JoinHandle<std::io::Result<()>>,
     workers: Vec<tokio::task::JoinHandle<()>>,
@@ -185,12 +187,20 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         .with_context(|| format!("cannot listen on {bind}"))?;
     let addr = listener.local_addr()?;
     let app = app::app(state.clone());
-    let server = tokio::spawn(http::listener::serve(listener, app, header_timeout, rx));
+    let fast = std::sync::Arc::new(api::power_up::PowerUpPath::new(state.clone()));
+    let server = tokio::spawn(http::listener::serve(
+        listener,
+        app,
+        fast.clone(),
+        header_timeout,
+        rx,
+    ));
     tracing::info!(%addr, workers = workers_n, "recal is listening");
     Ok(Running {
         addr,
         state,
         admin_token,
+        power_up: fast,
         shutdown: tx,
         server,
         workers,

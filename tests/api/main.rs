@@ -20,6 +20,7 @@ mod fleet;
 mod flow;
 mod limits;
 mod ops;
+mod power_up;
 mod problems;
 mod registry;
 mod signing;

@@ -170,7 +170,12 @@ pub fn new_key(
 /// counts a request against its key before authentication; unknown tokens count against
 /// the address).
 pub fn known_key_id(ring: &KeyRing, hash: &TokenHash) -> Option<String> {
-    ring.lookup(&hash.0).map(|k| k.id.clone())
+    known_key(ring, hash).map(|k| k.id.clone())
+}
+
+/// The key of a token hash when the ring holds it (no database read).
+pub fn known_key(ring: &KeyRing, hash: &TokenHash) -> Option<Arc<KeyInfo>> {
+    ring.lookup(&hash.0)
 }
 
 /// First start with auth on and no keys at all: creates the admin key of `RECAL_ADMIN_TOKEN`,

@@ -99,29 +99,38 @@ pub enum Need {
 
 /// The route table's cell for this caller.
 pub fn check(caller: &Caller, need: Need, serial: Option<&str>) -> Result<(), ApiError> {
-    let forbidden = |role: Role| {
+    check_role(caller.role, caller.unit_serial.as_deref(), need, serial)
+}
+
+/// The route table's cell for a key of `role` (a `unit` key: of unit `own`), asking for the
+/// route's `{serial}` when it has one.
+pub fn check_role(
+    role: Role,
+    own: Option<&str>,
+    need: Need,
+    serial: Option<&str>,
+) -> Result<(), ApiError> {
+    let forbidden = |needed: Role| {
         ApiError::new(
             StatusCode::FORBIDDEN,
             "forbidden",
             format!(
                 "this route needs the {} role; the key has {}",
-                role.as_str(),
-                caller.role.as_str()
+                needed.as_str(),
+                role.as_str()
             ),
         )
     };
     match need {
         Need::Public => Ok(()),
-        Need::Role(r) if caller.may(r) => Ok(()),
+        Need::Role(r) if role.includes(r) => Ok(()),
         Need::Role(r) => Err(forbidden(r)),
-        Need::RoleOrOwnUnit(_) if caller.role == Role::Unit => {
-            match (serial, caller.unit_serial.as_deref()) {
-                (Some(asked), Some(own)) if asked == own => Ok(()),
-                (Some(asked), _) => Err(no_such_unit(asked)),
-                (None, _) => Err(forbidden(Role::Viewer)),
-            }
-        }
-        Need::RoleOrOwnUnit(r) if caller.may(r) => Ok(()),
+        Need::RoleOrOwnUnit(_) if role == Role::Unit => match (serial, own) {
+            (Some(asked), Some(own)) if asked == own => Ok(()),
+            (Some(asked), _) => Err(no_such_unit(asked)),
+            (None, _) => Err(forbidden(Role::Viewer)),
+        },
+        Need::RoleOrOwnUnit(r) if role.includes(r) => Ok(()),
         Need::RoleOrOwnUnit(r) => Err(forbidden(r)),
     }
 }

@@ -4,6 +4,7 @@
 use crate::service::access::roles::Caller;
 use crate::service::api::common::{Created, created, unit_or_404, version_or_404};
 use crate::service::api::flights::flight_json;
+use crate::service::compensation::cache::CachedSet;
 use crate::service::compensation::policy;
 use crate::service::compensation::policy::check_bounds;
 use crate::service::http::extract::{ApiJson, ApiPath};
@@ -237,6 +238,12 @@ pub async fn power_up(
             }
         }
     };
+    Ok(power_up_answer(&cached, &headers))
+}
+
+/// The power-up answer from the cached set: 304 when `If-None-Match` names its ETag, else the
+/// set (also what the fast path in `http::power_up` sends).
+pub fn power_up_answer(cached: &CachedSet, headers: &HeaderMap) -> Response {
     let etag = cached.etag_header.clone();
     // RFC 9110 §13.1.2: If-None-Match compares weakly (a `W/` prefix on either side is
     // ignored), and `*` matches any current representation.
@@ -251,9 +258,9 @@ pub async fn power_up(
         .flat_map(|v| v.split(','))
         .any(|t| t.trim() == "*" || opaque(t) == ours);
     if matches {
-        return Ok((StatusCode::NOT_MODIFIED, [(header::ETAG, etag)]).into_response());
+        return (StatusCode::NOT_MODIFIED, [(header::ETAG, etag)]).into_response();
     }
-    Ok((
+    (
         StatusCode::OK,
         [
             (header::ETAG, etag),
@@ -264,7 +271,7 @@ pub async fn power_up(
         ],
         cached.body.clone(),
     )
-        .into_response())
+        .into_response()
 }
 
 /// The routes of compensation sets and the power-up read, with their OpenAPI operations.

@@ -7,5 +7,6 @@ pub mod fleet;
 pub mod flights;
 pub mod keys;
 pub mod ops;
+pub mod power_up;
 pub mod registry;
 pub mod uploads;

@@ -1,6 +1,7 @@
 //! The accept loop: hyper connections with a header read timeout that answers a slow first
 //! request with `408` problem+json (hyper alone would just close), the peer address for the
-//! rate limiter, and graceful shutdown (in-flight requests finish).
+//! rate limiter, a [`FastPath`] asked first for each request, and graceful shutdown
+//! (in-flight requests finish).
 
 use crate::service::http::problem::PROBLEM_JSON;
 use axum::Router;
@@ -17,6 +18,47 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 use tower::ServiceExt;
+
+/// A path that answers some requests from memory before the application sees them (the
+/// power-up read every unit makes), or leaves them to it by answering `None` — for anything
+/// it cannot answer exactly as the application would.
+pub trait FastPath: Send + Sync + 'static {
+    fn answer(
+        &self,
+        peer: SocketAddr,
+        req: &hyper::Request<Incoming>,
+    ) -> Option<axum::response::Response>;
+}
+
+/// The service a connection runs: the fast path first, then the application.
+#[derive(Clone)]
+struct Front {
+    fast: std::sync::Arc<dyn FastPath>,
+    app: Router,
+    peer: SocketAddr,
+}
+
+impl tower::Service<hyper::Request<Incoming>> for Front {
+    type Response = axum::response::Response;
+    type Error = std::convert::Infallible;
+    type Future = futures_util::future::Either<
+        std::future::Ready<Result<Self::Response, Self::Error>>,
+        tower::util::Oneshot<Router, hyper::Request<Incoming>>,
+    >;
+
+    fn poll_ready(&mut self, _: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+        // The router is always ready; each call takes its own clone.
+        Poll::Ready(Ok(()))
+    }
+
+    fn call(&mut self, mut req: hyper::Request<Incoming>) -> Self::Future {
+        if let Some(answer) = self.fast.answer(self.peer, &req) {
+            return futures_util::future::Either::Left(std::future::ready(Ok(answer)));
+        }
+        req.extensions_mut().insert(ConnectInfo(self.peer));
+        futures_util::future::Either::Right(self.app.clone().oneshot(req))
+    }
+}
 
 /// The most header bytes read ahead before hyper takes over (hyper enforces its own limit).
 const HEAD_READ_AHEAD: usize = 64 * 1024;
@@ -96,6 +138,7 @@ async fn answer_slow_client(mut stream: TcpStream, timeout: Duration) {
 pub async fn serve(
     listener: TcpListener,
     app: Router,
+    fast: std::sync::Arc<dyn FastPath>,
     header_timeout: Duration,
     mut stop: watch::Receiver<bool>,
 ) -> std::io::Result<()> {
@@ -115,7 +158,11 @@ pub async fn serve(
             }
         };
         let _ = stream.set_nodelay(true);
-        let app = app.clone();
+        let front = Front {
+            fast: fast.clone(),
+            app: app.clone(),
+            peer,
+        };
         let watcher = graceful.watcher();
         tokio::spawn(async move {
             let head = match tokio::time::timeout(header_timeout, read_head(&mut stream)).await {
@@ -128,11 +175,7 @@ pub async fn serve(
                 at: 0,
                 inner: stream,
             });
-            let svc = app.map_request(move |mut req: hyper::Request<Incoming>| {
-                req.extensions_mut().insert(ConnectInfo(peer));
-                req
-            });
-            let svc = hyper_util::service::TowerToHyperService::new(svc);
+            let svc = hyper_util::service::TowerToHyperService::new(front);
             let mut builder = auto::Builder::new(TokioExecutor::new());
             builder
                 .http1()
