@@ -525,8 +525,8 @@ fn calibrate_filtered(
     let (pass, condition, termination) = loop {
         let pass = filtered_pass(
             flight,
+            &coarse.with_correction(&correction(&eps, prior_y_accel)),
             &windows,
-            &correction(&eps, prior_y_accel),
             attitude,
             step_samples,
             gaps,
@@ -636,18 +636,18 @@ fn remainder_negligible(before: Option<f64>, last: f64, fraction: f64) -> bool {
     r.is_finite() && r < 0.5 && last * r / (1.0 - r) < fraction
 }
 
-/// One linearisation of the iterated variant: the SINS from the initial park's first sample
-/// with `attitude`, the park filter beside it, and the classic M for the condition number.
+/// One linearisation of the iterated variant on `src` (the samples under the pass's
+/// correction): the SINS from the initial park's first sample with `attitude`, the park
+/// filter beside it, and the classic M for the condition number.
 fn filtered_pass(
     flight: &Flight<'_>,
+    src: &InputSource<'_>,
     windows: &RestWindows,
-    corr: &Correction,
     attitude: Euler,
     step_samples: usize,
     gaps: &[Gap],
     opts: &CalibrationOptions,
 ) -> Result<FilteredPass, CalibrationError> {
-    let src = InputSource::new(flight.samples, corr, opts.baro_smoothing_s);
     let (w0, w1) = (windows.initial, windows.last);
     let last = flight.samples.len() - 1;
     let per_second = to_usize(flight.samples.rate_hz.round().max(1.0));
@@ -678,7 +678,7 @@ fn filtered_pass(
         attitude,
     };
     let mut track = TrackRecorder::new(w0.start, last);
-    let final_state = sins::navigate(&flight.earth, &src, &start, |k, x, i| {
+    let final_state = sins::navigate(&flight.earth, src, &start, |k, x, i| {
         track.observe(k, x, last);
         filter.observe(k, x, i)
     });
@@ -686,8 +686,8 @@ fn filtered_pass(
         condition: f64::INFINITY,
     })?;
     // The classic closing matrix of §7 for the observability figure: x₀ = D_start ε.
-    let start_means = window_means(&src, w0.start, w0.end);
-    let end_means = window_means(&src, w1.start, w1.end);
+    let start_means = window_means(src, w0.start, w0.end);
+    let end_means = window_means(src, w1.start, w1.end);
     gyrocompass(&end_means)?;
     let d_start = alignment::jacobian(&start_means);
     let d_end = alignment::jacobian(&end_means);
@@ -1052,7 +1052,7 @@ pub fn time_one_pass(
     match kind {
         PassKind::FineAlignment => {
             let step = fine_alignment_step_samples(flight.samples.rate_hz);
-            filtered_pass(flight, &windows, &corr, attitude, step, &gaps, opts)
+            filtered_pass(flight, &src, &windows, attitude, step, &gaps, opts)
                 .map(|p| p.final_state)
         }
         PassKind::Classic => {

@@ -68,6 +68,19 @@ impl<'a> InputSource<'a> {
         }
     }
 
+    /// The same samples under another correction, sharing this one's vertical speed (a
+    /// calibrate's passes differ only in their correction: the baro derivative, a pass over
+    /// every sample, is made once).
+    pub fn with_correction(&self, correction: &Correction) -> InputSource<'_> {
+        InputSource {
+            samples: self.samples,
+            gyro_bias: correction.gyro_rad_s.to_array(),
+            accel_bias: correction.accel_m_s2.to_array(),
+            v_up: std::borrow::Cow::Borrowed(&self.v_up),
+            inv_tau: self.inv_tau,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.samples.len()
     }

@@ -36,7 +36,8 @@ impl RequestIds {
         // 8-4-4-4-12: the dashes at 8, 13, 18 and 23.
         let places = (0..36).filter(|i| ![8, 13, 18, 23].contains(i));
         for (at, d) in places.zip(digits) {
-            out[at] = HEX[d as usize];
+            // A nibble: always an index of `HEX`.
+            out[at] = HEX[usize::try_from(d).unwrap_or(0)];
         }
         out
     }
