@@ -277,22 +277,8 @@ async fn keys_are_shown_once_listed_without_tokens_and_revoked_at_once() {
     .await;
     // A key cannot revoke itself (here the last active admin key, which the store would refuse
     // too; two admins revoking each other at once is the test below).
-    let keys = app.all_items("/v1/keys", 1).await;
-    let admin = keys
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|k| k["role"] == "admin")
-        .unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
-    let r = app
-        .client
-        .delete(app.url(&format!("/v1/keys/{admin}")))
-        .send()
-        .await
-        .unwrap();
+    let admin = app.key_id(|k| k["role"] == "admin").await;
+    let r = app.revoke_key(&admin).await;
     assert_problem(r, 409, "conflict", "cannot revoke itself").await;
     // Key changes are audited.
     let audit = app.all_items("/v1/audit", 2).await;

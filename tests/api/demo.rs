@@ -148,24 +148,15 @@ async fn the_demo_seeds_a_fleet_showing_every_state_of_the_worklist() {
     assert_eq!(&rows[0][col("unit_serial")], "SN-D01", "most overdue first");
     assert_eq!(&rows[1][col("unit_serial")], "SN-D02");
     // Any column sorts, either way: the column in force links to its reverse.
-    let reversed = client
-        .get(format!("{base}/?sort=-serial&format=csv"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text_of = |path: &str| {
+        let url = format!("{base}{path}");
+        let client = &client;
+        async move { client.get(url).send().await.unwrap().text().await.unwrap() }
+    };
+    let reversed = text_of("/?sort=-serial&format=csv").await;
     let first = reversed.lines().nth(1).unwrap_or_default();
     assert!(first.contains(",SN-D12,"), "{reversed}");
-    let by_flagged = client
-        .get(format!("{base}/?sort=flagged_flights"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let by_flagged = text_of("/?sort=flagged_flights").await;
     assert!(
         by_flagged.contains("aria-sort=\"descending\"")
             && by_flagged.contains("href=\"./?sort=-flagged_flights&amp;\""),

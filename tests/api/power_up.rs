@@ -135,22 +135,8 @@ async fn the_fast_path_answers_as_the_application_and_leaves_it_the_rest() {
     );
 
     // A revoked key is refused at once, by the fast path's ring as by the application.
-    let keys = app.all_items("/v1/keys", 100).await;
-    let id = keys
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|k| k["name"] == "sn-fast")
-        .unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
-    let r = app
-        .client
-        .delete(app.url(&format!("/v1/keys/{id}")))
-        .send()
-        .await
-        .unwrap();
+    let id = app.key_id(|k| k["name"] == "sn-fast").await;
+    let r = app.revoke_key(&id).await;
     assert_eq!(r.status(), 200);
     assert_eq!(read(&unit, &fast, &[]).await.0, 401);
     assert_eq!(fast_answers(), answered);

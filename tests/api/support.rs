@@ -116,6 +116,22 @@ impl TestApp {
         v["token"].as_str().unwrap().to_string()
     }
 
+    /// The id of the first listed key `pick` chooses.
+    pub async fn key_id(&self, pick: impl Fn(&Value) -> bool) -> String {
+        let keys = self.all_items("/v1/keys", 100).await;
+        let key = keys.as_array().unwrap().iter().find(|k| pick(k)).unwrap();
+        key["id"].as_str().unwrap().to_string()
+    }
+
+    /// Revokes key `id`, as the admin.
+    pub async fn revoke_key(&self, id: &str) -> reqwest::Response {
+        self.client
+            .delete(self.url(&format!("/v1/keys/{id}")))
+            .send()
+            .await
+            .unwrap()
+    }
+
     /// Registers aircraft `reg` and navigation-class unit `serial`, installed at position 1.
     pub async fn unit_on_aircraft(&self, serial: &str, reg: &str) {
         let r = self
