@@ -5,6 +5,7 @@
 
 mod align;
 mod args;
+mod backup;
 mod bare;
 mod bench;
 #[cfg(feature = "demo")]
@@ -55,6 +56,8 @@ enum Command {
     /// The service with a simulated fleet (auth off), serving until Ctrl-C.
     #[cfg(feature = "demo")]
     Demo(Box<demo::DemoArgs>),
+    /// A consistent copy of the embedded deployment (database, logs, signing keys) while it runs.
+    Backup(backup::BackupArgs),
     /// Create, list and revoke API keys in the calibration database (offline).
     Keys(keys::KeysArgs),
     /// Check a served compensation set offline, as a unit would (signature, rollback, expiry).
@@ -84,6 +87,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(*a),
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
+        Command::Backup(a) => backup::run(a),
         Command::Keys(a) => keys::run(a),
         Command::VerifyCompensation(a) => verify::run(a),
         Command::Openapi => serve::openapi(),

@@ -3,6 +3,7 @@
 //! and no attempt consumed.
 
 use super::support::*;
+use futures_util::TryStreamExt;
 use recal::log::LogFormat;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
@@ -563,7 +564,7 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
     // No orphan or partial file; the database is sound.
     let url = format!("sqlite://{}", data.join("recal.db").display());
     let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    let referenced: BTreeSet<String> = store.referenced_logs().await.unwrap().into_iter().collect();
+    let referenced: BTreeSet<String> = store.referenced_logs().try_collect().await.unwrap();
     let files: BTreeSet<String> = std::fs::read_dir(data.join("logs"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().to_string())

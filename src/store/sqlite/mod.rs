@@ -58,11 +58,23 @@ impl SqliteStore {
         .await?)
     }
 
-    pub async fn referenced_logs(&self) -> StoreResult<Vec<String>> {
-        let rows = sqlx::query!("SELECT DISTINCT log_sha256 FROM flights")
-            .fetch_all(&self.pool)
+    /// Writes one consistent snapshot of the whole database to a new file at `path`
+    /// (`VACUUM INTO`: a read transaction, so writers go on meanwhile; `recal backup`).
+    pub async fn snapshot_into(&self, path: &std::path::Path) -> StoreResult<()> {
+        sqlx::query("VACUUM INTO ?")
+            .bind(path.to_string_lossy().into_owned())
+            .execute(&self.pool)
             .await?;
-        Ok(rows.into_iter().map(|r| r.log_sha256).collect())
+        Ok(())
+    }
+
+    /// The logs the flights refer to, one by one as the database finds them (never a list of
+    /// them all in memory: 10 M flights are 640 MB of hashes).
+    pub fn referenced_logs(&self) -> impl futures_util::Stream<Item = StoreResult<String>> + '_ {
+        use futures_util::StreamExt;
+        sqlx::query_scalar!("SELECT DISTINCT log_sha256 FROM flights")
+            .fetch(&self.pool)
+            .map(|r| r.map_err(StoreError::from))
     }
 }
 
