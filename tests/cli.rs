@@ -199,3 +199,34 @@ fn calibrate_refuses_a_log_without_a_final_rest_window_with_a_reason_and_non_zer
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("no final rest window"), "{err}");
 }
+
+#[test]
+fn a_database_url_the_build_cannot_serve_is_refused_at_the_flag_without_echoing_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    for (flag, url, says) in [
+        (
+            "--database",
+            "postgres://ops:s3cret@db:5432/recal",
+            "SQLite only",
+        ),
+        (
+            "--database-url",
+            "mysql://ops:s3cret@db/recal",
+            "scheme `mysql`",
+        ),
+    ] {
+        let o = recal(&["keys", "list", "--data", data.to_str().unwrap(), flag, url]);
+        assert!(!o.status.success(), "{flag} {url}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says) && !err.contains("s3cret"), "{err}");
+    }
+    // The old flag name is the same flag: a sqlite URL works under either.
+    let db = dir.path().join("other.db");
+    for flag in ["--database", "--database-url"] {
+        let url = format!("sqlite://{}", db.display());
+        let o = recal(&["keys", "list", "--data", data.to_str().unwrap(), flag, &url]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(db.exists() && !data.join("recal.db").exists());
+}

@@ -7,7 +7,7 @@
 //! looks like one (running it again starts afresh). Restore: stop the service, and serve with
 //! `--data DIR`.
 
-use crate::service::config::ServeConfig;
+use crate::service::config::StoreLocation;
 use crate::store::FlightStore;
 use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result, bail};
@@ -20,12 +20,9 @@ use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub struct BackupArgs {
-    /// Data directory of the deployment (its SQLite file unless --database-url says otherwise).
-    #[arg(long, env = "RECAL_DATA", default_value = "./data")]
-    data: PathBuf,
-    /// Database URL (default: `sqlite://<data>/recal.db`).
-    #[arg(long, env = "RECAL_DATABASE_URL")]
-    database_url: Option<String>,
+    /// The deployment to copy.
+    #[command(flatten)]
+    at: StoreLocation,
     /// Where the backup goes: a directory that must not exist yet (a data directory to serve).
     #[arg(long)]
     to: PathBuf,
@@ -50,9 +47,7 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     }
     fs::create_dir_all(partial.join("logs"))
         .with_context(|| format!("cannot create {}", partial.display()))?;
-    let mut cfg = ServeConfig::with_data(a.data.clone());
-    cfg.database_url = a.database_url.clone();
-    let source = SqliteStore::open(&cfg.database_url())
+    let source = SqliteStore::open(&a.at.database_url())
         .await
         .context("opening the database")?;
     let db = partial.join("recal.db");
@@ -71,7 +66,7 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     let mut referenced = copy.referenced_logs();
     while let Some(sha) = referenced.try_next().await? {
         bytes += copy_checked(
-            &a.data.join("logs").join(&sha),
+            &a.at.data.join("logs").join(&sha),
             &partial.join("logs").join(&sha),
             &sha,
         )?;
@@ -80,7 +75,7 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     drop(referenced);
     let flights: i64 = copy.status_counts().await?.iter().map(|(_, n)| n).sum();
     copy.pool().close().await;
-    let keys = copy_dir(&a.data.join("signing"), &partial.join("signing"))?;
+    let keys = copy_dir(&a.at.data.join("signing"), &partial.join("signing"))?;
     sync_dir(&partial.join("logs"))?;
     sync_dir(&partial)?;
     fs::rename(&partial, &a.to)
@@ -90,7 +85,7 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     }
     println!(
         "backup of {} in {}: database snapshot ({flights} flights, integrity ok), {logs} logs ({:.1} MB, each checked against its hash), {keys} signing key files",
-        a.data.display(),
+        a.at.data.display(),
         a.to.display(),
         bytes as f64 / 1e6
     );

@@ -3,23 +3,18 @@
 //! a revocation here takes effect in a running service at its next start — use
 //! `DELETE /v1/keys/{id}` for an immediate one).
 
-use crate::service::config::ServeConfig;
+use crate::service::config::StoreLocation;
 use crate::store::AccessStore;
 use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub struct KeysArgs {
     #[command(subcommand)]
     action: Action,
-    /// Data directory (the SQLite file lives here unless --database-url says otherwise).
-    #[arg(long, env = "RECAL_DATA", default_value = "./data", global = true)]
-    data: PathBuf,
-    /// Database URL (default: `sqlite://<data>/recal.db`).
-    #[arg(long, env = "RECAL_DATABASE_URL", global = true)]
-    database_url: Option<String>,
+    #[command(flatten)]
+    at: StoreLocation,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -54,15 +49,13 @@ pub fn run(a: KeysArgs) -> Result<ExitCode> {
 
 async fn keys(a: KeysArgs) -> Result<ExitCode> {
     if let Action::RotateSigningKey = a.action {
-        let id = crate::service::compensation::signing_keys::SigningKeys::rotate(&a.data)?;
+        let id = crate::service::compensation::signing_keys::SigningKeys::rotate(&a.at.data)?;
         println!("signing key {id} is now current");
         return Ok(ExitCode::SUCCESS);
     }
-    let mut cfg = ServeConfig::with_data(a.data.clone());
-    cfg.database_url = a.database_url.clone();
-    std::fs::create_dir_all(&a.data)
-        .with_context(|| format!("cannot create {}", a.data.display()))?;
-    let store = SqliteStore::open(&cfg.database_url())
+    std::fs::create_dir_all(&a.at.data)
+        .with_context(|| format!("cannot create {}", a.at.data.display()))?;
+    let store = SqliteStore::open(&a.at.database_url())
         .await
         .context("opening the database")?;
     let by = format!(

@@ -4,17 +4,76 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+/// Where a deployment lives — `--data` and `--database` — the same flags for `serve`, `keys`
+/// and `backup`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StoreLocation {
+    /// Data directory: the SQLite file (default), the log store and the signing keys.
+    #[arg(long, env = "RECAL_DATA", default_value = "./data", global = true)]
+    pub data: PathBuf,
+    /// Database URL, `sqlite://PATH` (default: `sqlite://<data>/recal.db`); `--database-url`
+    /// is the same flag.
+    #[arg(long, alias = "database-url", env = "RECAL_DATABASE_URL", value_parser = DatabaseUrl, global = true)]
+    pub database: Option<String>,
+}
+
+impl StoreLocation {
+    pub fn database_url(&self) -> String {
+        self.database
+            .clone()
+            .unwrap_or_else(|| format!("sqlite://{}", self.data.join("recal.db").display()))
+    }
+}
+
+/// `--database`: checked at the flag, so that a URL this build cannot serve is refused by
+/// name rather than by a driver's parse error at start. The URL itself is never echoed (it
+/// may carry a password), hence a raw error rather than clap's "invalid value '…'".
+#[derive(Clone)]
+struct DatabaseUrl;
+
+impl clap::builder::TypedValueParser for DatabaseUrl {
+    type Value = String;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        _arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<String, clap::Error> {
+        let refused = |why: String| {
+            clap::Error::raw(
+                clap::error::ErrorKind::ValueValidation,
+                format!("--database: {why}\n"),
+            )
+            .with_cmd(cmd)
+        };
+        let url = value.to_str().ok_or_else(|| refused("not UTF-8".into()))?;
+        database_url(url).map_err(refused)
+    }
+}
+
+fn database_url(s: &str) -> Result<String, String> {
+    let scheme = s.split_once(':').map_or("", |(scheme, _)| scheme);
+    match scheme.to_ascii_lowercase().as_str() {
+        "sqlite" => Ok(s.to_string()),
+        "postgres" | "postgresql" => Err(
+            "this build stores its records in SQLite only (PostgreSQL is not a backend yet): use sqlite://PATH"
+                .into(),
+        ),
+        _ => Err(format!(
+            "not a database URL this service can use (scheme `{}`): use sqlite://PATH",
+            scheme.chars().take(32).collect::<String>()
+        )),
+    }
+}
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct ServeConfig {
     /// Address to listen on.
     #[arg(long, env = "RECAL_BIND", default_value = "127.0.0.1:8080")]
     pub bind: SocketAddr,
-    /// Data directory: the SQLite file (default) and the log store.
-    #[arg(long, env = "RECAL_DATA", default_value = "./data")]
-    pub data: PathBuf,
-    /// Database URL (default: `sqlite://<data>/recal.db`).
-    #[arg(long, env = "RECAL_DATABASE_URL")]
-    pub database_url: Option<String>,
+    #[command(flatten)]
+    pub store: StoreLocation,
     /// Worker threads running the core (default: the number of cores).
     #[arg(long, env = "RECAL_WORKERS")]
     pub workers: Option<usize>,
@@ -188,8 +247,10 @@ impl ServeConfig {
             bind: "127.0.0.1:0"
                 .parse()
                 .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 0))),
-            data,
-            database_url: None,
+            store: StoreLocation {
+                data,
+                database: None,
+            },
             workers: None,
             max_upload_mb: 1024,
             max_decoded_mb: 4096,
@@ -223,9 +284,7 @@ impl ServeConfig {
     }
 
     pub fn database_url(&self) -> String {
-        self.database_url
-            .clone()
-            .unwrap_or_else(|| format!("sqlite://{}", self.data.join("recal.db").display()))
+        self.store.database_url()
     }
 
     pub fn workers(&self) -> usize {

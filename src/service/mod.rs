@@ -97,9 +97,9 @@ impl Running {
 /// the power-up cache, starts the workers, and only then opens the listener.
 pub async fn start(config: ServeConfig) -> Result<Running> {
     api::ops::prometheus();
-    std::fs::create_dir_all(&config.data)
-        .with_context(|| format!("cannot create {}", config.data.display()))?;
-    let store = SqliteStore::open(&config.database_url())
+    std::fs::create_dir_all(&config.store.data)
+        .with_context(|| format!("cannot create {}", config.store.data.display()))?;
+    let store = SqliteStore::open(&config.store.database_url())
         .await
         .context("opening the database")?;
     let requeued = store.requeue_processing().await?;
@@ -130,10 +130,10 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         seconds = t0.elapsed().as_secs_f64(),
         "fleet summaries rewritten"
     );
-    let logs = LogStore::open(&config.data).context("opening the log store")?;
+    let logs = LogStore::open(&config.store.data).context("opening the log store")?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(
-        compensation::signing_keys::SigningKeys::open_or_create(&config.data)
+        compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
             .context("opening the signing keys")?,
     );
     let cache = compensation::cache::CompensationCache::new(
