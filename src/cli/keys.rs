@@ -1,7 +1,6 @@
 //! `recal keys create|list|revoke`: API keys straight in the calibration database, for the
-//! operator at the machine (the running service also finds a key created here on first use;
-//! a revocation here takes effect in a running service at its next start — use
-//! `DELETE /v1/keys/{id}` for an immediate one).
+//! operator at the machine (the running service finds a key created here on first use, and
+//! refuses one revoked here within a second: the database's change feed).
 
 use crate::service::config::StoreLocation;
 use crate::store::AccessStore;

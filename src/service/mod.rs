@@ -10,6 +10,7 @@ pub mod access;
 pub mod api;
 pub mod app;
 pub mod closed_sets;
+pub mod coherence;
 pub mod compensation;
 pub mod config;
 pub mod fleet;
@@ -23,7 +24,7 @@ pub mod wire;
 
 use crate::store::logs::LogStore;
 use crate::store::sqlite::SqliteStore;
-use crate::store::{AccessStore, CompensationStore, FlightStore};
+use crate::store::{AccessStore, ChangeStore, FlightStore};
 use anyhow::{Context, Result};
 use config::ServeConfig;
 use state::{AppState, Shared};
@@ -140,12 +141,9 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         signer.clone(),
         config.compensation_validity_days,
     );
-    for set in store.all_latest_published().await? {
-        if let Err(e) = cache.put(&set) {
-            // Its power-up read asks the store again and answers 500 until it is republished.
-            tracing::error!(error = %e, "power-up cache at start-up");
-        }
-    }
+    // Read before the caches are loaded: what other processes write meanwhile is replayed.
+    let feed_seen = store.last_change().await?;
+    coherence::load_served_sets(&store, &cache).await?;
     let admin_token = if config.auth_enabled() {
         access::key_ring::bootstrap_admin(&store, config.admin_token.as_deref()).await?
     } else {
@@ -175,6 +173,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let (tx, rx) = watch::channel(false);
     let mut workers = jobs::worker::spawn(&state, workers_n, rx.clone());
     workers.push(fleet::summary::spawn_due_sweep(&state, rx.clone()));
+    workers.push(coherence::spawn(&state, feed_seen, rx.clone()));
     while state
         .workers_running
         .load(std::sync::atomic::Ordering::SeqCst)

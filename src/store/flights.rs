@@ -30,6 +30,29 @@ pub struct Flight {
     pub updated_at: Timestamp,
 }
 
+/// A worker's hold on the flight it claimed (docs/scale-out.md §1): the token its final
+/// write names, valid for `ttl_s` of the database's clock after the claim or the last renewal.
+#[derive(Clone, Debug)]
+pub struct Lease {
+    pub token: String,
+    pub ttl_s: i64,
+}
+
+/// When a flight whose worker keeps being lost is given up, and what it then says.
+#[derive(Clone, Copy, Debug)]
+pub struct LostWorker<'a> {
+    pub max_lost: i64,
+    pub problem_type: &'a str,
+    pub reason: &'a str,
+}
+
+/// What [`FlightStore::requeue_expired`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExpiredLeases {
+    pub requeued: u64,
+    pub failed: u64,
+}
+
 /// What an upload adds (identity: unit, started_at, samples_sha256).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewFlight {
@@ -98,20 +121,32 @@ pub trait FlightStore: Send + Sync {
     /// Count per status.
     async fn status_counts(&self) -> StoreResult<Vec<(String, i64)>>;
 
-    /// At start: flights left `processing` by a crash go back to `queued` (not an attempt).
+    /// At start of the process that is the only worker of its database: flights left
+    /// `processing` by a crash go back to `queued` (not an attempt), whatever their lease.
     async fn requeue_processing(&self) -> StoreResult<u64>;
 
-    /// Claims the oldest queued flight (status → processing).
-    async fn claim_next(&self) -> StoreResult<Option<Flight>>;
+    /// Claims the oldest queued flight (status → processing) under `lease`.
+    async fn claim_next(&self, lease: &Lease) -> StoreResult<Option<Flight>>;
+
+    /// Extends `lease` on `flight_id` by its time to live from now (the database's clock);
+    /// `false` when the flight is no longer held under it (expired and re-queued, or
+    /// finished).
+    async fn renew_lease(&self, flight_id: &str, lease: &Lease) -> StoreResult<bool>;
+
+    /// Claims whose lease expired go back to `queued` — not an attempt — and a flight that
+    /// lost `lost.max_lost` leases ends `failed` with `lost`'s problem type and reason.
+    async fn requeue_expired(&self, lost: &LostWorker<'_>) -> StoreResult<ExpiredLeases>;
 
     /// Stores the estimate, marks the flight done and, with `fleet`, applies the unit's fleet
     /// write — all in one transaction; `Conflict` (nothing written) when the fleet state
     /// changed since it was read.
     /// With `summary`, the unit's summary is rewritten in the same transaction, from rows
     /// read there (the new fleet state included).
+    /// `LeaseLost` (nothing written) when `lease` no longer holds the flight.
     async fn finish_done(
         &self,
         flight_id: &str,
+        lease: &Lease,
         estimate: &NewEstimate,
         fleet: Option<&FleetWrite>,
         summary: Option<&SummaryJob<'_>>,
@@ -128,17 +163,21 @@ pub trait FlightStore: Send + Sync {
         flights: &[(NewFlight, NewEstimate)],
     ) -> StoreResult<Vec<String>>;
 
+    /// The log cannot be used: `rejected` (`LeaseLost` when `lease` no longer holds it).
     async fn finish_rejected(
         &self,
         flight_id: &str,
+        lease: &Lease,
         problem_type: &str,
         reason: &str,
     ) -> StoreResult<()>;
 
-    /// An error of the core or of storage: counts an attempt; `failed` after `max_attempts`.
+    /// An error of the core or of storage: counts an attempt; `failed` after `max_attempts`
+    /// (`LeaseLost` when `lease` no longer holds the flight).
     async fn record_failure(
         &self,
         flight_id: &str,
+        lease: &Lease,
         reason: &str,
         max_attempts: i64,
     ) -> StoreResult<FlightStatus>;

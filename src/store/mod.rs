@@ -2,12 +2,14 @@
 //!
 //! The database is one trait per aggregate, each in its own file with its records —
 //! [`registry`], [`flights`] (and the work queue), [`compensation`], [`access`] (keys,
-//! sessions, audit trail), [`fleet`] (ledger, unit states, summaries) — and [`Store`] over
+//! sessions, audit trail), [`fleet`] (ledger, unit states, summaries), [`changes`] (the feed
+//! that keeps other processes' caches coherent) — and [`Store`] over
 //! them all; one implementation per backend ([`sqlite`] now, its files split the same way).
 //! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
 //! in the service.
 
 pub mod access;
+pub mod changes;
 pub mod closed;
 pub mod compensation;
 pub mod estimate_form;
@@ -22,6 +24,7 @@ pub mod timestamp;
 pub mod tracks;
 
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
+pub use changes::{Change, ChangeKind, ChangeStore};
 pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
 pub use compensation::{
     CompensationSet, CompensationStore, HistoryScope, NewCompensation, Person, Publication,
@@ -33,7 +36,9 @@ pub use fleet::{
     SummaryFigures, SummaryJob, SummarySources, UnitFleetRow, UnitKey, UnitOrder, UnitSort,
     UnitSummaryRow,
 };
-pub use flights::{Flight, FlightStore, Inserted, NewEstimate, NewFlight};
+pub use flights::{
+    ExpiredLeases, Flight, FlightStore, Inserted, Lease, LostWorker, NewEstimate, NewFlight,
+};
 pub use ids::{IdError, Registration, Serial, WorkOrder};
 pub use registry::{Aircraft, Installation, NewUnit, RegistryStore, Unit, UnitListing};
 pub use timestamp::Timestamp;
@@ -48,6 +53,10 @@ pub enum StoreError {
     NotFound(String),
     #[error("conflict: {0}")]
     Conflict(String),
+    /// A worker's final write for a flight its lease no longer holds (it expired, and the
+    /// flight went back to the queue): nothing written.
+    #[error("the lease on flight {0} was lost")]
+    LeaseLost(String),
     #[error("database error: {0}")]
     Database(#[from] sqlx::Error),
     #[error("migration error: {0}")]
@@ -64,7 +73,15 @@ pub type StoreResult<T> = Result<T, StoreError>;
 /// over them all, which the service holds as `dyn Store`.
 #[async_trait]
 pub trait Store:
-    RegistryStore + FlightStore + CompensationStore + AccessStore + FleetStore + Send + Sync + 'static
+    RegistryStore
+    + FlightStore
+    + CompensationStore
+    + AccessStore
+    + FleetStore
+    + ChangeStore
+    + Send
+    + Sync
+    + 'static
 {
     async fn ping(&self) -> StoreResult<()>;
 }

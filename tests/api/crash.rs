@@ -596,3 +596,75 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
         started.elapsed().as_secs_f64()
     );
 }
+
+/// Another process's claims in the same database (docs/scale-out.md §1): one whose lease
+/// expired — its worker vanished — is taken over by this server's workers within the sweep
+/// interval and finished, not counted as an attempt; one whose lease is alive is left alone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_claim_whose_worker_vanished_is_taken_over_once_its_lease_expires() {
+    let app = spawn_app().await;
+    app.unit_on_aircraft("SN-LOST", "UR-LOS").await;
+    let mut ids = Vec::new();
+    for day in [1, 2] {
+        // Rejected by the core (no final rest window): the flight carries no fleet entry, so
+        // that running it again changes nothing but its status.
+        let log = flight_log(
+            "SN-LOST",
+            &format!("2026-12-{day:02}T06:00:00Z"),
+            "table2:1",
+            Some(47.0),
+            LogFormat::Binary,
+        );
+        let r = app.upload("SN-LOST", log, "application/octet-stream").await;
+        assert_eq!(r.status(), 202);
+        let location = r.headers()["location"].to_str().unwrap().to_string();
+        assert_eq!(app.wait_done(&location).await["status"], "rejected");
+        ids.push(location.rsplit('/').next().unwrap().to_string());
+    }
+    // A second connection to the file plays the other process: its worker claimed both
+    // flights, then died holding the first (lease run out) while the second's is alive.
+    let url = format!(
+        "sqlite://{}",
+        app.dir.path().join("data/recal.db").display()
+    );
+    let other = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
+    for (id, expires) in [(&ids[0], "-1 seconds"), (&ids[1], "+1 hours")] {
+        sqlx::query(
+            "UPDATE flights SET status = 'processing', problem_type = NULL, reason = NULL, \
+             lease_token = 'other-process', \
+             lease_expires_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?) WHERE id = ?",
+        )
+        .bind(expires)
+        .bind(id)
+        .execute(other.pool())
+        .await
+        .unwrap();
+    }
+    let taken_over = app.wait_done(&format!("/v1/flights/{}", ids[0])).await;
+    assert_eq!(taken_over["status"], "rejected", "{taken_over}");
+    let row = |id: String| {
+        let pool = other.pool().clone();
+        async move {
+            sqlx::query_as::<_, (String, i64, i64, Option<String>)>(
+                "SELECT status, attempts, lost_leases, lease_token FROM flights WHERE id = ?",
+            )
+            .bind(id)
+            .fetch_one(&pool)
+            .await
+            .unwrap()
+        }
+    };
+    assert_eq!(
+        row(ids[0].clone()).await,
+        ("rejected".into(), 0, 1, None),
+        "finished by this server, one lost lease, no attempt"
+    );
+    // Past another sweep or two: the live claim is still the other process's.
+    tokio::time::sleep(std::time::Duration::from_secs(6)).await;
+    assert_eq!(
+        row(ids[1].clone()).await,
+        ("processing".into(), 0, 0, Some("other-process".into()))
+    );
+    other.pool().close().await;
+    app.stop().await;
+}

@@ -24,6 +24,7 @@ mod ops;
 mod power_up;
 mod problems;
 mod registry;
+mod replicas;
 mod signing;
 mod support;
 mod uploads;

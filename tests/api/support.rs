@@ -217,7 +217,23 @@ pub async fn spawn_app_with(tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
 
 /// A server on the data dir `dir/data` (kept: a restart on the same data).
 pub async fn spawn_app_in(dir: tempfile::TempDir, tweak: impl FnOnce(&mut ServeConfig)) -> TestApp {
-    let mut cfg = ServeConfig::with_data(dir.path().join("data"));
+    let data = dir.path().join("data");
+    spawn_app_on(data, dir, tweak).await
+}
+
+/// A second server on `app`'s database and data directory, as another replica is (its own
+/// `dir` is empty: `app`'s data outlives it).
+pub async fn spawn_replica_of(app: &TestApp) -> TestApp {
+    let data = app.dir.path().join("data");
+    spawn_app_on(data, tempfile::tempdir().unwrap(), |_| {}).await
+}
+
+async fn spawn_app_on(
+    data: std::path::PathBuf,
+    dir: tempfile::TempDir,
+    tweak: impl FnOnce(&mut ServeConfig),
+) -> TestApp {
+    let mut cfg = ServeConfig::with_data(data);
     cfg.workers = Some(2);
     cfg.admin_token = Some(ADMIN_TOKEN.into());
     tweak(&mut cfg);

@@ -223,8 +223,9 @@ pub async fn power_up(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let cached = match s.cache.get(&serial) {
-        Some(c) => c,
-        None => {
+        Some(c) if !c.behind(&headers) => c,
+        // Not cached, or the unit holds a newer version than this replica has heard of.
+        _ => {
             let u = unit_or_404(&s, &serial).await?;
             match s.store.latest_published(u.id).await? {
                 Some(set) => s.cache.put(&set)?,

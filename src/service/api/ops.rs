@@ -56,6 +56,14 @@ fn describe_metrics() {
         "recal_flights_total",
         "Flights the workers finished, by outcome (done, rejected, failed)"
     );
+    describe_counter!(
+        "recal_leases_expired_total",
+        "Claims whose lease ran out unrenewed (their worker died or stalled), put back in the queue or failed"
+    );
+    describe_counter!(
+        "recal_leases_lost_total",
+        "Results this process dropped because the claim's lease had run out before they were stored"
+    );
     describe_gauge!(
         "recal_flights_by_status",
         "Flights in the database, by status, when /metrics was read"

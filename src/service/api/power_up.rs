@@ -4,8 +4,9 @@
 //! every route: the request id (the client's own or a new one) in the answer and in the debug
 //! log, the route's metrics, the key check and role, the client's lane and rate limit. Every
 //! other case — no or unknown key, a locked-out address, a refused admission or rate, a set
-//! not cached, a query or body, auth off — goes to the application, which answers it as it
-//! answers every request; so this path can only ever answer what the handler would.
+//! not cached or older than the unit's `If-None-Match`, a query or body, auth off — goes to
+//! the application, which answers it as it answers every request; so this path can only ever
+//! answer what the handler would.
 
 use crate::service::access::key_ring::{TokenHash, known_key};
 use crate::service::access::roles::{Need, check_role};
@@ -105,7 +106,7 @@ impl FastPath for PowerUpPath {
             Some(serial),
         )
         .ok()?;
-        let cached = s.cache.get(serial)?;
+        let cached = s.cache.get(serial).filter(|c| !c.behind(req.headers()))?;
         // Admission and the rate last: a refusal here consumed nothing, and the application
         // refuses the request again, with its answer.
         let client = Client::Key(key.id.clone());

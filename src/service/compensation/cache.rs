@@ -25,6 +25,27 @@ pub struct CachedSet {
     pub body: bytes::Bytes,
 }
 
+impl CachedSet {
+    /// Whether the request's `If-None-Match` names a version newer than this one: the unit
+    /// was served it by a replica whose cache is ahead of this one's, so that this one asks
+    /// the store before answering rather than send a unit an older version.
+    pub fn behind(&self, headers: &axum::http::HeaderMap) -> bool {
+        headers
+            .get_all(axum::http::header::IF_NONE_MATCH)
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .flat_map(|v| v.split(','))
+            .filter_map(etag_version)
+            .any(|v| v > self.version)
+    }
+}
+
+/// The version an ETag of ours names (`"<version>-<content>-<issued>"`, `W/` ignored).
+fn etag_version(tag: &str) -> Option<i64> {
+    let opaque = tag.trim().trim_start_matches("W/").strip_prefix('"')?;
+    opaque.split('-').next()?.parse().ok()
+}
+
 /// A published set that could not be made ready to send (serialising it failed). Its unit
 /// has no entry then, so that its power-up read asks the store again and reports the failure
 /// instead of serving an older set.
@@ -203,5 +224,14 @@ mod tests {
         }
         // A clock behind the publish signs as of the publish.
         assert_eq!(issued_at(published, at(-60), validity), published);
+    }
+
+    #[test]
+    fn only_our_etags_name_a_version_and_foreign_ones_never_do() {
+        assert_eq!(etag_version("\"12-abcdef0123456789-65f0\""), Some(12));
+        assert_eq!(etag_version(" W/\"3-ab-0\" "), Some(3));
+        for foreign in ["*", "\"\"", "\"abc\"", "12-ab-0", "\"-1x\"", ""] {
+            assert_eq!(etag_version(foreign), None, "{foreign}");
+        }
     }
 }

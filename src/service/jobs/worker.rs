@@ -1,26 +1,46 @@
 //! The worker pool: N workers claim queued flights from the database and run the core on
-//! blocking threads, never on the async runtime's. A claim cut short by a crash is re-queued
-//! at start (not an attempt); errors of the core's I/O or of storage count attempts; a log the
-//! method cannot use ends `rejected` with the core's problem type.
+//! blocking threads, never on the async runtime's. Each claim is held under a lease that the
+//! worker renews while it works and that every final write names (docs/scale-out.md §1): a
+//! claim whose lease expired — its process died or stalled — goes back to the queue (not an
+//! attempt; `failed` after three), and a worker that lost its lease stores nothing. A claim cut
+//! short by a crash of the only process is re-queued at its start. Errors of the core's I/O or
+//! of storage count attempts; a log the method cannot use ends `rejected` with the core's
+//! problem type.
 
 use crate::log::read_log_threaded;
 use crate::nav::estimator::{BiasSet, CalibrationError, CalibrationOptions, Estimate};
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::http::problem::{calibration_problem_slug, type_uri};
 use crate::service::state::Shared;
-use crate::store::{Flight, NewEstimate, StoreError};
+use crate::store::{Flight, Lease, LostWorker, NewEstimate, StoreError};
 use crate::wire::{EstimateJson, NoiseJson};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
-/// Starts `n` workers; they stop when `shutdown` turns true.
+/// How long a claim is held without a renewal [s] (of the database's clock).
+pub const LEASE_TTL_S: i64 = 30;
+/// How often a working worker renews its lease: three chances before it lapses.
+const RENEW_EVERY: Duration = Duration::from_secs(10);
+/// How often expired leases are looked for.
+const SWEEP_EVERY: Duration = Duration::from_secs(5);
+/// Lost leases after which a flight is `failed` (a log that kills its worker every time must
+/// not take the fleet's workers down one after the other for ever).
+pub const MAX_LOST_LEASES: i64 = 3;
+
+/// A claimed flight and the lease it is held under.
+struct Claim {
+    flight: Flight,
+    lease: Lease,
+}
+
+/// Starts `n` workers and the sweep of expired leases; they stop when `shutdown` turns true.
 pub fn spawn(
     s: &Shared,
     n: usize,
     shutdown: watch::Receiver<bool>,
 ) -> Vec<tokio::task::JoinHandle<()>> {
-    (0..n)
+    let mut tasks: Vec<_> = (0..n)
         .map(|i| {
             let s = s.clone();
             let mut stop = shutdown.clone();
@@ -30,7 +50,52 @@ pub fn spawn(
                 s.workers_running.fetch_sub(1, Ordering::SeqCst);
             })
         })
-        .collect()
+        .collect();
+    let (s, mut stop) = (s.clone(), shutdown);
+    tasks.push(tokio::spawn(async move { sweep(&s, &mut stop).await }));
+    tasks
+}
+
+/// Re-queues the claims whose lease expired (their worker, in this process or another, is
+/// gone), until `stop`.
+async fn sweep(s: &Shared, stop: &mut watch::Receiver<bool>) {
+    let problem = type_uri("worker-lost");
+    let reason = format!(
+        "its worker was lost {MAX_LOST_LEASES} times (the lease expired unrenewed each time)"
+    );
+    let lost = LostWorker {
+        max_lost: MAX_LOST_LEASES,
+        problem_type: &problem,
+        reason: &reason,
+    };
+    while !*stop.borrow() {
+        match s.store.requeue_expired(&lost).await {
+            Ok(r) if r.requeued + r.failed > 0 => {
+                tracing::warn!(
+                    requeued = r.requeued,
+                    failed = r.failed,
+                    "claims whose lease expired"
+                );
+                metrics::counter!("recal_leases_expired_total").increment(r.requeued + r.failed);
+                metrics::counter!("recal_flights_total", "status" => "failed").increment(r.failed);
+                s.work.notify_waiters();
+            }
+            Ok(_) => {}
+            Err(e) => tracing::error!(error = %e, "cannot look for expired leases"),
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(SWEEP_EVERY) => {}
+            _ = stop.changed() => {}
+        }
+    }
+}
+
+/// A lease no one else can guess or reuse.
+fn new_lease() -> Lease {
+    Lease {
+        token: hex::encode(crate::secret::random_bytes::<16>()),
+        ttl_s: LEASE_TTL_S,
+    }
 }
 
 async fn run(s: &Shared, id: usize, stop: &mut watch::Receiver<bool>) {
@@ -38,8 +103,9 @@ async fn run(s: &Shared, id: usize, stop: &mut watch::Receiver<bool>) {
         if *stop.borrow() {
             return;
         }
-        match s.store.claim_next().await {
-            Ok(Some(f)) => process(s, f).await,
+        let lease = new_lease();
+        match s.store.claim_next(&lease).await {
+            Ok(Some(flight)) => process(s, Claim { flight, lease }).await,
             Ok(None) => {
                 tokio::select! {
                     _ = s.work.notified() => {}
@@ -98,19 +164,38 @@ impl AttemptFailure {
     }
 }
 
-async fn process(s: &Shared, f: Flight) {
+async fn process(s: &Shared, c: Claim) {
     crate::crash::point("after-claim");
     // `instrument`, not `span.enter()`: a guard held across `.await` would leak the span
     // into whatever else runs on this thread meanwhile.
-    let span = tracing::info_span!("flight", id = %f.id, unit = %f.unit_serial);
-    tracing::Instrument::instrument(process_in_span(s, f), span).await
+    let span = tracing::info_span!("flight", id = %c.flight.id, unit = %c.flight.unit_serial);
+    let renewing = tokio::spawn(renew(s.clone(), c.flight.id.clone(), c.lease.clone()));
+    tracing::Instrument::instrument(process_in_span(s, &c), span).await;
+    renewing.abort();
 }
 
-async fn process_in_span(s: &Shared, f: Flight) {
-    let prepared = prepare(s, &f).await;
+/// Renews `lease` on `flight_id` until aborted (the claim is over) or lost.
+async fn renew(s: Shared, flight_id: String, lease: Lease) {
+    loop {
+        tokio::time::sleep(RENEW_EVERY).await;
+        match s.store.renew_lease(&flight_id, &lease).await {
+            Ok(true) => {}
+            Ok(false) => {
+                // The result will be refused at its final write (`LeaseLost`).
+                tracing::warn!(flight = %flight_id, "lease lost: the flight went back to the queue");
+                return;
+            }
+            Err(e) => tracing::warn!(flight = %flight_id, error = %e, "cannot renew the lease"),
+        }
+    }
+}
+
+async fn process_in_span(s: &Shared, c: &Claim) {
+    let f = &c.flight;
+    let prepared = prepare(s, f).await;
     let (opts, noise) = match prepared {
         Ok(p) => p,
-        Err(failure) => return fail(s, &f, &failure).await,
+        Err(failure) => return fail(s, c, &failure).await,
     };
     let path = s.logs.path_of(&f.log_sha256);
     // The same caps as at upload: a log stored before them (or under looser ones) is
@@ -145,30 +230,38 @@ async fn process_in_span(s: &Shared, f: Flight) {
     crate::crash::point("during-processing");
     match outcome {
         Outcome::Done(e, header) => {
-            finish_estimated(s, &f, &e, &header, &opts, noise, started).await
+            finish_estimated(s, c, &e, &header, &opts, noise, started).await
         }
         Outcome::Rejected(err) => {
-            reject(s, &f, calibration_problem_slug(&err), &err.to_string()).await
+            reject(s, c, calibration_problem_slug(&err), &err.to_string()).await
         }
-        Outcome::OverCaps(err) => reject(s, &f, "log-too-long", &err.to_string()).await,
-        Outcome::Error(failure) => fail(s, &f, &failure).await,
+        Outcome::OverCaps(err) => reject(s, c, "log-too-long", &err.to_string()).await,
+        Outcome::Error(failure) => fail(s, c, &failure).await,
     }
 }
 
 /// Ends a flight `rejected` with the problem `slug` and `reason` (an attempt more would
 /// change nothing).
-async fn reject(s: &Shared, f: &Flight, slug: &str, reason: &str) {
+async fn reject(s: &Shared, c: &Claim, slug: &str, reason: &str) {
     match s
         .store
-        .finish_rejected(&f.id, &type_uri(slug), reason)
+        .finish_rejected(&c.flight.id, &c.lease, &type_uri(slug), reason)
         .await
     {
         Ok(()) => {
             metrics::counter!("recal_flights_total", "status" => "rejected").increment(1);
             tracing::info!(reason, "rejected");
         }
-        Err(e) => fail(s, f, &AttemptFailure::store("storing the rejection")(e)).await,
+        Err(StoreError::LeaseLost(_)) => lease_lost(),
+        Err(e) => fail(s, c, &AttemptFailure::store("storing the rejection")(e)).await,
     }
+}
+
+/// A final write refused because the claim's lease expired meanwhile: another worker has
+/// (or will have) the flight, and this one's result is dropped.
+fn lease_lost() {
+    metrics::counter!("recal_leases_lost_total").increment(1);
+    tracing::warn!("lease lost before the result was stored: the result is dropped");
 }
 
 /// The a-priori set (the log's `compensation_version`, else the latest published) and the
@@ -207,20 +300,21 @@ async fn prepare(
     Ok((opts, Some(noise)))
 }
 
-async fn fail(s: &Shared, f: &Flight, failure: &AttemptFailure) {
+async fn fail(s: &Shared, c: &Claim, failure: &AttemptFailure) {
     let reason = failure.to_string();
     tracing::warn!(reason, "attempt failed");
     match s
         .store
-        .record_failure(&f.id, &reason, s.config.max_attempts)
+        .record_failure(&c.flight.id, &c.lease, &reason, s.config.max_attempts)
         .await
     {
         Ok(crate::store::FlightStatus::Failed) => {
             metrics::counter!("recal_flights_total", "status" => "failed").increment(1);
         }
         Ok(_) => s.work.notify_one(),
+        Err(StoreError::LeaseLost(_)) => lease_lost(),
         Err(e) => {
-            tracing::error!(error = %e, "cannot record the failure; the flight is re-queued at the next start")
+            tracing::error!(error = %e, "cannot record the failure; the flight goes back to the queue when its lease runs out")
         }
     }
 }
@@ -230,17 +324,18 @@ async fn fail(s: &Shared, f: &Flight, failure: &AttemptFailure) {
 /// recomputed from the new state. Then the fused proposal.
 async fn finish_estimated(
     s: &Shared,
-    f: &Flight,
+    c: &Claim,
     e: &Estimate,
     header: &crate::log::LogHeader,
     opts: &CalibrationOptions,
     noise: Option<NoiseJson>,
     started: Instant,
 ) {
+    let f = &c.flight;
     let unit = match s.store.get_unit(&f.unit_serial).await {
         Ok(Some(u)) => u,
-        Ok(None) => return fail(s, f, &AttemptFailure::UnitVanished).await,
-        Err(err) => return fail(s, f, &AttemptFailure::store("reading the unit")(err)).await,
+        Ok(None) => return fail(s, c, &AttemptFailure::UnitVanished).await,
+        Err(err) => return fail(s, c, &AttemptFailure::store("reading the unit")(err)).await,
     };
     for _ in 0..FLEET_WRITE_ATTEMPTS {
         let mut json = EstimateJson::new(header, e, &opts.prior, noise);
@@ -249,7 +344,7 @@ async fn finish_estimated(
                 Ok(w) => w,
                 Err(err) => {
                     let failure = AttemptFailure::FleetState(err.problem.detail);
-                    return fail(s, f, &failure).await;
+                    return fail(s, c, &failure).await;
                 }
             };
         let record = NewEstimate {
@@ -260,6 +355,7 @@ async fn finish_estimated(
             .store
             .finish_done(
                 &f.id,
+                &c.lease,
                 &record,
                 fleet.as_ref().map(|(w, _)| w),
                 Some(&crate::service::fleet::summary::job(
@@ -286,12 +382,13 @@ async fn finish_estimated(
                 return;
             }
             Err(StoreError::Conflict(_)) => continue,
+            Err(StoreError::LeaseLost(_)) => return lease_lost(),
             Err(err) => {
-                return fail(s, f, &AttemptFailure::store("storing the estimate")(err)).await;
+                return fail(s, c, &AttemptFailure::store("storing the estimate")(err)).await;
             }
         }
     }
-    fail(s, f, &AttemptFailure::FleetKeptChanging).await
+    fail(s, c, &AttemptFailure::FleetKeptChanging).await
 }
 
 /// How often a flight's fleet update is recomputed when another write came first.

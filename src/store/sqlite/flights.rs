@@ -173,7 +173,8 @@ impl FlightStore for SqliteStore {
     async fn requeue_processing(&self) -> StoreResult<u64> {
         let now = Timestamp::now();
         let r = sqlx::query!(
-            "UPDATE flights SET status = 'queued', updated_at = ? WHERE status = 'processing'",
+            "UPDATE flights SET status = 'queued', lease_token = NULL, lease_expires_at = NULL, \
+             updated_at = ? WHERE status = 'processing'",
             now
         )
         .execute(&self.pool)
@@ -181,13 +182,18 @@ impl FlightStore for SqliteStore {
         Ok(r.rows_affected())
     }
 
-    async fn claim_next(&self) -> StoreResult<Option<Flight>> {
+    async fn claim_next(&self, lease: &Lease) -> StoreResult<Option<Flight>> {
         let now = Timestamp::now();
+        // The expiry from the database's clock, so that processes on machines whose clocks
+        // differ agree on it (docs/scale-out.md §1).
         let claimed = sqlx::query!(
-            "UPDATE flights SET status = 'processing', updated_at = ? \
+            "UPDATE flights SET status = 'processing', updated_at = ?1, lease_token = ?2, \
+             lease_expires_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', printf('%+d seconds', ?3)) \
              WHERE id = (SELECT id FROM flights WHERE status = 'queued' ORDER BY received_at, id LIMIT 1) \
              AND status = 'queued' RETURNING id",
-            now
+            now,
+            lease.token,
+            lease.ttl_s
         )
         .fetch_optional(&self.pool)
         .await?;
@@ -197,9 +203,55 @@ impl FlightStore for SqliteStore {
         }
     }
 
+    async fn renew_lease(&self, flight_id: &str, lease: &Lease) -> StoreResult<bool> {
+        let r = sqlx::query!(
+            "UPDATE flights SET \
+             lease_expires_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', printf('%+d seconds', ?3)) \
+             WHERE id = ?1 AND lease_token = ?2 AND status = 'processing'",
+            flight_id,
+            lease.token,
+            lease.ttl_s
+        )
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    async fn requeue_expired(&self, lost: &LostWorker<'_>) -> StoreResult<ExpiredLeases> {
+        let now = Timestamp::now();
+        let (max_lost, problem, reason) = (lost.max_lost, lost.problem_type, lost.reason);
+        // The partial index `flights_pending` holds the processing flights: as many rows as
+        // claims, never the fleet's flights.
+        let rows = sqlx::query!(
+            "UPDATE flights SET lost_leases = lost_leases + 1, lease_token = NULL, \
+             lease_expires_at = NULL, updated_at = ?1, \
+             status = CASE WHEN lost_leases + 1 >= ?2 THEN 'failed' ELSE 'queued' END, \
+             problem_type = CASE WHEN lost_leases + 1 >= ?2 THEN ?3 ELSE problem_type END, \
+             reason = CASE WHEN lost_leases + 1 >= ?2 THEN ?4 ELSE reason END \
+             WHERE status = 'processing' \
+             AND lease_expires_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+             RETURNING status AS \"status: FlightStatus\"",
+            now,
+            max_lost,
+            problem,
+            reason
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        let failed = rows
+            .iter()
+            .filter(|r| r.status == FlightStatus::Failed)
+            .count() as u64;
+        Ok(ExpiredLeases {
+            requeued: rows.len() as u64 - failed,
+            failed,
+        })
+    }
+
     async fn finish_done(
         &self,
         flight_id: &str,
+        lease: &Lease,
         e: &NewEstimate,
         fleet: Option<&FleetWrite>,
         summary: Option<&SummaryJob<'_>>,
@@ -226,13 +278,20 @@ impl FlightStore for SqliteStore {
             .bind(encode_track(&e.ground_track_deg))
             .execute(&mut *tx)
             .await?;
-        sqlx::query!(
-            "UPDATE flights SET status = 'done', problem_type = NULL, reason = NULL, updated_at = ? WHERE id = ?",
+        let held = sqlx::query!(
+            "UPDATE flights SET status = 'done', problem_type = NULL, reason = NULL, updated_at = ?, \
+             lease_token = NULL, lease_expires_at = NULL \
+             WHERE id = ? AND lease_token = ? AND status = 'processing'",
             now,
-            flight_id
+            flight_id,
+            lease.token
         )
         .execute(&mut *tx)
         .await?;
+        if held.rows_affected() == 0 {
+            // Dropping `tx` rolls back the estimate and the fleet write above.
+            return Err(StoreError::LeaseLost(flight_id.to_string()));
+        }
         if let Some(job) = summary {
             apply_summary(&mut tx, job).await?;
         }
@@ -330,41 +389,53 @@ impl FlightStore for SqliteStore {
     async fn finish_rejected(
         &self,
         flight_id: &str,
+        lease: &Lease,
         problem_type: &str,
         reason: &str,
     ) -> StoreResult<()> {
         let now = Timestamp::now();
-        sqlx::query!(
-            "UPDATE flights SET status = 'rejected', problem_type = ?, reason = ?, updated_at = ? WHERE id = ?",
+        let held = sqlx::query!(
+            "UPDATE flights SET status = 'rejected', problem_type = ?, reason = ?, updated_at = ?, \
+             lease_token = NULL, lease_expires_at = NULL \
+             WHERE id = ? AND lease_token = ? AND status = 'processing'",
             problem_type,
             reason,
             now,
-            flight_id
+            flight_id,
+            lease.token
         )
         .execute(&self.pool)
         .await?;
+        if held.rows_affected() == 0 {
+            return Err(StoreError::LeaseLost(flight_id.to_string()));
+        }
         Ok(())
     }
 
     async fn record_failure(
         &self,
         flight_id: &str,
+        lease: &Lease,
         reason: &str,
         max_attempts: i64,
     ) -> StoreResult<FlightStatus> {
         let now = Timestamp::now();
         let r = sqlx::query!(
             "UPDATE flights SET attempts = attempts + 1, reason = ?, updated_at = ?, \
+             lease_token = NULL, lease_expires_at = NULL, \
              status = CASE WHEN attempts + 1 >= ? THEN 'failed' ELSE 'queued' END \
-             WHERE id = ? RETURNING status AS \"status: FlightStatus\"",
+             WHERE id = ? AND lease_token = ? AND status = 'processing' \
+             RETURNING status AS \"status: FlightStatus\"",
             reason,
             now,
             max_attempts,
-            flight_id
+            flight_id,
+            lease.token
         )
-        .fetch_one(&self.pool)
+        .fetch_optional(&self.pool)
         .await?;
-        Ok(r.status)
+        r.map(|r| r.status)
+            .ok_or_else(|| StoreError::LeaseLost(flight_id.to_string()))
     }
 
     async fn unit_estimates(&self, unit_id: i64) -> StoreResult<Vec<(Flight, Vec<u8>)>> {

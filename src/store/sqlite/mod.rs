@@ -263,6 +263,7 @@ impl Store for SqliteStore {
 
 // After the column lists: a `macro_rules!` is visible in the modules declared below it.
 mod access;
+mod changes;
 mod compensation;
 mod fleet;
 mod flights;

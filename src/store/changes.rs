@@ -1,0 +1,36 @@
+//! The change feed: what other processes' caches must learn — a unit's served set changed, a
+//! key was revoked — written by the database itself in the writing transaction
+//! (docs/scale-out.md §2), read by each process after the last change it saw.
+
+use super::StoreResult;
+use async_trait::async_trait;
+
+/// What changed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ChangeKind {
+    /// The unit (its serial, `subject`) is served another set.
+    Set,
+    /// The key (its id, `subject`) was revoked.
+    Key,
+}
+
+/// One row of the feed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Change {
+    pub seq: i64,
+    pub kind: ChangeKind,
+    pub subject: String,
+}
+
+#[async_trait]
+pub trait ChangeStore {
+    /// The newest change's sequence number (0 before the first): where a process that has
+    /// just loaded its caches whole starts reading.
+    async fn last_change(&self) -> StoreResult<i64>;
+
+    /// Up to `limit` changes after `seq`, oldest first.
+    async fn changes_after(&self, seq: i64, limit: i64) -> StoreResult<Vec<Change>>;
+
+    /// Removes changes older than `age_s` seconds of the database's clock; how many.
+    async fn trim_changes(&self, age_s: i64) -> StoreResult<u64>;
+}
