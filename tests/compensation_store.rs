@@ -9,31 +9,16 @@
     reason = "a test reports by failing; the crate's lints are for its own code"
 )]
 
+mod common;
+
 use recal::store::sqlite::{MIGRATOR, SqliteStore};
 use recal::store::{
-    CompensationSet, CompensationStore, NewCompensation, NewUnit, Person, Publication,
-    RegistryStore, SetSource, SetStatus, StoreError, Unit, WorkOrder,
+    CompensationSet, CompensationStore, NewCompensation, Person, Publication, RegistryStore,
+    SetSource, SetStatus, StoreError, Unit, WorkOrder,
 };
 
 fn wo() -> WorkOrder {
     WorkOrder::parse("WO-7").unwrap()
-}
-
-async fn store_with_unit() -> (tempfile::TempDir, SqliteStore, Unit) {
-    let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("recal.db").display());
-    let store = SqliteStore::open(&url).await.unwrap();
-    let unit = store
-        .create_unit(&NewUnit {
-            serial: recal::store::Serial::parse("SN-LIFE").unwrap(),
-            part_number: "HG-9900".into(),
-            sensor_class: recal::nav::sensor_class::NAVIGATION,
-            limit_gyro_deg_h: 0.05,
-            limit_accel_ug: 100.0,
-        })
-        .await
-        .unwrap();
-    (dir, store, unit)
 }
 
 /// Proposes a set whose values name it (gyro x = `tag` / 1000 °/h).
@@ -104,7 +89,7 @@ async fn state(store: &SqliteStore, u: &Unit, version: i64) -> (SetStatus, Optio
 
 #[tokio::test]
 async fn a_fused_proposal_supersedes_only_older_fused_ones_nobody_asked_to_publish() {
-    let (_dir, store, u) = store_with_unit().await;
+    let (_dir, store, u) = common::store_with_unit("SN-LIFE").await;
     let person = propose(&store, &u, SetSource::Explicit, 1.0).await;
     let fused_1 = propose(&store, &u, SetSource::Fused, 2.0).await;
     let fused_2 = propose(&store, &u, SetSource::Fused, 3.0).await;
@@ -172,7 +157,7 @@ async fn a_fused_proposal_supersedes_only_older_fused_ones_nobody_asked_to_publi
 
 #[tokio::test]
 async fn a_revoke_restores_the_newest_set_ever_published_never_a_proposal() {
-    let (_dir, store, u) = store_with_unit().await;
+    let (_dir, store, u) = common::store_with_unit("SN-LIFE").await;
     let first = propose(&store, &u, SetSource::Explicit, 10.0).await;
     publish(&store, &u, first).await.unwrap();
     let good = propose(&store, &u, SetSource::Explicit, 20.0).await;

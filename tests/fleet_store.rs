@@ -12,6 +12,8 @@
     reason = "a test reports by failing; the crate's lints are for its own code"
 )]
 
+mod common;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::fleet::filter::{Matrix5, symmetric};
@@ -19,10 +21,7 @@ use recal::fleet::ledger::{CHECKPOINT_EVERY, NewEntry, Source};
 use recal::service::fleet::rows::entries_of_rows;
 use recal::service::fleet::state::{plan, rebuilt};
 use recal::service::fleet::views::model_of;
-use recal::store::sqlite::SqliteStore;
-use recal::store::{
-    CompensationStore, FleetStore, FlightStore, NewEstimate, NewFlight, NewUnit, RegistryStore,
-};
+use recal::store::{CompensationStore, FleetStore, FlightStore, NewEstimate, NewFlight};
 
 const HOUR_MS: i64 = 3_600_000;
 
@@ -30,27 +29,9 @@ fn wo() -> recal::store::WorkOrder {
     recal::store::WorkOrder::parse("WO-1").unwrap()
 }
 
-/// A fresh store (a real SQLite file, the real migrations) holding one navigation-class unit.
-async fn store_with_unit(serial: &str) -> (tempfile::TempDir, SqliteStore, recal::store::Unit) {
-    let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("recal.db").display());
-    let store = SqliteStore::open(&url).await.unwrap();
-    let unit = store
-        .create_unit(&NewUnit {
-            serial: recal::store::Serial::parse(serial).unwrap(),
-            part_number: "HG-9900".into(),
-            sensor_class: recal::nav::sensor_class::NAVIGATION,
-            limit_gyro_deg_h: 0.05,
-            limit_accel_ug: 100.0,
-        })
-        .await
-        .unwrap();
-    (dir, store, unit)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
-    let (_dir, store, unit) = store_with_unit("SN-LEDGER").await;
+    let (_dir, store, unit) = common::store_with_unit("SN-LEDGER").await;
     let model = model_of(&unit);
     let (template, _) = recal::cli::template_estimate().unwrap();
     let c = template.covariance_si.unwrap();
@@ -202,7 +183,7 @@ async fn a_stored_ledger_built_out_of_order_equals_a_full_rebuild() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_store_refuses_an_approval_by_the_requesters_own_identity() {
     use recal::store::{NewCompensation, Person, Publication, StoreError};
-    let (_dir, store, unit) = store_with_unit("SN-4EYE").await;
+    let (_dir, store, unit) = common::store_with_unit("SN-4EYE").await;
     let set = store
         .propose_compensation(&NewCompensation {
             unit_id: unit.id,

@@ -10,10 +10,11 @@
     reason = "a test reports by failing; the crate's lints are for its own code"
 )]
 
+mod common;
+
 use recal::store::sqlite::SqliteStore;
 use recal::store::{
-    FlightStatus, FlightStore, Inserted, Lease, LostWorker, NewEstimate, NewFlight, NewUnit,
-    RegistryStore, StoreError,
+    FlightStatus, FlightStore, Inserted, Lease, LostWorker, NewEstimate, NewFlight, StoreError,
 };
 use std::time::Duration;
 
@@ -25,19 +26,7 @@ const LOST: LostWorker<'static> = LostWorker {
 
 /// A fresh store holding one unit and one queued flight; the flight's id.
 async fn store_with_flight() -> (tempfile::TempDir, SqliteStore, String) {
-    let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("recal.db").display());
-    let store = SqliteStore::open(&url).await.unwrap();
-    let unit = store
-        .create_unit(&NewUnit {
-            serial: recal::store::Serial::parse("SN-LEASE").unwrap(),
-            part_number: "HG-9900".into(),
-            sensor_class: recal::nav::sensor_class::NAVIGATION,
-            limit_gyro_deg_h: 0.05,
-            limit_accel_ug: 100.0,
-        })
-        .await
-        .unwrap();
+    let (dir, store, unit) = common::store_with_unit("SN-LEASE").await;
     let inserted = store
         .insert_flight(&NewFlight {
             unit_id: unit.id,
