@@ -46,10 +46,16 @@ pub fn openapi_document() -> Result<String, serde_json::Error> {
     Ok(s)
 }
 
-/// The whole application: routes, docs, and the middleware stack.
+/// The whole application: routes, docs, and the middleware stack. A `worker` process serves
+/// the operations routes only (health, readiness, metrics), under the same stack.
 pub fn app(state: Shared) -> Router {
+    if !state.config.role.serves_api() {
+        let (ops, _) = OpenApiRouter::new()
+            .merge(api::ops::router())
+            .split_for_parts();
+        return with_stack(ops, state);
+    }
     let (api_router, _) = api();
-    let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
     let docs = utoipa_swagger_ui::SwaggerUi::new("/docs")
         .config(utoipa_swagger_ui::Config::from("/openapi.json"));
     let ui: Router<Shared> = Router::new()
@@ -80,9 +86,13 @@ pub fn app(state: Shared) -> Router {
         )
         .route("/ui/sign-out", axum::routing::post(ui::sign_in::sign_out))
         .layer(middleware::from_fn(page_security_headers));
-    let router: Router<Shared> = api_router
-        .merge(docs)
-        .merge(ui)
+    with_stack(api_router.merge(docs).merge(ui), state)
+}
+
+/// `routes` behind the access check, the edge and the request-id and tracing layers.
+fn with_stack(routes: Router<Shared>, state: Shared) -> Router {
+    let timeout = Duration::from_secs(state.config.request_timeout_s.max(1));
+    let router: Router<Shared> = routes
         .route_layer(middleware::from_fn_with_state(
             state.clone(),
             access::middleware::authorize,

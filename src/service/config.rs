@@ -74,6 +74,16 @@ pub struct ServeConfig {
     pub bind: SocketAddr,
     #[command(flatten)]
     pub store: StoreLocation,
+    /// What this process does (docs/scale-out.md §3): `all` (the embedded default: the API,
+    /// the workers, and the only process of its database), `api` (the API only, beside other
+    /// processes) or `worker` (workers only; its listener serves `/healthz`, `/readyz` and
+    /// `/metrics`).
+    #[arg(long, env = "RECAL_ROLE", value_enum, default_value_t = ProcessRole::All)]
+    pub role: ProcessRole,
+    /// How long a worker's claim holds without a renewal [s]; renewed every third of it. A
+    /// worker that dies gives its flight back after this.
+    #[arg(long, env = "RECAL_LEASE_S", default_value_t = 30, value_parser = clap::value_parser!(u32).range(3..=3600))]
+    pub lease_s: u32,
     /// Worker threads running the core (default: the number of cores).
     #[arg(long, env = "RECAL_WORKERS")]
     pub workers: Option<usize>,
@@ -168,6 +178,30 @@ pub struct ServeConfig {
     pub policy: PolicyConfig,
 }
 
+/// What one `recal serve` process does.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProcessRole {
+    All,
+    Api,
+    Worker,
+}
+
+impl ProcessRole {
+    pub fn serves_api(self) -> bool {
+        self != ProcessRole::Worker
+    }
+
+    pub fn runs_workers(self) -> bool {
+        self != ProcessRole::Api
+    }
+
+    /// Whether this is the only process of its database and data directory: its start may
+    /// take back every claim and clear every leftover at once, since no one else holds any.
+    pub fn alone(self) -> bool {
+        self == ProcessRole::All
+    }
+}
+
 /// Access control switch.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AuthMode {
@@ -251,6 +285,8 @@ impl ServeConfig {
                 data,
                 database: None,
             },
+            role: ProcessRole::All,
+            lease_s: 30,
             workers: None,
             max_upload_mb: 1024,
             max_decoded_mb: 4096,
@@ -287,7 +323,11 @@ impl ServeConfig {
         self.store.database_url()
     }
 
+    /// Workers this process runs: none in an `api` process.
     pub fn workers(&self) -> usize {
+        if !self.role.runs_workers() {
+            return 0;
+        }
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
             .max(1)

@@ -103,12 +103,17 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let store = SqliteStore::open(&config.store.database_url())
         .await
         .context("opening the database")?;
-    let requeued = store.requeue_processing().await?;
-    if requeued > 0 {
-        tracing::warn!(
-            requeued,
-            "flights left processing by an earlier run are queued again"
-        );
+    let role = config.role;
+    // Only the sole process of its database may take every claim back at once; beside
+    // others, a dead worker's claims come back when their lease runs out.
+    if role.alone() {
+        let requeued = store.requeue_processing().await?;
+        if requeued > 0 {
+            tracing::warn!(
+                requeued,
+                "flights left processing by an earlier run are queued again"
+            );
+        }
     }
     upgrade_estimate_forms(&store).await?;
     // Before any flight is fused or any fleet page read: units whose stored fleet state is
@@ -131,7 +136,8 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         seconds = t0.elapsed().as_secs_f64(),
         "fleet summaries rewritten"
     );
-    let logs = LogStore::open(&config.store.data).context("opening the log store")?;
+    let logs =
+        LogStore::open(&config.store.data, !role.alone()).context("opening the log store")?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(
         compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
@@ -194,7 +200,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         header_timeout,
         rx,
     ));
-    tracing::info!(%addr, workers = workers_n, "recal is listening");
+    tracing::info!(%addr, workers = workers_n, role = ?role, "recal is listening");
     Ok(Running {
         addr,
         state,

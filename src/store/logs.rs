@@ -22,9 +22,20 @@ pub struct LogStore {
 /// The marker's suffix in `tmp`.
 const PENDING: &str = ".pending";
 
+/// How old a leftover in `tmp` must be before a process sharing the data directory removes
+/// it: far older than any upload in progress (which the body-rate floor keeps moving).
+pub const SHARED_LEFTOVER_AGE: std::time::Duration = std::time::Duration::from_secs(3600);
+
+fn older_than(e: &fs::DirEntry, age: std::time::Duration) -> io::Result<bool> {
+    let modified = e.metadata()?.modified()?;
+    Ok(modified.elapsed().is_ok_and(|a| a >= age))
+}
+
 impl LogStore {
     /// Opens (creating) `data/logs` and `data/tmp`; leftovers of a crash in `tmp` are removed.
-    pub fn open(data_dir: &Path) -> io::Result<Self> {
+    /// With `others`, other processes share the directory and may be uploading into `tmp`
+    /// right now: only what is older than [`SHARED_LEFTOVER_AGE`] is theirs no more.
+    pub fn open(data_dir: &Path, others: bool) -> io::Result<Self> {
         let dir = data_dir.join("logs");
         let tmp = data_dir.join("tmp");
         fs::create_dir_all(&dir)?;
@@ -33,6 +44,9 @@ impl LogStore {
         for e in fs::read_dir(&tmp)? {
             let e = e?;
             if !e.file_type()?.is_file() {
+                continue;
+            }
+            if others && !older_than(&e, SHARED_LEFTOVER_AGE)? {
                 continue;
             }
             let name = e.file_name().to_string_lossy().to_string();

@@ -25,6 +25,7 @@ mod power_up;
 mod problems;
 mod registry;
 mod replicas;
+mod scale_out;
 mod signing;
 mod support;
 mod uploads;

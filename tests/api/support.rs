@@ -173,17 +173,28 @@ impl TestApp {
             .unwrap()
     }
 
-    /// Polls a flight until it leaves queued/processing.
+    /// Polls a flight until it leaves queued/processing (30 s at most).
     pub async fn wait_done(&self, location: &str) -> Value {
-        for _ in 0..600 {
+        self.wait_done_within(location, std::time::Duration::from_secs(30))
+            .await
+    }
+
+    /// [`TestApp::wait_done`] with another bound (a flight whose worker died waits for its
+    /// lease to run out).
+    pub async fn wait_done_within(&self, location: &str, bound: std::time::Duration) -> Value {
+        let t0 = std::time::Instant::now();
+        loop {
             let v: Value = self.get(location).await.json().await.unwrap();
             let s = v["status"].as_str().unwrap().to_string();
             if s != "queued" && s != "processing" {
                 return v;
             }
+            assert!(
+                t0.elapsed() < bound,
+                "flight {location} never finished: {v}"
+            );
             tokio::time::sleep(std::time::Duration::from_millis(50)).await;
         }
-        panic!("flight {location} never finished");
     }
 
     /// Files under `data/<sub>` and their total size in bytes.

@@ -101,13 +101,14 @@ pub async fn healthz() -> Json<HealthJson> {
     })
 }
 
-/// Readiness: the database answers and the workers run.
+/// Readiness: the database answers and the workers run (in an `api` process: the database).
 #[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = ReadyJson), (status = 503, body = Problem)))]
 pub async fn readyz(State(s): State<Shared>) -> Response {
     let workers = s.workers_running.load(Ordering::SeqCst);
     let depth = s.store.queue_depth().await;
     match depth {
-        Ok(d) if workers > 0 => Json(ReadyJson {
+        // An `api` process is ready without workers of its own: they run elsewhere.
+        Ok(d) if workers > 0 || !s.config.role.runs_workers() => Json(ReadyJson {
             status: "ready".into(),
             database: "ok".into(),
             workers,

@@ -91,7 +91,11 @@ impl FastPath for PowerUpPath {
         }
         let serial = power_up_serial(req.uri().path())?;
         let s = &self.state;
-        if !s.config.auth_enabled() || !http_body::Body::is_end_stream(req.body()) {
+        // A worker process serves no API, so this path answers nothing there either.
+        if !s.config.role.serves_api()
+            || !s.config.auth_enabled()
+            || !http_body::Body::is_end_stream(req.body())
+        {
             return None;
         }
         let addr = s.limits.proxies.client_addr(peer.ip(), req.headers());

@@ -18,12 +18,15 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
-/// How long a claim is held without a renewal [s] (of the database's clock).
-pub const LEASE_TTL_S: i64 = 30;
-/// How often a working worker renews its lease: three chances before it lapses.
-const RENEW_EVERY: Duration = Duration::from_secs(10);
-/// How often expired leases are looked for.
-const SWEEP_EVERY: Duration = Duration::from_secs(5);
+/// How often a working worker renews its lease of `ttl_s`: three chances before it lapses.
+fn renew_every(ttl_s: i64) -> Duration {
+    Duration::from_millis(u64::try_from(ttl_s.max(3) * 1000 / 3).unwrap_or(10_000))
+}
+
+/// How often expired leases are looked for: every 5 s, or every half lease if shorter.
+fn sweep_every(ttl_s: i64) -> Duration {
+    Duration::from_millis(u64::try_from((ttl_s.max(1) * 500).min(5000)).unwrap_or(5000))
+}
 /// Lost leases after which a flight is `failed` (a log that kills its worker every time must
 /// not take the fleet's workers down one after the other for ever).
 pub const MAX_LOST_LEASES: i64 = 3;
@@ -68,6 +71,7 @@ async fn sweep(s: &Shared, stop: &mut watch::Receiver<bool>) {
         problem_type: &problem,
         reason: &reason,
     };
+    let every = sweep_every(i64::from(s.config.lease_s));
     while !*stop.borrow() {
         match s.store.requeue_expired(&lost).await {
             Ok(r) if r.requeued + r.failed > 0 => {
@@ -84,17 +88,17 @@ async fn sweep(s: &Shared, stop: &mut watch::Receiver<bool>) {
             Err(e) => tracing::error!(error = %e, "cannot look for expired leases"),
         }
         tokio::select! {
-            _ = tokio::time::sleep(SWEEP_EVERY) => {}
+            _ = tokio::time::sleep(every) => {}
             _ = stop.changed() => {}
         }
     }
 }
 
-/// A lease no one else can guess or reuse.
-fn new_lease() -> Lease {
+/// A lease of `ttl_s` that no one else can guess or reuse.
+fn new_lease(ttl_s: i64) -> Lease {
     Lease {
         token: hex::encode(crate::secret::random_bytes::<16>()),
-        ttl_s: LEASE_TTL_S,
+        ttl_s,
     }
 }
 
@@ -103,7 +107,7 @@ async fn run(s: &Shared, id: usize, stop: &mut watch::Receiver<bool>) {
         if *stop.borrow() {
             return;
         }
-        let lease = new_lease();
+        let lease = new_lease(i64::from(s.config.lease_s));
         match s.store.claim_next(&lease).await {
             Ok(Some(flight)) => process(s, Claim { flight, lease }).await,
             Ok(None) => {
@@ -176,8 +180,9 @@ async fn process(s: &Shared, c: Claim) {
 
 /// Renews `lease` on `flight_id` until aborted (the claim is over) or lost.
 async fn renew(s: Shared, flight_id: String, lease: Lease) {
+    let every = renew_every(lease.ttl_s);
     loop {
-        tokio::time::sleep(RENEW_EVERY).await;
+        tokio::time::sleep(every).await;
         match s.store.renew_lease(&flight_id, &lease).await {
             Ok(true) => {}
             Ok(false) => {

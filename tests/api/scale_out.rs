@@ -1,0 +1,145 @@
+//! Processes by role on one database (docs/scale-out.md §3): two `api` and two `worker`
+//! processes of the real binary on one SQLite file and data directory (WAL, one host).
+//! Uploads go to both APIs; one worker is killed with -9 while it holds a claim. Every
+//! acknowledged flight ends done exactly once, the dead worker's claim comes back when its
+//! lease (3 s here) runs out without costing an attempt, and a publish through one API is
+//! served at power-up by the other within a second.
+
+use super::crash::start_binary_with;
+use super::support::*;
+use recal::log::LogFormat;
+use serde_json::Value;
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+/// Kills the processes it holds when dropped, so that a failing test leaves none running.
+struct Processes(Vec<Child>);
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A client of the process at `base`, as the admin (the support helpers on a server that
+/// this test did not start in-process).
+fn app_at(base: &str) -> TestApp {
+    TestApp {
+        base: base.to_string(),
+        client: client_with_key(ADMIN_TOKEN),
+        running: None,
+        dir: tempfile::tempdir().unwrap(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_worker_is_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let worker = ["--role", "worker", "--lease-s", "3"];
+    // The first API makes the database, the admin key and the signing key; the rest join.
+    let mut procs = Processes(Vec::new());
+    let mut bases = Vec::new();
+    for role in [&["--role", "api"][..], &["--role", "api"], &worker, &worker] {
+        let (child, base, _) = start_binary_with(&data, None, role, true);
+        procs.0.push(child);
+        bases.push(base);
+    }
+    let (api1, api2) = (app_at(&bases[0]), app_at(&bases[1]));
+    let w1 = app_at(&bases[2]);
+    // An API process is ready without workers; a worker process serves operations only.
+    assert_eq!(api1.get("/readyz").await.status(), 200);
+    assert_eq!(w1.get("/readyz").await.status(), 200);
+    assert_eq!(w1.get("/v1/units").await.status(), 404);
+    assert_eq!(w1.get("/metrics").await.status(), 200);
+
+    api1.unit_on_aircraft("SN-MP", "UR-MPX").await;
+    let mut locations = Vec::new();
+    for day in 1..=6 {
+        let log = flight_log(
+            "SN-MP",
+            &format!("2026-11-{day:02}T06:00:00Z"),
+            "table2:10",
+            None,
+            LogFormat::Binary,
+        );
+        let api = if day % 2 == 0 { &api2 } else { &api1 };
+        let r = api.upload("SN-MP", log, "application/octet-stream").await;
+        assert_eq!(r.status(), 202, "upload {day}");
+        locations.push(r.headers()["location"].to_str().unwrap().to_string());
+    }
+    // Both workers busy, then the first one killed: it holds a claim when it dies.
+    let url = format!("sqlite://{}", data.join("recal.db").display());
+    let db = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
+    let processing = || async {
+        sqlx::query_scalar::<_, i64>("SELECT COUNT(*) FROM flights WHERE status = 'processing'")
+            .fetch_one(db.pool())
+            .await
+            .unwrap()
+    };
+    let t0 = Instant::now();
+    while processing().await < 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the two workers never held two claims at once"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    procs.0[2].kill().unwrap();
+    procs.0[2].wait().unwrap();
+
+    for location in &locations {
+        let done = api1
+            .wait_done_within(location, Duration::from_secs(60))
+            .await;
+        assert_eq!(done["status"], "done", "{done}");
+    }
+    let (flights, estimates, attempts, lost): (i64, i64, i64, i64) = sqlx::query_as(
+        "SELECT COUNT(*), (SELECT COUNT(*) FROM estimates), SUM(attempts), SUM(lost_leases) FROM flights",
+    )
+    .fetch_one(db.pool())
+    .await
+    .unwrap();
+    assert_eq!((flights, estimates), (6, 6), "each flight estimated once");
+    assert_eq!(attempts, 0, "a lost worker is not an attempt");
+    assert!(lost >= 1, "the killed worker's claim was taken back");
+
+    // A publish through one API is served at power-up by the other within a second.
+    let unit = client_with_key(&api1.key_token("unit", Some("SN-MP"), "SN-MP").await);
+    let served_by_api2 = || async {
+        let r = unit
+            .get(api2.url("/v1/units/SN-MP/compensation"))
+            .send()
+            .await
+            .unwrap();
+        (
+            r.status().as_u16(),
+            r.json::<Value>().await.unwrap_or(Value::Null),
+        )
+    };
+    let v1 = api1
+        .propose("SN-MP", [0.001, 0.0, 0.0], [1.0, 0.0, 0.0])
+        .await;
+    assert_eq!(api1.publish("SN-MP", v1, "WO-MP-1").await.status(), 200);
+    assert_eq!(served_by_api2().await.1["version"], v1);
+    let v2 = api1
+        .propose("SN-MP", [0.002, 0.0, 0.0], [2.0, 0.0, 0.0])
+        .await;
+    assert_eq!(api1.publish("SN-MP", v2, "WO-MP-2").await.status(), 200);
+    let t0 = Instant::now();
+    loop {
+        let (status, body) = served_by_api2().await;
+        if status == 200 && body["version"] == v2 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(1),
+            "api2 still serves {body} a second after the publish on api1"
+        );
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    db.pool().close().await;
+}
