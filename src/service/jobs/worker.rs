@@ -27,6 +27,7 @@ fn renew_every(ttl_s: i64) -> Duration {
 fn sweep_every(ttl_s: i64) -> Duration {
     Duration::from_millis(u64::try_from((ttl_s.max(1) * 500).min(5000)).unwrap_or(5000))
 }
+
 /// Lost leases after which a flight is `failed` (a log that kills its worker every time must
 /// not take the fleet's workers down one after the other for ever).
 pub const MAX_LOST_LEASES: i64 = 3;
@@ -173,9 +174,22 @@ async fn process(s: &Shared, c: Claim) {
     // `instrument`, not `span.enter()`: a guard held across `.await` would leak the span
     // into whatever else runs on this thread meanwhile.
     let span = tracing::info_span!("flight", id = %c.flight.id, unit = %c.flight.unit_serial);
-    let renewing = tokio::spawn(renew(s.clone(), c.flight.id.clone(), c.lease.clone()));
+    // Stops renewing when the claim is over, however it ends (a panic in the job too).
+    let _renewing = AbortOnDrop(tokio::spawn(renew(
+        s.clone(),
+        c.flight.id.clone(),
+        c.lease.clone(),
+    )));
     tracing::Instrument::instrument(process_in_span(s, &c), span).await;
-    renewing.abort();
+}
+
+/// Aborts its task when dropped.
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 /// Renews `lease` on `flight_id` until aborted (the claim is over) or lost.
