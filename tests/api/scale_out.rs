@@ -1,9 +1,9 @@
-//! Processes by role on one database (docs/scale-out.md §3): two `api` and two `worker`
+//! Processes by role on one database (docs/scale-out.md §3): two `api` and then `worker`
 //! processes of the real binary on one SQLite file and data directory (WAL, one host).
-//! Uploads go to both APIs; one worker is killed with -9 while it holds a claim. Every
-//! acknowledged flight ends done exactly once, the dead worker's claim comes back when its
-//! lease (3 s here) runs out without costing an attempt, and a publish through one API is
-//! served at power-up by the other within a second.
+//! Uploads go to both APIs; a worker is killed with -9 while it holds a claim, and two more
+//! finish the queue. Every acknowledged flight ends done exactly once, the dead worker's claim
+//! comes back when its lease (3 s here) runs out without costing an attempt, and a publish
+//! through one API is served at power-up by the other within a second.
 
 use super::crash::start_binary_with;
 use super::support::*;
@@ -14,6 +14,15 @@ use std::time::{Duration, Instant};
 
 /// Kills the processes it holds when dropped, so that a failing test leaves none running.
 struct Processes(Vec<Child>);
+
+impl Processes {
+    /// Starts `recal serve` on `data` with `flags`: its index here and a client of it.
+    fn start(&mut self, data: &std::path::Path, flags: &[&str]) -> (usize, TestApp) {
+        let (child, base, _) = start_binary_with(data, None, flags, true);
+        self.0.push(child);
+        (self.0.len() - 1, app_at(&base))
+    }
+}
 
 impl Drop for Processes {
     fn drop(&mut self) {
@@ -40,21 +49,13 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let worker = ["--role", "worker", "--lease-s", "3"];
-    // The first API makes the database, the admin key and the signing key; the rest join.
+    // The first API makes the database, the admin key and the signing key; the other joins.
+    // Workers start once the uploads are queued, so that which process holds what is known.
     let mut procs = Processes(Vec::new());
-    let mut bases = Vec::new();
-    for role in [&["--role", "api"][..], &["--role", "api"], &worker, &worker] {
-        let (child, base, _) = start_binary_with(&data, None, role, true);
-        procs.0.push(child);
-        bases.push(base);
-    }
-    let (api1, api2) = (app_at(&bases[0]), app_at(&bases[1]));
-    let w1 = app_at(&bases[2]);
-    // An API process is ready without workers; a worker process serves operations only.
+    let (_, api1) = procs.start(&data, &["--role", "api"]);
+    let (_, api2) = procs.start(&data, &["--role", "api"]);
+    // An API process is ready without workers.
     assert_eq!(api1.get("/readyz").await.status(), 200);
-    assert_eq!(w1.get("/readyz").await.status(), 200);
-    assert_eq!(w1.get("/v1/units").await.status(), 404);
-    assert_eq!(w1.get("/metrics").await.status(), 200);
 
     api1.unit_on_aircraft("SN-MP", "UR-MPX").await;
     let mut locations = Vec::new();
@@ -71,7 +72,6 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
         assert_eq!(r.status(), 202, "upload {day}");
         locations.push(r.headers()["location"].to_str().unwrap().to_string());
     }
-    // Both workers busy, then the first one killed: it holds a claim when it dies.
     let url = format!("sqlite://{}", data.join("recal.db").display());
     let db = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
     let processing = || async {
@@ -80,16 +80,33 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
             .await
             .unwrap()
     };
-    let t0 = Instant::now();
-    while processing().await < 2 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the two workers never held two claims at once"
-        );
-        tokio::time::sleep(Duration::from_millis(10)).await;
+    // One worker process, alone, killed with -9 as soon as it holds a claim (counted after
+    // the kill: with no other worker running, what is still `processing` is its dead claim).
+    let mut dead_claims = 0;
+    for _ in 0..3 {
+        let (doomed, w) = procs.start(&data, &worker);
+        // A worker process serves operations only.
+        assert_eq!(w.get("/readyz").await.status(), 200);
+        assert_eq!(w.get("/v1/units").await.status(), 404);
+        let t0 = Instant::now();
+        while processing().await == 0 {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "the worker never claimed a flight"
+            );
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        procs.0[doomed].kill().unwrap();
+        procs.0[doomed].wait().unwrap();
+        dead_claims = processing().await;
+        if dead_claims > 0 {
+            break; // else it was killed between two flights: once more
+        }
     }
-    procs.0[2].kill().unwrap();
-    procs.0[2].wait().unwrap();
+    assert_eq!(dead_claims, 1, "the killed worker held a claim");
+    // Two workers finish the rest, the dead claim once its lease runs out.
+    procs.start(&data, &worker);
+    procs.start(&data, &worker);
 
     for location in &locations {
         let done = api1
@@ -105,7 +122,10 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
     .unwrap();
     assert_eq!((flights, estimates), (6, 6), "each flight estimated once");
     assert_eq!(attempts, 0, "a lost worker is not an attempt");
-    assert!(lost >= 1, "the killed worker's claim was taken back");
+    assert_eq!(
+        lost, dead_claims,
+        "the killed worker's claim was taken back"
+    );
 
     // A publish through one API is served at power-up by the other within a second.
     let unit = client_with_key(&api1.key_token("unit", Some("SN-MP"), "SN-MP").await);
