@@ -66,6 +66,13 @@ async fn a_publish_and_a_revocation_on_one_replica_reach_the_other_within_a_seco
     let r = power_up(&b, Some(&etag2)).await;
     assert_eq!(r.status(), 304, "B answered a unit holding v2");
     assert_eq!(r.headers()["etag"].to_str().unwrap(), etag2);
+    // A made-up newer version (no replica ever served it) gets the newest set there is, each
+    // time: the store is asked, and knows none newer.
+    for _ in 0..3 {
+        let r = power_up(&b, Some("\"999-0000000000000000-0\"")).await;
+        assert_eq!(r.status(), 200);
+        assert_eq!(r.json::<Value>().await.unwrap()["version"], v2);
+    }
     // And a unit with no ETag gets v2 from B within the second.
     let v3 = a
         .propose("SN-REP", [0.003, 0.0, 0.0], [3.0, 0.0, 0.0])

@@ -228,7 +228,15 @@ pub async fn power_up(
         _ => {
             let u = unit_or_404(&s, &serial).await?;
             match s.store.latest_published(u.id).await? {
-                Some(set) => s.cache.put(&set)?,
+                Some(set) => {
+                    let served = s.cache.put(&set)?;
+                    // Still older than the unit says: the store knows no newer set, and
+                    // asking it again for this claim can wait.
+                    if served.behind(&headers) {
+                        served.mark_store_checked();
+                    }
+                    served
+                }
                 None => {
                     return Err(ApiError::new(
                         StatusCode::NOT_FOUND,

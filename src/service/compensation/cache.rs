@@ -9,10 +9,11 @@ use crate::signing::SignedFields;
 use crate::store::{CompensationSet, Timestamp};
 use axum::http::HeaderValue;
 use std::collections::HashMap;
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 /// A ready-to-send compensation set.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct CachedSet {
     pub version: i64,
     /// When its signature is renewed (Unix s): half its validity after it was issued.
@@ -23,7 +24,16 @@ pub struct CachedSet {
     pub etag: String,
     pub etag_header: HeaderValue,
     pub body: bytes::Bytes,
+    /// When a request naming a newer version last made this replica ask the store and the
+    /// store knew none (Unix ms; 0: never): until [`STORE_ASKED_AT_MOST_EVERY_MS`] has passed,
+    /// such a claim is not worth another read — the change feed brings a real one sooner.
+    store_checked_ms: std::sync::atomic::AtomicI64,
 }
+
+/// How often a claim of a newer version than cached (`If-None-Match`) may send one unit's
+/// power-up read to the store: a caller repeating a made-up version costs one read per this,
+/// not one per request.
+pub const STORE_ASKED_AT_MOST_EVERY_MS: i64 = 500;
 
 impl CachedSet {
     /// Whether the request's `If-None-Match` names a version newer than this one: the unit
@@ -37,6 +47,14 @@ impl CachedSet {
             .flat_map(|v| v.split(','))
             .filter_map(etag_version)
             .any(|v| v > self.version)
+            && Timestamp::now().unix_ms() - self.store_checked_ms.load(Ordering::Relaxed)
+                >= STORE_ASKED_AT_MOST_EVERY_MS
+    }
+
+    /// The store was asked for this unit's newest set and answered this one.
+    pub fn mark_store_checked(&self) {
+        self.store_checked_ms
+            .store(Timestamp::now().unix_ms(), Ordering::Relaxed);
     }
 }
 
@@ -175,6 +193,7 @@ impl CompensationCache {
                 .unwrap_or_else(|_| HeaderValue::from_static("\"\"")),
             etag,
             body,
+            store_checked_ms: std::sync::atomic::AtomicI64::new(0),
         });
         let mut m = self.map_mut();
         match m.get(set.unit_serial.as_str()) {

@@ -46,9 +46,7 @@ impl RequestIds {
     fn id(&self, n: u64) -> String {
         String::from_utf8_lossy(&self.id_bytes(n)).into_owned()
     }
-}
 
-impl RequestIds {
     /// The next id, as the header it is sent in.
     pub fn next_header(&self) -> Option<HeaderValue> {
         let n = self.next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
