@@ -4,8 +4,9 @@
 //! refers to is copied and checked against its content address (logs are immutable once
 //! stored, and each is durable before its flight exists); then the signing keys. The copy is
 //! built in `DIR.partial` and renamed to `DIR` only when whole, so an interrupted backup never
-//! looks like one (running it again starts afresh). Restore: stop the service, and serve with
-//! `--data DIR`.
+//! looks like one (running it again starts afresh). Logs are read through the deployment's
+//! log store (`--logs`: its directory or its bucket) and always land in `DIR/logs`. Restore:
+//! stop the service, and serve with `--data DIR` (and no `--logs`).
 
 use crate::service::config::StoreLocation;
 use crate::store::FlightStore;
@@ -62,14 +63,20 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     if check != "ok" {
         bail!("the snapshot fails SQLite's integrity check: {check}");
     }
+    // Beside a running service: its uploads in progress are left alone.
+    let store =
+        a.at.open_logs(true).await.with_context(|| {
+            format!("opening the log store {}", a.at.logs_location().describe())
+        })?;
     let (mut logs, mut bytes) = (0u64, 0u64);
     let mut referenced = copy.referenced_logs();
     while let Some(sha) = referenced.try_next().await? {
-        bytes += copy_checked(
-            &a.at.data.join("logs").join(&sha),
-            &partial.join("logs").join(&sha),
-            &sha,
-        )?;
+        let from = store
+            .reader(&sha)
+            .await
+            .with_context(|| format!("log {sha}, which a flight refers to, cannot be read"))?;
+        let to = partial.join("logs").join(&sha);
+        bytes += tokio::task::spawn_blocking(move || copy_checked(from, &to, &sha)).await??;
         logs += 1;
     }
     drop(referenced);
@@ -92,11 +99,9 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Copies log `from` to `to`, durable, and checks that its content is the hash it is named by;
-/// its size.
-fn copy_checked(from: &Path, to: &Path, sha: &str) -> Result<u64> {
-    let mut src = File::open(from)
-        .with_context(|| format!("log {sha}, which a flight refers to, cannot be read"))?;
+/// Copies log `src` to `to`, durable, and checks that its content is the hash it is named by;
+/// its size. Runs on a blocking thread.
+fn copy_checked(mut src: Box<dyn Read + Send>, to: &Path, sha: &str) -> Result<u64> {
     let mut dst = File::create(to).with_context(|| format!("cannot write {}", to.display()))?;
     let mut hash = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];

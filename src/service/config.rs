@@ -1,6 +1,7 @@
 //! `recal serve` configuration: CLI flags with `RECAL_*` environment fallbacks; the defaults
 //! serve out of the box (SQLite file and log store under `./data`, workers = cores).
 
+use crate::store::logs::{LogStore, LogsLocation, S3Settings};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -15,6 +16,21 @@ pub struct StoreLocation {
     /// is the same flag.
     #[arg(long, alias = "database-url", env = "RECAL_DATABASE_URL", value_parser = DatabaseUrl, global = true)]
     pub database: Option<String>,
+    /// Where the raw logs live: `file://DIR` (default `<data>/logs`) or `s3://BUCKET[/PREFIX]`
+    /// (an S3-compatible object store; endpoint, region and credentials from the `AWS_*`
+    /// variables, `AWS_ENDPOINT_URL` and `AWS_ALLOW_HTTP` among them).
+    #[arg(long, env = "RECAL_LOGS", value_parser = parse_logs, global = true)]
+    pub logs: Option<LogsLocation>,
+    /// The S3 endpoint (overrides `AWS_ENDPOINT_URL`), e.g. `http://127.0.0.1:9000`.
+    #[arg(long, env = "RECAL_S3_ENDPOINT", global = true)]
+    pub s3_endpoint: Option<String>,
+    /// The S3 region (overrides `AWS_REGION`).
+    #[arg(long, env = "RECAL_S3_REGION", global = true)]
+    pub s3_region: Option<String>,
+}
+
+fn parse_logs(s: &str) -> Result<LogsLocation, String> {
+    LogsLocation::parse(s)
 }
 
 impl StoreLocation {
@@ -22,6 +38,31 @@ impl StoreLocation {
         self.database
             .clone()
             .unwrap_or_else(|| format!("sqlite://{}", self.data.join("recal.db").display()))
+    }
+
+    /// `--logs`, or the default `<data>/logs`.
+    pub fn logs_location(&self) -> LogsLocation {
+        self.logs
+            .clone()
+            .unwrap_or_else(|| LogsLocation::Dir(self.data.join("logs")))
+    }
+
+    pub fn s3_settings(&self) -> S3Settings {
+        S3Settings {
+            endpoint: self.s3_endpoint.clone(),
+            region: self.s3_region.clone(),
+        }
+    }
+
+    /// Opens the log store of this deployment (`others`: other processes share it).
+    pub async fn open_logs(&self, others: bool) -> std::io::Result<LogStore> {
+        LogStore::open(
+            &self.data,
+            &self.logs_location(),
+            &self.s3_settings(),
+            others,
+        )
+        .await
     }
 }
 
@@ -284,6 +325,9 @@ impl ServeConfig {
             store: StoreLocation {
                 data,
                 database: None,
+                logs: None,
+                s3_endpoint: None,
+                s3_region: None,
             },
             role: ProcessRole::All,
             lease_s: 30,

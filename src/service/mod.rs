@@ -136,8 +136,16 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         seconds = t0.elapsed().as_secs_f64(),
         "fleet summaries rewritten"
     );
-    let logs =
-        LogStore::open(&config.store.data, !role.alone()).context("opening the log store")?;
+    let logs = config
+        .store
+        .open_logs(!role.alone())
+        .await
+        .with_context(|| {
+            format!(
+                "opening the log store {}",
+                config.store.logs_location().describe()
+            )
+        })?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(
         compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
@@ -180,6 +188,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let mut workers = jobs::worker::spawn(&state, workers_n, rx.clone());
     workers.push(fleet::summary::spawn_due_sweep(&state, rx.clone()));
     workers.push(coherence::spawn(&state, feed_seen, rx.clone()));
+    workers.push(jobs::log_sweep::spawn(&state, rx.clone()));
     while state
         .workers_running
         .load(std::sync::atomic::Ordering::SeqCst)
@@ -229,7 +238,7 @@ async fn remove_orphans(store: &SqliteStore, logs: &LogStore) -> Result<()> {
             logs.settle(sha)?;
         } else {
             tracing::warn!(file = %sha, "removing a log no flight refers to (interrupted or refused upload)");
-            logs.discard(sha)?;
+            logs.discard(sha).await?;
         }
     }
     Ok(())

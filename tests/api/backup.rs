@@ -5,6 +5,7 @@
 
 use super::support::*;
 use recal::log::LogFormat;
+use recal::store::logs::LogsLocation;
 use serde_json::Value;
 use std::process::Command;
 
@@ -38,15 +39,7 @@ async fn a_backup_taken_while_uploads_run_restores_to_the_same_reads() {
     let to = target.path().join("data");
     let backup = std::thread::spawn({
         let (data, to) = (data.clone(), to.clone());
-        move || {
-            Command::new(env!("CARGO_BIN_EXE_recal"))
-                .args(["backup", "--data"])
-                .arg(&data)
-                .arg("--to")
-                .arg(&to)
-                .output()
-                .unwrap()
-        }
+        move || backup_of(&data, &to)
     });
     let mut acknowledged = 0;
     for day in 2..6 {
@@ -69,19 +62,17 @@ async fn a_backup_taken_while_uploads_run_restores_to_the_same_reads() {
         "the partial copy was renamed"
     );
     // A second backup into the same place is refused: a backup never overwrites.
-    let again = Command::new(env!("CARGO_BIN_EXE_recal"))
-        .args(["backup", "--data"])
-        .arg(&data)
-        .arg("--to")
-        .arg(&to)
-        .output()
-        .unwrap();
+    let again = backup_of(&data, &to);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("never overwrites"));
     app.stop().await;
 
-    // Restored: the copy served on its own.
-    let restored = spawn_app_in(target, |_| {}).await;
+    // Restored: the copy served on its own, its logs in its own directory (wherever they
+    // were).
+    let restored = spawn_app_in(target, |c| {
+        c.store.logs = Some(LogsLocation::Dir(to.join("logs")));
+    })
+    .await;
     let flights = restored.all_items("/v1/units/SN-BAK/flights", 2).await;
     let flights = flights.as_array().unwrap();
     assert!(
@@ -124,4 +115,17 @@ async fn a_backup_taken_while_uploads_run_restores_to_the_same_reads() {
         assert_eq!(restored.get(path).await.status(), 200, "{path}");
     }
     restored.stop().await;
+}
+
+/// `recal backup` of the deployment at `data` (and its log store) into `to`.
+fn backup_of(data: &std::path::Path, to: &std::path::Path) -> std::process::Output {
+    let logs = crate::support::logs_args(data);
+    Command::new(env!("CARGO_BIN_EXE_recal"))
+        .args(["backup", "--data"])
+        .arg(data)
+        .args(logs)
+        .arg("--to")
+        .arg(to)
+        .output()
+        .unwrap()
 }

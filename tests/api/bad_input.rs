@@ -101,14 +101,10 @@ async fn every_bad_log_gets_its_answer_and_leaves_nothing_behind() {
     let flights = page["items"].as_array().unwrap();
     assert_eq!(flights.len(), accepted);
     assert!(flights.iter().all(|f| f["status"] == "rejected"), "{page}");
-    let stored = std::fs::read_dir(app.dir.path().join("data/logs"))
-        .unwrap()
-        .count();
+    let stored = app.files_in("logs").await.0;
     assert_eq!(stored, accepted, "no file from a refused upload");
-    let tmp = std::fs::read_dir(app.dir.path().join("data/tmp"))
-        .unwrap()
-        .count();
-    assert_eq!(tmp, 0, "no temp file left");
+    let tmp = app.files_in("tmp").await.0;
+    assert_eq!(tmp, 0, "no temp file or upload left");
     assert_eq!(app.get("/healthz").await.status(), 200);
     let ready: Value = app.get("/readyz").await.json().await.unwrap();
     assert_eq!(ready["status"], "ready");

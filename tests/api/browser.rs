@@ -327,7 +327,7 @@ async fn the_fleet_page_renders_plots_and_alerts_in_a_real_browser() {
 
     // No page needs a raw log (issue 11): with the log store emptied, every page and the
     // trend still answer, and the flight page still draws the ground track the worker stored.
-    std::fs::remove_dir_all(app.dir.path().join("data/logs")).unwrap();
+    app.empty_log_store().await;
     let flight_page = reqwest::get(app.url(&format!("/ui/flights/{flight_id}")))
         .await
         .unwrap();

@@ -63,6 +63,7 @@ pub fn launch(
         "1",
     ])
     .args(extra)
+    .args(crate::support::logs_args(data))
     .env("RECAL_LOG", "warn")
     .stdout(Stdio::piped())
     .stderr(server_log(data));
@@ -565,10 +566,7 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
     let url = format!("sqlite://{}", data.join("recal.db").display());
     let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
     let referenced: BTreeSet<String> = store.referenced_logs().try_collect().await.unwrap();
-    let files: BTreeSet<String> = std::fs::read_dir(data.join("logs"))
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
-        .collect();
+    let files = stored_logs(&data).await;
     assert_eq!(
         files, referenced,
         "the log store holds exactly the flights' logs"
@@ -595,6 +593,22 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
         files.len(),
         started.elapsed().as_secs_f64()
     );
+}
+
+/// The names of the stored logs, read off the directory or the bucket (not through recal).
+async fn stored_logs(data: &std::path::Path) -> std::collections::BTreeSet<String> {
+    let Some(bucket) = crate::support::test_logs_location(data) else {
+        return std::fs::read_dir(data.join("logs"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+            .collect();
+    };
+    crate::support::bucket_objects(&bucket)
+        .await
+        .into_iter()
+        .map(|(name, _)| name)
+        .filter(|n| !n.starts_with("tmp/"))
+        .collect()
 }
 
 /// Another process's claims in the same database (docs/scale-out.md §1): one whose lease

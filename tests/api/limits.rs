@@ -248,7 +248,11 @@ async fn a_body_slower_than_the_floor_is_cut_with_408_on_uploads_and_json_routes
         took < Duration::from_secs(5),
         "cut after its first window, not at the end: {took:?}"
     );
-    assert_eq!(app.files_in("logs").0, 0, "a cut upload leaves no file");
+    assert_eq!(
+        app.files_in("logs").await.0,
+        0,
+        "a cut upload leaves no file"
+    );
     let json = format!(
         "POST /v1/aircraft HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {ADMIN_TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 5000\r\n\r\n{{"
     );

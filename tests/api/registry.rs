@@ -42,7 +42,7 @@ async fn a_log_off_any_installation_needs_a_registered_aircraft_and_installation
     )
     .await;
     assert_eq!(v["field"], "aircraft", "{v}");
-    assert_eq!(app.files_in("logs"), (0, 0));
+    assert_eq!(app.files_in("logs").await, (0, 0));
     // Registered (in other letters: registrations are one regardless of case): accepted.
     let r = app
         .post_json(

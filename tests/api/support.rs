@@ -7,6 +7,7 @@ use recal::service::{Running, start};
 use recal::sim::profile::ProfileParams;
 use recal::sim::sensors::{BiasSet, SensorErrors};
 use recal::sim::{SimConfig, simulate};
+use recal::store::logs::LogsLocation;
 use serde_json::{Value, json};
 use std::io::Write;
 
@@ -197,14 +198,45 @@ impl TestApp {
         }
     }
 
-    /// Files under `data/<sub>` and their total size in bytes.
-    pub fn files_in(&self, sub: &str) -> (usize, u64) {
-        let dir = self.dir.path().join("data").join(sub);
-        std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().metadata().unwrap())
-            .filter(|m| m.is_file())
-            .fold((0, 0), |(n, b), m| (n + 1, b + m.len()))
+    /// The stored logs (`"logs"`) or the upload leftovers (`"tmp"`: this data directory's
+    /// temp files and markers, and on a bucket its temporaries too), and their total size in
+    /// bytes: read off the disk or the S3 server, not through recal.
+    pub async fn files_in(&self, sub: &str) -> (usize, u64) {
+        let data = self.dir.path().join("data");
+        let local = |dir: std::path::PathBuf| {
+            std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().metadata().unwrap())
+                .filter(|m| m.is_file())
+                .fold((0, 0), |(n, b): (usize, u64), m| (n + 1, b + m.len()))
+        };
+        match (test_logs_location(&data), sub) {
+            (None, _) => local(data.join(sub)),
+            (Some(bucket), "logs") => objects_in(&bucket, "").await,
+            (Some(bucket), _) => {
+                let (n, b) = local(data.join("tmp"));
+                let (m, c) = objects_in(&bucket, "tmp").await;
+                (n + m + multipart_uploads_in(&bucket).await, b + c)
+            }
+        }
+    }
+
+    /// Deletes every stored log (the directory, or the objects under the test prefix).
+    pub async fn empty_log_store(&self) {
+        let data = self.dir.path().join("data");
+        let Some(LogsLocation::S3 { bucket, prefix }) = test_logs_location(&data) else {
+            return std::fs::remove_dir_all(data.join("logs")).unwrap();
+        };
+        use object_store::ObjectStoreExt;
+        let store = test_bucket(&bucket);
+        let loc = LogsLocation::S3 {
+            bucket,
+            prefix: prefix.clone(),
+        };
+        for (name, _) in bucket_objects(&loc).await {
+            let key = object_store::path::Path::from(format!("{prefix}/{name}"));
+            store.delete(&key).await.unwrap();
+        }
     }
 
     pub async fn stop(mut self) {
@@ -244,7 +276,8 @@ async fn spawn_app_on(
     dir: tempfile::TempDir,
     tweak: impl FnOnce(&mut ServeConfig),
 ) -> TestApp {
-    let mut cfg = ServeConfig::with_data(data);
+    let mut cfg = ServeConfig::with_data(data.clone());
+    cfg.store.logs = test_logs_location(&data);
     cfg.workers = Some(2);
     cfg.admin_token = Some(ADMIN_TOKEN.into());
     tweak(&mut cfg);
@@ -256,6 +289,100 @@ async fn spawn_app_on(
         running: Some(running),
         dir,
     }
+}
+
+/// The log store the suite runs on: a bucket when `RECAL_TEST_LOGS=s3://BUCKET` (the test
+/// command's second pass, against a local S3 server), under a prefix of the data
+/// directory's own (so that replicas of one deployment share it, and tests never meet);
+/// else the default directory.
+pub fn test_logs_location(data: &std::path::Path) -> Option<LogsLocation> {
+    let base = std::env::var("RECAL_TEST_LOGS").ok()?;
+    let LogsLocation::S3 { bucket, .. } = LogsLocation::parse(&base).unwrap() else {
+        panic!("RECAL_TEST_LOGS is s3://BUCKET");
+    };
+    std::fs::create_dir_all(data).unwrap();
+    let id_file = data.join("test-logs-prefix");
+    let prefix = match std::fs::read_to_string(&id_file) {
+        Ok(p) => p,
+        Err(_) => {
+            let p = format!("t/{}", uuid::Uuid::now_v7());
+            std::fs::write(&id_file, &p).unwrap();
+            p
+        }
+    };
+    Some(LogsLocation::S3 { bucket, prefix })
+}
+
+/// The `--logs` flag a `recal` process of the deployment at `data` is given (none on the
+/// default directory).
+pub fn logs_args(data: &std::path::Path) -> Vec<String> {
+    test_logs_location(data)
+        .map(|l| vec!["--logs".to_string(), l.describe()])
+        .unwrap_or_default()
+}
+
+/// The suite's bucket, straight (not through recal).
+fn test_bucket(bucket: &str) -> object_store::aws::AmazonS3 {
+    object_store::aws::AmazonS3Builder::from_env()
+        .with_bucket_name(bucket)
+        .build()
+        .unwrap()
+}
+
+/// Writes `bytes` at `name` under the test prefix.
+pub async fn put_object(loc: &LogsLocation, name: &str, bytes: &'static [u8]) {
+    use object_store::ObjectStoreExt;
+    let LogsLocation::S3 { bucket, prefix } = loc else {
+        panic!("not a bucket");
+    };
+    let key = object_store::path::Path::from(format!("{prefix}/{name}"));
+    test_bucket(bucket).put(&key, bytes.into()).await.unwrap();
+}
+
+/// Every object under the suite's test prefix: its name relative to the prefix, and its
+/// size, read straight from the S3 server (not through recal).
+pub async fn bucket_objects(loc: &LogsLocation) -> Vec<(String, u64)> {
+    use futures_util::TryStreamExt;
+    use object_store::ObjectStore;
+    let LogsLocation::S3 { bucket, prefix } = loc else {
+        panic!("not a bucket");
+    };
+    let store = test_bucket(bucket);
+    let under = object_store::path::Path::from(prefix.as_str());
+    let all: Vec<_> = store.list(Some(&under)).try_collect().await.unwrap();
+    all.iter()
+        .map(|m| (m.location.as_ref()[prefix.len() + 1..].to_string(), m.size))
+        .collect()
+}
+
+/// The multipart uploads in progress (not completed, not aborted) under the test prefix, as
+/// the S3 server lists them (`GET /bucket?uploads`; the local test server takes unsigned
+/// requests).
+async fn multipart_uploads_in(loc: &LogsLocation) -> usize {
+    let LogsLocation::S3 { bucket, prefix } = loc else {
+        panic!("not a bucket");
+    };
+    let endpoint = std::env::var("AWS_ENDPOINT_URL").unwrap();
+    let xml = reqwest::Client::new()
+        .get(format!("{endpoint}/{bucket}?uploads&prefix={prefix}/"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(xml.contains("ListMultipartUploadsResult"), "{xml}");
+    xml.matches("<Upload>").count()
+}
+
+/// The stored logs (`sub` empty) or the temporaries (`"tmp"`) in the suite's bucket, and
+/// their total size.
+async fn objects_in(loc: &LogsLocation, sub: &str) -> (usize, u64) {
+    bucket_objects(loc)
+        .await
+        .iter()
+        .filter(|(name, _)| name.starts_with("tmp/") == (sub == "tmp"))
+        .fold((0, 0), |(n, b), (_, size)| (n + 1, b + size))
 }
 
 /// A client that sends `Authorization: Bearer <token>` with every request.

@@ -94,9 +94,9 @@ async fn the_same_log_plain_zstd_or_racing_gives_one_flight() {
     let v: Value = r.json().await.unwrap();
     assert_eq!(v["overlaps_flight_id"], id["id"], "{v}");
     // Three flights, three logs: the re-uploads in other bytes left no file, nothing pending.
-    let logs = app.files_in("logs");
+    let logs = app.files_in("logs").await;
     assert_eq!(logs.0, 3, "{logs:?}");
-    assert_eq!(app.files_in("tmp"), (0, 0));
+    assert_eq!(app.files_in("tmp").await, (0, 0));
     app.stop().await;
 }
 
@@ -122,7 +122,11 @@ async fn a_log_over_the_sample_or_duration_cap_is_refused_while_read_and_leaves_
     )
     .await;
     assert!(v["line"].as_u64().is_some(), "names where: {v}");
-    assert_eq!(app.files_in("logs"), (0, 0), "a refused log leaves no file");
+    assert_eq!(
+        app.files_in("logs").await,
+        (0, 0),
+        "a refused log leaves no file"
+    );
     app.stop().await;
     let app = spawn_app_with(|c| c.max_flight_h = 0.1).await;
     app.unit_on_aircraft("SN-2011", "UR-CAP").await;
@@ -134,7 +138,7 @@ async fn a_log_over_the_sample_or_duration_cap_is_refused_while_read_and_leaves_
     )
     .await;
     assert_eq!(v["field"], "t_s", "{v}");
-    assert_eq!(app.files_in("logs"), (0, 0));
+    assert_eq!(app.files_in("logs").await, (0, 0));
     app.stop().await;
 }
 
@@ -212,8 +216,8 @@ async fn a_take_off_before_2000_or_over_a_day_ahead_is_refused_and_leaves_no_fil
         "UR-PSX",
     )
     .await;
-    assert_eq!(app.files_in("logs"), (0, 0));
-    assert_eq!(app.files_in("tmp"), (0, 0));
+    assert_eq!(app.files_in("logs").await, (0, 0));
+    assert_eq!(app.files_in("tmp").await, (0, 0));
     // Within the day ahead is accepted (a recorder's clock may run fast).
     app.client
         .put(app.url("/v1/units/SN-2010/installation"))
@@ -230,7 +234,7 @@ async fn a_take_off_before_2000_or_over_a_day_ahead_is_refused_and_leaves_no_fil
     );
     let r = app.upload("SN-2010", log, "application/octet-stream").await;
     assert_eq!(r.status(), 202, "{}", r.text().await.unwrap());
-    assert_eq!(app.files_in("logs").0, 1);
+    assert_eq!(app.files_in("logs").await.0, 1);
     app.stop().await;
 }
 
@@ -421,5 +425,175 @@ async fn every_over_size_body_is_payload_too_large_chunked_or_not_and_hyper_answ
         .await
         .unwrap();
     assert!(page["items"].as_array().unwrap().is_empty(), "{page}");
+    app.stop().await;
+}
+
+/// A stream of what `rx` receives (a request body sent piece by piece).
+fn tokio_stream_of(
+    rx: tokio::sync::mpsc::Receiver<Result<Vec<u8>, std::io::Error>>,
+) -> impl futures_util::Stream<Item = Result<Vec<u8>, std::io::Error>> {
+    futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|v| (v, rx)) })
+}
+
+/// A TCP relay to `upstream` that can be cut (every connection, current and new, refused)
+/// and restored: the bucket "going away" under a running server.
+struct Relay {
+    addr: std::net::SocketAddr,
+    open: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Relay {
+    async fn to(upstream: String) -> Relay {
+        use std::sync::atomic::Ordering;
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let open = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let gate = open.clone();
+        tokio::spawn(async move {
+            loop {
+                let (mut inbound, _) = listener.accept().await.unwrap();
+                if !gate.load(Ordering::SeqCst) {
+                    continue; // dropped: the connection is closed at once
+                }
+                let (upstream, gate) = (upstream.clone(), gate.clone());
+                tokio::spawn(async move {
+                    let mut out = tokio::net::TcpStream::connect(&upstream).await.unwrap();
+                    let (mut ri, mut wi) = inbound.split();
+                    let (mut ro, mut wo) = out.split();
+                    // Both directions until either ends, or until the relay is cut.
+                    let cut = async {
+                        while gate.load(Ordering::SeqCst) {
+                            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+                        }
+                    };
+                    tokio::select! {
+                        _ = tokio::io::copy(&mut ri, &mut wo) => {}
+                        _ = tokio::io::copy(&mut ro, &mut wi) => {}
+                        _ = cut => {}
+                    }
+                });
+            }
+        });
+        Relay { addr, open }
+    }
+
+    fn set_open(&self, open: bool) {
+        self.open.store(open, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// With the logs in a bucket (the suite's S3 pass; on the default directory there is no
+/// bucket to lose, and the test says so): the bucket unreachable — before an upload, or in
+/// the middle of its body — makes it `503 log-store-unavailable` with `Retry-After` (the
+/// store's fault, not a malformed-log 400) within seconds, and nothing is stored; back, the
+/// same upload is accepted. A fresh
+/// temporary another process is writing survives a start (the sweep waits an hour).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bucket_that_goes_away_is_503_and_nothing_is_lost_when_it_is_back() {
+    let probe = tempfile::tempdir().unwrap();
+    if test_logs_location(probe.path()).is_none() {
+        eprintln!("logs on the default directory: no bucket to lose (run under scripts/with-s3)");
+        return;
+    }
+    let endpoint = std::env::var("AWS_ENDPOINT_URL").unwrap();
+    let relay = Relay::to(endpoint.trim_start_matches("http://").to_string()).await;
+    let relayed = format!("http://{}", relay.addr);
+    let app = spawn_app_with(|c| c.store.s3_endpoint = Some(relayed.clone())).await;
+    app.post_json(
+        "/v1/units",
+        json!({"serial": "SN-S3", "part_number": "P", "sensor_class": "navigation"}),
+    )
+    .await;
+    let log = flight_log(
+        "SN-S3",
+        "2026-03-01T08:00:00Z",
+        "table2:1",
+        None,
+        LogFormat::Csv,
+    );
+    relay.set_open(false);
+    let started = std::time::Instant::now();
+    let r = app
+        .client
+        .post(app.url("/v1/units/SN-S3/flights"))
+        .header("content-type", "text/csv")
+        .body(log.clone())
+        .send()
+        .await
+        .unwrap();
+    assert!(r.headers().contains_key("retry-after"));
+    assert_problem(r, 503, "log-store-unavailable", "send it again later").await;
+    let took = started.elapsed();
+    assert!(took.as_secs() < 30, "the refusal took {took:?}");
+    // Cut in mid-body: the upload began (its multipart upload started, 1 MiB read), then a
+    // part cannot be sent.
+    relay.set_open(true);
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(4);
+    let body = reqwest::Body::wrap_stream(tokio_stream_of(rx));
+    let sending = tokio::spawn({
+        let (client, url) = (app.client.clone(), app.url("/v1/units/SN-S3/flights"));
+        async move {
+            client
+                .post(url)
+                .header("content-type", "text/csv")
+                .body(body)
+                .send()
+                .await
+                .unwrap()
+        }
+    });
+    assert!(
+        log.len() > 12 << 20,
+        "the log spans parts: {} bytes",
+        log.len()
+    );
+    tx.send(Ok(log[..1 << 20].to_vec())).await.unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    relay.set_open(false);
+    for chunk in log[1 << 20..].chunks(1 << 20) {
+        if tx.send(Ok(chunk.to_vec())).await.is_err() {
+            break;
+        }
+    }
+    drop(tx);
+    let r = sending.await.unwrap();
+    assert!(r.headers().contains_key("retry-after"));
+    assert_problem(r, 503, "log-store-unavailable", "send it again later").await;
+    relay.set_open(true);
+    assert_eq!(app.files_in("logs").await.0, 0, "nothing stored");
+    let r = app
+        .client
+        .post(app.url("/v1/units/SN-S3/flights"))
+        .header("content-type", "text/csv")
+        .body(log)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202, "accepted once the bucket is back");
+    let flight: Value = r.json().await.unwrap();
+    let done = app
+        .wait_done(&format!("/v1/flights/{}", flight["id"].as_str().unwrap()))
+        .await;
+    assert_eq!(done["status"], "done", "{done}");
+    assert_eq!(app.files_in("logs").await.0, 1);
+    // What is left is the one multipart upload the cut bucket could not be told to abort:
+    // no object, no temp file — the bucket's lifecycle rule aborts it (README).
+    assert_eq!(app.files_in("tmp").await, (1, 0));
+    // A fresh temporary (another process's upload, complete but not yet copied) survives
+    // a start: the sweep leaves it an hour.
+    let bucket = test_logs_location(&app.dir.path().join("data")).unwrap();
+    put_object(&bucket, "tmp/upload-of-another-process", b"in progress").await;
+    let replica = spawn_replica_of(&app).await;
+    let names: Vec<String> = bucket_objects(&bucket)
+        .await
+        .into_iter()
+        .map(|o| o.0)
+        .collect();
+    assert!(
+        names.contains(&"tmp/upload-of-another-process".to_string()),
+        "{names:?}"
+    );
+    eprintln!("bucket unreachable: 503 after {took:?}");
+    replica.stop().await;
     app.stop().await;
 }

@@ -10,7 +10,7 @@ use crate::service::http::extract::ApiPath;
 use crate::service::http::problem::{ApiError, Problem};
 use crate::service::state::Shared;
 use crate::service::wire::FlightJson;
-use crate::store::logs::TempLog;
+use crate::store::logs::{LogStore, TempLog};
 use crate::store::{Inserted, NewFlight, Timestamp, Unit};
 use axum::body::Body;
 use axum::extract::State;
@@ -161,7 +161,7 @@ fn check_before_read(headers: &HeaderMap, max_bytes: u64) -> Result<(), ApiError
 fn parse_stream(
     reader: impl Read + Send,
     serial: &str,
-    temp: TempLog,
+    (logs, temp): (&LogStore, TempLog),
     max_upload: u64,
     read: ReadOptions,
 ) -> Result<Parsed, ApiError> {
@@ -171,11 +171,32 @@ fn parse_stream(
         temp: Arc::new(Mutex::new(Some(temp))),
         limit: max_upload,
     };
+    let temp = tee.temp.clone();
     let parsed = parse_teed(tee, serial, read);
     if parsed.is_err() {
         drain(&source, max_upload);
+        if let Some(t) = temp.lock().ok().and_then(|mut t| t.take()) {
+            let failure = t.store_failure().map(str::to_string);
+            // Gone before the refusal is sent: nothing of a refused upload outlives it.
+            logs.abandon_blocking(t);
+            // The store's own failure is not the log's: 503, not a malformed-log 400.
+            if let Some(why) = failure {
+                return Err(store_unavailable(io::Error::other(why)));
+            }
+        }
     }
     parsed
+}
+
+/// The log store failed (a full disk, an unreachable bucket): 503 `log-store-unavailable`,
+/// the upload to be sent again.
+fn store_unavailable(e: io::Error) -> ApiError {
+    tracing::error!(error = %e, "the log store failed during an upload");
+    ApiError::unavailable(
+        "log-store-unavailable",
+        format!("the log could not be stored ({e}); send it again later"),
+        30,
+    )
 }
 
 /// [`parse_stream`]'s reading, through the tee.
@@ -247,7 +268,7 @@ fn parse_teed<R: Read + Send>(
         (status = 404, body = Problem), (status = 409, description = "The log's aircraft is not the unit's installation at `started_at` (`aircraft-mismatch`), or no installation covers `started_at` and the aircraft is not registered (`aircraft-unknown`)", body = Problem),
         (status = 413, description = "Over the size as sent or decoded (`too-large`), or over the sample or duration cap (`log-too-long`)", body = Problem), (status = 415, body = Problem),
         (status = 422, description = "`started_at` before 2000 or more than a day ahead of the server's clock, or a `compensation_version` the unit never had", body = Problem),
-        (status = 503, description = "Queue full (`queue-full`) or overloaded (`overloaded`)", body = Problem)))]
+        (status = 503, description = "Queue full (`queue-full`), overloaded (`overloaded`), or the log store failed (`log-store-unavailable`): send it again later", body = Problem)))]
 pub async fn upload(
     State(s): State<Shared>,
     _c: Caller,
@@ -272,17 +293,15 @@ pub async fn upload(
     // not even sent it. Reading it now makes hyper send `100 Continue`.
     let stream = body.into_data_stream().map_err(io::Error::other);
     let reader = tokio_util::io::SyncIoBridge::new(tokio_util::io::StreamReader::new(stream));
-    let temp = s
-        .logs
-        .temp()
-        .map_err(|e| ApiError::internal(format!("cannot create a temp file: {e}")))?;
+    let temp = s.logs.temp().await.map_err(store_unavailable)?;
     let (max_up, read) = (s.config.max_upload_bytes(), s.config.read_options());
     let serial2 = serial.clone();
     let logs = s.logs.clone();
-    let parsed =
-        tokio::task::spawn_blocking(move || parse_stream(reader, &serial2, temp, max_up, read))
-            .await
-            .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
+    let parsed = tokio::task::spawn_blocking(move || {
+        parse_stream(reader, &serial2, (&logs, temp), max_up, read)
+    })
+    .await
+    .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))??;
     crate::crash::point("after-parse");
     let Parsed {
         header,
@@ -291,20 +310,26 @@ pub async fn upload(
         duration_s,
         temp,
     } = parsed;
-    // Every refusal comes before the log is stored: a refused upload leaves no file (the
-    // temp file goes with `temp`).
-    check_started_at(&header, time::OffsetDateTime::now_utc())?;
-    check_aircraft(&s, &unit, &header).await?;
-    check_compensation_version(&s, &unit, &header).await?;
-    let aircraft_registration = header
-        .aircraft
-        .as_deref()
-        .map(|a| crate::service::http::extract::identifier("aircraft", a))
-        .transpose()?;
-    let (log_sha, size) = tokio::task::spawn_blocking(move || temp.commit(&logs))
-        .await
-        .map_err(|e| ApiError::internal(format!("upload task failed: {e}")))?
-        .map_err(|e| ApiError::internal(format!("cannot store the log durably: {e}")))?;
+    // Every refusal comes before the log is stored: a refused upload leaves nothing (its
+    // temporary is abandoned before the refusal is sent).
+    let checked = async {
+        check_started_at(&header, time::OffsetDateTime::now_utc())?;
+        check_aircraft(&s, &unit, &header).await?;
+        check_compensation_version(&s, &unit, &header).await?;
+        header
+            .aircraft
+            .as_deref()
+            .map(|a| crate::service::http::extract::identifier("aircraft", a))
+            .transpose()
+    };
+    let aircraft_registration = match checked.await {
+        Ok(a) => a,
+        Err(e) => {
+            s.logs.abandon(temp).await;
+            return Err(e);
+        }
+    };
+    let (log_sha, size) = s.logs.commit(temp).await.map_err(store_unavailable)?;
     let inserted = settled(&s, &log_sha, async {
         s.store
             .insert_flight(&NewFlight {
@@ -334,7 +359,7 @@ pub async fn upload(
             // The same samples came before in other bytes (another compression, say): the
             // new file is nobody's (one flight per unit and samples, and the bytes name both).
             if f.log_sha256 != log_sha {
-                if let Err(e) = s.logs.discard(&log_sha) {
+                if let Err(e) = s.logs.discard(&log_sha).await {
                     tracing::warn!(error = %e, file = %log_sha, "a duplicate's log stays until the next start");
                 }
             }

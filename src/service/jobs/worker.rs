@@ -148,9 +148,10 @@ enum AttemptFailure {
     },
     #[error("the flight's unit vanished")]
     UnitVanished,
-    #[error("cannot open the stored log {path}: {source}")]
+    #[error("cannot open the stored log {sha256} in {store}: {source}")]
     OpenLog {
-        path: std::path::PathBuf,
+        sha256: String,
+        store: String,
         source: std::io::Error,
     },
     #[error("the stored log no longer reads: {0}")]
@@ -216,17 +217,23 @@ async fn process_in_span(s: &Shared, c: &Claim) {
         Ok(p) => p,
         Err(failure) => return fail(s, c, &failure).await,
     };
-    let path = s.logs.path_of(&f.log_sha256);
+    let reader = match s.logs.reader(&f.log_sha256).await {
+        Ok(r) => r,
+        Err(source) => {
+            let failure = AttemptFailure::OpenLog {
+                sha256: f.log_sha256.clone(),
+                store: s.logs.location().describe(),
+                source,
+            };
+            return fail(s, c, &failure).await;
+        }
+    };
     // The same caps as at upload: a log stored before them (or under looser ones) is
     // refused here rather than taking more memory than a job is meant to.
     let read = s.config.read_options();
     let started = Instant::now();
     let outcome = tokio::task::spawn_blocking(move || {
-        let file = match std::fs::File::open(&path) {
-            Ok(f) => f,
-            Err(source) => return Outcome::Error(AttemptFailure::OpenLog { path, source }),
-        };
-        let log = match read_log_threaded(std::io::BufReader::with_capacity(1 << 20, file), read) {
+        let log = match read_log_threaded(reader, read) {
             Ok(l) => l,
             Err(e) if e.kind == crate::log::LogErrorKind::TooLong => return Outcome::OverCaps(e),
             Err(e) => return Outcome::Error(AttemptFailure::LogUnreadable(e)),
