@@ -230,3 +230,41 @@ fn a_database_url_the_build_cannot_serve_is_refused_at_the_flag_without_echoing_
     }
     assert!(db.exists() && !data.join("recal.db").exists());
 }
+
+#[test]
+fn a_logs_location_the_service_cannot_use_is_refused_with_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let data = data.to_str().unwrap();
+    for (logs, says) in [
+        ("gs://bucket/x", "not file:// or s3://"),
+        ("s3://No_Such", "bucket name"),
+        ("s3://recal-logs/a/../b", "`..`"),
+    ] {
+        let o = recal(&["serve", "--data", data, "--logs", logs]);
+        assert!(!o.status.success(), "{logs}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("--logs") && err.contains(says),
+            "{logs}: {err}"
+        );
+    }
+    // A log larger than a bucket can copy in one request is refused at start, by name.
+    let o = recal(&[
+        "serve",
+        "--bind",
+        "127.0.0.1:0",
+        "--data",
+        data,
+        "--logs",
+        "s3://recal-logs/fleet",
+        "--max-upload-mb",
+        "6000",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--max-upload-mb 6000") && err.contains("5120 MiB"),
+        "{err}"
+    );
+}

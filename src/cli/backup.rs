@@ -64,10 +64,7 @@ async fn backup(a: BackupArgs) -> Result<ExitCode> {
         bail!("the snapshot fails SQLite's integrity check: {check}");
     }
     // Beside a running service: its uploads in progress are left alone.
-    let store =
-        a.at.open_logs(true).await.with_context(|| {
-            format!("opening the log store {}", a.at.logs_location().describe())
-        })?;
+    let store = a.at.open_logs(true).await?;
     let (mut logs, mut bytes) = (0u64, 0u64);
     let mut referenced = copy.referenced_logs();
     while let Some(sha) = referenced.try_next().await? {

@@ -21,6 +21,7 @@ mod experiment;
 mod fleet_template;
 pub use fleet_template::template_estimate;
 mod keys;
+mod migrate_store;
 mod navigate;
 mod progress;
 mod serve;
@@ -58,6 +59,8 @@ enum Command {
     Demo(Box<demo::DemoArgs>),
     /// A consistent copy of the embedded deployment (database, logs, signing keys) while it runs.
     Backup(backup::BackupArgs),
+    /// Move a stopped embedded deployment's logs to another log store (an S3 bucket), checked.
+    MigrateStore(migrate_store::MigrateStoreArgs),
     /// Create, list and revoke API keys in the calibration database (offline).
     Keys(keys::KeysArgs),
     /// Check a served compensation set offline, as a unit would (signature, rollback, expiry).
@@ -88,6 +91,7 @@ pub fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Serve(c) => serve::run(*c),
         Command::Backup(a) => backup::run(a),
+        Command::MigrateStore(a) => migrate_store::run(a),
         Command::Keys(a) => keys::run(a),
         Command::VerifyCompensation(a) => verify::run(a),
         Command::Openapi => serve::openapi(),

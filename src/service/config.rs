@@ -55,14 +55,20 @@ impl StoreLocation {
     }
 
     /// Opens the log store of this deployment (`others`: other processes share it).
-    pub async fn open_logs(&self, others: bool) -> std::io::Result<LogStore> {
-        LogStore::open(
-            &self.data,
-            &self.logs_location(),
-            &self.s3_settings(),
-            others,
-        )
-        .await
+    pub async fn open_logs(&self, others: bool) -> anyhow::Result<LogStore> {
+        self.open_logs_at(&self.logs_location(), others).await
+    }
+
+    /// Opens the log store at `location` with this deployment's S3 settings and markers.
+    pub async fn open_logs_at(
+        &self,
+        location: &LogsLocation,
+        others: bool,
+    ) -> anyhow::Result<LogStore> {
+        use anyhow::Context;
+        LogStore::open(&self.data, location, &self.s3_settings(), others)
+            .await
+            .with_context(|| format!("opening the log store {}", location.describe()))
     }
 }
 

@@ -136,16 +136,18 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         seconds = t0.elapsed().as_secs_f64(),
         "fleet summaries rewritten"
     );
-    let logs = config
-        .store
-        .open_logs(!role.alone())
-        .await
-        .with_context(|| {
-            format!(
-                "opening the log store {}",
-                config.store.logs_location().describe()
-            )
-        })?;
+    let location = config.store.logs_location();
+    if let Some(largest) = location.largest_log_bytes() {
+        if config.max_upload_bytes() > largest {
+            anyhow::bail!(
+                "--max-upload-mb {} is more than {} takes in one log ({} MiB)",
+                config.max_upload_mb,
+                location.describe(),
+                largest >> 20
+            );
+        }
+    }
+    let logs = config.store.open_logs(!role.alone()).await?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(
         compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)

@@ -47,12 +47,7 @@ async fn a_backup_taken_while_uploads_run_restores_to_the_same_reads() {
         acknowledged += 1;
     }
     let out = backup.join().unwrap();
-    let said = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "{said}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let said = succeeded(&out);
     assert!(
         said.contains("integrity ok") && said.contains("each checked against its hash"),
         "{said}"

@@ -20,6 +20,7 @@ mod extremes;
 mod fleet;
 mod flow;
 mod limits;
+mod migrate;
 mod ops;
 mod power_up;
 mod problems;

@@ -227,15 +227,9 @@ impl TestApp {
         let Some(LogsLocation::S3 { bucket, prefix }) = test_logs_location(&data) else {
             return std::fs::remove_dir_all(data.join("logs")).unwrap();
         };
-        use object_store::ObjectStoreExt;
-        let store = test_bucket(&bucket);
-        let loc = LogsLocation::S3 {
-            bucket,
-            prefix: prefix.clone(),
-        };
+        let loc = LogsLocation::S3 { bucket, prefix };
         for (name, _) in bucket_objects(&loc).await {
-            let key = object_store::path::Path::from(format!("{prefix}/{name}"));
-            store.delete(&key).await.unwrap();
+            delete_object(&loc, &name).await;
         }
     }
 
@@ -329,14 +323,36 @@ fn test_bucket(bucket: &str) -> object_store::aws::AmazonS3 {
         .unwrap()
 }
 
-/// Writes `bytes` at `name` under the test prefix.
-pub async fn put_object(loc: &LogsLocation, name: &str, bytes: &'static [u8]) {
-    use object_store::ObjectStoreExt;
+/// The bucket of `loc` and the key of `name` under its prefix.
+fn test_key(
+    loc: &LogsLocation,
+    name: &str,
+) -> (object_store::aws::AmazonS3, object_store::path::Path) {
     let LogsLocation::S3 { bucket, prefix } = loc else {
         panic!("not a bucket");
     };
     let key = object_store::path::Path::from(format!("{prefix}/{name}"));
-    test_bucket(bucket).put(&key, bytes.into()).await.unwrap();
+    (test_bucket(bucket), key)
+}
+
+/// Writes `bytes` at `name` under the prefix of `loc`.
+pub async fn put_object(loc: &LogsLocation, name: &str, bytes: impl Into<bytes::Bytes>) {
+    use object_store::ObjectStoreExt;
+    let (store, key) = test_key(loc, name);
+    store.put(&key, bytes.into().into()).await.unwrap();
+}
+
+/// The object `name` under the prefix of `loc`.
+pub async fn get_object(loc: &LogsLocation, name: &str) -> bytes::Bytes {
+    use object_store::ObjectStoreExt;
+    let (store, key) = test_key(loc, name);
+    store.get(&key).await.unwrap().bytes().await.unwrap()
+}
+
+pub async fn delete_object(loc: &LogsLocation, name: &str) {
+    use object_store::ObjectStoreExt;
+    let (store, key) = test_key(loc, name);
+    store.delete(&key).await.unwrap();
 }
 
 /// Every object under the suite's test prefix: its name relative to the prefix, and its
@@ -383,6 +399,17 @@ async fn objects_in(loc: &LogsLocation, sub: &str) -> (usize, u64) {
         .iter()
         .filter(|(name, _)| name.starts_with("tmp/") == (sub == "tmp"))
         .fold((0, 0), |(n, b), (_, size)| (n + 1, b + size))
+}
+
+/// The stdout of a `recal` command that must have succeeded (its stderr shown if not).
+pub fn succeeded(out: &std::process::Output) -> String {
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    said
 }
 
 /// A client that sends `Authorization: Bearer <token>` with every request.

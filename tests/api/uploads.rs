@@ -582,7 +582,12 @@ async fn a_bucket_that_goes_away_is_503_and_nothing_is_lost_when_it_is_back() {
     // A fresh temporary (another process's upload, complete but not yet copied) survives
     // a start: the sweep leaves it an hour.
     let bucket = test_logs_location(&app.dir.path().join("data")).unwrap();
-    put_object(&bucket, "tmp/upload-of-another-process", b"in progress").await;
+    put_object(
+        &bucket,
+        "tmp/upload-of-another-process",
+        &b"in progress"[..],
+    )
+    .await;
     let replica = spawn_replica_of(&app).await;
     let names: Vec<String> = bucket_objects(&bucket)
         .await

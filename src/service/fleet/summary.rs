@@ -422,18 +422,12 @@ pub async fn sweep_due(s: &Shared) -> StoreResult<usize> {
 /// The due sweep, every [`DUE_SWEEP_EVERY`] until shutdown.
 pub fn spawn_due_sweep(
     s: &Shared,
-    mut shutdown: tokio::sync::watch::Receiver<bool>,
+    shutdown: tokio::sync::watch::Receiver<bool>,
 ) -> tokio::task::JoinHandle<()> {
     let s = s.clone();
-    tokio::spawn(async move {
-        loop {
-            tokio::select! {
-                _ = tokio::time::sleep(DUE_SWEEP_EVERY) => {}
-                _ = shutdown.changed() => return,
-            }
-            if *shutdown.borrow() {
-                return;
-            }
+    crate::service::jobs::every(DUE_SWEEP_EVERY, shutdown, move || {
+        let s = s.clone();
+        async move {
             match sweep_due(&s).await {
                 Ok(0) => {}
                 Ok(n) => tracing::info!(units = n, "due states moved by the clock"),

@@ -9,18 +9,12 @@ const EVERY: Duration = Duration::from_secs(3600);
 
 pub fn spawn(
     s: &Shared,
-    mut shutdown: tokio::sync::watch::Receiver<bool>,
+    shutdown: tokio::sync::watch::Receiver<bool>,
 ) -> tokio::task::JoinHandle<()> {
     let s = s.clone();
-    tokio::spawn(async move {
-        loop {
-            tokio::select! {
-                _ = tokio::time::sleep(EVERY) => {}
-                _ = shutdown.changed() => return,
-            }
-            if *shutdown.borrow() {
-                return;
-            }
+    super::every(EVERY, shutdown, move || {
+        let s = s.clone();
+        async move {
             if let Err(e) = s.logs.sweep().await {
                 tracing::warn!(error = %e, "the log store's sweep failed; it runs again in an hour");
             }

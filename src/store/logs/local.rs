@@ -69,6 +69,10 @@ impl Dir {
         }
     }
 
+    pub(super) fn contains(&self, sha256: &str) -> io::Result<bool> {
+        self.path_of(sha256).try_exists()
+    }
+
     pub(super) fn reader(&self, sha256: &str) -> io::Result<Box<dyn Read + Send>> {
         let file = File::open(self.path_of(sha256))?;
         Ok(Box::new(io::BufReader::with_capacity(1 << 20, file)))

@@ -59,6 +59,15 @@ impl LogsLocation {
         Ok(Self::Dir(PathBuf::from(path)))
     }
 
+    /// The largest log this store can take, if it has a limit: a bucket copies each upload to
+    /// its content address in one request, which S3 allows up to 5 GiB.
+    pub fn largest_log_bytes(&self) -> Option<u64> {
+        match self {
+            Self::Dir(_) => None,
+            Self::S3 { .. } => Some(5 << 30),
+        }
+    }
+
     /// How it is shown (no secret is part of it).
     pub fn describe(&self) -> String {
         match self {
@@ -271,6 +280,14 @@ impl LogStore {
         }
     }
 
+    /// Whether the log `sha256` is stored.
+    pub async fn contains(&self, sha256: &str) -> io::Result<bool> {
+        match &self.backend {
+            Backend::Dir(d) => d.contains(sha256),
+            Backend::Bucket(b) => b.contains(sha256).await,
+        }
+    }
+
     /// The stored log `sha256`, to be read on a blocking thread.
     pub async fn reader(&self, sha256: &str) -> io::Result<Box<dyn Read + Send>> {
         match &self.backend {
@@ -295,6 +312,21 @@ impl LogStore {
                 Ok(n)
             }
         }
+    }
+}
+
+/// The SHA-256 and length of everything `r` reads (a blocking read).
+pub fn hash_of(mut r: impl Read) -> io::Result<(String, u64)> {
+    let mut hash = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut n = 0u64;
+    loop {
+        let got = r.read(&mut buf)?;
+        if got == 0 {
+            return Ok((hex::encode(hash.finalize()), n));
+        }
+        hash.update(&buf[..got]);
+        n += got as u64;
     }
 }
 

@@ -153,6 +153,14 @@ impl Bucket {
         }
     }
 
+    pub(super) async fn contains(&self, sha256: &str) -> io::Result<bool> {
+        match self.store.head(&self.log_key(sha256)).await {
+            Ok(_) => Ok(true),
+            Err(object_store::Error::NotFound { .. }) => Ok(false),
+            Err(e) => Err(failed("looking for a log", e)),
+        }
+    }
+
     /// The log `sha256`, streamed: a reader for a blocking thread.
     pub(super) async fn reader(&self, sha256: &str) -> io::Result<Box<dyn Read + Send>> {
         let got = self
