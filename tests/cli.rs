@@ -267,4 +267,28 @@ fn a_logs_location_the_service_cannot_use_is_refused_with_what_is_wrong() {
         err.contains("--max-upload-mb 6000") && err.contains("5120 MiB"),
         "{err}"
     );
+    // A bucket that does not answer fails the start, naming the store, not the first upload.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let endpoint = format!("http://{}", closed.local_addr().unwrap());
+    drop(closed);
+    let o = Command::new(env!("CARGO_BIN_EXE_recal"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--data", data])
+        .args([
+            "--logs",
+            "s3://recal-logs/fleet",
+            "--s3-endpoint",
+            &endpoint,
+        ])
+        .env("AWS_ALLOW_HTTP", "true")
+        .env("AWS_ACCESS_KEY_ID", "test")
+        .env("AWS_SECRET_ACCESS_KEY", "test")
+        .env("AWS_REGION", "us-east-1")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("opening the log store s3://recal-logs/fleet"),
+        "{err}"
+    );
 }

@@ -21,15 +21,11 @@ pub struct MigrateStoreArgs {
     from: StoreLocation,
     /// Where the logs go: `s3://BUCKET[/PREFIX]` (the `AWS_*` variables, `--s3-endpoint`,
     /// `--s3-region`) or `file://DIR`.
-    #[arg(long, value_parser = parse_logs)]
+    #[arg(long)]
     logs_to: LogsLocation,
     /// The database the records go to (PostgreSQL): refused, not a backend of this build yet.
     #[arg(long)]
     to: Option<String>,
-}
-
-fn parse_logs(s: &str) -> Result<LogsLocation, String> {
-    LogsLocation::parse(s)
 }
 
 pub fn run(a: MigrateStoreArgs) -> Result<ExitCode> {

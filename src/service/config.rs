@@ -19,7 +19,7 @@ pub struct StoreLocation {
     /// Where the raw logs live: `file://DIR` (default `<data>/logs`) or `s3://BUCKET[/PREFIX]`
     /// (an S3-compatible object store; endpoint, region and credentials from the `AWS_*`
     /// variables, `AWS_ENDPOINT_URL` and `AWS_ALLOW_HTTP` among them).
-    #[arg(long, env = "RECAL_LOGS", value_parser = parse_logs, global = true)]
+    #[arg(long, env = "RECAL_LOGS", global = true)]
     pub logs: Option<LogsLocation>,
     /// The S3 endpoint (overrides `AWS_ENDPOINT_URL`), e.g. `http://127.0.0.1:9000`.
     #[arg(long, env = "RECAL_S3_ENDPOINT", global = true)]
@@ -27,10 +27,6 @@ pub struct StoreLocation {
     /// The S3 region (overrides `AWS_REGION`).
     #[arg(long, env = "RECAL_S3_REGION", global = true)]
     pub s3_region: Option<String>,
-}
-
-fn parse_logs(s: &str) -> Result<LogsLocation, String> {
-    LogsLocation::parse(s)
 }
 
 impl StoreLocation {

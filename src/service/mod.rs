@@ -97,6 +97,18 @@ impl Running {
 /// Opens storage (migrations), re-queues interrupted work, brings the fleet state up to date, removes orphaned log files, warms
 /// the power-up cache, starts the workers, and only then opens the listener.
 pub async fn start(config: ServeConfig) -> Result<Running> {
+    // Settings that cannot work together are refused before anything is opened.
+    let location = config.store.logs_location();
+    if let Some(largest) = location.largest_log_bytes() {
+        if config.max_upload_bytes() > largest {
+            anyhow::bail!(
+                "--max-upload-mb {} is more than {} takes in one log ({} MiB)",
+                config.max_upload_mb,
+                location.describe(),
+                largest >> 20
+            );
+        }
+    }
     api::ops::prometheus();
     std::fs::create_dir_all(&config.store.data)
         .with_context(|| format!("cannot create {}", config.store.data.display()))?;
@@ -136,17 +148,6 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         seconds = t0.elapsed().as_secs_f64(),
         "fleet summaries rewritten"
     );
-    let location = config.store.logs_location();
-    if let Some(largest) = location.largest_log_bytes() {
-        if config.max_upload_bytes() > largest {
-            anyhow::bail!(
-                "--max-upload-mb {} is more than {} takes in one log ({} MiB)",
-                config.max_upload_mb,
-                location.describe(),
-                largest >> 20
-            );
-        }
-    }
     let logs = config.store.open_logs(!role.alone()).await?;
     remove_orphans(&store, &logs).await?;
     let signer = Arc::new(

@@ -291,7 +291,7 @@ async fn spawn_app_on(
 /// else the default directory.
 pub fn test_logs_location(data: &std::path::Path) -> Option<LogsLocation> {
     let base = std::env::var("RECAL_TEST_LOGS").ok()?;
-    let LogsLocation::S3 { bucket, .. } = LogsLocation::parse(&base).unwrap() else {
+    let LogsLocation::S3 { bucket, .. } = base.parse::<LogsLocation>().unwrap() else {
         panic!("RECAL_TEST_LOGS is s3://BUCKET");
     };
     std::fs::create_dir_all(data).unwrap();

@@ -19,10 +19,6 @@ impl Dir {
         Ok(Self { dir })
     }
 
-    pub(super) fn path(&self) -> &Path {
-        &self.dir
-    }
-
     fn path_of(&self, sha256: &str) -> PathBuf {
         self.dir.join(sha256)
     }

@@ -28,9 +28,11 @@ pub enum LogsLocation {
     S3 { bucket: String, prefix: String },
 }
 
-impl LogsLocation {
+impl std::str::FromStr for LogsLocation {
+    type Err = String;
+
     /// Parses `--logs`; the error says what is wrong.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, String> {
         if let Some(rest) = s.strip_prefix("s3://") {
             let (bucket, prefix) = rest.split_once('/').unwrap_or((rest, ""));
             let valid = |c: char| c.is_ascii_lowercase() || c.is_ascii_digit() || "-.".contains(c);
@@ -58,7 +60,9 @@ impl LogsLocation {
         }
         Ok(Self::Dir(PathBuf::from(path)))
     }
+}
 
+impl LogsLocation {
     /// The largest log this store can take, if it has a limit: a bucket copies each upload to
     /// its content address in one request, which S3 allows up to 5 GiB.
     pub fn largest_log_bytes(&self) -> Option<u64> {
@@ -163,8 +167,9 @@ pub struct LogStore {
 
 impl LogStore {
     /// Opens (creating) the store at `location` and `<data>/tmp`; leftovers of a crash in
-    /// `tmp` are removed (with `others`, only old ones, see [`Markers::scan`]). A bucket is
-    /// checked to answer, and its complete temporaries older than an hour removed.
+    /// `tmp` are removed (with `others`, only old ones, see [`Markers::scan`]). A bucket's
+    /// complete temporaries older than an hour are removed — a listing that also makes a
+    /// wrong endpoint or credentials fail here, at start, rather than at the first upload.
     pub async fn open(
         data_dir: &Path,
         location: &LogsLocation,
@@ -182,7 +187,6 @@ impl LogStore {
                     s3.endpoint.as_deref(),
                     s3.region.as_deref(),
                 )?;
-                b.check().await?;
                 Backend::Bucket(b)
             }
         };
@@ -200,14 +204,6 @@ impl LogStore {
 
     pub fn location(&self) -> &LogsLocation {
         &self.location
-    }
-
-    /// The local directory of the logs, when they are in one.
-    pub fn local_dir(&self) -> Option<&Path> {
-        match &self.backend {
-            Backend::Dir(d) => Some(d.path()),
-            Backend::Bucket(_) => None,
-        }
     }
 
     /// Logs stored by uploads that had not settled when the store was opened (their flight
@@ -345,10 +341,6 @@ pub struct TempLog {
 }
 
 impl TempLog {
-    pub fn size(&self) -> u64 {
-        self.size
-    }
-
     /// Why the store refused a write (a full disk, an unreachable bucket), if it did.
     pub fn store_failure(&self) -> Option<&str> {
         self.failure.as_deref()
@@ -391,7 +383,11 @@ mod tests {
             ("file:///var/lib/recal/logs", "file:///var/lib/recal/logs"),
             ("./data/logs", "file://./data/logs"),
         ] {
-            assert_eq!(LogsLocation::parse(arg).unwrap().describe(), shown, "{arg}");
+            assert_eq!(
+                arg.parse::<LogsLocation>().unwrap().describe(),
+                shown,
+                "{arg}"
+            );
         }
         for bad in [
             "s3://",
@@ -402,7 +398,7 @@ mod tests {
             "gs://b/x",
             "file://",
         ] {
-            assert!(LogsLocation::parse(bad).is_err(), "{bad} accepted");
+            assert!(bad.parse::<LogsLocation>().is_err(), "{bad} accepted");
         }
     }
 }

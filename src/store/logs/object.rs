@@ -9,7 +9,7 @@
 //! so replicas sharing the bucket never delete each other's uploads in progress.
 
 use super::Markers;
-use futures_util::{StreamExt, TryStreamExt};
+use futures_util::TryStreamExt;
 use object_store::aws::AmazonS3Builder;
 use object_store::path::Path;
 use object_store::{ObjectStore, ObjectStoreExt, RetryConfig, WriteMultipart};
@@ -84,16 +84,6 @@ impl Bucket {
 
     fn temp_prefix(&self) -> Path {
         self.prefix.clone().join(TEMP_DIR)
-    }
-
-    /// Checks that the bucket answers (a list of at most one object), so that a wrong
-    /// endpoint or credentials fail at start rather than at the first upload.
-    pub(super) async fn check(&self) -> io::Result<()> {
-        let mut list = self.store.list(Some(&self.temp_prefix()));
-        match list.next().await {
-            Some(Err(e)) => Err(failed("listing the bucket", e)),
-            _ => Ok(()),
-        }
     }
 
     /// Starts an upload's multipart upload at a fresh temporary key.
