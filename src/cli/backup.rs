@@ -37,6 +37,11 @@ pub fn run(a: BackupArgs) -> Result<ExitCode> {
 }
 
 async fn backup(a: BackupArgs) -> Result<ExitCode> {
+    if !a.at.database_url().starts_with("sqlite:") {
+        bail!(
+            "--database: `recal backup` copies an embedded (SQLite) deployment; back up a PostgreSQL database with its own tools (pg_dump, or pg_basebackup with WAL archiving) and the log bucket with the object store's versioning or replication"
+        );
+    }
     if a.to.exists() {
         bail!("{} exists: a backup never overwrites", a.to.display());
     }

@@ -3,8 +3,6 @@
 //! refuses one revoked here within a second: the database's change feed).
 
 use crate::service::config::StoreLocation;
-use crate::store::AccessStore;
-use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result};
 use std::process::ExitCode;
 
@@ -54,7 +52,7 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
     }
     std::fs::create_dir_all(&a.at.data)
         .with_context(|| format!("cannot create {}", a.at.data.display()))?;
-    let store = SqliteStore::open(&a.at.database_url())
+    let store = crate::store::open(&a.at.database_url())
         .await
         .context("opening the database")?;
     let by = format!(
@@ -66,7 +64,7 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             let name = name
                 .or_else(|| unit.clone())
                 .unwrap_or_else(|| role.clone());
-            let (token, key) = crate::service::api::keys::make_key(&store, &role, unit, &name, &by)
+            let (token, key) = crate::service::api::keys::make_key(&*store, &role, unit, &name, &by)
                 .await
                 .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
             store.create_key(&key).await?;

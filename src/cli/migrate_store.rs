@@ -7,9 +7,8 @@
 //! that backend (docs/scale-out.md §4, §6), and is refused by name until then.
 
 use crate::service::config::StoreLocation;
-use crate::store::FlightStore;
+use crate::store::Store;
 use crate::store::logs::{LogStore, LogsLocation, hash_of};
-use crate::store::sqlite::SqliteStore;
 use anyhow::{Context, Result, bail};
 use futures_util::TryStreamExt;
 use std::process::ExitCode;
@@ -58,7 +57,7 @@ async fn migrate(a: MigrateStoreArgs) -> Result<ExitCode> {
             from.describe()
         );
     }
-    let db = SqliteStore::open(&a.from.database_url())
+    let db = crate::store::open(&a.from.database_url())
         .await
         .context("opening the database")?;
     // Opened as beside other processes: nothing in progress is touched, should a service
@@ -77,7 +76,7 @@ async fn migrate(a: MigrateStoreArgs) -> Result<ExitCode> {
             tracing::warn!(log = %sha, "at the destination but damaged (an interrupted copy?): copied again");
             t.repaired += 1;
         }
-        t.bytes += copy_log(&db, (&source, &dest), &sha).await?;
+        t.bytes += copy_log(&*db, (&source, &dest), &sha).await?;
         if !hashes_to_its_name(&dest, &sha).await? {
             bail!(
                 "log {sha} does not read back whole from {}",
@@ -106,7 +105,7 @@ async fn migrate(a: MigrateStoreArgs) -> Result<ExitCode> {
 /// name its flight gives it is damaged: refused, and what it wrote removed unless a flight
 /// names it (it may be another flight's log, whole).
 async fn copy_log(
-    db: &SqliteStore,
+    db: &dyn Store,
     (source, dest): (&LogStore, &LogStore),
     sha: &str,
 ) -> Result<u64> {

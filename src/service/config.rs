@@ -12,8 +12,9 @@ pub struct StoreLocation {
     /// Data directory: the SQLite file (default), the log store and the signing keys.
     #[arg(long, env = "RECAL_DATA", default_value = "./data", global = true)]
     pub data: PathBuf,
-    /// Database URL, `sqlite://PATH` (default: `sqlite://<data>/recal.db`); `--database-url`
-    /// is the same flag.
+    /// Database URL: `sqlite://PATH` (default: `sqlite://<data>/recal.db`) or
+    /// `postgres://USER[:PASSWORD]@HOST[:PORT]/DB` (the scale path: many processes on one
+    /// database); `--database-url` is the same flag.
     #[arg(long, alias = "database-url", env = "RECAL_DATABASE_URL", value_parser = DatabaseUrl, global = true)]
     pub database: Option<String>,
     /// Where the raw logs live: `file://DIR` (default `<data>/logs`) or `s3://BUCKET[/PREFIX]`
@@ -98,13 +99,9 @@ impl clap::builder::TypedValueParser for DatabaseUrl {
 fn database_url(s: &str) -> Result<String, String> {
     let scheme = s.split_once(':').map_or("", |(scheme, _)| scheme);
     match scheme.to_ascii_lowercase().as_str() {
-        "sqlite" => Ok(s.to_string()),
-        "postgres" | "postgresql" => Err(
-            "this build stores its records in SQLite only (PostgreSQL is not a backend yet): use sqlite://PATH"
-                .into(),
-        ),
+        "sqlite" | "postgres" | "postgresql" => Ok(s.to_string()),
         _ => Err(format!(
-            "not a database URL this service can use (scheme `{}`): use sqlite://PATH",
+            "not a database URL this service can use (scheme `{}`): use sqlite://PATH or postgres://…",
             scheme.chars().take(32).collect::<String>()
         )),
     }

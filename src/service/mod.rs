@@ -23,8 +23,6 @@ pub mod ui;
 pub mod wire;
 
 use crate::store::logs::LogStore;
-use crate::store::sqlite::SqliteStore;
-use crate::store::{AccessStore, ChangeStore, FlightStore};
 use anyhow::{Context, Result};
 use config::ServeConfig;
 use state::{AppState, Shared};
@@ -112,7 +110,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     api::ops::prometheus();
     std::fs::create_dir_all(&config.store.data)
         .with_context(|| format!("cannot create {}", config.store.data.display()))?;
-    let store = SqliteStore::open(&config.store.database_url())
+    let store = crate::store::open(&config.store.database_url())
         .await
         .context("opening the database")?;
     let role = config.role;
@@ -127,10 +125,10 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
             );
         }
     }
-    upgrade_estimate_forms(&store).await?;
+    upgrade_estimate_forms(&*store).await?;
     // Before any flight is fused or any fleet page read: units whose stored fleet state is
     // missing or stale (an upgraded database, an interrupted reset) are rebuilt.
-    let (units, entries) = fleet::state::rebuild_stale(&store)
+    let (units, entries) = fleet::state::rebuild_stale(&*store)
         .await
         .context("bringing the fleet state up to date")?;
     if units > 0 {
@@ -140,7 +138,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     // that none missed by a crash (after its change committed) or made by an older version
     // survives a start.
     let t0 = std::time::Instant::now();
-    let summarised = fleet::summary::refresh_all(&store, &config.policy.due())
+    let summarised = fleet::summary::refresh_all(&*store, &config.policy.due())
         .await
         .context("rewriting the fleet summaries")?;
     tracing::info!(
@@ -149,7 +147,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
         "fleet summaries rewritten"
     );
     let logs = config.store.open_logs(!role.alone()).await?;
-    remove_orphans(&store, &logs).await?;
+    remove_orphans(&*store, &logs).await?;
     let signer = Arc::new(
         compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
             .context("opening the signing keys")?,
@@ -160,9 +158,9 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     );
     // Read before the caches are loaded: what other processes write meanwhile is replayed.
     let feed_seen = store.last_change().await?;
-    coherence::load_served_sets(&store, &cache).await?;
+    coherence::load_served_sets(&*store, &cache).await?;
     let admin_token = if config.auth_enabled() {
-        access::key_ring::bootstrap_admin(&store, config.admin_token.as_deref()).await?
+        access::key_ring::bootstrap_admin(&*store, config.admin_token.as_deref()).await?
     } else {
         tracing::warn!(
             "access control is OFF (--auth off): every caller is an admin, and four-eyes approval compares X-Recal-Operator values"
@@ -176,7 +174,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let limits =
         http::limits::Limits::new(&config).map_err(|e| anyhow::anyhow!("--trusted-proxy: {e}"))?;
     let state: Shared = Arc::new(AppState {
-        store: Arc::new(store),
+        store,
         logs,
         cache,
         signer,
@@ -226,7 +224,7 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
 
 /// Logs whose upload had not settled (a crash between rename and commit, a refused upload)
 /// and that no flight refers to are removed: one read for those few, never every flight.
-async fn remove_orphans(store: &SqliteStore, logs: &LogStore) -> Result<()> {
+async fn remove_orphans(store: &dyn crate::store::Store, logs: &LogStore) -> Result<()> {
     let unsettled = logs.unsettled();
     if unsettled.is_empty() {
         return Ok(());

@@ -6,7 +6,7 @@ use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
 /// A stored API key (the token itself is never stored, only its SHA-256).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct ApiKey {
     pub id: String,
     pub token_sha256: String,
@@ -23,8 +23,25 @@ pub struct ApiKey {
     pub revoked_by: Option<String>,
 }
 
+impl ApiKey {
+    /// The audit trail's reason for this key's creation.
+    pub fn created_reason(&self) -> String {
+        let of = self
+            .unit_serial
+            .as_deref()
+            .map(|s| format!(" of {s}"))
+            .unwrap_or_default();
+        format!("key {} ({}{of}) for {}", self.id, self.role, self.name)
+    }
+
+    /// The audit trail's reason for this key's revocation.
+    pub fn revoked_reason(&self) -> String {
+        format!("key {} ({}) of {}", self.id, self.role, self.name)
+    }
+}
+
 /// A dashboard session (the cookie's token is stored as its SHA-256).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Session {
     pub key_id: String,
     pub csrf_token: String,
@@ -32,7 +49,7 @@ pub struct Session {
 }
 
 /// One entry of the append-only audit trail.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct AuditEvent {
     pub id: i64,
     pub at: Timestamp,

@@ -2,7 +2,7 @@
 //! key was revoked — written by the database itself in the writing transaction
 //! (docs/scale-out.md §2), read by each process after the last change it saw.
 
-use super::StoreResult;
+use super::{StoreError, StoreResult};
 use async_trait::async_trait;
 
 /// What changed.
@@ -20,6 +20,22 @@ pub struct Change {
     pub seq: i64,
     pub kind: ChangeKind,
     pub subject: String,
+}
+
+impl Change {
+    /// A stored row (its kind by name; one no backend writes is corrupt data).
+    pub fn read(seq: i64, kind: &str, subject: String) -> StoreResult<Change> {
+        let kind = match kind {
+            "set" => ChangeKind::Set,
+            "key" => ChangeKind::Key,
+            other => {
+                return Err(StoreError::Corrupt(format!(
+                    "change {seq} has an unknown kind `{other}`"
+                )));
+            }
+        };
+        Ok(Change { seq, kind, subject })
+    }
 }
 
 #[async_trait]

@@ -5,13 +5,20 @@
 
 /// An enum of TEXT values: `ALL`, `as_str`, `parse` and `Display`, with its `sqlx::Type`.
 macro_rules! text_set {
-    ($(#[$meta:meta])* $name:ident, $rename:literal { $($(#[$vmeta:meta])* $variant:ident = $text:literal),+ $(,)? }) => {
+    ($(#[$meta:meta])* $name:ident { $($(#[$vmeta:meta])* $variant:ident = $text:literal),+ $(,)? }) => {
         $(#[$meta])*
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, sqlx::Type)]
-        #[sqlx(rename_all = $rename)]
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
         pub enum $name {
             $($(#[$vmeta])* $variant),+
         }
+
+        // TEXT on every backend (a derived `sqlx::Type` would be a named enum type on
+        // PostgreSQL).
+        super::text_column::stored_as_text!(
+            $name,
+            |v: &$name| v.as_str().to_string(),
+            |s: &str| $name::parse(s).ok_or_else(|| super::text_column::UnknownName(s.to_string()))
+        );
 
         impl $name {
             pub const ALL: [$name; [$($text),+].len()] = [$($name::$variant),+];
@@ -38,7 +45,7 @@ macro_rules! text_set {
 
 text_set! {
     /// Where a flight is in its processing: `queued → processing → done | rejected | failed`.
-    FlightStatus, "snake_case" {
+    FlightStatus {
         Queued = "queued",
         Processing = "processing",
         Done = "done",
@@ -51,7 +58,7 @@ text_set! {
     /// A compensation set's state; only `published` sets reach the units. A proposal is
     /// published or superseded (never published, replaced by a newer version); a published
     /// set is retired by the next publish or revoked.
-    SetStatus, "snake_case" {
+    SetStatus {
         Proposed = "proposed",
         Published = "published",
         /// Formerly published, replaced by a newer published version.
@@ -65,7 +72,7 @@ text_set! {
 
 text_set! {
     /// What a compensation set came from.
-    SetSource, "snake_case" {
+    SetSource {
         /// One flight's estimate.
         Flight = "flight",
         /// Values given by a maintenance engineer.
@@ -82,7 +89,7 @@ text_set! {
 text_set! {
     /// An API key's role (service.md route table): admin ⊃ maintenance ⊃ viewer; `unit`
     /// apart, bound to one serial (the nesting is the access layer's, `Role::includes`).
-    Role, "snake_case" {
+    Role {
         Admin = "admin",
         Maintenance = "maintenance",
         Viewer = "viewer",
@@ -93,7 +100,7 @@ text_set! {
 
 text_set! {
     /// What an audit entry records.
-    AuditAction, "kebab-case" {
+    AuditAction {
         Propose = "propose",
         RequestApproval = "request-approval",
         Approve = "approve",
@@ -108,7 +115,7 @@ text_set! {
 text_set! {
     /// What a reset event (fleet.md) was: the unit recalibrated on a bench, or a sensor
     /// replaced.
-    ResetKind, "snake_case" {
+    ResetKind {
         BenchCalibration = "bench_calibration",
         SensorReplaced = "sensor_replaced",
     }

@@ -2,7 +2,7 @@
 
 use super::closed::{SetSource, SetStatus};
 use super::ids::{Serial, WorkOrder};
-use super::{StoreResult, Timestamp};
+use super::{StoreError, StoreResult, Timestamp};
 use async_trait::async_trait;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -171,6 +171,46 @@ pub fn superseded_refusal(version: i64, newer: i64) -> String {
     format!("version {version} was superseded by version {newer}: it can no longer be published")
 }
 
+/// Whether version `version` (in `status`, `superseded_by` its replacement if superseded) can
+/// be published when `newest` is the newest version ever published: the one rule of every
+/// backend's publish and publish request.
+pub(super) fn publishable(
+    version: i64,
+    status: SetStatus,
+    superseded_by: Option<i64>,
+    newest: i64,
+) -> StoreResult<()> {
+    match (status, superseded_by) {
+        (SetStatus::Proposed, _) => {}
+        (SetStatus::Superseded, Some(newer)) => {
+            return Err(StoreError::Conflict(superseded_refusal(version, newer)));
+        }
+        (status, _) => {
+            return Err(StoreError::Conflict(format!(
+                "version {version} is {status}: only a proposed set can be published"
+            )));
+        }
+    }
+    if newest > version {
+        return Err(StoreError::Conflict(format!(
+            "version {version} is older than version {newest}, already published: versions only grow"
+        )));
+    }
+    Ok(())
+}
+
+impl NewCompensation {
+    /// The audit trail's reason for this proposal.
+    pub fn audit_reason(&self) -> String {
+        let note = self
+            .note
+            .as_deref()
+            .map(|n| format!(": {n}"))
+            .unwrap_or_default();
+        format!("{} ({}){note}", self.source, self.method)
+    }
+}
+
 /// The content hash of a compensation set's values (hex SHA-256 over their f64 bits, LE).
 pub fn compensation_sha256(
     serial: &str,
@@ -186,4 +226,70 @@ pub fn compensation_sha256(
         h.update(v.to_le_bytes());
     }
     hex::encode(h.finalize())
+}
+
+/// A [`CompensationSet`] as its columns are (each backend reads this, then converts).
+#[derive(sqlx::FromRow)]
+pub(super) struct CompRow {
+    pub(super) id: i64,
+    pub(super) unit_serial: Serial,
+    pub(super) version: i64,
+    pub(super) status: SetStatus,
+    pub(super) gyro_x_deg_h: f64,
+    pub(super) gyro_y_deg_h: f64,
+    pub(super) gyro_z_deg_h: f64,
+    pub(super) accel_x_ug: f64,
+    pub(super) accel_y_ug: f64,
+    pub(super) accel_z_ug: f64,
+    pub(super) source: SetSource,
+    pub(super) method: String,
+    pub(super) source_flight_id: Option<String>,
+    pub(super) content_sha256: String,
+    pub(super) proposed_by: String,
+    pub(super) proposed_at: Timestamp,
+    pub(super) published_by: Option<String>,
+    pub(super) published_at: Option<Timestamp>,
+    pub(super) work_order: Option<WorkOrder>,
+    pub(super) note: Option<String>,
+    pub(super) approval_requested_by: Option<String>,
+    pub(super) approval_requested_by_id: Option<String>,
+    pub(super) approval_requested_at: Option<Timestamp>,
+    pub(super) approval_work_order: Option<WorkOrder>,
+    pub(super) approved_by: Option<String>,
+    pub(super) approved_by_id: Option<String>,
+    pub(super) gates_json: Option<String>,
+    pub(super) superseded_by: Option<i64>,
+    pub(super) as_found_json: Option<String>,
+}
+
+impl From<CompRow> for CompensationSet {
+    fn from(r: CompRow) -> Self {
+        CompensationSet {
+            id: r.id,
+            unit_serial: r.unit_serial,
+            version: r.version,
+            status: r.status,
+            gyro_deg_h: [r.gyro_x_deg_h, r.gyro_y_deg_h, r.gyro_z_deg_h],
+            accel_ug: [r.accel_x_ug, r.accel_y_ug, r.accel_z_ug],
+            source: r.source,
+            method: r.method,
+            source_flight_id: r.source_flight_id,
+            content_sha256: r.content_sha256,
+            proposed_by: r.proposed_by,
+            proposed_at: r.proposed_at,
+            published_by: r.published_by,
+            published_at: r.published_at,
+            work_order: r.work_order,
+            note: r.note,
+            approval_requested_by: r.approval_requested_by,
+            approval_requested_by_id: r.approval_requested_by_id,
+            approval_requested_at: r.approval_requested_at,
+            approval_work_order: r.approval_work_order,
+            approved_by: r.approved_by,
+            approved_by_id: r.approved_by_id,
+            gates_json: r.gates_json,
+            superseded_by: r.superseded_by,
+            as_found_json: r.as_found_json,
+        }
+    }
 }

@@ -514,6 +514,11 @@ pub fn legacy(json: &str) -> Vec<u8> {
     out
 }
 
+/// An estimate the stored form cannot hold (never one the core produces): refused whole.
+pub(super) fn not_storable(e: FormError) -> super::StoreError {
+    super::StoreError::Corrupt(format!("estimate not storable: {e}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

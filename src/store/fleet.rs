@@ -9,7 +9,7 @@ use crate::fleet::alerts::AlertKind;
 use async_trait::async_trait;
 
 /// A reset event (fleet.md): bench calibration or sensor replaced.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct ResetEvent {
     pub id: i64,
     pub unit_serial: Serial,
@@ -21,7 +21,7 @@ pub struct ResetEvent {
 }
 
 /// One entry of a unit's fleet ledger as stored (the blobs in `fleet::stored`'s form).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct LedgerRow {
     pub at_ms: i64,
     /// `f:<flight id>` or `r:<reset id>`: orders entries of the same instant.
@@ -92,7 +92,7 @@ impl DueRow {
 }
 
 /// A unit's latest fleet state and the facts every fleet page needs of it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct UnitFleetRow {
     pub unit_id: i64,
     /// Bumped by every write: a write names the revision it read (compare-and-swap).
@@ -375,6 +375,102 @@ pub struct FleetWatermark {
 }
 
 /// The fleet ledger, unit states, resets and the derived summaries and alerts.
+impl FleetFilter {
+    /// The alert kinds wanted, as `,kind,kind,` (a substring test of `,kind,` per row).
+    pub(super) fn kinds_csv(&self) -> Option<String> {
+        (!self.kinds.is_empty()).then(|| {
+            let names: Vec<&str> = self.kinds.iter().map(|k| k.as_str()).collect();
+            format!(",{},", names.join(","))
+        })
+    }
+
+    /// Whether silent units are among the alerts wanted.
+    pub(super) fn wants_silent(&self) -> bool {
+        self.kinds.is_empty() || self.kinds.contains(&AlertKind::SilentUnit)
+    }
+
+    /// The search as a LIKE prefix pattern (`\` escapes the pattern's own `%`, `_` and `\`).
+    pub(super) fn search_pattern(&self) -> Option<String> {
+        self.search.as_deref().map(|q| {
+            let mut p: String = q
+                .chars()
+                .flat_map(|c| match c {
+                    '%' | '_' | '\\' => vec!['\\', c],
+                    c => vec![c],
+                })
+                .collect();
+            p.push('%');
+            p
+        })
+    }
+}
+
+/// A [`UnitSummaryRow`] from a row of any backend with its columns by name.
+macro_rules! summary_row_from {
+    ($r:expr) => {{
+        let r = $r;
+        let five = |prefix: &str| -> StoreResult<[Option<f64>; 5]> {
+            let mut out = [None; 5];
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = r.try_get(format!("{prefix}_{i}").as_str())?;
+            }
+            Ok(out)
+        };
+        Ok::<_, StoreError>(UnitSummaryRow {
+            unit_id: r.try_get("unit_id")?,
+            serial: r.try_get("serial")?,
+            part_number: r.try_get("part_number")?,
+            sensor_class: r.try_get("sensor_class")?,
+            aircraft_registration: r.try_get("aircraft_registration")?,
+            position: r.try_get("position")?,
+            last_flight_id: r.try_get("last_flight_id")?,
+            last_flight_at: r.try_get("last_flight_at")?,
+            last_flight_at_ms: r.try_get("last_flight_at_ms")?,
+            alert_mask: r.try_get("alert_mask")?,
+            sort_worst: r.try_get("sort_worst")?,
+            sort_forecast_h: r.try_get("sort_forecast_h")?,
+            forecast_date: r.try_get("forecast_date")?,
+            published_version: r.try_get("published_version")?,
+            published_at: r.try_get("published_at")?,
+            pending_approvals: r.try_get("pending_approvals")?,
+            abs_bias: five("abs_bias")?,
+            drift: five("drift")?,
+            sensors_json: r.try_get("sensors_json")?,
+            fleet_revision: r.try_get("fleet_revision")?,
+            due_state: r.try_get("due_state")?,
+            sort_due: r.try_get("sort_due")?,
+            due_at: r.try_get("due_at")?,
+            published_hours: r.try_get("published_hours")?,
+            last_flight_hours: r.try_get("last_flight_hours")?,
+            last_verdict: r.try_get("last_verdict")?,
+            flights_suspect: r.try_get("flights_suspect")?,
+            flights_rejected: r.try_get("flights_rejected")?,
+        })
+    }};
+}
+pub(super) use summary_row_from;
+
+/// An [`AlertRow`] from a row of any backend with its columns by name.
+macro_rules! alert_row_from {
+    ($r:expr) => {{
+        let r = $r;
+        Ok::<_, StoreError>(AlertRow {
+            serial: r.try_get("serial")?,
+            kind: r.try_get("kind")?,
+            sensor: r.try_get("sensor")?,
+            unit_id: r.try_get("unit_id")?,
+            part_number: r.try_get("part_number")?,
+            sensor_class: r.try_get("sensor_class")?,
+            aircraft_registration: r.try_get("aircraft_registration")?,
+            reason: r.try_get("reason")?,
+            // The instant from its millisecond column (the text one is for people reading
+            // the database): a silent unit's row carries its last flight's time there.
+            since: Timestamp::from_unix_ms(r.try_get("since_ms")?),
+        })
+    }};
+}
+pub(super) use alert_row_from;
+
 #[async_trait]
 pub trait FleetStore: Send + Sync {
     /// Every unit's due facts and stored due state (one narrow read for the due sweep).

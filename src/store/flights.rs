@@ -6,7 +6,7 @@ use super::ids::{Registration, Serial};
 use super::{StoreResult, Timestamp};
 use async_trait::async_trait;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Flight {
     pub id: String,
     pub unit_serial: Serial,
@@ -51,6 +51,20 @@ pub struct LostWorker<'a> {
 pub struct ExpiredLeases {
     pub requeued: u64,
     pub failed: u64,
+}
+
+impl ExpiredLeases {
+    /// The outcome of a re-queue from the statuses the expired claims were given.
+    pub fn of(statuses: &[FlightStatus]) -> Self {
+        let failed = statuses
+            .iter()
+            .filter(|s| **s == FlightStatus::Failed)
+            .count() as u64;
+        ExpiredLeases {
+            requeued: statuses.len() as u64 - failed,
+            failed,
+        }
+    }
 }
 
 /// What an upload adds (identity: unit, started_at, samples_sha256).
@@ -105,6 +119,14 @@ pub trait FlightStore: Send + Sync {
 
     /// The flight's estimate; `Corrupt` when its stored form cannot be read.
     async fn estimate(&self, flight_id: &str) -> StoreResult<Option<crate::wire::EstimateJson>>;
+
+    /// Which of `hashes` a flight refers to (one scan of the flights: run only for the few
+    /// logs whose upload did not settle).
+    async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>>;
+
+    /// The logs the flights refer to, one by one as the database finds them (never a list of
+    /// them all in memory: 10 M flights are 640 MB of hashes).
+    fn referenced_logs(&self) -> futures_util::stream::BoxStream<'_, StoreResult<String>>;
 
     /// Rewrites up to `batch` estimates still in the legacy form (after id `after`) to the
     /// current one, in one transaction: `(rewritten, unreadable, last id seen)`, `None` as

@@ -4,7 +4,8 @@
 //! [`registry`], [`flights`] (and the work queue), [`compensation`], [`access`] (keys,
 //! sessions, audit trail), [`fleet`] (ledger, unit states, summaries), [`changes`] (the feed
 //! that keeps other processes' caches coherent) — and [`Store`] over
-//! them all; one implementation per backend ([`sqlite`] now, its files split the same way).
+//! them all; one implementation per backend ([`sqlite`], embedded; [`postgres`], the scale path), each
+//! split into files the same way.
 //! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
 //! in the service.
 
@@ -18,6 +19,7 @@ pub mod flights;
 pub mod ids;
 pub mod logs;
 pub mod registry;
+pub mod postgres;
 pub mod sqlite;
 mod text_column;
 pub mod timestamp;
@@ -26,6 +28,7 @@ pub mod tracks;
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
 pub use changes::{Change, ChangeKind, ChangeStore};
 pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
+use compensation::{CompRow, publishable};
 pub use compensation::{
     CompensationSet, CompensationStore, HistoryScope, NewCompensation, Person, Publication,
     compensation_sha256, superseded_refusal,
@@ -69,8 +72,27 @@ pub enum StoreError {
 
 pub type StoreResult<T> = Result<T, StoreError>;
 
+/// A unique-constraint violation becomes `Conflict(what)`; anything else stays a database
+/// error (both backends).
+fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreError {
+    match &e {
+        sqlx::Error::Database(d) if d.is_unique_violation() => StoreError::Conflict(what()),
+        _ => e.into(),
+    }
+}
+
 /// The calibration database: one trait per aggregate (each in its own file), and this one
 /// over them all, which the service holds as `dyn Store`.
+/// Opens the database at `url` by its scheme — `sqlite://` (embedded) or `postgres://`
+/// (the scale path) — and applies its migrations.
+pub async fn open(url: &str) -> StoreResult<std::sync::Arc<dyn Store>> {
+    let scheme = url.split_once(':').map_or("", |(s, _)| s).to_ascii_lowercase();
+    Ok(match scheme.as_str() {
+        "postgres" | "postgresql" => std::sync::Arc::new(postgres::PgStore::open(url).await?),
+        _ => std::sync::Arc::new(sqlite::SqliteStore::open(url).await?),
+    })
+}
+
 #[async_trait]
 pub trait Store:
     RegistryStore

@@ -6,7 +6,7 @@ use super::{StoreResult, Timestamp};
 use crate::nav::sensor_class::SensorClass;
 use async_trait::async_trait;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Aircraft {
     pub id: i64,
     pub registration: Registration,
@@ -14,7 +14,7 @@ pub struct Aircraft {
     pub created_at: Timestamp,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Unit {
     pub id: i64,
     pub serial: Serial,
@@ -34,7 +34,7 @@ pub struct NewUnit {
     pub limit_accel_ug: f64,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Installation {
     pub id: i64,
     pub unit_serial: Serial,

@@ -560,6 +560,7 @@ async fn the_binary_prints_a_first_admin_token_once_says_when_auth_is_off_and_fi
             "keys", "create", "--role", "viewer", "--name", "dora", "--data",
         ])
         .arg(&data)
+        .args(crate::support::logs_args(&data))
         .output()
         .unwrap();
     assert!(
@@ -599,6 +600,7 @@ async fn the_binary_prints_a_first_admin_token_once_says_when_auth_is_off_and_fi
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_recal"))
         .args(["keys", "list", "--data"])
         .arg(&data)
+        .args(crate::support::logs_args(&data))
         .output()
         .unwrap();
     let listed = String::from_utf8(out.stdout).unwrap();

@@ -12,6 +12,15 @@ use std::process::Command;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_backup_taken_while_uploads_run_restores_to_the_same_reads() {
     let app = spawn_app().await;
+    if crate::support::on_postgres() {
+        // A PostgreSQL deployment is backed up with PostgreSQL's own tools, as the command
+        // says rather than copying a part of it.
+        let out = backup_of(&app.dir.path().join("data"), &app.dir.path().join("copy"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("pg_dump"), "{err}");
+        app.stop().await;
+        return;
+    }
     app.unit_on_aircraft("SN-BAK", "UR-BAK").await;
     let upload = |day: u32| {
         let log = flight_log(

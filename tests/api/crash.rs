@@ -3,7 +3,6 @@
 //! and no attempt consumed.
 
 use super::support::*;
-use futures_util::TryStreamExt;
 use recal::log::LogFormat;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
@@ -197,14 +196,10 @@ async fn a_crash_while_processing_resumes_to_done_with_one_estimate_and_no_attem
         flight["attempts"], 0,
         "a claim cut short by a crash is not an attempt"
     );
-    let url = format!("sqlite://{}", data.join("recal.db").display());
-    let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM estimates")
-        .fetch_one(store.pool())
-        .await
-        .unwrap();
-    assert_eq!(n, 1);
-    assert_eq!(store.integrity_check().await.unwrap(), "ok");
+    let db = crate::support::TestDb::of(&data).await;
+    assert_eq!(db.count("SELECT COUNT(*) FROM estimates").await, 1);
+    db.assert_sound().await;
+    db.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -563,9 +558,8 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
         );
     }
     // No orphan or partial file; the database is sound.
-    let url = format!("sqlite://{}", data.join("recal.db").display());
-    let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    let referenced: BTreeSet<String> = store.referenced_logs().try_collect().await.unwrap();
+    let db = crate::support::TestDb::of(&data).await;
+    let referenced: BTreeSet<String> = db.referenced_logs().await;
     let files = stored_logs(&data).await;
     assert_eq!(
         files, referenced,
@@ -576,11 +570,9 @@ async fn named_crash_points_and_random_kills_lose_and_duplicate_nothing() {
         0,
         "no partial upload left"
     );
-    assert_eq!(store.integrity_check().await.unwrap(), "ok");
-    let estimates: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM estimates")
-        .fetch_one(store.pool())
-        .await
-        .unwrap();
+    db.assert_sound().await;
+    let estimates = db.count("SELECT COUNT(*) FROM estimates").await;
+    db.close().await;
     let done = flights.iter().filter(|f| f.2 == "done").count() as i64;
     assert_eq!(estimates, done, "one estimate per done flight");
     eprintln!(
@@ -637,31 +629,27 @@ async fn a_claim_whose_worker_vanished_is_taken_over_once_its_lease_expires() {
     }
     // A second connection to the file plays the other process: its worker claimed both
     // flights, then died holding the first (lease run out) while the second's is alive.
-    let url = format!(
-        "sqlite://{}",
-        app.dir.path().join("data/recal.db").display()
-    );
-    let other = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    for (id, expires) in [(&ids[0], "-1 seconds"), (&ids[1], "+1 hours")] {
-        sqlx::query(
+    let other = crate::support::TestDb::of(&app.dir.path().join("data")).await;
+    let now_ms = recal::store::Timestamp::now().unix_ms();
+    for (id, expires_in_ms) in [(&ids[0], -1_000), (&ids[1], 3_600_000)] {
+        let expires = recal::store::Timestamp::from_unix_ms(now_ms + expires_in_ms);
+        sqlx::query(other.sql(
             "UPDATE flights SET status = 'processing', problem_type = NULL, reason = NULL, \
-             lease_token = 'other-process', \
-             lease_expires_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?) WHERE id = ?",
-        )
-        .bind(expires)
-        .bind(id)
-        .execute(other.pool())
+             lease_token = 'other-process', lease_expires_at = ? WHERE id = ?",
+        ))
+        .bind(expires.stored())
+        .bind(id.as_str())
+        .execute(&other.pool)
         .await
         .unwrap();
     }
     let taken_over = app.wait_done(&format!("/v1/flights/{}", ids[0])).await;
     assert_eq!(taken_over["status"], "rejected", "{taken_over}");
     let row = |id: String| {
-        let pool = other.pool().clone();
+        let pool = other.pool.clone();
+        let sql = other.sql("SELECT status, attempts, lost_leases, lease_token FROM flights WHERE id = ?");
         async move {
-            sqlx::query_as::<_, (String, i64, i64, Option<String>)>(
-                "SELECT status, attempts, lost_leases, lease_token FROM flights WHERE id = ?",
-            )
+            sqlx::query_as::<_, (String, i64, i64, Option<String>)>(sql)
             .bind(id)
             .fetch_one(&pool)
             .await
@@ -679,6 +667,6 @@ async fn a_claim_whose_worker_vanished_is_taken_over_once_its_lease_expires() {
         row(ids[1].clone()).await,
         ("processing".into(), 0, 0, Some("other-process".into()))
     );
-    other.pool().close().await;
+    other.close().await;
     app.stop().await;
 }

@@ -266,27 +266,27 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     let flights_before = app.all_items("/v1/units/SN-7007/flights", 3).await;
     let fleet_page_before = app.get("/").await.text().await.unwrap();
     let dir = app.stop_keeping_data().await;
-    let url = format!("sqlite://{}", dir.path().join("data/recal.db").display());
+    let data = dir.path().join("data");
     {
-        let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
+        let db = crate::support::TestDb::of(&data).await;
         // ... and its estimates in the legacy form (the JSON text, as migration 0006 leaves
         // rows written before it), and no stored summaries (the alerts keep their since-when).
         for f in flights_before.as_array().unwrap() {
             let json = serde_json::to_string(&f["estimate"]).unwrap();
-            sqlx::query("UPDATE estimates SET form = ? WHERE flight_id = ?")
+            sqlx::query(db.sql("UPDATE estimates SET form = ? WHERE flight_id = ?"))
                 .bind(recal::store::estimate_form::legacy(&json))
                 .bind(f["id"].as_str().unwrap())
-                .execute(store.pool())
+                .execute(&db.pool)
                 .await
                 .unwrap();
         }
         for table in ["fleet_ledger", "unit_fleet", "unit_summary"] {
             sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table}")))
-                .execute(store.pool())
+                .execute(&db.pool)
                 .await
                 .unwrap();
         }
-        store.pool().close().await;
+        db.close().await;
     }
     let app = spawn_app_in(dir, |_| {}).await;
     let trend_after: Value = app
@@ -306,19 +306,23 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     let flights_after = app.all_items("/v1/units/SN-7007/flights", 3).await;
     assert_eq!(flights_before, flights_after);
     assert_eq!(fleet_page_before, app.get("/").await.text().await.unwrap());
-    let store = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    let legacy: i64 =
-        sqlx::query_scalar("SELECT COUNT(*) FROM estimates WHERE substr(form, 1, 1) = X'00'")
-            .fetch_one(store.pool())
-            .await
-            .unwrap();
+    let db = crate::support::TestDb::of(&data).await;
+    // The first byte of each form, read as a number on either backend.
+    let legacy = db
+        .count(if db.pg {
+            "SELECT COUNT(*) FROM estimates WHERE get_byte(form, 0) = 0"
+        } else {
+            "SELECT COUNT(*) FROM estimates WHERE substr(form, 1, 1) = X'00'"
+        })
+        .await;
     assert_eq!(legacy, 0);
     // A stored estimate that cannot be read makes no page answer 500: the flight is served
     // without it.
     let id = flights_before[0]["id"].as_str().unwrap();
-    sqlx::query("UPDATE estimates SET form = X'01FF' WHERE flight_id = ?")
+    sqlx::query(db.sql("UPDATE estimates SET form = ? WHERE flight_id = ?"))
+        .bind(vec![0x01_u8, 0xFF])
         .bind(id)
-        .execute(store.pool())
+        .execute(&db.pool)
         .await
         .unwrap();
     let f: Value = app
@@ -331,7 +335,7 @@ async fn trend_reset_and_alerts_follow_a_units_flights() {
     assert!(f["estimate"].is_null(), "{f}");
     assert_eq!(app.get(&format!("/ui/flights/{id}")).await.status(), 200);
     assert_eq!(app.get("/v1/units/SN-7007/flights").await.status(), 200);
-    store.pool().close().await;
+    db.close().await;
     app.stop().await;
 }
 

@@ -63,6 +63,7 @@ fn migrate(data: &std::path::Path, dest: &LogsLocation) -> std::process::Output 
         .args(["migrate-store", "--data"])
         .arg(data)
         .args(["--logs-to", &dest.describe()])
+        .args(database_args(data))
         .env("RECAL_LOG", "warn")
         .output()
         .unwrap()
@@ -123,7 +124,7 @@ async fn logs_move_to_another_store_checked_and_a_second_run_finishes_an_interru
         "the source is unchanged"
     );
 
-    // Refused by name: the same place, and a PostgreSQL target this build cannot serve.
+    // Refused by name: the same place.
     let same = Command::new(env!("CARGO_BIN_EXE_recal"))
         .args(["migrate-store", "--data"])
         .arg(&data)
@@ -142,6 +143,11 @@ async fn logs_move_to_another_store_checked_and_a_second_run_finishes_an_interru
     let served = spawn_app_in(dir, |c| c.store.logs = Some(dest.clone())).await;
     for id in &ids {
         assert_eq!(served.get(id).await.status(), 200);
+    }
+    if on_postgres() {
+        // `recal backup` is the embedded deployment's (PostgreSQL has its own tools).
+        served.stop().await;
+        return;
     }
     let data = served.dir.path().join("data");
     let copy = served.dir.path().join("backup");

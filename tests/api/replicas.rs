@@ -130,6 +130,7 @@ async fn a_publish_and_a_revocation_on_one_replica_reach_the_other_within_a_seco
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_recal"))
         .args(["keys", "revoke", &id, "--data"])
         .arg(a.dir.path().join("data"))
+        .args(crate::support::logs_args(&a.dir.path().join("data")))
         .output()
         .unwrap();
     assert!(

@@ -72,14 +72,8 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
         assert_eq!(r.status(), 202, "upload {day}");
         locations.push(r.headers()["location"].to_str().unwrap().to_string());
     }
-    let url = format!("sqlite://{}", data.join("recal.db").display());
-    let db = recal::store::sqlite::SqliteStore::open(&url).await.unwrap();
-    let processing = || async {
-        sqlx::query_scalar::<_, i64>("SELECT COUNT(*) FROM flights WHERE status = 'processing'")
-            .fetch_one(db.pool())
-            .await
-            .unwrap()
-    };
+    let db = crate::support::TestDb::of(&data).await;
+    let processing = || db.count("SELECT COUNT(*) FROM flights WHERE status = 'processing'");
     // One worker process, alone, killed with -9 as soon as it holds a claim (counted after
     // the kill: with no other worker running, what is still `processing` is its dead claim).
     let mut dead_claims = 0;
@@ -115,9 +109,10 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
         assert_eq!(done["status"], "done", "{done}");
     }
     let (flights, estimates, attempts, lost): (i64, i64, i64, i64) = sqlx::query_as(
-        "SELECT COUNT(*), (SELECT COUNT(*) FROM estimates), SUM(attempts), SUM(lost_leases) FROM flights",
+        "SELECT COUNT(*), (SELECT COUNT(*) FROM estimates), CAST(SUM(attempts) AS BIGINT), \
+         CAST(SUM(lost_leases) AS BIGINT) FROM flights",
     )
-    .fetch_one(db.pool())
+    .fetch_one(&db.pool)
     .await
     .unwrap();
     assert_eq!((flights, estimates), (6, 6), "each flight estimated once");
@@ -161,5 +156,5 @@ async fn two_api_and_two_worker_processes_lose_and_duplicate_nothing_when_a_work
         );
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
-    db.pool().close().await;
+    db.close().await;
 }

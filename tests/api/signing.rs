@@ -142,7 +142,7 @@ async fn a_served_set_verifies_offline_and_tampering_rollback_expiry_and_rotatio
     std::fs::write(&edited_path, edited.to_string()).unwrap();
     let (code, out) = verify(&edited_path, &keys_path, &[]);
     assert_eq!(code, 0, "{out}");
-    assert!(!out.contains("2099"), "{out}");
+    assert!(!out.contains("2099-01-01"), "{out}");
     assert!(out.contains(&format!("expires {signed_expiry}")), "{out}");
     // Tampered: one value changed.
     let mut t = set.clone();
@@ -222,20 +222,17 @@ async fn a_set_published_long_ago_is_served_with_a_renewed_signature() {
     let old_etag = old.headers()["etag"].to_str().unwrap().to_string();
     let dir = app.stop_keeping_data().await;
     // Forty days back, as if published then.
-    let db = dir.path().join("data/recal.db");
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let db = crate::support::TestDb::of(&dir.path().join("data")).await;
     let back = recal::store::Timestamp::from_unix_ms(
         recal::store::Timestamp::now().unix_ms() - 40 * 86_400_000,
     );
-    sqlx::query("UPDATE compensation_sets SET published_at = ? WHERE version = ?")
-        .bind(back.to_string())
+    sqlx::query(db.sql("UPDATE compensation_sets SET published_at = ? WHERE version = ?"))
+        .bind(back.stored())
         .bind(v)
-        .execute(&pool)
+        .execute(&db.pool)
         .await
         .unwrap();
-    pool.close().await;
+    db.close().await;
 
     let app = spawn_app_in(dir, |_| {}).await;
     let r = app

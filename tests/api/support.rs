@@ -272,6 +272,7 @@ async fn spawn_app_on(
 ) -> TestApp {
     let mut cfg = ServeConfig::with_data(data.clone());
     cfg.store.logs = test_logs_location(&data);
+    cfg.store.database = test_database_url(&data);
     cfg.workers = Some(2);
     cfg.admin_token = Some(ADMIN_TOKEN.into());
     tweak(&mut cfg);
@@ -307,11 +308,131 @@ pub fn test_logs_location(data: &std::path::Path) -> Option<LogsLocation> {
     Some(LogsLocation::S3 { bucket, prefix })
 }
 
-/// The `--logs` flag a `recal` process of the deployment at `data` is given (none on the
-/// default directory).
+/// The database the suite runs on: when `RECAL_TEST_DATABASE=postgres://USER@HOST:PORT`
+/// (the test command's PostgreSQL pass, `scripts/with-postgres`), a fresh database on that
+/// server for each data directory (named in it, so that replicas and restarts of one
+/// deployment share it, and tests never meet); else the default SQLite file.
+pub fn test_database_url(data: &std::path::Path) -> Option<String> {
+    let server = std::env::var("RECAL_TEST_DATABASE").ok()?;
+    std::fs::create_dir_all(data).unwrap();
+    let named = data.join("test-database");
+    if let Ok(url) = std::fs::read_to_string(&named) {
+        return Some(url);
+    }
+    let name = format!("t_{}", uuid::Uuid::now_v7().simple());
+    let admin = std::env::var("PG_ADMIN_URL").unwrap_or_else(|_| format!("{server}/postgres"));
+    let made = std::process::Command::new("psql")
+        .args(["-qX", &admin, "-c", &format!("CREATE DATABASE {name}")])
+        .status()
+        .unwrap();
+    assert!(made.success(), "CREATE DATABASE {name}");
+    let url = format!("{server}/{name}");
+    std::fs::write(&named, &url).unwrap();
+    Some(url)
+}
+
+/// A deployment's database straight (not through recal), on whichever backend the suite
+/// runs: to read what the API does not show, or to damage what it must survive.
+pub struct TestDb {
+    pub pool: sqlx::AnyPool,
+    pub pg: bool,
+}
+
+impl TestDb {
+    /// The database of the deployment at `data`.
+    pub async fn of(data: &std::path::Path) -> TestDb {
+        sqlx::any::install_default_drivers();
+        let url = test_database_url(data)
+            .unwrap_or_else(|| format!("sqlite://{}", data.join("recal.db").display()));
+        let pool = sqlx::any::AnyPoolOptions::new()
+            .max_connections(2)
+            .connect(&url)
+            .await
+            .unwrap();
+        TestDb {
+            pool,
+            pg: url.starts_with("postgres"),
+        }
+    }
+
+    /// `sql` with its `?` placeholders as this backend numbers them (`$1`, `$2`, … on
+    /// PostgreSQL).
+    pub fn sql(&self, sql: &str) -> sqlx::AssertSqlSafe<String> {
+        if !self.pg {
+            return sqlx::AssertSqlSafe(sql.to_string());
+        }
+        let mut n = 0;
+        let mut out = String::with_capacity(sql.len() + 8);
+        for c in sql.chars() {
+            if c == '?' {
+                n += 1;
+                out.push_str(&format!("${n}"));
+            } else {
+                out.push(c);
+            }
+        }
+        sqlx::AssertSqlSafe(out)
+    }
+
+    /// One integer the statement reads.
+    pub async fn count(&self, sql: &str) -> i64 {
+        sqlx::query_scalar::<_, i64>(self.sql(sql))
+            .fetch_one(&self.pool)
+            .await
+            .unwrap()
+    }
+
+    /// The logs the flights refer to.
+    pub async fn referenced_logs(&self) -> std::collections::BTreeSet<String> {
+        sqlx::query_scalar::<_, String>("SELECT DISTINCT log_sha256 FROM flights")
+            .fetch_all(&self.pool)
+            .await
+            .unwrap()
+            .into_iter()
+            .collect()
+    }
+
+    /// The database is sound: SQLite's `integrity_check`; on PostgreSQL, every table reads
+    /// whole (the server keeps its own files consistent; a crash of recal cannot tear them).
+    pub async fn assert_sound(&self) {
+        if self.pg {
+            for table in ["flights", "estimates", "flight_tracks", "unit_fleet", "fleet_ledger", "unit_summary"] {
+                self.count(&format!("SELECT COUNT(*) FROM {table}")).await;
+            }
+            return;
+        }
+        let ok: String = sqlx::query_scalar("PRAGMA integrity_check")
+            .fetch_one(&self.pool)
+            .await
+            .unwrap();
+        assert_eq!(ok, "ok");
+    }
+
+    pub async fn close(self) {
+        self.pool.close().await;
+    }
+}
+
+/// Whether the suite runs on PostgreSQL (the tests that read or damage the SQLite file
+/// itself say so and stop there).
+pub fn on_postgres() -> bool {
+    std::env::var_os("RECAL_TEST_DATABASE").is_some()
+}
+
+/// The `--logs` and `--database` flags a `recal` process of the deployment at `data` is
+/// given (none on the defaults).
 pub fn logs_args(data: &std::path::Path) -> Vec<String> {
-    test_logs_location(data)
+    let mut args: Vec<String> = test_logs_location(data)
         .map(|l| vec!["--logs".to_string(), l.describe()])
+        .unwrap_or_default();
+    args.extend(database_args(data));
+    args
+}
+
+/// The `--database` flag of the deployment at `data` (none on the default SQLite file).
+pub fn database_args(data: &std::path::Path) -> Vec<String> {
+    test_database_url(data)
+        .map(|url| vec!["--database".to_string(), url])
         .unwrap_or_default()
 }
 

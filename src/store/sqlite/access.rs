@@ -39,16 +39,7 @@ impl AccessStore for SqliteStore {
         .execute(&mut *tx)
         .await
         .map_err(|e| conflict_if_unique(e, || "a key with this token or id exists".into()))?;
-        let reason = format!(
-            "key {} ({}{}) for {}",
-            k.id,
-            k.role,
-            k.unit_serial
-                .as_deref()
-                .map(|s| format!(" of {s}"))
-                .unwrap_or_default(),
-            k.name
-        );
+        let reason = k.created_reason();
         audit(
             &mut tx,
             &Audit {
@@ -140,7 +131,7 @@ impl AccessStore for SqliteStore {
             sqlx::query!("DELETE FROM sessions WHERE key_id = ?", id)
                 .execute(&mut *tx)
                 .await?;
-            let reason = format!("key {} ({}) of {}", k.id, k.role, k.name);
+            let reason = k.revoked_reason();
             audit(
                 &mut tx,
                 &Audit {

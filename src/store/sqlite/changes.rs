@@ -21,23 +21,7 @@ impl ChangeStore for SqliteStore {
         .fetch_all(&self.pool)
         .await?;
         rows.into_iter()
-            .map(|r| {
-                let kind = match r.kind.as_str() {
-                    "set" => ChangeKind::Set,
-                    "key" => ChangeKind::Key,
-                    other => {
-                        return Err(StoreError::Corrupt(format!(
-                            "change {} has an unknown kind `{other}`",
-                            r.seq
-                        )));
-                    }
-                };
-                Ok(Change {
-                    seq: r.seq,
-                    kind,
-                    subject: r.subject,
-                })
-            })
+            .map(|r| Change::read(r.seq, &r.kind, r.subject))
             .collect()
     }
 

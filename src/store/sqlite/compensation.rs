@@ -50,15 +50,7 @@ impl CompensationStore for SqliteStore {
             .execute(&mut *tx)
             .await?;
         }
-        let reason = format!(
-            "{} ({}){}",
-            c.source,
-            c.method,
-            c.note
-                .as_deref()
-                .map(|n| format!(": {n}"))
-                .unwrap_or_default()
-        );
+        let reason = c.audit_reason();
         audit(
             &mut tx,
             &Audit {
@@ -471,17 +463,6 @@ async fn require_publishable(
     .fetch_optional(&mut *tx)
     .await?
     .ok_or_else(|| StoreError::NotFound(format!("compensation version {version}")))?;
-    match (set.status, set.superseded_by) {
-        (SetStatus::Proposed, _) => {}
-        (SetStatus::Superseded, Some(newer)) => {
-            return Err(StoreError::Conflict(superseded_refusal(version, newer)));
-        }
-        (status, _) => {
-            return Err(StoreError::Conflict(format!(
-                "version {version} is {status}: only a proposed set can be published"
-            )));
-        }
-    }
     let newest = sqlx::query!(
         "SELECT COALESCE(MAX(version), 0) AS v FROM compensation_sets WHERE unit_id = ? AND published_at IS NOT NULL",
         unit_id
@@ -489,12 +470,7 @@ async fn require_publishable(
     .fetch_one(&mut *tx)
     .await?
     .v;
-    if newest > version {
-        return Err(StoreError::Conflict(format!(
-            "version {version} is older than version {newest}, already published: versions only grow"
-        )));
-    }
-    Ok(())
+    publishable(version, set.status, set.superseded_by, newest)
 }
 
 /// Inside a publish's transaction: every proposal older than the version now published can

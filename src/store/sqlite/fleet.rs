@@ -3,7 +3,7 @@
 use super::compensation::{latest_published_on, pending_approvals_on};
 use super::registry::installation_on;
 use super::*;
-use crate::fleet::alerts::AlertKind;
+use sqlx::FromRow;
 
 // The column lists of the fleet tables (runtime queries: their rows are read by name).
 
@@ -340,45 +340,11 @@ impl FleetStore for SqliteStore {
 }
 
 fn ledger_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<LedgerRow> {
-    Ok(LedgerRow {
-        at_ms: r.try_get("at_ms")?,
-        source: r.try_get("source")?,
-        flight_id: r.try_get("flight_id")?,
-        reset_id: r.try_get("reset_id")?,
-        hours: r.try_get("hours")?,
-        duration_h: r.try_get("duration_h")?,
-        meter_h: r.try_get("meter_h")?,
-        core_suspect: r.try_get("core_suspect")?,
-        input: r.try_get("input")?,
-        nis: r.try_get("nis")?,
-        suspect: r.try_get("suspect")?,
-        step_change: r.try_get("step_change")?,
-        state: r.try_get("state")?,
-        filtered: r.try_get("filtered")?,
-        smoothed: r.try_get("smoothed")?,
-    })
+    Ok(LedgerRow::from_row(r)?)
 }
 
 fn unit_fleet_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitFleetRow> {
-    Ok(UnitFleetRow {
-        unit_id: r.try_get("unit_id")?,
-        revision: r.try_get("revision")?,
-        flights_done: r.try_get("flights_done")?,
-        resets: r.try_get("resets")?,
-        entries: r.try_get("entries")?,
-        state: r.try_get("state")?,
-        last_entry_is_reset: r.try_get("last_entry_is_reset")?,
-        last_suspect: r.try_get("last_suspect")?,
-        last_core_suspect: r.try_get("last_core_suspect")?,
-        last_step_change: r.try_get("last_step_change")?,
-        last_nis: r.try_get("last_nis")?,
-        last_flight_id: r.try_get("last_flight_id")?,
-        last_flight_at: r.try_get("last_flight_at")?,
-        last_flight_hours: r.try_get("last_flight_hours")?,
-        last_flight_version: r.try_get("last_flight_version")?,
-        last_flight_has_meter: r.try_get("last_flight_has_meter")?,
-        utilisation_h_per_day: r.try_get("utilisation_h_per_day")?,
-    })
+    Ok(UnitFleetRow::from_row(r)?)
 }
 
 /// A fleet write inside the caller's transaction: the revision check first (compare-and-swap:
@@ -588,32 +554,6 @@ const FILTER_SQL: &str = "(?1 IS NULL OR t.aircraft_registration = ?1) AND (?2 I
 /// A unit is silent (parameters ?6 = wanted, ?7 = before).
 const SILENT_SQL: &str = "(?6 AND t.last_flight_at_ms BETWEEN 1 AND ?7)";
 
-fn kinds_csv(f: &FleetFilter) -> Option<String> {
-    (!f.kinds.is_empty()).then(|| {
-        let names: Vec<&str> = f.kinds.iter().map(|k| k.as_str()).collect();
-        format!(",{},", names.join(","))
-    })
-}
-
-fn wants_silent(f: &FleetFilter) -> bool {
-    f.kinds.is_empty() || f.kinds.contains(&AlertKind::SilentUnit)
-}
-
-/// A search as a LIKE prefix pattern (`\` escapes the pattern's own `%`, `_` and `\`).
-fn search_pattern(f: &FleetFilter) -> Option<String> {
-    f.search.as_deref().map(|q| {
-        let mut p: String = q
-            .chars()
-            .flat_map(|c| match c {
-                '%' | '_' | '\\' => vec!['\\', c],
-                c => vec![c],
-            })
-            .collect();
-        p.push('%');
-        p
-    })
-}
-
 /// Binds ?1–?8 of a fleet filter, in order.
 fn bind_filter<'q>(
     q: sqlx::query::Query<'q, sqlx::Sqlite, sqlx::sqlite::SqliteArguments>,
@@ -622,67 +562,19 @@ fn bind_filter<'q>(
     q.bind(f.aircraft.as_deref())
         .bind(f.part_number.as_deref())
         .bind(f.sensor_class.as_deref())
-        .bind(kinds_csv(f))
+        .bind(f.kinds_csv())
         .bind(f.kind_mask)
-        .bind(wants_silent(f))
+        .bind(f.wants_silent())
         .bind(f.silent_before_ms)
-        .bind(search_pattern(f))
+        .bind(f.search_pattern())
 }
 
 fn summary_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<UnitSummaryRow> {
-    let five = |prefix: &str| -> StoreResult<[Option<f64>; 5]> {
-        let mut out = [None; 5];
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = r.try_get(format!("{prefix}_{i}").as_str())?;
-        }
-        Ok(out)
-    };
-    Ok(UnitSummaryRow {
-        unit_id: r.try_get("unit_id")?,
-        serial: r.try_get("serial")?,
-        part_number: r.try_get("part_number")?,
-        sensor_class: r.try_get("sensor_class")?,
-        aircraft_registration: r.try_get("aircraft_registration")?,
-        position: r.try_get("position")?,
-        last_flight_id: r.try_get("last_flight_id")?,
-        last_flight_at: r.try_get("last_flight_at")?,
-        last_flight_at_ms: r.try_get("last_flight_at_ms")?,
-        alert_mask: r.try_get("alert_mask")?,
-        sort_worst: r.try_get("sort_worst")?,
-        sort_forecast_h: r.try_get("sort_forecast_h")?,
-        forecast_date: r.try_get("forecast_date")?,
-        published_version: r.try_get("published_version")?,
-        published_at: r.try_get("published_at")?,
-        pending_approvals: r.try_get("pending_approvals")?,
-        abs_bias: five("abs_bias")?,
-        drift: five("drift")?,
-        sensors_json: r.try_get("sensors_json")?,
-        fleet_revision: r.try_get("fleet_revision")?,
-        due_state: r.try_get("due_state")?,
-        sort_due: r.try_get("sort_due")?,
-        due_at: r.try_get("due_at")?,
-        published_hours: r.try_get("published_hours")?,
-        last_flight_hours: r.try_get("last_flight_hours")?,
-        last_verdict: r.try_get("last_verdict")?,
-        flights_suspect: r.try_get("flights_suspect")?,
-        flights_rejected: r.try_get("flights_rejected")?,
-    })
+    super::super::fleet::summary_row_from!(r)
 }
 
 fn alert_row(r: &sqlx::sqlite::SqliteRow) -> StoreResult<AlertRow> {
-    Ok(AlertRow {
-        serial: r.try_get("serial")?,
-        kind: r.try_get("kind")?,
-        sensor: r.try_get("sensor")?,
-        unit_id: r.try_get("unit_id")?,
-        part_number: r.try_get("part_number")?,
-        sensor_class: r.try_get("sensor_class")?,
-        aircraft_registration: r.try_get("aircraft_registration")?,
-        reason: r.try_get("reason")?,
-        // The instant from its millisecond column (the text one is for people reading the
-        // database): a silent unit's row carries its last flight's time there.
-        since: Timestamp::from_unix_ms(r.try_get("since_ms")?),
-    })
+    super::super::fleet::alert_row_from!(r)
 }
 
 async fn fleet_state_on(
@@ -908,7 +800,7 @@ impl SqliteStore {
             None => (None, None, None, None),
         };
         let mut out = Vec::new();
-        for (sql, wanted) in [(stored, true), (silent, wants_silent(f))] {
+        for (sql, wanted) in [(stored, true), (silent, f.wants_silent())] {
             if !wanted {
                 continue;
             }

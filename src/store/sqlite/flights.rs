@@ -73,6 +73,24 @@ impl FlightStore for SqliteStore {
             .ok_or_else(|| StoreError::Corrupt("flight vanished".into()))
     }
 
+    async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>> {
+        let list = serde_json::to_string(hashes)?;
+        Ok(sqlx::query_scalar(
+            "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 IN (SELECT value FROM json_each(?))",
+        )
+        .bind(list)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    fn referenced_logs(&self) -> futures_util::stream::BoxStream<'_, StoreResult<String>> {
+        use futures_util::StreamExt;
+        sqlx::query_scalar!("SELECT DISTINCT log_sha256 FROM flights")
+            .fetch(&self.pool)
+            .map(|r| r.map_err(StoreError::from))
+            .boxed()
+    }
+
     async fn get_flight(&self, id: &str) -> StoreResult<Option<Flight>> {
         self.flight_by_id(id).await
     }
@@ -137,7 +155,7 @@ impl FlightStore for SqliteStore {
         for r in &rows {
             match estimate_form::decode(&r.form) {
                 Ok(e) => {
-                    let form = estimate_form::encode(&e).map_err(form_failed)?;
+                    let form = estimate_form::encode(&e).map_err(estimate_form::not_storable)?;
                     sqlx::query!("UPDATE estimates SET form = ? WHERE id = ?", form, r.id)
                         .execute(&mut *tx)
                         .await?;
@@ -238,14 +256,8 @@ impl FlightStore for SqliteStore {
         )
         .fetch_all(&self.pool)
         .await?;
-        let failed = rows
-            .iter()
-            .filter(|r| r.status == FlightStatus::Failed)
-            .count() as u64;
-        Ok(ExpiredLeases {
-            requeued: rows.len() as u64 - failed,
-            failed,
-        })
+        let statuses: Vec<FlightStatus> = rows.into_iter().map(|r| r.status).collect();
+        Ok(ExpiredLeases::of(&statuses))
     }
 
     async fn finish_done(
@@ -261,7 +273,7 @@ impl FlightStore for SqliteStore {
         if let Some(w) = fleet {
             apply_fleet(&mut tx, w).await?;
         }
-        let form = estimate_form::encode(&e.estimate).map_err(form_failed)?;
+        let form = estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable)?;
         let verdict = &e.estimate.quality.verdict;
         sqlx::query!(
             "INSERT INTO estimates (flight_id, verdict, form, created_at) VALUES (?, ?, ?, ?) \
@@ -364,7 +376,7 @@ impl FlightStore for SqliteStore {
             );
             let forms = rows
                 .iter()
-                .map(|((_, e), _)| estimate_form::encode(&e.estimate).map_err(form_failed))
+                .map(|((_, e), _)| estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable))
                 .collect::<StoreResult<Vec<_>>>()?;
             q.push_values(rows.iter().zip(forms), |mut b, (((_, e), id), form)| {
                 b.push_bind(id.as_str())
@@ -465,9 +477,4 @@ impl FlightStore for SqliteStore {
             .filter_map(|f| forms.remove(&f.id).map(|form| (f, form)))
             .collect())
     }
-}
-
-/// An estimate the stored form cannot hold (never one the core produces): refused whole.
-fn form_failed(e: estimate_form::FormError) -> StoreError {
-    StoreError::Corrupt(format!("estimate not storable: {e}"))
 }

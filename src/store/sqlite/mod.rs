@@ -46,17 +46,6 @@ impl SqliteStore {
         Ok(row.try_get::<String, _>(0)?)
     }
 
-    /// Which of `hashes` a flight refers to (one scan of the flights: run only for the few
-    /// logs whose upload did not settle).
-    pub async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>> {
-        let list = serde_json::to_string(hashes)?;
-        Ok(sqlx::query_scalar(
-            "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 IN (SELECT value FROM json_each(?))",
-        )
-        .bind(list)
-        .fetch_all(&self.pool)
-        .await?)
-    }
 
     /// Writes one consistent snapshot of the whole database to a new file at `path`
     /// (`VACUUM INTO`: a read transaction, so writers go on meanwhile; `recal backup`).
@@ -67,15 +56,6 @@ impl SqliteStore {
             .await?;
         Ok(())
     }
-
-    /// The logs the flights refer to, one by one as the database finds them (never a list of
-    /// them all in memory: 10 M flights are 640 MB of hashes).
-    pub fn referenced_logs(&self) -> impl futures_util::Stream<Item = StoreResult<String>> + '_ {
-        use futures_util::StreamExt;
-        sqlx::query_scalar!("SELECT DISTINCT log_sha256 FROM flights")
-            .fetch(&self.pool)
-            .map(|r| r.map_err(StoreError::from))
-    }
 }
 
 // Every write transaction starts with `BEGIN IMMEDIATE`: a deferred one that reads first and
@@ -83,13 +63,6 @@ impl SqliteStore {
 // snapshot upgrade; the busy timeout does not apply). Found by `recal demo` under concurrent
 // uploads and workers.
 
-/// A unique-constraint violation becomes `Conflict(what)`; anything else stays a database error.
-fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreError {
-    match &e {
-        sqlx::Error::Database(d) if d.is_unique_violation() => StoreError::Conflict(what()),
-        _ => e.into(),
-    }
-}
 
 // ---- One column list per record: each `select_*!` is `query_as!` of its record with the
 // rest of the statement (`WHERE …`, `ORDER BY …`) and its arguments. Times and closed sets
@@ -167,71 +140,6 @@ async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()
     .execute(tx)
     .await?;
     Ok(())
-}
-
-#[derive(sqlx::FromRow)]
-struct CompRow {
-    id: i64,
-    unit_serial: Serial,
-    version: i64,
-    status: SetStatus,
-    gyro_x_deg_h: f64,
-    gyro_y_deg_h: f64,
-    gyro_z_deg_h: f64,
-    accel_x_ug: f64,
-    accel_y_ug: f64,
-    accel_z_ug: f64,
-    source: SetSource,
-    method: String,
-    source_flight_id: Option<String>,
-    content_sha256: String,
-    proposed_by: String,
-    proposed_at: Timestamp,
-    published_by: Option<String>,
-    published_at: Option<Timestamp>,
-    work_order: Option<WorkOrder>,
-    note: Option<String>,
-    approval_requested_by: Option<String>,
-    approval_requested_by_id: Option<String>,
-    approval_requested_at: Option<Timestamp>,
-    approval_work_order: Option<WorkOrder>,
-    approved_by: Option<String>,
-    approved_by_id: Option<String>,
-    gates_json: Option<String>,
-    superseded_by: Option<i64>,
-    as_found_json: Option<String>,
-}
-
-impl From<CompRow> for CompensationSet {
-    fn from(r: CompRow) -> Self {
-        CompensationSet {
-            id: r.id,
-            unit_serial: r.unit_serial,
-            version: r.version,
-            status: r.status,
-            gyro_deg_h: [r.gyro_x_deg_h, r.gyro_y_deg_h, r.gyro_z_deg_h],
-            accel_ug: [r.accel_x_ug, r.accel_y_ug, r.accel_z_ug],
-            source: r.source,
-            method: r.method,
-            source_flight_id: r.source_flight_id,
-            content_sha256: r.content_sha256,
-            proposed_by: r.proposed_by,
-            proposed_at: r.proposed_at,
-            published_by: r.published_by,
-            published_at: r.published_at,
-            work_order: r.work_order,
-            note: r.note,
-            approval_requested_by: r.approval_requested_by,
-            approval_requested_by_id: r.approval_requested_by_id,
-            approval_requested_at: r.approval_requested_at,
-            approval_work_order: r.approval_work_order,
-            approved_by: r.approved_by,
-            approved_by_id: r.approved_by_id,
-            gates_json: r.gates_json,
-            superseded_by: r.superseded_by,
-            as_found_json: r.as_found_json,
-        }
-    }
 }
 
 impl SqliteStore {
