@@ -201,19 +201,21 @@ fn calibrate_refuses_a_log_without_a_final_rest_window_with_a_reason_and_non_zer
 }
 
 #[test]
-fn a_database_url_the_build_cannot_serve_is_refused_at_the_flag_without_echoing_it() {
+fn a_database_url_the_build_cannot_serve_is_refused_without_echoing_it() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     for (flag, url, says) in [
         (
-            "--database",
-            "postgres://ops:s3cret@db:5432/recal",
-            "SQLite only",
-        ),
-        (
             "--database-url",
             "mysql://ops:s3cret@db/recal",
             "scheme `mysql`",
+        ),
+        // A PostgreSQL URL is served; one whose server is not there fails at the opening,
+        // saying so, and no more echoes its password.
+        (
+            "--database",
+            "postgres://ops:s3cret@127.0.0.1:1/recal",
+            "opening the database",
         ),
     ] {
         let o = recal(&["keys", "list", "--data", data.to_str().unwrap(), flag, url]);

@@ -359,3 +359,13 @@ BEGIN
 END $$;
 CREATE TRIGGER changes_on_key_revoked AFTER UPDATE OF revoked_at ON api_keys
     FOR EACH ROW EXECUTE FUNCTION changes_on_key_revoked();
+
+-- The service's Ed25519 signing keys (the seed, hex): on the scale path every replica signs
+-- with the same keys, read here at start; a rotation adds one and makes it current.
+CREATE TABLE signing_keys (
+    id          TEXT COLLATE "C" PRIMARY KEY NOT NULL,
+    seed_hex    TEXT COLLATE "C" NOT NULL,
+    created_at  TEXT COLLATE "C" NOT NULL,
+    current     BOOLEAN NOT NULL DEFAULT false
+);
+CREATE UNIQUE INDEX signing_keys_one_current ON signing_keys(current) WHERE current;

@@ -45,16 +45,22 @@ pub fn run(a: KeysArgs) -> Result<ExitCode> {
 }
 
 async fn keys(a: KeysArgs) -> Result<ExitCode> {
-    if let Action::RotateSigningKey = a.action {
-        let id = crate::service::compensation::signing_keys::SigningKeys::rotate(&a.at.data)?;
-        println!("signing key {id} is now current");
-        return Ok(ExitCode::SUCCESS);
-    }
+    use crate::service::compensation::signing_keys::SigningKeys;
     std::fs::create_dir_all(&a.at.data)
         .with_context(|| format!("cannot create {}", a.at.data.display()))?;
     let store = crate::store::open(&a.at.database_url())
         .await
         .context("opening the database")?;
+    if let Action::RotateSigningKey = a.action {
+        // Where the deployment keeps them: the database's table, or the data directory.
+        let id = if store.holds_signing_keys() {
+            SigningKeys::rotate_in(&*store).await?
+        } else {
+            SigningKeys::rotate(&a.at.data)?
+        };
+        println!("signing key {id} is now current (signing from each process's next start)");
+        return Ok(ExitCode::SUCCESS);
+    }
     let by = format!(
         "{} (recal keys)",
         std::env::var("USER").unwrap_or_else(|_| "operator".into())
@@ -64,9 +70,10 @@ async fn keys(a: KeysArgs) -> Result<ExitCode> {
             let name = name
                 .or_else(|| unit.clone())
                 .unwrap_or_else(|| role.clone());
-            let (token, key) = crate::service::api::keys::make_key(&*store, &role, unit, &name, &by)
-                .await
-                .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
+            let (token, key) =
+                crate::service::api::keys::make_key(&*store, &role, unit, &name, &by)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("{}", e.problem.detail))?;
             store.create_key(&key).await?;
             eprintln!(
                 "created key {} ({}{}) for {}; the token is shown once:",

@@ -1,13 +1,17 @@
 //! Keeps this process's caches — the power-up sets and the key ring — in step with the
 //! writes of every process on the same database (docs/scale-out.md §2). The change feed is
-//! read every half second: a unit's set change reloads what it is served, a revoked key
-//! leaves the ring (so another replica's revocation, or `recal keys revoke` at the machine,
-//! is refused here within a second). After a failed read the caches are reloaded whole once
-//! the database answers again; the feed is trimmed of rows older than a day.
+//! read at once when the database says a change committed (PostgreSQL `LISTEN/NOTIFY`; a lost
+//! listening connection, made again, reloads the caches whole: notices may have been missed),
+//! and every half second whatever it says (the fallback, and SQLite's only way): a unit's set
+//! change reloads what it is served, a revoked key leaves the ring (so another replica's
+//! revocation, or `recal keys revoke` at the machine, is refused here within a second). After
+//! a failed read the caches are reloaded whole once the database answers again; the feed is
+//! trimmed of rows older than a day.
 
 use crate::service::compensation::cache::CompensationCache;
 use crate::service::state::Shared;
-use crate::store::{Change, ChangeKind, Store, StoreResult};
+use crate::store::{Change, ChangeKind, Notice, Notices, Store, StoreResult};
+use futures_util::StreamExt;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -29,6 +33,13 @@ pub fn spawn(s: &Shared, seen: i64, stop: watch::Receiver<bool>) -> tokio::task:
 async fn follow(s: &Shared, mut seen: i64, mut stop: watch::Receiver<bool>) {
     let mut resync = false;
     let mut trimmed = Instant::now();
+    let mut notices = match s.store.notices().await {
+        Ok(n) => n,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot listen for changes: reading the feed by its poll alone");
+            None
+        }
+    };
     while !*stop.borrow() {
         let step = if resync {
             reload_all(s).await.map(|at| {
@@ -55,7 +66,20 @@ async fn follow(s: &Shared, mut seen: i64, mut stop: watch::Receiver<bool>) {
         tokio::select! {
             _ = tokio::time::sleep(POLL_EVERY) => {}
             _ = stop.changed() => {}
+            notice = next_notice(&mut notices) => {
+                if notice == Some(Notice::Reconnected) {
+                    resync = true;
+                }
+            }
         }
+    }
+}
+
+/// The listener's next notice; never, where there is no listener.
+async fn next_notice(notices: &mut Option<Notices>) -> Option<Notice> {
+    match notices {
+        Some(n) => n.next().await,
+        None => std::future::pending().await,
     }
 }
 

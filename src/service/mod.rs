@@ -149,8 +149,12 @@ pub async fn start(config: ServeConfig) -> Result<Running> {
     let logs = config.store.open_logs(!role.alone()).await?;
     remove_orphans(&*store, &logs).await?;
     let signer = Arc::new(
-        compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
-            .context("opening the signing keys")?,
+        if store.holds_signing_keys() {
+            compensation::signing_keys::SigningKeys::open_or_create_in(&*store).await
+        } else {
+            compensation::signing_keys::SigningKeys::open_or_create(&config.store.data)
+        }
+        .context("opening the signing keys")?,
     );
     let cache = compensation::cache::CompensationCache::new(
         signer.clone(),

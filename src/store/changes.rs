@@ -38,8 +38,25 @@ impl Change {
     }
 }
 
+/// What a backend that pushes its changes says as they commit (PostgreSQL's `LISTEN`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Notice {
+    /// A change committed: read the feed now.
+    Changed,
+    /// The listening connection was lost and made again: notices may have been missed in
+    /// between, so the caches are reloaded whole.
+    Reconnected,
+}
+
+/// The notices of one listener, for as long as it is held.
+pub type Notices = futures_util::stream::BoxStream<'static, Notice>;
+
 #[async_trait]
 pub trait ChangeStore {
+    /// Notices of the changes as they commit, where the backend pushes them; `None` where the
+    /// poll alone reads the feed (SQLite: processes on one host, a file).
+    async fn notices(&self) -> StoreResult<Option<Notices>>;
+
     /// The newest change's sequence number (0 before the first): where a process that has
     /// just loaded its caches whole starts reading.
     async fn last_change(&self) -> StoreResult<i64>;

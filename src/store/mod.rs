@@ -3,7 +3,7 @@
 //! The database is one trait per aggregate, each in its own file with its records —
 //! [`registry`], [`flights`] (and the work queue), [`compensation`], [`access`] (keys,
 //! sessions, audit trail), [`fleet`] (ledger, unit states, summaries), [`changes`] (the feed
-//! that keeps other processes' caches coherent) — and [`Store`] over
+//! that keeps other processes' caches coherent), [`signing_keys`] (where the database holds them) — and [`Store`] over
 //! them all; one implementation per backend ([`sqlite`], embedded; [`postgres`], the scale path), each
 //! split into files the same way.
 //! The service talks to `dyn Store` only; records here are plain data, the wire shapes live
@@ -18,15 +18,16 @@ pub mod fleet;
 pub mod flights;
 pub mod ids;
 pub mod logs;
-pub mod registry;
 pub mod postgres;
+pub mod registry;
+pub mod signing_keys;
 pub mod sqlite;
 mod text_column;
 pub mod timestamp;
 pub mod tracks;
 
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
-pub use changes::{Change, ChangeKind, ChangeStore};
+pub use changes::{Change, ChangeKind, ChangeStore, Notice, Notices};
 pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
 use compensation::{CompRow, publishable};
 pub use compensation::{
@@ -44,6 +45,7 @@ pub use flights::{
 };
 pub use ids::{IdError, Registration, Serial, WorkOrder};
 pub use registry::{Aircraft, Installation, NewUnit, RegistryStore, Unit, UnitListing};
+pub use signing_keys::{SigningKeyStore, StoredSigningKey};
 pub use timestamp::Timestamp;
 pub use tracks::{decode_track, encode_track};
 
@@ -86,7 +88,10 @@ fn conflict_if_unique(e: sqlx::Error, what: impl FnOnce() -> String) -> StoreErr
 /// Opens the database at `url` by its scheme — `sqlite://` (embedded) or `postgres://`
 /// (the scale path) — and applies its migrations.
 pub async fn open(url: &str) -> StoreResult<std::sync::Arc<dyn Store>> {
-    let scheme = url.split_once(':').map_or("", |(s, _)| s).to_ascii_lowercase();
+    let scheme = url
+        .split_once(':')
+        .map_or("", |(s, _)| s)
+        .to_ascii_lowercase();
     Ok(match scheme.as_str() {
         "postgres" | "postgresql" => std::sync::Arc::new(postgres::PgStore::open(url).await?),
         _ => std::sync::Arc::new(sqlite::SqliteStore::open(url).await?),
@@ -101,6 +106,7 @@ pub trait Store:
     + AccessStore
     + FleetStore
     + ChangeStore
+    + SigningKeyStore
     + Send
     + Sync
     + 'static

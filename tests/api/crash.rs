@@ -647,13 +647,14 @@ async fn a_claim_whose_worker_vanished_is_taken_over_once_its_lease_expires() {
     assert_eq!(taken_over["status"], "rejected", "{taken_over}");
     let row = |id: String| {
         let pool = other.pool.clone();
-        let sql = other.sql("SELECT status, attempts, lost_leases, lease_token FROM flights WHERE id = ?");
+        let sql = other
+            .sql("SELECT status, attempts, lost_leases, lease_token FROM flights WHERE id = ?");
         async move {
             sqlx::query_as::<_, (String, i64, i64, Option<String>)>(sql)
-            .bind(id)
-            .fetch_one(&pool)
-            .await
-            .unwrap()
+                .bind(id)
+                .fetch_one(&pool)
+                .await
+                .unwrap()
         }
     };
     assert_eq!(

@@ -85,15 +85,23 @@ async fn a_served_set_verifies_offline_and_tampering_rollback_expiry_and_rotatio
     app.unit_on_aircraft("SN-SIG", "UR-SIG").await;
     let v1 = publish(&app, "SN-SIG", 0.002).await;
     let work = app.dir.path().to_path_buf();
-    // The signing key: created at first start, private (0600), public at /v1/signing-key.
+    // The signing key: created at first start, private (0600), public at /v1/signing-key —
+    // in the database on PostgreSQL (every replica signs with it), nothing of it on disk.
     let signing_dir = work.join("data/signing");
-    for e in std::fs::read_dir(&signing_dir).unwrap() {
-        let p = e.unwrap().path();
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
-            assert_eq!(mode, 0o600, "{}", p.display());
+    if on_postgres() {
+        assert!(!signing_dir.exists());
+        let db = TestDb::of(&work.join("data")).await;
+        assert_eq!(db.count("SELECT COUNT(*) FROM signing_keys").await, 1);
+        db.close().await;
+    } else {
+        for e in std::fs::read_dir(&signing_dir).unwrap() {
+            let p = e.unwrap().path();
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+                assert_eq!(mode, 0o600, "{}", p.display());
+            }
         }
     }
     let keys_doc = reqwest::get(app.url("/v1/signing-key"))
@@ -174,6 +182,7 @@ async fn a_served_set_verifies_offline_and_tampering_rollback_expiry_and_rotatio
     let out = Command::new(env!("CARGO_BIN_EXE_recal"))
         .args(["keys", "rotate-signing-key", "--data"])
         .arg(dir.path().join("data"))
+        .args(database_args(&dir.path().join("data")))
         .output()
         .unwrap();
     assert!(out.status.success());

@@ -396,7 +396,14 @@ impl TestDb {
     /// whole (the server keeps its own files consistent; a crash of recal cannot tear them).
     pub async fn assert_sound(&self) {
         if self.pg {
-            for table in ["flights", "estimates", "flight_tracks", "unit_fleet", "fleet_ledger", "unit_summary"] {
+            for table in [
+                "flights",
+                "estimates",
+                "flight_tracks",
+                "unit_fleet",
+                "fleet_ledger",
+                "unit_summary",
+            ] {
                 self.count(&format!("SELECT COUNT(*) FROM {table}")).await;
             }
             return;

@@ -1,9 +1,11 @@
 //! The service's Ed25519 signing keys: created at first start in `<data>/signing/` (directory
-//! 0700, each key file 0600), the current one named by `<data>/signing/current`. Rotation adds
-//! a key and makes it current; older keys stay listed so that units trusting them by id keep
-//! verifying what those keys signed.
+//! 0700, each key file 0600), the current one named by `<data>/signing/current` — or, where the
+//! database holds them (PostgreSQL: every replica signs with the same keys), in its
+//! `signing_keys` table. Rotation adds a key and makes it current; older keys stay listed so
+//! that units trusting them by id keep verifying what those keys signed.
 
 use crate::signing::{self, SignedFields};
+use crate::store::Store;
 use anyhow::{Context, Result, bail};
 use ed25519_dalek::{SigningKey, VerifyingKey};
 use std::io::Write;
@@ -45,10 +47,21 @@ fn write_private(path: &Path, bytes: &[u8]) -> Result<()> {
 fn read_seed(path: &Path) -> Result<[u8; 32]> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_seed(&text)
+        .with_context(|| format!("{} is not a 64-hex-digit Ed25519 seed", path.display()))
+}
+
+fn parse_seed(text: &str) -> Result<[u8; 32]> {
     let mut seed = [0u8; 32];
-    hex::decode_to_slice(text.trim(), &mut seed)
-        .with_context(|| format!("{} is not a 64-hex-digit Ed25519 seed", path.display()))?;
+    hex::decode_to_slice(text.trim(), &mut seed)?;
     Ok(seed)
+}
+
+/// A fresh key: its id and its seed.
+fn new_key() -> (String, [u8; 32]) {
+    let seed = crate::secret::random_bytes::<32>();
+    let id = signing::key_id_of(&signing::signing_key(&seed).verifying_key());
+    (id, seed)
 }
 
 impl SigningKeys {
@@ -66,19 +79,34 @@ impl SigningKeys {
         let current_id = std::fs::read_to_string(dir.join("current"))?
             .trim()
             .to_string();
-        let mut all = Vec::new();
-        let mut current = None;
         let mut names: Vec<_> = std::fs::read_dir(&dir)?
             .filter_map(|e| e.ok())
             .map(|e| e.path())
             .filter(|p| p.extension().is_some_and(|x| x == "ed25519"))
             .collect();
         names.sort();
+        let mut seeds = Vec::new();
         for p in names {
-            let key = signing::signing_key(&read_seed(&p)?);
+            let name = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            seeds.push((name, read_seed(&p)?));
+        }
+        Self::from_seeds(&current_id, seeds)
+            .with_context(|| format!("the signing keys of {}", dir.display()))
+    }
+
+    /// The keys of `seeds` (each under the id it was stored by, which must be its own), the
+    /// one named `current_id` signing.
+    fn from_seeds(current_id: &str, seeds: Vec<(String, [u8; 32])>) -> Result<SigningKeys> {
+        let mut all = Vec::new();
+        let mut current = None;
+        for (named, seed) in seeds {
+            let key = signing::signing_key(&seed);
             let id = signing::key_id_of(&key.verifying_key());
-            if p.file_stem().is_some_and(|s| s.to_string_lossy() != id) {
-                bail!("{} does not hold key {id}", p.display());
+            if named != id {
+                bail!("the key stored as {named} is key {id}");
             }
             if id == current_id {
                 current = Some(key.clone());
@@ -86,16 +114,46 @@ impl SigningKeys {
             all.push((id, key.verifying_key()));
         }
         let Some(current) = current else {
-            bail!(
-                "the current signing key {current_id} is missing from {}",
-                dir.display()
-            );
+            bail!("the current signing key {current_id} is missing");
         };
         Ok(SigningKeys {
             current,
-            current_id,
+            current_id: current_id.to_string(),
             all,
         })
+    }
+
+    /// Opens the keys the database holds, creating the first one when there is none (once,
+    /// however many replicas start together).
+    pub async fn open_or_create_in(store: &dyn Store) -> Result<SigningKeys> {
+        let (id, seed) = new_key();
+        store.add_signing_key(&id, &hex::encode(seed), true).await?;
+        let stored = store.signing_keys().await?;
+        let current_id = stored
+            .iter()
+            .find(|k| k.current)
+            .map(|k| k.id.clone())
+            .unwrap_or_default();
+        let seeds = stored
+            .into_iter()
+            .map(|k| {
+                Ok((
+                    k.id.clone(),
+                    parse_seed(&k.seed_hex)
+                        .with_context(|| format!("stored signing key {}", k.id))?,
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Self::from_seeds(&current_id, seeds).context("the signing keys in the database")
+    }
+
+    /// Creates a new key in the database and makes it current; returns its id.
+    pub async fn rotate_in(store: &dyn Store) -> Result<String> {
+        let (id, seed) = new_key();
+        store
+            .add_signing_key(&id, &hex::encode(seed), false)
+            .await?;
+        Ok(id)
     }
 
     /// Creates a new key and makes it current; returns its id.
@@ -108,8 +166,7 @@ impl SigningKeys {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))?;
         }
-        let seed = crate::secret::random_bytes::<32>();
-        let id = signing::key_id_of(&signing::signing_key(&seed).verifying_key());
+        let (id, seed) = new_key();
         write_private(
             &dir.join(format!("{id}.ed25519")),
             format!("{}\n", hex::encode(seed)).as_bytes(),

@@ -56,9 +56,11 @@ impl AccessStore for PgStore {
     }
 
     async fn list_keys(&self) -> StoreResult<Vec<ApiKey>> {
-        Ok(sqlx::query_as(concat!(select_keys!(), "ORDER BY created_at, id"))
-            .fetch_all(&self.pool)
-            .await?)
+        Ok(
+            sqlx::query_as(concat!(select_keys!(), "ORDER BY created_at, id"))
+                .fetch_all(&self.pool)
+                .await?,
+        )
     }
 
     async fn list_keys_page(

@@ -3,8 +3,32 @@
 
 use super::*;
 
+/// The channel the migration's trigger notifies on every change row.
+const CHANNEL: &str = "recal_changes";
+
 #[async_trait]
 impl ChangeStore for PgStore {
+    async fn notices(&self) -> StoreResult<Option<Notices>> {
+        use futures_util::StreamExt;
+        let mut listener = sqlx::postgres::PgListener::connect_with(&self.pool).await?;
+        listener.listen(CHANNEL).await?;
+        // `try_recv` says when the connection was lost (`None`) and makes it again, listening
+        // once more, at the next call; a failed reconnect is retried a second later.
+        let notices = futures_util::stream::unfold(listener, |mut l| async move {
+            let notice = match l.try_recv().await {
+                Ok(Some(_)) => Notice::Changed,
+                Ok(None) => Notice::Reconnected,
+                Err(e) => {
+                    tracing::warn!(error = %e, "the change listener cannot reconnect yet");
+                    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+                    Notice::Reconnected
+                }
+            };
+            Some((notice, l))
+        });
+        Ok(Some(notices.boxed()))
+    }
+
     async fn last_change(&self) -> StoreResult<i64> {
         Ok(
             sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0)::bigint FROM changes")

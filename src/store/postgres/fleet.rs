@@ -355,10 +355,7 @@ fn unit_fleet_row(r: &sqlx::postgres::PgRow) -> StoreResult<UnitFleetRow> {
 /// A fleet write inside the caller's transaction: the revision check first (compare-and-swap:
 /// a write computed from a state that another writer has since replaced is refused whole),
 /// then the ledger rows and the new state.
-pub(super) async fn apply_fleet(
-    tx: &mut sqlx::PgConnection,
-    w: &FleetWrite,
-) -> StoreResult<()> {
+pub(super) async fn apply_fleet(tx: &mut sqlx::PgConnection, w: &FleetWrite) -> StoreResult<()> {
     let st = &w.state;
     let current: Option<i64> =
         sqlx::query_scalar("SELECT revision FROM unit_fleet WHERE unit_id = $1")
@@ -412,8 +409,7 @@ pub(super) async fn apply_fleet(
     }
     // The entries before a new one only change their smoothing: one statement per chunk.
     for chunk in w.smoothed.chunks(ROWS_PER_STATEMENT) {
-        let mut q =
-            sqlx::QueryBuilder::<Postgres>::new("WITH v (at_ms, source, smoothed) AS (");
+        let mut q = sqlx::QueryBuilder::<Postgres>::new("WITH v (at_ms, source, smoothed) AS (");
         q.push_values(chunk, |mut b, u| {
             b.push_bind(u.at_ms)
                 .push_bind(u.source.as_str())

@@ -70,12 +70,14 @@ impl FlightStore for PgStore {
     }
 
     async fn referenced_logs_among(&self, hashes: &[String]) -> StoreResult<Vec<String>> {
-        Ok(sqlx::query_scalar(
-            "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 = ANY($1)",
+        Ok(
+            sqlx::query_scalar(
+                "SELECT DISTINCT log_sha256 FROM flights WHERE log_sha256 = ANY($1)",
+            )
+            .bind(hashes)
+            .fetch_all(&self.pool)
+            .await?,
         )
-        .bind(hashes)
-        .fetch_all(&self.pool)
-        .await?)
     }
 
     fn referenced_logs(&self) -> futures_util::stream::BoxStream<'_, StoreResult<String>> {
@@ -353,7 +355,9 @@ impl FlightStore for PgStore {
             })?;
             let forms = rows
                 .iter()
-                .map(|((_, e), _)| estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable))
+                .map(|((_, e), _)| {
+                    estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable)
+                })
                 .collect::<StoreResult<Vec<_>>>()?;
             let mut q = sqlx::QueryBuilder::<Postgres>::new(
                 "INSERT INTO estimates (flight_id, verdict, form, created_at) ",

@@ -23,7 +23,7 @@ pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations/post
 
 /// The advisory lock every write transaction takes first (an arbitrary constant, "recal" in
 /// ASCII): one writer at a time, as on SQLite.
-const WRITE_LOCK: i64 = 0x7265_6361_6c;
+const WRITE_LOCK: i64 = 0x0072_6563_616c;
 
 /// The database clock as a stored time (`Timestamp::stored`'s form), `$secs` seconds on: the
 /// lease times, which every process must read from one clock (docs/scale-out.md §1).
@@ -113,10 +113,12 @@ impl PgStore {
     }
 
     async fn flight_by_id(&self, id: &str) -> StoreResult<Option<Flight>> {
-        Ok(sqlx::query_as(concat!(select_flights!(), "WHERE f.id = $1"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?)
+        Ok(
+            sqlx::query_as(concat!(select_flights!(), "WHERE f.id = $1"))
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
     }
 
     async fn serial_of(&self, unit_id: i64) -> StoreResult<Serial> {
@@ -127,7 +129,6 @@ impl PgStore {
             .ok_or_else(|| StoreError::NotFound(format!("unit {unit_id}")))
     }
 }
-
 
 /// Rows per multi-row statement (16 parameters a ledger row: far below PostgreSQL's 65 535).
 const ROWS_PER_STATEMENT: usize = 500;
@@ -174,3 +175,4 @@ mod compensation;
 mod fleet;
 mod flights;
 mod registry;
+mod signing_keys;

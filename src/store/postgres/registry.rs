@@ -149,10 +149,12 @@ impl RegistryStore for PgStore {
     }
 
     async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>> {
-        Ok(sqlx::query_as(concat!(select_units!(), "WHERE serial = $1"))
-            .bind(serial)
-            .fetch_optional(&self.pool)
-            .await?)
+        Ok(
+            sqlx::query_as(concat!(select_units!(), "WHERE serial = $1"))
+                .bind(serial)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
     }
 
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>> {
@@ -160,11 +162,12 @@ impl RegistryStore for PgStore {
     }
 
     async fn current_installations(&self) -> StoreResult<Vec<Installation>> {
-        Ok(
-            sqlx::query_as(concat!(select_installations!(), "WHERE i.removed_at IS NULL"))
-                .fetch_all(&self.pool)
-                .await?,
-        )
+        Ok(sqlx::query_as(concat!(
+            select_installations!(),
+            "WHERE i.removed_at IS NULL"
+        ))
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>> {

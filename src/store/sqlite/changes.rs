@@ -4,6 +4,10 @@ use super::*;
 
 #[async_trait]
 impl ChangeStore for SqliteStore {
+    async fn notices(&self) -> StoreResult<Option<Notices>> {
+        Ok(None)
+    }
+
     async fn last_change(&self) -> StoreResult<i64> {
         Ok(
             sqlx::query_scalar!("SELECT COALESCE(MAX(seq), 0) AS \"seq!: i64\" FROM changes")

@@ -376,7 +376,9 @@ impl FlightStore for SqliteStore {
             );
             let forms = rows
                 .iter()
-                .map(|((_, e), _)| estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable))
+                .map(|((_, e), _)| {
+                    estimate_form::encode(&e.estimate).map_err(estimate_form::not_storable)
+                })
                 .collect::<StoreResult<Vec<_>>>()?;
             q.push_values(rows.iter().zip(forms), |mut b, (((_, e), id), form)| {
                 b.push_bind(id.as_str())

@@ -46,7 +46,6 @@ impl SqliteStore {
         Ok(row.try_get::<String, _>(0)?)
     }
 
-
     /// Writes one consistent snapshot of the whole database to a new file at `path`
     /// (`VACUUM INTO`: a read transaction, so writers go on meanwhile; `recal backup`).
     pub async fn snapshot_into(&self, path: &std::path::Path) -> StoreResult<()> {
@@ -62,7 +61,6 @@ impl SqliteStore {
 // writes later fails at once with SQLITE_BUSY when another connection wrote in between (WAL
 // snapshot upgrade; the busy timeout does not apply). Found by `recal demo` under concurrent
 // uploads and workers.
-
 
 // ---- One column list per record: each `select_*!` is `query_as!` of its record with the
 // rest of the statement (`WHERE …`, `ORDER BY …`) and its arguments. Times and closed sets
@@ -176,6 +174,7 @@ mod compensation;
 mod fleet;
 mod flights;
 mod registry;
+mod signing_keys;
 
 #[cfg(test)]
 mod tests {
