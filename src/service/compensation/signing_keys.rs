@@ -18,6 +18,9 @@ pub struct SigningKeys {
     all: Vec<(String, VerifyingKey)>,
 }
 
+/// Stored keys: each one's id as stored, and its Ed25519 seed.
+type Seeds = Vec<(String, [u8; 32])>;
+
 fn dir_of(data: &Path) -> PathBuf {
     data.join("signing")
 }
@@ -75,6 +78,14 @@ impl SigningKeys {
     }
 
     fn open(data: &Path) -> Result<SigningKeys> {
+        let (current_id, seeds) = Self::seeds_in(data)?;
+        Self::from_seeds(&current_id, seeds)
+            .with_context(|| format!("the signing keys of {}", dir_of(data).display()))
+    }
+
+    /// The keys of the data directory `data` as stored: the current one's id, and every key
+    /// (id as named, seed) in name order.
+    fn seeds_in(data: &Path) -> Result<(String, Seeds)> {
         let dir = dir_of(data);
         let current_id = std::fs::read_to_string(dir.join("current"))?
             .trim()
@@ -93,13 +104,31 @@ impl SigningKeys {
                 .unwrap_or_default();
             seeds.push((name, read_seed(&p)?));
         }
-        Self::from_seeds(&current_id, seeds)
-            .with_context(|| format!("the signing keys of {}", dir.display()))
+        Ok((current_id, seeds))
+    }
+
+    /// Moves the keys of the data directory `data` into the database (`migrate-store --to`),
+    /// the current one current there, unless the database holds keys already; how many moved.
+    /// Units keep verifying by the ids they trust.
+    pub async fn move_into(data: &Path, store: &dyn Store) -> Result<usize> {
+        if !dir_of(data).join("current").exists() || !store.signing_keys().await?.is_empty() {
+            return Ok(0);
+        }
+        let (current_id, seeds) = Self::seeds_in(data)?;
+        // Checked whole before any is stored; each one added becomes current, so the
+        // current one goes last.
+        Self::from_seeds(&current_id, seeds.clone())?;
+        let (current, older): (Vec<_>, Vec<_>) =
+            seeds.into_iter().partition(|(id, _)| *id == current_id);
+        for (id, seed) in older.iter().chain(current.iter()) {
+            store.add_signing_key(id, &hex::encode(seed), false).await?;
+        }
+        Ok(older.len() + current.len())
     }
 
     /// The keys of `seeds` (each under the id it was stored by, which must be its own), the
     /// one named `current_id` signing.
-    fn from_seeds(current_id: &str, seeds: Vec<(String, [u8; 32])>) -> Result<SigningKeys> {
+    fn from_seeds(current_id: &str, seeds: Seeds) -> Result<SigningKeys> {
         let mut all = Vec::new();
         let mut current = None;
         for (named, seed) in seeds {

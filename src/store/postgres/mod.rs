@@ -174,5 +174,6 @@ mod changes;
 mod compensation;
 mod fleet;
 mod flights;
+pub mod import;
 mod registry;
 mod signing_keys;
