@@ -1,5 +1,7 @@
 //! Processes by role on one database (docs/scale-out.md §3): two `api` and then `worker`
-//! processes of the real binary on one SQLite file and data directory (WAL, one host).
+//! processes of the real binary — on one SQLite file and data directory (WAL, one host), or,
+//! in the test command's PostgreSQL + S3 pass, on one PostgreSQL database and one bucket, each
+//! process with a data directory of its own (scratch only, as on hosts of their own).
 //! Uploads go to both APIs; a worker is killed with -9 while it holds a claim, and two more
 //! finish the queue. Every acknowledged flight ends done exactly once, the dead worker's claim
 //! comes back when its lease (3 s here) runs out without costing an attempt, and a publish
@@ -16,9 +18,11 @@ use std::time::{Duration, Instant};
 struct Processes(Vec<Child>);
 
 impl Processes {
-    /// Starts `recal serve` on `data` with `flags`: its index here and a client of it.
+    /// Starts `recal serve` of the deployment at `data` with `flags`: its index here and a
+    /// client of it.
     fn start(&mut self, data: &std::path::Path, flags: &[&str]) -> (usize, TestApp) {
-        let (child, base, _) = start_binary_with(data, None, flags, true);
+        let own = own_data(data, self.0.len());
+        let (child, base, _) = start_binary_with(&own, None, flags, true);
         self.0.push(child);
         (self.0.len() - 1, app_at(&base))
     }
@@ -31,6 +35,22 @@ impl Drop for Processes {
             let _ = c.wait();
         }
     }
+}
+
+/// The data directory process `n` of the deployment at `data` is given: `data` itself where
+/// the database or the logs live in it; else one of its own, naming the deployment's database
+/// and bucket prefix as `data` names them (the suite's support reads them there).
+fn own_data(data: &std::path::Path, n: usize) -> std::path::PathBuf {
+    let shared = logs_args(data);
+    if !(on_postgres() && test_logs_location(data).is_some()) || shared.is_empty() {
+        return data.to_path_buf();
+    }
+    let own = data.with_file_name(format!("process-{n}"));
+    std::fs::create_dir_all(&own).unwrap();
+    for name in ["test-database", "test-logs-prefix"] {
+        std::fs::copy(data.join(name), own.join(name)).unwrap();
+    }
+    own
 }
 
 /// A client of the process at `base`, as the admin (the support helpers on a server that
