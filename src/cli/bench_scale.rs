@@ -12,11 +12,7 @@ use crate::nav::sensor_class::NAVIGATION;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::service::config::{AuthMode, ServeConfig};
 use crate::service::fleet::state as fleet_state;
-use crate::store::sqlite::SqliteStore;
-use crate::store::{
-    CompensationStore, FleetStore, FlightStore, NewEstimate, NewFlight, NewUnit, Publication,
-    RegistryStore,
-};
+use crate::store::{NewEstimate, NewFlight, NewUnit, Publication, Store};
 use crate::wire::EstimateJson;
 use anyhow::{Context, Result, bail};
 use rand::SeedableRng;
@@ -53,6 +49,10 @@ pub struct BenchScaleArgs {
     /// (its start then also applies any newer migration): a 10 M fleet is built once.
     #[arg(long, requires = "dir")]
     reuse: bool,
+    /// Build the fleet in this PostgreSQL database (`postgres://…`, emptied first unless
+    /// `--reuse`) instead of the SQLite file under `--dir`.
+    #[arg(long)]
+    database: Option<String>,
     /// Seconds of `wrk -t1 -c8 --latency` load on the power-up GET and the unit trend, for
     /// their p99 under concurrent load (0: none). Needs `wrk` on the PATH (Debian's `wrk`).
     #[arg(long, default_value_t = 10)]
@@ -99,16 +99,25 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     writeln!(o, "machine: {}", super::bench_machine::machine())?;
     writeln!(
         o,
-        "fleet: {} units × {} flights = {} estimates, SQLite at {}",
+        "fleet: {} units × {} flights = {} estimates, {}",
         a.units,
         a.flights,
         total,
-        dir.display()
+        match &a.database {
+            Some(_) => "PostgreSQL".to_string(),
+            None => format!("SQLite at {}", dir.display()),
+        }
     )?;
     let data = dir.join("data");
     std::fs::create_dir_all(&data)?;
-    let url = format!("sqlite://{}", data.join("recal.db").display());
-    let store = SqliteStore::open(&url).await?;
+    let url = a
+        .database
+        .clone()
+        .unwrap_or_else(|| format!("sqlite://{}", data.join("recal.db").display()));
+    if reused.is_none() && a.database.is_some() {
+        empty_postgres(&url).await?;
+    }
+    let store = crate::store::open(&url).await?;
     let mut fleet = match reused {
         Some(mut f) => {
             f.template = Some(template_estimate()?.0);
@@ -122,7 +131,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
         }
         None => {
             let built = Instant::now();
-            let mut fleet = build(&store, a.units, a.flights).await?;
+            let mut fleet = build(&*store, a.units, a.flights).await?;
             fleet.build_s = built.elapsed().as_secs_f64();
             writeln!(
                 o,
@@ -133,14 +142,15 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
             fleet
         }
     };
-    let update = time_fleet_update(&store, &fleet, a.runs).await?;
+    let update = time_fleet_update(&*store, &fleet, a.runs).await?;
     // The timed updates added flights to the first unit: a reuse starts after them.
     fleet.next_at_ms += a.runs.max(1) as i64 * 6 * 3_600_000;
     std::fs::write(&marker, serde_json::to_vec(&fleet)?)?;
-    let rebuild = time_rebuild(&store, a.flights).await?;
-    store.pool().close().await;
+    let rebuild = time_rebuild(&*store, &url, a.flights).await?;
+    drop(store);
 
     let mut cfg = ServeConfig::with_data(data.clone());
+    cfg.store.database = a.database.clone();
     cfg.workers = Some(1);
     // The dashboard pages without a session: the routes' own cost, not the sign-in's.
     cfg.auth = AuthMode::Off;
@@ -199,7 +209,7 @@ async fn bench(a: BenchScaleArgs) -> Result<ExitCode> {
     }
     let rss_mb = rss_mb();
     running.stop().await?;
-    let db_bytes = db_size(&data);
+    let db_bytes = db_size(&data, a.database.as_deref()).await?;
     writeln!(
         o,
         "service start (migrations, fleet-state check): {start_s:.2} s"
@@ -276,7 +286,7 @@ struct BuiltFleet {
 /// Builds the fleet through the store: aircraft of three units each, one published set per
 /// unit, and per unit `flights` flights four a day, each estimate its unit's true biases
 /// (drifting linearly at up to a limit per 10 000 h) plus the template's noise.
-async fn build(store: &SqliteStore, units: usize, flights: usize) -> Result<BuiltFleet> {
+async fn build(store: &dyn Store, units: usize, flights: usize) -> Result<BuiltFleet> {
     let (template, track) = template_estimate()?;
     let cov = template
         .covariance_si
@@ -457,7 +467,7 @@ fn set_version_of(pending: &[(NewFlight, NewEstimate)], unit: &crate::store::Uni
 /// A unit's ledger from its flights in time order (the worker's code, without replays), as
 /// one replacing write.
 async fn write_ledger(
-    store: &SqliteStore,
+    store: &dyn Store,
     unit: &crate::store::Unit,
     entries: Vec<NewEntry>,
     ids: &mut impl Iterator<Item = String>,
@@ -486,7 +496,7 @@ async fn write_ledger(
 /// (state, entries around the place, replay, smoothing), its write and the unit's summary
 /// rewrite, through the store.
 async fn time_fleet_update(
-    store: &SqliteStore,
+    store: &dyn Store,
     fleet: &BuiltFleet,
     runs: usize,
 ) -> Result<(Duration, Duration)> {
@@ -562,15 +572,24 @@ const REBUILD_SAMPLE_FLIGHTS: usize = 100_000;
 /// The start-up rebuild's rate: the first units' watermarks made stale (as an interrupted
 /// upgrade leaves them), then the service's own `rebuild_stale`, timed. Returns the units and
 /// the flights per second.
-async fn time_rebuild(store: &SqliteStore, flights_per_unit: usize) -> Result<(usize, f64)> {
-    let units = (REBUILD_SAMPLE_FLIGHTS / flights_per_unit.max(1)).max(1);
-    sqlx::query(
-        "UPDATE unit_fleet SET flights_done = -1 \
-         WHERE unit_id IN (SELECT id FROM units ORDER BY id LIMIT ?)",
-    )
-    .bind(units as i64)
-    .execute(store.pool())
-    .await?;
+async fn time_rebuild(
+    store: &dyn Store,
+    url: &str,
+    flights_per_unit: usize,
+) -> Result<(usize, f64)> {
+    let units = (REBUILD_SAMPLE_FLIGHTS / flights_per_unit.max(1)).max(1) as i64;
+    // Straight to the database: no store operation makes a state stale on purpose.
+    const STALE: &str = "UPDATE unit_fleet SET flights_done = -1 \
+         WHERE unit_id IN (SELECT id FROM units ORDER BY id LIMIT $1)";
+    if url.starts_with("postgres") {
+        let pool = sqlx::PgPool::connect(url).await?;
+        sqlx::query(STALE).bind(units).execute(&pool).await?;
+        pool.close().await;
+    } else {
+        let pool = sqlx::SqlitePool::connect(url).await?;
+        sqlx::query(STALE).bind(units).execute(&pool).await?;
+        pool.close().await;
+    }
     let t = Instant::now();
     let (rebuilt, entries) = fleet_state::rebuild_stale(store).await?;
     Ok((rebuilt, entries as f64 / t.elapsed().as_secs_f64()))
@@ -690,12 +709,33 @@ fn rss_mb() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
-fn db_size(data: &Path) -> u64 {
-    ["recal.db", "recal.db-wal", "recal.db-shm"]
+/// The database's size on disk: the SQLite file and its WAL, or PostgreSQL's own count.
+async fn db_size(data: &Path, postgres: Option<&str>) -> Result<u64> {
+    if let Some(url) = postgres {
+        let pool = sqlx::PgPool::connect(url).await?;
+        let n: i64 = sqlx::query_scalar("SELECT pg_database_size(current_database())")
+            .fetch_one(&pool)
+            .await?;
+        pool.close().await;
+        return Ok(u64::try_from(n).unwrap_or(0));
+    }
+    Ok(["recal.db", "recal.db-wal", "recal.db-shm"]
         .iter()
         .filter_map(|f| std::fs::metadata(data.join(f)).ok())
         .map(|m| m.len())
-        .sum()
+        .sum())
+}
+
+/// Empties the PostgreSQL database at `url` for a new build (its tables dropped with the
+/// schema; the store's migrations make them again).
+async fn empty_postgres(url: &str) -> Result<()> {
+    let pool = sqlx::PgPool::connect(url).await?;
+    sqlx::query("DROP SCHEMA public CASCADE")
+        .execute(&pool)
+        .await?;
+    sqlx::query("CREATE SCHEMA public").execute(&pool).await?;
+    pool.close().await;
+    Ok(())
 }
 
 /// Refuses to start when the disk cannot hold the database (`df` on the directory).
