@@ -40,6 +40,17 @@ impl ApiKey {
     }
 }
 
+/// One entry for the append-only audit trail, as a change writes it inside its transaction
+/// (each backend's `audit` appends it).
+pub(super) struct Audit<'a> {
+    pub actor: &'a str,
+    pub action: AuditAction,
+    pub unit_serial: Option<&'a str>,
+    pub version: Option<i64>,
+    pub work_order: Option<&'a str>,
+    pub reason: Option<&'a str>,
+}
+
 /// A dashboard session (the cookie's token is stored as its SHA-256).
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct Session {

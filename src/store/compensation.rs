@@ -199,6 +199,24 @@ pub(super) fn publishable(
     Ok(())
 }
 
+/// What revoking `version` publishes: the values of the previous good set (`prev`: its gyro
+/// drifts, accel biases and version), else zeros, and the note saying which.
+pub(super) fn revocation(
+    version: i64,
+    reason: &str,
+    prev: Option<([f64; 3], [f64; 3], i64)>,
+) -> ([f64; 3], [f64; 3], String) {
+    let (g, a, from) = match prev {
+        Some((g, a, v)) => (g, a, format!("values of version {v}")),
+        None => (
+            [0.0; 3],
+            [0.0; 3],
+            "zero (no earlier published set)".to_string(),
+        ),
+    };
+    (g, a, format!("revokes version {version}: {reason}; {from}"))
+}
+
 impl NewCompensation {
     /// The audit trail's reason for this proposal.
     pub fn audit_reason(&self) -> String {

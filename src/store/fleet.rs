@@ -405,6 +405,29 @@ impl FleetFilter {
     }
 }
 
+/// The page of alerts from the stored alerts' and the silent units' reads (each in its own
+/// keyset order, each at most `limit`): merged, the first `limit` in `sort`'s order. The kind
+/// orders by its stored name, as the database ordered each read (not by the enum's
+/// declaration order), so that the merged page and its cursor agree with the keyset.
+pub(super) fn merge_alert_pages(
+    mut out: Vec<AlertRow>,
+    sort: AlertSort,
+    limit: i64,
+) -> Vec<AlertRow> {
+    let key = |a: &AlertRow| match sort {
+        AlertSort::Unit => (0, a.serial.clone(), a.kind.as_str(), a.sensor.clone()),
+        AlertSort::Since => (
+            a.since.unix_ms(),
+            a.serial.clone(),
+            a.kind.as_str(),
+            a.sensor.clone(),
+        ),
+    };
+    out.sort_by_key(key);
+    out.truncate(usize::try_from(limit).unwrap_or(0));
+    out
+}
+
 /// A [`UnitSummaryRow`] from a row of any backend with its columns by name.
 macro_rules! summary_row_from {
     ($r:expr) => {{

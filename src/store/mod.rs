@@ -26,10 +26,11 @@ mod text_column;
 pub mod timestamp;
 pub mod tracks;
 
+use access::Audit;
 pub use access::{AccessStore, ApiKey, AuditEvent, Session};
 pub use changes::{Change, ChangeKind, ChangeStore, Notice, Notices};
 pub use closed::{AuditAction, FlightStatus, ResetKind, Role, SetSource, SetStatus};
-use compensation::{CompRow, publishable};
+use compensation::{CompRow, publishable, revocation};
 pub use compensation::{
     CompensationSet, CompensationStore, HistoryScope, NewCompensation, Person, Publication,
     compensation_sha256, superseded_refusal,

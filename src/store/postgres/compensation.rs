@@ -235,16 +235,11 @@ impl CompensationStore for PgStore {
         .bind(version)
         .fetch_optional(&mut *tx)
         .await?;
-        let (g, a, from) = match prev {
-            Some((gx, gy, gz, ax, ay, az, v)) => {
-                ([gx, gy, gz], [ax, ay, az], format!("values of version {v}"))
-            }
-            None => (
-                [0.0; 3],
-                [0.0; 3],
-                "zero (no earlier published set)".to_string(),
-            ),
-        };
+        let (g, a, note) = revocation(
+            version,
+            reason,
+            prev.map(|(gx, gy, gz, ax, ay, az, v)| ([gx, gy, gz], [ax, ay, az], v)),
+        );
         let next = next_version(&mut tx, unit_id).await?;
         sqlx::query(
             "UPDATE compensation_sets SET status = 'revoked' WHERE unit_id = $1 AND version = $2",
@@ -254,7 +249,6 @@ impl CompensationStore for PgStore {
         .execute(&mut *tx)
         .await?;
         let hash = compensation_sha256(&serial, next, &g, &a);
-        let note = format!("revokes version {version}: {reason}; {from}");
         sqlx::query(
             "INSERT INTO compensation_sets (unit_id, version, status, gyro_x_deg_h, gyro_y_deg_h, gyro_z_deg_h, \
              accel_x_ug, accel_y_ug, accel_z_ug, source, method, content_sha256, proposed_by, proposed_at, \

@@ -133,16 +133,6 @@ impl PgStore {
 /// Rows per multi-row statement (16 parameters a ledger row: far below PostgreSQL's 65 535).
 const ROWS_PER_STATEMENT: usize = 500;
 
-/// One entry for the append-only audit trail, as a change writes it inside its transaction.
-struct Audit<'a> {
-    actor: &'a str,
-    action: AuditAction,
-    unit_serial: Option<&'a str>,
-    version: Option<i64>,
-    work_order: Option<&'a str>,
-    reason: Option<&'a str>,
-}
-
 /// Appends one entry to the audit trail inside the caller's transaction.
 async fn audit(tx: &mut sqlx::PgConnection, a: &Audit<'_>) -> StoreResult<()> {
     sqlx::query(

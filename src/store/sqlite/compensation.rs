@@ -235,18 +235,17 @@ impl CompensationStore for SqliteStore {
         )
         .fetch_optional(&mut *tx)
         .await?;
-        let (g, a, from) = match prev {
-            Some(p) => (
-                [p.gyro_x_deg_h, p.gyro_y_deg_h, p.gyro_z_deg_h],
-                [p.accel_x_ug, p.accel_y_ug, p.accel_z_ug],
-                format!("values of version {}", p.version),
-            ),
-            None => (
-                [0.0; 3],
-                [0.0; 3],
-                "zero (no earlier published set)".to_string(),
-            ),
-        };
+        let (g, a, note) = revocation(
+            version,
+            reason,
+            prev.map(|p| {
+                (
+                    [p.gyro_x_deg_h, p.gyro_y_deg_h, p.gyro_z_deg_h],
+                    [p.accel_x_ug, p.accel_y_ug, p.accel_z_ug],
+                    p.version,
+                )
+            }),
+        );
         let next = sqlx::query!(
             "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM compensation_sets WHERE unit_id = ?",
             unit_id
@@ -262,7 +261,6 @@ impl CompensationStore for SqliteStore {
         .execute(&mut *tx)
         .await?;
         let hash = compensation_sha256(&serial, next, &g, &a);
-        let note = format!("revokes version {version}: {reason}; {from}");
         let source = "revoke".to_string();
         let method = "previous-good".to_string();
         sqlx::query!(

@@ -817,20 +817,7 @@ impl SqliteStore {
                 out.push(alert_row(r)?);
             }
         }
-        // The kind orders by its stored name, as SQLite ordered each read (not by the enum's
-        // declaration order): the merged page and its cursor agree with the keyset.
-        let key = |a: &AlertRow| match sort {
-            AlertSort::Unit => (0, a.serial.clone(), a.kind.as_str(), a.sensor.clone()),
-            AlertSort::Since => (
-                a.since.unix_ms(),
-                a.serial.clone(),
-                a.kind.as_str(),
-                a.sensor.clone(),
-            ),
-        };
-        out.sort_by_key(key);
-        out.truncate(usize::try_from(limit).unwrap_or(0));
-        Ok(out)
+        Ok(super::super::fleet::merge_alert_pages(out, sort, limit))
     }
 
     async fn alert_count_rows(&self, f: &FleetFilter) -> StoreResult<Vec<(String, i64)>> {

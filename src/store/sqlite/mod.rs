@@ -111,16 +111,6 @@ macro_rules! select_keys {
 /// Rows per multi-row statement (16 parameters a ledger row: far below SQLite's 32 766).
 const ROWS_PER_STATEMENT: usize = 100;
 
-/// One entry for the append-only audit trail, as a change writes it inside its transaction.
-struct Audit<'a> {
-    actor: &'a str,
-    action: AuditAction,
-    unit_serial: Option<&'a str>,
-    version: Option<i64>,
-    work_order: Option<&'a str>,
-    reason: Option<&'a str>,
-}
-
 /// Appends one entry to the audit trail inside the caller's transaction, so that the change
 /// and its record commit together or not at all.
 async fn audit(tx: &mut sqlx::SqliteConnection, a: &Audit<'_>) -> StoreResult<()> {
