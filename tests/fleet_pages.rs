@@ -1,7 +1,8 @@
 //! The stored fleet summary's keyset pages against a sort done here: over a seeded fleet of
 //! summaries and alerts (silent units among them), every search, filter, order and page size,
 //! pages followed to the end give exactly the sorted, filtered whole — no row skipped or
-//! repeated.
+//! repeated. On SQLite, and on PostgreSQL when `RECAL_TEST_DATABASE` names a server (the test
+//! command's PostgreSQL pass): each backend writes its own sort keys and keysets.
 
 #![allow(
     clippy::unwrap_used,
@@ -13,10 +14,9 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use recal::store::sqlite::SqliteStore;
 use recal::store::{
-    AlertKey, AlertRow, AlertSort, FleetFilter, FleetStore, NO_DUE, NO_FORECAST_H, NewUnit,
-    RegistryStore, Timestamp, UnitKey, UnitOrder, UnitSort, UnitSummaryRow,
+    AlertKey, AlertRow, AlertSort, FleetFilter, NO_DUE, NO_FORECAST_H, NewUnit, Store, Timestamp,
+    UnitKey, UnitOrder, UnitSort, UnitSummaryRow,
 };
 
 const KINDS: [&str; 5] = [
@@ -38,7 +38,7 @@ struct Fleet {
     alerts: Vec<AlertRow>,
 }
 
-async fn seeded_fleet(store: &SqliteStore, units: usize, seed: u64) -> Fleet {
+async fn seeded_fleet(store: &dyn Store, units: usize, seed: u64) -> Fleet {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut summaries = Vec::new();
     let mut alerts = Vec::new();
@@ -314,9 +314,9 @@ fn expected_units(fleet: &Fleet, f: &FleetFilter, order: UnitOrder) -> Vec<Strin
 #[tokio::test]
 async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
     let dir = tempfile::tempdir().unwrap();
-    let url = format!("sqlite://{}", dir.path().join("pages.db").display());
-    let store = SqliteStore::open(&url).await.unwrap();
-    let fleet = seeded_fleet(&store, 120, 7).await;
+    let url = database_url(&dir);
+    let store = recal::store::open(&url).await.unwrap();
+    let fleet = seeded_fleet(&*store, 120, 7).await;
     assert!(
         fleet.alerts.len() > 50
             && fleet
@@ -410,4 +410,20 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
             expected_alerts(&fleet, f, AlertSort::Unit).len()
         );
     }
+}
+
+/// A fresh database: a new one on the PostgreSQL server `RECAL_TEST_DATABASE` names, else a
+/// SQLite file in `dir`.
+fn database_url(dir: &tempfile::TempDir) -> String {
+    let Ok(server) = std::env::var("RECAL_TEST_DATABASE") else {
+        return format!("sqlite://{}", dir.path().join("pages.db").display());
+    };
+    let name = format!("pages_{}", uuid::Uuid::now_v7().simple());
+    let admin = std::env::var("PG_ADMIN_URL").unwrap_or_else(|_| format!("{server}/postgres"));
+    let made = std::process::Command::new("psql")
+        .args(["-qX", &admin, "-c", &format!("CREATE DATABASE {name}")])
+        .status()
+        .unwrap();
+    assert!(made.success(), "CREATE DATABASE {name}");
+    format!("{server}/{name}")
 }

@@ -461,10 +461,11 @@ pub(super) async fn apply_fleet(tx: &mut sqlx::PgConnection, w: &FleetWrite) -> 
     Ok(())
 }
 
-// ---- The fleet summary (migration 0005): runtime queries over the summary tables. ----
+// ---- The fleet summary: runtime queries over the summary tables. ----
 
 /// The key expressions of a unit order, ascending, the serial last: written exactly as the
-/// indexes of migrations 0005, 0013 and 0014 are, so that each order is an index scan.
+/// expression indexes of `migrations/postgres/` are, so that the planner can read each order
+/// off its index (held by the SQLite backend's plan test there; not checked on this one).
 fn sort_keys(sort: UnitSort) -> &'static [&'static str] {
     const BIAS: [&[&str]; 5] = [
         &["-COALESCE(t.abs_bias_0, -1)", "t.serial"],
@@ -565,8 +566,9 @@ fn sort_key_of(r: &sqlx::postgres::PgRow, n: usize) -> StoreResult<UnitKey> {
 /// The filter's narrowing of table alias `t` (parameters $1–$3 and $8, the search prefix). Every dynamic query below
 /// is assembled from these constants and literal `match` arms only, every value is bound,
 /// never formatted in — hence `AssertSqlSafe`.
+// ILIKE: a search matches regardless of case, as SQLite's LIKE does for ASCII.
 const FILTER_SQL: &str = "($1::text IS NULL OR t.aircraft_registration = $1) AND ($2::text IS NULL OR t.part_number = $2) AND ($3::text IS NULL OR t.sensor_class = $3) \
-     AND ($8::text IS NULL OR t.serial LIKE $8 ESCAPE '\\' OR t.aircraft_registration LIKE $8 ESCAPE '\\')";
+     AND ($8::text IS NULL OR t.serial ILIKE $8 ESCAPE '\\' OR t.aircraft_registration ILIKE $8 ESCAPE '\\')";
 
 /// A unit is silent (parameters $6 = wanted, $7 = before).
 const SILENT_SQL: &str = "($6 AND t.last_flight_at_ms BETWEEN 1 AND $7)";
@@ -668,7 +670,7 @@ async fn write_one_summary(
     let mut q = sqlx::query(concat!(
             "INSERT INTO unit_summary (",
             summary_columns!(),
-            // flights_rejected as the flights say (the unit's id bound again; migration 0014).
+            // flights_rejected as the flights say (the unit's id bound again).
             ", updated_at) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31, $32, $33, $34, $35, \
              COALESCE((SELECT n FROM flight_counts WHERE status = 'rejected' AND unit_id = $36), 0), $37) \
              ON CONFLICT (unit_id) DO UPDATE SET ",
@@ -788,7 +790,7 @@ impl PgStore {
         limit: i64,
     ) -> StoreResult<Vec<AlertRow>> {
         // Two keyset reads, each in its own index order and each at most a page, merged here:
-        // a union sorted by SQLite would sort every matching alert of the fleet for one page.
+        // a union sorted by the database would sort every matching alert of the fleet for one page.
         let (stored_keyset, stored_order, silent_keyset, silent_order) = match sort {
             AlertSort::Unit => (
                 "(t.serial, t.kind, t.sensor) > ($10, $11, $12)",
