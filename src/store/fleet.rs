@@ -405,6 +405,58 @@ impl FleetFilter {
     }
 }
 
+/// How a backend words a page of summaries: its column list, its filter's and silent units'
+/// narrowing of alias `t`, its test that no alert kinds are asked for, and its parameter sign
+/// (`?` or `$`, numbered: 1–8 the filter, 9 the limit, 10… the key to continue after).
+pub(super) struct SummaryPageSql {
+    pub columns: &'static str,
+    pub filter: &'static str,
+    pub silent: &'static str,
+    pub no_kinds: &'static str,
+    pub param: char,
+}
+
+impl SummaryPageSql {
+    /// The read of a page of summaries in `order`, whose key expressions are `keys` (as the
+    /// backend's indexes write them), continuing after a key when `after`.
+    pub fn page(&self, keys: &[&str], order: UnitOrder, after: bool) -> String {
+        let p = self.param;
+        let (after_op, direction) = if order.reverse {
+            ("<", " DESC")
+        } else {
+            (">", "")
+        };
+        let keyset = if after {
+            let places: Vec<String> = (0..keys.len()).map(|i| format!("{p}{}", 10 + i)).collect();
+            format!(
+                "AND ({}) {after_op} ({})",
+                keys.join(", "),
+                places.join(", ")
+            )
+        } else {
+            String::new()
+        };
+        let order_by: Vec<String> = keys.iter().map(|k| format!("{k}{direction}")).collect();
+        let selected: Vec<String> = keys
+            .iter()
+            .enumerate()
+            .map(|(i, k)| format!("{k} AS sort_key_{i}"))
+            .collect();
+        // Parameter 4 (kinds) is bound for the shared binder but only 5–8 narrow units.
+        format!(
+            "SELECT {}, {} FROM unit_summary t WHERE {} \
+             AND ({} OR (t.alert_mask & {p}5) != 0 OR {}) \
+             {keyset} ORDER BY {} LIMIT {p}9",
+            self.columns,
+            selected.join(", "),
+            self.filter,
+            self.no_kinds,
+            self.silent,
+            order_by.join(", ")
+        )
+    }
+}
+
 /// The page of alerts from the stored alerts' and the silent units' reads (each in its own
 /// keyset order, each at most `limit`): merged, the first `limit` in `sort`'s order. The kind
 /// orders by its stored name, as the database ordered each read (not by the enum's

@@ -1,5 +1,6 @@
 //! The fleet ledger, unit states, resets, summaries and alerts in SQLite.
 
+use super::super::fleet::SummaryPageSql;
 use super::compensation::{latest_published_on, pending_approvals_on};
 use super::registry::installation_on;
 use super::*;
@@ -488,40 +489,17 @@ fn sort_keys(sort: UnitSort) -> &'static [&'static str] {
     }
 }
 
-/// The read of a page of summaries in `order` (?1–?8 the filter, ?9 the limit, ?10… the key
-/// to continue after, when `after`).
+/// The read of a page of summaries in `order` (parameters: 1–8 the filter, 9 the limit,
+/// 10… the key to continue after, when `after`).
 fn summary_page_sql(order: UnitOrder, after: bool) -> String {
-    let keys = sort_keys(order.sort);
-    let (after_op, direction) = if order.reverse {
-        ("<", " DESC")
-    } else {
-        (">", "")
-    };
-    let keyset = if after {
-        let places: Vec<String> = (0..keys.len()).map(|i| format!("?{}", 10 + i)).collect();
-        format!(
-            "AND ({}) {after_op} ({})",
-            keys.join(", "),
-            places.join(", ")
-        )
-    } else {
-        String::new()
-    };
-    let order_by: Vec<String> = keys.iter().map(|k| format!("{k}{direction}")).collect();
-    let selected: Vec<String> = keys
-        .iter()
-        .enumerate()
-        .map(|(i, k)| format!("{k} AS sort_key_{i}"))
-        .collect();
-    // ?4 (kinds) is bound for the shared binder but only ?5–?8 narrow units.
-    format!(
-        "SELECT {}, {} FROM unit_summary t WHERE {FILTER_SQL} \
-         AND (?4 IS NULL OR (t.alert_mask & ?5) != 0 OR {SILENT_SQL}) \
-         {keyset} ORDER BY {} LIMIT ?9",
-        summary_columns!(),
-        selected.join(", "),
-        order_by.join(", ")
-    )
+    SummaryPageSql {
+        columns: summary_columns!(),
+        filter: FILTER_SQL,
+        silent: SILENT_SQL,
+        no_kinds: "?4 IS NULL",
+        param: '?',
+    }
+    .page(sort_keys(order.sort), order, after)
 }
 
 /// A row's sort key, read back from its `sort_key_{i}` columns as the database typed them.
