@@ -712,3 +712,20 @@ fn only_the_client_commands_use_an_http_client() {
         "the check sees the client commands' own use"
     );
 }
+
+/// The PostgreSQL statements (crates/pg-sql) are the PostgreSQL backend's alone: no other
+/// file of the crate binds their plain rows, so that past `store::postgres` every record is
+/// the store's own type.
+#[test]
+fn only_the_postgres_backend_names_its_statements_crate() {
+    let files = library_files();
+    let found: Vec<String> = reaching(&files, "", &["recal_pg_sql"])
+        .into_iter()
+        .filter(|line| !line.starts_with("src/store/postgres/"))
+        .collect();
+    assert!(found.is_empty(), "{}", found.join("\n"));
+    assert!(
+        !reaching(&files, "store/postgres", &["recal_pg_sql"]).is_empty(),
+        "the check sees the backend's own use"
+    );
+}

@@ -41,10 +41,44 @@ macro_rules! stored_as_text {
                 Ok($read(text)?)
             }
         }
+
+        impl $crate::store::text_column::StoredText for $name {
+            fn to_stored(&self) -> String {
+                $write(self)
+            }
+            fn from_stored(text: &str) -> Result<Self, sqlx::error::BoxDynError> {
+                Ok($read(text)?)
+            }
+        }
     };
 }
 
 pub(crate) use stored_as_text;
+
+/// A value type's stored text both ways, as its column's `Encode` and `Decode` are: for the
+/// rows of `recal_pg_sql`, whose statements read and write plain text.
+pub trait StoredText: Sized {
+    fn to_stored(&self) -> String;
+    fn from_stored(text: &str) -> Result<Self, sqlx::error::BoxDynError>;
+}
+
+/// A stored text read as `T`; one it refuses says which column and value.
+pub(crate) fn read<T: StoredText>(column: &str, text: &str) -> Result<T, super::StoreError> {
+    T::from_stored(text).map_err(|e| {
+        super::StoreError::Corrupt(format!(
+            "stored {column} `{}`: {e}",
+            crate::log::error::excerpt(text)
+        ))
+    })
+}
+
+/// As [`read`], for a column that may be NULL.
+pub(crate) fn read_opt<T: StoredText>(
+    column: &str,
+    text: Option<&str>,
+) -> Result<Option<T>, super::StoreError> {
+    text.map(|t| read(column, t)).transpose()
+}
 
 /// A stored name outside the closed set its column holds.
 #[derive(Debug, thiserror::Error)]

@@ -1,6 +1,7 @@
 //! Keys, sessions and the audit trail in PostgreSQL.
 
 use super::*;
+use crate::store::text_column::read;
 
 #[async_trait]
 impl AccessStore for PgStore {
@@ -10,34 +11,29 @@ impl AccessStore for PgStore {
         before: Option<i64>,
         limit: i64,
     ) -> StoreResult<Vec<AuditEvent>> {
-        Ok(sqlx::query_as(
-            "SELECT id, at, actor, action, unit_serial, version, work_order, reason FROM audit_events \
-             WHERE ($1::text IS NULL OR unit_serial = $1) AND ($2::bigint IS NULL OR id < $2) ORDER BY id DESC LIMIT $3",
-        )
-        .bind(unit_serial)
-        .bind(before)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?)
+        pg::access::audit_page(&self.pool, unit_serial, before, limit)
+            .await?
+            .into_iter()
+            .map(rows::audit_event)
+            .collect()
     }
 
     async fn create_key(&self, k: &ApiKey) -> StoreResult<()> {
+        let created_at = k.created_at.stored();
+        let row = pg::access::NewKeyRow {
+            id: &k.id,
+            token_sha256: &k.token_sha256,
+            token_prefix: &k.token_prefix,
+            role: k.role.as_str(),
+            unit_serial: k.unit_serial.as_deref(),
+            name: &k.name,
+            created_by: &k.created_by,
+            created_at: &created_at,
+        };
         let mut tx = self.begin_write().await?;
-        sqlx::query(
-            "INSERT INTO api_keys (id, token_sha256, token_prefix, role, unit_serial, name, created_by, created_at) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
-        )
-        .bind(&k.id)
-        .bind(&k.token_sha256)
-        .bind(&k.token_prefix)
-        .bind(k.role)
-        .bind(&k.unit_serial)
-        .bind(&k.name)
-        .bind(&k.created_by)
-        .bind(k.created_at)
-        .execute(&mut *tx)
-        .await
-        .map_err(|e| conflict_if_unique(e, || "a key with this token or id exists".into()))?;
+        pg::access::insert_key(&mut *tx, &row)
+            .await
+            .map_err(|e| conflict_if_unique(e, || "a key with this token or id exists".into()))?;
         let reason = k.created_reason();
         audit(
             &mut tx,
@@ -56,11 +52,7 @@ impl AccessStore for PgStore {
     }
 
     async fn list_keys(&self) -> StoreResult<Vec<ApiKey>> {
-        Ok(
-            sqlx::query_as(concat!(select_keys!(), "ORDER BY created_at, id"))
-                .fetch_all(&self.pool)
-                .await?,
-        )
+        rows::keys(pg::access::keys(&self.pool).await?)
     }
 
     async fn list_keys_page(
@@ -68,32 +60,22 @@ impl AccessStore for PgStore {
         after: Option<(Timestamp, String)>,
         limit: i64,
     ) -> StoreResult<Vec<ApiKey>> {
-        let (at, id) = after.unzip();
-        Ok(sqlx::query_as(concat!(
-            select_keys!(),
-            "WHERE $1::text IS NULL OR (created_at, id) > ($1, $2) ORDER BY created_at, id LIMIT $3"
-        ))
-        .bind(at)
-        .bind(id)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?)
+        let (at, id) = after.map(|(t, id)| (t.stored(), id)).unzip();
+        rows::keys(pg::access::keys_page(&self.pool, (at.as_deref(), id.as_deref()), limit).await?)
     }
 
     async fn get_key(&self, id: &str) -> StoreResult<Option<ApiKey>> {
-        Ok(sqlx::query_as(concat!(select_keys!(), "WHERE id = $1"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?)
+        pg::access::key(&self.pool, id)
+            .await?
+            .map(rows::key)
+            .transpose()
     }
 
     async fn find_key(&self, token_sha256: &str) -> StoreResult<Option<ApiKey>> {
-        Ok(
-            sqlx::query_as(concat!(select_keys!(), "WHERE token_sha256 = $1"))
-                .bind(token_sha256)
-                .fetch_optional(&self.pool)
-                .await?,
-        )
+        pg::access::key_by_token(&self.pool, token_sha256)
+            .await?
+            .map(rows::key)
+            .transpose()
     }
 
     async fn revoke_key(&self, id: &str, by: &str) -> StoreResult<ApiKey> {
@@ -101,43 +83,25 @@ impl AccessStore for PgStore {
         // Under the write lock from the first read: two admins revoking each other at once
         // are serialised, and the second sees the first's revoke.
         let mut tx = self.begin_write().await?;
-        let (role, active): (Role, bool) =
-            sqlx::query_as("SELECT role, revoked_at IS NULL FROM api_keys WHERE id = $1")
-                .bind(id)
-                .fetch_optional(&mut *tx)
-                .await?
-                .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
-        if role == Role::Admin && active {
-            let admins: i64 = sqlx::query_scalar(
-                "SELECT COUNT(*) FROM api_keys WHERE role = 'admin' AND revoked_at IS NULL",
-            )
-            .fetch_one(&mut *tx)
-            .await?;
+        let (role, active) = pg::access::key_standing(&mut *tx, id)
+            .await?
+            .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
+        if read::<Role>("key role", &role)? == Role::Admin && active {
+            let admins = pg::access::active_admins(&mut *tx).await?;
             if admins <= 1 {
                 return Err(StoreError::Conflict(
                     "this is the last active admin key; create another admin key first".into(),
                 ));
             }
         }
-        let n = sqlx::query(
-            "UPDATE api_keys SET revoked_at = $1, revoked_by = $2 WHERE id = $3 AND revoked_at IS NULL",
-        )
-        .bind(now)
-        .bind(by)
-        .bind(id)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        let k: ApiKey = sqlx::query_as(concat!(select_keys!(), "WHERE id = $1"))
-            .bind(id)
-            .fetch_optional(&mut *tx)
+        let n = pg::access::revoke_key(&mut *tx, id, by, &now.stored()).await?;
+        let k = pg::access::key(&mut *tx, id)
             .await?
+            .map(rows::key)
+            .transpose()?
             .ok_or_else(|| StoreError::NotFound(format!("no key `{id}`")))?;
         if n == 1 {
-            sqlx::query("DELETE FROM sessions WHERE key_id = $1")
-                .bind(id)
-                .execute(&mut *tx)
-                .await?;
+            pg::access::delete_sessions_of(&mut *tx, id).await?;
             let reason = k.revoked_reason();
             audit(
                 &mut tx,
@@ -163,41 +127,30 @@ impl AccessStore for PgStore {
         csrf_token: &str,
         expires_at: Timestamp,
     ) -> StoreResult<()> {
-        let now = Timestamp::now();
+        let (now, expires_at) = (Timestamp::now().stored(), expires_at.stored());
+        let row = pg::access::NewSessionRow {
+            token_sha256,
+            key_id,
+            csrf_token,
+            created_at: &now,
+            expires_at: &expires_at,
+        };
         let mut tx = self.begin_write().await?;
         // Expired sessions are swept whenever a new one starts.
-        sqlx::query("DELETE FROM sessions WHERE expires_at < $1")
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query(
-            "INSERT INTO sessions (token_sha256, key_id, csrf_token, created_at, expires_at) VALUES ($1, $2, $3, $4, $5)",
-        )
-        .bind(token_sha256)
-        .bind(key_id)
-        .bind(csrf_token)
-        .bind(now)
-        .bind(expires_at)
-        .execute(&mut *tx)
-        .await?;
+        pg::access::delete_expired_sessions(&mut *tx, &now).await?;
+        pg::access::insert_session(&mut *tx, &row).await?;
         tx.commit().await?;
         Ok(())
     }
 
     async fn get_session(&self, token_sha256: &str) -> StoreResult<Option<Session>> {
-        Ok(sqlx::query_as(
-            "SELECT key_id, csrf_token, expires_at FROM sessions WHERE token_sha256 = $1",
-        )
-        .bind(token_sha256)
-        .fetch_optional(&self.pool)
-        .await?)
+        pg::access::session(&self.pool, token_sha256)
+            .await?
+            .map(rows::session)
+            .transpose()
     }
 
     async fn delete_session(&self, token_sha256: &str) -> StoreResult<()> {
-        sqlx::query("DELETE FROM sessions WHERE token_sha256 = $1")
-            .bind(token_sha256)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
+        Ok(pg::access::delete_session(&self.pool, token_sha256).await?)
     }
 }

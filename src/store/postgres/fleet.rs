@@ -4,20 +4,13 @@ use super::super::fleet::SummaryPageSql;
 use super::compensation::{latest_published_on, pending_approvals_on};
 use super::registry::installation_on;
 use super::*;
-use sqlx::FromRow;
+use crate::store::text_column::{read, read_opt};
 
-// The column lists of the fleet tables (runtime queries: their rows are read by name).
+// The column lists the statements assembled at run time name (their rows are read by name).
 
 macro_rules! summary_columns {
     () => {
         "unit_id, serial, part_number, sensor_class, aircraft_registration, position, last_flight_id, last_flight_at, last_flight_at_ms, alert_mask, sort_worst, sort_forecast_h, forecast_date, published_version, published_at, pending_approvals, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, drift_0, drift_1, drift_2, drift_3, drift_4, sensors_json, fleet_revision, due_state, sort_due, due_at, published_hours, last_flight_hours, last_verdict, flights_suspect, flights_rejected"
-    };
-}
-
-/// Every summary column but the key, set from the row an insert would have written.
-macro_rules! summary_updates {
-    () => {
-        "serial = EXCLUDED.serial, part_number = EXCLUDED.part_number, sensor_class = EXCLUDED.sensor_class, aircraft_registration = EXCLUDED.aircraft_registration, position = EXCLUDED.position, last_flight_id = EXCLUDED.last_flight_id, last_flight_at = EXCLUDED.last_flight_at, last_flight_at_ms = EXCLUDED.last_flight_at_ms, alert_mask = EXCLUDED.alert_mask, sort_worst = EXCLUDED.sort_worst, sort_forecast_h = EXCLUDED.sort_forecast_h, forecast_date = EXCLUDED.forecast_date, published_version = EXCLUDED.published_version, published_at = EXCLUDED.published_at, pending_approvals = EXCLUDED.pending_approvals, abs_bias_0 = EXCLUDED.abs_bias_0, abs_bias_1 = EXCLUDED.abs_bias_1, abs_bias_2 = EXCLUDED.abs_bias_2, abs_bias_3 = EXCLUDED.abs_bias_3, abs_bias_4 = EXCLUDED.abs_bias_4, drift_0 = EXCLUDED.drift_0, drift_1 = EXCLUDED.drift_1, drift_2 = EXCLUDED.drift_2, drift_3 = EXCLUDED.drift_3, drift_4 = EXCLUDED.drift_4, sensors_json = EXCLUDED.sensors_json, fleet_revision = EXCLUDED.fleet_revision, due_state = EXCLUDED.due_state, sort_due = EXCLUDED.sort_due, due_at = EXCLUDED.due_at, published_hours = EXCLUDED.published_hours, last_flight_hours = EXCLUDED.last_flight_hours, last_verdict = EXCLUDED.last_verdict, flights_suspect = EXCLUDED.flights_suspect, flights_rejected = EXCLUDED.flights_rejected, updated_at = EXCLUDED.updated_at"
     };
 }
 
@@ -33,28 +26,19 @@ macro_rules! ledger_columns {
     };
 }
 
-macro_rules! unit_fleet_columns {
-    () => {
-        "unit_id, revision, flights_done, resets, entries, state, last_entry_is_reset, last_suspect, last_core_suspect, last_step_change, last_nis, last_flight_id, last_flight_at, last_flight_hours, last_flight_version, last_flight_has_meter, utilisation_h_per_day"
-    };
-}
-
 #[async_trait]
 impl FleetStore for PgStore {
     async fn due_rows(&self) -> StoreResult<Vec<DueRow>> {
-        let rows = sqlx::query(
-            "SELECT serial, due_state, published_at, published_hours, last_flight_hours FROM unit_summary ORDER BY serial",
-        )
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
+        pg::fleet::due_rows(&self.pool)
+            .await?
+            .into_iter()
             .map(|r| {
                 Ok(DueRow {
-                    serial: r.try_get("serial")?,
-                    due_state: r.try_get("due_state")?,
-                    published_at: r.try_get("published_at")?,
-                    published_hours: r.try_get("published_hours")?,
-                    last_flight_hours: r.try_get("last_flight_hours")?,
+                    published_at: read_opt("published_at", r.published_at.as_deref())?,
+                    serial: r.serial,
+                    due_state: r.due_state,
+                    published_hours: r.published_hours,
+                    last_flight_hours: r.last_flight_hours,
                 })
             })
             .collect()
@@ -76,15 +60,8 @@ impl FleetStore for PgStore {
     }
 
     async fn alerts_of_units(&self, serials: &[&str]) -> StoreResult<Vec<AlertRow>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            alert_columns!(),
-            " FROM unit_alerts WHERE serial = ANY($1) ORDER BY serial, kind, sensor"
-        ))
-        .bind(serials)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter().map(alert_row).collect()
+        let serials: Vec<String> = serials.iter().map(|s| s.to_string()).collect();
+        alerts(pg::fleet::alerts_of_units(&self.pool, &serials).await?)
     }
 
     async fn summaries_page(
@@ -116,11 +93,7 @@ impl FleetStore for PgStore {
     }
 
     async fn summary_generation(&self) -> StoreResult<i64> {
-        Ok(
-            sqlx::query_scalar("SELECT n FROM summary_generation WHERE id = 1")
-                .fetch_one(&self.pool)
-                .await?,
-        )
+        Ok(pg::fleet::summary_generation(&self.pool).await?)
     }
 
     async fn write_fleet(
@@ -142,14 +115,11 @@ impl FleetStore for PgStore {
     }
 
     async fn all_fleet_states(&self) -> StoreResult<Vec<UnitFleetRow>> {
-        let rows = sqlx::query(concat!(
-            "SELECT ",
-            unit_fleet_columns!(),
-            " FROM unit_fleet ORDER BY unit_id"
-        ))
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter().map(unit_fleet_row).collect()
+        pg::fleet::all_fleet_states(&self.pool)
+            .await?
+            .into_iter()
+            .map(fleet_state)
+            .collect()
     }
 
     async fn ledger_around(
@@ -158,53 +128,18 @@ impl FleetStore for PgStore {
         (at_ms, source): (i64, &str),
         n: i64,
     ) -> StoreResult<(Vec<LedgerRow>, Vec<LedgerRow>)> {
-        let mut before = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
-             WHERE unit_id = $1 AND (at_ms, source) < ($2, $3) ORDER BY at_ms DESC, source DESC LIMIT $4"))
-        .bind(unit_id)
-        .bind(at_ms)
-        .bind(source)
-        .bind(n)
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(ledger_row)
-        .collect::<StoreResult<Vec<_>>>()?;
+        let mut before =
+            ledger(pg::fleet::ledger_before(&self.pool, unit_id, (at_ms, source), n).await?);
         before.reverse();
         if let Some(first) = before.first().filter(|r| r.state.is_none()) {
             // The states between checkpoints are replayed: read back to the one before.
-            let mut gap = sqlx::query(concat!("SELECT ", ledger_columns!(), " FROM fleet_ledger \
-                 WHERE unit_id = $1 AND (at_ms, source) < ($2, $3) AND (at_ms, source) >= \
-                 (SELECT at_ms, source FROM fleet_ledger WHERE unit_id = $4 AND (at_ms, source) < ($5, $6) \
-                  AND state IS NOT NULL ORDER BY at_ms DESC, source DESC LIMIT 1) \
-                 ORDER BY at_ms, source"))
-            .bind(unit_id)
-            .bind(first.at_ms)
-            .bind(&first.source)
-            .bind(unit_id)
-            .bind(first.at_ms)
-            .bind(&first.source)
-            .fetch_all(&self.pool)
-            .await?
-            .iter()
-            .map(ledger_row)
-            .collect::<StoreResult<Vec<_>>>()?;
+            let key = (first.at_ms, first.source.as_str());
+            let mut gap =
+                ledger(pg::fleet::ledger_back_to_checkpoint(&self.pool, unit_id, key).await?);
             gap.append(&mut before);
             before = gap;
         }
-        let after = sqlx::query(concat!(
-            "SELECT ",
-            ledger_columns!(),
-            " FROM fleet_ledger \
-             WHERE unit_id = $1 AND (at_ms, source) >= ($2, $3) ORDER BY at_ms, source"
-        ))
-        .bind(unit_id)
-        .bind(at_ms)
-        .bind(source)
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(ledger_row)
-        .collect::<StoreResult<Vec<_>>>()?;
+        let after = ledger(pg::fleet::ledger_from(&self.pool, unit_id, (at_ms, source)).await?);
         Ok((before, after))
     }
 
@@ -214,26 +149,7 @@ impl FleetStore for PgStore {
         from_ms: i64,
         (at_ms, source): (i64, &str),
     ) -> StoreResult<Vec<(i64, f64, f64)>> {
-        let rows = sqlx::query(
-            "SELECT at_ms, hours, duration_h FROM fleet_ledger \
-             WHERE unit_id = $1 AND at_ms >= $2 AND (at_ms, source) < ($3, $4) AND flight_id IS NOT NULL \
-             ORDER BY at_ms, source",
-        )
-        .bind(unit_id)
-        .bind(from_ms)
-        .bind(at_ms)
-        .bind(source)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok((
-                    r.try_get("at_ms")?,
-                    r.try_get("hours")?,
-                    r.try_get("duration_h")?,
-                ))
-            })
-            .collect()
+        Ok(pg::fleet::ledger_flight_times(&self.pool, unit_id, from_ms, (at_ms, source)).await?)
     }
 
     async fn ledger(
@@ -243,44 +159,23 @@ impl FleetStore for PgStore {
         to_ms: Option<i64>,
     ) -> StoreResult<Vec<LedgerRow>> {
         // The take-off time is the entry's own `at_ms`: no join, one range scan.
-        sqlx::query(concat!(
-            "SELECT ",
-            ledger_columns!(),
-            " FROM fleet_ledger \
-             WHERE unit_id = $1 AND at_ms >= $2 AND at_ms < $3 ORDER BY at_ms, source"
+        let (from_ms, to_ms) = (from_ms.unwrap_or(i64::MIN), to_ms.unwrap_or(i64::MAX));
+        Ok(ledger(
+            pg::fleet::ledger_range(&self.pool, unit_id, from_ms, to_ms).await?,
         ))
-        .bind(unit_id)
-        .bind(from_ms.unwrap_or(i64::MIN))
-        .bind(to_ms.unwrap_or(i64::MAX))
-        .fetch_all(&self.pool)
-        .await?
-        .iter()
-        .map(ledger_row)
-        .collect()
     }
 
     async fn fleet_watermarks(&self) -> StoreResult<Vec<FleetWatermark>> {
-        let rows = sqlx::query(
-            "SELECT u.id AS unit_id, \
-             COALESCE((SELECT c.n FROM flight_counts c WHERE c.status = 'done' AND c.unit_id = u.id), 0) AS done, \
-             (SELECT COUNT(*) FROM reset_events r WHERE r.unit_id = u.id) AS resets, \
-             s.flights_done AS stored_done, s.resets AS stored_resets \
-             FROM units u LEFT JOIN unit_fleet s ON s.unit_id = u.id ORDER BY u.id",
-        )
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                let stored_done: Option<i64> = r.try_get("stored_done")?;
-                let stored_resets: Option<i64> = r.try_get("stored_resets")?;
-                Ok(FleetWatermark {
-                    unit_id: r.try_get("unit_id")?,
-                    flights_done: r.try_get("done")?,
-                    resets: r.try_get("resets")?,
-                    stored: stored_done.zip(stored_resets),
-                })
+        Ok(pg::fleet::watermarks(&self.pool)
+            .await?
+            .into_iter()
+            .map(|r| FleetWatermark {
+                unit_id: r.unit_id,
+                flights_done: r.done,
+                resets: r.resets,
+                stored: r.stored_done.zip(r.stored_resets),
             })
-            .collect()
+            .collect())
     }
 
     async fn add_reset_event(
@@ -295,17 +190,16 @@ impl FleetStore for PgStore {
         let serial = self.serial_of(unit_id).await?;
         let now = Timestamp::now();
         let mut tx = self.begin_write().await?;
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO reset_events (unit_id, kind, occurred_at, note, created_by, created_at) VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
-        )
-        .bind(unit_id)
-        .bind(kind)
-        .bind(occurred_at)
-        .bind(note)
-        .bind(by)
-        .bind(now)
-        .fetch_one(&mut *tx)
-        .await?;
+        let (occurred, created) = (occurred_at.stored(), now.stored());
+        let row = pg::fleet::NewResetRow {
+            unit_id,
+            kind: kind.as_str(),
+            occurred_at: &occurred,
+            note,
+            created_by: by,
+            created_at: &created,
+        };
+        let id = pg::fleet::insert_reset_event(&mut *tx, &row).await?;
         let reason = match note {
             Some(n) => format!("{kind} at {occurred_at}: {n}"),
             None => format!("{kind} at {occurred_at}"),
@@ -335,22 +229,87 @@ impl FleetStore for PgStore {
     }
 
     async fn reset_events(&self, unit_id: i64) -> StoreResult<Vec<ResetEvent>> {
-        Ok(sqlx::query_as(
-            "SELECT r.id, u.serial AS unit_serial, r.kind, r.occurred_at, r.note, r.created_by, r.created_at \
-             FROM reset_events r JOIN units u ON u.id = r.unit_id WHERE r.unit_id = $1 ORDER BY r.occurred_at, r.id",
-        )
-        .bind(unit_id)
-        .fetch_all(&self.pool)
-        .await?)
+        pg::fleet::reset_events(&self.pool, unit_id)
+            .await?
+            .into_iter()
+            .map(|r| {
+                Ok(ResetEvent {
+                    id: r.id,
+                    unit_serial: read("unit serial", &r.unit_serial)?,
+                    kind: read("reset kind", &r.kind)?,
+                    occurred_at: read("occurred_at", &r.occurred_at)?,
+                    note: r.note,
+                    created_by: r.created_by,
+                    created_at: read("created_at", &r.created_at)?,
+                })
+            })
+            .collect()
     }
 }
 
-fn ledger_row(r: &sqlx::postgres::PgRow) -> StoreResult<LedgerRow> {
-    Ok(LedgerRow::from_row(r)?)
+/// Ledger rows as the store's (the same plain columns).
+fn ledger(rows: Vec<pg::fleet::LedgerRow>) -> Vec<LedgerRow> {
+    rows.into_iter()
+        .map(|r| LedgerRow {
+            at_ms: r.at_ms,
+            source: r.source,
+            flight_id: r.flight_id,
+            reset_id: r.reset_id,
+            hours: r.hours,
+            duration_h: r.duration_h,
+            meter_h: r.meter_h,
+            core_suspect: r.core_suspect,
+            input: r.input,
+            nis: r.nis,
+            suspect: r.suspect,
+            step_change: r.step_change,
+            state: r.state,
+            filtered: r.filtered,
+            smoothed: r.smoothed,
+        })
+        .collect()
 }
 
-fn unit_fleet_row(r: &sqlx::postgres::PgRow) -> StoreResult<UnitFleetRow> {
-    Ok(UnitFleetRow::from_row(r)?)
+fn fleet_state(r: pg::fleet::UnitFleetRow) -> StoreResult<UnitFleetRow> {
+    Ok(UnitFleetRow {
+        last_flight_at: read_opt("last_flight_at", r.last_flight_at.as_deref())?,
+        unit_id: r.unit_id,
+        revision: r.revision,
+        flights_done: r.flights_done,
+        resets: r.resets,
+        entries: r.entries,
+        state: r.state,
+        last_entry_is_reset: r.last_entry_is_reset,
+        last_suspect: r.last_suspect,
+        last_core_suspect: r.last_core_suspect,
+        last_step_change: r.last_step_change,
+        last_nis: r.last_nis,
+        last_flight_id: r.last_flight_id,
+        last_flight_hours: r.last_flight_hours,
+        last_flight_version: r.last_flight_version,
+        last_flight_has_meter: r.last_flight_has_meter,
+        utilisation_h_per_day: r.utilisation_h_per_day,
+    })
+}
+
+/// Stored alerts as the store's: the instant from the millisecond column (the text one is
+/// for people reading the database).
+fn alerts(rows: Vec<pg::fleet::AlertRow>) -> StoreResult<Vec<AlertRow>> {
+    rows.into_iter()
+        .map(|r| {
+            Ok(AlertRow {
+                kind: read("alert kind", &r.kind)?,
+                since: Timestamp::from_unix_ms(r.since_ms),
+                serial: r.serial,
+                sensor: r.sensor,
+                unit_id: r.unit_id,
+                part_number: r.part_number,
+                sensor_class: r.sensor_class,
+                aircraft_registration: r.aircraft_registration,
+                reason: r.reason,
+            })
+        })
+        .collect()
 }
 
 /// A fleet write inside the caller's transaction: the revision check first (compare-and-swap:
@@ -358,11 +317,7 @@ fn unit_fleet_row(r: &sqlx::postgres::PgRow) -> StoreResult<UnitFleetRow> {
 /// then the ledger rows and the new state.
 pub(super) async fn apply_fleet(tx: &mut sqlx::PgConnection, w: &FleetWrite) -> StoreResult<()> {
     let st = &w.state;
-    let current: Option<i64> =
-        sqlx::query_scalar("SELECT revision FROM unit_fleet WHERE unit_id = $1")
-            .bind(st.unit_id)
-            .fetch_optional(&mut *tx)
-            .await?;
+    let current = pg::fleet::fleet_revision(&mut *tx, st.unit_id).await?;
     if !w.replace_ledger && current != w.expected_revision {
         return Err(StoreError::Conflict(format!(
             "the fleet state of unit {} changed while this flight was fused",
@@ -370,10 +325,7 @@ pub(super) async fn apply_fleet(tx: &mut sqlx::PgConnection, w: &FleetWrite) -> 
         )));
     }
     if w.replace_ledger {
-        sqlx::query("DELETE FROM fleet_ledger WHERE unit_id = $1")
-            .bind(st.unit_id)
-            .execute(&mut *tx)
-            .await?;
+        pg::fleet::delete_ledger(&mut *tx, st.unit_id).await?;
     }
     for chunk in w.rows.chunks(ROWS_PER_STATEMENT) {
         let mut q = sqlx::QueryBuilder::<Postgres>::new(concat!(
@@ -424,41 +376,26 @@ pub(super) async fn apply_fleet(tx: &mut sqlx::PgConnection, w: &FleetWrite) -> 
         q.push(" AND fleet_ledger.at_ms = v.at_ms AND fleet_ledger.source = v.source");
         q.build().execute(&mut *tx).await?;
     }
-    let revision = current.unwrap_or(0) + 1;
-    sqlx::query(concat!(
-        "INSERT INTO unit_fleet (",
-        unit_fleet_columns!(),
-        ", updated_at) \
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18) \
-         ON CONFLICT (unit_id) DO UPDATE SET revision = EXCLUDED.revision, flights_done = EXCLUDED.flights_done, \
-         resets = EXCLUDED.resets, entries = EXCLUDED.entries, state = EXCLUDED.state, \
-         last_entry_is_reset = EXCLUDED.last_entry_is_reset, last_suspect = EXCLUDED.last_suspect, \
-         last_core_suspect = EXCLUDED.last_core_suspect, last_step_change = EXCLUDED.last_step_change, \
-         last_nis = EXCLUDED.last_nis, last_flight_id = EXCLUDED.last_flight_id, last_flight_at = EXCLUDED.last_flight_at, \
-         last_flight_hours = EXCLUDED.last_flight_hours, last_flight_version = EXCLUDED.last_flight_version, \
-         last_flight_has_meter = EXCLUDED.last_flight_has_meter, utilisation_h_per_day = EXCLUDED.utilisation_h_per_day, \
-         updated_at = EXCLUDED.updated_at"
-    ))
-    .bind(st.unit_id)
-    .bind(revision)
-    .bind(st.flights_done)
-    .bind(st.resets)
-    .bind(st.entries)
-    .bind(&st.state)
-    .bind(st.last_entry_is_reset)
-    .bind(st.last_suspect)
-    .bind(st.last_core_suspect)
-    .bind(st.last_step_change)
-    .bind(st.last_nis)
-    .bind(&st.last_flight_id)
-    .bind(st.last_flight_at)
-    .bind(st.last_flight_hours)
-    .bind(st.last_flight_version)
-    .bind(st.last_flight_has_meter)
-    .bind(st.utilisation_h_per_day)
-    .bind(Timestamp::now())
-    .execute(&mut *tx)
-    .await?;
+    let row = pg::fleet::UnitFleetRow {
+        unit_id: st.unit_id,
+        revision: current.unwrap_or(0) + 1,
+        flights_done: st.flights_done,
+        resets: st.resets,
+        entries: st.entries,
+        state: st.state.clone(),
+        last_entry_is_reset: st.last_entry_is_reset,
+        last_suspect: st.last_suspect,
+        last_core_suspect: st.last_core_suspect,
+        last_step_change: st.last_step_change,
+        last_nis: st.last_nis,
+        last_flight_id: st.last_flight_id.clone(),
+        last_flight_at: st.last_flight_at.map(Timestamp::stored),
+        last_flight_hours: st.last_flight_hours,
+        last_flight_version: st.last_flight_version,
+        last_flight_has_meter: st.last_flight_has_meter,
+        utilisation_h_per_day: st.utilisation_h_per_day,
+    };
+    pg::fleet::upsert_fleet_state(&mut *tx, &row, &Timestamp::now().stored()).await?;
     Ok(())
 }
 
@@ -578,36 +515,20 @@ async fn fleet_state_on(
     c: &mut sqlx::PgConnection,
     unit_id: i64,
 ) -> StoreResult<Option<UnitFleetRow>> {
-    let row = sqlx::query(concat!(
-        "SELECT ",
-        unit_fleet_columns!(),
-        " FROM unit_fleet WHERE unit_id = $1"
-    ))
-    .bind(unit_id)
-    .fetch_optional(&mut *c)
-    .await?;
-    row.as_ref().map(unit_fleet_row).transpose()
+    pg::fleet::fleet_state(c, unit_id)
+        .await?
+        .map(fleet_state)
+        .transpose()
 }
 
 async fn unit_alerts_on(
     c: &mut sqlx::PgConnection,
     serial: Option<&str>,
 ) -> StoreResult<Vec<AlertRow>> {
-    let q = match serial {
-        Some(serial) => sqlx::query(concat!(
-            "SELECT ",
-            alert_columns!(),
-            " FROM unit_alerts WHERE serial = $1 ORDER BY serial, kind, sensor"
-        ))
-        .bind(serial),
-        None => sqlx::query(concat!(
-            "SELECT ",
-            alert_columns!(),
-            " FROM unit_alerts ORDER BY serial, kind, sensor"
-        )),
-    };
-    let rows = q.fetch_all(&mut *c).await?;
-    rows.iter().map(alert_row).collect()
+    alerts(match serial {
+        Some(serial) => pg::fleet::alerts_of_unit(c, serial).await?,
+        None => pg::fleet::all_alerts(c).await?,
+    })
 }
 
 /// A unit's summary rewritten inside the caller's write transaction from rows read there.
@@ -633,10 +554,7 @@ pub(super) async fn apply_summary(
 
 /// Every summary write moves the generation the cached fleet trends are keyed by.
 async fn bump_summary_generation(tx: &mut sqlx::PgConnection) -> StoreResult<()> {
-    sqlx::query("UPDATE summary_generation SET n = n + 1 WHERE id = 1")
-        .execute(&mut *tx)
-        .await?;
-    Ok(())
+    Ok(pg::fleet::bump_summary_generation(tx).await?)
 }
 
 /// One unit's summary and alerts, inside the caller's transaction.
@@ -645,69 +563,58 @@ async fn write_one_summary(
     row: &UnitSummaryRow,
     alerts: &[AlertRow],
 ) -> StoreResult<()> {
-    let mut q = sqlx::query(concat!(
-            "INSERT INTO unit_summary (",
-            summary_columns!(),
-            // flights_rejected as the flights say (the unit's id bound again).
-            ", updated_at) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31, $32, $33, $34, $35, \
-             COALESCE((SELECT n FROM flight_counts WHERE status = 'rejected' AND unit_id = $36), 0), $37) \
-             ON CONFLICT (unit_id) DO UPDATE SET ",
-            summary_updates!()
-        ))
-        .bind(row.unit_id)
-        .bind(&row.serial)
-        .bind(&row.part_number)
-        .bind(&row.sensor_class)
-        .bind(&row.aircraft_registration)
-        .bind(row.position)
-        .bind(&row.last_flight_id)
-        .bind(row.last_flight_at)
-        .bind(row.last_flight_at_ms)
-        .bind(row.alert_mask)
-        .bind(row.sort_worst)
-        .bind(row.sort_forecast_h)
-        .bind(&row.forecast_date)
-        .bind(row.published_version)
-        .bind(row.published_at)
-        .bind(row.pending_approvals);
-    for v in row.abs_bias.iter().chain(row.drift.iter()) {
-        q = q.bind(*v);
-    }
-    q.bind(&row.sensors_json)
-        .bind(row.fleet_revision)
-        .bind(&row.due_state)
-        .bind(row.sort_due)
-        .bind(row.due_at)
-        .bind(row.published_hours)
-        .bind(row.last_flight_hours)
-        .bind(&row.last_verdict)
-        .bind(row.flights_suspect)
-        .bind(row.unit_id)
-        .bind(Timestamp::now())
-        .execute(&mut *tx)
-        .await?;
-    sqlx::query("DELETE FROM unit_alerts WHERE serial = $1")
-        .bind(&row.serial)
-        .execute(&mut *tx)
-        .await?;
+    let (last_flight_at, published_at, due_at) = (
+        row.last_flight_at.map(Timestamp::stored),
+        row.published_at.map(Timestamp::stored),
+        row.due_at.map(Timestamp::stored),
+    );
+    let now = Timestamp::now().stored();
+    let summary = pg::fleet::SummaryRow {
+        unit_id: row.unit_id,
+        serial: &row.serial,
+        part_number: &row.part_number,
+        sensor_class: &row.sensor_class,
+        aircraft_registration: row.aircraft_registration.as_deref(),
+        position: row.position,
+        last_flight_id: row.last_flight_id.as_deref(),
+        last_flight_at: last_flight_at.as_deref(),
+        last_flight_at_ms: row.last_flight_at_ms,
+        alert_mask: row.alert_mask,
+        sort_worst: row.sort_worst,
+        sort_forecast_h: row.sort_forecast_h,
+        forecast_date: row.forecast_date.as_deref(),
+        published_version: row.published_version,
+        published_at: published_at.as_deref(),
+        pending_approvals: row.pending_approvals,
+        abs_bias: row.abs_bias,
+        drift: row.drift,
+        sensors_json: &row.sensors_json,
+        fleet_revision: row.fleet_revision,
+        due_state: &row.due_state,
+        sort_due: row.sort_due,
+        due_at: due_at.as_deref(),
+        published_hours: row.published_hours,
+        last_flight_hours: row.last_flight_hours,
+        last_verdict: row.last_verdict.as_deref(),
+        flights_suspect: row.flights_suspect,
+        updated_at: &now,
+    };
+    pg::fleet::upsert_summary(&mut *tx, &summary).await?;
+    pg::fleet::delete_alerts_of(&mut *tx, &row.serial).await?;
     for a in alerts {
-        sqlx::query(concat!(
-            "INSERT INTO unit_alerts (",
-            alert_columns!(),
-            ") VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)"
-        ))
-        .bind(&a.serial)
-        .bind(a.kind)
-        .bind(&a.sensor)
-        .bind(a.unit_id)
-        .bind(&a.part_number)
-        .bind(&a.sensor_class)
-        .bind(&a.aircraft_registration)
-        .bind(&a.reason)
-        .bind(a.since)
-        .bind(a.since.unix_ms())
-        .execute(&mut *tx)
-        .await?;
+        let alert = pg::fleet::AlertRow {
+            serial: a.serial.clone(),
+            kind: a.kind.as_str().to_string(),
+            sensor: a.sensor.clone(),
+            unit_id: a.unit_id,
+            part_number: a.part_number.clone(),
+            sensor_class: a.sensor_class.clone(),
+            aircraft_registration: a.aircraft_registration.clone(),
+            reason: a.reason.clone(),
+            since: a.since.stored(),
+            since_ms: a.since.unix_ms(),
+        };
+        pg::fleet::insert_alert(&mut *tx, &alert).await?;
     }
     Ok(())
 }
@@ -840,28 +747,22 @@ impl PgStore {
     }
 
     async fn summary_figure_rows(&self) -> StoreResult<Vec<SummaryFigures>> {
-        let rows = sqlx::query(
-            "SELECT serial, part_number, sensor_class, abs_bias_0, abs_bias_1, abs_bias_2, abs_bias_3, abs_bias_4, \
-             drift_0, drift_1, drift_2, drift_3, drift_4 FROM unit_summary ORDER BY part_number, sensor_class, serial",
-        )
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                let mut abs_bias = [None; 5];
-                let mut drift = [None; 5];
-                for i in 0..5 {
-                    abs_bias[i] = r.try_get(format!("abs_bias_{i}").as_str())?;
-                    drift[i] = r.try_get(format!("drift_{i}").as_str())?;
-                }
-                Ok(SummaryFigures {
-                    serial: r.try_get("serial")?,
-                    part_number: r.try_get("part_number")?,
-                    sensor_class: r.try_get("sensor_class")?,
-                    abs_bias,
-                    drift,
-                })
+        Ok(pg::fleet::figures(&self.pool)
+            .await?
+            .into_iter()
+            .map(|r| SummaryFigures {
+                abs_bias: [
+                    r.abs_bias_0,
+                    r.abs_bias_1,
+                    r.abs_bias_2,
+                    r.abs_bias_3,
+                    r.abs_bias_4,
+                ],
+                drift: [r.drift_0, r.drift_1, r.drift_2, r.drift_3, r.drift_4],
+                serial: r.serial,
+                part_number: r.part_number,
+                sensor_class: r.sensor_class,
             })
-            .collect()
+            .collect())
     }
 }

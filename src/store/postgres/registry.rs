@@ -1,6 +1,7 @@
 //! Aircraft, units and installations in PostgreSQL.
 
 use super::*;
+use crate::store::text_column::{StoredText, read_opt};
 use std::collections::HashMap;
 
 #[async_trait]
@@ -12,13 +13,12 @@ impl RegistryStore for PgStore {
     ) -> StoreResult<Aircraft> {
         let now = Timestamp::now();
         // The unique index on lower(registration) makes the check and the insert one.
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO aircraft (registration, aircraft_type, created_at) VALUES ($1, $2, $3) RETURNING id",
+        let id = pg::registry::insert_aircraft(
+            &self.pool,
+            registration.as_str(),
+            aircraft_type,
+            &now.stored(),
         )
-        .bind(registration)
-        .bind(aircraft_type)
-        .bind(now)
-        .fetch_one(&self.pool)
         .await
         .map_err(|e| {
             conflict_if_unique(e, || {
@@ -34,48 +34,41 @@ impl RegistryStore for PgStore {
     }
 
     async fn list_aircraft(&self, after: Option<&str>, limit: i64) -> StoreResult<Vec<Aircraft>> {
-        Ok(sqlx::query_as(concat!(
-            select_aircraft!(),
-            "WHERE $1::text IS NULL OR registration > $1 ORDER BY registration LIMIT $2"
-        ))
-        .bind(after)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?)
+        pg::registry::aircraft_page(&self.pool, after, limit)
+            .await?
+            .into_iter()
+            .map(rows::aircraft)
+            .collect()
     }
 
     async fn get_aircraft(&self, registration: &str) -> StoreResult<Option<Aircraft>> {
-        Ok(sqlx::query_as(concat!(
-            select_aircraft!(),
-            "WHERE lower(registration) = lower($1)"
-        ))
-        .bind(registration)
-        .fetch_optional(&self.pool)
-        .await?)
+        pg::registry::aircraft(&self.pool, registration)
+            .await?
+            .map(rows::aircraft)
+            .transpose()
     }
 
     async fn create_unit(&self, u: &NewUnit) -> StoreResult<Unit> {
         let now = Timestamp::now();
-        let id: i64 = sqlx::query_scalar(
-            "INSERT INTO units (serial, part_number, sensor_class, limit_gyro_deg_h, limit_accel_ug, created_at) \
-             VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
-        )
-        .bind(&u.serial)
-        .bind(&u.part_number)
-        .bind(u.sensor_class)
-        .bind(u.limit_gyro_deg_h)
-        .bind(u.limit_accel_ug)
-        .bind(now)
-        .fetch_one(&self.pool)
-        .await
-        .map_err(|e| {
-            conflict_if_unique(e, || {
-                format!(
-                    "unit {} is already registered (serials are unique regardless of case)",
-                    u.serial
-                )
-            })
-        })?;
+        let (class, created_at) = (u.sensor_class.to_stored(), now.stored());
+        let row = pg::registry::NewUnitRow {
+            serial: u.serial.as_str(),
+            part_number: &u.part_number,
+            sensor_class: &class,
+            limit_gyro_deg_h: u.limit_gyro_deg_h,
+            limit_accel_ug: u.limit_accel_ug,
+            created_at: &created_at,
+        };
+        let id = pg::registry::insert_unit(&self.pool, &row)
+            .await
+            .map_err(|e| {
+                conflict_if_unique(e, || {
+                    format!(
+                        "unit {} is already registered (serials are unique regardless of case)",
+                        u.serial
+                    )
+                })
+            })?;
         Ok(Unit {
             id,
             serial: u.serial.clone(),
@@ -88,9 +81,7 @@ impl RegistryStore for PgStore {
     }
 
     async fn list_units(&self) -> StoreResult<Vec<Unit>> {
-        Ok(sqlx::query_as(concat!(select_units!(), "ORDER BY serial"))
-            .fetch_all(&self.pool)
-            .await?)
+        rows::units(pg::registry::units(&self.pool).await?)
     }
 
     async fn unit_listings(
@@ -98,46 +89,22 @@ impl RegistryStore for PgStore {
         after: Option<&str>,
         limit: i64,
     ) -> StoreResult<Vec<UnitListing>> {
-        let units: Vec<Unit> = sqlx::query_as(concat!(
-            select_units!(),
-            "WHERE $1::text IS NULL OR serial > $1 ORDER BY serial LIMIT $2"
-        ))
-        .bind(after)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let units = rows::units(pg::registry::units_page(&self.pool, after, limit).await?)?;
         let Some(last) = units.last().map(|u| u.serial.clone()) else {
             return Ok(Vec::new());
         };
         // The page is a serial range: its installations and sets are two range reads.
-        let mut installed: HashMap<Serial, Installation> = sqlx::query_as::<_, Installation>(
-            concat!(
-                select_installations!(),
-                "WHERE ($1::text IS NULL OR u.serial > $1) AND u.serial <= $2 AND i.removed_at IS NULL"
-            ),
-        )
-        .bind(after)
-        .bind(&last)
-        .fetch_all(&self.pool)
-        .await?
+        let mut installed: HashMap<Serial, Installation> = rows::installations(
+            pg::registry::installations_in_range(&self.pool, after, last.as_str()).await?,
+        )?
         .into_iter()
         .map(|i| (i.unit_serial.clone(), i))
         .collect();
-        let mut published: HashMap<Serial, CompensationSet> = sqlx::query_as::<_, CompRow>(concat!(
-            select_sets!(),
-            "WHERE ($1::text IS NULL OR u.serial > $1) AND u.serial <= $2 AND c.status = 'published' \
-             AND c.version = (SELECT MAX(p.version) FROM compensation_sets p WHERE p.unit_id = u.id AND p.status = 'published')"
-        ))
-        .bind(after)
-        .bind(&last)
-        .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(|r| {
-            let c = CompensationSet::from(r);
-            (c.unit_serial.clone(), c)
-        })
-        .collect();
+        let mut published: HashMap<Serial, CompensationSet> =
+            rows::sets(pg::registry::published_in_range(&self.pool, after, last.as_str()).await?)?
+                .into_iter()
+                .map(|c| (c.unit_serial.clone(), c))
+                .collect();
         Ok(units
             .into_iter()
             .map(|u| UnitListing {
@@ -149,12 +116,10 @@ impl RegistryStore for PgStore {
     }
 
     async fn get_unit(&self, serial: &str) -> StoreResult<Option<Unit>> {
-        Ok(
-            sqlx::query_as(concat!(select_units!(), "WHERE serial = $1"))
-                .bind(serial)
-                .fetch_optional(&self.pool)
-                .await?,
-        )
+        pg::registry::unit(&self.pool, serial)
+            .await?
+            .map(rows::unit)
+            .transpose()
     }
 
     async fn current_installation(&self, unit_id: i64) -> StoreResult<Option<Installation>> {
@@ -162,22 +127,11 @@ impl RegistryStore for PgStore {
     }
 
     async fn current_installations(&self) -> StoreResult<Vec<Installation>> {
-        Ok(sqlx::query_as(concat!(
-            select_installations!(),
-            "WHERE i.removed_at IS NULL"
-        ))
-        .fetch_all(&self.pool)
-        .await?)
+        rows::installations(pg::registry::current_installations(&self.pool).await?)
     }
 
     async fn installation_history(&self, unit_id: i64) -> StoreResult<Vec<Installation>> {
-        Ok(sqlx::query_as(concat!(
-            select_installations!(),
-            "WHERE i.unit_id = $1 ORDER BY i.installed_at DESC, i.id DESC"
-        ))
-        .bind(unit_id)
-        .fetch_all(&self.pool)
-        .await?)
+        rows::installations(pg::registry::installation_history(&self.pool, unit_id).await?)
     }
 
     async fn installation_at(
@@ -185,16 +139,10 @@ impl RegistryStore for PgStore {
         unit_id: i64,
         at: Timestamp,
     ) -> StoreResult<Option<Installation>> {
-        // Stored times are fixed-width UTC text: compared as text, in time order.
-        Ok(sqlx::query_as(concat!(
-            select_installations!(),
-            "WHERE i.unit_id = $1 AND i.installed_at <= $2 AND (i.removed_at IS NULL OR $2 < i.removed_at) \
-             ORDER BY i.installed_at DESC LIMIT 1"
-        ))
-        .bind(unit_id)
-        .bind(at)
-        .fetch_optional(&self.pool)
-        .await?)
+        pg::registry::installation_at(&self.pool, unit_id, &at.stored())
+            .await?
+            .map(rows::installation)
+            .transpose()
     }
 
     async fn install(
@@ -203,40 +151,27 @@ impl RegistryStore for PgStore {
         target: Option<(i64, i64)>,
         at: Timestamp,
     ) -> StoreResult<Option<Installation>> {
+        let at_text = at.stored();
         let mut tx = self.begin_write().await?;
-        let began: Option<Timestamp> = sqlx::query_scalar(
-            "SELECT installed_at FROM installations WHERE unit_id = $1 AND removed_at IS NULL AND $2 < installed_at",
-        )
-        .bind(unit_id)
-        .bind(at)
-        .fetch_optional(&mut *tx)
-        .await?;
+        let began: Option<Timestamp> = read_opt(
+            "installed_at",
+            pg::registry::installed_after(&mut *tx, unit_id, &at_text)
+                .await?
+                .as_deref(),
+        )?;
         if let Some(b) = began {
             return Err(StoreError::Conflict(format!(
                 "the unit's current installation began at {b}, after {at}: an installation history does not overlap"
             )));
         }
-        sqlx::query(
-            "UPDATE installations SET removed_at = $1 WHERE unit_id = $2 AND removed_at IS NULL",
-        )
-        .bind(at)
-        .bind(unit_id)
-        .execute(&mut *tx)
-        .await?;
+        pg::registry::remove_installed(&mut *tx, unit_id, &at_text).await?;
         if let Some((aircraft_id, position)) = target {
             // Another unit in that position at or after `at` (now, or removed since).
-            let held: Option<(String, Option<Timestamp>)> = sqlx::query_as(
-                "SELECT u.serial, i.removed_at FROM installations i JOIN units u ON u.id = i.unit_id \
-                 WHERE i.aircraft_id = $1 AND i.position = $2 AND i.unit_id != $3 \
-                 AND (i.removed_at IS NULL OR $4 < i.removed_at) LIMIT 1",
-            )
-            .bind(aircraft_id)
-            .bind(position)
-            .bind(unit_id)
-            .bind(at)
-            .fetch_optional(&mut *tx)
-            .await?;
+            let held =
+                pg::registry::position_holder(&mut *tx, (aircraft_id, position), unit_id, &at_text)
+                    .await?;
             if let Some((serial, removed_at)) = held {
+                let removed_at: Option<Timestamp> = read_opt("removed_at", removed_at.as_deref())?;
                 return Err(StoreError::Conflict(match removed_at {
                     None => format!("position {position} of that aircraft holds unit `{serial}`"),
                     Some(r) => format!(
@@ -244,20 +179,13 @@ impl RegistryStore for PgStore {
                     ),
                 }));
             }
-            sqlx::query(
-                "INSERT INTO installations (unit_id, aircraft_id, position, installed_at) VALUES ($1, $2, $3, $4)",
-            )
-            .bind(unit_id)
-            .bind(aircraft_id)
-            .bind(position)
-            .bind(at)
-            .execute(&mut *tx)
-            .await
-            .map_err(|e| {
-                conflict_if_unique(e, || {
-                    format!("position {position} of that aircraft holds another unit")
-                })
-            })?;
+            pg::registry::insert_installation(&mut *tx, unit_id, (aircraft_id, position), &at_text)
+                .await
+                .map_err(|e| {
+                    conflict_if_unique(e, || {
+                        format!("position {position} of that aircraft holds another unit")
+                    })
+                })?;
         }
         tx.commit().await?;
         self.current_installation(unit_id).await
@@ -269,11 +197,8 @@ pub(super) async fn installation_on(
     c: &mut sqlx::PgConnection,
     unit_id: i64,
 ) -> StoreResult<Option<Installation>> {
-    Ok(sqlx::query_as(concat!(
-        select_installations!(),
-        "WHERE i.unit_id = $1 AND i.removed_at IS NULL"
-    ))
-    .bind(unit_id)
-    .fetch_optional(&mut *c)
-    .await?)
+    pg::registry::current_installation(c, unit_id)
+        .await?
+        .map(rows::installation)
+        .transpose()
 }
