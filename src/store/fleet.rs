@@ -554,6 +554,15 @@ pub trait FleetStore: Send + Sync {
     /// Replaces units' summaries and their active alerts, in one transaction.
     async fn write_summaries(&self, rows: &[(UnitSummaryRow, Vec<AlertRow>)]) -> StoreResult<()>;
 
+    /// Every summary was just rewritten (the start-up refresh): the backend may tidy the
+    /// summary tables. PostgreSQL vacuums them — a rewrite leaves a dead version of every row
+    /// in each of their indexes and clears the visibility map, so that until autovacuum came
+    /// by, the fleet views' index-only counts visited every row (at 10 000 units: 23 ms
+    /// instead of 4).
+    async fn summaries_rewritten(&self) -> StoreResult<()> {
+        Ok(())
+    }
+
     /// Rewrites one unit's summary from its rows, read and written in one transaction (so
     /// that two rewrites never interleave one's reads with the other's write).
     async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()>;

@@ -158,6 +158,15 @@ pub async fn bump_summary_generation(db: impl PgExecutor<'_>) -> Result<()> {
     Ok(())
 }
 
+/// Vacuums (and analyses) the summary tables: dead row versions out of their indexes, the
+/// visibility map set again (outside any transaction).
+pub async fn vacuum_summaries(db: impl PgExecutor<'_>) -> Result<()> {
+    sqlx::query!("VACUUM (ANALYZE) unit_summary, unit_alerts")
+        .execute(db)
+        .await?;
+    Ok(())
+}
+
 /// Every unit's due facts, by serial.
 pub async fn due_rows(db: impl PgExecutor<'_>) -> Result<Vec<DueRow>> {
     sqlx::query_as!(

@@ -310,6 +310,7 @@ pub async fn refresh_all(store: &dyn Store, due: &DuePolicy) -> StoreResult<usiz
             .collect::<Result<_, _>>()?;
         store.write_summaries(&rows).await?;
     }
+    store.summaries_rewritten().await?;
     Ok(units.len())
 }
 

@@ -48,6 +48,10 @@ impl FleetStore for PgStore {
         self.write_summary_rows(rows).await
     }
 
+    async fn summaries_rewritten(&self) -> StoreResult<()> {
+        Ok(pg::fleet::vacuum_summaries(&self.pool).await?)
+    }
+
     async fn refresh_summary(&self, job: &SummaryJob<'_>) -> StoreResult<()> {
         let mut tx = self.begin_write().await?;
         apply_summary(&mut tx, job).await?;
@@ -488,6 +492,17 @@ const FILTER_SQL: &str = "($1::text IS NULL OR t.aircraft_registration = $1) AND
 /// A unit is silent (parameters $6 = wanted, $7 = before).
 const SILENT_SQL: &str = "($6 AND t.last_flight_at_ms BETWEEN 1 AND $7)";
 
+/// A statement of the fleet's filter, planned for the values it is run with: never a named
+/// prepared statement, whose generic plan (chosen by PostgreSQL after five runs, for its lower
+/// estimate) cannot drop the `$n IS NULL OR …` arms of a filter not given, and reads every
+/// unit's row where the plan for the values reads only an index (measured at 10 000 units:
+/// the alert counts 25 ms generic, 4 ms planned for their values).
+fn filtered_query(
+    sql: String,
+) -> sqlx::query::Query<'static, Postgres, sqlx::postgres::PgArguments> {
+    sqlx::query(sqlx::AssertSqlSafe(sql)).persistent(false)
+}
+
 /// Binds $1–$8 of a fleet filter, in order.
 fn bind_filter<'q>(
     q: sqlx::query::Query<'q, Postgres, sqlx::postgres::PgArguments>,
@@ -653,7 +668,7 @@ impl PgStore {
             )));
         }
         let sql = summary_page_sql(order, after.is_some());
-        let mut q = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f).bind(limit);
+        let mut q = bind_filter(filtered_query(sql), f).bind(limit);
         for v in after.into_iter().flatten() {
             q = match v {
                 KeyValue::Int(i) => q.bind(i),
@@ -710,7 +725,7 @@ impl PgStore {
             if !wanted {
                 continue;
             }
-            let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+            let rows = bind_filter(filtered_query(sql), f)
                 .bind(since_ms)
                 .bind(serial.as_deref())
                 .bind(kind.as_deref())
@@ -733,7 +748,7 @@ impl PgStore {
              UNION ALL \
              SELECT 'silent_unit', COUNT(*) FROM unit_summary t WHERE {FILTER_SQL} AND {SILENT_SQL}"
         );
-        let rows = bind_filter(sqlx::query(sqlx::AssertSqlSafe(sql)), f)
+        let rows = bind_filter(filtered_query(sql), f)
             .fetch_all(&self.pool)
             .await?;
         let mut out = Vec::new();
