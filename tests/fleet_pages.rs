@@ -12,6 +12,8 @@
     reason = "a test reports by failing; the crate's lints are for its own code"
 )]
 
+mod common;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recal::store::{
@@ -415,15 +417,6 @@ async fn every_page_sequence_adds_up_to_the_sorted_filtered_whole() {
 /// A fresh database: a new one on the PostgreSQL server `RECAL_TEST_DATABASE` names, else a
 /// SQLite file in `dir`.
 fn database_url(dir: &tempfile::TempDir) -> String {
-    let Ok(server) = std::env::var("RECAL_TEST_DATABASE") else {
-        return format!("sqlite://{}", dir.path().join("pages.db").display());
-    };
-    let name = format!("pages_{}", uuid::Uuid::now_v7().simple());
-    let admin = std::env::var("PG_ADMIN_URL").unwrap_or_else(|_| format!("{server}/postgres"));
-    let made = std::process::Command::new("psql")
-        .args(["-qX", &admin, "-c", &format!("CREATE DATABASE {name}")])
-        .status()
-        .unwrap();
-    assert!(made.success(), "CREATE DATABASE {name}");
-    format!("{server}/{name}")
+    common::fresh_postgres_database("pages")
+        .unwrap_or_else(|| format!("sqlite://{}", dir.path().join("pages.db").display()))
 }

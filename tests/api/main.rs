@@ -13,6 +13,8 @@ mod access;
 mod backup;
 mod bad_input;
 mod browser;
+#[path = "../common/mod.rs"]
+mod common;
 mod crash;
 #[cfg(feature = "demo")]
 mod demo;

@@ -313,20 +313,13 @@ pub fn test_logs_location(data: &std::path::Path) -> Option<LogsLocation> {
 /// server for each data directory (named in it, so that replicas and restarts of one
 /// deployment share it, and tests never meet); else the default SQLite file.
 pub fn test_database_url(data: &std::path::Path) -> Option<String> {
-    let server = std::env::var("RECAL_TEST_DATABASE").ok()?;
+    std::env::var("RECAL_TEST_DATABASE").ok()?;
     std::fs::create_dir_all(data).unwrap();
     let named = data.join("test-database");
     if let Ok(url) = std::fs::read_to_string(&named) {
         return Some(url);
     }
-    let name = format!("t_{}", uuid::Uuid::now_v7().simple());
-    let admin = std::env::var("PG_ADMIN_URL").unwrap_or_else(|_| format!("{server}/postgres"));
-    let made = std::process::Command::new("psql")
-        .args(["-qX", &admin, "-c", &format!("CREATE DATABASE {name}")])
-        .status()
-        .unwrap();
-    assert!(made.success(), "CREATE DATABASE {name}");
-    let url = format!("{server}/{name}");
+    let url = crate::common::fresh_postgres_database("t")?;
     std::fs::write(&named, &url).unwrap();
     Some(url)
 }
