@@ -32,7 +32,7 @@ pub async fn changes_after(
 /// Deletes the changes older than `age_s` of the database's clock: how many.
 pub async fn trim_changes(db: impl PgExecutor<'_>, age_s: i64) -> Result<u64> {
     let r = sqlx::query!(
-        "DELETE FROM changes WHERE at < to_char((clock_timestamp() AT TIME ZONE 'UTC') - make_interval(secs => $1::bigint), 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"')",
+        "DELETE FROM changes WHERE at < stored_clock(-$1::bigint)",
         age_s
     )
     .execute(db)

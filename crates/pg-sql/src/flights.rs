@@ -1,8 +1,8 @@
 //! Flights, estimates, tracks and the work queue.
 //!
-//! Lease times are the database's clock (`clock_timestamp()`), written in the stored time's
-//! fixed-width UTC form, so that every process reads them from one clock
-//! (docs/scale-out.md §1).
+//! Lease times are the database's clock in the stored time's fixed-width UTC form
+//! (`stored_clock(secs)`, migrations/postgres/0003), so that every process reads them from one
+//! clock (docs/scale-out.md §1).
 
 use crate::{FlightRow, PgExecutor, Result, select_flights};
 
@@ -199,7 +199,7 @@ pub async fn claim_next(
 ) -> Result<Option<String>> {
     sqlx::query_scalar!(
         "UPDATE flights SET status = 'processing', updated_at = $1, lease_token = $2, \
-         lease_expires_at = to_char((clock_timestamp() AT TIME ZONE 'UTC') + make_interval(secs => $3::bigint), 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') \
+         lease_expires_at = stored_clock($3) \
          WHERE id = (SELECT id FROM flights WHERE status = 'queued' ORDER BY received_at, id \
            LIMIT 1 FOR UPDATE SKIP LOCKED) \
          AND status = 'queued' RETURNING id",
@@ -219,7 +219,7 @@ pub async fn renew_lease(
     ttl_s: i64,
 ) -> Result<bool> {
     let r = sqlx::query!(
-        "UPDATE flights SET lease_expires_at = to_char((clock_timestamp() AT TIME ZONE 'UTC') + make_interval(secs => $3::bigint), 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') \
+        "UPDATE flights SET lease_expires_at = stored_clock($3) \
          WHERE id = $1 AND lease_token = $2 AND status = 'processing'",
         flight_id,
         token,
@@ -247,7 +247,7 @@ pub async fn requeue_expired(db: impl PgExecutor<'_>, lost: &LostRow<'_>) -> Res
          problem_type = CASE WHEN lost_leases + 1 >= $2 THEN $3 ELSE problem_type END, \
          reason = CASE WHEN lost_leases + 1 >= $2 THEN $4 ELSE reason END \
          WHERE status = 'processing' AND lease_expires_at < \
-         to_char((clock_timestamp() AT TIME ZONE 'UTC'), 'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') \
+         stored_clock(0) \
          RETURNING status",
         lost.now,
         lost.max_lost,
