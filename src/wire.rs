@@ -140,12 +140,26 @@ pub struct BiasSetJson {
     pub accel_bias_ug: Xyz,
 }
 
-/// Gaps the recorder left in the log, bridged by interpolation (none inside a rest window).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+/// Gaps the recorder left in the log, bridged by interpolation (none inside a rest window):
+/// skipped time stamps and recorder holds alike; `holds` names the holds among them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RecorderGapsJson {
     pub gaps: usize,
     pub longest_s: f64,
     pub bridged_samples: usize,
+    /// The recorder holds among the gaps: all six channels repeating the last record, whose
+    /// copies were replaced by the bridge. Absent when there were none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub holds: Vec<HoldJson>,
+}
+
+/// One recorder hold that was bridged.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct HoldJson {
+    /// The log's time of the first replaced copy [s].
+    pub t_s: f64,
+    pub duration_s: f64,
+    pub samples: usize,
 }
 
 /// The fine alignment's zero-displacement residual in one park: χ² over its measurements.
@@ -331,6 +345,16 @@ impl EstimateJson {
                     .map(|g| g.duration_s(header.sample_rate_hz))
                     .fold(0.0, f64::max),
                 bridged_samples: e.gaps.iter().map(|g| g.missing).sum(),
+                holds: e
+                    .gaps
+                    .iter()
+                    .filter(|g| g.cause == crate::nav::recorder::GapCause::Hold)
+                    .map(|g| HoldJson {
+                        t_s: g.t_s,
+                        duration_s: g.duration_s(header.sample_rate_hz),
+                        samples: g.missing,
+                    })
+                    .collect(),
             },
             park_consistency: e.park_chi2.map(|chi2| {
                 let park = |p: usize| ParkResidualJson {

@@ -125,6 +125,13 @@ pub struct SimulateArgs {
     /// Recorder: timestamp jitter, uniform in ± this [µs].
     #[arg(long, default_value_t = 0.0)]
     jitter_us: f64,
+    /// Recorder: a hold in flight, START,LENGTH [s]: all six channels repeat the last record.
+    #[arg(long, value_parser = args::pair)]
+    hold_s: Option<(f64, f64)>,
+    /// Recorder: quantisation steps GYRO,ACCEL as rates [rad/s, m/s²] (a 16-bit ±400 °/s
+    /// gyro: 2.13e-4; a 16-bit ±8 g accelerometer: 2.39e-3).
+    #[arg(long, value_parser = args::pair)]
+    lsb: Option<(f64, f64)>,
     /// Log to write: .csv, .rlog, optionally .gz or .zst.
     #[arg(short = 'o', long = "out")]
     out: PathBuf,
@@ -255,11 +262,15 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
         dropout: a.dropout_s,
         zero_block: a.zero_block_s,
         jitter_s: a.jitter_us * 1e-6,
+        hold: a.hold_s,
+        freeze: None,
+        lsb: a.lsb.map(|(g, acc)| [g, acc]),
         seed: a.seed,
     };
     let plan = &sim.trajectory.plan;
     let mut recorder = Recorder::new(
         faults,
+        cfg.sample_kind,
         cfg.rate_hz,
         plan.phases.get(1).map_or(0.0, |p| p.1),
         plan.phases.last().map_or(plan.end_s, |p| p.1),

@@ -152,12 +152,14 @@ pub enum CalibrationError {
     #[error(transparent)]
     Recorder(#[from] RecorderError),
     #[error(
-        "a gap of {missing} samples at t = {t_s} s lies inside the {end} rest window: the alignment uses no invented samples"
+        "{what} at t = {t_s} s lies inside the {end} rest window: the alignment uses no invented samples"
     )]
     GapInRest {
         end: &'static str,
         t_s: f64,
         missing: usize,
+        /// The gap in words ("a gap of 12 samples", "a recorder hold of 12 samples").
+        what: String,
     },
     #[error(transparent)]
     Rest(#[from] RestError),
@@ -385,6 +387,7 @@ fn prepare<'a>(
                     end,
                     t_s: samples.t_s[g.first],
                     missing: g.missing,
+                    what: g.what(),
                 });
             }
         }

@@ -19,5 +19,6 @@ pub mod samples;
 pub mod scalar;
 pub mod sensor_class;
 pub mod sins;
+pub mod stuck;
 pub mod transition;
 pub mod units;

@@ -1,13 +1,15 @@
 //! What recorders do to a log, checked before anything is estimated (docs/robust-alignment.md
 //! §4): timestamps on the nominal grid within a jitter tolerance, short gaps bridged by a
 //! least-squares cubic through the neighbouring samples where their fit bounds the
-//! interpolation error (not through a roll-in), and outputs that no working IMU produces —
-//! all six channels zero, a channel stuck at bit-identical values while the log's noise floor
-//! is above zero, values beyond the sensor's range — refused with the samples named.
+//! interpolation error (not through a roll-in), recorder holds (all six channels repeating
+//! the last record) bridged the same way, and outputs that no working IMU produces — all six
+//! channels zero, a channel stuck or dead by its own statistics ([`super::stuck`]), values
+//! beyond the sensor's range — refused with the samples named.
 //!
 //! Samples are indexed from 0 (the first data row); `t_s` is relative to the log's clock.
 
 use super::samples::{SampleKind, Samples};
+use super::stuck::{CHANNELS, Finding, Judge, Run, StuckOptions};
 use crate::nav::count::to_i64;
 use std::borrow::Cow;
 
@@ -18,8 +20,8 @@ pub struct RecorderOptions {
     pub max_gap_s: f64,
     /// Timestamp jitter accepted, as a fraction of the sample period.
     pub jitter_fraction: f64,
-    /// A channel repeating bit-identical values this many samples in a row is stuck.
-    pub stuck_samples: usize,
+    /// The stuck, hold and dead rules.
+    pub stuck: StuckOptions,
     /// Sensor ranges: |ω| [rad/s], |f| [m/s²] per axis.
     pub gyro_range_rad_s: f64,
     pub accel_range_m_s2: f64,
@@ -32,12 +34,22 @@ impl Default for RecorderOptions {
         Self {
             max_gap_s: 1.0,
             jitter_fraction: 0.01,
-            stuck_samples: 50,
+            stuck: StuckOptions::default(),
             gyro_range_rad_s: 400f64.to_radians(),
             accel_range_m_s2: 20.0 * super::earth::STANDARD_GRAVITY_M_S2,
             max_bridge_error: [1e-3, 0.05],
         }
     }
+}
+
+/// Why samples had to be interpolated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GapCause {
+    /// Time stamps skipped slots: the samples never reached the log.
+    Dropout,
+    /// The recorder repeated its last record on all six channels (a data-bus dropout papered
+    /// over): the copies were replaced.
+    Hold,
 }
 
 /// One bridged gap: samples `first..first + missing` of the regular grid were interpolated.
@@ -47,11 +59,22 @@ pub struct Gap {
     pub missing: usize,
     /// Bound of the interpolation error, as rates: gyro [rad/s], accel [m/s²].
     pub error_bound: [f64; 2],
+    pub cause: GapCause,
+    /// The log's time of the first interpolated sample [s].
+    pub t_s: f64,
 }
 
 impl Gap {
     pub fn duration_s(&self, rate_hz: f64) -> f64 {
         self.missing as f64 / rate_hz
+    }
+
+    /// The gap in words, for messages: "a gap of 12 samples", "a recorder hold of 12 samples".
+    pub fn what(&self) -> String {
+        match self.cause {
+            GapCause::Dropout => format!("a gap of {} samples", self.missing),
+            GapCause::Hold => format!("a recorder hold of {} samples", self.missing),
+        }
     }
 }
 
@@ -103,7 +126,7 @@ pub enum RecorderError {
         t_last_s: f64,
     },
     #[error(
-        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s) while the log's noise floor is above zero"
+        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s): {samples} identical readings where the channel itself repeats a reading with probability {p_hat:.3} at most within 10 s of them (expected {expected:.1e} such runs in an honest log)"
     )]
     Stuck {
         channel: &'static str,
@@ -112,6 +135,52 @@ pub enum RecorderError {
         last: usize,
         t_first_s: f64,
         t_last_s: f64,
+        samples: usize,
+        p_hat: f64,
+        expected: f64,
+    },
+    #[error(
+        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s): {samples} identical readings released by a jump of {step:.3e}, {ratio:.0}× the channel's largest change between samples within 10 s of them (the signal moved on while the channel held)"
+    )]
+    Frozen {
+        channel: &'static str,
+        value: f64,
+        first: usize,
+        last: usize,
+        t_first_s: f64,
+        t_last_s: f64,
+        samples: usize,
+        step: f64,
+        ratio: f64,
+    },
+    #[error(
+        "{channel} is dead: it reads {value} over the whole log while the baro altitude changes by {baro_change_m:.0} m"
+    )]
+    Dead {
+        channel: &'static str,
+        value: f64,
+        baro_change_m: f64,
+    },
+    #[error(
+        "samples {first}..={last} (t = {t_first_s}–{t_last_s} s) repeat all six IMU channels bit for bit: a recorder hold of {duration_s:.3} s, longer than the {max_s} s bridged"
+    )]
+    HoldTooLong {
+        first: usize,
+        last: usize,
+        t_first_s: f64,
+        t_last_s: f64,
+        duration_s: f64,
+        max_s: f64,
+    },
+    #[error(
+        "the recorder hold at samples {first}..={last} (t = {t_first_s}–{t_last_s} s) cannot be bridged: {why}"
+    )]
+    HoldUnbridgeable {
+        first: usize,
+        last: usize,
+        t_first_s: f64,
+        t_last_s: f64,
+        why: String,
     },
     #[error(
         "{channel} reads {value} at sample {index} (t = {t_s} s), beyond the sensor's range {range}"
@@ -124,10 +193,6 @@ pub enum RecorderError {
         range: f64,
     },
 }
-
-const CHANNELS: [&str; 6] = [
-    "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
-];
 
 /// Checks the outputs and the time grid; bridges short gaps. Returns the samples on the
 /// regular grid (borrowed when nothing was bridged) and the gaps.
@@ -158,17 +223,29 @@ pub fn regularise_in_place(
     Ok(apply_bridges(s, bridges))
 }
 
-/// One gap's interpolated samples, before sample `index` of the log as read.
+/// Where a bridge's interpolated samples go in the log as read.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Place {
+    /// Inserted before sample `index` (a gap in the time stamps).
+    Before(usize),
+    /// Written over samples `from..from + fill.len()` (a hold's copies).
+    Over(usize),
+}
+
+/// One gap's or hold's interpolated samples.
 struct Bridge {
-    index: usize,
+    place: Place,
+    /// Index of the first interpolated sample on the regular grid.
+    grid_first: usize,
     fill: Samples,
     error_bound: [f64; 2],
 }
 
 /// Checks the outputs and the grid, and computes every bridge from the samples as read.
 fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, RecorderError> {
-    check_plausible(s, opts)?;
+    let holds = check_plausible(s, opts)?;
     let slots = grid_slots(s, opts)?;
+    let mut bridges = plan_holds(s, &slots, &holds, opts)?;
     let holes: Vec<(usize, usize)> = slots
         .windows(2)
         .enumerate()
@@ -178,19 +255,19 @@ fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, Reco
         })
         .collect();
     if holes.is_empty() {
-        return Ok(Vec::new());
+        return Ok(bridges);
     }
     // Bridging must never multiply the work a log makes: at most 1 % of it invented.
     let tau = 1.0 / s.rate_hz;
-    let within = |m: usize| m as f64 * tau <= opts.max_gap_s + 0.5 * tau;
-    let invented: usize = holes.iter().map(|b| b.1).sum();
+    let within = |m: usize| within_gap_limit(m, s.rate_hz, opts);
+    let held: usize = bridges.iter().map(|b| b.fill.len()).sum();
+    let invented: usize = holes.iter().map(|b| b.1).sum::<usize>() + held;
     if holes.iter().all(|b| within(b.1)) && invented > (s.len() / 100).max(100) {
         return Err(RecorderError::TooManyGaps {
             missing: invented,
             samples: s.len(),
         });
     }
-    let mut bridges = Vec::with_capacity(holes.len());
     for &(index, missing) in &holes {
         let t_s = s.t_s[index];
         if !within(missing) {
@@ -202,15 +279,84 @@ fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, Reco
                 max_s: opts.max_gap_s,
             });
         }
-        let (fill, error_bound) =
-            bridge(s, &slots, index, missing, opts).map_err(|why| RecorderError::Unbridgeable {
+        let neighbours = Neighbours {
+            before: index.saturating_sub(FIT_SIDE)..index,
+            after: index..index + FIT_SIDE,
+        };
+        let (fill, error_bound) = neighbours
+            .clear_of(&holds)
+            .and_then(|()| bridge(s, &slots, &neighbours, missing, opts))
+            .map_err(|why| RecorderError::Unbridgeable {
                 index,
                 t_s,
                 missing,
                 why,
             })?;
         bridges.push(Bridge {
-            index,
+            place: Place::Before(index),
+            grid_first: grid_index(slots[index - 1]) + 1,
+            fill,
+            error_bound,
+        });
+    }
+    bridges.sort_by_key(|b| b.grid_first);
+    Ok(bridges)
+}
+
+/// Whether `missing` samples are within the longest gap bridged.
+fn within_gap_limit(missing: usize, rate_hz: f64, opts: &RecorderOptions) -> bool {
+    let tau = 1.0 / rate_hz;
+    missing as f64 * tau <= opts.max_gap_s + 0.5 * tau
+}
+
+/// A grid slot as an index of the regular grid (slots count from the first sample's 0).
+fn grid_index(slot: i64) -> usize {
+    usize::try_from(slot).unwrap_or(0)
+}
+
+/// The bridges that replace each hold's copies (every sample of the run after its first,
+/// which is the last record the recorder really had): refused when longer than the gap limit.
+fn plan_holds(
+    s: &Samples,
+    slots: &[i64],
+    holds: &[Run],
+    opts: &RecorderOptions,
+) -> Result<Vec<Bridge>, RecorderError> {
+    let mut bridges = Vec::with_capacity(holds.len());
+    for h in holds {
+        let copies = h.len() - 1;
+        let refuse = |why: String| RecorderError::HoldUnbridgeable {
+            first: h.first,
+            last: h.last,
+            t_first_s: s.t_s[h.first],
+            t_last_s: s.t_s[h.last],
+            why,
+        };
+        if !within_gap_limit(copies, s.rate_hz, opts) {
+            return Err(RecorderError::HoldTooLong {
+                first: h.first,
+                last: h.last,
+                t_first_s: s.t_s[h.first],
+                t_last_s: s.t_s[h.last],
+                duration_s: copies as f64 / s.rate_hz,
+                max_s: opts.max_gap_s,
+            });
+        }
+        if slots[h.last] - slots[h.first] != to_i64(copies as f64) {
+            return Err(refuse("its time stamps skip slots too".into()));
+        }
+        let neighbours = Neighbours {
+            before: (h.first + 1).saturating_sub(FIT_SIDE)..h.first + 1,
+            after: h.last + 1..h.last + 1 + FIT_SIDE,
+        };
+        let others: Vec<Run> = holds.iter().filter(|o| *o != h).copied().collect();
+        let (fill, error_bound) = neighbours
+            .clear_of(&others)
+            .and_then(|()| bridge(s, slots, &neighbours, copies, opts))
+            .map_err(refuse)?;
+        bridges.push(Bridge {
+            place: Place::Over(h.first + 1),
+            grid_first: grid_index(slots[h.first]) + 1,
             fill,
             error_bound,
         });
@@ -223,7 +369,34 @@ fn plan_bridges(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Bridge>, Reco
 /// every time stamp put on the nominal grid (the jitter is the recorder's, not the IMU's).
 fn apply_bridges(s: &mut Samples, bridges: Vec<Bridge>) -> Vec<Gap> {
     let old_len = s.len();
-    let invented: usize = bridges.iter().map(|b| b.fill.len()).sum();
+    let mut gaps: Vec<Gap> = bridges
+        .iter()
+        .map(|b| Gap {
+            first: b.grid_first,
+            missing: b.fill.len(),
+            error_bound: b.error_bound,
+            cause: match b.place {
+                Place::Before(_) => GapCause::Dropout,
+                Place::Over(_) => GapCause::Hold,
+            },
+            t_s: s.t_s.first().copied().unwrap_or(0.0) + b.grid_first as f64 / s.rate_hz,
+        })
+        .collect();
+    gaps.sort_by_key(|g| g.first);
+    // A hold's copies are overwritten where they stand, before anything moves.
+    for b in &bridges {
+        if let Place::Over(from) = b.place {
+            write_fill(s, from, &b.fill);
+        }
+    }
+    let inserts: Vec<(usize, &Samples)> = bridges
+        .iter()
+        .filter_map(|b| match b.place {
+            Place::Before(index) => Some((index, &b.fill)),
+            Place::Over(_) => None,
+        })
+        .collect();
+    let invented: usize = inserts.iter().map(|(_, f)| f.len()).sum();
     let new_len = old_len + invented;
     let has_vs = s.baro_vs_m_s.is_some();
     s.t_s.resize(new_len, 0.0);
@@ -235,21 +408,13 @@ fn apply_bridges(s: &mut Samples, bridges: Vec<Bridge>) -> Vec<Gap> {
     }
     let mut end = old_len;
     let mut shift = invented;
-    let mut gaps = Vec::with_capacity(bridges.len());
-    for b in bridges.iter().rev() {
+    for &(index, fill) in inserts.iter().rev() {
         // Samples index..end move up by the bridges up to and including this one.
-        move_up(s, b.index..end, shift, has_vs);
-        shift -= b.fill.len();
-        let first = b.index + shift;
-        write_fill(s, first, &b.fill);
-        gaps.push(Gap {
-            first,
-            missing: b.fill.len(),
-            error_bound: b.error_bound,
-        });
-        end = b.index;
+        move_up(s, index..end, shift, has_vs);
+        shift -= fill.len();
+        write_fill(s, index + shift, fill);
+        end = index;
     }
-    gaps.reverse();
     let t0 = s.t_s.first().copied().unwrap_or(0.0);
     for (k, t) in s.t_s.iter_mut().enumerate() {
         *t = t0 + k as f64 / s.rate_hz;
@@ -312,28 +477,46 @@ fn grid_slots(s: &Samples, opts: &RecorderOptions) -> Result<Vec<i64>, RecorderE
 pub const BRIDGE_NEIGHBOURS: usize = 8;
 const FIT_SIDE: usize = BRIDGE_NEIGHBOURS;
 
-/// Interpolates the `missing` samples before sample `index` by a least-squares cubic through
-/// `FIT_SIDE` samples on each side; the bound is the fit's distance from the straight line
-/// through the same samples at mid-gap plus its residual scatter, as rates. The samples (time
-/// stamps left for the caller to put on the grid) and that bound.
+/// The recorded samples a bridge is fitted through: `before` ends with the last sample before
+/// the interpolated ones, `after` starts with the first after them.
+struct Neighbours {
+    before: std::ops::Range<usize>,
+    after: std::ops::Range<usize>,
+}
+
+impl Neighbours {
+    /// Refuses neighbours that are a hold's copies (never fit through invented values).
+    fn clear_of(&self, holds: &[Run]) -> Result<(), String> {
+        let held = |k: usize| holds.iter().any(|h| h.first < k && k <= h.last);
+        if self.before.clone().chain(self.after.clone()).any(held) {
+            return Err("a recorder hold lies among its neighbours".into());
+        }
+        Ok(())
+    }
+}
+
+/// Interpolates `missing` samples between `n.before` and `n.after` by a least-squares cubic
+/// through `FIT_SIDE` samples on each side; the bound is the fit's distance from the straight
+/// line through the same samples at mid-gap plus its residual scatter, as rates. The samples
+/// (time stamps left for the caller to put on the grid) and that bound.
 fn bridge(
     s: &Samples,
     slots: &[i64],
-    index: usize,
+    n: &Neighbours,
     missing: usize,
     opts: &RecorderOptions,
 ) -> Result<(Samples, [f64; 2]), String> {
-    if index < FIT_SIDE || index + FIT_SIDE > s.len() {
+    if n.before.len() < FIT_SIDE || n.after.end > s.len() {
         return Err(format!("fewer than {FIT_SIDE} samples on one side of it"));
     }
-    let neighbours: Vec<usize> = (index - FIT_SIDE..index + FIT_SIDE).collect();
+    let neighbours: Vec<usize> = n.before.clone().chain(n.after.clone()).collect();
     if neighbours
         .windows(2)
-        .any(|w| slots[w[1]] - slots[w[0]] > 1 && w[1] != index)
+        .any(|w| slots[w[1]] - slots[w[0]] > 1 && w[1] != n.after.start)
     {
         return Err("another gap lies among its neighbours".into());
     }
-    let origin = slots[index - 1] as f64;
+    let origin = slots[n.before.end - 1] as f64;
     let x: Vec<f64> = neighbours
         .iter()
         .map(|&k| slots[k] as f64 - origin)
@@ -425,8 +608,9 @@ fn poly<const N: usize>(c: &[f64; N], x: f64) -> f64 {
     c.iter().rev().fold(0.0, |acc, ci| acc * x + ci)
 }
 
-/// Zero-filled blocks, stuck channels and values beyond the range.
-fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderError> {
+/// Zero-filled blocks, values beyond the range, stuck and dead channels; the recorder holds
+/// found on the way.
+fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Run>, RecorderError> {
     let (gyro_range, accel_range) = match s.kind {
         SampleKind::Rate => (opts.gyro_range_rad_s, opts.accel_range_m_s2),
         SampleKind::Increment => (
@@ -473,46 +657,63 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<(), RecorderEr
             }
         }
     }
-    check_stuck(s, opts, value)
+    judge_stopped_outputs(s, &opts.stuck)
 }
 
-/// A channel that repeats itself exactly for `stuck_samples` while another channel changes
-/// between nearly all consecutive samples of the same stretch (a noise floor above zero
-/// there): a noise-free simulated log, whose parked outputs are all constant, is never marked.
-fn check_stuck(
-    s: &Samples,
-    opts: &RecorderOptions,
-    value: impl Fn(usize, usize) -> f64,
-) -> Result<(), RecorderError> {
-    let n = opts.stuck_samples.max(2);
-    let noisy = |c: usize, first: usize, last: usize| {
-        let changes = (first + 1..=last)
-            .filter(|&k| value(k, c) != value(k - 1, c))
-            .count();
-        changes * 10 >= (last - first) * 9
-    };
-    for (c, channel) in CHANNELS.iter().enumerate() {
-        let mut k = 1;
-        while k < s.len() {
-            let first = k - 1;
-            while k < s.len() && value(k, c) == value(first, c) {
-                k += 1;
-            }
-            let last = k - 1;
-            if last + 1 - first >= n && (0..6).any(|o| o != c && noisy(o, first, last)) {
-                return Err(RecorderError::Stuck {
-                    channel,
-                    value: value(first, c),
-                    first,
-                    last,
-                    t_first_s: s.t_s[first],
-                    t_last_s: s.t_s[last],
-                });
-            }
-            k += 1;
-        }
+/// Holds, stuck and dead channels by [`super::stuck`]'s rules: the holds, or the refusal.
+fn judge_stopped_outputs(s: &Samples, opts: &StuckOptions) -> Result<Vec<Run>, RecorderError> {
+    let mut judge = Judge::new(s, opts);
+    let holds = judge.holds();
+    match judge.stuck_or_dead(&holds) {
+        None => Ok(holds),
+        Some(Finding::Stuck {
+            channel,
+            run,
+            p_hat,
+        }) => Err(RecorderError::Stuck {
+            channel: CHANNELS[channel],
+            value: channel_value(s, run.first, channel),
+            first: run.first,
+            last: run.last,
+            t_first_s: s.t_s[run.first],
+            t_last_s: s.t_s[run.last],
+            samples: run.len(),
+            p_hat,
+            expected: super::stuck::expected_runs(s.len(), p_hat, run.len()),
+        }),
+        Some(Finding::Released {
+            channel,
+            run,
+            step,
+            max_step,
+        }) => Err(RecorderError::Frozen {
+            channel: CHANNELS[channel],
+            value: channel_value(s, run.first, channel),
+            first: run.first,
+            last: run.last,
+            t_first_s: s.t_s[run.first],
+            t_last_s: s.t_s[run.last],
+            samples: run.len(),
+            step,
+            ratio: step / max_step,
+        }),
+        Some(Finding::Dead {
+            channel,
+            baro_change_m,
+        }) => Err(RecorderError::Dead {
+            channel: CHANNELS[channel],
+            value: channel_value(s, 0, channel),
+            baro_change_m,
+        }),
     }
-    Ok(())
+}
+
+fn channel_value(s: &Samples, k: usize, c: usize) -> f64 {
+    if c < 3 {
+        s.gyro[k][c]
+    } else {
+        s.accel[k][c - 3]
+    }
 }
 
 #[cfg(test)]
@@ -662,7 +863,7 @@ mod tests {
     }
 
     #[test]
-    fn zero_filled_stuck_and_out_of_range_outputs_are_refused_by_sample() {
+    fn zero_filled_and_out_of_range_outputs_are_refused_by_sample() {
         let mut s = samples(300, 1e-6);
         for k in 120..125 {
             s.gyro[k] = [0.0; 3];
@@ -681,28 +882,240 @@ mod tests {
             "{e}"
         );
         let mut s = samples(300, 1e-6);
-        for k in 100..200 {
-            s.accel[k][2] = 0.25;
-        }
-        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                RecorderError::Stuck {
-                    channel: "accel_z",
-                    first: 100,
-                    last: 199,
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        let mut s = samples(300, 1e-6);
         s.gyro[77][1] = 10.0;
         let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
         assert!(
             matches!(e, RecorderError::OutOfRange { index: 77, .. }),
             "{e}"
+        );
+    }
+
+    /// `n` samples at 100 Hz of [`samples`]' slow manoeuvre, still (steady signals) over
+    /// `still`, with seeded white noise of `sigma` per sample (gyro, accel, as rates),
+    /// quantised to `lsb` (gyro, accel) when given.
+    fn noisy(
+        n: usize,
+        still: std::ops::Range<usize>,
+        sigma: [f64; 2],
+        lsb: Option<[f64; 2]>,
+        seed: u64,
+    ) -> Samples {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let base = samples(n, 0.0);
+        let mut s = base.clone();
+        for k in 0..n {
+            // The manoeuvre pauses over `still` and resumes where it stopped (continuous).
+            let j = if k < still.start {
+                k
+            } else if k < still.end {
+                still.start
+            } else {
+                k - still.len()
+            };
+            s.gyro[k] = base.gyro[j];
+            s.accel[k] = base.accel[j];
+            // Level: a climb would turn a gyro that never changes at all into a dead one.
+            s.baro_alt_m[k] = 1000.0;
+            let mut z = || -> f64 { StandardNormal.sample(&mut rng) };
+            s.gyro[k] = s.gyro[k].map(|v| v + sigma[0] * z());
+            s.accel[k] = s.accel[k].map(|v| v + sigma[1] * z());
+            if let Some([g, a]) = lsb {
+                s.gyro[k] = s.gyro[k].map(|v| (v / g).round() * g);
+                s.accel[k] = s.accel[k].map(|v| (v / a).round() * a);
+            }
+        }
+        s
+    }
+
+    /// Per-sample σ of the navigation class at 100 Hz: 0.002 °/√h, 10 µg/√Hz.
+    const NAV_SIGMA: [f64; 2] = [5.8e-6, 9.81e-4];
+
+    fn freeze(s: &mut Samples, c: usize, range: std::ops::Range<usize>) {
+        let v = s.gyro[range.start][c];
+        for k in range {
+            s.gyro[k][c] = v;
+        }
+    }
+
+    #[test]
+    fn a_channel_frozen_for_4_s_in_a_manoeuvre_is_stuck_by_its_own_noise_alone() {
+        let mut s = noisy(6_000, 0..0, NAV_SIGMA, None, 1);
+        freeze(&mut s, 0, 2_000..2_400);
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RecorderError::Stuck {
+                    channel: "gyro_x",
+                    first: 2_000,
+                    last: 2_399,
+                    samples: 400,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("(t = 20–23.99 s)"), "{e}");
+        // The same freeze on a recorder whose step is 2σ of the noise, and on one whose step
+        // is 16σ while the manoeuvre sweeps the channel through many steps.
+        for lsb in [2.0, 16.0] {
+            let q = [lsb * NAV_SIGMA[0], lsb * NAV_SIGMA[1]];
+            let mut s = noisy(6_000, 0..0, NAV_SIGMA, Some(q), 2);
+            if lsb > 4.0 {
+                // A roll: 0.05 rad/s over a 25 s period, several steps a sample.
+                for k in 0..6_000 {
+                    let w = 0.05 * (k as f64 / 100.0 * std::f64::consts::TAU / 25.0).sin();
+                    s.gyro[k][0] = (w / q[0]).round() * q[0];
+                }
+            }
+            freeze(&mut s, 0, 2_000..2_400);
+            let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    RecorderError::Stuck {
+                        channel: "gyro_x",
+                        first: 2_000,
+                        ..
+                    } | RecorderError::Frozen {
+                        channel: "gyro_x",
+                        first: 2_000,
+                        ..
+                    }
+                ),
+                "LSB {lsb}σ: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn no_channel_of_a_noisy_log_is_stuck_whatever_its_quantisation() {
+        for (seed, lsb) in [0.5, 1.0, 2.0, 4.0, 16.0, 64.0].into_iter().enumerate() {
+            let q = [lsb * NAV_SIGMA[0], lsb * NAV_SIGMA[1]];
+            // Still from the start for 100 s (a park), then the manoeuvre at once.
+            let s = noisy(30_000, 0..10_000, NAV_SIGMA, Some(q), seed as u64);
+            let r = regularise(&s, &RecorderOptions::default());
+            assert!(r.is_ok(), "LSB {lsb}σ: {}", r.unwrap_err());
+        }
+    }
+
+    #[test]
+    fn a_steady_noise_free_channel_is_never_stuck_whatever_another_channel_does() {
+        // Noise-free: steady over 10–20 s between smooth changes, while gyro Z wobbles in
+        // its 17th digit as an integrated attitude's rounding makes it.
+        let mut s = samples(4_000, 0.0);
+        for k in 1_000..2_000 {
+            s.accel[k][0] = s.accel[1_000][0];
+        }
+        for k in 0..4_000 {
+            s.gyro[k][2] = 7e-5 * (1.0 + f64::EPSILON * (k % 3) as f64);
+        }
+        assert!(regularise(&s, &RecorderOptions::default()).is_ok());
+    }
+
+    #[test]
+    fn a_channel_constant_over_a_whole_flight_that_climbs_is_dead() {
+        let mut s = noisy(3_000, 0..0, NAV_SIGMA, None, 4);
+        for k in 0..3_000 {
+            s.accel[k][1] = 9.81;
+        }
+        // Level, or climbing 90 m: not enough to say the channel should have moved.
+        assert!(regularise(&s, &RecorderOptions::default()).is_ok());
+        for (k, h) in s.baro_alt_m.iter_mut().enumerate() {
+            *h = 1000.0 + 0.03 * k as f64;
+        }
+        assert!(regularise(&s, &RecorderOptions::default()).is_ok());
+        for (k, h) in s.baro_alt_m.iter_mut().enumerate() {
+            *h = 1000.0 + 0.05 * k as f64;
+        }
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RecorderError::Dead {
+                    channel: "accel_y",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("changes by 150 m"), "{e}");
+    }
+
+    /// A hold: samples `from..to` repeat sample `from − 1` on all six channels.
+    fn hold(s: &mut Samples, range: std::ops::Range<usize>) {
+        for k in range {
+            s.gyro[k] = s.gyro[k - 1];
+            s.accel[k] = s.accel[k - 1];
+        }
+    }
+
+    #[test]
+    fn a_short_hold_is_bridged_as_a_gap_and_a_long_one_refused_by_its_samples() {
+        let mut s = noisy(6_000, 0..0, NAV_SIGMA, None, 5);
+        let clean = s.clone();
+        hold(&mut s, 3_001..3_050);
+        let (bridged, gaps) = regularise(&s, &RecorderOptions::default()).unwrap();
+        assert_eq!(gaps.len(), 1);
+        let g = gaps[0];
+        assert_eq!((g.first, g.missing, g.cause), (3_001, 49, GapCause::Hold));
+        assert!((g.t_s - 30.01).abs() < 1e-9, "{}", g.t_s);
+        assert_eq!(g.what(), "a recorder hold of 49 samples");
+        // The copies are replaced by the bridge, within its bound of what was recorded
+        // (the noise itself: the bound covers it), the rest untouched.
+        for k in 3_001..3_050 {
+            for c in 0..3 {
+                let e = (bridged.gyro[k][c] - clean.gyro[k][c]).abs();
+                assert!(e <= 6.0 * g.error_bound[0], "gyro {c} at {k}: {e}");
+            }
+        }
+        assert_eq!(bridged.gyro[3_000], s.gyro[3_000]);
+        assert_eq!(bridged.gyro[3_050], s.gyro[3_050]);
+        // In place: the same.
+        let mut in_place = s.clone();
+        assert_eq!(
+            regularise_in_place(&mut in_place, &RecorderOptions::default()).unwrap(),
+            gaps
+        );
+        assert_eq!(&in_place, bridged.as_ref());
+        // 4 s of holding is beyond the 1 s bridged.
+        let mut s = noisy(6_000, 0..0, NAV_SIGMA, None, 6);
+        hold(&mut s, 2_001..2_401);
+        let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RecorderError::HoldTooLong {
+                    first: 2_000,
+                    last: 2_400,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("a recorder hold of 4.000 s"), "{e}");
+    }
+
+    #[test]
+    fn a_hold_beside_a_gap_is_bridged_with_it_and_fewer_than_ten_held_samples_are_noise() {
+        let s = noisy(6_000, 0..0, NAV_SIGMA, None, 7);
+        let mut held = s.clone();
+        hold(&mut held, 1_001..1_009); // 8 copies: 9 identical records, under the 10 judged
+        let holed = without(&held, 4_000..4_020);
+        let (_, gaps) = regularise(&holed, &RecorderOptions::default()).unwrap();
+        assert_eq!(gaps.len(), 1);
+        assert_eq!((gaps[0].first, gaps[0].cause), (4_000, GapCause::Dropout));
+        let mut held = s;
+        hold(&mut held, 1_001..1_030);
+        let holed = without(&held, 4_000..4_020);
+        let (_, gaps) = regularise(&holed, &RecorderOptions::default()).unwrap();
+        let found: Vec<(usize, usize, GapCause)> =
+            gaps.iter().map(|g| (g.first, g.missing, g.cause)).collect();
+        assert_eq!(
+            found,
+            [(1_001, 29, GapCause::Hold), (4_000, 20, GapCause::Dropout)]
         );
     }
 

@@ -12,6 +12,8 @@
 
 use super::earth::{Earth, EarthModel};
 use super::samples::{SampleKind, Samples};
+use super::sensor_class::NAVIGATION;
+use super::units::DEG_PER_H;
 use crate::nav::count::to_usize;
 use std::fmt;
 
@@ -38,6 +40,10 @@ pub struct RestOptions {
     /// A block beyond this many times either limit is clear motion (taxi): no window
     /// reaches past it.
     pub motion_factor: f64,
+    /// The sensor class a parked gyro reading is held to when no window is found: its name
+    /// and the largest bias a working unit of it shows [rad/s] (`SensorClass`).
+    pub class_name: &'static str,
+    pub gyro_bias_range_rad_s: f64,
 }
 
 impl Default for RestOptions {
@@ -55,6 +61,8 @@ impl Default for RestOptions {
             turn_limit_rad_s: 0.5f64.to_radians(),
             force_limit_m_s2: 0.15,
             motion_factor: 3.0,
+            class_name: NAVIGATION.name,
+            gyro_bias_range_rad_s: NAVIGATION.gyro_bias_range_deg_h * DEG_PER_H,
         }
     }
 }
@@ -102,10 +110,12 @@ impl fmt::Display for End {
 /// Why a log has no usable rest windows.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RestError {
-    #[error("no {end} rest window: the {which} {still_s:.0} s are still, {needed_s:.0} s needed ({trim_s:.0} s trimmed from the inner edge){seen}", which = if *end == End::Initial { "first" } else { "last" })]
+    #[error("no {end} rest window: {where_still}, {needed_s:.0} s needed ({trim_s:.0} s trimmed from the inner edge){seen}", where_still = describe_still_stretch(*end, *still_s, *stretch_s))]
     TooShort {
         end: End,
         still_s: f64,
+        /// Where the longest still stretch near that end lies [s from the log's start].
+        stretch_s: Option<(f64, f64)>,
         needed_s: f64,
         trim_s: f64,
         /// What broke the stillness, e.g. "; then at 612 s: turn rate 2.9 °/s (taxi?)".
@@ -121,11 +131,50 @@ pub enum RestError {
         g_m_s2: f64,
     },
     #[error(
+        "no {end} rest window: gyro {axis} reads {reading} °/h while parked (the specific force steady at {force_m_s2:.4} m/s²) — beyond the {class} class's bias range of {range_deg_h} °/h: a sensor fault or a non-{class}-grade unit"
+    , reading = grouped(*reading_deg_h), range_deg_h = grouped(*range_deg_h))]
+    GyroBeyondClass {
+        end: End,
+        axis: char,
+        reading_deg_h: f64,
+        force_m_s2: f64,
+        class: &'static str,
+        range_deg_h: f64,
+    },
+    #[error(
         "no flight between the rest windows: the whole log ({duration_s:.0} s) is one still stretch"
     )]
     NeverMoves { duration_s: f64 },
     #[error("the log is too short for rest detection: {duration_s:.1} s")]
     TooShortLog { duration_s: f64 },
+}
+
+/// Where the longest still stretch near one end is, in words.
+fn describe_still_stretch(end: End, still_s: f64, stretch_s: Option<(f64, f64)>) -> String {
+    let near = if end == End::Initial { "start" } else { "end" };
+    match stretch_s {
+        None => format!("nothing near the {near} is still"),
+        Some((from, to)) => format!(
+            "the longest still stretch near the {near} lasts {still_s:.0} s (t = {from:.0}–{to:.0} s)"
+        ),
+    }
+}
+
+/// A reading for a message: whole units with spaces between thousands ("2 000") from 100 up,
+/// two decimals below.
+fn grouped(v: f64) -> String {
+    if v.abs() < 100.0 {
+        return format!("{v:.2}");
+    }
+    let digits = format!("{:.0}", v.abs());
+    let mut out = String::new();
+    for (i, ch) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(' ');
+        }
+        out.push(ch);
+    }
+    if v < 0.0 { format!("-{out}") } else { out }
 }
 
 /// Statistics of one block (as rates).
@@ -291,6 +340,17 @@ pub fn find_rest_windows(
     let span = |first: &Block, last: &Block| t[last.to] - t[first.from] + tau;
     // Initial: blocks i0 .. i0+lead; trimmed at the inner edge, and at the outer edge when
     // it is not the log's first sample.
+    let stretch = |a: &Block, b: &Block| Some((t[a.from] - t[0], t[b.to] - t[0]));
+    let init_stretch = (lead > 0)
+        .then(|| (forward[i0], forward[i0 + lead - 1]))
+        .and_then(|(a, b)| stretch(a, b));
+    let fin_stretch = (tail > 0)
+        .then(|| (backward[j0 + tail - 1], backward[j0]))
+        .and_then(|(a, b)| stretch(a, b));
+    let faults = [
+        gyro_fault(&forward, &ref_initial, End::Initial, earth, lat_rad, opts),
+        gyro_fault(&backward, &ref_final, End::Final, earth, lat_rad, opts),
+    ];
     let (init_from, init_to, init_still_s) = if lead == 0 {
         (0, 0, 0.0)
     } else {
@@ -311,10 +371,20 @@ pub fn find_rest_windows(
     };
     let check = |end: End, from: usize, to: usize, still_s: f64| -> Result<RestWindow, RestError> {
         let len = if to > from { t[to] - t[from] } else { 0.0 };
+        // A gyro far beyond its class while the force says parked: those words, not motion's.
+        let fault = || faults[usize::from(end == End::Final)].clone();
         if lead == 0 && end == End::Initial || tail == 0 && end == End::Final || len < opts.min_s {
+            if let Some(f) = fault() {
+                return Err(f);
+            }
             return Err(RestError::TooShort {
                 end,
                 still_s,
+                stretch_s: if end == End::Initial {
+                    init_stretch
+                } else {
+                    fin_stretch
+                },
                 needed_s: opts.min_s + opts.trim_s,
                 trim_s: opts.trim_s,
                 seen: if end == End::Initial {
@@ -325,13 +395,15 @@ pub fn find_rest_windows(
             });
         }
         physically_at_rest(samples, from, to, scale, earth, lat_rad, opts).map_err(
-            |(r, f, g)| RestError::NotAtRest {
-                end,
-                still_s,
-                rate_deg_h: r / crate::nav::units::DEG_PER_H,
-                earth_deg_h: earth.rate_rad_s() / crate::nav::units::DEG_PER_H,
-                force_m_s2: f,
-                g_m_s2: g,
+            |(r, f, g)| {
+                fault().unwrap_or(RestError::NotAtRest {
+                    end,
+                    still_s,
+                    rate_deg_h: r / crate::nav::units::DEG_PER_H,
+                    earth_deg_h: earth.rate_rad_s() / crate::nav::units::DEG_PER_H,
+                    force_m_s2: f,
+                    g_m_s2: g,
+                })
             },
         )?;
         Ok(RestWindow {
@@ -349,6 +421,74 @@ pub fn find_rest_windows(
         gyro_threshold_rad_s: [thresholds[0], thresholds[1], thresholds[2]],
         accel_threshold_m_s2: [thresholds[3], thresholds[4], thresholds[5]],
     })
+}
+
+/// A parked gyro beyond the class's bias range at one end (`blocks` outermost first): the
+/// blocks before the first clear change of the specific force, when they last the minimum,
+/// read |f̄| ≈ g, and hold each gyro axis steady (within a tenth of its reading or of the turn
+/// limit) at a reading more than the class's range beyond the Earth rate (which adds at
+/// most Ω to any axis) — a fault, since no taxi holds a turn rate that steady that long.
+fn gyro_fault(
+    blocks: &[&Block],
+    reference: &[f64; 3],
+    end: End,
+    earth: EarthModel,
+    lat_rad: f64,
+    opts: &RestOptions,
+) -> Option<RestError> {
+    let parked: Vec<&Block> = blocks
+        .iter()
+        .take_while(|b| b.force_change(reference) <= opts.force_limit_m_s2)
+        .copied()
+        .collect();
+    let duration_s = parked.len() as f64 * opts.block_s;
+    if duration_s < opts.min_s {
+        return None;
+    }
+    let median = |i: usize| {
+        let mut v: Vec<f64> = parked.iter().map(|b| b.mean[i]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let gyro = [median(0), median(1), median(2)];
+    let force = (median(3).powi(2) + median(4).powi(2) + median(5).powi(2)).sqrt();
+    let g = earth.gravity(lat_rad.sin(), 0.0);
+    if (force - g).abs() > opts.gravity_tolerance * g {
+        return None;
+    }
+    let steady = (0..3).all(|i| {
+        let (lo, hi) = parked
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), b| {
+                (lo.min(b.mean[i]), hi.max(b.mean[i]))
+            });
+        hi - lo
+            <= (0.1 * gyro[i].abs())
+                .max(0.1 * opts.turn_limit_rad_s)
+                .max(10.0 * median_mean_noise(&parked, i))
+    });
+    let (axis, reading) = (0..3)
+        .map(|i| (i, gyro[i]))
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    let beyond = reading.abs() - earth.rate_rad_s() > opts.gyro_bias_range_rad_s;
+    (steady && beyond).then(|| RestError::GyroBeyondClass {
+        end,
+        axis: ['X', 'Y', 'Z'][axis],
+        reading_deg_h: reading / DEG_PER_H,
+        force_m_s2: force,
+        class: opts.class_name,
+        range_deg_h: opts.gyro_bias_range_rad_s / DEG_PER_H,
+    })
+}
+
+/// The median over `blocks` of the noise of one block's mean on axis `i` (σ/√m).
+fn median_mean_noise(blocks: &[&Block], i: usize) -> f64 {
+    let mut v: Vec<f64> = blocks
+        .iter()
+        .map(|b| b.spread[i] / ((b.to + 1 - b.from) as f64).sqrt())
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
 /// Per-block standard deviation of each of the six axes (as rates).

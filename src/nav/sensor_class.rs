@@ -15,6 +15,9 @@ pub struct SensorClass {
     pub repeatability_accel_ug: f64,
     pub limit_gyro_deg_h: f64,
     pub limit_accel_ug: f64,
+    /// The largest gyro bias a working unit of the class shows, far beyond its maintenance
+    /// limit [°/h]: a parked reading beyond it is a fault or a unit of another grade.
+    pub gyro_bias_range_deg_h: f64,
 }
 
 pub const NAVIGATION: SensorClass = SensorClass {
@@ -25,6 +28,7 @@ pub const NAVIGATION: SensorClass = SensorClass {
     repeatability_accel_ug: 20.0,
     limit_gyro_deg_h: 0.03,
     limit_accel_ug: 100.0,
+    gyro_bias_range_deg_h: 1.0,
 };
 
 pub const INTERMEDIATE: SensorClass = SensorClass {
@@ -35,6 +39,7 @@ pub const INTERMEDIATE: SensorClass = SensorClass {
     repeatability_accel_ug: 200.0,
     limit_gyro_deg_h: 0.5,
     limit_accel_ug: 1000.0,
+    gyro_bias_range_deg_h: 20.0,
 };
 
 impl SensorClass {

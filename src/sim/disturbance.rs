@@ -342,6 +342,16 @@ pub struct RecorderFaults {
     pub zero_block: Option<(f64, f64)>,
     /// Timestamp jitter, uniform in ±this [s].
     pub jitter_s: f64,
+    /// A recorder hold in flight: `(start [s], length [s])` during which all six channels
+    /// repeat the last record (a data-bus dropout papered over), timestamps intact.
+    pub hold: Option<(f64, f64)>,
+    /// One channel frozen at its last value: `(channel 0–5: gyro X, Y, Z, accel X, Y, Z,
+    /// start [s], length [s])`.
+    pub freeze: Option<(usize, f64, f64)>,
+    /// Quantisation steps of the recorded outputs, as rates: gyro [rad/s], accel [m/s²]
+    /// (increments are quantised in steps of these × the sample period). Applied first:
+    /// holds and freezes repeat quantised values.
+    pub lsb: Option<[f64; 2]>,
     pub seed: u64,
 }
 
@@ -350,11 +360,21 @@ pub struct Recorder {
     faults: RecorderFaults,
     drops: Vec<usize>,
     rng: ChaCha8Rng,
+    /// The last record written, which a hold or a freeze repeats.
+    last: Option<([f64; 3], [f64; 3])>,
+    /// What one quantisation step multiplies: 1 for rates, the period for increments.
+    span: f64,
 }
 
 impl Recorder {
     /// Faults placed between `flight_from_s` and `flight_to_s` (taxi to taxi).
-    pub fn new(faults: RecorderFaults, rate_hz: f64, flight_from_s: f64, flight_to_s: f64) -> Self {
+    pub fn new(
+        faults: RecorderFaults,
+        kind: crate::nav::samples::SampleKind,
+        rate_hz: f64,
+        flight_from_s: f64,
+        flight_to_s: f64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(faults.seed ^ 0x0DE5_C0DE);
         let (a, b) = (
             to_usize(flight_from_s * rate_hz),
@@ -364,7 +384,25 @@ impl Recorder {
             .map(|_| rng.gen_range(a..b.max(a + 1)))
             .collect();
         drops.sort_unstable();
-        Self { faults, drops, rng }
+        Self {
+            faults,
+            drops,
+            rng,
+            last: None,
+            span: match kind {
+                crate::nav::samples::SampleKind::Rate => 1.0,
+                crate::nav::samples::SampleKind::Increment => 1.0 / rate_hz,
+            },
+        }
+    }
+
+    /// Rounds the outputs to the recorder's steps.
+    fn quantise(&self, gyro: &mut [f64; 3], accel: &mut [f64; 3]) {
+        if let Some([g, a]) = self.faults.lsb {
+            let round = |v: &mut f64, q: f64| *v = (*v / q).round() * q;
+            gyro.iter_mut().for_each(|v| round(v, g * self.span));
+            accel.iter_mut().for_each(|v| round(v, a * self.span));
+        }
     }
 
     /// Applies the faults to sample `k` at `t_s`: `None` when it is not recorded.
@@ -382,10 +420,25 @@ impl Recorder {
         if inside(self.faults.dropout) {
             return None;
         }
+        self.quantise(gyro, accel);
         if inside(self.faults.zero_block) {
             *gyro = [0.0; 3];
             *accel = [0.0; 3];
         }
+        if let Some((g, a)) = self.last {
+            if inside(self.faults.hold) {
+                (*gyro, *accel) = (g, a);
+            }
+            if let Some((c, from, len)) = self.faults.freeze {
+                if inside(Some((from, len))) {
+                    match c {
+                        0..=2 => gyro[c] = g[c],
+                        _ => accel[c.min(5) - 3] = a[c.min(5) - 3],
+                    }
+                }
+            }
+        }
+        self.last = Some((*gyro, *accel));
         let jitter = if self.faults.jitter_s > 0.0 {
             self.rng
                 .gen_range(-self.faults.jitter_s..=self.faults.jitter_s)

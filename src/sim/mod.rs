@@ -152,7 +152,7 @@ pub fn simulate_recorded(config: &SimConfig, faults: &RecorderFaults) -> Simulat
     let plan = FlightPlan::build(&config.profile);
     let from = plan.phases.get(1).map_or(0.0, |p| p.1);
     let to = plan.phases.last().map_or(plan.end_s, |p| p.1);
-    let mut rec = Recorder::new(*faults, config.rate_hz, from, to);
+    let mut rec = Recorder::new(*faults, config.sample_kind, config.rate_hz, from, to);
     let mut out = Samples::with_capacity(f.samples.kind, f.samples.rate_hz, f.samples.len(), true);
     let mut truth = Vec::with_capacity(f.truth.len());
     let s = &f.samples;

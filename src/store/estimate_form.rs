@@ -11,8 +11,9 @@
 use crate::nav::estimator::Termination;
 use crate::nav::units::{DEG_PER_H, MICRO_G};
 use crate::wire::{
-    BiasSetJson, EstimateJson, LatLon, NoiseJson, NorthEast, ParkConsistencyJson, ParkResidualJson,
-    QualityJson, RecorderGapsJson, RestWindowsS, Sigma, StepJson, Xyz, Xz, legacy_termination,
+    BiasSetJson, EstimateJson, HoldJson, LatLon, NoiseJson, NorthEast, ParkConsistencyJson,
+    ParkResidualJson, QualityJson, RecorderGapsJson, RestWindowsS, Sigma, StepJson, Xyz, Xz,
+    legacy_termination,
 };
 
 /// The form new rows are written in.
@@ -198,6 +199,8 @@ const HAS_PARK: u8 = 16;
 /// The °/h and µg fields are stored too: they are not exactly what the mapping derives from
 /// the SI values (an estimate written by an older mapping).
 const HAS_EXPLICIT_DERIVED: u8 = 32;
+/// Recorder holds are listed (after the park consistency, the form's last part).
+const HAS_HOLDS: u8 = 64;
 
 /// The boundary-unit biases the estimator's mapping derives from the SI ones.
 fn derived(g: [f64; 3], a: [f64; 2]) -> ([f64; 3], [f64; 2]) {
@@ -254,6 +257,7 @@ pub fn encode(e: &EstimateJson) -> Result<Vec<u8>, FormError> {
         (e.noise.is_some(), HAS_NOISE),
         (e.park_consistency.is_some(), HAS_PARK),
         (explicit, HAS_EXPLICIT_DERIVED),
+        (!e.recorder_gaps.holds.is_empty(), HAS_HOLDS),
     ] {
         if present {
             flags |= bit;
@@ -303,6 +307,13 @@ pub fn encode(e: &EstimateJson) -> Result<Vec<u8>, FormError> {
             if let Some(c) = r.halves_chi2 {
                 w.f64(c);
             }
+        }
+    }
+    if !gaps.holds.is_empty() {
+        w.len(gaps.holds.len());
+        for h in &gaps.holds {
+            w.f64s(&[h.t_s, h.duration_s]);
+            w.len(h.samples);
         }
     }
     if w.overlong {
@@ -418,6 +429,7 @@ fn decode_v1(bytes: &[u8]) -> Result<EstimateJson, FormError> {
         gaps: r.u32("recorder_gaps")? as usize,
         longest_s: r.f64("recorder_gaps")?,
         bridged_samples: r.u32("recorder_gaps")? as usize,
+        holds: Vec::new(),
     };
     let park_consistency = if flags & HAS_PARK != 0 {
         let mut park = |_: u8| -> Result<ParkResidualJson, FormError> {
@@ -448,6 +460,26 @@ fn decode_v1(bytes: &[u8]) -> Result<EstimateJson, FormError> {
     } else {
         None
     };
+    let mut recorder_gaps = recorder_gaps;
+    if flags & HAS_HOLDS != 0 {
+        let count = r.u32("recorder_gaps.holds")? as usize;
+        // Each hold is 20 bytes: a count the rest of the row cannot hold is damage.
+        if count > (bytes.len() - r.at) / 20 {
+            return Err(FormError::Invalid(format!(
+                "recorder_gaps.holds: {count} holds in {} bytes",
+                bytes.len() - r.at
+            )));
+        }
+        for _ in 0..count {
+            let [t_s, duration_s] = r.f64s::<2>("recorder_gaps.holds")?;
+            let samples = r.u32("recorder_gaps.holds")? as usize;
+            recorder_gaps.holds.push(HoldJson {
+                t_s,
+                duration_s,
+                samples,
+            });
+        }
+    }
     if r.at != bytes.len() {
         return Err(FormError::Invalid(format!(
             "{} bytes after the end at byte {}",
@@ -657,6 +689,13 @@ mod tests {
                 gaps: (seed % 5) as usize,
                 longest_s: f().abs(),
                 bridged_samples: (seed % 11) as usize,
+                holds: (0..(optional & HAS_HOLDS != 0) as u64 * (1 + seed % 3))
+                    .map(|k| HoldJson {
+                        t_s: f(),
+                        duration_s: f().abs(),
+                        samples: (k + seed % 90) as usize,
+                    })
+                    .collect(),
             },
             park_consistency: (optional & HAS_PARK != 0).then(|| ParkConsistencyJson {
                 initial: ParkResidualJson {

@@ -214,13 +214,22 @@ pub fn calibration_problem_slug(e: &crate::nav::estimator::CalibrationError) -> 
                 end: End::Final, ..
             },
         ) => "no-final-rest-window",
+        C::Rest(RestError::GyroBeyondClass { .. }) => "gyro-beyond-class",
         C::Rest(RestError::NeverMoves { .. }) => "never-moves",
         C::Rest(RestError::TooShortLog { .. }) => "log-too-short",
         C::Align(_) => "alignment-impossible",
         C::Recorder(crate::nav::recorder::RecorderError::ZeroFilled { .. }) => {
             "zero-filled-samples"
         }
-        C::Recorder(crate::nav::recorder::RecorderError::Stuck { .. }) => "stuck-sensor",
+        C::Recorder(
+            crate::nav::recorder::RecorderError::Stuck { .. }
+            | crate::nav::recorder::RecorderError::Frozen { .. },
+        ) => "stuck-sensor",
+        C::Recorder(crate::nav::recorder::RecorderError::Dead { .. }) => "dead-sensor",
+        C::Recorder(
+            crate::nav::recorder::RecorderError::HoldTooLong { .. }
+            | crate::nav::recorder::RecorderError::HoldUnbridgeable { .. },
+        ) => "recorder-hold",
         C::Recorder(crate::nav::recorder::RecorderError::OutOfRange { .. }) => {
             "sensor-out-of-range"
         }
