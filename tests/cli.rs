@@ -179,6 +179,46 @@ fn calibrate_json_is_one_document_with_the_named_fields_and_matches_the_library(
     assert_eq!(v["iterations"], 1);
 }
 
+/// The one `error:` line of a refused command; fails when there is not exactly one.
+fn the_error_line(o: &std::process::Output) -> String {
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    lines[0].to_string()
+}
+
+#[test]
+fn each_cause_of_a_refusal_is_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.csv");
+    let line = the_error_line(&recal(&["calibrate", missing.to_str().unwrap()]));
+    assert_eq!(
+        line.matches("No such file or directory").count(),
+        1,
+        "{line}"
+    );
+    assert!(
+        line.contains("cannot open") && line.contains("missing.csv"),
+        "{line}"
+    );
+    let bad_first = dir.path().join("bad-first.csv");
+    std::fs::write(&bad_first, "t_s,gyro_x_rad_s\n0,0\n").unwrap();
+    let line = the_error_line(&recal(&["calibrate", bad_first.to_str().unwrap()]));
+    assert!(line.contains("line 1"), "{line}");
+    assert_eq!(line.matches("line 1").count(), 1, "{line}");
+    let unknown_column = dir.path().join("unknown-column.csv");
+    std::fs::write(
+        &unknown_column,
+        "# recal-log: 1\n# unit_serial: A\n# started_at: 2026-12-01T06:00:00Z\n\
+         # sample_rate_hz: 100\n# initial_lat_deg: 50\n# initial_lon_deg: 30\n\
+         t_s,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,baro_alt_m,wind_m_s\n",
+    )
+    .unwrap();
+    let line = the_error_line(&recal(&["calibrate", unknown_column.to_str().unwrap()]));
+    assert_eq!(line.matches("wind_m_s").count(), 1, "{line}");
+}
+
 #[test]
 fn calibrate_refuses_a_log_without_a_final_rest_window_with_a_reason_and_non_zero_exit() {
     let dir = tempfile::tempdir().unwrap();

@@ -200,6 +200,13 @@ fn print_table(o: &mut impl Write, e: &EstimateJson) -> std::io::Result<()> {
             "recorder gaps                 {} bridged ({} samples, longest {:.3} s; σ includes them)",
             g.gaps, g.bridged_samples, g.longest_s
         )?;
+        for h in &g.holds {
+            writeln!(
+                o,
+                "  of which a recorder hold    at t = {:.2} s: {} copies of the last record ({:.3} s) replaced",
+                h.t_s, h.samples, h.duration_s
+            )?;
+        }
     }
     if let Some(p) = &e.park_consistency {
         writeln!(

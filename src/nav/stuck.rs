@@ -47,6 +47,9 @@ pub struct StuckOptions {
     /// Noise densities below which a channel has no noise floor: gyro [rad/√s], accel
     /// [m/s²/√Hz]. Defaults 1e-4 °/√h and 1 µg/√Hz: 20× and 10× below the navigation class.
     pub noise_floor: [f64; 2],
+    /// A channel whose step is more than this many σ of its noise is judged by the jump
+    /// alone (its own repeats cannot tell a stop from a steady signal).
+    pub max_step_ratio: f64,
     /// A run released by a change this many times the channel's largest nearby is stuck.
     pub jump_factor: f64,
     /// All six channels repeating together this many samples or more: judged as a hold.
@@ -64,6 +67,7 @@ impl Default for StuckOptions {
             window_s: 10.0,
             block_s: 1.0,
             noise_floor: [1e-4 * DEG_PER_SQRT_H, MICRO_G],
+            max_step_ratio: 1.5,
             jump_factor: 4.0,
             hold_samples: 10,
             dead_baro_change_m: 100.0,
@@ -178,22 +182,27 @@ impl<'a> Channel<'a> {
     /// What the channel shows within `window` samples outside `run`. The noise floor: the
     /// white-noise density its third differences imply (σ = E|Δ³| / (√20 · √(2/π))) at or
     /// above `floor`. p̂: the noise model's repeat probability for q̂ = the smallest change
-    /// between consecutive samples and σ̂ from below (the lower of that mean estimate and the
-    /// median over blocks of their median |Δ³| / (0.6745 · √20), less q̂²/12), and at least
-    /// the largest share of repeats in any block there (a channel that never changes there
-    /// repeats at will: 1).
-    fn around(&mut self, run: &Run, window: usize, floor: f64) -> Neighbourhood {
+    /// between consecutive samples and σ̂ from below (the steadiest block's E[Δ³²]/20 less
+    /// q̂²/12), and at least the largest share of
+    /// repeats in any block there; 1 where q̂ > `max_step_ratio` σ̂ (a coarse recorder, or a
+    /// channel that never changes there, repeats at will).
+    fn around(
+        &mut self,
+        run: &Run,
+        window: usize,
+        floor: f64,
+        max_step_ratio: f64,
+    ) -> Neighbourhood {
         let n = self.s.len();
         let lo = run.first.saturating_sub(window);
         let hi = (run.last + 1 + window).min(n);
         let before = self.d3_over(lo, run.first);
         let after = self.d3_over(run.last + 1, hi);
         let count = before.1 + after.1;
-        let white = 20f64.sqrt() * (2.0 / std::f64::consts::PI).sqrt();
         let sigma_mean = if count == 0 {
             0.0
         } else {
-            (before.0 + after.0) / count as f64 / white
+            (before.0 + after.0) / count as f64 / WHITE_MEAN_ABS_D3
         };
         let noisy = sigma_mean / self.s.rate_hz.sqrt() >= floor;
         let b = self.per_block;
@@ -208,17 +217,21 @@ impl<'a> Channel<'a> {
             .iter()
             .map(|t| t.min_step)
             .fold(f64::INFINITY, f64::min);
-        let mut medians: Vec<f64> = stats.iter().map(|t| t.median_d3).collect();
-        medians.sort_by(f64::total_cmp);
-        let sigma_median =
-            medians.get(medians.len() / 2).copied().unwrap_or(0.0) / (0.6745 * 20f64.sqrt());
-        // The lower of the two noise estimates (the mean's is pulled up by a jolt, the
-        // median's by a coarse step), less the step's own variance q²/12 (Sheppard): a σ
-        // from below, so a p̂ from above.
+        // The noise from below, so p̂ from above: the steadiest block's variance less the
+        // step's own q²/12 (Sheppard; a signal sweeping a coarse recorder through its steps
+        // leaves about that much and no more). A step more than
+        // `max_step_ratio` σ: the recorder holds a reading honestly while its signal is
+        // steady, which its own noise cannot tell from a stop — 1, only a jump tells then.
         let q = if min_step.is_finite() { min_step } else { 0.0 };
-        let sigma_sq = sigma_mean.min(sigma_median).powi(2) - q * q / 12.0;
-        let model = if sigma_sq > 0.0 && min_step.is_finite() {
-            noise_repeat_probability(q / sigma_sq.sqrt())
+        let scatter = stats.iter().map(|t| t.d3_var).fold(f64::INFINITY, f64::min);
+        let sigma = (scatter - q * q / 12.0).max(0.0).sqrt();
+        let ratio = if min_step.is_finite() && sigma > 0.0 {
+            min_step / sigma
+        } else {
+            f64::INFINITY
+        };
+        let model = if ratio <= max_step_ratio {
+            noise_repeat_probability(ratio)
         } else {
             1.0
         };
@@ -243,10 +256,6 @@ impl<'a> Channel<'a> {
             return None;
         }
         let x = |k: usize| self.x(k) * self.scale;
-        let mut d3: Vec<f64> = (from + 3..from + b)
-            .map(|k| (x(k) - 3.0 * x(k - 1) + 3.0 * x(k - 2) - x(k - 3)).abs())
-            .collect();
-        d3.sort_by(f64::total_cmp);
         let steps = (from + 1..from + b).map(|k| (x(k) - x(k - 1)).abs());
         let (min_step, max_step) = steps
             .filter(|d| *d > 0.0)
@@ -255,7 +264,10 @@ impl<'a> Channel<'a> {
             });
         let repeats = (from + 1..from + b).filter(|&k| x(k) == x(k - 1)).count();
         let stats = BlockStats {
-            median_d3: d3.get(d3.len() / 2).copied().unwrap_or(0.0),
+            d3_var: (from + 3..from + b)
+                .map(|k| (x(k) - 3.0 * x(k - 1) + 3.0 * x(k - 2) - x(k - 3)).powi(2))
+                .sum::<f64>()
+                / (20 * (b - 3)) as f64,
             min_step,
             max_step,
             repeat_rate: repeats as f64 / (b - 1) as f64,
@@ -309,11 +321,17 @@ pub fn expected_runs(n: usize, p: f64, len: usize) -> f64 {
     n as f64 * p.powf(len.saturating_sub(1) as f64)
 }
 
-/// What the rule reads of one 1 s block of a channel (as rates): the median |Δ³| and the
-/// smallest and largest nonzero |Δ¹| among its own consecutive samples.
+/// E|Δ³| of white noise of unit σ: √20 · √(2/π).
+const WHITE_MEAN_ABS_D3: f64 = 3.568_248;
+
+/// What the rule reads of one 1 s block of a channel (as rates): its third differences'
+/// mean square, the smallest and largest nonzero |Δ¹| among its own consecutive samples, and
+/// its share of repeats.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct BlockStats {
-    median_d3: f64,
+    /// Its noise variance and its quantisation's, from E[Δ³²] / 20 (white noise of σ has
+    /// E[Δ³²] = 20σ²; a smooth signal's own Δ³ at the sample scale is far below).
+    d3_var: f64,
     min_step: f64,
     max_step: f64,
     /// The share of its samples that repeat their predecessor.
@@ -384,7 +402,8 @@ impl<'a> Judge<'a> {
     fn noisy_neighbourhood(&mut self, c: usize, run: &Run) -> Option<Neighbourhood> {
         let floor = self.opts.noise_floor[c / 3];
         let window = self.window;
-        let around = self.channels.get_mut(c)?.around(run, window, floor);
+        let ratio = self.opts.max_step_ratio;
+        let around = self.channels.get_mut(c)?.around(run, window, floor, ratio);
         around.noisy.then_some(around)
     }
 
@@ -466,6 +485,19 @@ impl<'a> Judge<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_noise_repeat_probability_is_the_sum_of_squared_step_chances() {
+        // r → 0: r/(2√π); r = 2: P₀ = 0.6827, P±1 = 0.1573, P±2 = 0.0013.
+        assert!(
+            (noise_repeat_probability(1e-4) - 1e-4 / (2.0 * std::f64::consts::PI.sqrt())).abs()
+                < 1e-9
+        );
+        let p = noise_repeat_probability(2.0);
+        let expect = 0.682_689f64.powi(2) + 2.0 * 0.157_305f64.powi(2) + 2.0 * 0.001_318f64.powi(2);
+        assert!((p - expect).abs() < 1e-5, "{p} vs {expect}");
+        assert_eq!(noise_repeat_probability(100.0), 1.0);
+    }
 
     #[test]
     fn runs_are_maximal_and_at_least_the_minimum() {
