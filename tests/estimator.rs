@@ -292,8 +292,11 @@ fn too_short_a_final_stop_is_refused_saying_what_was_found() {
     )
     .unwrap_err();
     let msg = err.to_string();
-    assert!(msg.starts_with("no final rest window: the last 4"), "{msg}");
-    assert!(msg.contains("s are still, 125 s needed"), "{msg}");
+    assert!(
+        msg.starts_with("no final rest window: the longest still stretch near the end lasts 4"),
+        "{msg}"
+    );
+    assert!(msg.contains(" s), 125 s needed"), "{msg}");
 }
 
 #[test]
@@ -311,7 +314,8 @@ fn too_short_an_initial_stop_is_refused_saying_what_was_found() {
     .unwrap_err();
     let msg = err.to_string();
     assert!(
-        msg.starts_with("no initial rest window: the first 9"),
+        msg.starts_with("no initial rest window: the longest still stretch near the start lasts 9")
+            && msg.contains("(t = 0–9"),
         "{msg}"
     );
 }

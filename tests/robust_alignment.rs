@@ -186,7 +186,10 @@ fn a_taxi_that_leaves_too_short_a_final_stop_is_named() {
         ..SimConfig::default()
     });
     let err = estimate(&f, Variant::Iterated).unwrap_err().to_string();
-    assert!(err.starts_with("no final rest window: the last 6"), "{err}");
+    assert!(
+        err.starts_with("no final rest window: the longest still stretch near the end lasts 6"),
+        "{err}"
+    );
     // The braking's tail is what ends the stillness.
     assert!(
         err.contains("then at 35") && err.contains("specific force changed by"),

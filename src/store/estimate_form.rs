@@ -693,7 +693,7 @@ mod tests {
                     .map(|k| HoldJson {
                         t_s: f(),
                         duration_s: f().abs(),
-                        samples: (k + seed % 90) as usize,
+                        samples: usize::try_from(k + seed % 90).unwrap(),
                     })
                     .collect(),
             },

@@ -310,7 +310,7 @@ async fn a_log_without_a_final_rest_window_ends_rejected_saying_which() {
         f["reason"]
             .as_str()
             .unwrap()
-            .contains("no final rest window: the last 4"),
+            .contains("no final rest window: the longest still stretch near the end lasts 4"),
         "{f}"
     );
     assert!(f["estimate"].is_null());
