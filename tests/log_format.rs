@@ -509,11 +509,14 @@ fn each_refusal_names_its_line_and_field() {
         );
         assert_eq!(e.column.as_deref(), c.column, "{}: {shown}", c.name);
         if let Some(col) = c.column {
-            assert!(
-                shown.contains(&format!("column `{col}`")),
+            // Named once: by the location, or by the message where it names it itself.
+            assert_eq!(
+                shown.matches(&format!("`{col}`")).count(),
+                1,
                 "{}: {shown}",
                 c.name
             );
+            assert!(shown.contains(&format!("`{col}`")), "{}: {shown}", c.name);
         }
         assert!(
             shown.contains(c.says),

@@ -137,16 +137,10 @@ fn one_channel_frozen_for_4_s_in_a_turn_is_refused_naming_it() {
             };
             let e = regularise(&s, &RecorderOptions::default()).unwrap_err();
             assert!(
-                matches!(
-                    e,
-                    RecorderError::Stuck { channel: c, .. } | RecorderError::Frozen { channel: c, .. }
-                        if c == name
-                ),
+                matches!(e, RecorderError::Stuck { channel: c, .. } if c == name),
                 "{name}, LSB {lsb:?}σ: {e}"
             );
-            let (RecorderError::Stuck { first, samples, .. }
-            | RecorderError::Frozen { first, samples, .. }) = e
-            else {
+            let RecorderError::Stuck { first, samples, .. } = e else {
                 unreachable!()
             };
             // From the last real reading at 1499.99 s through the 4 s frozen.

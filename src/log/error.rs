@@ -108,8 +108,11 @@ impl fmt::Display for LogError {
             Location::Line(l) => write!(f, "line {l}")?,
             Location::Record { index, byte } => write!(f, "record {index} (byte {byte})")?,
         }
+        // The column once: not again where the message itself names it.
         if let Some(c) = &self.column {
-            write!(f, ", column `{c}`")?;
+            if !self.message.contains(&format!("`{c}`")) {
+                write!(f, ", column `{c}`")?;
+            }
         }
         write!(f, ": {}", self.message)
     }

@@ -126,7 +126,7 @@ pub enum RecorderError {
         t_last_s: f64,
     },
     #[error(
-        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s): {samples} identical readings where the channel itself repeats a reading with probability {p_hat:.3} at most within 10 s of them (expected {expected:.1e} such runs in an honest log)"
+        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s): {samples} identical readings {why}"
     )]
     Stuck {
         channel: &'static str,
@@ -136,22 +136,9 @@ pub enum RecorderError {
         t_first_s: f64,
         t_last_s: f64,
         samples: usize,
-        p_hat: f64,
-        expected: f64,
-    },
-    #[error(
-        "{channel} is stuck at {value} over samples {first}..={last} (t = {t_first_s}–{t_last_s} s): {samples} identical readings released by a jump of {step:.3e}, {ratio:.0}× the channel's largest change between samples within 10 s of them (the signal moved on while the channel held)"
-    )]
-    Frozen {
-        channel: &'static str,
-        value: f64,
-        first: usize,
-        last: usize,
-        t_first_s: f64,
-        t_last_s: f64,
-        samples: usize,
-        step: f64,
-        ratio: f64,
+        /// What gives it away, in words: the channel's own repeat probability, or the jump
+        /// that released it.
+        why: String,
     },
     #[error(
         "{channel} is dead: it reads {value} over the whole log while the baro altitude changes by {baro_change_m:.0} m"
@@ -670,33 +657,29 @@ fn judge_stopped_outputs(s: &Samples, opts: &StuckOptions) -> Result<Vec<Run>, R
             channel,
             run,
             p_hat,
-        }) => Err(RecorderError::Stuck {
-            channel: CHANNELS[channel],
-            value: channel_value(s, run.first, channel),
-            first: run.first,
-            last: run.last,
-            t_first_s: s.t_s[run.first],
-            t_last_s: s.t_s[run.last],
-            samples: run.len(),
-            p_hat,
-            expected: super::stuck::expected_runs(s.len(), p_hat, run.len()),
-        }),
+        }) => Err(stuck(
+            s,
+            channel,
+            run,
+            format!(
+                "where the channel itself repeats a reading with probability {p_hat:.3} at most within 10 s of them (expected {:.1e} such runs in an honest log)",
+                super::stuck::expected_runs(s.len(), p_hat, run.len())
+            ),
+        )),
         Some(Finding::Released {
             channel,
             run,
             step,
             max_step,
-        }) => Err(RecorderError::Frozen {
-            channel: CHANNELS[channel],
-            value: channel_value(s, run.first, channel),
-            first: run.first,
-            last: run.last,
-            t_first_s: s.t_s[run.first],
-            t_last_s: s.t_s[run.last],
-            samples: run.len(),
-            step,
-            ratio: step / max_step,
-        }),
+        }) => Err(stuck(
+            s,
+            channel,
+            run,
+            format!(
+                "released by a jump of {step:.3e}, {:.0}× the channel's largest change between samples within 10 s of them (the signal moved on while the channel held)",
+                step / max_step
+            ),
+        )),
         Some(Finding::Dead {
             channel,
             baro_change_m,
@@ -705,6 +688,20 @@ fn judge_stopped_outputs(s: &Samples, opts: &StuckOptions) -> Result<Vec<Run>, R
             value: channel_value(s, 0, channel),
             baro_change_m,
         }),
+    }
+}
+
+/// A stuck channel's refusal: the run, named by sample and time, and `why`.
+fn stuck(s: &Samples, channel: usize, run: Run, why: String) -> RecorderError {
+    RecorderError::Stuck {
+        channel: CHANNELS[channel],
+        value: channel_value(s, run.first, channel),
+        first: run.first,
+        last: run.last,
+        t_first_s: s.t_s[run.first],
+        t_last_s: s.t_s[run.last],
+        samples: run.len(),
+        why,
     }
 }
 
@@ -976,10 +973,6 @@ mod tests {
                 matches!(
                     e,
                     RecorderError::Stuck {
-                        channel: "gyro_x",
-                        first: 2_000,
-                        ..
-                    } | RecorderError::Frozen {
                         channel: "gyro_x",
                         first: 2_000,
                         ..

@@ -221,10 +221,7 @@ pub fn calibration_problem_slug(e: &crate::nav::estimator::CalibrationError) -> 
         C::Recorder(crate::nav::recorder::RecorderError::ZeroFilled { .. }) => {
             "zero-filled-samples"
         }
-        C::Recorder(
-            crate::nav::recorder::RecorderError::Stuck { .. }
-            | crate::nav::recorder::RecorderError::Frozen { .. },
-        ) => "stuck-sensor",
+        C::Recorder(crate::nav::recorder::RecorderError::Stuck { .. }) => "stuck-sensor",
         C::Recorder(crate::nav::recorder::RecorderError::Dead { .. }) => "dead-sensor",
         C::Recorder(
             crate::nav::recorder::RecorderError::HoldTooLong { .. }
