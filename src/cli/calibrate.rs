@@ -11,7 +11,7 @@ use crate::nav::sensor_class::SensorClass;
 use crate::nav::transition::{NoiseDensities, Scheme};
 use crate::nav::units::{DEG_PER_H, DEG_PER_SQRT_H, MICRO_G};
 use crate::wire::{EstimateJson, NoiseJson};
-use anyhow::{Result, bail};
+use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -50,19 +50,28 @@ pub struct CalibrateArgs {
     json: bool,
 }
 
-fn noise_of(a: &CalibrateArgs) -> Result<Option<Noise>> {
-    Ok(match (&a.sensor_class, a.noise) {
-        (Some(name), _) => {
-            let Some(c) = SensorClass::named(name) else {
-                bail!("unknown sensor class `{name}`; expected navigation or intermediate");
-            };
-            Some(Noise {
-                arw_deg_sqrt_h: c.arw_deg_sqrt_h,
-                vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
+/// The `--sensor-class` named, if any.
+fn class_of(a: &CalibrateArgs) -> Result<Option<SensorClass>> {
+    a.sensor_class
+        .as_deref()
+        .map(|name| {
+            SensorClass::named(name).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown sensor class `{name}`; expected navigation or intermediate"
+                )
             })
-        }
-        (None, n) => n,
-    })
+        })
+        .transpose()
+}
+
+fn noise_of(a: &CalibrateArgs, class: Option<&SensorClass>) -> Option<Noise> {
+    match class {
+        Some(c) => Some(Noise {
+            arw_deg_sqrt_h: c.arw_deg_sqrt_h,
+            vrw_ug_sqrt_hz: c.vrw_ug_sqrt_hz,
+        }),
+        None => a.noise,
+    }
 }
 
 pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
@@ -74,7 +83,8 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             .map(|v| v * DEG_PER_H),
         accel_m_s2: a.prior_accel_ug.unwrap_or_default().map(|v| v * MICRO_G),
     };
-    let noise = noise_of(&a)?;
+    let class = class_of(&a)?;
+    let noise = noise_of(&a, class.as_ref());
     let rate = log.samples.rate_hz;
     let scheme = a.transition_step_s.map(|s| {
         let n = to_usize((s * rate).round().max(1.0));
@@ -95,6 +105,9 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         max_condition: a.max_condition,
         ..Default::default()
     };
+    if let Some(c) = &class {
+        opts.rest = crate::nav::rest::RestOptions::for_class(c);
+    }
     opts.rest.min_s = a.min_rest_s;
     let started = std::time::Instant::now();
     let estimate = crate::calibrate(&log, &opts)?;

@@ -9,7 +9,7 @@
 //! Samples are indexed from 0 (the first data row); `t_s` is relative to the log's clock.
 
 use super::samples::{SampleKind, Samples};
-use super::stuck::{CHANNELS, Finding, Judge, Run, StuckOptions};
+use super::stuck::{CHANNELS, Finding, Judge, Run, StuckOptions, channel_value, expected_runs};
 use crate::nav::count::to_i64;
 use std::borrow::Cow;
 
@@ -329,7 +329,7 @@ fn plan_holds(
                 max_s: opts.max_gap_s,
             });
         }
-        if slots[h.last] - slots[h.first] != to_i64(copies as f64) {
+        if usize::try_from(slots[h.last] - slots[h.first]).ok() != Some(copies) {
             return Err(refuse("its time stamps skip slots too".into()));
         }
         let neighbours = Neighbours {
@@ -513,13 +513,7 @@ fn bridge(
         SampleKind::Rate => 1.0,
         SampleKind::Increment => s.rate_hz,
     };
-    let channel = |k: usize, c: usize| {
-        if c < 3 {
-            s.gyro[k][c]
-        } else {
-            s.accel[k][c - 3]
-        }
-    };
+    let channel = |k: usize, c: usize| channel_value(s, k, c);
     let mut fits = [[0.0; 4]; 6];
     let mut bound = [0.0f64; 2];
     for (c, fit) in fits.iter_mut().enumerate() {
@@ -605,13 +599,7 @@ fn check_plausible(s: &Samples, opts: &RecorderOptions) -> Result<Vec<Run>, Reco
             opts.accel_range_m_s2 / s.rate_hz,
         ),
     };
-    let value = |k: usize, c: usize| {
-        if c < 3 {
-            s.gyro[k][c]
-        } else {
-            s.accel[k][c - 3]
-        }
-    };
+    let value = |k: usize, c: usize| channel_value(s, k, c);
     let mut zero_from: Option<usize> = None;
     for k in 0..=s.len() {
         let zero = k < s.len() && (0..6).all(|c| value(k, c) == 0.0);
@@ -662,8 +650,9 @@ fn judge_stopped_outputs(s: &Samples, opts: &StuckOptions) -> Result<Vec<Run>, R
             channel,
             run,
             format!(
-                "where the channel itself repeats a reading with probability {p_hat:.3} at most within 10 s of them (expected {:.1e} such runs in an honest log)",
-                super::stuck::expected_runs(s.len(), p_hat, run.len())
+                "where the channel itself repeats a reading with probability {p_hat:.3} at most within {} s of them (expected {:.1e} such runs in an honest log)",
+                opts.window_s,
+                expected_runs(s.len(), p_hat, run.len())
             ),
         )),
         Some(Finding::Released {
@@ -676,8 +665,9 @@ fn judge_stopped_outputs(s: &Samples, opts: &StuckOptions) -> Result<Vec<Run>, R
             channel,
             run,
             format!(
-                "released by a jump of {step:.3e}, {:.0}× the channel's largest change between samples within 10 s of them (the signal moved on while the channel held)",
-                step / max_step
+                "released by a jump of {step:.3e}, {:.0}× the channel's largest change between samples within {} s of them (the signal moved on while the channel held)",
+                step / max_step,
+                opts.window_s
             ),
         )),
         Some(Finding::Dead {
@@ -702,14 +692,6 @@ fn stuck(s: &Samples, channel: usize, run: Run, why: String) -> RecorderError {
         t_last_s: s.t_s[run.last],
         samples: run.len(),
         why,
-    }
-}
-
-fn channel_value(s: &Samples, k: usize, c: usize) -> f64 {
-    if c < 3 {
-        s.gyro[k][c]
-    } else {
-        s.accel[k][c - 3]
     }
 }
 

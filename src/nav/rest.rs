@@ -12,7 +12,7 @@
 
 use super::earth::{Earth, EarthModel};
 use super::samples::{SampleKind, Samples};
-use super::sensor_class::NAVIGATION;
+use super::sensor_class::{NAVIGATION, SensorClass};
 use super::units::DEG_PER_H;
 use crate::nav::count::to_usize;
 use std::fmt;
@@ -63,6 +63,17 @@ impl Default for RestOptions {
             motion_factor: 3.0,
             class_name: NAVIGATION.name,
             gyro_bias_range_rad_s: NAVIGATION.gyro_bias_range_deg_h * DEG_PER_H,
+        }
+    }
+}
+
+impl RestOptions {
+    /// The defaults, with a parked gyro held to `class`'s bias range.
+    pub fn for_class(class: &SensorClass) -> Self {
+        Self {
+            class_name: class.name,
+            gyro_bias_range_rad_s: class.gyro_bias_range_deg_h * DEG_PER_H,
+            ..Self::default()
         }
     }
 }
@@ -347,10 +358,6 @@ pub fn find_rest_windows(
     let fin_stretch = (tail > 0)
         .then(|| (backward[j0 + tail - 1], backward[j0]))
         .and_then(|(a, b)| stretch(a, b));
-    let faults = [
-        gyro_fault(&forward, &ref_initial, End::Initial, earth, lat_rad, opts),
-        gyro_fault(&backward, &ref_final, End::Final, earth, lat_rad, opts),
-    ];
     let (init_from, init_to, init_still_s) = if lead == 0 {
         (0, 0, 0.0)
     } else {
@@ -371,8 +378,12 @@ pub fn find_rest_windows(
     };
     let check = |end: End, from: usize, to: usize, still_s: f64| -> Result<RestWindow, RestError> {
         let len = if to > from { t[to] - t[from] } else { 0.0 };
-        // A gyro far beyond its class while the force says parked: those words, not motion's.
-        let fault = || faults[usize::from(end == End::Final)].clone();
+        // A gyro far beyond its class while the force says parked: those words, not motion's
+        // (looked for only when the window is refused).
+        let fault = || match end {
+            End::Initial => gyro_fault(&forward, &ref_initial, end, earth, lat_rad, opts),
+            End::Final => gyro_fault(&backward, &ref_final, end, earth, lat_rad, opts),
+        };
         if lead == 0 && end == End::Initial || tail == 0 && end == End::Final || len < opts.min_s {
             if let Some(f) = fault() {
                 return Err(f);
@@ -425,9 +436,10 @@ pub fn find_rest_windows(
 
 /// A parked gyro beyond the class's bias range at one end (`blocks` outermost first): the
 /// blocks before the first clear change of the specific force, when they last the minimum,
-/// read |f̄| ≈ g, and hold each gyro axis steady (within a tenth of its reading or of the turn
-/// limit) at a reading more than the class's range beyond the Earth rate (which adds at
-/// most Ω to any axis) — a fault, since no taxi holds a turn rate that steady that long.
+/// read |f̄| ≈ g, and hold each gyro axis steady (within a tenth of its reading, a tenth of
+/// the turn limit or ten times its block mean's noise) at a reading more than the class's
+/// range beyond the Earth rate (which adds at most Ω to any axis) — a fault, since no taxi
+/// holds a turn rate that steady that long.
 fn gyro_fault(
     blocks: &[&Block],
     reference: &[f64; 3],
@@ -442,13 +454,13 @@ fn gyro_fault(
         .copied()
         .collect();
     let duration_s = parked.len() as f64 * opts.block_s;
-    if duration_s < opts.min_s {
+    if parked.is_empty() || duration_s < opts.min_s {
         return None;
     }
     let median = |i: usize| {
         let mut v: Vec<f64> = parked.iter().map(|b| b.mean[i]).collect();
         v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
     };
     let gyro = [median(0), median(1), median(2)];
     let force = (median(3).powi(2) + median(4).powi(2) + median(5).powi(2)).sqrt();

@@ -2,8 +2,8 @@
 //! (docs/log-format.md, "Stuck channels, holds and dead channels").
 //!
 //! A run of L ≥ 10 bit-identical samples in one channel is judged only where the channel
-//! has a noise floor: the white-noise density its third differences imply within ±10 s
-//! outside the run at least `noise_floor` — a density far beneath any inertial-grade
+//! has a noise floor: the white-noise density its third differences imply in the whole 1 s
+//! blocks within ±10 s outside the run at least `noise_floor` — a density far beneath any inertial-grade
 //! sensor's, so that a noise-free generator, whose only "noise" is float rounding, is never
 //! judged (an exact repeat is no evidence there). It is **stuck** when either
 //!
@@ -20,7 +20,7 @@
 //! Nothing another channel does enters the judgement.
 //!
 //! A **hold** is all six channels repeating together for at least `hold_samples`, judged by
-//! the same rule over the six jointly (`n · (Π p̂_c)^L ≤ α`): what a recorder does when it
+//! the same rule over the six jointly (`n · (Π p̂_c)^(L−1) ≤ α`): what a recorder does when it
 //! papers over a data-bus dropout with the last record. A **dead** channel is one constant over
 //! the whole log while the baro altitude changes by more than `dead_baro_change_m`.
 
@@ -42,7 +42,7 @@ pub struct StuckOptions {
     pub false_alarm: f64,
     /// The neighbourhood on each side of a run that p̂ and the noise floor come from [s].
     pub window_s: f64,
-    /// Blocks of the neighbourhood whose most common value gives p̂ [s].
+    /// The blocks the neighbourhood is read in [s]: its noise, steps and repeats per block.
     pub block_s: f64,
     /// Noise densities below which a channel has no noise floor: gyro [rad/√s], accel
     /// [m/s²/√Hz]. Defaults 1e-4 °/√h and 1 µg/√Hz: 20× and 10× below the navigation class.
@@ -125,8 +125,6 @@ struct Channel<'a> {
     c: usize,
     /// To rates: 1, or the sample rate for increments.
     scale: f64,
-    /// Running sums of |Δ³x| (as rates): `d3[k]` sums the differences ending at 3..k.
-    d3: Vec<f64>,
     per_block: usize,
     /// Each block's statistics, computed when first asked for.
     blocks: Vec<Option<BlockStats>>,
@@ -149,41 +147,30 @@ impl<'a> Channel<'a> {
             SampleKind::Rate => 1.0,
             SampleKind::Increment => s.rate_hz,
         };
-        let x = |k: usize| value(s, k, c);
-        let mut d3 = vec![0.0; s.len()];
-        let mut sum = 0.0;
-        for (k, slot) in d3.iter_mut().enumerate().skip(3) {
-            sum += (x(k) - 3.0 * x(k - 1) + 3.0 * x(k - 2) - x(k - 3)).abs() * scale;
-            *slot = sum;
-        }
         Self {
             s,
             c,
             scale,
-            d3,
             per_block,
             blocks: vec![None; s.len() / per_block.max(1)],
         }
     }
 
+    /// Sample k as a rate.
     fn x(&self, k: usize) -> f64 {
-        value(self.s, k, self.c)
+        channel_value(self.s, k, self.c) * self.scale
     }
 
-    /// Sum and count of |Δ³| over the differences lying wholly in samples `from..to`.
-    fn d3_over(&self, from: usize, to: usize) -> (f64, usize) {
-        if to < from + 4 {
-            return (0.0, 0);
-        }
-        let (lo, hi) = (from + 3, to - 1);
-        (self.d3[hi] - self.d3[lo - 1], hi + 1 - lo)
+    /// The third difference ending at sample k ≥ 3, as a rate.
+    fn third_difference(&self, k: usize) -> f64 {
+        self.x(k) - 3.0 * self.x(k - 1) + 3.0 * self.x(k - 2) - self.x(k - 3)
     }
 
-    /// What the channel shows within `window` samples outside `run`. The noise floor: the
-    /// white-noise density its third differences imply (σ = E|Δ³| / (√20 · √(2/π))) at or
-    /// above `floor`. p̂: the noise model's repeat probability for q̂ = the smallest change
-    /// between consecutive samples and σ̂ from below (the steadiest block's E[Δ³²]/20 less
-    /// q̂²/12), and at least the largest share of
+    /// What the channel shows in the whole blocks within `window` samples outside `run`.
+    /// The noise floor: the white-noise density its third differences imply there
+    /// (σ = E|Δ³| / (√20 · √(2/π))) at or above `floor`. p̂: the noise model's repeat
+    /// probability for q̂ = the smallest change between consecutive samples and σ̂ from
+    /// below (the steadiest block's E[Δ³²]/20 less q̂²/12), and at least the largest share of
     /// repeats in any block there; 1 where q̂ > `max_step_ratio` σ̂ (a coarse recorder, or a
     /// channel that never changes there, repeats at will).
     fn around(
@@ -196,15 +183,6 @@ impl<'a> Channel<'a> {
         let n = self.s.len();
         let lo = run.first.saturating_sub(window);
         let hi = (run.last + 1 + window).min(n);
-        let before = self.d3_over(lo, run.first);
-        let after = self.d3_over(run.last + 1, hi);
-        let count = before.1 + after.1;
-        let sigma_mean = if count == 0 {
-            0.0
-        } else {
-            (before.0 + after.0) / count as f64 / WHITE_MEAN_ABS_D3
-        };
-        let noisy = sigma_mean / self.s.rate_hz.sqrt() >= floor;
         let b = self.per_block;
         let blocks_before = lo.div_ceil(b)..run.first / b;
         let blocks_after = (run.last + 1).div_ceil(b)..hi / b;
@@ -212,6 +190,13 @@ impl<'a> Channel<'a> {
             .chain(blocks_after)
             .filter_map(|block| self.block(block))
             .collect();
+        let differences = stats.len() * (b - 3);
+        let sigma_mean = if differences == 0 {
+            0.0
+        } else {
+            stats.iter().map(|t| t.d3_abs_sum).sum::<f64>() / differences as f64 / WHITE_MEAN_ABS_D3
+        };
+        let noisy = sigma_mean / self.s.rate_hz.sqrt() >= floor;
         let max_step = stats.iter().map(|t| t.max_step).fold(0.0, f64::max);
         let min_step = stats
             .iter()
@@ -255,7 +240,7 @@ impl<'a> Channel<'a> {
         if from + b > self.s.len() {
             return None;
         }
-        let x = |k: usize| self.x(k) * self.scale;
+        let x = |k: usize| self.x(k);
         let steps = (from + 1..from + b).map(|k| (x(k) - x(k - 1)).abs());
         let (min_step, max_step) = steps
             .filter(|d| *d > 0.0)
@@ -263,11 +248,12 @@ impl<'a> Channel<'a> {
                 (lo.min(d), hi.max(d))
             });
         let repeats = (from + 1..from + b).filter(|&k| x(k) == x(k - 1)).count();
+        let (d3_abs_sum, d3_square_sum) = (from + 3..from + b)
+            .map(|k| self.third_difference(k))
+            .fold((0.0, 0.0), |(a, q), d| (a + d.abs(), q + d * d));
         let stats = BlockStats {
-            d3_var: (from + 3..from + b)
-                .map(|k| (x(k) - 3.0 * x(k - 1) + 3.0 * x(k - 2) - x(k - 3)).powi(2))
-                .sum::<f64>()
-                / (20 * (b - 3)) as f64,
+            d3_abs_sum,
+            d3_var: d3_square_sum / (20 * (b - 3)) as f64,
             min_step,
             max_step,
             repeat_rate: repeats as f64 / (b - 1) as f64,
@@ -280,12 +266,13 @@ impl<'a> Channel<'a> {
 
     /// The first change after `run` (as rates), if the log goes on.
     fn release_step(&self, run: &Run) -> Option<f64> {
-        (run.last + 1 < self.s.len())
-            .then(|| (self.x(run.last + 1) - self.x(run.last)).abs() * self.scale)
+        (run.last + 1 < self.s.len()).then(|| (self.x(run.last + 1) - self.x(run.last)).abs())
     }
 }
 
-fn value(s: &Samples, k: usize, c: usize) -> f64 {
+/// Channel `c` (0–5: gyro X, Y, Z, accel X, Y, Z, the order of [`CHANNELS`]) of sample k,
+/// as recorded.
+pub fn channel_value(s: &Samples, k: usize, c: usize) -> f64 {
     if c < 3 {
         s.gyro[k][c]
     } else {
@@ -329,6 +316,8 @@ const WHITE_MEAN_ABS_D3: f64 = 3.568_248;
 /// its share of repeats.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct BlockStats {
+    /// Σ|Δ³| over its third differences (the noise floor's).
+    d3_abs_sum: f64,
     /// Its noise variance and its quantisation's, from E[Δ³²] / 20 (white noise of σ has
     /// E[Δ³²] = 20σ²; a smooth signal's own Δ³ at the sample scale is far below).
     d3_var: f64,
@@ -389,7 +378,7 @@ pub struct Judge<'a> {
 
 impl<'a> Judge<'a> {
     pub fn new(s: &'a Samples, opts: &StuckOptions) -> Self {
-        let per_block = to_usize((opts.block_s * s.rate_hz).round()).max(2);
+        let per_block = to_usize((opts.block_s * s.rate_hz).round()).max(8);
         Self {
             s,
             opts: *opts,
@@ -439,7 +428,7 @@ impl<'a> Judge<'a> {
             });
         for c in 0..6 {
             let ch_runs = runs(n, self.opts.min_run_samples, |k| {
-                value(s, k, c) == value(s, k - 1, c)
+                channel_value(s, k, c) == channel_value(s, k - 1, c)
             });
             for run in ch_runs {
                 if run.len() == n {

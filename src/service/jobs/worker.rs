@@ -321,6 +321,7 @@ async fn prepare(
     let opts = CalibrationOptions {
         prior,
         noise: Some(class.noise_densities()),
+        rest: crate::nav::rest::RestOptions::for_class(&class),
         ..Default::default()
     };
     Ok((opts, Some(noise)))
